@@ -1,0 +1,3 @@
+//! Statistics of a study's results (aggregates per sweep cell and controller).
+
+pub mod stats;

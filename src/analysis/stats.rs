@@ -1,0 +1,123 @@
+//! Order statistics and intervals: quantiles (linear interpolation between order
+//! statistics, numpy's default), distribution-free confidence intervals for quantiles
+//! from the binomial distribution of ranks, and Clopper–Pearson intervals for a fraction.
+
+use serde::Serialize;
+use statrs::distribution::{Beta, Binomial, ContinuousCDF, DiscreteCDF};
+
+/// The quantiles reported for every metric.
+pub const QUANTILES: [(f64, &str); 4] = [(0.5, "p50"), (0.9, "p90"), (0.95, "p95"), (0.99, "p99")];
+
+/// Quantile `p` of sorted data by linear interpolation (Hyndman & Fan type 7).
+pub fn quantile_sorted(xs: &[f64], p: f64) -> f64 {
+    let n = xs.len();
+    assert!(n > 0, "quantile of no data");
+    let pos = p * (n - 1) as f64;
+    let i = pos.floor() as usize;
+    let f = pos - i as f64;
+    if i + 1 >= n {
+        xs[n - 1]
+    } else {
+        xs[i] + f * (xs[i + 1] - xs[i])
+    }
+}
+
+/// 1-based ranks `(l, u)` of the order statistics that bracket quantile `p` with at least
+/// `level` confidence, whatever the distribution: `P(X(l) ≤ ξp ≤ X(u)) = P(l ≤ B < u)`
+/// with `B ~ Bin(n, p)`. `None` on a side the sample is too small to bound.
+pub fn quantile_ci_ranks(n: u64, p: f64, level: f64) -> (Option<u64>, Option<u64>) {
+    if n == 0 {
+        return (None, None);
+    }
+    let a = (1.0 - level) / 2.0;
+    let b = Binomial::new(p, n).expect("0 <= p <= 1");
+    // P(B < l) = F(l − 1) ≤ a: l = the largest such rank.
+    let mut l = b.inverse_cdf(a); // smallest k with F(k) ≥ a
+    if b.cdf(l) <= a {
+        l += 1;
+    }
+    // P(B ≥ u) = 1 − F(u − 1) ≤ a.
+    let u = b.inverse_cdf(1.0 - a) + 1;
+    let lo = if l >= 1 && b.cdf(l - 1) <= a {
+        Some(l)
+    } else {
+        None
+    };
+    let hi = if u <= n { Some(u) } else { None };
+    (lo, hi)
+}
+
+/// Clopper–Pearson interval for `k` successes in `n` trials.
+pub fn clopper_pearson(k: u64, n: u64, level: f64) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let a = (1.0 - level) / 2.0;
+    let (kf, nf) = (k as f64, n as f64);
+    let lo = if k == 0 {
+        0.0
+    } else {
+        Beta::new(kf, nf - kf + 1.0)
+            .expect("shape > 0")
+            .inverse_cdf(a)
+    };
+    let hi = if k == n {
+        1.0
+    } else {
+        Beta::new(kf + 1.0, nf - kf)
+            .expect("shape > 0")
+            .inverse_cdf(1.0 - a)
+    };
+    (lo, hi)
+}
+
+/// A quantile with its 95 % distribution-free interval.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct Quantile {
+    pub p: f64,
+    pub value: f64,
+    pub lo: Option<f64>,
+    pub hi: Option<f64>,
+}
+
+/// Summary of one metric over the instances that did not diverge.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct MetricSummary {
+    pub n: u64,
+    pub mean: Option<f64>,
+    pub quantiles: Vec<Quantile>,
+    pub max: Option<f64>,
+}
+
+/// Mean, quantiles (with intervals) and maximum of `xs`.
+pub fn summarize(mut xs: Vec<f64>) -> MetricSummary {
+    xs.sort_by(f64::total_cmp);
+    let n = xs.len() as u64;
+    if n == 0 {
+        return MetricSummary {
+            n,
+            mean: None,
+            quantiles: Vec::new(),
+            max: None,
+        };
+    }
+    let quantiles = QUANTILES
+        .iter()
+        .map(|&(p, _)| {
+            let (l, u) = quantile_ci_ranks(n, p, 0.95);
+            Quantile {
+                p,
+                value: quantile_sorted(&xs, p),
+                lo: l.map(|r| xs[r as usize - 1]),
+                hi: u.map(|r| xs[r as usize - 1]),
+            }
+        })
+        .collect();
+    let mean = xs.iter().sum::<f64>() / n as f64;
+    MetricSummary {
+        n,
+        mean: Some(mean),
+        quantiles,
+        max: xs.last().copied(),
+    }
+}

@@ -1,0 +1,366 @@
+//! The `mc-study` command line: parses flags, calls the library, prints errors (exit 2).
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::sync::Mutex;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand, ValueEnum};
+
+use mc_study::model::{ControllerKind, TraceRow, simulate};
+use mc_study::report::tables::{self, RunInfo};
+use mc_study::study::{self, Study};
+
+#[derive(Parser)]
+#[command(
+    name = "mc-study",
+    version,
+    about = "Monte Carlo robustness studies of a delayed two-link arm under predictor-based ADRC"
+)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum Backend {
+    /// The float64 reference engine on a rayon thread pool.
+    Cpu,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Run a study and write results/<name>/.
+    Run {
+        study: PathBuf,
+        /// Results folder (default: results/<study name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        #[arg(long, value_enum, default_value = "cpu")]
+        backend: Backend,
+        /// Worker threads (default: all cores).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        /// Override any key of the study file, e.g. --set study.samples=10.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+        /// Replace an existing results folder.
+        #[arg(long)]
+        force: bool,
+    },
+    /// Parse, validate and expand a study; print its size.
+    Validate {
+        study: PathBuf,
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+    },
+    /// Simulate one instance and print its metrics as JSON.
+    Sim {
+        study: PathBuf,
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+        /// Controller (default: the study's first).
+        #[arg(long)]
+        controller: Option<String>,
+        /// Run instance N of the study (its sweep cell and random draws) instead of the
+        /// nominal plant.
+        #[arg(long)]
+        instance: Option<u64>,
+        /// Write the time series (one row per sample) to this CSV file.
+        #[arg(long)]
+        trace: Option<PathBuf>,
+    },
+    /// Benchmark the CPU engine on the default backlash circle scenario (adrc_predictor).
+    Bench {
+        /// Instances per measurement.
+        #[arg(long, default_value_t = 64)]
+        instances: u64,
+        /// Simulated time per instance [s].
+        #[arg(long, default_value_t = 2.0)]
+        duration: f64,
+    },
+    /// Print the reference of every numeric study key (markdown).
+    Keys,
+}
+
+fn main() {
+    let cli = Cli::parse();
+    if let Err(e) = real_main(cli) {
+        eprintln!("error: {e:#}");
+        std::process::exit(2);
+    }
+}
+
+fn real_main(cli: Cli) -> Result<()> {
+    match cli.cmd {
+        Cmd::Run {
+            study,
+            out,
+            backend: Backend::Cpu,
+            threads,
+            sets,
+            force,
+        } => run(study, out, threads, sets, force),
+        Cmd::Validate { study, sets } => {
+            let s = study::validate::load(&study, &sets)?;
+            println!(
+                "study {}: {} cells × {} samples = {} instances, {} controllers → {} runs, {} plant steps each, {:.3e} instance-steps",
+                s.name,
+                s.n_cells(),
+                s.samples,
+                s.n_instances(),
+                s.controllers.len(),
+                s.n_jobs(),
+                s.steps_per_job(),
+                (s.n_jobs() * s.steps_per_job()) as f64
+            );
+            for a in &s.sweep {
+                println!(
+                    "  sweep {} over {} values: {:?}",
+                    a.key,
+                    a.values.len(),
+                    a.values
+                );
+            }
+            for r in &s.random {
+                println!("  random {} ~ {:?}", r.key, r.dist);
+            }
+            Ok(())
+        }
+        Cmd::Sim {
+            study,
+            sets,
+            controller,
+            instance,
+            trace,
+        } => sim(study, sets, controller, instance, trace),
+        Cmd::Bench {
+            instances,
+            duration,
+        } => bench(instances, duration),
+        Cmd::Keys => {
+            print!("{}", study::params::markdown_reference());
+            Ok(())
+        }
+    }
+}
+
+/// Progress on a terminal (a bar) or as plain lines every 10 %.
+struct Progress {
+    bar: Option<indicatif::ProgressBar>,
+    total: u64,
+    steps_per_job: u64,
+    start: Instant,
+    last_decile: Mutex<u64>,
+}
+
+impl Progress {
+    fn new(total: u64, steps_per_job: u64) -> Self {
+        let bar = std::io::stderr().is_terminal().then(|| {
+            let b = indicatif::ProgressBar::new(total);
+            b.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{bar:30} {pos}/{len} runs  {msg}  ETA {eta}",
+                )
+                .expect("template"),
+            );
+            b
+        });
+        Progress {
+            bar,
+            total,
+            steps_per_job,
+            start: Instant::now(),
+            last_decile: Mutex::new(0),
+        }
+    }
+    fn rate(&self, done: u64) -> f64 {
+        (done * self.steps_per_job) as f64 / self.start.elapsed().as_secs_f64().max(1e-9)
+    }
+    fn tick(&self, done: u64) {
+        if let Some(b) = &self.bar {
+            b.set_position(done);
+            b.set_message(format!("{:.2e} instance-steps/s", self.rate(done)));
+            return;
+        }
+        let decile = done * 10 / self.total.max(1);
+        let mut last = self.last_decile.lock().expect("progress lock");
+        if decile > *last {
+            *last = decile;
+            let el = self.start.elapsed().as_secs_f64();
+            let eta = el * (self.total - done) as f64 / done.max(1) as f64;
+            eprintln!(
+                "progress: {done}/{} runs ({}%), {:.2e} instance-steps/s, ETA {:.0} s",
+                self.total,
+                decile * 10,
+                self.rate(done),
+                eta
+            );
+        }
+    }
+    fn finish(&self) {
+        if let Some(b) = &self.bar {
+            b.finish_and_clear();
+        }
+    }
+}
+
+fn run(
+    path: PathBuf,
+    out: Option<PathBuf>,
+    threads: usize,
+    sets: Vec<String>,
+    force: bool,
+) -> Result<()> {
+    let s = study::validate::load(&path, &sets)?;
+    let out = out.unwrap_or_else(|| PathBuf::from("results").join(&s.name));
+    tables::check_out(&out, force)?;
+    let threads_used = if threads == 0 {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    } else {
+        threads
+    };
+    eprintln!(
+        "running {}: {} instances × {} controllers = {} runs of {} steps on the CPU engine ({} threads)",
+        s.name,
+        s.n_instances(),
+        s.controllers.len(),
+        s.n_jobs(),
+        s.steps_per_job(),
+        threads_used
+    );
+    let started = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let progress = Progress::new(s.n_jobs(), s.steps_per_job());
+    let t0 = Instant::now();
+    let metrics =
+        mc_study::engine::cpu::run::<f64>(&s, 0..s.n_jobs(), threads_used, &|d| progress.tick(d))?;
+    let wall = t0.elapsed().as_secs_f64();
+    progress.finish();
+    let rate = (s.n_jobs() * s.steps_per_job()) as f64 / wall.max(1e-9);
+    let info = RunInfo {
+        tool: "mc-study".into(),
+        version: env!("CARGO_PKG_VERSION").into(),
+        git_commit: mc_study::GIT_COMMIT.into(),
+        backend: "cpu".into(),
+        threads: threads_used,
+        precision: "f64".into(),
+        started_unix_s: started,
+        wall_s: wall,
+        instance_steps_per_s: rate,
+    };
+    tables::write_all(&out, &s, &metrics, &info, force)?;
+    let div = metrics.iter().filter(|m| m.diverged).count();
+    eprintln!(
+        "done in {wall:.2} s ({rate:.3e} instance-steps/s); {div} of {} runs diverged",
+        metrics.len()
+    );
+    println!("{}", out.display());
+    Ok(())
+}
+
+fn sim(
+    path: PathBuf,
+    sets: Vec<String>,
+    controller: Option<String>,
+    instance: Option<u64>,
+    trace: Option<PathBuf>,
+) -> Result<()> {
+    let s = study::validate::load(&path, &sets)?;
+    let kind = match controller {
+        Some(c) => ControllerKind::from_name(&c).with_context(|| {
+            format!("unknown controller `{c}`; expected one of adrc_predictor, adrc, pid_predictor")
+        })?,
+        None => s.controllers[0],
+    };
+    let spec = match instance {
+        Some(i) if i >= s.n_instances() => bail!(
+            "--instance {i} is out of range: the study has {} instances (0..{})",
+            s.n_instances(),
+            s.n_instances()
+        ),
+        Some(i) => s.spec(i, kind),
+        None => s.spec_from(&s.nominal, 0, kind),
+    };
+    let table = s.reference_table::<f64>()?;
+    let mut rows = Vec::new();
+    let m = simulate::<f64>(
+        &spec,
+        &s.sim_config(),
+        &table,
+        trace.as_ref().map(|_| &mut rows),
+    );
+    if let Some(t) = trace {
+        write_trace(&t, &rows)
+            .with_context(|| format!("cannot write the trace to {}", t.display()))?;
+    }
+    println!("{}", serde_json::to_string_pretty(&metrics_json(&m, kind))?);
+    Ok(())
+}
+
+fn metrics_json(m: &mc_study::model::Metrics, kind: ControllerKind) -> serde_json::Value {
+    serde_json::json!({
+        "controller": kind.name(),
+        "ise_1": m.ise[0], "ise_2": m.ise[1], "ub_1": m.ub_j[0], "ub_2": m.ub_j[1], "ub": m.ub,
+        "ee_ub": m.ee_ub, "u_peak_1": m.u_peak[0], "u_peak_2": m.u_peak[1], "sat_frac": m.sat_frac,
+        "diverged": m.diverged, "diverged_at": m.diverged_at,
+    })
+}
+
+fn write_trace(path: &std::path::Path, rows: &[TraceRow]) -> Result<()> {
+    let mut w = csv::Writer::from_path(path)?;
+    w.write_record([
+        "t", "q_1", "q_2", "q_ref_1", "q_ref_2", "y_hat0_1", "y_hat0_2", "rho0_1", "rho0_2", "v_1",
+        "v_2", "u_1", "u_2", "ud_1", "ud_2",
+    ])?;
+    for r in rows {
+        let f = [
+            r.t,
+            r.q[0],
+            r.q[1],
+            r.q_ref[0],
+            r.q_ref[1],
+            r.y_hat0[0],
+            r.y_hat0[1],
+            r.rho0[0],
+            r.rho0[1],
+            r.v[0],
+            r.v[1],
+            r.u[0],
+            r.u[1],
+            r.ud[0],
+            r.ud[1],
+        ];
+        w.write_record(f.iter().map(|x| x.to_string()))?;
+    }
+    w.flush()?;
+    Ok(())
+}
+
+fn bench(instances: u64, duration: f64) -> Result<()> {
+    let text = format!(
+        "[study]\nname = \"bench\"\nsamples = {instances}\ncontrollers = [\"adrc_predictor\"]\n[sim]\nduration = {duration:?}\n[random]\n\"plant.m2\" = {{ dist = \"uniform\", min = 0.55, max = 0.65 }}\n"
+    );
+    let s: Study = study::validate::from_str("<bench>", &text, &[])?;
+    let all = std::thread::available_parallelism().map_or(1, |n| n.get());
+    println!(
+        "CPU engine, default backlash circle scenario, adrc_predictor, {instances} instances × {duration} s ({} steps each)",
+        s.steps_per_job()
+    );
+    let mut rates = Vec::new();
+    for threads in [1, all] {
+        let t0 = Instant::now();
+        let m = mc_study::engine::cpu::run::<f64>(&s, 0..s.n_jobs(), threads, &|_| {})?;
+        let wall = t0.elapsed().as_secs_f64();
+        let rate = (s.n_jobs() * s.steps_per_job()) as f64 / wall;
+        let div = m.iter().filter(|m| m.diverged).count();
+        println!(
+            "  f64, {threads} thread(s): {rate:.3e} instance-steps/s ({wall:.2} s, {div} diverged)"
+        );
+        rates.push(rate);
+    }
+    println!("  parallel speed-up: {:.2}×", rates[1] / rates[0]);
+    Ok(())
+}

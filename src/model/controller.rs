@@ -1,0 +1,218 @@
+//! The three controllers of model.md section 3, one code path: the predictor-based ADRC
+//! (3.2), conventional ADRC (3.3, the same law with D = 0) and the predictor-based PID
+//! (3.4, velocity observer, ρ̂0 ≡ 0, integral action). All compute a virtual
+//! acceleration `v` and command `u = M̂(ŷ0) v`.
+
+use super::arm::Arm;
+use super::observer::DiscreteObserver;
+use super::real::Real;
+use super::reference::RefTable;
+
+/// Which control law.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum ControllerKind {
+    AdrcPredictor,
+    Adrc,
+    PidPredictor,
+}
+
+impl ControllerKind {
+    pub const ALL: [ControllerKind; 3] = [
+        ControllerKind::AdrcPredictor,
+        ControllerKind::Adrc,
+        ControllerKind::PidPredictor,
+    ];
+    pub fn name(self) -> &'static str {
+        match self {
+            ControllerKind::AdrcPredictor => "adrc_predictor",
+            ControllerKind::Adrc => "adrc",
+            ControllerKind::PidPredictor => "pid_predictor",
+        }
+    }
+    pub fn from_name(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|c| c.name() == s)
+    }
+}
+
+/// How the command maps `v` to torque: `M̂(ŷ0)` or the constant diagonal of model.md 3.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum InputGain {
+    Model,
+    /// `diag(M̂11(q*(0)), M̂22)`.
+    Constant([f64; 2]),
+}
+
+/// Everything one controller instance needs, in float64 (cast once per instance).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ControllerConfig {
+    pub kind: ControllerKind,
+    pub kp: [f64; 2],
+    pub kd: [f64; 2],
+    /// Only the PID uses it.
+    pub ki: [f64; 2],
+    /// Prediction horizon in samples, `D = round(τ̂/Ts)`; 0 for conventional ADRC.
+    pub d: usize,
+    pub ts: f64,
+    pub observer: DiscreteObserver,
+    pub input_gain: InputGain,
+}
+
+/// Running state of one controller.
+pub struct Controller<T: Real> {
+    kind: ControllerKind,
+    kp: T::V2,
+    kd: T::V2,
+    ki: T::V2,
+    d: usize,
+    ts: T,
+    tau_hat: T,
+    /// Weights `D − j − 1/2` of the predictor's position sum.
+    wpos: Vec<T>,
+    n_obs: usize,
+    phi: [[T; 5]; 5],
+    gv: [T; 5],
+    gy: [T; 5],
+    /// Observer state per joint: `(ŷ0, ŷ1, ρ̂0, ρ̂1, ρ̂2)` or `(ŷ0, ŷ1)`.
+    pub z: [[T; 5]; 2],
+    /// `v` history, mirrored (each value stored at `i` and `i + L`) so the last
+    /// `L = D + 1` values `v[k−1−D] … v[k−1]` are one contiguous slice.
+    vbuf: Vec<T::V2>,
+    pos: usize,
+    integ: T::V2,
+    input_gain: InputGain,
+    nominal: Arm<T>,
+}
+
+impl<T: Real> Controller<T> {
+    /// Starts held at `q0` (model.md 3): `ŷ0 = y0`, `ρ̂0 = −v_hold`, every past `v` is
+    /// `v_hold`, and the PID integrator starts bumpless at `−v_hold/ki`.
+    pub fn new(cfg: &ControllerConfig, nominal: Arm<T>, y0: T::V2, v_hold: T::V2) -> Self {
+        let c = T::c;
+        let l = cfg.d + 1;
+        let d = cfg.d as f64;
+        let mut phi = [[T::zero(); 5]; 5];
+        let (mut gv, mut gy) = ([T::zero(); 5], [T::zero(); 5]);
+        for i in 0..5 {
+            phi[i] = cfg.observer.phi[i].map(c);
+            gv[i] = c(cfg.observer.gv[i]);
+            gy[i] = c(cfg.observer.gy[i]);
+        }
+        let mut z = [[T::zero(); 5]; 2];
+        z[0][0] = T::x(y0);
+        z[1][0] = T::y(y0);
+        let pid = cfg.kind == ControllerKind::PidPredictor;
+        if !pid {
+            z[0][2] = -T::x(v_hold);
+            z[1][2] = -T::y(v_hold);
+        }
+        let ki = T::from2(cfg.ki);
+        let integ = if pid {
+            T::v2(-T::x(v_hold) / T::x(ki), -T::y(v_hold) / T::y(ki))
+        } else {
+            T::splat(T::zero())
+        };
+        Controller {
+            kind: cfg.kind,
+            kp: T::from2(cfg.kp),
+            kd: T::from2(cfg.kd),
+            ki,
+            d: cfg.d,
+            ts: c(cfg.ts),
+            tau_hat: c(cfg.ts * d),
+            wpos: (0..cfg.d).map(|j| c(d - j as f64 - 0.5)).collect(),
+            n_obs: cfg.observer.n,
+            phi,
+            gv,
+            gy,
+            z,
+            vbuf: vec![v_hold; 2 * l],
+            pos: l - 1,
+            integ,
+            input_gain: cfg.input_gain,
+            nominal,
+        }
+    }
+
+    /// `v[k−1−D] … v[k−1]`.
+    #[inline(always)]
+    fn window(&self) -> &[T::V2] {
+        let l = self.d + 1;
+        &self.vbuf[self.pos + 1..self.pos + 1 + l]
+    }
+
+    /// Advances one joint's observer over `[t_{k−1}, t_k]` with inputs held.
+    #[inline(always)]
+    fn observe_joint(&mut self, j: usize, y: T, va: T) {
+        let n = self.n_obs;
+        let z = self.z[j];
+        let mut out = [T::zero(); 5];
+        for (i, o) in out.iter_mut().enumerate().take(n) {
+            let mut acc = self.gv[i] * va + self.gy[i] * y;
+            for (p, zz) in self.phi[i].iter().zip(z.iter()).take(n) {
+                acc += *p * *zz;
+            }
+            *o = acc;
+        }
+        self.z[j] = out;
+    }
+
+    /// Sample `k` at `t = k Ts`: advance the observer with `y[k−1]` (k ≥ 1) and the
+    /// `v` it believes was applied, then compute `v[k]`. Returns `(v[k], u[k])`.
+    #[inline]
+    pub fn step(&mut self, k: usize, y_prev: T::V2, r: &RefTable<T>) -> (T::V2, T::V2) {
+        if k > 0 {
+            let va = self.window()[0];
+            self.observe_joint(0, T::x(y_prev), T::x(va));
+            self.observe_joint(1, T::y(y_prev), T::y(va));
+        }
+        let pid = self.kind == ControllerKind::PidPredictor;
+        let zero = T::splat(T::zero());
+        let y0 = T::v2(self.z[0][0], self.z[1][0]);
+        let y1 = T::v2(self.z[0][1], self.z[1][1]);
+        let rho = if pid {
+            zero
+        } else {
+            T::v2(self.z[0][2], self.z[1][2])
+        };
+        // Predictor over τ̂ = D Ts with ÿ = v + ρ̂0 (ρ̂0 frozen): the sums over the D sent,
+        // not yet applied accelerations v[k−D+j]. Summed directly: O(D) per sample, that is
+        // D/R ≈ 5 multiply-adds per plant step at the defaults, against ~400 for RK4.
+        let mut s1 = zero;
+        let mut sw = zero;
+        let w = &self.window()[1..];
+        for (vj, wj) in w.iter().zip(self.wpos.iter()) {
+            s1 = s1 + *vj;
+            sw = sw + *vj * *wj;
+        }
+        let d = T::c(self.d as f64);
+        let y1p = y1 + (s1 + rho * d) * self.ts;
+        let y0p = y0 + y1 * self.tau_hat + (sw + rho * (d * d * T::c(0.5))) * (self.ts * self.ts);
+        let [qr, qdr, qddr] = r.samp[k + self.d];
+        let ep0 = y0p - qr;
+        let ep1 = y1p - qdr;
+        let mut v = qddr - T::cmul(self.kp, ep0) - T::cmul(self.kd, ep1);
+        if pid {
+            if k > 0 {
+                self.integ = self.integ + ep0 * self.ts;
+            }
+            v = v - T::cmul(self.ki, self.integ);
+        } else {
+            v = v - rho;
+        }
+        // Push v[k]: mirrored ring buffer.
+        let l = self.d + 1;
+        self.pos = if self.pos + 1 == l { 0 } else { self.pos + 1 };
+        self.vbuf[self.pos] = v;
+        self.vbuf[self.pos + l] = v;
+        (v, self.command(y0, v))
+    }
+
+    /// `u = Ĝ(q̂)⁻¹ v`.
+    #[inline(always)]
+    pub fn command(&self, qhat: T::V2, v: T::V2) -> T::V2 {
+        match self.input_gain {
+            InputGain::Model => self.nominal.mass(T::y(qhat).cos(), self.nominal.jm) * v,
+            InputGain::Constant(m) => T::cmul(T::from2(m), v),
+        }
+    }
+}

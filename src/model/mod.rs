@@ -1,0 +1,17 @@
+//! The model of `shared/model.md`: plant, reference trajectories, controllers and
+//! metrics, generic over the float type (f64 reference, f32 for comparison with the GPU).
+
+pub mod arm;
+pub mod controller;
+pub mod metrics;
+pub mod observer;
+pub mod real;
+pub mod reference;
+pub mod sim;
+
+pub use arm::{Arm, ArmParams, State};
+pub use controller::{ControllerConfig, ControllerKind, InputGain};
+pub use metrics::Metrics;
+pub use real::Real;
+pub use reference::{RefTable, Reference};
+pub use sim::{InstanceSpec, SimConfig, TraceRow, simulate};

@@ -1,0 +1,346 @@
+//! `instances.csv`, `cells.csv`, `summary.json` and `manifest.json`.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+use crate::analysis::stats::{self, MetricSummary, QUANTILES};
+use crate::model::Metrics;
+use crate::study::Study;
+
+/// Metric columns of `instances.csv`, named as in model.md section 4.
+pub const METRIC_COLUMNS: [&str; 11] = [
+    "ise_1",
+    "ise_2",
+    "ub_1",
+    "ub_2",
+    "ub",
+    "ee_ub",
+    "u_peak_1",
+    "u_peak_2",
+    "sat_frac",
+    "diverged",
+    "diverged_at",
+];
+
+/// The metrics aggregated per cell.
+pub const AGGREGATED: [&str; 4] = ["ub", "ise_1", "ise_2", "ee_ub"];
+
+fn metric(m: &Metrics, name: &str) -> Option<f64> {
+    match name {
+        "ub" => m.ub,
+        "ise_1" => m.ise[0],
+        "ise_2" => m.ise[1],
+        "ee_ub" => m.ee_ub,
+        _ => unreachable!("not aggregated: {name}"),
+    }
+}
+
+fn opt(x: Option<f64>) -> String {
+    x.map(|v| v.to_string()).unwrap_or_default()
+}
+
+/// What a finished run knows about itself, for the manifest.
+#[derive(Clone, Debug, Serialize)]
+pub struct RunInfo {
+    pub tool: String,
+    pub version: String,
+    pub git_commit: String,
+    pub backend: String,
+    pub threads: usize,
+    pub precision: String,
+    pub started_unix_s: u64,
+    pub wall_s: f64,
+    pub instance_steps_per_s: f64,
+}
+
+/// Aggregates of one cell × controller.
+#[derive(Clone, Debug, Serialize)]
+pub struct CellSummary {
+    pub cell: u64,
+    pub coords: Vec<(String, f64)>,
+    pub controller: String,
+    pub n: u64,
+    pub diverged: u64,
+    pub diverged_frac: f64,
+    pub diverged_ci95: (f64, f64),
+    pub metrics: Vec<(String, MetricSummary)>,
+}
+
+fn aggregate<'a>(
+    cell: u64,
+    coords: Vec<(String, f64)>,
+    controller: &str,
+    ms: impl Iterator<Item = &'a Metrics>,
+) -> CellSummary {
+    let ms: Vec<&Metrics> = ms.collect();
+    let n = ms.len() as u64;
+    let k = ms.iter().filter(|m| m.diverged).count() as u64;
+    let metrics = AGGREGATED
+        .iter()
+        .map(|name| {
+            let xs: Vec<f64> = ms.iter().filter_map(|m| metric(m, name)).collect();
+            (name.to_string(), stats::summarize(xs))
+        })
+        .collect();
+    CellSummary {
+        cell,
+        coords,
+        controller: controller.to_string(),
+        n,
+        diverged: k,
+        diverged_frac: if n > 0 { k as f64 / n as f64 } else { 0.0 },
+        diverged_ci95: stats::clopper_pearson(k, n, 0.95),
+        metrics,
+    }
+}
+
+/// Per cell and controller, in cell order then the study's controller order.
+pub fn cell_summaries(study: &Study, metrics: &[Metrics]) -> Vec<CellSummary> {
+    let nc = study.controllers.len();
+    let per_cell = study.samples as usize * nc;
+    let mut out = Vec::new();
+    for cell in 0..study.n_cells() {
+        let coords: Vec<(String, f64)> = study
+            .sweep
+            .iter()
+            .map(|a| a.key.clone())
+            .zip(study.cell_values(cell))
+            .collect();
+        let block = &metrics[cell as usize * per_cell..(cell as usize + 1) * per_cell];
+        for (ci, c) in study.controllers.iter().enumerate() {
+            out.push(aggregate(
+                cell,
+                coords.clone(),
+                c.name(),
+                block.iter().skip(ci).step_by(nc),
+            ));
+        }
+    }
+    out
+}
+
+/// Per controller over every instance of the study.
+pub fn controller_summaries(study: &Study, metrics: &[Metrics]) -> Vec<CellSummary> {
+    let nc = study.controllers.len();
+    study
+        .controllers
+        .iter()
+        .enumerate()
+        .map(|(ci, c)| aggregate(0, Vec::new(), c.name(), metrics.iter().skip(ci).step_by(nc)))
+        .collect()
+}
+
+fn write_instances(study: &Study, metrics: &[Metrics], w: impl Write) -> std::io::Result<()> {
+    let mut w = csv::Writer::from_writer(w);
+    let mut head: Vec<String> = ["instance", "cell", "sample", "controller"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    head.extend(study.sweep.iter().map(|a| a.key.clone()));
+    head.extend(study.random.iter().map(|r| r.key.clone()));
+    head.extend(METRIC_COLUMNS.iter().map(|s| s.to_string()));
+    w.write_record(&head)?;
+    let nc = study.controllers.len() as u64;
+    for i in 0..study.n_instances() {
+        let (cell, sample) = (i / study.samples, i % study.samples);
+        let cv = study.cell_values(cell);
+        let dv = study.draws(sample);
+        for (ci, c) in study.controllers.iter().enumerate() {
+            let m = &metrics[(i * nc) as usize + ci];
+            let mut row = vec![
+                i.to_string(),
+                cell.to_string(),
+                sample.to_string(),
+                c.name().to_string(),
+            ];
+            row.extend(cv.iter().chain(dv.iter()).map(|x| x.to_string()));
+            row.extend([
+                opt(m.ise[0]),
+                opt(m.ise[1]),
+                opt(m.ub_j[0]),
+                opt(m.ub_j[1]),
+                opt(m.ub),
+                opt(m.ee_ub),
+                m.u_peak[0].to_string(),
+                m.u_peak[1].to_string(),
+                m.sat_frac.to_string(),
+                m.diverged.to_string(),
+                opt(m.diverged_at),
+            ]);
+            w.write_record(&row)?;
+        }
+    }
+    w.flush()
+}
+
+fn write_cells(study: &Study, cells: &[CellSummary], w: impl Write) -> std::io::Result<()> {
+    let mut w = csv::Writer::from_writer(w);
+    let mut head: Vec<String> = vec!["cell".into()];
+    head.extend(study.sweep.iter().map(|a| a.key.clone()));
+    for s in [
+        "controller",
+        "n",
+        "diverged",
+        "diverged_frac",
+        "diverged_lo",
+        "diverged_hi",
+    ] {
+        head.push(s.into());
+    }
+    for m in AGGREGATED {
+        head.push(format!("{m}_n"));
+        head.push(format!("{m}_mean"));
+        for (_, q) in QUANTILES {
+            head.push(format!("{m}_{q}"));
+            head.push(format!("{m}_{q}_lo"));
+            head.push(format!("{m}_{q}_hi"));
+        }
+        head.push(format!("{m}_max"));
+    }
+    w.write_record(&head)?;
+    for c in cells {
+        let mut row = vec![c.cell.to_string()];
+        row.extend(c.coords.iter().map(|(_, x)| x.to_string()));
+        row.extend([
+            c.controller.clone(),
+            c.n.to_string(),
+            c.diverged.to_string(),
+            c.diverged_frac.to_string(),
+            c.diverged_ci95.0.to_string(),
+            c.diverged_ci95.1.to_string(),
+        ]);
+        for (_, s) in &c.metrics {
+            row.push(s.n.to_string());
+            row.push(opt(s.mean));
+            for i in 0..QUANTILES.len() {
+                let q = s.quantiles.get(i);
+                row.push(opt(q.map(|q| q.value)));
+                row.push(opt(q.and_then(|q| q.lo)));
+                row.push(opt(q.and_then(|q| q.hi)));
+            }
+            row.push(opt(s.max));
+        }
+        w.write_record(&row)?;
+    }
+    w.flush()
+}
+
+/// Error writing results.
+#[derive(Debug, thiserror::Error)]
+pub enum WriteError {
+    #[error("results folder {0} exists; pass --force to replace it")]
+    Exists(PathBuf),
+    #[error("cannot write results to {path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> WriteError + '_ {
+    move |source| WriteError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// Refuses an existing folder unless `force` (checked before simulating).
+pub fn check_out(out: &Path, force: bool) -> Result<(), WriteError> {
+    if out.exists() && !force {
+        return Err(WriteError::Exists(out.to_path_buf()));
+    }
+    Ok(())
+}
+
+/// Writes every table into a temporary sibling folder, then renames it into place, so a
+/// failure leaves either the old folder or the complete new one, never a half-written one.
+pub fn write_all(
+    out: &Path,
+    study: &Study,
+    metrics: &[Metrics],
+    run: &RunInfo,
+    force: bool,
+) -> Result<(), WriteError> {
+    check_out(out, force)?;
+    let parent = out
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    std::fs::create_dir_all(parent).map_err(io(parent))?;
+    let base = out
+        .file_name()
+        .map(|s| s.to_string_lossy().to_string())
+        .unwrap_or_else(|| "results".into());
+    let tmp = parent.join(format!(".{base}.tmp-{}", std::process::id()));
+    let result = (|| {
+        if tmp.exists() {
+            std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
+        }
+        std::fs::create_dir(&tmp).map_err(io(&tmp))?;
+        let file = |name: &str| {
+            let p = tmp.join(name);
+            std::fs::File::create(&p)
+                .map(std::io::BufWriter::new)
+                .map_err(io(&p))
+        };
+        write_instances(study, metrics, file("instances.csv")?)
+            .map_err(io(&tmp.join("instances.csv")))?;
+        let cells = cell_summaries(study, metrics);
+        write_cells(study, &cells, file("cells.csv")?).map_err(io(&tmp.join("cells.csv")))?;
+        let summary = serde_json::json!({
+            "study": study.name,
+            "cells": cells,
+            "controllers": controller_summaries(study, metrics),
+        });
+        let mut f = file("summary.json")?;
+        serde_json::to_writer_pretty(&mut f, &summary).map_err(|e| io(&tmp)(e.into()))?;
+        f.flush().map_err(io(&tmp))?;
+        let manifest = serde_json::json!({
+            "tool": run.tool,
+            "version": run.version,
+            "git_commit": run.git_commit,
+            "backend": run.backend,
+            "precision": run.precision,
+            "threads": run.threads,
+            "seed": study.seed,
+            "cells": study.n_cells(),
+            "samples_per_cell": study.samples,
+            "instances": study.n_instances(),
+            "controllers": study.controllers.iter().map(|c| c.name()).collect::<Vec<_>>(),
+            "jobs": study.n_jobs(),
+            "steps_per_job": study.steps_per_job(),
+            "started_unix_s": run.started_unix_s,
+            "wall_s": run.wall_s,
+            "instance_steps_per_s": run.instance_steps_per_s,
+            "study_file": study.path,
+            "study_resolved": study.resolved,
+        });
+        let mut f = file("manifest.json")?;
+        serde_json::to_writer_pretty(&mut f, &manifest).map_err(|e| io(&tmp)(e.into()))?;
+        f.flush().map_err(io(&tmp))?;
+        let mut f = file("study.toml")?;
+        f.write_all(study.resolved.as_bytes()).map_err(io(&tmp))?;
+        f.flush().map_err(io(&tmp))?;
+        Ok(())
+    })();
+    if let Err(e) = result {
+        let _ = std::fs::remove_dir_all(&tmp);
+        return Err(e);
+    }
+    if out.exists() {
+        let old = parent.join(format!(".{base}.old-{}", std::process::id()));
+        std::fs::rename(out, &old).map_err(io(out))?;
+        if let Err(e) = std::fs::rename(&tmp, out) {
+            let _ = std::fs::rename(&old, out);
+            let _ = std::fs::remove_dir_all(&tmp);
+            return Err(io(out)(e));
+        }
+        let _ = std::fs::remove_dir_all(&old);
+    } else if let Err(e) = std::fs::rename(&tmp, out) {
+        let _ = std::fs::remove_dir_all(&tmp);
+        return Err(io(out)(e));
+    }
+    Ok(())
+}

@@ -1,0 +1,392 @@
+//! Expands a [`Study`] into instances: sweep cells (axis 0 fastest), per-instance random
+//! draws, and the [`InstanceSpec`] of each (instance, controller) job.
+//!
+//! Instance `i = cell · samples + sample`. A draw depends only on (seed, sample, key):
+//! sample `s` of every cell sees the same random plant (common random numbers across the
+//! grid, as across controllers), so a heatmap's cells differ only by what is swept, and
+//! adding samples, cells or controllers never changes an existing instance's draws.
+
+use statrs::distribution::{ContinuousCDF, Normal};
+
+use super::params::{P, Params};
+use super::{Dist, Study};
+use crate::model::observer::ContinuousObserver;
+use crate::model::sim::{Encoder, InstanceSpec, SimConfig};
+use crate::model::{
+    ArmParams, ControllerConfig, ControllerKind, InputGain, Real, RefTable, Reference,
+};
+use crate::rng;
+
+/// Probability mass of N(mean, std²) inside [lo, hi].
+pub fn normal_mass(mean: f64, std: f64, lo: f64, hi: f64) -> f64 {
+    let n = Normal::new(mean, std).expect("std > 0");
+    n.cdf(hi) - n.cdf(lo)
+}
+
+impl Dist {
+    /// The draw for uniform `u ∈ (0, 1)` (inverse CDF, so truncation costs nothing).
+    pub fn sample(&self, u: f64) -> f64 {
+        match *self {
+            Dist::Uniform { min, max } => min + u * (max - min),
+            Dist::Normal {
+                mean,
+                std,
+                min,
+                max,
+            } => {
+                let n = Normal::new(mean, std).expect("validated");
+                let (a, b) = (n.cdf(min), n.cdf(max));
+                n.inverse_cdf(a + u * (b - a)).clamp(min, max)
+            }
+            Dist::LogNormal {
+                mu,
+                sigma,
+                min,
+                max,
+            } => {
+                let n = Normal::new(mu, sigma).expect("validated");
+                let (lo, hi) = (min.max(1e-300).ln(), max.ln());
+                let (a, b) = (n.cdf(lo), n.cdf(hi));
+                n.inverse_cdf(a + u * (b - a)).exp().clamp(min, max)
+            }
+        }
+    }
+}
+
+/// The arm parameters held in a parameter vector.
+pub fn arm_params(p: &Params) -> ArmParams {
+    ArmParams {
+        l1: p.get(P::L1),
+        l2: p.get(P::L2),
+        lc1: p.get(P::LC1),
+        lc2: p.get(P::LC2),
+        m1: p.get(P::M1),
+        m2: p.get(P::M2),
+        i1: p.get(P::I1),
+        i2: p.get(P::I2),
+        g0: p.get(P::G0),
+        b: p.joint(P::B1),
+        fc: p.joint(P::FC1),
+        vs: p.get(P::VS),
+        jm: p.get(P::JM),
+        bm: p.get(P::BM),
+        ks: p.get(P::KS),
+        cs: p.get(P::CS),
+        alpha: p.joint(P::ALPHA1),
+        ka: p.joint(P::KA1),
+        umax: p.joint(P::UMAX1),
+    }
+}
+
+impl Study {
+    pub fn n_cells(&self) -> u64 {
+        self.sweep.iter().map(|a| a.values.len() as u64).product()
+    }
+    pub fn n_instances(&self) -> u64 {
+        self.n_cells() * self.samples
+    }
+    /// (instance, controller) pairs: instance-major.
+    pub fn n_jobs(&self) -> u64 {
+        self.n_instances() * self.controllers.len() as u64
+    }
+    pub fn sim_config(&self) -> SimConfig {
+        let p = &self.nominal;
+        let h = p.get(P::H);
+        let r = (p.get(P::TS) / h).round() as usize;
+        let k = (p.get(P::DURATION) / p.get(P::TS)).round() as usize;
+        let n_steps = k * r;
+        let t_w = p.get(P::DURATION) - p.get(P::WINDOW);
+        SimConfig {
+            h,
+            r,
+            n_steps,
+            n_window: ((t_w / h) - 1e-6).ceil().max(0.0) as usize,
+            e_fail: p.get(P::E_FAIL),
+        }
+    }
+    /// Plant steps of one job.
+    pub fn steps_per_job(&self) -> u64 {
+        self.sim_config().n_steps as u64
+    }
+    /// Value indices of each axis for a cell (axis 0 varies fastest).
+    pub fn cell_coords(&self, mut cell: u64) -> Vec<usize> {
+        self.sweep
+            .iter()
+            .map(|a| {
+                let n = a.values.len() as u64;
+                let i = cell % n;
+                cell /= n;
+                i as usize
+            })
+            .collect()
+    }
+    /// The swept values of a cell, in axis order.
+    pub fn cell_values(&self, cell: u64) -> Vec<f64> {
+        self.cell_coords(cell)
+            .iter()
+            .zip(&self.sweep)
+            .map(|(&i, a)| a.values[i])
+            .collect()
+    }
+    /// The random draws of sample `s`, in `[random]` order.
+    pub fn draws(&self, sample: u64) -> Vec<f64> {
+        self.random
+            .iter()
+            .map(|r| {
+                r.dist
+                    .sample(rng::uniform2(self.seed, sample, rng::stream_id(&r.key), 0)[0])
+            })
+            .collect()
+    }
+    /// The full parameter vector of instance `i`.
+    pub fn instance_params(&self, i: u64) -> Params {
+        let (cell, sample) = (i / self.samples, i % self.samples);
+        let mut p = self.nominal.clone();
+        for (a, x) in self.sweep.iter().zip(self.cell_values(cell)) {
+            p.set_def(a.def, a.joint, x);
+        }
+        for (r, x) in self.random.iter().zip(self.draws(sample)) {
+            p.set_def(r.def, r.joint, x);
+        }
+        p
+    }
+    /// Longest prediction horizon in samples any instance can use.
+    pub fn max_horizon(&self) -> usize {
+        // The registry caps both delays at 2 s.
+        (2.0 / self.nominal.get(P::TS)).ceil() as usize + 1
+    }
+    /// The reference table on this study's grid, for the nominal arm's kinematics.
+    pub fn reference_table<T: Real>(
+        &self,
+    ) -> Result<RefTable<T>, crate::model::reference::RefError> {
+        let s = self.sim_config();
+        let l = [self.nominal.get(P::L1), self.nominal.get(P::L2)];
+        RefTable::build(&self.reference, l, s.h, s.n_steps, s.r, self.max_horizon())
+    }
+    /// The job for instance `i` with controller `kind`.
+    pub fn spec(&self, i: u64, kind: ControllerKind) -> InstanceSpec {
+        let p = self.instance_params(i);
+        self.spec_from(&p, i % self.samples, kind)
+    }
+    /// The job for an explicit parameter vector (`sample` keys the encoder noise).
+    pub fn spec_from(&self, p: &Params, sample: u64, kind: ControllerKind) -> InstanceSpec {
+        let nominal = arm_params(&self.nominal);
+        let ts = p.get(P::TS);
+        let h = p.get(P::H);
+        let tau = p.get(P::DELAY);
+        let tau_hat = if p.assumed_follows_true() {
+            tau
+        } else {
+            p.get(P::ASSUMED_DELAY)
+        };
+        let d = match kind {
+            ControllerKind::Adrc => 0,
+            _ => (tau_hat / ts).round() as usize,
+        };
+        let cont = match kind {
+            ControllerKind::PidPredictor => ContinuousObserver::velocity(p.get(P::PID_WF)),
+            _ => ContinuousObserver::gpi(p.get(P::OBS_P), p.get(P::OBS_ZETA), p.get(P::OBS_WN)),
+        };
+        let (kp, kd, ki) = match kind {
+            ControllerKind::PidPredictor => (
+                p.joint(P::PID_KP1),
+                p.joint(P::PID_KD1),
+                p.joint(P::PID_KI1),
+            ),
+            _ => (p.joint(P::KP1), p.joint(P::KD1), [1.0, 1.0]),
+        };
+        let input_gain = if self.constant_input_gain {
+            let arm = crate::model::Arm::<f64>::new(&nominal);
+            let q0 = self
+                .reference
+                .eval([nominal.l1, nominal.l2], 0.0)
+                .map(|r| r.q)
+                .unwrap_or([0.0; 2]);
+            let m = arm.mass(q0[1].cos(), arm.jm);
+            InputGain::Constant([m.x_axis.x, m.y_axis.y])
+        } else {
+            InputGain::Model
+        };
+        InstanceSpec {
+            arm: arm_params(p),
+            nominal,
+            backlash: self.backlash,
+            delay_steps: (tau / h).round() as usize,
+            q_offset: p.joint(P::QOFF1),
+            controller: ControllerConfig {
+                kind,
+                kp,
+                kd,
+                ki,
+                d,
+                ts,
+                observer: cont.discretize(ts),
+                input_gain,
+            },
+            encoder: Encoder {
+                sigma: p.get(P::SIGMA_MEAS),
+                counts: p.get(P::COUNTS) as u32,
+                seed: self.seed,
+                draw_index: sample,
+            },
+        }
+    }
+}
+
+/// The study as resolved, as TOML that parses back to the same study.
+pub fn resolved_toml(s: &Study) -> String {
+    use toml::{Table, Value};
+    let f = Value::Float;
+    let pair = |v: [f64; 2]| Value::Array(vec![f(v[0]), f(v[1])]);
+    let mut doc = Table::new();
+    let mut study = Table::new();
+    study.insert("name".into(), Value::String(s.name.clone()));
+    if !s.description.is_empty() {
+        study.insert("description".into(), Value::String(s.description.clone()));
+    }
+    study.insert("seed".into(), Value::Integer(s.seed as i64));
+    study.insert("samples".into(), Value::Integer(s.samples as i64));
+    study.insert(
+        "controllers".into(),
+        Value::Array(
+            s.controllers
+                .iter()
+                .map(|c| Value::String(c.name().into()))
+                .collect(),
+        ),
+    );
+    doc.insert("study".into(), Value::Table(study));
+    let mut sections: Vec<(&str, Table)> = vec![
+        ("sim", Table::new()),
+        ("reference", Table::new()),
+        ("plant", Table::new()),
+        ("controller", Table::new()),
+    ];
+    {
+        let r = &mut sections[1].1;
+        match &s.reference {
+            Reference::Circle {
+                center,
+                radius,
+                omega,
+                elbow_up,
+            } => {
+                r.insert("kind".into(), Value::String("circle".into()));
+                r.insert("center".into(), pair(*center));
+                r.insert("radius".into(), f(*radius));
+                r.insert("omega".into(), f(*omega));
+                r.insert(
+                    "elbow".into(),
+                    Value::String(if *elbow_up { "up" } else { "down" }.into()),
+                );
+            }
+            Reference::JointSine { a, b, omega } => {
+                r.insert("kind".into(), Value::String("joint_sine".into()));
+                r.insert("a".into(), pair(*a));
+                r.insert("b".into(), pair(*b));
+                r.insert("omega".into(), pair(*omega));
+            }
+        }
+    }
+    sections[2].1.insert(
+        "transmission".into(),
+        Value::String(if s.backlash { "backlash" } else { "rigid" }.into()),
+    );
+    sections[3].1.insert(
+        "input_gain".into(),
+        Value::String(
+            if s.constant_input_gain {
+                "constant"
+            } else {
+                "model"
+            }
+            .into(),
+        ),
+    );
+    for d in super::params::DEFS {
+        let (sec, rest) = d.key.split_once('.').expect("dotted");
+        let v = if d.slot == P::ASSUMED_DELAY && s.nominal.assumed_follows_true() {
+            Value::String("true".into())
+        } else if d.joint {
+            pair(s.nominal.joint(d.slot))
+        } else {
+            f(s.nominal.get(d.slot))
+        };
+        let t = &mut sections
+            .iter_mut()
+            .find(|(n, _)| *n == sec)
+            .expect("section")
+            .1;
+        // Nested keys (observer.p, pid.kp) become sub-tables.
+        match rest.split_once('.') {
+            Some((sub, leaf)) => {
+                let e = t
+                    .entry(sub.to_string())
+                    .or_insert_with(|| Value::Table(Table::new()));
+                if let Value::Table(st) = e {
+                    st.insert(leaf.into(), v);
+                }
+            }
+            None => {
+                t.insert(rest.into(), v);
+            }
+        }
+    }
+    for (n, t) in sections {
+        doc.insert(n.into(), Value::Table(t));
+    }
+    let mut sweep = Table::new();
+    for a in &s.sweep {
+        sweep.insert(
+            a.key.clone(),
+            Value::Array(a.values.iter().map(|x| f(*x)).collect()),
+        );
+    }
+    doc.insert("sweep".into(), Value::Table(sweep));
+    let mut random = Table::new();
+    for r in &s.random {
+        let mut t = Table::new();
+        let mut put = |k: &str, x: f64| {
+            if x.is_finite() {
+                t.insert(k.into(), f(x));
+            }
+        };
+        let name = match r.dist {
+            Dist::Uniform { min, max } => {
+                put("min", min);
+                put("max", max);
+                "uniform"
+            }
+            Dist::Normal {
+                mean,
+                std,
+                min,
+                max,
+            } => {
+                put("mean", mean);
+                put("std", std);
+                put("min", min);
+                put("max", max);
+                "normal"
+            }
+            Dist::LogNormal {
+                mu,
+                sigma,
+                min,
+                max,
+            } => {
+                put("mu", mu);
+                put("sigma", sigma);
+                if min > 0.0 {
+                    put("min", min);
+                }
+                put("max", max);
+                "lognormal"
+            }
+        };
+        t.insert("dist".into(), Value::String(name.into()));
+        random.insert(r.key.clone(), Value::Table(t));
+    }
+    doc.insert("random".into(), Value::Table(random));
+    toml::to_string(&doc).expect("a TOML table serializes")
+}

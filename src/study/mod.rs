@@ -1,0 +1,75 @@
+//! The study file: raw TOML with spans (`raw`) → validated [`Study`] (`validate`) →
+//! expanded instances (`expand`). Errors name the file, line, column and key.
+
+pub mod error;
+pub mod expand;
+pub mod params;
+pub mod raw;
+pub mod validate;
+
+use crate::model::{ControllerKind, Reference};
+pub use error::StudyError;
+pub use params::{P, ParamDef, Params};
+
+/// One sweep axis: a parameter and its grid values.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Axis {
+    pub key: String,
+    pub def: &'static ParamDef,
+    pub joint: Option<usize>,
+    pub values: Vec<f64>,
+}
+
+/// A per-instance distribution.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Dist {
+    Uniform {
+        min: f64,
+        max: f64,
+    },
+    /// Optionally truncated to `[min, max]` (drawn by the inverse CDF, one uniform).
+    Normal {
+        mean: f64,
+        std: f64,
+        min: f64,
+        max: f64,
+    },
+    /// `exp(N(mu, sigma²))`, optionally truncated to `[min, max]`.
+    LogNormal {
+        mu: f64,
+        sigma: f64,
+        min: f64,
+        max: f64,
+    },
+}
+
+/// One randomized parameter.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RandomParam {
+    pub key: String,
+    pub def: &'static ParamDef,
+    pub joint: Option<usize>,
+    pub dist: Dist,
+}
+
+/// A validated study.
+#[derive(Clone, Debug)]
+pub struct Study {
+    pub name: String,
+    pub description: String,
+    pub seed: u64,
+    /// Random instances per sweep cell (each run with every controller).
+    pub samples: u64,
+    pub controllers: Vec<ControllerKind>,
+    pub reference: Reference,
+    pub backlash: bool,
+    pub constant_input_gain: bool,
+    /// The nominal plant (also the controller's model), controller and sim settings.
+    pub nominal: Params,
+    pub sweep: Vec<Axis>,
+    pub random: Vec<RandomParam>,
+    /// The study as resolved (defaults filled, overrides applied), as TOML.
+    pub resolved: String,
+    /// Path of the study file, as given.
+    pub path: String,
+}

@@ -1,0 +1,265 @@
+//! The registry of every numeric parameter a study can fix, sweep or draw: its dotted key,
+//! unit, default (model.md), valid range and slot in the flat [`Params`] vector. It is the
+//! single source of truth for parsing, validation, sweeps, random draws and the README's
+//! key reference (`mc-study keys`).
+
+/// Slots of the flat parameter vector. Per-joint parameters take two consecutive slots.
+#[allow(non_camel_case_types, clippy::upper_case_acronyms)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(usize)]
+pub enum P {
+    L1,
+    L2,
+    LC1,
+    LC2,
+    M1,
+    M2,
+    I1,
+    I2,
+    G0,
+    B1,
+    B2,
+    FC1,
+    FC2,
+    VS,
+    JM,
+    BM,
+    KS,
+    CS,
+    ALPHA1,
+    ALPHA2,
+    KA1,
+    KA2,
+    UMAX1,
+    UMAX2,
+    DELAY,
+    SIGMA_MEAS,
+    COUNTS,
+    QOFF1,
+    QOFF2,
+    /// NaN encodes `assumed_delay = "true"` (follow each instance's true delay).
+    ASSUMED_DELAY,
+    KP1,
+    KP2,
+    KD1,
+    KD2,
+    OBS_P,
+    OBS_ZETA,
+    OBS_WN,
+    PID_KP1,
+    PID_KP2,
+    PID_KD1,
+    PID_KD2,
+    PID_KI1,
+    PID_KI2,
+    PID_WF,
+    DURATION,
+    H,
+    TS,
+    WINDOW,
+    E_FAIL,
+    N,
+}
+
+pub const NSLOTS: usize = P::N as usize;
+
+/// One parameter of the registry.
+#[derive(Debug, PartialEq)]
+pub struct ParamDef {
+    /// Dotted key, as written in `[sweep]`, `[random]` and the CSV headers.
+    pub key: &'static str,
+    pub slot: P,
+    pub unit: &'static str,
+    pub default: f64,
+    pub lo: f64,
+    pub hi: f64,
+    /// Whether `lo` itself is excluded (`(lo, hi]`).
+    pub lo_open: bool,
+    /// Two slots, one per joint; a scalar sets both.
+    pub joint: bool,
+    /// May appear in `[sweep]` / `[random]`.
+    pub sweepable: bool,
+    pub doc: &'static str,
+}
+
+macro_rules! def {
+    ($key:literal, $slot:ident, $unit:literal, $def:expr, $lo_open:literal $lo:expr, $hi:expr, $joint:literal, $sw:literal, $doc:literal) => {
+        ParamDef {
+            key: $key,
+            slot: P::$slot,
+            unit: $unit,
+            default: $def,
+            lo: $lo,
+            hi: $hi,
+            lo_open: $lo_open,
+            joint: $joint,
+            sweepable: $sw,
+            doc: $doc,
+        }
+    };
+}
+
+/// Every numeric parameter. `true` before the lower bound marks it as excluded.
+pub static DEFS: &[ParamDef] = &[
+    def!("plant.l1", L1, "m", 0.2, true 0.0, 10.0, false, true, "length of link 1"),
+    def!("plant.l2", L2, "m", 0.2, true 0.0, 10.0, false, true, "length of link 2"),
+    def!("plant.lc1", LC1, "m", 0.1, false 0.0, 10.0, false, true, "joint 1 to centre of mass of link 1"),
+    def!("plant.lc2", LC2, "m", 0.1, false 0.0, 10.0, false, true, "joint 2 to centre of mass of link 2"),
+    def!("plant.m1", M1, "kg", 1.0, true 0.0, 1000.0, false, true, "mass of link 1"),
+    def!("plant.m2", M2, "kg", 0.6, true 0.0, 1000.0, false, true, "mass of link 2 with payload"),
+    def!("plant.i1", I1, "kg m^2", 0.0033, false 0.0, 1000.0, false, true, "inertia of link 1 about its centre of mass"),
+    def!("plant.i2", I2, "kg m^2", 0.002, false 0.0, 1000.0, false, true, "inertia of link 2 about its centre of mass"),
+    def!("plant.g0", G0, "m/s^2", 9.81, false 0.0, 100.0, false, true, "gravity"),
+    def!("plant.b", B1, "N m s/rad", 0.05, false 0.0, 1000.0, true, true, "viscous friction per joint"),
+    def!("plant.fc", FC1, "N m", 0.05, false 0.0, 1000.0, true, true, "Coulomb friction per joint (smoothed by tanh(qdot/vs))"),
+    def!("plant.vs", VS, "rad/s", 0.01, true 0.0, 10.0, false, true, "Coulomb smoothing velocity"),
+    def!("plant.jm", JM, "kg m^2", 0.005, true 0.0, 1000.0, false, true, "reflected motor inertia"),
+    def!("plant.bm", BM, "N m s/rad", 0.01, false 0.0, 1000.0, false, true, "motor-side damping"),
+    def!("plant.ks", KS, "N m/rad", 300.0, true 0.0, 1e7, false, true, "transmission stiffness (backlash)"),
+    def!("plant.cs", CS, "N m s/rad", 0.5, false 0.0, 1e4, false, true, "transmission damping while in contact (backlash)"),
+    def!("plant.alpha", ALPHA1, "rad", 0.0, false 0.0, 0.5, true, true, "backlash half-gap per joint"),
+    def!("plant.ka", KA1, "1", 1.0, true 0.0, 10.0, true, true, "actuator gain (true torque constant over nominal) per joint"),
+    def!("plant.umax", UMAX1, "N m", 10.0, true 0.0, 1e6, true, true, "torque saturation per joint"),
+    def!("plant.delay", DELAY, "s", 0.05, false 0.0, 2.0, false, true, "true input delay tau (resolution h)"),
+    def!("plant.sigma_meas", SIGMA_MEAS, "rad", 0.0, false 0.0, 1.0, false, true, "encoder noise standard deviation (0 = off)"),
+    def!("plant.counts", COUNTS, "1", 0.0, false 0.0, 4294967295.0, false, true, "encoder counts per revolution, integer (0 = no quantization)"),
+    def!(
+        "plant.q_offset",
+        QOFF1,
+        "rad",
+        0.0,
+        false - 3.2,
+        3.2,
+        true,
+        true,
+        "initial angle offset q(0) - q*(0) per joint"
+    ),
+    def!("controller.assumed_delay", ASSUMED_DELAY, "s", 0.05, false 0.0, 2.0, false, true, "assumed delay tau-hat (D = round(tau-hat/ts) samples), or \"true\" to follow each instance's true delay; default: plant.delay"),
+    def!("controller.kp", KP1, "1/s^2", 300.0, false 0.0, 1e8, true, true, "ADRC proportional gain per joint"),
+    def!("controller.kd", KD1, "1/s", 35.0, false 0.0, 1e6, true, true, "ADRC derivative gain per joint"),
+    def!("controller.observer.p", OBS_P, "rad/s", 5.0, false 0.0, 1e5, false, true, "GPI observer real pole P"),
+    def!("controller.observer.zeta", OBS_ZETA, "1", 1.0, true 0.0, 10.0, false, true, "GPI observer damping"),
+    def!("controller.observer.omega_n", OBS_WN, "rad/s", 35.0, true 0.0, 1e4, false, true, "GPI observer natural frequency"),
+    def!("controller.pid.kp", PID_KP1, "1/s^2", 867.0, false 0.0, 1e8, true, true, "PID proportional gain per joint"),
+    def!("controller.pid.kd", PID_KD1, "1/s", 51.0, false 0.0, 1e6, true, true, "PID derivative gain per joint"),
+    def!("controller.pid.ki", PID_KI1, "1/s^3", 4913.0, true 0.0, 1e10, true, true, "PID integral gain per joint (> 0: the integrator starts bumpless at -v_hold/ki)"),
+    def!("controller.pid.omega_f", PID_WF, "rad/s", 100.0, true 0.0, 1e5, false, true, "PID velocity-observer bandwidth"),
+    def!("sim.duration", DURATION, "s", 8.0, true 0.0, 3600.0, false, false, "simulated time T (a multiple of ts)"),
+    def!("sim.h", H, "s", 1e-4, true 0.0, 0.1, false, false, "plant RK4 step"),
+    def!("sim.ts", TS, "s", 1e-3, true 0.0, 1.0, false, false, "controller sample period (an integer multiple of h)"),
+    def!("sim.window", WINDOW, "s", 4.0, true 0.0, 3600.0, false, false, "ultimate-bound window Tw (default T/2, at most T)"),
+    def!("sim.e_fail", E_FAIL, "rad", 1.0, true 0.0, 100.0, false, false, "divergence threshold on |e|"),
+];
+
+/// Looks up a dotted key. `plant.b` addresses both joints (`None`), `plant.b.1` and
+/// `plant.b.2` one joint each (`Some(0)`, `Some(1)`).
+pub fn lookup(key: &str) -> Option<(&'static ParamDef, Option<usize>)> {
+    if let Some(d) = DEFS.iter().find(|d| d.key == key) {
+        return Some((d, None));
+    }
+    let (base, j) = key.rsplit_once('.')?;
+    let j = match j {
+        "1" => 0,
+        "2" => 1,
+        _ => return None,
+    };
+    DEFS.iter()
+        .find(|d| d.key == base && d.joint)
+        .map(|d| (d, Some(j)))
+}
+
+impl ParamDef {
+    /// Checks `x` against the range; the message says what would be valid.
+    pub fn check(&self, x: f64) -> Result<(), String> {
+        let lo_ok = if self.lo_open {
+            x > self.lo
+        } else {
+            x >= self.lo
+        };
+        if !x.is_finite() || !lo_ok || x > self.hi {
+            return Err(format!(
+                "{} is out of range: expected a value in {}{}, {}] {}",
+                x,
+                if self.lo_open { "(" } else { "[" },
+                self.lo,
+                self.hi,
+                self.unit
+            ));
+        }
+        if self.slot == P::COUNTS && (x.fract() != 0.0 || (x != 0.0 && x < 4.0)) {
+            return Err(format!(
+                "{x} is not valid: expected 0 (off) or an integer count of at least 4"
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The flat parameter vector of one instance (or of the nominal study).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Params {
+    pub v: [f64; NSLOTS],
+}
+
+impl Default for Params {
+    fn default() -> Self {
+        let mut v = [0.0; NSLOTS];
+        for d in DEFS {
+            v[d.slot as usize] = d.default;
+            if d.joint {
+                v[d.slot as usize + 1] = d.default;
+            }
+        }
+        Params { v }
+    }
+}
+
+impl Params {
+    pub fn get(&self, p: P) -> f64 {
+        self.v[p as usize]
+    }
+    pub fn joint(&self, p: P) -> [f64; 2] {
+        [self.v[p as usize], self.v[p as usize + 1]]
+    }
+    pub fn set(&mut self, p: P, x: f64) {
+        self.v[p as usize] = x;
+    }
+    /// Sets a registry parameter: one joint, or both for `joint = None`.
+    pub fn set_def(&mut self, d: &ParamDef, joint: Option<usize>, x: f64) {
+        let s = d.slot as usize;
+        match (d.joint, joint) {
+            (true, Some(j)) => self.v[s + j] = x,
+            (true, None) => {
+                self.v[s] = x;
+                self.v[s + 1] = x;
+            }
+            (false, _) => self.v[s] = x,
+        }
+    }
+    /// Follows each instance's true delay (`assumed_delay = "true"`).
+    pub fn assumed_follows_true(&self) -> bool {
+        self.get(P::ASSUMED_DELAY).is_nan()
+    }
+}
+
+/// The README's key reference, generated from the registry (`mc-study keys`).
+pub fn markdown_reference() -> String {
+    let mut s = String::from(
+        "| key | unit | default | valid range | per joint | sweep/random | meaning |\n|---|---|---|---|---|---|---|\n",
+    );
+    for d in DEFS {
+        s.push_str(&format!(
+            "| `{}` | {} | {} | {}{}, {}] | {} | {} | {} |\n",
+            d.key,
+            d.unit,
+            d.default,
+            if d.lo_open { "(" } else { "[" },
+            d.lo,
+            d.hi,
+            if d.joint { "yes" } else { "no" },
+            if d.sweepable { "yes" } else { "no" },
+            d.doc
+        ));
+    }
+    s
+}

@@ -1,0 +1,772 @@
+//! Turns the raw document into a [`Study`]: every key known, every value of the right
+//! type and in range, the sample grid consistent, sweeps and draws well formed. Each
+//! error names the file, line, column and key and says what would be valid.
+
+use std::path::Path;
+
+use toml::Value;
+
+use super::error::StudyError;
+use super::params::{self, DEFS, P, ParamDef, Params};
+use super::raw::{self, Doc, Item};
+use super::{Axis, Dist, RandomParam, Study};
+use crate::model::{ControllerKind, Reference};
+
+/// Reads, parses and validates a study file with `--set` overrides.
+pub fn load(path: &Path, sets: &[String]) -> Result<Study, StudyError> {
+    let shown = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|e| StudyError {
+        location: shown.clone(),
+        key: String::new(),
+        message: format!("cannot read the study file: {e}"),
+        snippet: String::new(),
+        line: 0,
+    })?;
+    from_str(&shown, &text, sets)
+}
+
+/// Parses and validates study text; `path` is only used in messages.
+pub fn from_str(path: &str, text: &str, sets: &[String]) -> Result<Study, StudyError> {
+    let doc = raw::parse(path, text, sets)?;
+    validate(&doc, path)
+}
+
+fn type_name(v: &Value) -> &'static str {
+    match v {
+        Value::String(_) => "a string",
+        Value::Integer(_) => "an integer",
+        Value::Float(_) => "a float",
+        Value::Boolean(_) => "a boolean",
+        Value::Datetime(_) => "a date-time",
+        Value::Array(_) => "an array",
+        Value::Table(_) => "a table",
+    }
+}
+
+fn as_num(v: &Value) -> Option<f64> {
+    match v {
+        Value::Integer(i) => Some(*i as f64),
+        Value::Float(f) => Some(*f),
+        _ => None,
+    }
+}
+
+fn num(doc: &Doc, it: &Item, key: &str) -> Result<f64, StudyError> {
+    as_num(&it.value).ok_or_else(|| {
+        doc.err(
+            it,
+            key,
+            &format!("expected a number, found {}", type_name(&it.value)),
+        )
+    })
+}
+
+fn pair(doc: &Doc, it: &Item, key: &str, what: &str) -> Result<[f64; 2], StudyError> {
+    if let Some(x) = as_num(&it.value) {
+        return Ok([x, x]);
+    }
+    if let Value::Array(a) = &it.value
+        && let [a0, a1] = a.as_slice()
+        && let (Some(x), Some(y)) = (as_num(a0), as_num(a1))
+    {
+        return Ok([x, y]);
+    }
+    Err(doc.err(
+        it,
+        key,
+        &format!("expected {what}, found {}", describe(&it.value)),
+    ))
+}
+
+fn describe(v: &Value) -> String {
+    match v {
+        Value::Array(a) => format!("an array of {} element(s)", a.len()),
+        v => type_name(v).to_string(),
+    }
+}
+
+fn string<'a>(doc: &Doc, it: &'a Item, key: &str, valid: &[&str]) -> Result<&'a str, StudyError> {
+    match &it.value {
+        Value::String(s) if valid.is_empty() || valid.contains(&s.as_str()) => Ok(s),
+        v => Err(doc.err(
+            it,
+            key,
+            &format!(
+                "expected one of {}, found {}",
+                valid
+                    .iter()
+                    .map(|s| format!("\"{s}\""))
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                match v {
+                    Value::String(s) => format!("\"{s}\""),
+                    v => type_name(v).to_string(),
+                }
+            ),
+        )),
+    }
+}
+
+fn int(doc: &Doc, it: &Item, key: &str, lo: i64) -> Result<u64, StudyError> {
+    match it.value {
+        Value::Integer(i) if i >= lo => Ok(i as u64),
+        Value::Integer(i) => Err(doc.err(
+            it,
+            key,
+            &format!("{i} is out of range: expected an integer of at least {lo}"),
+        )),
+        ref v => Err(doc.err(
+            it,
+            key,
+            &format!("expected an integer, found {}", type_name(v)),
+        )),
+    }
+}
+
+fn check(doc: &Doc, it: &Item, key: &str, d: &ParamDef, x: f64) -> Result<f64, StudyError> {
+    d.check(x).map_err(|m| doc.err(it, key, &m))?;
+    Ok(x)
+}
+
+fn section_keys(section: &str) -> Vec<String> {
+    let mut v: Vec<String> = DEFS
+        .iter()
+        .filter_map(|d| {
+            d.key
+                .strip_prefix(&format!("{section}."))
+                .map(str::to_string)
+        })
+        .collect();
+    match section {
+        "plant" => v.push("transmission".into()),
+        "controller" => v.push("input_gain".into()),
+        _ => {}
+    }
+    v
+}
+
+const STUDY_KEYS: &[&str] = &["name", "description", "seed", "samples", "controllers"];
+const REFERENCE_KEYS: &[&str] = &["kind", "center", "radius", "omega", "elbow", "a", "b"];
+
+fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
+    let mut p = Params::default();
+    let mut name = None;
+    let mut description = String::new();
+    let mut seed = 0;
+    let mut samples = 1;
+    let mut controllers: Vec<ControllerKind> = ControllerKind::ALL.to_vec();
+    let mut backlash = true;
+    let mut constant_gain = false;
+    let mut assumed_given = false;
+    let mut window_given = false;
+
+    for (key, it) in &doc.keys {
+        let (section, rest) = key.split_once('.').unwrap_or((key, ""));
+        match section {
+            "study" => match rest {
+                "name" => {
+                    let s = string(doc, it, key, &[])?;
+                    if s.is_empty()
+                        || !s
+                            .chars()
+                            .all(|c| c.is_ascii_alphanumeric() || "_-.".contains(c))
+                        || s.starts_with('.')
+                    {
+                        return Err(doc.err(it, key, "expected a name of letters, digits, '_', '-' and '.' (it names the results folder)"));
+                    }
+                    name = Some(s.to_string());
+                }
+                "description" => description = string(doc, it, key, &[])?.to_string(),
+                "seed" => seed = int(doc, it, key, 0)?,
+                "samples" => samples = int(doc, it, key, 1)?,
+                "controllers" => {
+                    let valid: Vec<&str> = ControllerKind::ALL.iter().map(|c| c.name()).collect();
+                    let bad = || {
+                        doc.err(it, key, &format!("expected a non-empty array of distinct controller names from {valid:?}"))
+                    };
+                    let Value::Array(a) = &it.value else {
+                        return Err(bad());
+                    };
+                    let mut cs = Vec::new();
+                    for v in a {
+                        let c = v
+                            .as_str()
+                            .and_then(ControllerKind::from_name)
+                            .ok_or_else(bad)?;
+                        if cs.contains(&c) {
+                            return Err(bad());
+                        }
+                        cs.push(c);
+                    }
+                    if cs.is_empty() {
+                        return Err(bad());
+                    }
+                    controllers = cs;
+                }
+                _ => {
+                    return Err(unknown(
+                        doc,
+                        it,
+                        key,
+                        "study",
+                        STUDY_KEYS.iter().map(|s| s.to_string()).collect(),
+                    ));
+                }
+            },
+            "reference" => {
+                if !REFERENCE_KEYS.contains(&rest) {
+                    return Err(unknown(
+                        doc,
+                        it,
+                        key,
+                        "reference",
+                        REFERENCE_KEYS.iter().map(|s| s.to_string()).collect(),
+                    ));
+                }
+            }
+            "plant" if rest == "transmission" => {
+                backlash = string(doc, it, key, &["backlash", "rigid"])? == "backlash";
+            }
+            "controller" if rest == "input_gain" => {
+                constant_gain = string(doc, it, key, &["model", "constant"])? == "constant";
+            }
+            "controller" if rest == "assumed_delay" => {
+                assumed_given = true;
+                let d = params::lookup(key).expect("registry").0;
+                match &it.value {
+                    Value::String(s) if s == "true" => p.set(P::ASSUMED_DELAY, f64::NAN),
+                    v if as_num(v).is_some() => {
+                        let x = check(doc, it, key, d, as_num(v).unwrap())?;
+                        p.set(P::ASSUMED_DELAY, x);
+                    }
+                    v => {
+                        return Err(doc.err(it, key, &format!("expected a delay in seconds or \"true\" (follow each instance's true delay), found {}", describe(v))));
+                    }
+                }
+            }
+            "plant" | "controller" | "sim" => {
+                let Some((d, joint)) = params::lookup(key) else {
+                    return Err(unknown(doc, it, key, section, section_keys(section)));
+                };
+                if d.joint && joint.is_none() {
+                    let v = pair(
+                        doc,
+                        it,
+                        key,
+                        "a number (both joints) or an array of two numbers",
+                    )?;
+                    for x in v {
+                        check(doc, it, key, d, x)?;
+                    }
+                    p.set(d.slot, v[0]);
+                    p.v[d.slot as usize + 1] = v[1];
+                } else {
+                    let x = check(doc, it, key, d, num(doc, it, key)?)?;
+                    p.set_def(d, joint, x);
+                }
+                window_given |= d.slot == P::WINDOW;
+            }
+            _ => unreachable!("raw::parse admits only known sections"),
+        }
+    }
+    if !assumed_given {
+        p.set(P::ASSUMED_DELAY, p.get(P::DELAY));
+    }
+    let name =
+        match name {
+            Some(n) => n,
+            None => return Err(doc.err_file(
+                "study.name",
+                "missing: every study needs [study] name = \"...\" (it names the results folder)",
+            )),
+        };
+
+    // The sample grid.
+    let (h, ts, dur) = (p.get(P::H), p.get(P::TS), p.get(P::DURATION));
+    let item_or_file = |key: &str, msg: &str| match doc.get(key) {
+        Some(it) => doc.err(it, key, msg),
+        None => doc.err_file(key, msg),
+    };
+    let r = ts / h;
+    if r.round() < 1.0 || (r - r.round()).abs() > 1e-6 * r.max(1.0) {
+        return Err(item_or_file(
+            "sim.ts",
+            &format!("ts = {ts} s must be an integer multiple of h = {h} s (ts/h = {r})"),
+        ));
+    }
+    let k = dur / ts;
+    if (k - k.round()).abs() > 1e-6 * k.max(1.0) || k.round() < 1.0 {
+        return Err(item_or_file(
+            "sim.duration",
+            &format!(
+                "duration = {dur} s must be a whole number of samples of ts = {ts} s (duration/ts = {k})"
+            ),
+        ));
+    }
+    if !window_given {
+        p.set(P::WINDOW, dur / 2.0);
+    } else if p.get(P::WINDOW) > dur * (1.0 + 1e-12) {
+        return Err(item_or_file(
+            "sim.window",
+            &format!(
+                "window = {} s is longer than duration = {dur} s; expected (0, {dur}]",
+                p.get(P::WINDOW)
+            ),
+        ));
+    }
+    if k.round() * r.round() > 2.0e9 {
+        return Err(item_or_file(
+            "sim.duration",
+            "too many plant steps (duration/h must stay below 2e9)",
+        ));
+    }
+
+    let reference = reference(doc)?;
+    let (sweep, random) = sweep_random(doc)?;
+    let mut study = Study {
+        name,
+        description,
+        seed,
+        samples,
+        controllers,
+        reference,
+        backlash,
+        constant_input_gain: constant_gain,
+        nominal: p,
+        sweep,
+        random,
+        resolved: String::new(),
+        path: path.to_string(),
+    };
+    // The reference must be reachable by the nominal arm over the whole run and horizon.
+    if let Err(e) = study.reference_table::<f64>() {
+        return Err(item_or_file("reference.kind", &e.to_string()));
+    }
+    study.resolved = super::expand::resolved_toml(&study);
+    Ok(study)
+}
+
+fn unknown(doc: &Doc, it: &Item, key: &str, section: &str, valid: Vec<String>) -> StudyError {
+    doc.err(
+        it,
+        key,
+        &format!(
+            "unknown key in [{section}]; valid keys are: {}",
+            valid.join(", ")
+        ),
+    )
+}
+
+fn reference(doc: &Doc) -> Result<Reference, StudyError> {
+    let kind = match doc.get("reference.kind") {
+        Some(it) => string(doc, it, "reference.kind", &["circle", "joint_sine"])?,
+        None => "circle",
+    };
+    let allowed: &[&str] = if kind == "circle" {
+        &["kind", "center", "radius", "omega", "elbow"]
+    } else {
+        &["kind", "a", "b", "omega"]
+    };
+    for (key, it) in &doc.keys {
+        if let Some(rest) = key.strip_prefix("reference.")
+            && !allowed.contains(&rest)
+        {
+            return Err(doc.err(
+                it,
+                key,
+                &format!(
+                    "not a key of the {kind} reference; valid keys are: {}",
+                    allowed.join(", ")
+                ),
+            ));
+        }
+    }
+    let finite = |key: &str, v: &[f64], positive: bool| -> Result<(), StudyError> {
+        let it = doc.get(key).expect("present");
+        if v.iter().any(|x| !x.is_finite() || (positive && *x <= 0.0)) {
+            return Err(doc.err(
+                it,
+                key,
+                if positive {
+                    "expected a finite value > 0"
+                } else {
+                    "expected finite values"
+                },
+            ));
+        }
+        Ok(())
+    };
+    if kind == "circle" {
+        let mut center = [0.2, 0.2];
+        let mut radius = 0.05;
+        let mut omega = std::f64::consts::FRAC_PI_4;
+        let mut elbow_up = false;
+        if let Some(it) = doc.get("reference.center") {
+            let Value::Array(_) = it.value else {
+                return Err(doc.err(it, "reference.center", "expected an array [x, y] in m"));
+            };
+            center = pair(doc, it, "reference.center", "an array [x, y] in m")?;
+            finite("reference.center", &center, false)?;
+        }
+        if let Some(it) = doc.get("reference.radius") {
+            radius = num(doc, it, "reference.radius")?;
+            finite("reference.radius", &[radius], true)?;
+        }
+        if let Some(it) = doc.get("reference.omega") {
+            omega = num(doc, it, "reference.omega")?;
+            finite("reference.omega", &[omega], false)?;
+        }
+        if let Some(it) = doc.get("reference.elbow") {
+            elbow_up = string(doc, it, "reference.elbow", &["down", "up"])? == "up";
+        }
+        Ok(Reference::Circle {
+            center,
+            radius,
+            omega,
+            elbow_up,
+        })
+    } else {
+        let mut a = [0.3, 1.2];
+        let mut b = [0.2, 0.2];
+        let mut omega = [std::f64::consts::FRAC_PI_4; 2];
+        for (key, slot) in [
+            ("reference.a", &mut a),
+            ("reference.b", &mut b),
+            ("reference.omega", &mut omega),
+        ] {
+            if let Some(it) = doc.get(key) {
+                *slot = pair(
+                    doc,
+                    it,
+                    key,
+                    "a number (both joints) or an array of two numbers",
+                )?;
+                finite(key, slot.as_slice(), false)?;
+            }
+        }
+        Ok(Reference::JointSine { a, b, omega })
+    }
+}
+
+fn param_key(
+    doc: &Doc,
+    it: &Item,
+    key: &str,
+) -> Result<(&'static ParamDef, Option<usize>), StudyError> {
+    let sweepable: Vec<&str> = DEFS.iter().filter(|d| d.sweepable).map(|d| d.key).collect();
+    match params::lookup(key) {
+        Some((d, j)) if d.sweepable => Ok((d, j)),
+        Some(_) => Err(doc.err(it, key, "this key cannot be swept or drawn (the sample grid is fixed for a study)")),
+        None => Err(doc.err(it, key, &format!(
+            "unknown parameter; keys that can be swept or drawn are: {} (per-joint ones also as KEY.1 and KEY.2)",
+            sweepable.join(", ")
+        ))),
+    }
+}
+
+fn table_nums<'a>(
+    doc: &Doc,
+    it: &'a Item,
+    key: &str,
+    allowed: &[&str],
+) -> Result<Vec<(&'a str, f64, &'a Value)>, StudyError> {
+    let Value::Table(t) = &it.value else {
+        unreachable!()
+    };
+    let mut out = Vec::new();
+    for (k, v) in t {
+        if !allowed.contains(&k.as_str()) {
+            return Err(doc.err(
+                it,
+                key,
+                &format!(
+                    "unknown field `{k}`; valid fields are: {}",
+                    allowed.join(", ")
+                ),
+            ));
+        }
+        if let Some(x) = as_num(v) {
+            out.push((k.as_str(), x, v));
+        } else if k != "dist" && k != "scale" {
+            return Err(doc.err(
+                it,
+                key,
+                &format!("field `{k}`: expected a number, found {}", type_name(v)),
+            ));
+        }
+    }
+    Ok(out)
+}
+
+fn sweep_random(doc: &Doc) -> Result<(Vec<Axis>, Vec<RandomParam>), StudyError> {
+    let mut axes: Vec<Axis> = Vec::new();
+    let mut seen: Vec<(&'static ParamDef, Option<usize>, &str)> = Vec::new();
+    let clash =
+        |seen: &Vec<(&'static ParamDef, Option<usize>, &str)>, d: &ParamDef, j: Option<usize>| {
+            seen.iter()
+                .find(|(d2, j2, _)| d2.key == d.key && (j.is_none() || j2.is_none() || j == *j2))
+                .map(|s| s.2.to_string())
+        };
+    for (key, it) in &doc.sweep {
+        let (d, joint) = param_key(doc, it, key)?;
+        if let Some(other) = clash(&seen, d, joint) {
+            return Err(doc.err(
+                it,
+                key,
+                &format!("`{other}` is already swept: a parameter can be swept on one axis only"),
+            ));
+        }
+        let values = match &it.value {
+            Value::Array(a) => {
+                if a.is_empty() {
+                    return Err(doc.err(
+                        it,
+                        key,
+                        "an empty sweep: give at least one value, or remove the axis",
+                    ));
+                }
+                a.iter()
+                    .map(|v| {
+                        as_num(v).ok_or_else(|| {
+                            doc.err(
+                                it,
+                                key,
+                                &format!("sweep values must be numbers, found {}", type_name(v)),
+                            )
+                        })
+                    })
+                    .collect::<Result<Vec<_>, _>>()?
+            }
+            Value::Table(t) => {
+                let f = table_nums(doc, it, key, &["from", "to", "steps", "scale"])?;
+                let get = |n: &str| f.iter().find(|x| x.0 == n).map(|x| x.1);
+                let (Some(from), Some(to), Some(steps)) = (get("from"), get("to"), get("steps"))
+                else {
+                    return Err(doc.err(it, key, "a range sweep needs from, to and steps, e.g. { from = 0.0, to = 0.1, steps = 11 }"));
+                };
+                if steps < 1.0
+                    || steps.fract() != 0.0
+                    || !matches!(t.get("steps"), Some(Value::Integer(_)))
+                {
+                    return Err(doc.err(it, key, &format!("steps = {steps}: expected an integer of at least 1 (0 steps would be an empty sweep)")));
+                }
+                let log = match t.get("scale") {
+                    None => false,
+                    Some(Value::String(s)) if s == "linear" => false,
+                    Some(Value::String(s)) if s == "log" => true,
+                    Some(_) => {
+                        return Err(doc.err(it, key, "scale: expected \"linear\" or \"log\""));
+                    }
+                };
+                if log && (from <= 0.0 || to <= 0.0) {
+                    return Err(doc.err(it, key, "a log sweep needs from > 0 and to > 0"));
+                }
+                let n = steps as usize;
+                (0..n)
+                    .map(|i| {
+                        let s = if n == 1 {
+                            0.0
+                        } else {
+                            i as f64 / (n - 1) as f64
+                        };
+                        let x = if log {
+                            (from.ln() + s * (to.ln() - from.ln())).exp()
+                        } else {
+                            from + s * (to - from)
+                        };
+                        // 0.05500000000000001 → 0.055: grid points as the user means them.
+                        format!("{x:.12e}")
+                            .parse::<f64>()
+                            .expect("a formatted float parses")
+                    })
+                    .collect()
+            }
+            v => {
+                return Err(doc.err(
+                    it,
+                    key,
+                    &format!(
+                        "expected an array of values or {{ from, to, steps }}, found {}",
+                        type_name(v)
+                    ),
+                ));
+            }
+        };
+        for (i, x) in values.iter().enumerate() {
+            check(doc, it, key, d, *x)?;
+            if values[..i].contains(x) {
+                return Err(doc.err(
+                    it,
+                    key,
+                    &format!("the value {x} appears twice in this sweep"),
+                ));
+            }
+        }
+        if axes.len() == 2 {
+            return Err(doc.err(
+                it,
+                key,
+                "at most two sweep axes (the heatmap's): move this one to [random] or fix it",
+            ));
+        }
+        seen.push((d, joint, key));
+        axes.push(Axis {
+            key: key.clone(),
+            def: d,
+            joint,
+            values,
+        });
+    }
+    let mut random = Vec::new();
+    for (key, it) in &doc.random {
+        let (d, joint) = param_key(doc, it, key)?;
+        if let Some(other) = clash(&seen, d, joint) {
+            let what = if axes.iter().any(|a| a.key == other) {
+                "swept"
+            } else {
+                "drawn"
+            };
+            return Err(doc.err(
+                it,
+                key,
+                &format!("`{other}` is already {what}: a parameter is either swept or drawn, once"),
+            ));
+        }
+        if d.slot == P::COUNTS {
+            return Err(doc.err(
+                it,
+                key,
+                "encoder counts are an integer: sweep them instead of drawing them",
+            ));
+        }
+        let Value::Table(t) = &it.value else {
+            return Err(doc.err(it, key, &format!("expected a table such as {{ dist = \"uniform\", min = 0.0, max = 1.0 }}, found {}", type_name(&it.value))));
+        };
+        let dist_name =
+            match t.get("dist") {
+                Some(Value::String(s)) => s.as_str(),
+                _ => return Err(doc.err(
+                    it,
+                    key,
+                    "missing or invalid `dist`: expected \"uniform\", \"normal\" or \"lognormal\"",
+                )),
+            };
+        let allowed: &[&str] = match dist_name {
+            "uniform" => &["dist", "min", "max"],
+            "normal" => &["dist", "mean", "std", "min", "max"],
+            "lognormal" => &["dist", "mu", "median", "sigma", "min", "max"],
+            other => return Err(doc.err(
+                it,
+                key,
+                &format!(
+                    "unknown dist \"{other}\": expected \"uniform\", \"normal\" or \"lognormal\""
+                ),
+            )),
+        };
+        let f = table_nums(doc, it, key, allowed)?;
+        let get = |n: &str| f.iter().find(|x| x.0 == n).map(|x| x.1);
+        let need = |n: &str| {
+            get(n).ok_or_else(|| doc.err(it, key, &format!("a {dist_name} draw needs `{n}`")))
+        };
+        let (lo, hi) = (get("min"), get("max"));
+        if let (Some(a), Some(b)) = (lo, hi)
+            && a > b
+        {
+            return Err(doc.err(it, key, &format!("min = {a} is above max = {b}")));
+        }
+        for x in [lo, hi].into_iter().flatten() {
+            check(doc, it, key, d, x)?;
+        }
+        let dist = match dist_name {
+            "uniform" => Dist::Uniform {
+                min: need("min")?,
+                max: need("max")?,
+            },
+            "normal" => {
+                let (mean, std) = (need("mean")?, need("std")?);
+                if !(std > 0.0) {
+                    return Err(doc.err(it, key, "std must be > 0"));
+                }
+                let (min, max) = (lo.unwrap_or(f64::NEG_INFINITY), hi.unwrap_or(f64::INFINITY));
+                tails(doc, it, key, d, mean - 8.0 * std, mean + 8.0 * std, lo, hi)?;
+                let mass = super::expand::normal_mass(mean, std, min, max);
+                if mass < 1e-9 {
+                    return Err(doc.err(it, key, &format!("[min, max] holds only {mass:.1e} of the normal's probability: widen it or move the mean")));
+                }
+                Dist::Normal {
+                    mean,
+                    std,
+                    min,
+                    max,
+                }
+            }
+            _ => {
+                let mu = match (get("mu"), get("median")) {
+                    (Some(m), None) => m,
+                    (None, Some(md)) if md > 0.0 => md.ln(),
+                    _ => return Err(doc.err(it, key, "a lognormal draw needs exactly one of `mu` (log-space mean) and `median` (> 0)")),
+                };
+                let sigma = need("sigma")?;
+                if !(sigma > 0.0) {
+                    return Err(doc.err(it, key, "sigma must be > 0"));
+                }
+                let (min, max) = (lo.unwrap_or(0.0), hi.unwrap_or(f64::INFINITY));
+                tails(
+                    doc,
+                    it,
+                    key,
+                    d,
+                    (mu - 8.0 * sigma).exp(),
+                    (mu + 8.0 * sigma).exp(),
+                    lo,
+                    hi,
+                )?;
+                let mass = super::expand::normal_mass(mu, sigma, min.max(1e-300).ln(), max.ln());
+                if mass < 1e-9 {
+                    return Err(doc.err(
+                        it,
+                        key,
+                        &format!(
+                            "[min, max] holds only {mass:.1e} of the distribution's probability"
+                        ),
+                    ));
+                }
+                Dist::LogNormal {
+                    mu,
+                    sigma,
+                    min,
+                    max,
+                }
+            }
+        };
+        seen.push((d, joint, key));
+        random.push(RandomParam {
+            key: key.clone(),
+            def: d,
+            joint,
+            dist,
+        });
+    }
+    Ok((axes, random))
+}
+
+/// An untruncated side of a distribution must stay (to 8 σ) inside the valid range.
+#[allow(clippy::too_many_arguments)]
+fn tails(
+    doc: &Doc,
+    it: &Item,
+    key: &str,
+    d: &ParamDef,
+    lo8: f64,
+    hi8: f64,
+    lo: Option<f64>,
+    hi: Option<f64>,
+) -> Result<(), StudyError> {
+    if lo.is_none() && d.check(lo8).is_err() {
+        return Err(doc.err(it, key, &format!("the distribution reaches {lo8:.4} (8 sigma), outside the valid range ({}): add `min`", d.check(lo8).unwrap_err())));
+    }
+    if hi.is_none() && d.check(hi8).is_err() {
+        return Err(doc.err(it, key, &format!("the distribution reaches {hi8:.4} (8 sigma), outside the valid range ({}): add `max`", d.check(hi8).unwrap_err())));
+    }
+    Ok(())
+}
