@@ -196,9 +196,19 @@ impl ParamDef {
 }
 
 /// The flat parameter vector of one instance (or of the nominal study).
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug)]
 pub struct Params {
     pub v: [f64; NSLOTS],
+}
+
+/// Bitwise, so the NaN of `assumed_delay = "true"` equals itself.
+impl PartialEq for Params {
+    fn eq(&self, o: &Self) -> bool {
+        self.v
+            .iter()
+            .zip(o.v.iter())
+            .all(|(a, b)| a.to_bits() == b.to_bits())
+    }
 }
 
 impl Default for Params {

@@ -1,0 +1,138 @@
+//! The command line as a user meets it: validate, sim (JSON and trace), run (results
+//! folder, refusal without --force, manifest), and the resolved study's round trip.
+
+use crate::common::{run, stderr, study, write};
+
+const SMALL: &str = "[study]\nname = \"small\"\nsamples = 3\ncontrollers = [\"adrc_predictor\", \"adrc\"]\n[sim]\nduration = 0.5\n[sweep]\n\"controller.observer.omega_n\" = { from = 20.0, to = 40.0, steps = 3 }\n[random]\n\"plant.ka\" = { dist = \"uniform\", min = 0.9, max = 1.1 }\n";
+
+#[test]
+fn validate_prints_the_size_of_the_study() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(dir.path(), "s.toml", SMALL);
+    let o = run(&["validate", p.to_str().unwrap()]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        out.contains(
+            "3 cells × 3 samples = 9 instances, 2 controllers → 18 runs, 5000 plant steps each"
+        ),
+        "{out}"
+    );
+}
+
+#[test]
+fn sim_prints_metrics_and_writes_a_trace() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(dir.path(), "s.toml", SMALL);
+    let tr = dir.path().join("trace.csv");
+    let o = run(&[
+        "sim",
+        p.to_str().unwrap(),
+        "--trace",
+        tr.to_str().unwrap(),
+        "--controller",
+        "adrc_predictor",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    for k in [
+        "ise_1",
+        "ise_2",
+        "ub_1",
+        "ub_2",
+        "ub",
+        "ee_ub",
+        "u_peak_1",
+        "u_peak_2",
+        "sat_frac",
+        "diverged",
+        "diverged_at",
+    ] {
+        assert!(v.get(k).is_some(), "missing {k} in {v}");
+    }
+    assert_eq!(v["controller"], "adrc_predictor");
+    assert_eq!(v["diverged"], false);
+    let t = std::fs::read_to_string(&tr).unwrap();
+    assert!(t.starts_with(
+        "t,q_1,q_2,q_ref_1,q_ref_2,y_hat0_1,y_hat0_2,rho0_1,rho0_2,v_1,v_2,u_1,u_2,ud_1,ud_2\n"
+    ));
+    assert_eq!(t.lines().count(), 1 + 500);
+    let o = run(&["sim", p.to_str().unwrap(), "--instance", "99"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("out of range"), "{}", stderr(&o));
+}
+
+#[test]
+fn run_writes_results_and_refuses_to_overwrite_without_force() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(dir.path(), "s.toml", SMALL);
+    let out = dir.path().join("res");
+    let args = ["run", p.to_str().unwrap(), "--out", out.to_str().unwrap()];
+    let o = run(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mut files: Vec<String> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+        .collect();
+    files.sort();
+    assert_eq!(
+        files,
+        [
+            "cells.csv",
+            "instances.csv",
+            "manifest.json",
+            "study.toml",
+            "summary.json"
+        ]
+    );
+    let inst = std::fs::read_to_string(out.join("instances.csv")).unwrap();
+    assert!(inst.starts_with("instance,cell,sample,controller,controller.observer.omega_n,plant.ka,ise_1,ise_2,ub_1,ub_2,ub,ee_ub,u_peak_1,u_peak_2,sat_frac,diverged,diverged_at\n"), "{inst}");
+    assert_eq!(inst.lines().count(), 1 + 18);
+    let cells = std::fs::read_to_string(out.join("cells.csv")).unwrap();
+    assert_eq!(cells.lines().count(), 1 + 6);
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(m["instances"], 9);
+    assert_eq!(m["backend"], "cpu");
+    assert!(m["instance_steps_per_s"].as_f64().unwrap() > 0.0);
+    assert!(m["git_commit"].as_str().unwrap().len() >= 7);
+    // Refused without --force, and the old results stay.
+    let before = std::fs::read(out.join("instances.csv")).unwrap();
+    let o = run(&args);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("--force"), "{}", stderr(&o));
+    assert_eq!(std::fs::read(out.join("instances.csv")).unwrap(), before);
+    let mut forced = args.to_vec();
+    forced.push("--force");
+    let o = run(&forced);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(std::fs::read(out.join("instances.csv")).unwrap(), before);
+}
+
+#[test]
+fn resolved_study_parses_back_to_the_same_study() {
+    for text in [
+        SMALL,
+        include_str!("../../studies/gain_delay.toml"),
+        include_str!("../../studies/quickstart.toml"),
+    ] {
+        let s = study(text);
+        let again = study(&s.resolved);
+        assert_eq!(again.resolved, s.resolved);
+        assert_eq!(again.nominal, s.nominal);
+        assert_eq!(again.sweep, s.sweep);
+        assert_eq!(again.random, s.random);
+        assert_eq!(again.n_jobs(), s.n_jobs());
+    }
+}
+
+#[test]
+fn keys_reference_in_the_readme_is_current() {
+    let o = run(&["keys"]);
+    let keys = String::from_utf8_lossy(&o.stdout).to_string();
+    let readme = include_str!("../../README.md");
+    assert!(
+        readme.contains(&keys),
+        "README's key table is stale: paste `mc-study keys` into it"
+    );
+}

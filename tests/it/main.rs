@@ -1,0 +1,9 @@
+//! The one integration-test binary of mc-study, a module per concern.
+
+mod cli;
+mod common;
+mod determinism;
+mod model_checks;
+mod rng_checks;
+mod stats_checks;
+mod study_errors;

@@ -1,0 +1,408 @@
+//! Physics and control checked against independent facts: energy conservation, power
+//! balance, kinematics against finite differences, observer polynomial, ZOH against
+//! fine integration, and the paper's qualitative claims.
+
+use mc_study::model::observer::{ContinuousObserver, gpi_gains};
+use mc_study::model::reference::{RefError, fk};
+use mc_study::model::{Arm, ArmParams, ControllerKind, Reference, State, simulate};
+use nalgebra::{Complex, DMatrix};
+
+use crate::common::study;
+
+fn frictionless() -> ArmParams {
+    ArmParams {
+        b: [0.0; 2],
+        fc: [0.0; 2],
+        bm: 0.0,
+        cs: 0.0,
+        ..ArmParams::default()
+    }
+}
+
+fn state(q: [f64; 2], qd: [f64; 2], th: [f64; 2], thd: [f64; 2]) -> State<f64> {
+    use glam::DVec2;
+    State {
+        q: DVec2::from(q),
+        qd: DVec2::from(qd),
+        th: DVec2::from(th),
+        thd: DVec2::from(thd),
+    }
+}
+
+/// Integrates 2 s unforced with step `h` and returns the largest relative energy change.
+fn energy_drift_h<const BL: bool>(p: &ArmParams, x0: State<f64>, h: f64) -> f64 {
+    let arm = Arm::<f64>::new(p);
+    let e0 = arm.energy::<BL>(&x0);
+    let mut x = x0;
+    let mut worst: f64 = 0.0;
+    for _ in 0..(2.0 / h).round() as usize {
+        x = arm.rk4::<BL>(&x, glam::DVec2::ZERO, h);
+        worst = worst.max((arm.energy::<BL>(&x) - e0).abs());
+    }
+    worst / e0.abs()
+}
+
+fn energy_drift<const BL: bool>(p: &ArmParams, x0: State<f64>) -> f64 {
+    energy_drift_h::<BL>(p, x0, 1e-4)
+}
+
+#[test]
+fn rigid_arm_conserves_energy_without_gravity_and_with_it() {
+    let x0 = state([0.3, 1.0], [1.5, -2.0], [0.3, 1.0], [1.5, -2.0]);
+    let mut p = frictionless();
+    p.g0 = 0.0;
+    let d0 = energy_drift::<false>(&p, x0);
+    p.g0 = 9.81;
+    let dg = energy_drift::<false>(&p, state([0.3, 1.0], [1.5, -2.0], [0.0; 2], [0.0; 2]));
+    // RK4 at h = 1e-4 on motions of ~10 rad/s: local error ~ (ωh)^5, far below 1e-9.
+    assert!(d0 < 1e-9, "relative energy drift {d0:e} (g0 = 0)");
+    assert!(dg < 1e-9, "relative energy drift {dg:e} (g0 = 9.81)");
+}
+
+#[test]
+fn backlash_arm_conserves_energy_through_contact() {
+    let mut p = frictionless();
+    // Without a gap the spring is smooth: RK4's full order.
+    let x0 = state([0.3, 1.0], [0.5, -0.5], [0.33, 1.03], [0.0, 0.0]);
+    // The stiff spring (sqrt(ks/Jm) ≈ 245 rad/s, ωh ≈ 0.025) dominates the error, which
+    // must fall with RK4's fourth order: at least 8× for half the step.
+    let smooth = energy_drift::<true>(&p, x0);
+    let smooth2 = energy_drift_h::<true>(&p, x0, 5e-5);
+    eprintln!("smooth spring energy drift: {smooth:.2e} at h = 1e-4, {smooth2:.2e} at h = 5e-5");
+    assert!(
+        smooth < 1e-6,
+        "relative energy drift {smooth:e} with alpha = 0"
+    );
+    assert!(
+        smooth2 < smooth / 8.0,
+        "not fourth order: {smooth:e} -> {smooth2:e}"
+    );
+    // With a gap the motor sides, wound 0.03 rad ahead, hit and leave the dead zone's
+    // kinks many times; each crossing costs RK4 its order, so the drift is larger but
+    // must shrink at least linearly with the step (a modelling error would not).
+    p.alpha = [0.01, 0.005];
+    let d1 = energy_drift_h::<true>(&p, x0, 1e-4);
+    let d2 = energy_drift_h::<true>(&p, x0, 5e-5);
+    eprintln!("backlash energy drift: {d1:.2e} at h = 1e-4, {d2:.2e} at h = 5e-5");
+    assert!(d1 < 1e-4, "relative energy drift {d1:e}");
+    assert!(
+        d2 < 0.6 * d1,
+        "drift {d2:e} at h/2 vs {d1:e} at h: not converging"
+    );
+}
+
+#[test]
+fn power_balance_matches_friction_and_input() {
+    // dE/dt along the flow = q̇ᵀ(ud − F(q̇) − bm q̇) for the rigid arm: checks the mass
+    // matrix, Coriolis and friction signs against each other by finite differences.
+    let p = ArmParams::default();
+    let arm = Arm::<f64>::new(&p);
+    let x = state([0.4, 0.9], [0.7, -1.1], [0.0; 2], [0.0; 2]);
+    let ud = glam::DVec2::new(1.3, -0.4);
+    let f = arm.deriv::<false>(&x, ud);
+    let eps = 1e-6;
+    let de = (arm.energy::<false>(&x.axpy(&f, eps)) - arm.energy::<false>(&x.axpy(&f, -eps)))
+        / (2.0 * eps);
+    let qd = x.qd;
+    let fric = |i: usize| p.b[i] * qd[i] + p.fc[i] * (qd[i] / p.vs).tanh() + p.bm * qd[i];
+    let power = qd.x * (ud.x - fric(0)) + qd.y * (ud.y - fric(1));
+    assert!(
+        (de - power).abs() < 1e-7 * power.abs().max(1.0),
+        "dE/dt {de} vs power {power}"
+    );
+}
+
+fn refs() -> Vec<Reference> {
+    vec![
+        Reference::Circle {
+            center: [0.2, 0.2],
+            radius: 0.05,
+            omega: std::f64::consts::FRAC_PI_4,
+            elbow_up: false,
+        },
+        Reference::Circle {
+            center: [0.15, -0.1],
+            radius: 0.08,
+            omega: 1.3,
+            elbow_up: true,
+        },
+        Reference::JointSine {
+            a: [0.3, 1.2],
+            b: [0.2, 0.2],
+            omega: [0.785, 1.1],
+        },
+    ]
+}
+
+#[test]
+fn inverse_kinematics_round_trip() {
+    let l = [0.2, 0.2];
+    for r in refs() {
+        for i in 0..50 {
+            let t = i as f64 * 0.173;
+            let pt = r.eval(l, t).unwrap();
+            let x = fk(l, pt.q);
+            assert!(
+                (x[0] - pt.p[0]).abs() < 1e-13 && (x[1] - pt.p[1]).abs() < 1e-13,
+                "{r:?} at {t}"
+            );
+            if let Reference::Circle {
+                center,
+                radius,
+                omega,
+                ..
+            } = r
+            {
+                let want = [
+                    center[0] + radius * (omega * t).cos(),
+                    center[1] + radius * (omega * t).sin(),
+                ];
+                assert!((x[0] - want[0]).abs() < 1e-13 && (x[1] - want[1]).abs() < 1e-13);
+            }
+        }
+    }
+}
+
+#[test]
+fn reference_derivatives_match_finite_differences() {
+    let l = [0.2, 0.2];
+    let e = 1e-5;
+    for r in refs() {
+        for i in 0..40 {
+            let t = 0.05 + i as f64 * 0.2;
+            let (a, b, c) = (
+                r.eval(l, t - e).unwrap(),
+                r.eval(l, t).unwrap(),
+                r.eval(l, t + e).unwrap(),
+            );
+            for j in 0..2 {
+                let qd = (c.q[j] - a.q[j]) / (2.0 * e);
+                let qdd = (c.qd[j] - a.qd[j]) / (2.0 * e);
+                // Central differences: error ~ e² |q'''| ≈ 1e-10, rounding ~ 1e-16/e.
+                assert!(
+                    (qd - b.qd[j]).abs() < 1e-8,
+                    "{r:?} t={t} qd{j}: fd {qd} vs {}",
+                    b.qd[j]
+                );
+                assert!(
+                    (qdd - b.qdd[j]).abs() < 1e-8,
+                    "{r:?} t={t} qdd{j}: fd {qdd} vs {}",
+                    b.qdd[j]
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn unreachable_and_singular_circles_are_errors_with_time_and_point() {
+    let l = [0.2, 0.2];
+    let far = Reference::Circle {
+        center: [0.35, 0.0],
+        radius: 0.1,
+        omega: 1.0,
+        elbow_up: false,
+    };
+    match far.eval(l, 0.0) {
+        Err(RefError::OutOfReach { t, x, .. }) => assert!(t == 0.0 && (x - 0.45).abs() < 1e-12),
+        other => panic!("expected out of reach, got {other:?}"),
+    }
+    let through_base = Reference::Circle {
+        center: [0.05, 0.0],
+        radius: 0.05,
+        omega: 1.0,
+        elbow_up: false,
+    };
+    let at_base = through_base.eval(l, std::f64::consts::PI);
+    assert!(
+        matches!(at_base, Err(RefError::Singular { .. })),
+        "{at_base:?}"
+    );
+}
+
+fn poly(s: Complex<f64>, p: f64, z: f64, w: f64) -> Complex<f64> {
+    let q = s * s + s * (2.0 * z * w) + w * w;
+    q * q * (s + p)
+}
+
+#[test]
+fn observer_gains_place_the_designed_polynomial() {
+    for (p, z, w) in [(5.0, 1.0, 35.0), (5.0, 0.7, 20.0), (12.0, 1.3, 50.0)] {
+        let o = ContinuousObserver::gpi(p, z, w);
+        let f = o.f.map(|x| Complex::new(x, 0.0));
+        for s in [
+            Complex::new(0.0, 0.0),
+            Complex::new(-3.0, 7.0),
+            Complex::new(10.0, -40.0),
+            Complex::new(-w, 0.0),
+            Complex::new(-p, 1.0),
+            Complex::new(0.5, 100.0),
+        ] {
+            let m = DMatrix::<Complex<f64>>::identity(5, 5) * s - &f;
+            let det = m.determinant();
+            let want = poly(s, p, z, w);
+            // Rounding scales with the terms, not the (possibly zero) sum.
+            let a = s.norm();
+            let scale = (a * a + 2.0 * z * w * a + w * w).powi(2) * (a + p);
+            assert!(
+                (det - want).norm() <= 1e-12 * scale,
+                "p={p} z={z} w={w} s={s}: det {det} vs {want}"
+            );
+        }
+    }
+    // Distinct roots: the eigenvalues themselves.
+    let (p, z, w) = (5.0, 0.6, 35.0);
+    let o = ContinuousObserver::gpi(p, z, w);
+    let ev: Vec<Complex<f64>> = o.f.complex_eigenvalues().iter().copied().collect();
+    let wd = w * (1.0 - z * z).sqrt();
+    let roots = [
+        Complex::new(-p, 0.0),
+        Complex::new(-z * w, wd),
+        Complex::new(-z * w, -wd),
+    ];
+    let mut hits = [0; 3];
+    for a in &ev {
+        let (i, b) = roots
+            .iter()
+            .enumerate()
+            .min_by(|x, y| (a - x.1).norm().total_cmp(&(a - y.1).norm()))
+            .unwrap();
+        hits[i] += 1;
+        // The complex pair is a double root: computed eigenvalues split like the square
+        // root of rounding times the (large, ψ0 ≈ 7.5e6) coefficients, seen here ~3e-5.
+        assert!(
+            (a - b).norm() < 2e-4 * b.norm(),
+            "eigenvalue {a} vs root {b}"
+        );
+    }
+    assert_eq!(hits, [1, 2, 2], "multiplicities of -P and the complex pair");
+    assert_eq!(gpi_gains(5.0, 1.0, 35.0)[4], 5.0 * 35f64.powi(4));
+}
+
+#[test]
+#[allow(clippy::needless_range_loop)] // index loops read like the equations
+fn zoh_discretization_matches_fine_integration() {
+    for o in [
+        ContinuousObserver::gpi(5.0, 1.0, 35.0),
+        ContinuousObserver::velocity(100.0),
+    ] {
+        let ts = 1e-3;
+        let d = o.discretize(ts);
+        let n = o.n;
+        let z0: Vec<f64> = (0..n)
+            .map(|i| [0.3, -1.2, 40.0, -900.0, 2.0e4][i])
+            .collect();
+        let (v, y) = (3.0, 0.25);
+        let rhs = |z: &[f64]| -> Vec<f64> {
+            (0..n)
+                .map(|i| {
+                    (0..n).map(|j| o.f[(i, j)] * z[j]).sum::<f64>() + o.gv[i] * v + o.gy[i] * y
+                })
+                .collect()
+        };
+        let m = 20_000;
+        let hh = ts / m as f64;
+        let mut z = z0.clone();
+        for _ in 0..m {
+            let k1 = rhs(&z);
+            let k2 = rhs(&z
+                .iter()
+                .zip(&k1)
+                .map(|(a, k)| a + 0.5 * hh * k)
+                .collect::<Vec<_>>());
+            let k3 = rhs(&z
+                .iter()
+                .zip(&k2)
+                .map(|(a, k)| a + 0.5 * hh * k)
+                .collect::<Vec<_>>());
+            let k4 = rhs(&z
+                .iter()
+                .zip(&k3)
+                .map(|(a, k)| a + hh * k)
+                .collect::<Vec<_>>());
+            for i in 0..n {
+                z[i] += hh / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+            }
+        }
+        for i in 0..n {
+            let zoh = (0..n).map(|j| d.phi[i][j] * z0[j]).sum::<f64>() + d.gv[i] * v + d.gy[i] * y;
+            assert!(
+                (zoh - z[i]).abs() <= 1e-9 * z[i].abs().max(1.0),
+                "state {i}: zoh {zoh} vs rk4 {}",
+                z[i]
+            );
+        }
+    }
+}
+
+const NOMINAL: &str = "[study]\nname = \"t\"\n";
+
+fn sim_metrics(extra: &str, kind: ControllerKind) -> mc_study::model::Metrics {
+    let s = study(&format!("{NOMINAL}{extra}"));
+    let t = s.reference_table::<f64>().unwrap();
+    simulate::<f64>(&s.spec_from(&s.nominal, 0, kind), &s.sim_config(), &t, None)
+}
+
+#[test]
+fn zero_delay_exact_model_tracks_the_circle_tightly() {
+    let m = sim_metrics(
+        "[plant]\ntransmission = \"rigid\"\ndelay = 0.0\nb = 0.0\nfc = 0.0\nbm = 0.0\n[controller]\nassumed_delay = 0.0\n",
+        ControllerKind::AdrcPredictor,
+    );
+    // The joints sweep ~0.5 rad around the circle; 1e-3 rad is 0.2 % of that, and the
+    // end effector stays within 0.2 mm of a 50 mm circle.
+    let ub = m.ub.unwrap();
+    assert!(!m.diverged && ub < 1e-3, "ub = {ub}");
+    assert!(m.ee_ub.unwrap() < 2e-4, "ee_ub = {:?}", m.ee_ub);
+}
+
+#[test]
+fn predictor_keeps_the_error_bounded_at_70_ms_where_adrc_diverges() {
+    let extra = "[plant]\ndelay = 0.07\n[controller]\nassumed_delay = \"true\"\n";
+    let p = sim_metrics(extra, ControllerKind::AdrcPredictor);
+    let a = sim_metrics(extra, ControllerKind::Adrc);
+    assert!(!p.diverged && p.ub.unwrap() < 0.05, "predictor: {p:?}");
+    assert!(
+        a.diverged && a.diverged_at.unwrap() < 2.0,
+        "conventional ADRC: {a:?}"
+    );
+}
+
+#[test]
+fn predictor_with_zero_horizon_is_conventional_adrc() {
+    let extra = "[plant]\ndelay = 0.004\n[controller]\nassumed_delay = 0.0\n";
+    assert_eq!(
+        sim_metrics(extra, ControllerKind::AdrcPredictor),
+        sim_metrics(extra, ControllerKind::Adrc)
+    );
+}
+
+#[test]
+fn pid_baseline_is_stable_but_biased_under_gravity() {
+    let extra = "[plant]\ndelay = 0.05\n";
+    let pid = sim_metrics(extra, ControllerKind::PidPredictor);
+    let adrc = sim_metrics(extra, ControllerKind::AdrcPredictor);
+    assert!(!pid.diverged);
+    assert!(
+        pid.ub.unwrap() > 3.0 * adrc.ub.unwrap(),
+        "pid {:?} vs adrc {:?}",
+        pid.ub,
+        adrc.ub
+    );
+}
+
+#[test]
+fn f32_build_of_the_model_follows_the_f64_reference() {
+    let s = study(&format!("{NOMINAL}[plant]\ndelay = 0.05\n"));
+    let sim = s.sim_config();
+    let spec = s.spec_from(&s.nominal, 0, ControllerKind::AdrcPredictor);
+    let m64 = simulate::<f64>(&spec, &sim, &s.reference_table::<f64>().unwrap(), None);
+    let m32 = simulate::<f32>(&spec, &sim, &s.reference_table::<f32>().unwrap(), None);
+    let rel = |a: Option<f64>, b: Option<f64>| ((a.unwrap() - b.unwrap()) / b.unwrap()).abs();
+    let (r_ub, r_ise) = (rel(m32.ub, m64.ub), rel(m32.ise[0], m64.ise[0]));
+    eprintln!("f32 vs f64: ub rel {r_ub:.2e}, ise_1 rel {r_ise:.2e}");
+    // A plain f32 build accumulates rounding of ~1e-7 rad per step in q over 80 000 steps;
+    // the issue puts a straightforward port near 5e-3. This bounds the build as sane, not
+    // as the GPU target.
+    assert!(r_ub < 5e-2 && r_ise < 5e-2, "ub {r_ub:e}, ise {r_ise:e}");
+}

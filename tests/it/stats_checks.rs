@@ -1,0 +1,76 @@
+//! Aggregates: quantiles, order-statistic intervals and Clopper–Pearson against exact
+//! values and coverage computed independently.
+
+use mc_study::analysis::stats::{clopper_pearson, quantile_ci_ranks, quantile_sorted, summarize};
+
+#[test]
+fn clopper_pearson_known_values() {
+    // k = 0: upper = 1 − (α/2)^(1/n).
+    let (lo, hi) = clopper_pearson(0, 10, 0.95);
+    assert_eq!(lo, 0.0);
+    assert!((hi - (1.0 - 0.025f64.powf(0.1))).abs() < 1e-9, "{hi}");
+    let (lo, hi) = clopper_pearson(10, 10, 0.95);
+    assert!((lo - 0.025f64.powf(0.1)).abs() < 1e-9 && hi == 1.0);
+    // Tabulated (e.g. R's binom.test(5, 10)): 0.187086, 0.812914.
+    let (lo, hi) = clopper_pearson(5, 10, 0.95);
+    assert!(
+        (lo - 0.187086).abs() < 1e-5 && (hi - 0.812914).abs() < 1e-5,
+        "{lo} {hi}"
+    );
+}
+
+fn binom_cdf(k: i64, n: u64, p: f64) -> f64 {
+    // Independent of statrs: direct sum of the pmf in log space.
+    let mut s = 0.0;
+    let mut lg = vec![0.0f64; n as usize + 2];
+    for i in 1..=n as usize + 1 {
+        lg[i] = lg[i - 1] + (i as f64).ln();
+    }
+    for i in 0..=k.min(n as i64) {
+        let i = i as usize;
+        let l = lg[n as usize] - lg[i] - lg[n as usize - i]
+            + i as f64 * p.ln()
+            + (n as usize - i) as f64 * (1.0 - p).ln();
+        s += l.exp();
+    }
+    s
+}
+
+#[test]
+fn quantile_intervals_cover_at_least_95_percent() {
+    for (n, p) in [
+        (1000u64, 0.95),
+        (200, 0.5),
+        (200, 0.9),
+        (50, 0.5),
+        (1000, 0.99),
+    ] {
+        let (l, u) = quantile_ci_ranks(n, p, 0.95);
+        let (l, u) = (l.unwrap(), u.unwrap());
+        // Coverage P(l ≤ B ≤ u − 1), B ~ Bin(n, p), with each tail at most 2.5 %.
+        let lower_tail = binom_cdf(l as i64 - 1, n, p);
+        let upper_tail = 1.0 - binom_cdf(u as i64 - 1, n, p);
+        assert!(
+            lower_tail <= 0.025 + 1e-12 && upper_tail <= 0.025 + 1e-12,
+            "n={n} p={p}: ranks {l} {u}, tails {lower_tail} {upper_tail}"
+        );
+        // ... and tight: one rank further in would break it.
+        assert!(binom_cdf(l as i64, n, p) > 0.025 && 1.0 - binom_cdf(u as i64 - 2, n, p) > 0.025);
+    }
+    // shared/pitfalls.md: n = 1000, p95 → ranks 936 and 964.
+    assert_eq!(quantile_ci_ranks(1000, 0.95, 0.95), (Some(936), Some(964)));
+    // Too few samples to bound p99 from above.
+    assert_eq!(quantile_ci_ranks(20, 0.99, 0.95).1, None);
+}
+
+#[test]
+fn quantiles_interpolate_like_numpy() {
+    let xs = [1.0, 2.0, 3.0, 4.0, 10.0];
+    assert_eq!(quantile_sorted(&xs, 0.5), 3.0);
+    assert!((quantile_sorted(&xs, 0.9) - 7.6).abs() < 1e-12); // numpy.quantile([1,2,3,4,10], 0.9)
+    assert_eq!(quantile_sorted(&xs, 1.0), 10.0);
+    let s = summarize(vec![3.0, 1.0, 2.0]);
+    assert_eq!((s.n, s.mean, s.max), (3, Some(2.0), Some(3.0)));
+    let e = summarize(vec![]);
+    assert_eq!((e.n, e.mean), (0, None));
+}

@@ -1,0 +1,270 @@
+//! Every documented study-file error: named by file, line and key through the real
+//! command line, exit code 2, and no results folder written. One test per case.
+
+use crate::common::{run, stderr, write};
+
+const HEAD: &str = "[study]\nname = \"bad\"\nsamples = 2\n";
+
+/// Runs `mc-study run` on `HEAD + body` and checks the error names `line` and `key`.
+fn expect_error(body: &str, line: Option<usize>, key: &str, words: &str) {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write(dir.path(), "bad.toml", &format!("{HEAD}{body}"));
+    let out = dir.path().join("res");
+    let o = run(&[
+        "run",
+        path.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "exit code; stderr:\n{err}");
+    match line {
+        Some(l) => assert!(
+            err.contains(&format!("{}:{l}:", path.display())),
+            "no file:line {l} in:\n{err}"
+        ),
+        None => assert!(
+            err.contains(&path.display().to_string()),
+            "no file in:\n{err}"
+        ),
+    }
+    assert!(err.contains(key), "no key `{key}` in:\n{err}");
+    assert!(err.contains(words), "no `{words}` in:\n{err}");
+    assert!(!out.exists(), "a results folder was written");
+    let left: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(left.len(), 1, "files left behind: {left:?}");
+}
+
+#[test]
+fn unknown_key() {
+    expect_error(
+        "[plant]\nm2 = 0.6\nmm2 = 0.6\n",
+        Some(6),
+        "plant.mm2",
+        "valid keys are",
+    );
+}
+
+#[test]
+fn unknown_section() {
+    expect_error("[plnat]\nm2 = 0.6\n", Some(4), "", "unknown section");
+}
+
+#[test]
+fn wrong_type() {
+    expect_error(
+        "[plant]\nm2 = \"heavy\"\n",
+        Some(5),
+        "plant.m2",
+        "expected a number, found a string",
+    );
+}
+
+#[test]
+fn wrong_arity_of_a_per_joint_value() {
+    expect_error(
+        "[controller]\nkp = [300.0, 300.0, 1.0]\n",
+        Some(5),
+        "controller.kp",
+        "array of two numbers",
+    );
+}
+
+#[test]
+fn out_of_range_value() {
+    expect_error(
+        "[plant]\nm2 = -1.0\n",
+        Some(5),
+        "plant.m2",
+        "expected a value in (0, 1000]",
+    );
+}
+
+#[test]
+fn ts_not_a_multiple_of_h() {
+    expect_error(
+        "[sim]\nh = 1e-4\nts = 2.5e-4\n",
+        Some(6),
+        "sim.ts",
+        "integer multiple of h",
+    );
+}
+
+#[test]
+fn window_longer_than_duration() {
+    expect_error(
+        "[sim]\nduration = 2.0\nwindow = 3.0\n",
+        Some(6),
+        "sim.window",
+        "longer than duration",
+    );
+}
+
+#[test]
+fn unreachable_circle() {
+    expect_error(
+        "[reference]\nkind = \"circle\"\ncenter = [0.5, 0.0]\n",
+        Some(5),
+        "reference.kind",
+        "leaves the arm's reach at t = 0.0000 s",
+    );
+}
+
+#[test]
+fn swept_and_drawn_key() {
+    expect_error(
+        "[sweep]\n\"plant.m2\" = [0.5, 0.6]\n[random]\n\"plant.m2\" = { dist = \"uniform\", min = 0.5, max = 0.7 }\n",
+        Some(7),
+        "plant.m2",
+        "either swept or drawn",
+    );
+}
+
+#[test]
+fn one_joint_drawn_while_both_are_swept() {
+    expect_error(
+        "[sweep]\n\"plant.b\" = [0.01, 0.02]\n[random]\n\"plant.b.2\" = { dist = \"uniform\", min = 0.0, max = 0.1 }\n",
+        Some(7),
+        "plant.b.2",
+        "already swept",
+    );
+}
+
+#[test]
+fn empty_sweep() {
+    expect_error(
+        "[sweep]\n\"plant.delay\" = []\n",
+        Some(5),
+        "plant.delay",
+        "an empty sweep",
+    );
+}
+
+#[test]
+fn zero_step_sweep() {
+    expect_error(
+        "[sweep]\n\"plant.delay\" = { from = 0.0, to = 0.1, steps = 0 }\n",
+        Some(5),
+        "plant.delay",
+        "at least 1",
+    );
+}
+
+#[test]
+fn unknown_sweep_parameter() {
+    expect_error(
+        "[sweep]\n\"plant.mass\" = [1.0]\n",
+        Some(5),
+        "plant.mass",
+        "keys that can be swept or drawn are",
+    );
+}
+
+#[test]
+fn three_sweep_axes() {
+    expect_error(
+        "[sweep]\n\"plant.delay\" = [0.01]\n\"plant.m2\" = [0.6]\n\"plant.ka\" = [1.0]\n",
+        Some(7),
+        "plant.ka",
+        "at most two sweep axes",
+    );
+}
+
+#[test]
+fn unknown_distribution() {
+    expect_error(
+        "[random]\n\"plant.m2\" = { dist = \"gamma\", min = 0.5 }\n",
+        Some(5),
+        "plant.m2",
+        "unknown dist \"gamma\"",
+    );
+}
+
+#[test]
+fn draw_outside_the_valid_range() {
+    expect_error(
+        "[random]\n\"plant.m2\" = { dist = \"uniform\", min = -0.1, max = 0.7 }\n",
+        Some(5),
+        "plant.m2",
+        "out of range",
+    );
+}
+
+#[test]
+fn untruncated_normal_that_can_leave_the_range() {
+    expect_error(
+        "[random]\n\"plant.m2\" = { dist = \"normal\", mean = 0.2, std = 0.1 }\n",
+        Some(5),
+        "plant.m2",
+        "add `min`",
+    );
+}
+
+#[test]
+fn unknown_controller() {
+    expect_error_head(
+        "[study]\nname = \"bad\"\ncontrollers = [\"adrc\", \"lqr\"]\n",
+        Some(3),
+        "study.controllers",
+        "distinct controller names",
+    );
+}
+
+#[test]
+fn missing_name() {
+    expect_error_head("[study]\nsamples = 2\n", Some(1), "study.name", "missing");
+}
+
+fn expect_error_head(text: &str, line: Option<usize>, key: &str, words: &str) {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write(dir.path(), "bad.toml", text);
+    let out = dir.path().join("res");
+    let o = run(&[
+        "run",
+        path.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    if let Some(l) = line {
+        assert!(
+            err.contains(&format!("{}:{l}:", path.display())),
+            "no line {l} in:\n{err}"
+        );
+    }
+    assert!(err.contains(key) && err.contains(words), "{err}");
+    assert!(!out.exists());
+}
+
+#[test]
+fn syntax_error() {
+    expect_error("[plant]\nm2 = = 0.6\n", Some(5), "", "");
+}
+
+#[test]
+fn bad_set_value_names_the_override() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write(dir.path(), "ok.toml", HEAD);
+    let out = dir.path().join("res");
+    let o = run(&[
+        "run",
+        path.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--set",
+        "plant.m2=-3",
+    ]);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("--set plant.m2=-3")
+            && err.contains("plant.m2")
+            && err.contains("out of range"),
+        "{err}"
+    );
+    assert!(!out.exists());
+}
