@@ -74,10 +74,10 @@ enum Cmd {
     /// Benchmark the CPU engine on the default backlash circle scenario (adrc_predictor).
     Bench {
         /// Instances per measurement.
-        #[arg(long, default_value_t = 64)]
+        #[arg(long, default_value_t = 128)]
         instances: u64,
-        /// Simulated time per instance [s].
-        #[arg(long, default_value_t = 2.0)]
+        /// Simulated time per instance [s] (the default scenario's 8 s).
+        #[arg(long, default_value_t = 8.0)]
         duration: f64,
     },
     /// Print the reference of every numeric study key (markdown).

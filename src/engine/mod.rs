@@ -1,6 +1,7 @@
 //! Engines that integrate many instances: `cpu` (rayon, float64, the reference).
 
 pub mod cpu;
+pub mod lanes;
 
 /// Errors an engine can report.
 #[derive(Debug, thiserror::Error)]

@@ -56,7 +56,7 @@ impl Default for ArmParams {
 }
 
 /// The arm with its constants folded into the lumped coefficients the equations use.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, Default)]
 pub struct Arm<T: Real> {
     /// M11 = a1 + 2 a2 cos q2, M12 = a3 + a2 cos q2, M22 = a3; h = a2 sin q2.
     pub a1: T,
@@ -65,15 +65,18 @@ pub struct Arm<T: Real> {
     /// g = (g1 cos q1 + g2 cos(q1+q2), g2 cos(q1+q2)).
     pub g1: T,
     pub g2: T,
-    pub b: T::V2,
-    pub fc: T::V2,
+    pub b1: T,
+    pub b2: T,
+    pub fc1: T,
+    pub fc2: T,
     pub inv_vs: T,
     pub jm: T,
     pub inv_jm: T,
     pub bm: T,
     pub ks: T,
     pub cs: T,
-    pub alpha: T::V2,
+    pub alpha1: T,
+    pub alpha2: T,
     pub l1: T,
     pub l2: T,
 }
@@ -88,7 +91,73 @@ pub struct State<T: Real> {
     pub thd: T::V2,
 }
 
+/// `sin` and `cos` of both joint angles at one point.
+#[derive(Clone, Copy, Debug)]
+pub struct Trig<T: Real> {
+    pub s1: T,
+    pub c1: T,
+    pub s2: T,
+    pub c2: T,
+}
+
+impl<T: Real> Trig<T> {
+    /// By the library.
+    #[inline(always)]
+    pub fn of(q: T::V2) -> Self {
+        let (s1, c1) = T::x(q).sin_cos();
+        let (s2, c2) = T::y(q).sin_cos();
+        Trig { s1, c1, s2, c2 }
+    }
+    /// At `base + d` by angle addition, for `|d| ≤ 1e-2` (unchecked; branch-free).
+    #[inline(always)]
+    pub fn shifted(&self, d: T::V2) -> Self {
+        let (s1, c1) = T::sin_cos_shift(self.s1, self.c1, T::x(d));
+        let (s2, c2) = T::sin_cos_shift(self.s2, self.c2, T::y(d));
+        Trig { s1, c1, s2, c2 }
+    }
+    /// Whether a shift `d` is small enough for [`Trig::shifted`].
+    #[inline(always)]
+    pub fn shift_ok(d: T::V2) -> bool {
+        let m = T::c(crate::model::fastmath::SHIFT_MAX);
+        T::x(d).abs() <= m && T::y(d).abs() <= m
+    }
+    /// At `q`, from this (at `base`) by angle addition when `q` is close (exact to
+    /// rounding: `q − base` is computed exactly, Sterbenz), else by the library.
+    #[inline(always)]
+    pub fn at(&self, base: T::V2, q: T::V2) -> Self {
+        let d = q - base;
+        if Self::shift_ok(d) {
+            self.shifted(d)
+        } else {
+            Self::of(q)
+        }
+    }
+}
+
 impl<T: Real> State<T> {
+    /// `(q1, q2, q̇1, q̇2, θm1, θm2, θ̇m1, θ̇m2)`.
+    #[inline(always)]
+    pub fn to8(&self) -> [T; 8] {
+        [
+            T::x(self.q),
+            T::y(self.q),
+            T::x(self.qd),
+            T::y(self.qd),
+            T::x(self.th),
+            T::y(self.th),
+            T::x(self.thd),
+            T::y(self.thd),
+        ]
+    }
+    #[inline(always)]
+    pub fn from8(a: [T; 8]) -> Self {
+        State {
+            q: T::v2(a[0], a[1]),
+            qd: T::v2(a[2], a[3]),
+            th: T::v2(a[4], a[5]),
+            thd: T::v2(a[6], a[7]),
+        }
+    }
     /// `self + a·k`, the RK4 stage update.
     #[inline(always)]
     pub fn axpy(&self, k: &State<T>, a: T) -> State<T> {
@@ -110,15 +179,18 @@ impl<T: Real> Arm<T> {
             a3: c(p.i2 + p.m2 * p.lc2 * p.lc2),
             g1: c((p.m1 * p.lc1 + p.m2 * p.l1) * p.g0),
             g2: c(p.m2 * p.lc2 * p.g0),
-            b: T::from2(p.b),
-            fc: T::from2(p.fc),
+            b1: c(p.b[0]),
+            b2: c(p.b[1]),
+            fc1: c(p.fc[0]),
+            fc2: c(p.fc[1]),
             inv_vs: c(1.0 / p.vs),
             jm: c(p.jm),
             inv_jm: c(1.0 / p.jm),
             bm: c(p.bm),
             ks: c(p.ks),
             cs: c(p.cs),
-            alpha: T::from2(p.alpha),
+            alpha1: c(p.alpha[0]),
+            alpha2: c(p.alpha[1]),
             l1: c(p.l1),
             l2: c(p.l2),
         }
@@ -145,93 +217,135 @@ impl<T: Real> Arm<T> {
     /// End-effector position FK(q).
     #[inline(always)]
     pub fn fk(&self, q: T::V2) -> T::V2 {
-        let (s1, c1) = T::x(q).sin_cos();
-        let (s12, c12) = (T::x(q) + T::y(q)).sin_cos();
-        T::v2(self.l1 * c1 + self.l2 * c12, self.l1 * s1 + self.l2 * s12)
+        self.fk_t(&Trig::of(q))
     }
 
-    /// `C(q,q̇)q̇ + g(q) + F(q̇)` and the mass matrix (plus `extra` on its diagonal).
+    /// FK from the joint angles' sines and cosines.
     #[inline(always)]
-    fn link_bias(&self, q: T::V2, qd: T::V2, extra: T) -> (T::M2, T::V2) {
-        let (s1, c1) = T::x(q).sin_cos();
-        let (s2, c2) = T::y(q).sin_cos();
-        let c12 = c1 * c2 - s1 * s2;
-        let (qd1, qd2) = (T::x(qd), T::y(qd));
-        let h = self.a2 * s2;
-        let two = T::c(2.0);
-        let coriolis = T::v2(-h * qd2 * (two * qd1 + qd2), h * qd1 * qd1);
-        let grav = T::v2(self.g1 * c1 + self.g2 * c12, self.g2 * c12);
-        let fric = T::cmul(self.b, qd)
-            + T::cmul(
-                self.fc,
-                T::v2((qd1 * self.inv_vs).tanh(), (qd2 * self.inv_vs).tanh()),
-            );
-        (self.mass(c2, extra), coriolis + grav + fric)
+    pub fn fk_t(&self, t: &Trig<T>) -> T::V2 {
+        let c12 = t.c1 * t.c2 - t.s1 * t.s2;
+        let s12 = t.s1 * t.c2 + t.c1 * t.s2;
+        T::v2(
+            self.l1 * t.c1 + self.l2 * c12,
+            self.l1 * t.s1 + self.l2 * s12,
+        )
     }
 
-    /// Transmission torque τs of the dead-zone spring (Nordin & Gutman), per joint.
+    /// Transmission torque τs of the dead-zone spring (Nordin & Gutman), per joint:
+    /// `ks dz(Δ, α) + cs Δ̇ [|Δ| > α]`, written branch-free (`dz = Δ − clamp(Δ, −α, α)`).
     #[inline(always)]
     pub fn spring(&self, delta: T, ddelta: T, alpha: T) -> T {
-        let zero = T::zero();
-        if delta > alpha {
-            self.ks * (delta - alpha) + self.cs * ddelta
-        } else if delta < -alpha {
-            self.ks * (delta + alpha) + self.cs * ddelta
+        let dz = delta - delta.max(-alpha).min(alpha);
+        let damp = if delta.abs() > alpha {
+            self.cs * ddelta
         } else {
-            zero
-        }
+            T::zero()
+        };
+        self.ks * dz + damp
     }
 
     /// State derivative under applied torque `ud`. `BACKLASH` picks the transmission at
     /// compile time so the step loop never branches on configuration.
     #[inline(always)]
     pub fn deriv<const BACKLASH: bool>(&self, x: &State<T>, ud: T::V2) -> State<T> {
+        self.deriv_t::<BACKLASH>(x, &Trig::of(x.q), ud)
+    }
+
+    /// [`Arm::deriv`] with the trigonometry of `x.q` given.
+    #[inline(always)]
+    pub fn deriv_t<const BACKLASH: bool>(&self, x: &State<T>, t: &Trig<T>, ud: T::V2) -> State<T> {
+        State::from8(self.deriv8::<BACKLASH>(
+            &x.to8(),
+            &[t.s1, t.c1, t.s2, t.c2],
+            [T::x(ud), T::y(ud)],
+        ))
+    }
+
+    /// The derivative on plain scalars, `x = (q1, q2, q̇1, q̇2, θm1, θm2, θ̇m1, θ̇m2)`,
+    /// `t = (sin q1, cos q1, sin q2, cos q2)`: branch-free and call-free, so the engine's
+    /// loop over lanes of instances vectorizes it, and every path runs these very
+    /// operations (model.md section 1).
+    #[inline(always)]
+    pub fn deriv8<const BACKLASH: bool>(&self, x: &[T; 8], t: &[T; 4], ud: [T; 2]) -> [T; 8] {
+        let two = T::c(2.0);
+        let [q1, q2, qd1, qd2, th1, th2, thd1, thd2] = *x;
+        let [s1, c1, s2, c2] = *t;
+        let c12 = c1 * c2 - s1 * s2;
+        // C q̇ = (−h q̇2 (2 q̇1 + q̇2), h q̇1²), h = m2 l1 lc2 sin q2.
+        let h = self.a2 * s2;
+        let cor1 = -h * qd2 * (two * qd1 + qd2);
+        let cor2 = h * qd1 * qd1;
+        let g1 = self.g1 * c1 + self.g2 * c12;
+        let g2 = self.g2 * c12;
+        let f1 = self.b1 * qd1 + self.fc1 * (qd1 * self.inv_vs).tanh_m();
+        let f2 = self.b2 * qd2 + self.fc2 * (qd2 * self.inv_vs).tanh_m();
+        let bias1 = cor1 + g1 + f1;
+        let bias2 = cor2 + g2 + f2;
+        // M (rigid: M + Jm I), solved by Cramer's rule (WGSL has no matrix inverse).
+        let extra = if BACKLASH { T::zero() } else { self.jm };
+        let m11 = self.a1 + two * self.a2 * c2 + extra;
+        let m12 = self.a3 + self.a2 * c2;
+        let m22 = self.a3 + extra;
+        let inv_det = T::one() / (m11 * m22 - m12 * m12);
         if BACKLASH {
-            let (m, bias) = self.link_bias(x.q, x.qd, T::zero());
-            let delta = x.th - x.q;
-            let ddelta = x.thd - x.qd;
-            let ts = T::v2(
-                self.spring(T::x(delta), T::x(ddelta), T::x(self.alpha)),
-                self.spring(T::y(delta), T::y(ddelta), T::y(self.alpha)),
-            );
-            let qdd = T::inverse(m) * (ts - bias);
-            let thdd = (ud - ts - x.thd * self.bm) * self.inv_jm;
-            State {
-                q: x.qd,
-                qd: qdd,
-                th: x.thd,
-                thd: thdd,
-            }
+            // Jm θ̈m + bm θ̇m = ud − τs ;  M q̈ + C q̇ + g + F = τs
+            let ts1 = self.spring(th1 - q1, thd1 - qd1, self.alpha1);
+            let ts2 = self.spring(th2 - q2, thd2 - qd2, self.alpha2);
+            let r1 = ts1 - bias1;
+            let r2 = ts2 - bias2;
+            [
+                qd1,
+                qd2,
+                (m22 * r1 - m12 * r2) * inv_det,
+                (m11 * r2 - m12 * r1) * inv_det,
+                thd1,
+                thd2,
+                (ud[0] - ts1 - thd1 * self.bm) * self.inv_jm,
+                (ud[1] - ts2 - thd2 * self.bm) * self.inv_jm,
+            ]
         } else {
             // (M + Jm I) q̈ + C q̇ + g + F + bm q̇ = ud
-            let (m, bias) = self.link_bias(x.q, x.qd, self.jm);
-            let qdd = T::inverse(m) * (ud - bias - x.qd * self.bm);
-            let z = T::splat(T::zero());
-            State {
-                q: x.qd,
-                qd: qdd,
-                th: z,
-                thd: z,
-            }
+            let r1 = ud[0] - bias1 - qd1 * self.bm;
+            let r2 = ud[1] - bias2 - qd2 * self.bm;
+            let z = T::zero();
+            [
+                qd1,
+                qd2,
+                (m22 * r1 - m12 * r2) * inv_det,
+                (m11 * r2 - m12 * r1) * inv_det,
+                z,
+                z,
+                z,
+                z,
+            ]
         }
     }
 
     /// One classical RK4 step of length `h` with `ud` held.
     #[inline(always)]
     pub fn rk4<const BACKLASH: bool>(&self, x: &State<T>, ud: T::V2, h: T) -> State<T> {
+        self.rk4_t::<BACKLASH>(x, &Trig::of(x.q), ud, h)
+    }
+
+    /// [`Arm::rk4`] with the trigonometry of `x.q` given; the stages' trigonometry comes
+    /// from it by angle addition.
+    #[inline(always)]
+    pub fn rk4_t<const BACKLASH: bool>(
+        &self,
+        x: &State<T>,
+        t: &Trig<T>,
+        ud: T::V2,
+        h: T,
+    ) -> State<T> {
         let half = h * T::c(0.5);
-        let k1 = self.deriv::<BACKLASH>(x, ud);
-        let k2 = self.deriv::<BACKLASH>(&x.axpy(&k1, half), ud);
-        let k3 = self.deriv::<BACKLASH>(&x.axpy(&k2, half), ud);
-        let k4 = self.deriv::<BACKLASH>(&x.axpy(&k3, h), ud);
-        let sixth = h / T::c(6.0);
-        let two = T::c(2.0);
-        State {
-            q: x.q + (k1.q + (k2.q + k3.q) * two + k4.q) * sixth,
-            qd: x.qd + (k1.qd + (k2.qd + k3.qd) * two + k4.qd) * sixth,
-            th: x.th + (k1.th + (k2.th + k3.th) * two + k4.th) * sixth,
-            thd: x.thd + (k1.thd + (k2.thd + k3.thd) * two + k4.thd) * sixth,
-        }
+        let k1 = self.deriv_t::<BACKLASH>(x, t, ud);
+        let x2 = x.axpy(&k1, half);
+        let k2 = self.deriv_t::<BACKLASH>(&x2, &t.at(x.q, x2.q), ud);
+        let x3 = x.axpy(&k2, half);
+        let k3 = self.deriv_t::<BACKLASH>(&x3, &t.at(x.q, x3.q), ud);
+        let x4 = x.axpy(&k3, h);
+        let k4 = self.deriv_t::<BACKLASH>(&x4, &t.at(x.q, x4.q), ud);
+        rk4_sum(x, &k1, &k2, &k3, &k4, h)
     }
 
     /// Total mechanical energy (kinetic + gravity + spring); conserved without friction,
@@ -256,8 +370,28 @@ impl<T: Real> Arm<T> {
             }
         };
         let delta = x.th - x.q;
-        let s1 = dz(T::x(delta), T::x(self.alpha));
-        let s2 = dz(T::y(delta), T::y(self.alpha));
+        let s1 = dz(T::x(delta), self.alpha1);
+        let s2 = dz(T::y(delta), self.alpha2);
         kin + half * self.jm * T::dot(x.thd, x.thd) + half * self.ks * (s1 * s1 + s2 * s2) + pot
+    }
+}
+
+/// RK4's weighted sum `x + h/6 (k1 + 2 k2 + 2 k3 + k4)`.
+#[inline(always)]
+pub fn rk4_sum<T: Real>(
+    x: &State<T>,
+    k1: &State<T>,
+    k2: &State<T>,
+    k3: &State<T>,
+    k4: &State<T>,
+    h: T,
+) -> State<T> {
+    let sixth = h / T::c(6.0);
+    let two = T::c(2.0);
+    State {
+        q: x.q + (k1.q + (k2.q + k3.q) * two + k4.q) * sixth,
+        qd: x.qd + (k1.qd + (k2.qd + k3.qd) * two + k4.qd) * sixth,
+        th: x.th + (k1.th + (k2.th + k3.th) * two + k4.th) * sixth,
+        thd: x.thd + (k1.thd + (k2.thd + k3.thd) * two + k4.thd) * sixth,
     }
 }

@@ -3,13 +3,14 @@
 
 pub mod arm;
 pub mod controller;
+pub mod fastmath;
 pub mod metrics;
 pub mod observer;
 pub mod real;
 pub mod reference;
 pub mod sim;
 
-pub use arm::{Arm, ArmParams, State};
+pub use arm::{Arm, ArmParams, State, Trig};
 pub use controller::{ControllerConfig, ControllerKind, InputGain};
 pub use metrics::Metrics;
 pub use real::Real;

@@ -28,6 +28,19 @@ pub trait Real: Float + Default + Debug + Send + Sync + AddAssign + 'static {
     fn m2(c0: Self::V2, c1: Self::V2) -> Self::M2;
     fn inverse(m: Self::M2) -> Self::M2;
 
+    /// `tanh` as the step loop evaluates it (f64: `fastmath::tanh`; f32: the library's).
+    fn tanh_m(self) -> Self;
+    /// `(sin(a + d), cos(a + d))` from `(sin a, cos a)` for `|d| ≤ 1e-2` (see `fastmath`).
+    fn sin_cos_shift(s: Self, c: Self, d: Self) -> (Self, Self) {
+        let one = Self::one();
+        let d2 = d * d;
+        let sd =
+            d * (one - d2 / Self::c(6.0) * (one - d2 / Self::c(20.0) * (one - d2 / Self::c(42.0))));
+        let cdm1 = -d2 / Self::c(2.0)
+            * (one - d2 / Self::c(12.0) * (one - d2 / Self::c(30.0) * (one - d2 / Self::c(56.0))));
+        (s + (s * cdm1 + c * sd), c + (c * cdm1 - s * sd))
+    }
+
     fn splat(a: Self) -> Self::V2 {
         Self::v2(a, a)
     }
@@ -52,6 +65,14 @@ impl Real for f64 {
     #[inline(always)]
     fn c(x: f64) -> Self {
         x
+    }
+    #[inline(always)]
+    fn tanh_m(self) -> Self {
+        super::fastmath::tanh(self)
+    }
+    #[inline(always)]
+    fn sin_cos_shift(s: Self, c: Self, d: Self) -> (Self, Self) {
+        super::fastmath::sin_cos_shift(s, c, d)
     }
     #[inline(always)]
     fn f64(self) -> f64 {
@@ -85,6 +106,10 @@ impl Real for f32 {
     #[inline(always)]
     fn c(x: f64) -> Self {
         x as f32
+    }
+    #[inline(always)]
+    fn tanh_m(self) -> Self {
+        self.tanh()
     }
     #[inline(always)]
     fn f64(self) -> f64 {

@@ -3,7 +3,7 @@
 //! measurement, and the metrics. Generic over the float type and, at compile time, over
 //! the transmission, so the step loop does not branch on configuration.
 
-use super::arm::{Arm, ArmParams, State};
+use super::arm::{Arm, ArmParams, State, Trig};
 use super::controller::{Controller, ControllerConfig, InputGain};
 use super::metrics::{Acc, Metrics};
 use super::real::Real;
@@ -92,121 +92,207 @@ fn sat<T: Real>(u: T::V2, umax: T::V2, ka: T::V2) -> T::V2 {
     T::cmul(ka, T::v2(c(T::x(u), T::x(umax)), c(T::y(u), T::y(umax))))
 }
 
+/// One running instance: everything but the RK4 step itself, which the caller does (one
+/// instance at a time here, several in lockstep in `engine::cpu`), so both paths run the
+/// same code in the same order and give bit-identical results.
+pub struct Instance<'a, T: Real> {
+    pub arm: Arm<T>,
+    pub x: State<T>,
+    /// The trigonometry of `x.q`: from the library at each sample, carried across the
+    /// steps by angle addition (at most R chained shifts: a few ulp).
+    pub tr: Trig<T>,
+    ctrl: Controller<T>,
+    acc: Acc<T>,
+    umax: T::V2,
+    ka: T::V2,
+    ud_hold: T::V2,
+    /// Plant delay line at sample resolution: the torque applied on step n is the one
+    /// commanded at sample floor((n − Nd)/R), so within sample k it switches once, at
+    /// step `dr = Nd mod R`, from sample k − dq − 1 to k − dq (dq = Nd div R).
+    dq: usize,
+    pub dr: usize,
+    ubuf: Vec<T::V2>,
+    pub ua: T::V2,
+    pub ub: T::V2,
+    y_prev: T::V2,
+    quantum: T,
+    noise_stream: u32,
+    e_fail2: T,
+    half_h: T,
+    pub diverged_at: Option<f64>,
+    spec: &'a InstanceSpec,
+    sim: &'a SimConfig,
+    table: &'a RefTable<T>,
+}
+
+impl<'a, T: Real> Instance<'a, T> {
+    pub fn new(spec: &'a InstanceSpec, sim: &'a SimConfig, table: &'a RefTable<T>) -> Self {
+        let arm = Arm::<T>::new(&spec.arm);
+        let nominal = Arm::<T>::new(&spec.nominal);
+        let umax = T::from2(spec.arm.umax);
+        let ka = T::from2(spec.arm.ka);
+        let q0 = table.q[0] + T::from2(spec.q_offset);
+        let zero = T::splat(T::zero());
+        let x = State::<T> {
+            q: q0,
+            qd: zero,
+            th: q0,
+            thd: zero,
+        };
+        let (u_hold, v_hold) = hold(&nominal, spec.controller.input_gain, q0);
+        let ud_hold = sat::<T>(u_hold, umax, ka);
+        let r = sim.r;
+        let (dq, dr) = (spec.delay_steps / r, spec.delay_steps % r);
+        let enc = &spec.encoder;
+        let quantum = if enc.counts > 0 {
+            T::c(std::f64::consts::TAU / enc.counts as f64)
+        } else {
+            T::zero()
+        };
+        let mut inst = Instance {
+            arm,
+            x,
+            tr: Trig::of(q0),
+            ctrl: Controller::<T>::new(&spec.controller, nominal, q0, v_hold),
+            acc: Acc::<T>::new(q0 - table.q[0]),
+            umax,
+            ka,
+            ud_hold,
+            dq,
+            dr,
+            ubuf: vec![ud_hold; dq + 2],
+            ua: ud_hold,
+            ub: ud_hold,
+            y_prev: q0,
+            quantum,
+            noise_stream: rng::stream_id(NOISE_STREAM),
+            e_fail2: T::c(sim.e_fail * sim.e_fail),
+            half_h: T::c(0.5 * sim.h),
+            diverged_at: None,
+            spec,
+            sim,
+            table,
+        };
+        let y0 = inst.measure(q0, 0);
+        inst.ctrl = Controller::<T>::new(&spec.controller, nominal, y0, v_hold);
+        inst.y_prev = y0;
+        inst
+    }
+
+    /// Encoder model: noise, then quantization.
+    fn measure(&self, q: T::V2, k: usize) -> T::V2 {
+        let enc = &self.spec.encoder;
+        let mut y = q;
+        if enc.sigma > 0.0 {
+            let u = rng::uniform2(enc.seed, enc.draw_index, self.noise_stream, k as u32);
+            let n = T::v2(T::c(probit(u[0])), T::c(probit(u[1])));
+            y = y + n * T::c(enc.sigma);
+        }
+        if enc.counts > 0 {
+            let qn = self.quantum;
+            y = T::v2((T::x(y) / qn).round() * qn, (T::y(y) / qn).round() * qn);
+        }
+        y
+    }
+
+    fn applied(&self, j: isize) -> T::V2 {
+        if j < 0 {
+            self.ud_hold
+        } else {
+            self.ubuf[j as usize % self.ubuf.len()]
+        }
+    }
+
+    /// Sample `k`: measure, run the controller, push its command into the delay line and
+    /// set the two torques of this sample interval.
+    pub fn sample(&mut self, k: usize, trace: Option<&mut Vec<TraceRow>>) {
+        let y = if k == 0 {
+            self.y_prev
+        } else {
+            self.measure(self.x.q, k)
+        };
+        let (v, u) = self.ctrl.step(k, self.y_prev, self.table);
+        self.y_prev = y;
+        self.acc.command(u, self.umax);
+        let lu = self.ubuf.len();
+        self.ubuf[k % lu] = sat::<T>(u, self.umax, self.ka);
+        self.ua = self.applied(k as isize - self.dq as isize - 1);
+        self.ub = self.applied(k as isize - self.dq as isize);
+        self.tr = Trig::of(self.x.q);
+        if let Some(tr) = trace {
+            let r = self.sim.r;
+            tr.push(TraceRow {
+                t: (k * r) as f64 * self.sim.h,
+                q: T::to2(self.x.q),
+                q_ref: T::to2(self.table.q[k * r]),
+                y_hat0: [self.ctrl.z[0][0].f64(), self.ctrl.z[1][0].f64()],
+                rho0: [self.ctrl.z[0][2].f64(), self.ctrl.z[1][2].f64()],
+                v: T::to2(v),
+                u: T::to2(u),
+                ud: T::to2(if self.dr > 0 { self.ua } else { self.ub }),
+            });
+        }
+    }
+
+    /// The torque on step `i` of the current sample interval.
+    #[inline(always)]
+    pub fn ud(&self, i: usize) -> T::V2 {
+        if i < self.dr { self.ua } else { self.ub }
+    }
+
+    /// Takes the new state of plant-grid point `n` (`q_old`: the angles it came from):
+    /// divergence check, metrics, trigonometry. Returns false once diverged.
+    #[inline(always)]
+    pub fn advance(&mut self, n: usize, x: State<T>, q_old: T::V2) -> bool {
+        self.x = x;
+        self.tr = self.tr.at(q_old, x.q);
+        let e = x.q - self.table.q[n];
+        let e2 = T::cmul(e, e);
+        let en2 = T::x(e2) + T::y(e2);
+        if !(en2 <= self.e_fail2) {
+            self.diverged_at = Some(n as f64 * self.sim.h);
+            return false;
+        }
+        self.acc.ise_step(e2, self.half_h);
+        if n >= self.sim.n_window {
+            let d = self.arm.fk_t(&self.tr) - self.table.p[n];
+            self.acc.window(e, e2, T::dot(d, d));
+        }
+        true
+    }
+
+    pub fn finish(mut self) -> Metrics {
+        if self.sim.n_window == 0 && self.diverged_at.is_none() {
+            // t = 0 belongs to a window that covers the whole run.
+            let q0 = self.table.q[0] + T::from2(self.spec.q_offset);
+            let e = q0 - self.table.q[0];
+            let d = self.arm.fk(q0) - self.table.p[0];
+            self.acc.window(e, T::cmul(e, e), T::dot(d, d));
+        }
+        self.acc.finish(self.diverged_at)
+    }
+}
+
 fn run<T: Real, const BL: bool>(
     spec: &InstanceSpec,
     sim: &SimConfig,
     table: &RefTable<T>,
     mut trace: Option<&mut Vec<TraceRow>>,
 ) -> Metrics {
-    let arm = Arm::<T>::new(&spec.arm);
-    let nominal = Arm::<T>::new(&spec.nominal);
-    let umax = T::from2(spec.arm.umax);
-    let ka = T::from2(spec.arm.ka);
+    let mut inst = Instance::new(spec, sim, table);
     let h = T::c(sim.h);
-    let half_h = T::c(0.5 * sim.h);
     let r = sim.r;
-    let n_samples = sim.n_steps / r;
-    let e_fail2 = T::c(sim.e_fail * sim.e_fail);
-
-    let q0 = table.q[0] + T::from2(spec.q_offset);
-    let zero = T::splat(T::zero());
-    let mut x = State::<T> {
-        q: q0,
-        qd: zero,
-        th: q0,
-        thd: zero,
-    };
-    let (u_hold, v_hold) = hold(&nominal, spec.controller.input_gain, q0);
-    let ud_hold = sat::<T>(u_hold, umax, ka);
-
-    // Plant delay line at sample resolution: the torque applied on step n is the one
-    // commanded at sample floor((n − Nd)/R), so within sample k it switches once, at step
-    // dr = Nd mod R, from sample k − dq − 1 to k − dq (dq = Nd div R).
-    let (dq, dr) = (spec.delay_steps / r, spec.delay_steps % r);
-    let lu = dq + 2;
-    let mut ubuf = vec![ud_hold; lu];
-    let applied = |ubuf: &[T::V2], j: isize| -> T::V2 {
-        if j < 0 {
-            ud_hold
-        } else {
-            ubuf[j as usize % lu]
-        }
-    };
-
-    let enc = &spec.encoder;
-    let quantum = if enc.counts > 0 {
-        T::c(std::f64::consts::TAU / enc.counts as f64)
-    } else {
-        T::zero()
-    };
-    let noise_stream = rng::stream_id(NOISE_STREAM);
-    let measure = |q: T::V2, k: usize| -> T::V2 {
-        let mut y = q;
-        if enc.sigma > 0.0 {
-            let u = rng::uniform2(enc.seed, enc.draw_index, noise_stream, k as u32);
-            let n = T::v2(T::c(probit(u[0])), T::c(probit(u[1])));
-            y = y + n * T::c(enc.sigma);
-        }
-        if enc.counts > 0 {
-            y = T::v2(
-                (T::x(y) / quantum).round() * quantum,
-                (T::y(y) / quantum).round() * quantum,
-            );
-        }
-        y
-    };
-
-    let y0 = measure(x.q, 0);
-    let mut ctrl = Controller::<T>::new(&spec.controller, nominal, y0, v_hold);
-    let mut acc = Acc::<T>::new(x.q - table.q[0]);
-    let mut diverged_at = None;
-    let mut y_prev = y0;
-
-    'samples: for k in 0..n_samples {
-        let y = if k == 0 { y0 } else { measure(x.q, k) };
-        let (v, u) = ctrl.step(k, y_prev, table);
-        y_prev = y;
-        acc.command(u, umax);
-        ubuf[k % lu] = sat::<T>(u, umax, ka);
-        let ua = applied(&ubuf, k as isize - dq as isize - 1);
-        let ub = applied(&ubuf, k as isize - dq as isize);
-        if let Some(tr) = trace.as_deref_mut() {
-            tr.push(TraceRow {
-                t: (k * r) as f64 * sim.h,
-                q: T::to2(x.q),
-                q_ref: T::to2(table.q[k * r]),
-                y_hat0: [ctrl.z[0][0].f64(), ctrl.z[1][0].f64()],
-                rho0: [ctrl.z[0][2].f64(), ctrl.z[1][2].f64()],
-                v: T::to2(v),
-                u: T::to2(u),
-                ud: T::to2(if dr > 0 { ua } else { ub }),
-            });
-        }
+    'samples: for k in 0..sim.n_steps / r {
+        inst.sample(k, trace.as_deref_mut());
         for i in 0..r {
-            let ud = if i < dr { ua } else { ub };
-            x = arm.rk4::<BL>(&x, ud, h);
-            let n = k * r + i + 1;
-            let e = x.q - table.q[n];
-            let e2 = T::cmul(e, e);
-            let en2 = T::x(e2) + T::y(e2);
-            if !(en2 <= e_fail2) {
-                diverged_at = Some(n as f64 * sim.h);
+            let q_old = inst.x.q;
+            let x = inst.arm.rk4_t::<BL>(&inst.x, &inst.tr, inst.ud(i), h);
+            if !inst.advance(k * r + i + 1, x, q_old) {
                 break 'samples;
             }
-            acc.ise_step(e2, half_h);
-            if n >= sim.n_window {
-                let d = arm.fk(x.q) - table.p[n];
-                acc.window(e, e2, T::dot(d, d));
-            }
         }
     }
-    if sim.n_window == 0 && diverged_at.is_none() {
-        // t = 0 belongs to a window that covers the whole run.
-        let e = q0 - table.q[0];
-        let d = arm.fk(q0) - table.p[0];
-        acc.window(e, T::cmul(e, e), T::dot(d, d));
-    }
-    acc.finish(diverged_at)
+    inst.finish()
 }
 
 /// Standard normal quantile (inverse CDF) of `p ∈ (0, 1)`.

@@ -406,3 +406,35 @@ fn f32_build_of_the_model_follows_the_f64_reference() {
     // as the GPU target.
     assert!(r_ub < 5e-2 && r_ise < 5e-2, "ub {r_ub:e}, ise {r_ise:e}");
 }
+
+#[test]
+fn fast_tanh_and_angle_addition_agree_with_the_library() {
+    use mc_study::model::fastmath::{SHIFT_MAX, sin_cos_shift, tanh};
+    let mut worst_rel: f64 = 0.0;
+    let mut worst_abs: f64 = 0.0;
+    for i in -400_000..=400_000 {
+        let x = i as f64 * 1e-4; // [-40, 40]
+        let (a, b) = (tanh(x), x.tanh());
+        if x.abs() >= 0.2 {
+            worst_rel = worst_rel.max(((a - b) / b).abs());
+        } else {
+            worst_abs = worst_abs.max((a - b).abs());
+        }
+    }
+    // A few ulp (2.2e-16 each) where |x| ≥ 0.2; below, the documented absolute bound.
+    assert!(worst_rel < 1e-15, "relative {worst_rel:e}");
+    assert!(worst_abs < 2e-16, "absolute {worst_abs:e}");
+    assert_eq!(tanh(25.0), 1.0);
+    assert_eq!(tanh(-25.0), -1.0);
+    assert!(tanh(f64::NAN).is_nan() || tanh(f64::NAN).abs() == 1.0);
+    let mut worst: f64 = 0.0;
+    for i in 0..2000 {
+        let a = -3.0 + i as f64 * 3e-3;
+        for d in [SHIFT_MAX, -SHIFT_MAX, 3.7e-3, -1e-5, 1e-9] {
+            let (s, c) = sin_cos_shift(a.sin(), a.cos(), d);
+            let (s0, c0) = (a + d).sin_cos();
+            worst = worst.max((s - s0).abs()).max((c - c0).abs());
+        }
+    }
+    assert!(worst < 4.5e-16, "angle addition off by {worst:e}");
+}

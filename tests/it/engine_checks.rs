@@ -1,0 +1,84 @@
+//! The CPU engine's lockstep lanes against the one-instance reference path: bit-identical
+//! metrics for every controller, both transmissions, noise, quantization, divergence,
+//! delays off the sample grid and partial groups, on the widest and the baseline paths.
+
+use mc_study::engine::lanes::{self, LANES};
+use mc_study::model::{ControllerKind, simulate};
+
+use crate::common::study;
+
+fn check(text: &str) {
+    let s = study(text);
+    let sim = s.sim_config();
+    let table = s.reference_table::<f64>().unwrap();
+    let specs: Vec<_> = (0..s.n_instances())
+        .flat_map(|i| s.controllers.iter().map(move |&c| (i, c)))
+        .map(|(i, c)| s.spec(i, c))
+        .collect();
+    let want: Vec<_> = specs
+        .iter()
+        .map(|sp| simulate::<f64>(sp, &sim, &table, None))
+        .collect();
+    assert!(
+        want.iter().any(|m| m.diverged) && want.iter().any(|m| !m.diverged),
+        "the case should mix diverged and bounded runs"
+    );
+    for group in [1, 3, LANES] {
+        for (chunk, w) in specs.chunks(group).zip(want.chunks(group)) {
+            assert_eq!(
+                lanes::run(s.backlash, chunk, &sim, &table),
+                w,
+                "widest path, groups of {group}"
+            );
+            assert_eq!(
+                lanes::run_baseline(s.backlash, chunk, &sim, &table),
+                w,
+                "baseline path, groups of {group}"
+            );
+        }
+    }
+}
+
+const BASE: &str = r#"
+[study]
+name = "lanes"
+samples = 4
+controllers = ["adrc_predictor", "adrc", "pid_predictor"]
+[sim]
+duration = 1.0
+[sweep]
+"plant.delay" = [0.0123, 0.05]
+"#;
+
+#[test]
+fn lanes_match_the_reference_with_backlash_noise_and_quantization() {
+    check(&format!(
+        "{BASE}[plant]\nsigma_meas = 2e-4\ncounts = 40000\n[random]\n\"plant.alpha\" = {{ dist = \"uniform\", min = 0.0, max = 0.004 }}\n\"plant.ka\" = {{ dist = \"uniform\", min = 0.8, max = 1.2 }}\n"
+    ));
+}
+
+#[test]
+fn lanes_match_the_reference_on_the_rigid_arm_with_constant_input_gain() {
+    check(&format!(
+        "{BASE}[plant]\ntransmission = \"rigid\"\n[controller]\ninput_gain = \"constant\"\nassumed_delay = 0.04\n[random]\n\"plant.m2\" = {{ dist = \"uniform\", min = 0.4, max = 0.8 }}\n\"plant.q_offset\" = {{ dist = \"uniform\", min = -0.05, max = 0.05 }}\n"
+    ));
+}
+
+#[test]
+fn engine_results_do_not_depend_on_the_path() {
+    // The engine (lanes) and the f64 reference path agree through the public entry point.
+    let s = study(&format!(
+        "{BASE}[random]\n\"plant.alpha\" = {{ dist = \"uniform\", min = 0.0, max = 0.003 }}\n"
+    ));
+    let got = mc_study::engine::cpu::run::<f64>(&s, 0..s.n_jobs(), 2, &|_| {}).unwrap();
+    let table = s.reference_table::<f64>().unwrap();
+    for (j, m) in got.iter().enumerate() {
+        let (i, c) = (j as u64 / 3, s.controllers[j % 3]);
+        assert_eq!(
+            m,
+            &simulate::<f64>(&s.spec(i, c), &s.sim_config(), &table, None),
+            "job {j}"
+        );
+    }
+    let _ = ControllerKind::Adrc;
+}
