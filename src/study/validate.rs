@@ -145,6 +145,9 @@ fn section_keys(section: &str) -> Vec<String> {
     v
 }
 
+/// Most (instance, controller) runs one study may have (each result takes ~150 bytes).
+pub const MAX_RUNS: u64 = 20_000_000;
+
 const STUDY_KEYS: &[&str] = &["name", "description", "seed", "samples", "controllers"];
 const REFERENCE_KEYS: &[&str] = &["kind", "center", "radius", "omega", "elbow", "a", "b"];
 
@@ -323,6 +326,22 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
 
     let reference = reference(doc)?;
     let (sweep, random) = sweep_random(doc)?;
+    // Results are held in memory until written: bound the study's size.
+    let cells = sweep
+        .iter()
+        .try_fold(1u64, |a, x| a.checked_mul(x.values.len() as u64));
+    let runs = cells
+        .and_then(|c| c.checked_mul(samples))
+        .and_then(|n| n.checked_mul(controllers.len() as u64));
+    if runs.is_none_or(|n| n > MAX_RUNS) {
+        return Err(item_or_file(
+            "study.samples",
+            &format!(
+                "the study has {} runs (cells × samples × controllers); at most {MAX_RUNS} fit in one run: lower samples or the sweep",
+                runs.map_or("more than 2^64".to_string(), |n| n.to_string())
+            ),
+        ));
+    }
     let mut study = Study {
         name,
         description,

@@ -438,3 +438,48 @@ fn fast_tanh_and_angle_addition_agree_with_the_library() {
     }
     assert!(worst < 4.5e-16, "angle addition off by {worst:e}");
 }
+
+#[test]
+fn encoder_noise_and_quantization_reach_the_controller() {
+    let clean = sim_metrics("[plant]\ndelay = 0.03\n", ControllerKind::AdrcPredictor);
+    let noisy = sim_metrics(
+        "[plant]\ndelay = 0.03\nsigma_meas = 1e-2\n",
+        ControllerKind::AdrcPredictor,
+    );
+    let again = sim_metrics(
+        "[plant]\ndelay = 0.03\nsigma_meas = 1e-2\n",
+        ControllerKind::AdrcPredictor,
+    );
+    assert_eq!(noisy, again, "noise is drawn from the seed, reproducibly");
+    // 10 mrad of encoder noise, through a 35 rad/s observer, shakes the arm: larger error
+    // and torque peaks. (Around 1-3 mrad it lowers joint 2's error instead: dither
+    // against Coulomb friction, a real effect, so no monotonicity is asserted.)
+    assert!(
+        noisy.ub.unwrap() > clean.ub.unwrap(),
+        "{:?} vs {:?}",
+        noisy.ub,
+        clean.ub
+    );
+    assert!(noisy.ise[0].unwrap() > 2.0 * clean.ise[0].unwrap());
+    assert!(noisy.u_peak[0] > clean.u_peak[0]);
+    // 512 counts: a quantum of 0.0123 rad; the loop cannot hold the error far below half
+    // of it, and must not diverge.
+    let coarse = sim_metrics(
+        "[plant]\ndelay = 0.03\ncounts = 512\n",
+        ControllerKind::AdrcPredictor,
+    );
+    let q = std::f64::consts::TAU / 512.0;
+    assert!(
+        !coarse.diverged && coarse.ub_j[0].unwrap() > 0.25 * q,
+        "{coarse:?}"
+    );
+}
+
+#[test]
+fn joint_sine_reference_is_tracked() {
+    let m = sim_metrics(
+        "[reference]\nkind = \"joint_sine\"\n[plant]\ndelay = 0.05\n",
+        ControllerKind::AdrcPredictor,
+    );
+    assert!(!m.diverged && m.ub.unwrap() < 0.05, "{m:?}");
+}

@@ -7,35 +7,7 @@ const HEAD: &str = "[study]\nname = \"bad\"\nsamples = 2\n";
 
 /// Runs `mc-study run` on `HEAD + body` and checks the error names `line` and `key`.
 fn expect_error(body: &str, line: Option<usize>, key: &str, words: &str) {
-    let dir = tempfile::tempdir().unwrap();
-    let path = write(dir.path(), "bad.toml", &format!("{HEAD}{body}"));
-    let out = dir.path().join("res");
-    let o = run(&[
-        "run",
-        path.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    let err = stderr(&o);
-    assert_eq!(o.status.code(), Some(2), "exit code; stderr:\n{err}");
-    match line {
-        Some(l) => assert!(
-            err.contains(&format!("{}:{l}:", path.display())),
-            "no file:line {l} in:\n{err}"
-        ),
-        None => assert!(
-            err.contains(&path.display().to_string()),
-            "no file in:\n{err}"
-        ),
-    }
-    assert!(err.contains(key), "no key `{key}` in:\n{err}");
-    assert!(err.contains(words), "no `{words}` in:\n{err}");
-    assert!(!out.exists(), "a results folder was written");
-    let left: Vec<_> = std::fs::read_dir(dir.path())
-        .unwrap()
-        .map(|e| e.unwrap().file_name())
-        .collect();
-    assert_eq!(left.len(), 1, "files left behind: {left:?}");
+    expect_error_head(&format!("{HEAD}{body}"), line, key, words);
 }
 
 #[test]
@@ -218,6 +190,8 @@ fn missing_name() {
     expect_error_head("[study]\nsamples = 2\n", Some(1), "study.name", "missing");
 }
 
+/// Runs `mc-study run` on `text`: exit code 2, the error names the file (and `line`),
+/// `key` and `words`, and nothing is left in the folder but the study file.
 fn expect_error_head(text: &str, line: Option<usize>, key: &str, words: &str) {
     let dir = tempfile::tempdir().unwrap();
     let path = write(dir.path(), "bad.toml", text);
@@ -229,15 +203,25 @@ fn expect_error_head(text: &str, line: Option<usize>, key: &str, words: &str) {
         out.to_str().unwrap(),
     ]);
     let err = stderr(&o);
-    assert_eq!(o.status.code(), Some(2), "{err}");
-    if let Some(l) = line {
-        assert!(
+    assert_eq!(o.status.code(), Some(2), "exit code; stderr:\n{err}");
+    match line {
+        Some(l) => assert!(
             err.contains(&format!("{}:{l}:", path.display())),
-            "no line {l} in:\n{err}"
-        );
+            "no file:line {l} in:\n{err}"
+        ),
+        None => assert!(
+            err.contains(&path.display().to_string()),
+            "no file in:\n{err}"
+        ),
     }
-    assert!(err.contains(key) && err.contains(words), "{err}");
-    assert!(!out.exists());
+    assert!(err.contains(key), "no key `{key}` in:\n{err}");
+    assert!(err.contains(words), "no `{words}` in:\n{err}");
+    assert!(!out.exists(), "a results folder was written");
+    let left: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(left.len(), 1, "files left behind: {left:?}");
 }
 
 #[test]
@@ -267,4 +251,14 @@ fn bad_set_value_names_the_override() {
         "{err}"
     );
     assert!(!out.exists());
+}
+
+#[test]
+fn too_large_a_study() {
+    expect_error_head(
+        "[study]\nname = \"big\"\nsamples = 1000000000\n",
+        Some(3),
+        "study.samples",
+        "runs",
+    );
 }
