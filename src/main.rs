@@ -8,6 +8,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand, ValueEnum};
 
+use mc_study::engine::gpu;
 use mc_study::model::{ControllerKind, TraceRow, simulate};
 use mc_study::report::tables::{self, RunInfo};
 use mc_study::study::{self, Study};
@@ -23,10 +24,14 @@ struct Cli {
     cmd: Cmd,
 }
 
-#[derive(Clone, Copy, ValueEnum)]
+#[derive(Clone, Copy, PartialEq, ValueEnum)]
 enum Backend {
     /// The float64 reference engine on a rayon thread pool.
     Cpu,
+    /// The float32 WGSL engine on any wgpu adapter (a software one such as lavapipe too).
+    Gpu,
+    /// A hardware GPU adapter if there is one, else the CPU engine.
+    Auto,
 }
 
 #[derive(Subcommand)]
@@ -39,6 +44,9 @@ enum Cmd {
         out: Option<PathBuf>,
         #[arg(long, value_enum, default_value = "cpu")]
         backend: Backend,
+        /// With --backend gpu/auto: use the adapter whose name contains this.
+        #[arg(long)]
+        adapter: Option<String>,
         /// Worker threads (default: all cores).
         #[arg(long, default_value_t = 0)]
         threads: usize,
@@ -79,9 +87,25 @@ enum Cmd {
         /// Simulated time per instance [s] (the default scenario's 8 s).
         #[arg(long, default_value_t = 8.0)]
         duration: f64,
+        /// Also run the GPU engine on these batch sizes (e.g. --gpu 1000,10000,100000).
+        #[arg(long, value_delimiter = ',')]
+        gpu: Vec<u64>,
+        #[arg(long)]
+        adapter: Option<String>,
     },
     /// Print the reference of every numeric study key (markdown).
     Keys,
+    /// Run the same instances on the GPU and CPU engines and compare them.
+    Verify {
+        study: PathBuf,
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+        /// Random instances per cell (overrides study.samples).
+        #[arg(long)]
+        samples: Option<u64>,
+        #[arg(long)]
+        adapter: Option<String>,
+    },
 }
 
 fn main() {
@@ -97,11 +121,18 @@ fn real_main(cli: Cli) -> Result<()> {
         Cmd::Run {
             study,
             out,
-            backend: Backend::Cpu,
+            backend,
+            adapter,
             threads,
             sets,
             force,
-        } => run(study, out, threads, sets, force),
+        } => run(study, out, backend, adapter, threads, sets, force),
+        Cmd::Verify {
+            study,
+            sets,
+            samples,
+            adapter,
+        } => verify(study, sets, samples, adapter),
         Cmd::Validate { study, sets } => {
             let s = study::validate::load(&study, &sets)?;
             println!(
@@ -138,7 +169,9 @@ fn real_main(cli: Cli) -> Result<()> {
         Cmd::Bench {
             instances,
             duration,
-        } => bench(instances, duration),
+            gpu,
+            adapter,
+        } => bench(instances, duration, gpu, adapter),
         Cmd::Keys => {
             print!("{}", study::params::markdown_reference());
             Ok(())
@@ -209,6 +242,8 @@ impl Progress {
 fn run(
     path: PathBuf,
     out: Option<PathBuf>,
+    backend: Backend,
+    adapter: Option<String>,
     threads: usize,
     sets: Vec<String>,
     force: bool,
@@ -221,22 +256,56 @@ fn run(
     } else {
         threads
     };
+    let gpu = match backend {
+        Backend::Cpu => None,
+        Backend::Gpu => {
+            gpu::check_supported(&s)?;
+            Some(gpu::Gpu::open(adapter.as_deref())?)
+        }
+        Backend::Auto => match gpu::Gpu::open(adapter.as_deref()) {
+            Ok(g) if g.software => {
+                eprintln!(
+                    "auto: only a software adapter ({}) was found; using the CPU engine",
+                    g.adapter
+                );
+                None
+            }
+            Ok(g) => match gpu::check_supported(&s) {
+                Ok(()) => Some(g),
+                Err(e) => {
+                    eprintln!("auto: {e}; using the CPU engine");
+                    None
+                }
+            },
+            Err(e) => {
+                eprintln!("auto: {e}; using the CPU engine");
+                None
+            }
+        },
+    };
+    let engine = match &gpu {
+        Some(g) => format!("the GPU engine on {}", g.adapter),
+        None => format!("the CPU engine ({threads_used} threads)"),
+    };
     eprintln!(
-        "running {}: {} instances × {} controllers = {} runs of {} steps on the CPU engine ({} threads)",
+        "running {}: {} instances × {} controllers = {} runs of {} steps on {engine}",
         s.name,
         s.n_instances(),
         s.controllers.len(),
         s.n_jobs(),
-        s.steps_per_job(),
-        threads_used
+        s.steps_per_job()
     );
     let started = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_secs());
     let progress = Progress::new(s.n_jobs(), s.steps_per_job());
     let t0 = Instant::now();
-    let metrics =
-        mc_study::engine::cpu::run::<f64>(&s, 0..s.n_jobs(), threads_used, &|d| progress.tick(d))?;
+    let metrics = match &gpu {
+        Some(g) => run_gpu(&s, g, &|d| progress.tick(d))?,
+        None => mc_study::engine::cpu::run::<f64>(&s, 0..s.n_jobs(), threads_used, &|d| {
+            progress.tick(d)
+        })?,
+    };
     let wall = t0.elapsed().as_secs_f64();
     progress.finish();
     let rate = (s.n_jobs() * s.steps_per_job()) as f64 / wall.max(1e-9);
@@ -244,9 +313,12 @@ fn run(
         tool: "mc-study".into(),
         version: env!("CARGO_PKG_VERSION").into(),
         git_commit: mc_study::GIT_COMMIT.into(),
-        backend: "cpu".into(),
-        threads: threads_used,
-        precision: "f64".into(),
+        backend: match &gpu {
+            Some(g) => format!("gpu: {}", g.adapter),
+            None => "cpu".into(),
+        },
+        threads: if gpu.is_some() { 1 } else { threads_used },
+        precision: if gpu.is_some() { "f32" } else { "f64" }.into(),
         started_unix_s: started,
         wall_s: wall,
         instance_steps_per_s: rate,
@@ -258,6 +330,53 @@ fn run(
         metrics.len()
     );
     println!("{}", out.display());
+    Ok(())
+}
+
+/// Every job of the study on the GPU, in job order.
+fn run_gpu(
+    s: &Study,
+    g: &gpu::Gpu,
+    progress: &dyn Fn(u64),
+) -> Result<Vec<mc_study::model::Metrics>> {
+    let nc = s.controllers.len() as u64;
+    let specs: Vec<_> = (0..s.n_jobs())
+        .map(|j| s.spec(j / nc, s.controllers[(j % nc) as usize]))
+        .collect();
+    let table = s.reference_table::<f64>()?;
+    Ok(g.run(&specs, s.backlash, &s.sim_config(), &table, progress)?)
+}
+
+fn verify(
+    path: PathBuf,
+    mut sets: Vec<String>,
+    samples: Option<u64>,
+    adapter: Option<String>,
+) -> Result<()> {
+    if let Some(n) = samples {
+        sets.push(format!("study.samples={n}"));
+    }
+    let s = study::validate::load(&path, &sets)?;
+    gpu::check_supported(&s)?;
+    let g = gpu::Gpu::open(adapter.as_deref())?;
+    eprintln!(
+        "verifying {}: {} runs on {} against the CPU engine (f64)",
+        s.name,
+        s.n_jobs(),
+        g.adapter
+    );
+    let t0 = Instant::now();
+    let got = run_gpu(&s, &g, &|_| {})?;
+    let t_gpu = t0.elapsed().as_secs_f64();
+    let t0 = Instant::now();
+    let want = mc_study::engine::cpu::run::<f64>(&s, 0..s.n_jobs(), 0, &|_| {})?;
+    let t_cpu = t0.elapsed().as_secs_f64();
+    let report = mc_study::engine::verify::compare(&got, &want);
+    print!("{report}");
+    println!("GPU {t_gpu:.2} s, CPU {t_cpu:.2} s");
+    if !report.pass {
+        bail!("the GPU engine differs from the CPU engine beyond the tolerances above");
+    }
     Ok(())
 }
 
@@ -339,16 +458,26 @@ fn write_trace(path: &std::path::Path, rows: &[TraceRow]) -> Result<()> {
     Ok(())
 }
 
-fn bench(instances: u64, duration: f64) -> Result<()> {
+fn bench_study(instances: u64, duration: f64) -> Result<Study> {
     let text = format!(
         "[study]\nname = \"bench\"\nsamples = {instances}\ncontrollers = [\"adrc_predictor\"]\n[sim]\nduration = {duration:?}\n[random]\n\"plant.m2\" = {{ dist = \"uniform\", min = 0.55, max = 0.65 }}\n"
     );
-    let s: Study = study::validate::from_str("<bench>", &text, &[])?;
+    Ok(study::validate::from_str("<bench>", &text, &[])?)
+}
+
+fn bench(
+    instances: u64,
+    duration: f64,
+    gpu_sizes: Vec<u64>,
+    adapter: Option<String>,
+) -> Result<()> {
+    let s = bench_study(instances, duration)?;
     let all = std::thread::available_parallelism().map_or(1, |n| n.get());
     println!(
-        "CPU engine, default backlash circle scenario, adrc_predictor, {instances} instances × {duration} s ({} steps each)",
+        "default backlash circle scenario, adrc_predictor, {duration} s ({} steps per instance)",
         s.steps_per_job()
     );
+    println!("CPU engine, {instances} instances:");
     let mut rates = Vec::new();
     for threads in [1, all] {
         let t0 = Instant::now();
@@ -362,5 +491,24 @@ fn bench(instances: u64, duration: f64) -> Result<()> {
         rates.push(rate);
     }
     println!("  parallel speed-up: {:.2}×", rates[1] / rates[0]);
+    if !gpu_sizes.is_empty() {
+        let g = gpu::Gpu::open(adapter.as_deref())?;
+        println!(
+            "GPU engine on {} (upload, dispatch and readback included):",
+            g.adapter
+        );
+        for n in gpu_sizes {
+            let s = bench_study(n, duration)?;
+            let t0 = Instant::now();
+            let m = run_gpu(&s, &g, &|_| {})?;
+            let wall = t0.elapsed().as_secs_f64();
+            let rate = (s.n_jobs() * s.steps_per_job()) as f64 / wall;
+            let div = m.iter().filter(|m| m.diverged).count();
+            println!(
+                "  f32, {n} instances: {rate:.3e} instance-steps/s ({wall:.2} s, {div} diverged), {:.2}× the CPU engine on {all} threads",
+                rate / rates[1]
+            );
+        }
+    }
     Ok(())
 }

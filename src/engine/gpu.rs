@@ -1,0 +1,459 @@
+//! The GPU engine: `shaders/step.wgsl` through wgpu, one invocation per instance, float32.
+//! Instances go in batches that fit the device's storage-binding limit; the run is cut
+//! into dispatches of a bounded number of samples (state kept in buffers between them),
+//! so no submission runs long enough to trip a watchdog and progress can be reported.
+//! Only metrics come back.
+
+use wgpu::util::DeviceExt;
+
+use super::layout::{GpuInstance, GpuParams, GpuState, STEP_WGSL};
+use crate::model::sim::hold;
+use crate::model::{Arm, ControllerKind, InputGain, InstanceSpec, Metrics, RefTable, SimConfig};
+use crate::study::{P, Study};
+
+/// Why the GPU engine cannot run.
+#[derive(Debug, thiserror::Error)]
+pub enum GpuError {
+    #[error("no GPU adapter found{}; run with --backend cpu", if .0.is_empty() { String::new() } else { format!(" matching `{}` (available: {})", .0, .1) })]
+    NoAdapter(String, String),
+    #[error("cannot open the GPU device `{0}`: {1}")]
+    Device(String, String),
+    #[error("the GPU engine does not model {0} yet; run with --backend cpu")]
+    Unsupported(String),
+    #[error("reading results back from the GPU failed: {0}")]
+    Readback(String),
+}
+
+/// An opened device with the compiled pipeline.
+pub struct Gpu {
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    pipeline: wgpu::ComputePipeline,
+    layout: wgpu::BindGroupLayout,
+    /// "name (device type, backend)".
+    pub adapter: String,
+    /// Whether the adapter is a software rasterizer (lavapipe) or a CPU.
+    pub software: bool,
+    max_binding: u64,
+}
+
+fn describe(a: &wgpu::Adapter) -> (String, bool) {
+    let i = a.get_info();
+    (
+        format!("{} ({:?}, {:?})", i.name, i.device_type, i.backend),
+        i.device_type == wgpu::DeviceType::Cpu,
+    )
+}
+
+impl Gpu {
+    /// Opens the first adapter whose name contains `name` (any adapter if `None`;
+    /// hardware adapters first).
+    pub fn open(name: Option<&str>) -> Result<Gpu, GpuError> {
+        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle());
+        let mut adapters = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()));
+        adapters.sort_by_key(|a| describe(a).1);
+        let all: Vec<String> = adapters.iter().map(|a| describe(a).0).collect();
+        let adapter = adapters
+            .into_iter()
+            .find(|a| {
+                name.is_none_or(|n| a.get_info().name.to_lowercase().contains(&n.to_lowercase()))
+            })
+            .ok_or_else(|| {
+                GpuError::NoAdapter(
+                    name.unwrap_or("").to_string(),
+                    if all.is_empty() {
+                        "none".into()
+                    } else {
+                        all.join(", ")
+                    },
+                )
+            })?;
+        let (desc, software) = describe(&adapter);
+        let limits = adapter.limits();
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("mc-study"),
+            required_features: wgpu::Features::empty(),
+            required_limits: limits.clone(),
+            ..Default::default()
+        }))
+        .map_err(|e| GpuError::Device(desc.clone(), e.to_string()))?;
+        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("step.wgsl"),
+            source: wgpu::ShaderSource::Wgsl(STEP_WGSL.into()),
+        });
+        let entry = |binding: u32, ty: wgpu::BufferBindingType| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty: wgpu::BindingType::Buffer {
+                ty,
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
+            count: None,
+        };
+        let ro = wgpu::BufferBindingType::Storage { read_only: true };
+        let rw = wgpu::BufferBindingType::Storage { read_only: false };
+        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("step"),
+            entries: &[
+                entry(0, wgpu::BufferBindingType::Uniform),
+                entry(1, ro),
+                entry(2, rw),
+                entry(3, rw),
+                entry(4, rw),
+                entry(5, ro),
+                entry(6, ro),
+            ],
+        });
+        let pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("step"),
+            bind_group_layouts: &[Some(&layout)],
+            immediate_size: 0,
+        });
+        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some("step"),
+            layout: Some(&pl),
+            module: &module,
+            entry_point: Some("main"),
+            compilation_options: Default::default(),
+            cache: None,
+        });
+        Ok(Gpu {
+            device,
+            queue,
+            pipeline,
+            layout,
+            adapter: desc,
+            software,
+            max_binding: limits.max_storage_buffer_binding_size as u64,
+        })
+    }
+}
+
+/// Refuses what the shader does not model (encoder noise).
+pub fn check_supported(study: &Study) -> Result<(), GpuError> {
+    let noisy = study.nominal.get(P::SIGMA_MEAS) > 0.0
+        || study
+            .sweep
+            .iter()
+            .any(|a| a.def.slot == P::SIGMA_MEAS && a.values.iter().any(|v| *v > 0.0))
+        || study.random.iter().any(|r| r.def.slot == P::SIGMA_MEAS);
+    if noisy {
+        return Err(GpuError::Unsupported(
+            "encoder noise (plant.sigma_meas > 0)".into(),
+        ));
+    }
+    Ok(())
+}
+
+fn f2(a: [f64; 2]) -> [f32; 2] {
+    [a[0] as f32, a[1] as f32]
+}
+
+/// The constants and initial state of one instance, computed in float64 on the host.
+fn pack(spec: &InstanceSpec, sim: &SimConfig, q_ref0: [f64; 2]) -> (GpuInstance, GpuState) {
+    let arm = Arm::<f64>::new(&spec.arm);
+    let nom = Arm::<f64>::new(&spec.nominal);
+    let q0 = [q_ref0[0] + spec.q_offset[0], q_ref0[1] + spec.q_offset[1]];
+    let (u_hold, v_hold) = hold(&nom, spec.controller.input_gain, glam::DVec2::from(q0));
+    let ud_hold = [
+        spec.arm.ka[0] * u_hold.x.clamp(-spec.arm.umax[0], spec.arm.umax[0]),
+        spec.arm.ka[1] * u_hold.y.clamp(-spec.arm.umax[1], spec.arm.umax[1]),
+    ];
+    let c = &spec.controller;
+    let pid = c.kind == ControllerKind::PidPredictor;
+    let counts = spec.encoder.counts;
+    let quantum = if counts > 0 {
+        std::f64::consts::TAU / counts as f64
+    } else {
+        0.0
+    };
+    let quant = |x: f64| {
+        if counts > 0 {
+            (x / quantum).round() * quantum
+        } else {
+            x
+        }
+    };
+    let y0 = [quant(q0[0]), quant(q0[1])];
+    let (diag, constant) = match c.input_gain {
+        InputGain::Model => ([0.0, 0.0], 0),
+        InputGain::Constant(m) => (m, 1),
+    };
+    let mut phi = [0f32; 25];
+    for a in 0..5 {
+        for b in 0..5 {
+            phi[a * 5 + b] = c.observer.phi[a][b] as f32;
+        }
+    }
+    let g = GpuInstance {
+        arm: [
+            arm.a1, arm.a2, arm.a3, arm.g1, arm.g2, arm.b1, arm.b2, arm.fc1, arm.fc2, arm.inv_vs,
+            arm.jm, arm.inv_jm, arm.bm, arm.ks, arm.cs, arm.alpha1, arm.alpha2, arm.l1, arm.l2,
+            0.0,
+        ]
+        .map(|x| x as f32),
+        nom: [nom.a1, nom.a2, nom.a3, nom.jm, diag[0], diag[1]].map(|x| x as f32),
+        umax: f2(spec.arm.umax),
+        ka: f2(spec.arm.ka),
+        kp: f2(c.kp),
+        kd: f2(c.kd),
+        ki: f2(c.ki),
+        q0: f2(q0),
+        ud_hold: f2(ud_hold),
+        v_hold: f2([v_hold.x, v_hold.y]),
+        ts: c.ts as f32,
+        tau_hat: (c.ts * c.d as f64) as f32,
+        quantum: quantum as f32,
+        dq: (spec.delay_steps / sim.r) as u32,
+        dr: (spec.delay_steps % sim.r) as u32,
+        d: c.d as u32,
+        pid: pid as u32,
+        n_obs: c.observer.n as u32,
+        const_gain: constant,
+        _pad0: 0,
+        phi,
+        gv: c.observer.gv.map(|x| x as f32),
+        gy: c.observer.gy.map(|x| x as f32),
+        _pad1: [0.0; 3],
+    };
+    let mut s = GpuState {
+        x: [q0[0], q0[1], 0.0, 0.0, q0[0], q0[1], 0.0, 0.0].map(|x| x as f32),
+        y_prev: f2(y0),
+        ..Default::default()
+    };
+    s.z0[0] = y0[0] as f32;
+    s.z1[0] = y0[1] as f32;
+    if pid {
+        s.integ = [(-v_hold.x / c.ki[0]) as f32, (-v_hold.y / c.ki[1]) as f32];
+    } else {
+        s.z0[2] = -v_hold.x as f32;
+        s.z1[2] = -v_hold.y as f32;
+    }
+    let e0 = [q0[0] - q_ref0[0], q0[1] - q_ref0[1]];
+    s.e2_prev = [(e0[0] * e0[0]) as f32, (e0[1] * e0[1]) as f32];
+    (g, s)
+}
+
+fn metrics(s: &GpuState, sim: &SimConfig, spec: &InstanceSpec, table: &RefTable<f64>) -> Metrics {
+    let sat_frac = if s.samples > 0 {
+        s.sat as f64 / s.samples as f64
+    } else {
+        0.0
+    };
+    let u_peak = [s.u_peak[0] as f64, s.u_peak[1] as f64];
+    if s.diverged_at != 0 {
+        return Metrics {
+            u_peak,
+            sat_frac,
+            diverged: true,
+            diverged_at: Some(s.diverged_at as f64 * sim.h),
+            ..Default::default()
+        };
+    }
+    let (mut ubj, mut ub2, mut ee2) = (
+        [s.ub_j[0] as f64, s.ub_j[1] as f64],
+        s.ub2 as f64,
+        s.ee2 as f64,
+    );
+    if sim.n_window == 0 {
+        // t = 0 belongs to a window that covers the whole run (as `Instance::finish`).
+        let e = spec.q_offset;
+        let arm = Arm::<f64>::new(&spec.arm);
+        let q0 = table.q[0] + glam::DVec2::from(e);
+        let d = arm.fk(q0) - table.p[0];
+        ubj = [ubj[0].max(e[0].abs()), ubj[1].max(e[1].abs())];
+        ub2 = ub2.max(e[0] * e[0] + e[1] * e[1]);
+        ee2 = ee2.max(d.dot(d));
+    }
+    Metrics {
+        ise: [Some(s.ise[0] as f64), Some(s.ise[1] as f64)],
+        ub_j: [Some(ubj[0]), Some(ubj[1])],
+        ub: Some(ub2.sqrt()),
+        ee_ub: Some(ee2.sqrt()),
+        u_peak,
+        sat_frac,
+        diverged: false,
+        diverged_at: None,
+    }
+}
+
+/// Samples per dispatch: bounded so each submission stays short.
+pub const SAMPLES_PER_DISPATCH: usize = 250;
+const WG: u32 = 64;
+
+impl Gpu {
+    /// Integrates `specs` (one transmission) and returns their metrics in order.
+    pub fn run(
+        &self,
+        specs: &[InstanceSpec],
+        backlash: bool,
+        sim: &SimConfig,
+        table: &RefTable<f64>,
+        progress: &dyn Fn(u64),
+    ) -> Result<Vec<Metrics>, GpuError> {
+        let dev = &self.device;
+        let n_samples = sim.n_steps / sim.r;
+        // Reference tables in float32.
+        let rq: Vec<[f32; 4]> = table
+            .q
+            .iter()
+            .zip(&table.p)
+            .map(|(q, p)| [q.x as f32, q.y as f32, p.x as f32, p.y as f32])
+            .collect();
+        let rs: Vec<[f32; 2]> = table
+            .samp
+            .iter()
+            .flat_map(|s| s.iter().map(|v| [v.x as f32, v.y as f32]))
+            .collect();
+        let storage = wgpu::BufferUsages::STORAGE;
+        let ref_q = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("ref_q"),
+            contents: bytemuck::cast_slice(&rq),
+            usage: storage,
+        });
+        let ref_s = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("ref_s"),
+            contents: bytemuck::cast_slice(&rs),
+            usage: storage,
+        });
+        let hist = specs.iter().map(|s| s.controller.d + 1).max().unwrap_or(1) as u64;
+        let uhist = specs
+            .iter()
+            .map(|s| s.delay_steps / sim.r + 2)
+            .max()
+            .unwrap_or(2) as u64;
+        // Batch size from the binding limit (the v history is the largest per-instance buffer).
+        let per = (hist.max(uhist) * 8).max(size_of::<GpuInstance>() as u64);
+        let batch = ((self.max_binding / per) as usize).clamp(1, 1 << 20);
+        let mut out = Vec::with_capacity(specs.len());
+        let mut done = 0u64;
+        for chunk in specs.chunks(batch) {
+            let n = chunk.len();
+            let (insts, states): (Vec<GpuInstance>, Vec<GpuState>) = chunk
+                .iter()
+                .map(|s| pack(s, sim, [table.q[0].x, table.q[0].y]))
+                .unzip();
+            let mut vinit = vec![[0f32; 2]; hist as usize * n];
+            for slot in 0..hist as usize {
+                for (i, g) in insts.iter().enumerate() {
+                    vinit[slot * n + i] = g.v_hold;
+                }
+            }
+            let b_inst = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("inst"),
+                contents: bytemuck::cast_slice(&insts),
+                usage: storage,
+            });
+            let b_state = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("state"),
+                contents: bytemuck::cast_slice(&states),
+                usage: storage | wgpu::BufferUsages::COPY_SRC,
+            });
+            let b_v = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("vbuf"),
+                contents: bytemuck::cast_slice(&vinit),
+                usage: storage,
+            });
+            let b_u = dev.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("ubuf"),
+                size: uhist * n as u64 * 8,
+                usage: storage,
+                mapped_at_creation: false,
+            });
+            let b_par = dev.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("params"),
+                size: size_of::<GpuParams>() as u64,
+                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            });
+            let bind = dev.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("step"),
+                layout: &self.layout,
+                entries: &[&b_par, &b_inst, &b_state, &b_v, &b_u, &ref_q, &ref_s]
+                    .iter()
+                    .enumerate()
+                    .map(|(i, b)| wgpu::BindGroupEntry {
+                        binding: i as u32,
+                        resource: b.as_entire_binding(),
+                    })
+                    .collect::<Vec<_>>(),
+            });
+            let groups = (n as u32).div_ceil(WG);
+            let (gx, gy) = (groups.min(65_535), groups.div_ceil(65_535));
+            let mut k0 = 0;
+            while k0 < n_samples {
+                let k1 = (k0 + SAMPLES_PER_DISPATCH).min(n_samples);
+                let params = GpuParams {
+                    n_inst: n as u32,
+                    k0: k0 as u32,
+                    k1: k1 as u32,
+                    r: sim.r as u32,
+                    n_window: sim.n_window as u32,
+                    hist: hist as u32,
+                    uhist: uhist as u32,
+                    backlash: backlash as u32,
+                    h: sim.h as f32,
+                    e_fail2: (sim.e_fail * sim.e_fail) as f32,
+                    _p0: 0,
+                    _p1: 0,
+                };
+                self.queue
+                    .write_buffer(&b_par, 0, bytemuck::bytes_of(&params));
+                let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                    label: Some("step"),
+                });
+                {
+                    let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                        label: Some("step"),
+                        timestamp_writes: None,
+                    });
+                    pass.set_pipeline(&self.pipeline);
+                    pass.set_bind_group(0, &bind, &[]);
+                    pass.dispatch_workgroups(gx, gy, 1);
+                }
+                self.queue.submit([enc.finish()]);
+                dev.poll(wgpu::PollType::wait_indefinitely())
+                    .map_err(|e| GpuError::Readback(e.to_string()))?;
+                k0 = k1;
+            }
+            let size = (n * size_of::<GpuState>()) as u64;
+            let staging = dev.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("readback"),
+                size,
+                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            });
+            let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("readback"),
+            });
+            enc.copy_buffer_to_buffer(&b_state, 0, &staging, 0, size);
+            self.queue.submit([enc.finish()]);
+            let slice = staging.slice(..);
+            let (tx, rx) = std::sync::mpsc::channel();
+            slice.map_async(wgpu::MapMode::Read, move |r| {
+                let _ = tx.send(r);
+            });
+            dev.poll(wgpu::PollType::wait_indefinitely())
+                .map_err(|e| GpuError::Readback(e.to_string()))?;
+            rx.recv()
+                .map_err(|e| GpuError::Readback(e.to_string()))?
+                .map_err(|e| GpuError::Readback(e.to_string()))?;
+            {
+                let view = slice
+                    .get_mapped_range()
+                    .map_err(|e| GpuError::Readback(e.to_string()))?;
+                let st: &[GpuState] = bytemuck::cast_slice(&view);
+                out.extend(
+                    st.iter()
+                        .zip(chunk)
+                        .map(|(s, spec)| metrics(s, sim, spec, table)),
+                );
+            }
+            staging.unmap();
+            done += n as u64;
+            progress(done);
+        }
+        Ok(out)
+    }
+}

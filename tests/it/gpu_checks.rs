@@ -1,0 +1,105 @@
+//! The GPU engine: the WGSL validated by naga with struct sizes against the Rust twins (no
+//! adapter needed), and GPU (float32) against CPU (float64) on the same instances for
+//! every controller and both transmissions, on whatever adapter there is (lavapipe in
+//! CI). A missing adapter fails these tests loudly; it never skips them.
+
+use mc_study::engine::gpu::Gpu;
+use mc_study::engine::layout::{GpuInstance, GpuParams, GpuState, STEP_WGSL};
+use mc_study::engine::verify::{self, RTOL};
+
+use crate::common::study;
+
+#[test]
+fn shader_validates_and_its_structs_match_the_rust_layout() {
+    let module = naga::front::wgsl::parse_str(STEP_WGSL)
+        .unwrap_or_else(|e| panic!("{}", e.emit_to_string(STEP_WGSL)));
+    let info = naga::valid::Validator::new(
+        naga::valid::ValidationFlags::all(),
+        naga::valid::Capabilities::all(),
+    )
+    .validate(&module);
+    if let Err(e) = info {
+        panic!("{}", e.emit_to_string(STEP_WGSL));
+    }
+    let mut layouter = naga::proc::Layouter::default();
+    layouter.update(module.to_ctx()).unwrap();
+    let size = |name: &str| {
+        let (h, _) = module
+            .types
+            .iter()
+            .find(|(_, t)| t.name.as_deref() == Some(name))
+            .unwrap_or_else(|| panic!("no struct {name}"));
+        layouter[h].size as usize
+    };
+    assert_eq!(size("Params"), size_of::<GpuParams>());
+    assert_eq!(size("Inst"), size_of::<GpuInstance>());
+    assert_eq!(size("St"), size_of::<GpuState>());
+}
+
+/// lavapipe uses every core: the GPU tests take turns.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn gpu() -> Gpu {
+    Gpu::open(None).unwrap_or_else(|e| panic!("the GPU tests need a wgpu adapter (lavapipe: apt-get install mesa-vulkan-drivers libvulkan1): {e}"))
+}
+
+/// GPU against CPU on every job of `text`; returns the report.
+fn compare(text: &str) -> verify::Report {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let s = study(text);
+    let g = gpu();
+    let nc = s.controllers.len() as u64;
+    let specs: Vec<_> = (0..s.n_jobs())
+        .map(|j| s.spec(j / nc, s.controllers[(j % nc) as usize]))
+        .collect();
+    let table = s.reference_table::<f64>().unwrap();
+    let got = g
+        .run(&specs, s.backlash, &s.sim_config(), &table, &|_| {})
+        .unwrap();
+    let want = mc_study::engine::cpu::run::<f64>(&s, 0..s.n_jobs(), 0, &|_| {}).unwrap();
+    let r = verify::compare(&got, &want);
+    eprintln!("{} on {}:\n{r}", s.name, g.adapter);
+    if !r.pass {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/out");
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(
+            dir.join(format!("{}.txt", s.name)),
+            format!("gpu:\n{got:#?}\ncpu:\n{want:#?}\n"),
+        )
+        .unwrap();
+    }
+    r
+}
+
+#[test]
+fn gpu_matches_cpu_for_every_controller_and_both_transmissions() {
+    for transmission in ["backlash", "rigid"] {
+        // 0.3 s = 300 samples: two dispatches of at most 250 samples.
+        let r = compare(&format!(
+            "[study]\nname = \"gpu_{transmission}\"\nsamples = 2\n[sim]\nduration = 0.3\nwindow = 0.15\n[plant]\ntransmission = \"{transmission}\"\n[controller]\nassumed_delay = \"true\"\n[sweep]\n\"plant.delay\" = [0.0, 0.0237, 0.05]\n[random]\n\"plant.m2\" = {{ dist = \"uniform\", min = 0.5, max = 0.7 }}\n\"plant.ka\" = {{ dist = \"uniform\", min = 0.9, max = 1.1 }}\n"
+        ));
+        assert!(r.pass, "{r}");
+        assert_eq!(r.n, 18);
+    }
+}
+
+#[test]
+fn gpu_handles_batches_that_are_not_a_multiple_of_the_workgroup() {
+    // 6·64 + 37 = 421 runs; conventional ADRC at 50 ms diverges, so verdicts are checked too.
+    let r = compare(
+        "[study]\nname = \"gpu_421\"\nsamples = 421\ncontrollers = [\"adrc\"]\n[sim]\nduration = 0.1\nwindow = 0.05\n[plant]\ndelay = 0.03\ncounts = 65536\n[random]\n\"plant.q_offset\" = { dist = \"uniform\", min = -0.02, max = 0.02 }\n",
+    );
+    assert!(r.pass, "{r}");
+    assert_eq!(r.n, 421);
+    let worst = r.metrics.iter().map(|d| d.max_rel).fold(0.0, f64::max);
+    assert!(worst < RTOL, "{worst}");
+}
+
+#[test]
+fn gpu_refuses_encoder_noise_with_a_clear_error() {
+    let s = study("[study]\nname = \"n\"\n[plant]\nsigma_meas = 1e-4\n");
+    let e = mc_study::engine::gpu::check_supported(&s)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("--backend cpu"), "{e}");
+}
