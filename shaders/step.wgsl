@@ -2,8 +2,16 @@
 // delay line, RK4, the three controllers, and the metrics, over a chunk of samples.
 // Rust twin: src/model/sim.rs (Instance), src/model/arm.rs (Arm::deriv8),
 // src/model/controller.rs (Controller::step), src/model/metrics.rs (Acc).
-// Intentional differences from the twin: float32; sin/cos/tanh from WGSL (no angle
-// addition); no encoder noise (the host refuses studies that need it).
+// Intentional differences from the twin, all for float32 precision:
+// - the plant's angles are integrated as deviations from the reference, δ = q − q*(t_n)
+//   and φ = θm − q*(t_n) (velocities stay absolute). The RK4 update is the twin's,
+//   rearranged: δ_{n+1} = δ_n + (h/6 Σ k_q − Δq*_n), with Δq*_n = q*_{n+1} − q*_n computed
+//   in float64 on the host, so no absolute angle (ulp 1.2e-7 rad) is ever accumulated;
+//   absolute angles q*_n + δ appear only as arguments of sin and cos. The tracking error
+//   is δ itself, and the end-effector error comes from difference formulas.
+// - the observer runs in innovation (delta) form (see the observer update below).
+// - sin/cos at every stage from our own polynomial (no angle addition).
+// - no encoder noise (the host refuses studies that need it).
 
 // Keep in sync with `GpuParams` in src/engine/layout.rs (48 bytes).
 struct Params {
@@ -46,7 +54,8 @@ struct Inst {
     phi: array<f32, 25>,
     gv: array<f32, 5>,
     gy: array<f32, 5>,
-    _pad1: array<f32, 3>,
+    _pad1: f32,
+    dl: vec2<f32>,           // true minus nominal link lengths
 }
 
 // Keep in sync with `GpuState` in src/engine/layout.rs (192 bytes).
@@ -76,8 +85,42 @@ struct St {
 @group(0) @binding(4) var<storage, read_write> ubuf: array<vec2<f32>>;   // slot-major
 @group(0) @binding(5) var<storage, read> ref_q: array<vec4<f32>>;        // (q*, p*) on the plant grid
 @group(0) @binding(6) var<storage, read> ref_s: array<vec2<f32>>;        // (q*, q̇*, q̈*) per sample, 3 entries each
+@group(0) @binding(7) var<storage, read> ref_dq: array<vec2<f32>>;       // q*_{n+1} − q*_n (from float64)
 
 var<private> A: array<f32, 20>;
+
+// sin and cos, written out rather than taken from the driver: Vulkan lets sin/cos be off by
+// 2^-11 in absolute terms, and real drivers use fast approximations. Cody–Waite reduction
+// by π/2 (three-part constant) and Cephes' sinf/cosf polynomials on |r| ≤ π/4: ~1 ulp.
+fn sincos(x: f32) -> vec2<f32> {
+    let j = round(x * 0.63661977236758134);
+    let r = ((x - j * 1.5703125) - j * 4.837512969970703125e-4) - j * 7.54978995489188216e-8;
+    let z = r * r;
+    let s = r + r * z * (-1.6666654611e-1 + z * (8.3321608736e-3 + z * -1.9515295891e-4));
+    let c = 1.0 - 0.5 * z + z * z * (4.166664568298827e-2 + z * (-1.388731625493765e-3 + z * 2.443315711809948e-5));
+    switch (i32(j) & 3) {
+        case 0: { return vec2<f32>(s, c); }
+        case 1: { return vec2<f32>(c, -s); }
+        case 2: { return vec2<f32>(-s, -c); }
+        default: { return vec2<f32>(-c, s); }
+    }
+}
+
+// e^y for y in [-80, 0]: 2^k e^r, |r| <= ln2/2, Taylor to r^6; 2^k built from its bits
+// (the driver's exp2 need not be exact even for integers).
+fn exp_neg(y: f32) -> f32 {
+    let k = round(y * 1.4426950408889634);
+    let r = (y - k * 0.693145751953125) - k * 1.428606765330187e-6;
+    let p = 1.0 + r * (1.0 + r * (0.5 + r * (1.6666667e-1 + r * (4.1666668e-2 + r * (8.333334e-3 + r * 1.3888889e-3)))));
+    return p * bitcast<f32>(u32(i32(k) + 127) << 23u);
+}
+
+// tanh as the CPU twin forms it (model/fastmath.rs): (1 - e)/(1 + e), e = e^{-2|x|}.
+fn tanh_m(x: f32) -> f32 {
+    let e = exp_neg(-2.0 * min(abs(x), 40.0));
+    let t = (1.0 - e) / (1.0 + e);
+    return select(t, -t, x < 0.0);
+}
 
 fn spring(delta: f32, ddelta: f32, alpha: f32) -> f32 {
     let dz = delta - clamp(delta, -alpha, alpha);
@@ -86,10 +129,12 @@ fn spring(delta: f32, ddelta: f32, alpha: f32) -> f32 {
     return A[13] * dz + damp;
 }
 
-// Arm::deriv8
-fn deriv(x: array<f32, 8>, ud: vec2<f32>) -> array<f32, 8> {
-    let s1 = sin(x[0]); let c1 = cos(x[0]);
-    let s2 = sin(x[1]); let c2 = cos(x[1]);
+// Arm::deriv8, on x = (δ1, δ2, q̇1, q̇2, φ1, φ2, θ̇m1, θ̇m2) with q = qref + δ.
+fn deriv(x: array<f32, 8>, qref: vec2<f32>, ud: vec2<f32>) -> array<f32, 8> {
+    let t1 = sincos(qref.x + x[0]);
+    let t2 = sincos(qref.y + x[1]);
+    let s1 = t1.x; let c1 = t1.y;
+    let s2 = t2.x; let c2 = t2.y;
     let c12 = c1 * c2 - s1 * s2;
     let qd1 = x[2]; let qd2 = x[3];
     let hh = A[1] * s2;
@@ -97,8 +142,8 @@ fn deriv(x: array<f32, 8>, ud: vec2<f32>) -> array<f32, 8> {
     let cor2 = hh * qd1 * qd1;
     let g1 = A[3] * c1 + A[4] * c12;
     let g2 = A[4] * c12;
-    let f1 = A[5] * qd1 + A[7] * tanh(qd1 * A[9]);
-    let f2 = A[6] * qd2 + A[8] * tanh(qd2 * A[9]);
+    let f1 = A[5] * qd1 + A[7] * tanh_m(qd1 * A[9]);
+    let f2 = A[6] * qd2 + A[8] * tanh_m(qd2 * A[9]);
     let bias1 = cor1 + g1 + f1;
     let bias2 = cor2 + g2 + f2;
     var extra = A[10];
@@ -134,15 +179,29 @@ fn axpy(x: array<f32, 8>, k: array<f32, 8>, a: f32) -> array<f32, 8> {
     return o;
 }
 
-fn rk4(x: array<f32, 8>, ud: vec2<f32>, h: f32) -> array<f32, 8> {
-    let k1 = deriv(x, ud);
-    let k2 = deriv(axpy(x, k1, 0.5 * h), ud);
-    let k3 = deriv(axpy(x, k2, 0.5 * h), ud);
-    let k4 = deriv(axpy(x, k3, h), ud);
+// Stages are deviations from q*(t_n) throughout; the update subtracts Δq*_n from the
+// angle increments before adding them to the (small) deviations.
+fn rk4(x: array<f32, 8>, qref: vec2<f32>, dqref: vec2<f32>, ud: vec2<f32>, h: f32) -> array<f32, 8> {
+    let k1 = deriv(x, qref, ud);
+    let k2 = deriv(axpy(x, k1, 0.5 * h), qref, ud);
+    let k3 = deriv(axpy(x, k2, 0.5 * h), qref, ud);
+    let k4 = deriv(axpy(x, k3, h), qref, ud);
     var o: array<f32, 8>;
     let sixth = h / 6.0;
-    for (var j = 0u; j < 8u; j++) { o[j] = x[j] + (k1[j] + (k2[j] + k3[j]) * 2.0 + k4[j]) * sixth; }
+    for (var j = 0u; j < 8u; j++) {
+        var inc = (k1[j] + (k2[j] + k3[j]) * 2.0 + k4[j]) * sixth;
+        if (j == 0u || j == 4u) { inc -= dqref.x; }
+        if (j == 1u || j == 5u) { inc -= dqref.y; }
+        o[j] = x[j] + inc;
+    }
     return o;
+}
+
+// cos(a + d) − cos(a) and sin(a + d) − sin(a), without cancellation.
+fn dcs(a: f32, d: f32) -> vec2<f32> {
+    let m = sincos(a + 0.5 * d);
+    let h = sincos(0.5 * d).x;
+    return vec2<f32>(-2.0 * m.x * h, 2.0 * m.y * h);
 }
 
 fn sat(u: vec2<f32>, umax: vec2<f32>, ka: vec2<f32>) -> vec2<f32> {
@@ -165,7 +224,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     let lu = c.dq + 2u;
     for (var k = P.k0; k < P.k1; k++) {
         // Controller::step at sample k (Instance::sample).
-        var y = vec2<f32>(x[0], x[1]);
+        var y = ref_q[k * P.r].xy + vec2<f32>(x[0], x[1]);
         if (c.quantum > 0.0) { y = round(y / c.quantum) * c.quantum; }
         if (k == 0u) { y = s.y_prev; }
         // v history: slot of v[m] is m mod L (mirrored twice on the CPU; here modulo).
@@ -174,14 +233,19 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
             let yp = s.y_prev;
             var o0: array<f32, 5>;
             var o1: array<f32, 5>;
+            // Innovation (delta) form of z = Φ z + Γv v + Γy y (host: phi = Φ − I + Γy e1ᵀ):
+            // z += phi z + Γv v + Γy (y − ŷ0). Same map; but no product of the large gains
+            // with a whole angle, and the entries near identity are stored as increments.
+            let inn0 = yp.x - z0[0];
+            let inn1 = yp.y - z1[0];
             for (var a = 0u; a < c.n_obs; a++) {
-                var acc0 = c.gv[a] * va.x + c.gy[a] * yp.x;
-                var acc1 = c.gv[a] * va.y + c.gy[a] * yp.y;
+                var acc0 = c.gv[a] * va.x + c.gy[a] * inn0;
+                var acc1 = c.gv[a] * va.y + c.gy[a] * inn1;
                 for (var b = 0u; b < c.n_obs; b++) {
                     acc0 += c.phi[a * 5u + b] * z0[b];
                     acc1 += c.phi[a * 5u + b] * z1[b];
                 }
-                o0[a] = acc0; o1[a] = acc1;
+                o0[a] = z0[a] + acc0; o1[a] = z1[a] + acc1;
             }
             z0 = o0; z1 = o1;
         }
@@ -214,7 +278,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         if (c.const_gain != 0u) {
             u = vec2<f32>(c.nom[4], c.nom[5]) * v;
         } else {
-            let cc = cos(y0.y);
+            let cc = sincos(y0.y).y;
             let m11 = c.nom[0] + 2.0 * c.nom[1] * cc + c.nom[3];
             let m12 = c.nom[2] + c.nom[1] * cc;
             let m22 = c.nom[2] + c.nom[3];
@@ -234,10 +298,10 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         for (var st_i = 0u; st_i < P.r; st_i++) {
             var ud = ub;
             if (st_i < c.dr) { ud = ua; }
-            x = rk4(x, ud, P.h);
             let np = k * P.r + st_i + 1u;
+            x = rk4(x, ref_q[np - 1u].xy, ref_dq[np - 1u], ud, P.h);
             let rq = ref_q[np];
-            let e = vec2<f32>(x[0], x[1]) - rq.xy;
+            let e = vec2<f32>(x[0], x[1]);
             let e2 = e * e;
             let en2 = e2.x + e2.y;
             if (!(en2 <= P.e_fail2)) {
@@ -254,9 +318,12 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
             s.ise = t;
             s.e2_prev = e2;
             if (np >= P.n_window) {
-                let q12 = x[0] + x[1];
-                let fk = vec2<f32>(A[17] * cos(x[0]) + A[18] * cos(q12), A[17] * sin(x[0]) + A[18] * sin(q12));
-                let d = fk - rq.zw;
+                // FK_true(q*+δ) − FK_nom(q*) = Σ l_i (Δcos, Δsin)_i + Σ (l_i − l̂_i)(cos, sin)(q*_i)
+                let a12 = rq.x + rq.y;
+                let r1 = sincos(rq.x);
+                let r12 = sincos(a12);
+                let d = A[17] * dcs(rq.x, e.x) + A[18] * dcs(a12, e.x + e.y)
+                    + c.dl.x * vec2<f32>(r1.y, r1.x) + c.dl.y * vec2<f32>(r12.y, r12.x);
                 s.ub_j = max(s.ub_j, abs(e));
                 s.ub2 = max(s.ub2, en2);
                 s.ee2 = max(s.ee2, dot(d, d));

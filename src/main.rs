@@ -11,7 +11,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 use mc_study::engine::gpu;
 use mc_study::model::{ControllerKind, TraceRow, simulate};
 use mc_study::report::tables::{self, RunInfo};
-use mc_study::study::{self, Study};
+use mc_study::study::{self, P, Study};
 
 #[derive(Parser)]
 #[command(
@@ -371,7 +371,17 @@ fn verify(
     let t0 = Instant::now();
     let want = mc_study::engine::cpu::run::<f64>(&s, 0..s.n_jobs(), 0, &|_| {})?;
     let t_cpu = t0.elapsed().as_secs_f64();
-    let report = mc_study::engine::verify::compare(&got, &want);
+    let backlash_active = s.backlash
+        && (s.nominal.joint(P::ALPHA1).iter().any(|a| *a > 0.0)
+            || s.sweep
+                .iter()
+                .any(|a| a.def.slot == P::ALPHA1 && a.values.iter().any(|v| *v > 0.0))
+            || s.random.iter().any(|r| r.def.slot == P::ALPHA1));
+    let report = if backlash_active {
+        mc_study::engine::verify::compare_distributions(&got, &want)
+    } else {
+        mc_study::engine::verify::compare(&got, &want)
+    };
     print!("{report}");
     println!("GPU {t_gpu:.2} s, CPU {t_cpu:.2} s");
     if !report.pass {

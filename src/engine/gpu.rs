@@ -34,7 +34,12 @@ pub struct Gpu {
     pub adapter: String,
     /// Whether the adapter is a software rasterizer (lavapipe) or a CPU.
     pub software: bool,
-    max_binding: u64,
+    /// Largest storage binding, bytes (the device's limit; tests lower it to force
+    /// several batches).
+    pub max_binding: u64,
+    /// Workgroups per grid dimension before the grid folds into 2-D (65 535 by the
+    /// WebGPU limit; tests lower it to exercise the fold).
+    pub max_groups_x: u32,
 }
 
 fn describe(a: &wgpu::Adapter) -> (String, bool) {
@@ -77,6 +82,8 @@ impl Gpu {
             ..Default::default()
         }))
         .map_err(|e| GpuError::Device(desc.clone(), e.to_string()))?;
+        // Errors in what follows come back as values, not as wgpu's panicking default handler.
+        let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
         let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("step.wgsl"),
             source: wgpu::ShaderSource::Wgsl(STEP_WGSL.into()),
@@ -103,6 +110,7 @@ impl Gpu {
                 entry(4, rw),
                 entry(5, ro),
                 entry(6, ro),
+                entry(7, ro),
             ],
         });
         let pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
@@ -118,6 +126,15 @@ impl Gpu {
             compilation_options: Default::default(),
             cache: None,
         });
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(GpuError::Device(
+                desc,
+                format!("the shader does not build: {e}"),
+            ));
+        }
+        // A later device error (lost device, out of memory) is reported, not panicked on;
+        // the readback then fails with an error.
+        device.on_uncaptured_error(std::sync::Arc::new(|e| eprintln!("error: GPU device: {e}")));
         Ok(Gpu {
             device,
             queue,
@@ -126,6 +143,7 @@ impl Gpu {
             adapter: desc,
             software,
             max_binding: limits.max_storage_buffer_binding_size as u64,
+            max_groups_x: 65_535,
         })
     }
 }
@@ -183,7 +201,10 @@ fn pack(spec: &InstanceSpec, sim: &SimConfig, q_ref0: [f64; 2]) -> (GpuInstance,
     let mut phi = [0f32; 25];
     for a in 0..5 {
         for b in 0..5 {
-            phi[a * 5 + b] = c.observer.phi[a][b] as f32;
+            // Φ − I + Γy e1ᵀ, formed in float64 (the shader's innovation form).
+            let eye = if a == b { 1.0 } else { 0.0 };
+            let inj = if b == 0 { c.observer.gy[a] } else { 0.0 };
+            phi[a * 5 + b] = (c.observer.phi[a][b] - eye + inj) as f32;
         }
     }
     let g = GpuInstance {
@@ -215,10 +236,16 @@ fn pack(spec: &InstanceSpec, sim: &SimConfig, q_ref0: [f64; 2]) -> (GpuInstance,
         phi,
         gv: c.observer.gv.map(|x| x as f32),
         gy: c.observer.gy.map(|x| x as f32),
-        _pad1: [0.0; 3],
+        _pad1: 0.0,
+        dl: [
+            (spec.arm.l1 - spec.nominal.l1) as f32,
+            (spec.arm.l2 - spec.nominal.l2) as f32,
+        ],
     };
+    // Angles as deviations from the reference (see shaders/step.wgsl): δ = φ = q_offset.
+    let off = spec.q_offset;
     let mut s = GpuState {
-        x: [q0[0], q0[1], 0.0, 0.0, q0[0], q0[1], 0.0, 0.0].map(|x| x as f32),
+        x: [off[0], off[1], 0.0, 0.0, off[0], off[1], 0.0, 0.0].map(|x| x as f32),
         y_prev: f2(y0),
         ..Default::default()
     };
@@ -306,6 +333,17 @@ impl Gpu {
             .iter()
             .flat_map(|s| s.iter().map(|v| [v.x as f32, v.y as f32]))
             .collect();
+        // Reference increments per plant step, differenced in float64.
+        let rdq: Vec<[f32; 2]> = table
+            .q
+            .windows(2)
+            .map(|w| [(w[1].x - w[0].x) as f32, (w[1].y - w[0].y) as f32])
+            .collect();
+        let ref_dq = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("ref_dq"),
+            contents: bytemuck::cast_slice(&rdq),
+            usage: wgpu::BufferUsages::STORAGE,
+        });
         let storage = wgpu::BufferUsages::STORAGE;
         let ref_q = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("ref_q"),
@@ -370,17 +408,22 @@ impl Gpu {
             let bind = dev.create_bind_group(&wgpu::BindGroupDescriptor {
                 label: Some("step"),
                 layout: &self.layout,
-                entries: &[&b_par, &b_inst, &b_state, &b_v, &b_u, &ref_q, &ref_s]
-                    .iter()
-                    .enumerate()
-                    .map(|(i, b)| wgpu::BindGroupEntry {
-                        binding: i as u32,
-                        resource: b.as_entire_binding(),
-                    })
-                    .collect::<Vec<_>>(),
+                entries: &[
+                    &b_par, &b_inst, &b_state, &b_v, &b_u, &ref_q, &ref_s, &ref_dq,
+                ]
+                .iter()
+                .enumerate()
+                .map(|(i, b)| wgpu::BindGroupEntry {
+                    binding: i as u32,
+                    resource: b.as_entire_binding(),
+                })
+                .collect::<Vec<_>>(),
             });
             let groups = (n as u32).div_ceil(WG);
-            let (gx, gy) = (groups.min(65_535), groups.div_ceil(65_535));
+            let (gx, gy) = (
+                groups.min(self.max_groups_x),
+                groups.div_ceil(self.max_groups_x),
+            );
             let mut k0 = 0;
             while k0 < n_samples {
                 let k1 = (k0 + SAMPLES_PER_DISPATCH).min(n_samples);

@@ -52,7 +52,9 @@ pub struct GpuInstance {
     pub phi: [f32; 25],
     pub gv: [f32; 5],
     pub gy: [f32; 5],
-    pub _pad1: [f32; 3],
+    pub _pad1: f32,
+    /// True minus nominal link lengths.
+    pub dl: [f32; 2],
 }
 const _: () = assert!(size_of::<GpuInstance>() == 360);
 

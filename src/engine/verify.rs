@@ -1,14 +1,17 @@
-//! GPU (float32) against CPU (float64) on the same instances: per metric, the largest
-//! absolute and relative difference over the runs both engines kept bounded, and the
-//! runs whose verdict (diverged or not) differs.
+//! GPU (float32) against CPU (float64) on the same instances. Without backlash: per
+//! metric, the largest absolute and relative difference over the runs both engines kept
+//! bounded, and the runs whose verdict (diverged or not) differs. With backlash active,
+//! single trajectories depend on rounding (model.md 4a), so the two samples of each metric
+//! are compared as distributions instead (two-sample Kolmogorov–Smirnov).
 
 use std::fmt;
 
 use crate::model::Metrics;
 
-/// Relative tolerance per instance on ub, ise_* and ee_ub (float32 against float64; see
-/// the README's GPU section for where it comes from).
-pub const RTOL: f64 = 1e-2;
+/// Relative tolerance per instance on ub, ise_* and ee_ub: float32 against float64, where
+/// the largest difference measured on the shipped studies (α = 0) is 1.3e-3 (README, GPU
+/// engine); about four times that.
+pub const RTOL: f64 = 5e-3;
 /// Absolute floor: errors of a few µrad (ub) or tiny ISE are rounding-dominated.
 pub const ATOL: f64 = 1e-6;
 
@@ -28,7 +31,65 @@ pub struct Report {
     pub n: usize,
     pub verdict_differs: usize,
     pub metrics: Vec<MetricDiff>,
+    /// Distribution mode (backlash active): per metric, the KS statistic and its 5 %
+    /// critical value.
+    pub ks: Vec<(&'static str, f64, f64)>,
     pub pass: bool,
+}
+
+/// Two-sample Kolmogorov–Smirnov statistic `sup |F1 − F2|` (a diverged run counts as +∞,
+/// so divergence rates are compared too).
+pub fn ks_statistic(mut a: Vec<f64>, mut b: Vec<f64>) -> f64 {
+    a.sort_by(f64::total_cmp);
+    b.sort_by(f64::total_cmp);
+    let (na, nb) = (a.len() as f64, b.len() as f64);
+    let (mut i, mut j, mut d) = (0, 0, 0.0f64);
+    while i < a.len() && j < b.len() {
+        let x = a[i].min(b[j]);
+        while i < a.len() && a[i] <= x {
+            i += 1;
+        }
+        while j < b.len() && b[j] <= x {
+            j += 1;
+        }
+        d = d.max((i as f64 / na - j as f64 / nb).abs());
+    }
+    d
+}
+
+/// The 5 % critical value of the KS statistic for samples of `n` and `m`:
+/// `1.358 sqrt((n + m)/(n m))` (asymptotic). A difference of twice this is detected with
+/// power above 95 %; that is what `verify` can promise in distribution mode.
+pub fn ks_critical(n: usize, m: usize) -> f64 {
+    1.358 * ((n + m) as f64 / (n as f64 * m as f64)).sqrt()
+}
+
+/// Compares the distributions of each metric between `got` and `want`.
+pub fn compare_distributions(got: &[Metrics], want: &[Metrics]) -> Report {
+    let names = ["ub", "ub_1", "ub_2", "ise_1", "ise_2", "ee_ub"];
+    let sample = |ms: &[Metrics], name: &str| -> Vec<f64> {
+        ms.iter()
+            .map(|m| get(m, name).unwrap_or(f64::INFINITY))
+            .collect()
+    };
+    let crit = ks_critical(got.len(), want.len());
+    let ks: Vec<_> = names
+        .iter()
+        .map(|&n| (n, ks_statistic(sample(got, n), sample(want, n)), crit))
+        .collect();
+    let pass = ks.iter().all(|(_, d, c)| d <= c);
+    let verdict_differs = got
+        .iter()
+        .zip(want)
+        .filter(|(g, w)| g.diverged != w.diverged)
+        .count();
+    Report {
+        n: got.len(),
+        verdict_differs,
+        metrics: Vec::new(),
+        ks,
+        pass,
+    }
 }
 
 fn get(m: &Metrics, name: &str) -> Option<f64> {
@@ -83,12 +144,34 @@ pub fn compare(got: &[Metrics], want: &[Metrics]) -> Report {
         n: got.len(),
         verdict_differs,
         metrics,
+        ks: Vec::new(),
         pass,
     }
 }
 
 impl fmt::Display for Report {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if !self.ks.is_empty() {
+            writeln!(
+                f,
+                "{} runs with backlash active: distributions compared (two-sample Kolmogorov–Smirnov, 5 %)",
+                self.n
+            )?;
+            writeln!(
+                f,
+                "(verdicts differ in {} runs; single trajectories depend on rounding here)",
+                self.verdict_differs
+            )?;
+            writeln!(f, "metric    KS statistic   critical value")?;
+            for (n, d, c) in &self.ks {
+                writeln!(
+                    f,
+                    "{n:<8}  {d:>12.4}   {c:>14.4}{}",
+                    if d > c { "  DIFFERENT" } else { "" }
+                )?;
+            }
+            return writeln!(f, "{}", if self.pass { "PASS" } else { "FAIL" });
+        }
         writeln!(
             f,
             "{} runs; verdict (diverged or not) differs in {}",

@@ -45,9 +45,16 @@ fn gpu() -> Gpu {
 
 /// GPU against CPU on every job of `text`; returns the report.
 fn compare(text: &str) -> verify::Report {
+    compare_with(text, |_| {}, false)
+}
+
+/// As [`compare`], after `tweak` adjusts the device (to force batches or a 2-D grid), by
+/// distributions if `dist`.
+fn compare_with(text: &str, tweak: impl Fn(&mut Gpu), dist: bool) -> verify::Report {
     let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let s = study(text);
-    let g = gpu();
+    let mut g = gpu();
+    tweak(&mut g);
     let nc = s.controllers.len() as u64;
     let specs: Vec<_> = (0..s.n_jobs())
         .map(|j| s.spec(j / nc, s.controllers[(j % nc) as usize]))
@@ -57,7 +64,11 @@ fn compare(text: &str) -> verify::Report {
         .run(&specs, s.backlash, &s.sim_config(), &table, &|_| {})
         .unwrap();
     let want = mc_study::engine::cpu::run::<f64>(&s, 0..s.n_jobs(), 0, &|_| {}).unwrap();
-    let r = verify::compare(&got, &want);
+    let r = if dist {
+        verify::compare_distributions(&got, &want)
+    } else {
+        verify::compare(&got, &want)
+    };
     eprintln!("{} on {}:\n{r}", s.name, g.adapter);
     if !r.pass {
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/out");
@@ -80,7 +91,37 @@ fn gpu_matches_cpu_for_every_controller_and_both_transmissions() {
         ));
         assert!(r.pass, "{r}");
         assert_eq!(r.n, 18);
+        // The precision reached (README): per-instance relative differences near 1e-3.
+        let worst = r.metrics.iter().map(|d| d.max_rel).fold(0.0, f64::max);
+        assert!(worst < 2.5e-3, "worst relative difference {worst:e}");
     }
+}
+
+#[test]
+fn gpu_splits_work_into_batches_and_folds_the_grid() {
+    // A binding limit of 130 instances forces three batches (130, 130, 40); at most one
+    // workgroup per grid row forces the 2-D fold (3 rows) within each.
+    let r = compare_with(
+        "[study]\nname = \"gpu_batches\"\nsamples = 300\ncontrollers = [\"adrc_predictor\"]\n[sim]\nduration = 0.05\nwindow = 0.02\n[plant]\ndelay = 0.02\n[random]\n\"plant.ka\" = { dist = \"uniform\", min = 0.9, max = 1.1 }\n",
+        |g| {
+            g.max_binding = 130 * 360;
+            g.max_groups_x = 1;
+        },
+        false,
+    );
+    assert!(r.pass, "{r}");
+    assert_eq!(r.n, 300);
+}
+
+#[test]
+fn gpu_matches_cpu_in_distribution_with_backlash() {
+    let r = compare_with(
+        "[study]\nname = \"gpu_backlash\"\nsamples = 96\ncontrollers = [\"adrc_predictor\"]\n[sim]\nduration = 0.5\nwindow = 0.25\n[plant]\ndelay = 0.05\n[random]\n\"plant.alpha\" = { dist = \"uniform\", min = 0.0, max = 0.005 }\n\"plant.m2\" = { dist = \"uniform\", min = 0.45, max = 0.75 }\n",
+        |_| {},
+        true,
+    );
+    assert!(r.pass, "{r}");
+    assert!(!r.ks.is_empty());
 }
 
 #[test]

@@ -74,3 +74,18 @@ fn quantiles_interpolate_like_numpy() {
     let e = summarize(vec![]);
     assert_eq!((e.n, e.mean), (0, None));
 }
+
+#[test]
+fn ks_statistic_and_critical_value() {
+    use mc_study::engine::verify::{ks_critical, ks_statistic};
+    assert_eq!(ks_statistic(vec![1.0, 2.0, 3.0], vec![1.0, 2.0, 3.0]), 0.0);
+    assert_eq!(ks_statistic(vec![1.0, 2.0], vec![3.0, 4.0]), 1.0);
+    // {1,2,3,4} vs {3,4,5,6}: F1 − F2 peaks at 0.5 between 2 and 3.
+    assert_eq!(
+        ks_statistic(vec![1.0, 2.0, 3.0, 4.0], vec![3.0, 4.0, 5.0, 6.0]),
+        0.5
+    );
+    // Diverged runs count as +∞.
+    assert_eq!(ks_statistic(vec![1.0, f64::INFINITY], vec![1.0, 2.0]), 0.5);
+    assert!((ks_critical(100, 100) - 0.19205).abs() < 1e-4);
+}
