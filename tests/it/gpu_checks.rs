@@ -144,3 +144,64 @@ fn gpu_refuses_encoder_noise_with_a_clear_error() {
         .to_string();
     assert!(e.contains("--backend cpu"), "{e}");
 }
+
+#[test]
+fn run_on_the_gpu_backend_records_the_adapter_and_auto_explains_its_choice() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let p = crate::common::write(
+        dir.path(),
+        "g.toml",
+        "[study]\nname = \"g\"\nsamples = 3\n[sim]\nduration = 0.1\n",
+    );
+    let out = dir.path().join("res");
+    let o = crate::common::run(&[
+        "run",
+        p.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--backend",
+        "gpu",
+    ]);
+    assert!(o.status.success(), "{}", crate::common::stderr(&o));
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
+    assert!(m["backend"].as_str().unwrap().starts_with("gpu: "), "{m}");
+    assert_eq!(m["precision"], "f32");
+    let o = crate::common::run(&[
+        "run",
+        p.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--backend",
+        "auto",
+        "--force",
+    ]);
+    let err = crate::common::stderr(&o);
+    assert!(o.status.success(), "{err}");
+    let g = gpu();
+    if g.software {
+        assert!(
+            err.contains("only a software adapter") && err.contains("CPU engine"),
+            "{err}"
+        );
+    }
+    let o = crate::common::run(&[
+        "run",
+        p.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--backend",
+        "gpu",
+        "--adapter",
+        "no-such-gpu",
+        "--force",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = crate::common::stderr(&o);
+    assert!(
+        err.contains("no GPU adapter found matching `no-such-gpu`")
+            && err.contains("--backend cpu"),
+        "{err}"
+    );
+}
