@@ -95,6 +95,8 @@ enum Cmd {
     },
     /// Print the reference of every numeric study key (markdown).
     Keys,
+    /// Rebuild report.md and its charts from a results folder, without simulating.
+    Report { dir: PathBuf },
     /// Run the same instances on the GPU and CPU engines and compare them.
     Verify {
         study: PathBuf,
@@ -127,6 +129,12 @@ fn real_main(cli: Cli) -> Result<()> {
             sets,
             force,
         } => run(study, out, backend, adapter, threads, sets, force),
+        Cmd::Report { dir } => {
+            let res = mc_study::report::load::load(&dir)?;
+            let p = mc_study::report::page::generate(&res).map_err(anyhow::Error::msg)?;
+            println!("{}", p.display());
+            Ok(())
+        }
         Cmd::Verify {
             study,
             sets,
@@ -324,6 +332,15 @@ fn run(
         instance_steps_per_s: rate,
     };
     tables::write_all(&out, &s, &metrics, &info, force)?;
+    // The report is built from the saved folder, exactly as `mc-study report` rebuilds it.
+    let res = mc_study::report::load::load(&out)?;
+    let report = mc_study::report::page::generate(&res).map_err(|e| {
+        anyhow::anyhow!(
+            "the results are saved in {}, but the report failed: {e}",
+            out.display()
+        )
+    })?;
+    eprintln!("report: {}", report.display());
     let div = metrics.iter().filter(|m| m.diverged).count();
     eprintln!(
         "done in {wall:.2} s ({rate:.3e} instance-steps/s); {div} of {} runs diverged",
@@ -424,6 +441,10 @@ fn sim(
     if let Some(t) = trace {
         write_trace(&t, &rows)
             .with_context(|| format!("cannot write the trace to {}", t.display()))?;
+        let circle = matches!(s.reference, mc_study::model::Reference::Circle { .. });
+        let png = mc_study::report::plots::trace(&t.with_extension(""), &rows, circle)
+            .map_err(anyhow::Error::msg)?;
+        eprintln!("trace: {} and {} (+ .svg)", t.display(), png.display());
     }
     println!("{}", serde_json::to_string_pretty(&metrics_json(&m, kind))?);
     Ok(())
@@ -442,7 +463,7 @@ fn write_trace(path: &std::path::Path, rows: &[TraceRow]) -> Result<()> {
     let mut w = csv::Writer::from_path(path)?;
     w.write_record([
         "t", "q_1", "q_2", "q_ref_1", "q_ref_2", "y_hat0_1", "y_hat0_2", "rho0_1", "rho0_2", "v_1",
-        "v_2", "u_1", "u_2", "ud_1", "ud_2",
+        "v_2", "u_1", "u_2", "ud_1", "ud_2", "x", "y", "x_ref", "y_ref",
     ])?;
     for r in rows {
         let f = [
@@ -461,6 +482,10 @@ fn write_trace(path: &std::path::Path, rows: &[TraceRow]) -> Result<()> {
             r.u[1],
             r.ud[0],
             r.ud[1],
+            r.p[0],
+            r.p[1],
+            r.p_ref[0],
+            r.p_ref[1],
         ];
         w.write_record(f.iter().map(|x| x.to_string()))?;
     }

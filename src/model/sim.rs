@@ -58,6 +58,9 @@ pub struct TraceRow {
     pub u: [f64; 2],
     /// The torque reaching the joints at the start of the sample interval.
     pub ud: [f64; 2],
+    /// End-effector position (true link lengths) and the reference point.
+    pub p: [f64; 2],
+    pub p_ref: [f64; 2],
 }
 
 /// Nominal static torque `ĝ(q0)` and `v_hold = Ĝ(q0) ĝ(q0)` of the held arm.
@@ -230,6 +233,8 @@ impl<'a, T: Real> Instance<'a, T> {
                 v: T::to2(v),
                 u: T::to2(u),
                 ud: T::to2(if self.dr > 0 { self.ua } else { self.ub }),
+                p: T::to2(self.arm.fk(self.x.q)),
+                p_ref: T::to2(self.table.p[k * r]),
             });
         }
     }

@@ -245,6 +245,7 @@ pub fn resolved_toml(s: &Study) -> String {
         study.insert("description".into(), Value::String(s.description.clone()));
     }
     study.insert("seed".into(), Value::Integer(s.seed as i64));
+    study.insert("ub_threshold".into(), f(s.ub_threshold));
     study.insert("samples".into(), Value::Integer(s.samples as i64));
     study.insert(
         "controllers".into(),

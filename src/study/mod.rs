@@ -72,4 +72,6 @@ pub struct Study {
     pub resolved: String,
     /// Path of the study file, as given.
     pub path: String,
+    /// The report's robustness threshold on p95 of `ub` [rad].
+    pub ub_threshold: f64,
 }

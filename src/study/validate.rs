@@ -148,7 +148,14 @@ fn section_keys(section: &str) -> Vec<String> {
 /// Most (instance, controller) runs one study may have (each result takes ~150 bytes).
 pub const MAX_RUNS: u64 = 20_000_000;
 
-const STUDY_KEYS: &[&str] = &["name", "description", "seed", "samples", "controllers"];
+const STUDY_KEYS: &[&str] = &[
+    "name",
+    "description",
+    "seed",
+    "samples",
+    "controllers",
+    "ub_threshold",
+];
 const REFERENCE_KEYS: &[&str] = &["kind", "center", "radius", "omega", "elbow", "a", "b"];
 
 fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
@@ -161,6 +168,7 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
     let mut backlash = true;
     let mut constant_gain = false;
     let mut assumed_given = false;
+    let mut ub_threshold = 0.02;
     let mut window_given = false;
 
     for (key, it) in &doc.keys {
@@ -180,6 +188,17 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
                     name = Some(s.to_string());
                 }
                 "description" => description = string(doc, it, key, &[])?.to_string(),
+                "ub_threshold" => {
+                    let x = num(doc, it, key)?;
+                    if !(x > 0.0 && x.is_finite()) {
+                        return Err(doc.err(
+                            it,
+                            key,
+                            &format!("{x} is out of range: expected a bound > 0 in rad"),
+                        ));
+                    }
+                    ub_threshold = x;
+                }
                 "seed" => seed = int(doc, it, key, 0)?,
                 "samples" => samples = int(doc, it, key, 1)?,
                 "controllers" => {
@@ -356,6 +375,7 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
         random,
         resolved: String::new(),
         path: path.to_string(),
+        ub_threshold,
     };
     // The reference must be reachable by the nominal arm over the whole run and horizon.
     if let Err(e) = study.reference_table::<f64>() {

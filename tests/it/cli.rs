@@ -54,9 +54,11 @@ fn sim_prints_metrics_and_writes_a_trace() {
     assert_eq!(v["diverged"], false);
     let t = std::fs::read_to_string(&tr).unwrap();
     assert!(t.starts_with(
-        "t,q_1,q_2,q_ref_1,q_ref_2,y_hat0_1,y_hat0_2,rho0_1,rho0_2,v_1,v_2,u_1,u_2,ud_1,ud_2\n"
+        "t,q_1,q_2,q_ref_1,q_ref_2,y_hat0_1,y_hat0_2,rho0_1,rho0_2,v_1,v_2,u_1,u_2,ud_1,ud_2,x,y,x_ref,y_ref\n"
     ));
     assert_eq!(t.lines().count(), 1 + 500);
+    assert!(dir.path().join("trace.png").is_file() && dir.path().join("trace.svg").is_file());
+    assert!(dir.path().join("trace.png").is_file() && dir.path().join("trace.svg").is_file());
     let o = run(&["sim", p.to_str().unwrap(), "--instance", "99"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("out of range"), "{}", stderr(&o));
@@ -79,8 +81,10 @@ fn run_writes_results_and_refuses_to_overwrite_without_force() {
         files,
         [
             "cells.csv",
+            "charts",
             "instances.csv",
             "manifest.json",
+            "report.md",
             "study.toml",
             "summary.json"
         ]

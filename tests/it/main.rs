@@ -6,6 +6,7 @@ mod determinism;
 mod engine_checks;
 mod gpu_checks;
 mod model_checks;
+mod report_checks;
 mod rng_checks;
 mod stats_checks;
 mod study_errors;

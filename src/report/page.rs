@@ -1,0 +1,463 @@
+//! `report.md`: what was run, a summary table per controller, every chart, and a short
+//! generated reading of the headline result. Built only from the saved results folder.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use super::load::Results;
+use super::plots::{self, Dist, Heatmap, Line};
+use super::tables::{CellSummary, cell_summaries, controller_summaries};
+use crate::analysis::stats::MetricSummary;
+use crate::model::Reference;
+use crate::study::{Axis, Study};
+
+fn metric<'a>(c: &'a CellSummary, name: &str) -> &'a MetricSummary {
+    &c.metrics
+        .iter()
+        .find(|(n, _)| n == name)
+        .expect("aggregated metric")
+        .1
+}
+
+fn q(m: &MetricSummary, i: usize) -> Option<f64> {
+    m.quantiles.get(i).map(|q| q.value)
+}
+
+fn g(x: Option<f64>) -> String {
+    match x {
+        None => "–".into(),
+        Some(v) if v == 0.0 => "0".into(),
+        Some(v) if (1e-3..1e4).contains(&v.abs()) => format!("{v:.4}"),
+        Some(v) => format!("{v:.3e}"),
+    }
+}
+
+fn axis_label(a: &Axis) -> String {
+    format!("{} [{}]", a.key, a.def.unit)
+}
+
+/// Writes `report.md` and `charts/` into the results folder; returns the report's path.
+pub fn generate(res: &Results) -> Result<PathBuf, String> {
+    let s = &res.study;
+    let dir = &res.dir;
+    let charts = dir.join("charts");
+    if charts.exists() {
+        std::fs::remove_dir_all(&charts)
+            .map_err(|e| format!("cannot replace {}: {e}", charts.display()))?;
+    }
+    std::fs::create_dir_all(&charts)
+        .map_err(|e| format!("cannot create {}: {e}", charts.display()))?;
+    let cells = cell_summaries(s, &res.metrics);
+    let per_ctrl = controller_summaries(s, &res.metrics);
+    let mut md = String::new();
+    let mut figs: Vec<(String, PathBuf)> = Vec::new();
+
+    // --- heatmaps over two axes
+    if s.sweep.len() == 2 {
+        let (ax, ay) = (&s.sweep[0], &s.sweep[1]);
+        let (nx, ny) = (ax.values.len(), ay.values.len());
+        for c in &s.controllers {
+            let grid = |f: &dyn Fn(&CellSummary) -> Option<f64>| -> Vec<Vec<Option<f64>>> {
+                (0..ny)
+                    .map(|j| {
+                        (0..nx)
+                            .map(|i| {
+                                cells
+                                    .iter()
+                                    .find(|x| {
+                                        x.cell == (i + j * nx) as u64 && x.controller == c.name()
+                                    })
+                                    .and_then(f)
+                            })
+                            .collect()
+                    })
+                    .collect()
+            };
+            let stats: [(
+                &str,
+                &str,
+                &str,
+                Box<dyn Fn(&CellSummary) -> Option<f64>>,
+                bool,
+            ); 3] = [
+                (
+                    "ub_p95",
+                    "p95 of the ultimate bound ub",
+                    "ub p95 [rad]",
+                    Box::new(|x| q(metric(x, "ub"), 2)),
+                    false,
+                ),
+                (
+                    "diverged",
+                    "fraction of runs diverged",
+                    "fraction",
+                    Box::new(|x| Some(x.diverged_frac)),
+                    true,
+                ),
+                (
+                    "ise1_p50",
+                    "median ISE of joint 1",
+                    "ise_1 p50 [rad² s]",
+                    Box::new(|x| q(metric(x, "ise_1"), 0)),
+                    false,
+                ),
+            ];
+            for (tag, what, scale, f, unit) in stats {
+                let values = grid(&*f);
+                let title = format!("{}: {what}", c.name());
+                let stem = charts.join(format!("heat_{}_{tag}", c.name()));
+                let png = plots::heatmap(
+                    &stem,
+                    &Heatmap {
+                        title: &title,
+                        x_label: &axis_label(ax),
+                        y_label: &axis_label(ay),
+                        x_ticks: &ax.values,
+                        y_ticks: &ay.values,
+                        values: &values,
+                        scale_label: scale,
+                        annotate: nx * ny <= 120,
+                        unit_range: unit,
+                    },
+                )?;
+                figs.push((title, png));
+            }
+        }
+    }
+
+    // --- distributions
+    let dists = |name: &str| -> Vec<Dist> {
+        let nc = s.controllers.len();
+        s.controllers
+            .iter()
+            .enumerate()
+            .map(|(ci, c)| {
+                let runs: Vec<_> = res.metrics.iter().skip(ci).step_by(nc).collect();
+                let values: Vec<f64> = runs
+                    .iter()
+                    .filter_map(|m| if name == "ub" { m.ub } else { m.ee_ub })
+                    .collect();
+                let summ = metric(
+                    per_ctrl
+                        .iter()
+                        .find(|x| x.controller == c.name())
+                        .expect("controller"),
+                    name,
+                );
+                Dist {
+                    controller: c.name(),
+                    n: runs.len(),
+                    values,
+                    p95: q(summ, 2),
+                }
+            })
+            .collect()
+    };
+    let mut dist_metrics = vec![("ub", "ultimate bound ub [rad]", "ub")];
+    if matches!(s.reference, Reference::Circle { .. }) {
+        dist_metrics.push(("ee_ub", "end-effector ultimate bound ee_ub [m]", "ee"));
+    }
+    for (name, label, tag) in dist_metrics {
+        let ds = dists(name);
+        let t = format!("{name} over all runs: empirical CDF (dashed: p95)");
+        figs.push((
+            t.clone(),
+            plots::ecdf(&charts.join(format!("{tag}_ecdf")), &t, label, &ds)?,
+        ));
+        let t = format!("{name} over all runs: histogram (dashed: p95)");
+        figs.push((
+            t.clone(),
+            plots::histogram(&charts.join(format!("{tag}_hist")), &t, label, &ds)?,
+        ));
+    }
+
+    // --- the paper's comparison: ISE per joint against a swept delay
+    if s.sweep.len() == 1 && s.sweep[0].key == "plant.delay" {
+        let ax = &s.sweep[0];
+        let joints: Vec<(String, Vec<Line>)> = ["ise_1", "ise_2"]
+            .iter()
+            .enumerate()
+            .map(|(k, name)| {
+                let lines = s
+                    .controllers
+                    .iter()
+                    .map(|c| Line {
+                        controller: c.name(),
+                        points: cells
+                            .iter()
+                            .filter(|x| x.controller == c.name())
+                            .map(|x| {
+                                (
+                                    ax.values[x.cell as usize],
+                                    if x.diverged == x.n {
+                                        None
+                                    } else {
+                                        q(metric(x, name), 0)
+                                    },
+                                )
+                            })
+                            .collect(),
+                    })
+                    .collect();
+                (format!("joint {}: median ISE (× diverged)", k + 1), lines)
+            })
+            .collect();
+        let t = "ISE per joint against the true delay (cf. the paper's Figs. 7–9)".to_string();
+        figs.push((
+            t,
+            plots::ise_vs_delay(&charts.join("ise_vs_delay"), &axis_label(ax), &joints)?,
+        ));
+    }
+
+    // --- the page
+    let m = &res.manifest;
+    let gm = |k: &str| {
+        m.get(k)
+            .map(|v| v.to_string().trim_matches('"').to_string())
+            .unwrap_or_else(|| "?".into())
+    };
+    writeln!(md, "# mc-study report: {}\n", s.name).ok();
+    if !s.description.is_empty() {
+        writeln!(md, "{}\n", s.description).ok();
+    }
+    writeln!(md, "## What was run\n").ok();
+    writeln!(md, "| | |\n|---|---|").ok();
+    for (k, v) in [
+        ("study file", gm("study_file")),
+        (
+            "cells × samples",
+            format!(
+                "{} × {} = {} instances",
+                s.n_cells(),
+                s.samples,
+                s.n_instances()
+            ),
+        ),
+        (
+            "controllers",
+            s.controllers
+                .iter()
+                .map(|c| c.name())
+                .collect::<Vec<_>>()
+                .join(", "),
+        ),
+        (
+            "runs",
+            format!("{} of {} plant steps each", s.n_jobs(), s.steps_per_job()),
+        ),
+        (
+            "sweep",
+            if s.sweep.is_empty() {
+                "none".into()
+            } else {
+                s.sweep
+                    .iter()
+                    .map(|a| {
+                        format!(
+                            "{} ({} values, {}–{})",
+                            a.key,
+                            a.values.len(),
+                            g(Some(a.values[0])),
+                            g(a.values.last().copied())
+                        )
+                    })
+                    .collect::<Vec<_>>()
+                    .join("; ")
+            },
+        ),
+        (
+            "random",
+            if s.random.is_empty() {
+                "none".into()
+            } else {
+                s.random
+                    .iter()
+                    .map(|r| r.key.clone())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            },
+        ),
+        (
+            "assumed delay",
+            if s.nominal.assumed_follows_true() {
+                "follows each instance's true delay".into()
+            } else {
+                format!("{} s", s.nominal.get(crate::study::P::ASSUMED_DELAY))
+            },
+        ),
+        (
+            "backend",
+            format!(
+                "{} ({}, {} threads)",
+                gm("backend"),
+                gm("precision"),
+                gm("threads")
+            ),
+        ),
+        (
+            "wall time",
+            format!("{} s", g(m.get("wall_s").and_then(|v| v.as_f64()))),
+        ),
+        (
+            "instance-steps/s",
+            g(m.get("instance_steps_per_s").and_then(|v| v.as_f64())),
+        ),
+        ("seed, commit", format!("{}, {}", s.seed, gm("git_commit"))),
+    ] {
+        writeln!(md, "| {k} | {v} |").ok();
+    }
+    writeln!(md, "\n## Summary per controller\n").ok();
+    writeln!(md, "Over all runs of the study; quantiles over the runs that did not diverge, with 95 % distribution-free intervals; diverged fraction with its 95 % Clopper–Pearson interval.\n").ok();
+    writeln!(md, "| controller | runs | diverged | ub p50 [rad] | ub p95 [rad] | ub p99 [rad] | mean ISE₁ | mean ISE₂ |\n|---|---|---|---|---|---|---|---|").ok();
+    for c in &per_ctrl {
+        let ub = metric(c, "ub");
+        let qi = |i: usize| {
+            ub.quantiles.get(i).map_or("–".into(), |x| {
+                format!("{} [{}, {}]", g(Some(x.value)), g(x.lo), g(x.hi))
+            })
+        };
+        writeln!(
+            md,
+            "| {} | {} | {:.1} % [{:.1}, {:.1}] | {} | {} | {} | {} | {} |",
+            c.controller,
+            c.n,
+            100.0 * c.diverged_frac,
+            100.0 * c.diverged_ci95.0,
+            100.0 * c.diverged_ci95.1,
+            qi(0),
+            qi(2),
+            qi(3),
+            g(metric(c, "ise_1").mean),
+            g(metric(c, "ise_2").mean)
+        )
+        .ok();
+    }
+    writeln!(md, "\n## Reading\n").ok();
+    md.push_str(&reading(s, &cells));
+    writeln!(md, "\n## Charts\n").ok();
+    for (title, png) in &figs {
+        let rel = png.strip_prefix(dir).unwrap_or(png).display().to_string();
+        let svg = Path::new(&rel).with_extension("svg").display().to_string();
+        writeln!(md, "### {title}\n\n![{title}]({rel})\n\n([SVG]({svg}))\n").ok();
+    }
+    writeln!(md, "Per-instance results: [instances.csv](instances.csv); per cell: [cells.csv](cells.csv); machine-readable: [summary.json](summary.json), [manifest.json](manifest.json); the study as run: [study.toml](study.toml).").ok();
+    let path = dir.join("report.md");
+    std::fs::write(&path, md).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    Ok(path)
+}
+
+/// The plain-language reading: where each controller keeps p95(ub) under the study's
+/// threshold with no run diverging.
+fn reading(s: &Study, cells: &[CellSummary]) -> String {
+    let x = s.ub_threshold;
+    let ok = |c: &CellSummary| c.diverged == 0 && q(metric(c, "ub"), 2).is_some_and(|p| p < x);
+    let mut out = format!(
+        "Robust here means: no run diverged and p95 of the ultimate bound `ub` stays below {x} rad (`study.ub_threshold`).\n\n"
+    );
+    let delay_axis = s.sweep.iter().position(|a| a.key == "plant.delay");
+    match (delay_axis, s.sweep.len()) {
+        (Some(0), 1) => {
+            let vals = &s.sweep[0].values;
+            for c in &s.controllers {
+                let mine: Vec<&CellSummary> =
+                    cells.iter().filter(|x| x.controller == c.name()).collect();
+                let passing: Vec<f64> = mine
+                    .iter()
+                    .filter(|x| ok(x))
+                    .map(|x| vals[x.cell as usize])
+                    .collect();
+                let first_div = mine
+                    .iter()
+                    .find(|x| x.diverged > 0)
+                    .map(|x| (vals[x.cell as usize], x.diverged_frac));
+                let mut line = match passing
+                    .iter()
+                    .copied()
+                    .fold(None, |a: Option<f64>, v| Some(a.map_or(v, |a| a.max(v))))
+                {
+                    Some(d) => format!(
+                        "- **{}** is robust up to a true delay of {} s",
+                        c.name(),
+                        g(Some(d))
+                    ),
+                    None => format!("- **{}** is not robust at any swept delay", c.name()),
+                };
+                if passing.len() < mine.len() && !passing.is_empty() {
+                    line.push_str(&format!(
+                        " (robust at {} of {} delays)",
+                        passing.len(),
+                        mine.len()
+                    ));
+                }
+                if let Some((d, f)) = first_div {
+                    line.push_str(&format!(
+                        "; runs diverge from {} s on ({:.0} % there)",
+                        g(Some(d)),
+                        100.0 * f
+                    ));
+                }
+                out.push_str(&line);
+                out.push_str(".\n");
+            }
+        }
+        (Some(di), 2) => {
+            let (da, oa) = (&s.sweep[di], &s.sweep[1 - di]);
+            let nx = s.sweep[0].values.len();
+            for c in &s.controllers {
+                let mut best: Option<(f64, usize, f64, f64)> = None;
+                let mut lines = Vec::new();
+                for (oj, ov) in oa.values.iter().enumerate() {
+                    let passing: Vec<f64> = da
+                        .values
+                        .iter()
+                        .enumerate()
+                        .filter(|(dj, _)| {
+                            let cell = if di == 0 { dj + oj * nx } else { oj + dj * nx };
+                            cells
+                                .iter()
+                                .any(|x| x.cell == cell as u64 && x.controller == c.name() && ok(x))
+                        })
+                        .map(|(_, v)| *v)
+                        .collect();
+                    if let (Some(lo), Some(hi)) = (passing.first(), passing.last()) {
+                        lines.push(format!(
+                            "{} = {}: {} of {} delays, {}–{} s",
+                            oa.key,
+                            g(Some(*ov)),
+                            passing.len(),
+                            da.values.len(),
+                            g(Some(*lo)),
+                            g(Some(*hi))
+                        ));
+                        if best.is_none_or(|b| passing.len() > b.1) {
+                            best = Some((*ov, passing.len(), *lo, *hi));
+                        }
+                    }
+                }
+                match best {
+                    Some((ov, n, lo, hi)) => out.push_str(&format!(
+                        "- **{}**: widest robust delay band at {} = {} ({} of {} swept delays, {}–{} s). By {}: {}.\n",
+                        c.name(), oa.key, g(Some(ov)), n, da.values.len(), g(Some(lo)), g(Some(hi)), oa.key, lines.join("; ")
+                    )),
+                    None => out.push_str(&format!("- **{}** is not robust anywhere on this grid.\n", c.name())),
+                }
+            }
+        }
+        _ => {
+            for c in cells.iter().filter(|c| c.cell == 0) {
+                let p = q(metric(c, "ub"), 2);
+                out.push_str(&format!(
+                    "- **{}**: p95 of ub = {} rad, {:.1} % diverged: {}.\n",
+                    c.controller,
+                    g(p),
+                    100.0 * c.diverged_frac,
+                    if ok(c) { "robust" } else { "not robust" }
+                ));
+            }
+            if s.n_cells() > 1 {
+                out.push_str("\n(The reading covers the first cell; sweep `plant.delay` to get delay margins.)\n");
+            }
+        }
+    }
+    out
+}

@@ -1,0 +1,715 @@
+//! The charts of a report, drawn with plotters into PNG (for the report) and SVG (for
+//! papers). Text uses DejaVu Sans embedded in the binary, so charts render on machines
+//! with no system fonts and come out byte-identical everywhere.
+
+use std::path::{Path, PathBuf};
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
+
+use crate::model::TraceRow;
+
+static FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
+
+fn fonts() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        // The embedded file is a valid TrueType font; registering it cannot fail at run time.
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
+    });
+}
+
+/// Series colours, one per controller (in the study's controller order by name).
+pub fn controller_color(name: &str) -> RGBColor {
+    match name {
+        "adrc_predictor" => RGBColor(31, 119, 180),
+        "adrc" => RGBColor(255, 127, 14),
+        _ => RGBColor(44, 160, 44),
+    }
+}
+
+type Res = Result<(), String>;
+
+fn e<E: std::fmt::Display>(x: E) -> String {
+    x.to_string()
+}
+
+/// Draws `f` into `stem.png` and `stem.svg`; returns the PNG's path.
+fn both(
+    stem: &Path,
+    size: (u32, u32),
+    f: impl Fn(&DrawingArea<BitMapBackend, Shift>) -> Res,
+    g: impl Fn(&DrawingArea<SVGBackend, Shift>) -> Res,
+) -> Result<PathBuf, String> {
+    fonts();
+    let png = stem.with_extension("png");
+    {
+        let root = BitMapBackend::new(&png, size).into_drawing_area();
+        root.fill(&WHITE).map_err(e)?;
+        f(&root)?;
+        root.present().map_err(e)?;
+    }
+    let svg = stem.with_extension("svg");
+    {
+        let root = SVGBackend::new(&svg, size).into_drawing_area();
+        root.fill(&WHITE).map_err(e)?;
+        g(&root)?;
+        root.present().map_err(e)?;
+    }
+    Ok(png)
+}
+
+/// Calls the same drawing code for both backends.
+macro_rules! chart {
+    ($stem:expr, $size:expr, $draw:ident, $($arg:expr),*) => {
+        both($stem, $size, |a| $draw(a, $($arg),*), |a| $draw(a, $($arg),*))
+    };
+}
+
+/// A heatmap over two sweep axes. `values[j][i]` is cell (x = i, y = j); `None` marks a
+/// cell where every run diverged (drawn hatched grey with "div").
+pub struct Heatmap<'a> {
+    pub title: &'a str,
+    pub x_label: &'a str,
+    pub y_label: &'a str,
+    pub x_ticks: &'a [f64],
+    pub y_ticks: &'a [f64],
+    pub values: &'a [Vec<Option<f64>>],
+    pub scale_label: &'a str,
+    /// Draw the value in each cell (small grids).
+    pub annotate: bool,
+    /// Force a linear colour scale from 0 to 1 (fractions).
+    pub unit_range: bool,
+}
+
+fn fmt_tick(x: f64) -> String {
+    let s = format!("{x:.4}");
+    s.trim_end_matches('0').trim_end_matches('.').to_string()
+}
+
+fn fmt_val(x: f64) -> String {
+    if x == 0.0 {
+        "0".into()
+    } else if x.abs() >= 0.01 && x.abs() < 1000.0 {
+        format!("{x:.3}")
+    } else {
+        format!("{x:.1e}")
+    }
+}
+
+fn draw_heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, h: &Heatmap) -> Res {
+    let (nx, ny) = (h.x_ticks.len() as i32, h.y_ticks.len() as i32);
+    let finite: Vec<f64> = h
+        .values
+        .iter()
+        .flatten()
+        .flatten()
+        .copied()
+        .filter(|v| v.is_finite())
+        .collect();
+    let (mut lo, mut hi) = finite
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
+    if h.unit_range || finite.is_empty() {
+        (lo, hi) = (0.0, 1.0);
+    }
+    let log = !h.unit_range && lo > 0.0 && hi / lo > 100.0;
+    if hi <= lo {
+        hi = lo + if lo == 0.0 { 1.0 } else { lo.abs() * 0.1 };
+    }
+    let norm = |v: f64| {
+        if log {
+            (v.ln() - lo.ln()) / (hi.ln() - lo.ln())
+        } else {
+            (v - lo) / (hi - lo)
+        }
+    };
+    let (w, _) = root.dim_in_pixel();
+    let (main, bar) = root.split_horizontally(w.saturating_sub(130));
+    let mut chart = ChartBuilder::on(&main)
+        .caption(h.title, ("sans-serif", 18))
+        .margin(10)
+        .x_label_area_size(45)
+        .y_label_area_size(65)
+        .build_cartesian_2d((0..nx).into_segmented(), (0..ny).into_segmented())
+        .map_err(e)?;
+    let xt = h.x_ticks.to_vec();
+    let yt = h.y_ticks.to_vec();
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc(h.x_label)
+        .y_desc(h.y_label)
+        .x_labels(nx as usize)
+        .y_labels(ny as usize)
+        .x_label_formatter(&|v| match v {
+            SegmentValue::CenterOf(i) if (*i as usize) < xt.len() => fmt_tick(xt[*i as usize]),
+            _ => String::new(),
+        })
+        .y_label_formatter(&|v| match v {
+            SegmentValue::CenterOf(j) if (*j as usize) < yt.len() => fmt_tick(yt[*j as usize]),
+            _ => String::new(),
+        })
+        .label_style(("sans-serif", 12))
+        .draw()
+        .map_err(e)?;
+    for j in 0..ny {
+        for i in 0..nx {
+            let v = h.values[j as usize][i as usize];
+            let c0 = (SegmentValue::Exact(i), SegmentValue::Exact(j));
+            let c1 = (SegmentValue::Exact(i + 1), SegmentValue::Exact(j + 1));
+            let center = (SegmentValue::CenterOf(i), SegmentValue::CenterOf(j));
+            let centered = Pos::new(HPos::Center, VPos::Center);
+            let style = ("sans-serif", 11).into_font();
+            match v {
+                Some(v) if v.is_finite() => {
+                    let t = norm(v).clamp(0.0, 1.0);
+                    let col = ViridisRGB::get_color(t);
+                    chart
+                        .draw_series(std::iter::once(Rectangle::new([c0, c1], col.filled())))
+                        .map_err(e)?;
+                    if h.annotate {
+                        let text_col = if t > 0.6 { BLACK } else { WHITE };
+                        chart
+                            .draw_series(std::iter::once(Text::new(
+                                fmt_val(v),
+                                center,
+                                style.color(&text_col).pos(centered),
+                            )))
+                            .map_err(e)?;
+                    }
+                }
+                _ => {
+                    chart
+                        .draw_series(std::iter::once(Rectangle::new(
+                            [c0, c1],
+                            RGBColor(200, 200, 200).filled(),
+                        )))
+                        .map_err(e)?;
+                    chart
+                        .draw_series(std::iter::once(Text::new(
+                            "div",
+                            center,
+                            style.color(&RGBColor(90, 90, 90)).pos(centered),
+                        )))
+                        .map_err(e)?;
+                }
+            }
+        }
+    }
+    // Colour bar.
+    let mut cb = ChartBuilder::on(&bar);
+    cb.margin_top(40)
+        .margin_bottom(55)
+        .margin_right(10)
+        .y_label_area_size(60)
+        .caption(h.scale_label, ("sans-serif", 12));
+    if log {
+        let mut c = cb
+            .build_cartesian_2d(0.0..1.0, (lo..hi).log_scale())
+            .map_err(e)?;
+        c.configure_mesh()
+            .disable_mesh()
+            .disable_x_axis()
+            .y_label_formatter(&|v| fmt_val(*v))
+            .label_style(("sans-serif", 11))
+            .draw()
+            .map_err(e)?;
+        let n = 100;
+        c.draw_series((0..n).map(|k| {
+            let (a, b) = (
+                lo * (hi / lo).powf(k as f64 / n as f64),
+                lo * (hi / lo).powf((k + 1) as f64 / n as f64),
+            );
+            Rectangle::new(
+                [(0.0, a), (1.0, b)],
+                ViridisRGB::get_color(k as f64 / n as f64).filled(),
+            )
+        }))
+        .map_err(e)?;
+    } else {
+        let mut c = cb.build_cartesian_2d(0.0..1.0, lo..hi).map_err(e)?;
+        c.configure_mesh()
+            .disable_mesh()
+            .disable_x_axis()
+            .y_label_formatter(&|v| fmt_val(*v))
+            .label_style(("sans-serif", 11))
+            .draw()
+            .map_err(e)?;
+        let n = 100;
+        c.draw_series((0..n).map(|k| {
+            let (a, b) = (
+                lo + (hi - lo) * k as f64 / n as f64,
+                lo + (hi - lo) * (k + 1) as f64 / n as f64,
+            );
+            Rectangle::new(
+                [(0.0, a), (1.0, b)],
+                ViridisRGB::get_color(k as f64 / n as f64).filled(),
+            )
+        }))
+        .map_err(e)?;
+    }
+    Ok(())
+}
+
+pub fn heatmap(stem: &Path, h: &Heatmap) -> Result<PathBuf, String> {
+    chart!(stem, (760, 520), draw_heatmap, h)
+}
+
+/// Per-controller samples of one metric (`values`: finite values of the runs that did
+/// not diverge; `n`: all runs), for the distribution charts.
+pub struct Dist<'a> {
+    pub controller: &'a str,
+    pub values: Vec<f64>,
+    pub n: usize,
+    pub p95: Option<f64>,
+}
+
+fn draw_ecdf<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    title: &str,
+    label: &str,
+    ds: &[Dist],
+) -> Res {
+    let all: Vec<f64> = ds
+        .iter()
+        .flat_map(|d| d.values.iter().copied())
+        .filter(|v| *v > 0.0)
+        .collect();
+    let lo = all.iter().copied().fold(f64::INFINITY, f64::min).min(1e-3);
+    let hi = all.iter().copied().fold(0.0, f64::max).max(lo * 10.0);
+    let (lo, hi) = (lo / 1.2, hi * 1.2);
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, ("sans-serif", 18))
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(55)
+        .build_cartesian_2d((lo..hi).log_scale(), 0.0..1.0)
+        .map_err(e)?;
+    chart
+        .configure_mesh()
+        .x_desc(label)
+        .y_desc("fraction of runs ≤ x")
+        .x_label_formatter(&|v| fmt_val(*v))
+        .label_style(("sans-serif", 12))
+        .draw()
+        .map_err(e)?;
+    for d in ds {
+        let col = controller_color(d.controller);
+        let mut v: Vec<f64> = d.values.iter().copied().filter(|x| *x > 0.0).collect();
+        v.sort_by(f64::total_cmp);
+        let n = d.n.max(1) as f64;
+        let mut pts = vec![(lo, 0.0)];
+        for (k, x) in v.iter().enumerate() {
+            pts.push((*x, k as f64 / n));
+            pts.push((*x, (k + 1) as f64 / n));
+        }
+        pts.push((hi, v.len() as f64 / n));
+        let div = d.n - d.values.len();
+        let name = format!("{} (n = {}, {} diverged)", d.controller, d.n, div);
+        chart
+            .draw_series(LineSeries::new(pts, col.stroke_width(2)))
+            .map_err(e)?
+            .label(name)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
+        if let Some(p) = d.p95 {
+            chart
+                .draw_series(DashedLineSeries::new(
+                    vec![(p, 0.0), (p, 1.0)],
+                    6,
+                    4,
+                    col.stroke_width(1),
+                ))
+                .map_err(e)?;
+            chart
+                .draw_series(std::iter::once(Text::new(
+                    format!("p95 {}", fmt_val(p)),
+                    (p, 0.04),
+                    ("sans-serif", 11).into_font().color(&col),
+                )))
+                .map_err(e)?;
+        }
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 12))
+        .draw()
+        .map_err(e)?;
+    Ok(())
+}
+
+pub fn ecdf(stem: &Path, title: &str, label: &str, ds: &[Dist]) -> Result<PathBuf, String> {
+    chart!(stem, (760, 480), draw_ecdf, title, label, ds)
+}
+
+fn draw_hist<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    title: &str,
+    label: &str,
+    ds: &[Dist],
+) -> Res {
+    let all: Vec<f64> = ds
+        .iter()
+        .flat_map(|d| d.values.iter().copied())
+        .filter(|v| *v > 0.0)
+        .collect();
+    let (lo, hi) = all
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(a, b), &v| (a.min(v), b.max(v)));
+    let (lo, hi) = if all.is_empty() {
+        (1e-3, 1.0)
+    } else {
+        (lo / 1.05, (hi * 1.05).max(lo * 1.5))
+    };
+    let nb = 40;
+    let edge = |k: usize| lo * (hi / lo).powf(k as f64 / nb as f64);
+    let bins = |v: &[f64]| {
+        let mut c = vec![0usize; nb];
+        for x in v.iter().filter(|x| **x > 0.0) {
+            let k = (((x / lo).ln() / (hi / lo).ln()) * nb as f64)
+                .floor()
+                .clamp(0.0, (nb - 1) as f64) as usize;
+            c[k] += 1;
+        }
+        c
+    };
+    let ymax = ds
+        .iter()
+        .map(|d| bins(&d.values).into_iter().max().unwrap_or(0) as f64 / d.n.max(1) as f64)
+        .fold(0.0, f64::max)
+        .max(0.01)
+        * 1.15;
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, ("sans-serif", 18))
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(55)
+        .build_cartesian_2d((lo..hi).log_scale(), 0.0..ymax)
+        .map_err(e)?;
+    chart
+        .configure_mesh()
+        .x_desc(label)
+        .y_desc("fraction of runs per bin (log-spaced bins)")
+        .x_label_formatter(&|v| fmt_val(*v))
+        .label_style(("sans-serif", 12))
+        .draw()
+        .map_err(e)?;
+    for d in ds {
+        let col = controller_color(d.controller);
+        let c = bins(&d.values);
+        let n = d.n.max(1) as f64;
+        let mut pts = vec![(edge(0), 0.0)];
+        for (k, cnt) in c.iter().enumerate() {
+            let f = *cnt as f64 / n;
+            pts.push((edge(k), f));
+            pts.push((edge(k + 1), f));
+        }
+        pts.push((edge(nb), 0.0));
+        chart
+            .draw_series(AreaSeries::new(pts.clone(), 0.0, col.mix(0.18)))
+            .map_err(e)?;
+        chart
+            .draw_series(LineSeries::new(pts, col.stroke_width(2)))
+            .map_err(e)?
+            .label(d.controller.to_string())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
+        if let Some(p) = d.p95 {
+            chart
+                .draw_series(DashedLineSeries::new(
+                    vec![(p, 0.0), (p, ymax)],
+                    6,
+                    4,
+                    col.stroke_width(1),
+                ))
+                .map_err(e)?;
+        }
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 12))
+        .draw()
+        .map_err(e)?;
+    Ok(())
+}
+
+pub fn histogram(stem: &Path, title: &str, label: &str, ds: &[Dist]) -> Result<PathBuf, String> {
+    chart!(stem, (760, 480), draw_hist, title, label, ds)
+}
+
+/// One controller's line over a swept delay: `(delay, value)`, `None` where it diverged.
+pub struct Line<'a> {
+    pub controller: &'a str,
+    pub points: Vec<(f64, Option<f64>)>,
+}
+
+fn draw_ise<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    x_label: &str,
+    joints: &[(String, Vec<Line>)],
+) -> Res {
+    let panels = root.split_evenly((1, joints.len()));
+    for (area, (title, lines)) in panels.iter().zip(joints) {
+        let vals: Vec<f64> = lines
+            .iter()
+            .flat_map(|l| l.points.iter().filter_map(|p| p.1))
+            .filter(|v| *v > 0.0)
+            .collect();
+        let (lo, hi) = vals
+            .iter()
+            .fold((f64::INFINITY, 0.0f64), |(a, b), &v| (a.min(v), b.max(v)));
+        let (lo, hi) = if vals.is_empty() {
+            (1e-6, 1.0)
+        } else {
+            (lo / 2.0, hi * 4.0)
+        };
+        let xs: Vec<f64> = lines
+            .iter()
+            .flat_map(|l| l.points.iter().map(|p| p.0))
+            .collect();
+        let (x0, x1) = xs
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+                (a.min(v), b.max(v))
+            });
+        let pad = ((x1 - x0) * 0.05).max(1e-3);
+        let mut chart = ChartBuilder::on(area)
+            .caption(title, ("sans-serif", 17))
+            .margin(12)
+            .x_label_area_size(45)
+            .y_label_area_size(60)
+            .build_cartesian_2d((x0 - pad)..(x1 + pad), (lo..hi).log_scale())
+            .map_err(e)?;
+        chart
+            .configure_mesh()
+            .x_desc(x_label)
+            .y_desc("ISE [rad² s]")
+            .x_label_formatter(&|v| fmt_tick(*v))
+            .y_label_formatter(&|v| fmt_val(*v))
+            .label_style(("sans-serif", 12))
+            .draw()
+            .map_err(e)?;
+        for l in lines {
+            let col = controller_color(l.controller);
+            let ok: Vec<(f64, f64)> = l
+                .points
+                .iter()
+                .filter_map(|(x, v)| v.map(|v| (*x, v)))
+                .collect();
+            chart
+                .draw_series(LineSeries::new(ok.clone(), col.stroke_width(2)))
+                .map_err(e)?
+                .label(l.controller.to_string())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2))
+                });
+            chart
+                .draw_series(ok.iter().map(|p| Circle::new(*p, 3, col.filled())))
+                .map_err(e)?;
+            // Diverged: a cross at the top edge.
+            chart
+                .draw_series(
+                    l.points
+                        .iter()
+                        .filter(|p| p.1.is_none())
+                        .map(|p| Cross::new((p.0, hi / 1.6), 5, col.stroke_width(2))),
+                )
+                .map_err(e)?;
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::LowerRight)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 12))
+            .draw()
+            .map_err(e)?;
+    }
+    Ok(())
+}
+
+/// ISE per joint against the swept delay (the paper's Figs. 7–9); × marks divergence.
+pub fn ise_vs_delay(
+    stem: &Path,
+    x_label: &str,
+    joints: &[(String, Vec<Line>)],
+) -> Result<PathBuf, String> {
+    chart!(stem, (1100, 460), draw_ise, x_label, joints)
+}
+
+fn draw_trace<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    rows: &[TraceRow],
+    circle: bool,
+) -> Res {
+    let panels = root.split_evenly((2, 2));
+    let t1 = rows.last().map_or(1.0, |r| r.t).max(1e-3);
+    let range = |v: &mut dyn Iterator<Item = f64>| {
+        let (a, b) = v.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+            (a.min(x), b.max(x))
+        });
+        if !a.is_finite() {
+            (-1.0, 1.0)
+        } else {
+            let p = ((b - a) * 0.08).max(1e-6);
+            (a - p, b + p)
+        }
+    };
+    type Ser<'a> = (&'a str, RGBColor, Box<dyn Fn(&TraceRow) -> f64 + 'a>);
+    let panel = |area: &DrawingArea<DB, Shift>, title: &str, ylab: &str, series: Vec<Ser>| -> Res {
+        let (y0, y1) = range(
+            &mut rows
+                .iter()
+                .flat_map(|r| series.iter().map(move |s| (s.2)(r))),
+        );
+        let mut chart = ChartBuilder::on(area)
+            .caption(title, ("sans-serif", 16))
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(65)
+            .build_cartesian_2d(0.0..t1, y0..y1)
+            .map_err(e)?;
+        chart
+            .configure_mesh()
+            .x_desc("t [s]")
+            .y_desc(ylab)
+            .y_label_formatter(&|v| fmt_val(*v))
+            .label_style(("sans-serif", 11))
+            .draw()
+            .map_err(e)?;
+        for (name, col, f) in &series {
+            let col = *col;
+            chart
+                .draw_series(LineSeries::new(
+                    rows.iter().map(|r| (r.t, f(r))),
+                    col.stroke_width(2),
+                ))
+                .map_err(e)?
+                .label(*name)
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2))
+                });
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 11))
+            .draw()
+            .map_err(e)?;
+        Ok(())
+    };
+    let (b, o, g, r) = (
+        RGBColor(31, 119, 180),
+        RGBColor(255, 127, 14),
+        RGBColor(44, 160, 44),
+        RGBColor(214, 39, 40),
+    );
+    panel(
+        &panels[0],
+        "joint angles",
+        "rad",
+        vec![
+            ("q1", b, Box::new(|r| r.q[0])),
+            ("q1*", o, Box::new(|r| r.q_ref[0])),
+            ("q2", g, Box::new(|r| r.q[1])),
+            ("q2*", r, Box::new(|r| r.q_ref[1])),
+        ],
+    )?;
+    panel(
+        &panels[1],
+        "tracking error q − q*",
+        "rad",
+        vec![
+            ("e1", b, Box::new(|r| r.q[0] - r.q_ref[0])),
+            ("e2", g, Box::new(|r| r.q[1] - r.q_ref[1])),
+        ],
+    )?;
+    panel(
+        &panels[2],
+        "torque: commanded u, applied ud",
+        "N m",
+        vec![
+            ("u1", b, Box::new(|r| r.u[0])),
+            ("ud1", o, Box::new(|r| r.ud[0])),
+            ("u2", g, Box::new(|r| r.u[1])),
+            ("ud2", r, Box::new(|r| r.ud[1])),
+        ],
+    )?;
+    if circle {
+        let (x0, x1) = range(&mut rows.iter().flat_map(|r| [r.p[0], r.p_ref[0]]));
+        let (y0, y1) = range(&mut rows.iter().flat_map(|r| [r.p[1], r.p_ref[1]]));
+        // Equal scales on both axes, so the circle looks round.
+        let half = ((x1 - x0).max(y1 - y0)) / 2.0;
+        let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+        // Widen the x range by the plot area's aspect ratio (caption, margins and label
+        // areas subtracted), so metres are the same length on both axes.
+        let (pw, ph) = panels[3].dim_in_pixel();
+        let aspect = (pw as f64 - 85.0).max(1.0) / (ph as f64 - 80.0).max(1.0);
+        let hx = half * aspect.max(1.0);
+        let hy = half * (1.0 / aspect).max(1.0);
+        let mut chart = ChartBuilder::on(&panels[3])
+            .caption("end-effector path", ("sans-serif", 16))
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(65)
+            .build_cartesian_2d((cx - hx)..(cx + hx), (cy - hy)..(cy + hy))
+            .map_err(e)?;
+        chart
+            .configure_mesh()
+            .x_desc("x [m]")
+            .y_desc("y [m]")
+            .x_label_formatter(&|v| fmt_val(*v))
+            .y_label_formatter(&|v| fmt_val(*v))
+            .label_style(("sans-serif", 11))
+            .draw()
+            .map_err(e)?;
+        chart
+            .draw_series(LineSeries::new(
+                rows.iter().map(|r| (r.p_ref[0], r.p_ref[1])),
+                o.stroke_width(2),
+            ))
+            .map_err(e)?
+            .label("reference")
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], o.stroke_width(2)));
+        chart
+            .draw_series(LineSeries::new(
+                rows.iter().map(|r| (r.p[0], r.p[1])),
+                b.stroke_width(1),
+            ))
+            .map_err(e)?
+            .label("arm")
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], b.stroke_width(2)));
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 11))
+            .draw()
+            .map_err(e)?;
+    } else {
+        panel(
+            &panels[3],
+            "disturbance estimate ρ̂0",
+            "rad/s²",
+            vec![
+                ("ρ̂0,1", b, Box::new(|r| r.rho0[0])),
+                ("ρ̂0,2", g, Box::new(|r| r.rho0[1])),
+            ],
+        )?;
+    }
+    Ok(())
+}
+
+/// The four panels of `mc-study sim --trace`.
+pub fn trace(stem: &Path, rows: &[TraceRow], circle: bool) -> Result<PathBuf, String> {
+    chart!(stem, (1200, 860), draw_trace, rows, circle)
+}

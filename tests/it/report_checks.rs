@@ -1,0 +1,158 @@
+//! Reports: rebuilt byte-for-byte from the saved tables, every chart a valid image of
+//! sensible size, every link pointing at a file that exists, and bad folders refused.
+
+use std::path::Path;
+
+use crate::common::{run, stderr, write};
+
+const STUDY: &str = "[study]\nname = \"rep\"\nsamples = 4\nub_threshold = 0.05\n[sim]\nduration = 0.6\nwindow = 0.3\n[sweep]\n\"plant.delay\" = [0.01, 0.05]\n\"controller.observer.omega_n\" = [20.0, 35.0]\n[random]\n\"plant.alpha\" = { dist = \"uniform\", min = 0.0, max = 0.003 }\n";
+
+/// Width and height from a PNG's IHDR chunk, after checking the signature.
+fn png_size(p: &Path) -> (u32, u32) {
+    let b = std::fs::read(p).unwrap();
+    assert_eq!(
+        &b[..8],
+        b"\x89PNG\r\n\x1a\n",
+        "{} is not a PNG",
+        p.display()
+    );
+    assert_eq!(&b[12..16], b"IHDR");
+    let be = |i: usize| u32::from_be_bytes([b[i], b[i + 1], b[i + 2], b[i + 3]]);
+    (be(16), be(20))
+}
+
+fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut v: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .map(|p| {
+            (
+                p.file_name().unwrap().to_string_lossy().to_string(),
+                std::fs::read(&p).unwrap(),
+            )
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn report_is_rebuilt_identically_from_the_saved_tables() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(dir.path(), "rep.toml", STUDY);
+    let out = dir.path().join("res");
+    let o = run(&["run", p.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    let charts = files(&out.join("charts"));
+    // 2 axes × 3 controllers × 3 statistics heatmaps, ub and ee_ub ECDF and histogram; PNG + SVG.
+    assert_eq!(
+        charts.len(),
+        2 * (9 + 4),
+        "{:?}",
+        charts.iter().map(|c| &c.0).collect::<Vec<_>>()
+    );
+    std::fs::remove_dir_all(out.join("charts")).unwrap();
+    std::fs::remove_file(out.join("report.md")).unwrap();
+    let o = run(&["report", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(std::fs::read_to_string(out.join("report.md")).unwrap(), md);
+    assert_eq!(
+        files(&out.join("charts")),
+        charts,
+        "charts differ when rebuilt"
+    );
+    // What a reader needs is there.
+    for needle in [
+        "## What was run",
+        "## Summary per controller",
+        "## Reading",
+        "below 0.05 rad",
+        "adrc_predictor",
+        "heat_adrc_predictor_ub_p95.png",
+    ] {
+        assert!(md.contains(needle), "report lacks `{needle}`:\n{md}");
+    }
+}
+
+#[test]
+fn every_chart_is_a_sensible_image_and_every_link_exists() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(dir.path(), "rep.toml", STUDY);
+    let out = dir.path().join("res");
+    assert!(
+        run(&["run", p.to_str().unwrap(), "--out", out.to_str().unwrap()])
+            .status
+            .success()
+    );
+    for (name, bytes) in files(&out.join("charts")) {
+        let path = out.join("charts").join(&name);
+        if name.ends_with(".png") {
+            let (w, h) = png_size(&path);
+            assert!(
+                (600..=2000).contains(&w) && (400..=1200).contains(&h),
+                "{name}: {w}×{h}"
+            );
+            assert!(
+                bytes.len() > 10_000,
+                "{name}: {} bytes, too small to hold a chart",
+                bytes.len()
+            );
+        } else {
+            let s = String::from_utf8(bytes).unwrap();
+            assert!(
+                s.starts_with("<svg") && s.contains("</svg>"),
+                "{name} is not an SVG"
+            );
+        }
+    }
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    let mut links = 0;
+    for part in md.split("](").skip(1) {
+        let target = &part[..part.find(')').unwrap()];
+        assert!(
+            out.join(target).is_file(),
+            "report links to missing {target}"
+        );
+        links += 1;
+    }
+    assert!(links >= 2 * 13 + 5, "only {links} links");
+}
+
+#[test]
+fn report_refuses_a_folder_that_is_not_results_or_a_truncated_table() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = run(&["report", dir.path().to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("not an mc-study results folder"),
+        "{}",
+        stderr(&o)
+    );
+    let p = write(dir.path(), "rep.toml", STUDY);
+    let out = dir.path().join("res");
+    assert!(
+        run(&["run", p.to_str().unwrap(), "--out", out.to_str().unwrap()])
+            .status
+            .success()
+    );
+    let csv = std::fs::read_to_string(out.join("instances.csv")).unwrap();
+    let cut: Vec<&str> = csv.lines().take(10).collect();
+    std::fs::write(out.join("instances.csv"), cut.join("\n") + "\n").unwrap();
+    let o = run(&["report", out.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("instances.csv") && stderr(&o).contains("truncated"),
+        "{}",
+        stderr(&o)
+    );
+    let edited = csv.replacen(",false,", ",maybe,", 1);
+    std::fs::write(out.join("instances.csv"), edited).unwrap();
+    let o = run(&["report", out.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("line 2") && stderr(&o).contains("diverged"),
+        "{}",
+        stderr(&o)
+    );
+}
