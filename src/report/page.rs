@@ -26,11 +26,21 @@ fn q(m: &MetricSummary, i: usize) -> Option<f64> {
 fn g(x: Option<f64>) -> String {
     match x {
         None => "–".into(),
-        Some(v) if v == 0.0 => "0".into(),
+        Some(0.0) => "0".into(),
         Some(v) if (1e-3..1e4).contains(&v.abs()) => format!("{v:.4}"),
         Some(v) => format!("{v:.3e}"),
     }
 }
+
+/// One heatmap statistic: file tag, what it shows, colour-bar label, how to read it from
+/// a cell, and whether it is a fraction (fixed 0–1 scale).
+type Stat<'a> = (
+    &'a str,
+    &'a str,
+    &'a str,
+    Box<dyn Fn(&CellSummary) -> Option<f64>>,
+    bool,
+);
 
 fn axis_label(a: &Axis) -> String {
     format!("{} [{}]", a.key, a.def.unit)
@@ -73,13 +83,7 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
                     })
                     .collect()
             };
-            let stats: [(
-                &str,
-                &str,
-                &str,
-                Box<dyn Fn(&CellSummary) -> Option<f64>>,
-                bool,
-            ); 3] = [
+            let stats: [Stat; 3] = [
                 (
                     "ub_p95",
                     "p95 of the ultimate bound ub",
