@@ -83,7 +83,14 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
                     })
                     .collect()
             };
-            let stats: [Stat; 3] = [
+            let stats: [Stat; 4] = [
+                (
+                    "ub_p50",
+                    "median of the ultimate bound ub",
+                    "ub p50 [rad]",
+                    Box::new(|x| q(metric(x, "ub"), 0)),
+                    false,
+                ),
                 (
                     "ub_p95",
                     "p95 of the ultimate bound ub",
@@ -440,10 +447,37 @@ fn reading(s: &Study, cells: &[CellSummary]) -> String {
                 }
                 match best {
                     Some((ov, n, lo, hi)) => out.push_str(&format!(
-                        "- **{}**: widest robust delay band at {} = {} ({} of {} swept delays, {}–{} s). By {}: {}.\n",
+                        "- **{}**: widest robust delay band at {} = {} ({} of {} swept delays, {}–{} s). By {}: {}.",
                         c.name(), oa.key, g(Some(ov)), n, da.values.len(), g(Some(lo)), g(Some(hi)), oa.key, lines.join("; ")
                     )),
-                    None => out.push_str(&format!("- **{}** is not robust anywhere on this grid.\n", c.name())),
+                    None => out.push_str(&format!("- **{}** is not robust anywhere on this grid.", c.name())),
+                }
+                // The best cell by diverged fraction, then p95: what the grid does offer.
+                let best_cell = cells
+                    .iter()
+                    .filter(|x| x.controller == c.name())
+                    .min_by(|a, b| {
+                        a.diverged_frac.total_cmp(&b.diverged_frac).then(
+                            q(metric(a, "ub"), 2)
+                                .unwrap_or(f64::INFINITY)
+                                .total_cmp(&q(metric(b, "ub"), 2).unwrap_or(f64::INFINITY)),
+                        )
+                    });
+                if let Some(b) = best_cell {
+                    let at: Vec<String> = b
+                        .coords
+                        .iter()
+                        .map(|(k, v)| format!("{k} = {}", g(Some(*v))))
+                        .collect();
+                    out.push_str(&format!(
+                        " Its best cell is {}: {:.1} % of runs diverged, ub median {} rad, p95 {} rad.\n",
+                        at.join(", "),
+                        100.0 * b.diverged_frac,
+                        g(q(metric(b, "ub"), 0)),
+                        g(q(metric(b, "ub"), 2))
+                    ));
+                } else {
+                    out.push('\n');
                 }
             }
         }

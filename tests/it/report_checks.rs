@@ -45,10 +45,10 @@ fn report_is_rebuilt_identically_from_the_saved_tables() {
     assert!(o.status.success(), "{}", stderr(&o));
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     let charts = files(&out.join("charts"));
-    // 2 axes × 3 controllers × 3 statistics heatmaps, ub and ee_ub ECDF and histogram; PNG + SVG.
+    // 3 controllers × 4 statistics heatmaps, ub and ee_ub ECDF and histogram; PNG + SVG.
     assert_eq!(
         charts.len(),
-        2 * (9 + 4),
+        2 * (12 + 4),
         "{:?}",
         charts.iter().map(|c| &c.0).collect::<Vec<_>>()
     );
@@ -116,7 +116,7 @@ fn every_chart_is_a_sensible_image_and_every_link_exists() {
         );
         links += 1;
     }
-    assert!(links >= 2 * 13 + 5, "only {links} links");
+    assert!(links >= 2 * 16 + 5, "only {links} links");
 }
 
 #[test]
