@@ -297,7 +297,7 @@ fn draw_ecdf<DB: DrawingBackend>(
         .label_style(("sans-serif", 12))
         .draw()
         .map_err(e)?;
-    for d in ds {
+    for (di, d) in ds.iter().enumerate() {
         let col = controller_color(d.controller);
         let mut v: Vec<f64> = d.values.iter().copied().filter(|x| *x > 0.0).collect();
         v.sort_by(f64::total_cmp);
@@ -327,7 +327,7 @@ fn draw_ecdf<DB: DrawingBackend>(
             chart
                 .draw_series(std::iter::once(Text::new(
                     format!("p95 {}", fmt_val(p)),
-                    (p, 0.04),
+                    (p, 0.04 + 0.05 * di as f64),
                     ("sans-serif", 11).into_font().color(&col),
                 )))
                 .map_err(e)?;
