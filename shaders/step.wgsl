@@ -13,7 +13,7 @@
 // - sin/cos at every stage from our own polynomial (no angle addition).
 // - no encoder noise (the host refuses studies that need it).
 
-// Keep in sync with `GpuParams` in src/engine/layout.rs (48 bytes).
+// Keep in sync with `GpuParams` in src/engine/layout.rs (64 bytes).
 struct Params {
     n_inst: u32,
     k0: u32,            // first sample of this chunk
@@ -25,8 +25,12 @@ struct Params {
     backlash: u32,
     h: f32,
     e_fail2: f32,
+    trace_n: u32,       // the first trace_n instances write a trace
+    trace_every: u32,   // one trace row every this many samples
+    trace_rows: u32,    // rows per traced instance
     _p0: u32,
     _p1: u32,
+    _p2: u32,
 }
 
 // Keep in sync with `GpuInstance` in src/engine/layout.rs (360 bytes).
@@ -86,6 +90,7 @@ struct St {
 @group(0) @binding(5) var<storage, read> ref_q: array<vec4<f32>>;        // (q*, p*) on the plant grid
 @group(0) @binding(6) var<storage, read> ref_s: array<vec2<f32>>;        // (q*, q̇*, q̈*) per sample, 3 entries each
 @group(0) @binding(7) var<storage, read> ref_dq: array<vec2<f32>>;       // q*_{n+1} − q*_n (from float64)
+@group(0) @binding(8) var<storage, read_write> trace: array<f32>;        // 16 per row, see TRACE_COLS
 
 var<private> A: array<f32, 20>;
 
@@ -295,6 +300,29 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         var ub = c.ud_hold;
         if (k >= c.dq + 1u) { ua = ubuf[((k - c.dq - 1u) % lu) * n + i]; }
         if (k >= c.dq) { ub = ubuf[((k - c.dq) % lu) * n + i]; }
+        // The downsampled trace of the first instances (the twin's TraceRow at sample k).
+        if (i < P.trace_n && (k % P.trace_every) == 0u) {
+            let row = (i * P.trace_rows + k / P.trace_every) * 16u;
+            let qr = ref_q[k * P.r].xy;
+            var udt = ub;
+            if (c.dr > 0u) { udt = ua; }
+            trace[row] = f32(k) * c.ts;
+            trace[row + 1u] = qr.x + x[0];
+            trace[row + 2u] = qr.y + x[1];
+            trace[row + 3u] = qr.x;
+            trace[row + 4u] = qr.y;
+            trace[row + 5u] = y0.x;
+            trace[row + 6u] = y0.y;
+            trace[row + 7u] = rho.x;
+            trace[row + 8u] = rho.y;
+            trace[row + 9u] = v.x;
+            trace[row + 10u] = v.y;
+            trace[row + 11u] = u.x;
+            trace[row + 12u] = u.y;
+            trace[row + 13u] = udt.x;
+            trace[row + 14u] = udt.y;
+            trace[row + 15u] = 1.0;
+        }
         for (var st_i = 0u; st_i < P.r; st_i++) {
             var ud = ub;
             if (st_i < c.dr) { ud = ua; }

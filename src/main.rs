@@ -75,9 +75,17 @@ enum Cmd {
         /// nominal plant.
         #[arg(long)]
         instance: Option<u64>,
-        /// Write the time series (one row per sample) to this CSV file.
+        /// Write the time series (one row per sample) to this CSV file, and draw it.
         #[arg(long)]
         trace: Option<PathBuf>,
+        /// Keep one trace row every N samples.
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+        trace_every: u64,
+        /// `gpu`: run the instance (and its trace) on the GPU engine.
+        #[arg(long, value_enum, default_value = "cpu")]
+        backend: Backend,
+        #[arg(long)]
+        adapter: Option<String>,
     },
     /// Benchmark the CPU engine on the default backlash circle scenario (adrc_predictor).
     Bench {
@@ -173,7 +181,19 @@ fn real_main(cli: Cli) -> Result<()> {
             controller,
             instance,
             trace,
-        } => sim(study, sets, controller, instance, trace),
+            trace_every,
+            backend,
+            adapter,
+        } => sim(
+            study,
+            sets,
+            controller,
+            instance,
+            trace,
+            trace_every,
+            backend,
+            adapter,
+        ),
         Cmd::Bench {
             instances,
             duration,
@@ -407,12 +427,16 @@ fn verify(
     Ok(())
 }
 
+#[allow(clippy::too_many_arguments)]
 fn sim(
     path: PathBuf,
     sets: Vec<String>,
     controller: Option<String>,
     instance: Option<u64>,
     trace: Option<PathBuf>,
+    every: u64,
+    backend: Backend,
+    adapter: Option<String>,
 ) -> Result<()> {
     let s = study::validate::load(&path, &sets)?;
     let kind = match controller {
@@ -432,12 +456,33 @@ fn sim(
     };
     let table = s.reference_table::<f64>()?;
     let mut rows = Vec::new();
-    let m = simulate::<f64>(
-        &spec,
-        &s.sim_config(),
-        &table,
-        trace.as_ref().map(|_| &mut rows),
-    );
+    let m = if backend == Backend::Gpu {
+        gpu::check_supported(&s)?;
+        let g = gpu::Gpu::open(adapter.as_deref())?;
+        eprintln!("on {}", g.adapter);
+        let n_trace = usize::from(trace.is_some());
+        let (mut m, mut tr) = g.run_traced(
+            std::slice::from_ref(&spec),
+            s.backlash,
+            &s.sim_config(),
+            &table,
+            &|_| {},
+            n_trace,
+            every as usize,
+        )?;
+        rows = tr.pop().unwrap_or_default();
+        m.remove(0)
+    } else {
+        let m = simulate::<f64>(
+            &spec,
+            &s.sim_config(),
+            &table,
+            trace.as_ref().map(|_| &mut rows),
+        );
+        let ts = s.nominal.get(P::TS);
+        rows.retain(|r| ((r.t / ts).round() as u64).is_multiple_of(every));
+        m
+    };
     if let Some(t) = trace {
         write_trace(&t, &rows)
             .with_context(|| format!("cannot write the trace to {}", t.display()))?;

@@ -6,9 +6,11 @@
 
 use wgpu::util::DeviceExt;
 
-use super::layout::{GpuInstance, GpuParams, GpuState, STEP_WGSL};
+use super::layout::{GpuInstance, GpuParams, GpuState, STEP_WGSL, TRACE_COLS};
 use crate::model::sim::hold;
-use crate::model::{Arm, ControllerKind, InputGain, InstanceSpec, Metrics, RefTable, SimConfig};
+use crate::model::{
+    Arm, ControllerKind, InputGain, InstanceSpec, Metrics, RefTable, SimConfig, TraceRow,
+};
 use crate::study::{P, Study};
 
 /// Why the GPU engine cannot run.
@@ -111,6 +113,7 @@ impl Gpu {
                 entry(5, ro),
                 entry(6, ro),
                 entry(7, ro),
+                entry(8, rw),
             ],
         });
         let pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
@@ -319,7 +322,59 @@ impl Gpu {
         table: &RefTable<f64>,
         progress: &dyn Fn(u64),
     ) -> Result<Vec<Metrics>, GpuError> {
+        Ok(self
+            .run_traced(specs, backlash, sim, table, progress, 0, 1)?
+            .0)
+    }
+
+    /// Copies `size` bytes of `buf` back to the host.
+    fn read(&self, buf: &wgpu::Buffer, size: u64) -> Result<Vec<u8>, GpuError> {
         let dev = &self.device;
+        let staging = dev.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("readback"),
+            size,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+            label: Some("readback"),
+        });
+        enc.copy_buffer_to_buffer(buf, 0, &staging, 0, size);
+        self.queue.submit([enc.finish()]);
+        let slice = staging.slice(..);
+        let (tx, rx) = std::sync::mpsc::channel();
+        slice.map_async(wgpu::MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        dev.poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| GpuError::Readback(e.to_string()))?;
+        rx.recv()
+            .map_err(|e| GpuError::Readback(e.to_string()))?
+            .map_err(|e| GpuError::Readback(e.to_string()))?;
+        let bytes = slice
+            .get_mapped_range()
+            .map_err(|e| GpuError::Readback(e.to_string()))?
+            .to_vec();
+        staging.unmap();
+        Ok(bytes)
+    }
+
+    /// As [`Gpu::run`]; the first `trace_n` instances (of the first batch) also return a
+    /// trace with one row every `every` samples (`mc-study sim --backend gpu --trace`).
+    #[allow(clippy::too_many_arguments)]
+    pub fn run_traced(
+        &self,
+        specs: &[InstanceSpec],
+        backlash: bool,
+        sim: &SimConfig,
+        table: &RefTable<f64>,
+        progress: &dyn Fn(u64),
+        trace_n: usize,
+        every: usize,
+    ) -> Result<(Vec<Metrics>, Vec<Vec<TraceRow>>), GpuError> {
+        let dev = &self.device;
+        let every = every.max(1);
+        let mut traces = Vec::new();
         let n_samples = sim.n_steps / sim.r;
         // Reference tables in float32.
         let rq: Vec<[f32; 4]> = table
@@ -405,11 +460,19 @@ impl Gpu {
                 usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
                 mapped_at_creation: false,
             });
+            let n_trace = if traces.is_empty() { trace_n.min(n) } else { 0 };
+            let trace_rows = n_samples.div_ceil(every);
+            let b_trace = dev.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("trace"),
+                size: ((n_trace * trace_rows).max(1) * TRACE_COLS * 4) as u64,
+                usage: storage | wgpu::BufferUsages::COPY_SRC,
+                mapped_at_creation: false,
+            });
             let bind = dev.create_bind_group(&wgpu::BindGroupDescriptor {
                 label: Some("step"),
                 layout: &self.layout,
                 entries: &[
-                    &b_par, &b_inst, &b_state, &b_v, &b_u, &ref_q, &ref_s, &ref_dq,
+                    &b_par, &b_inst, &b_state, &b_v, &b_u, &ref_q, &ref_s, &ref_dq, &b_trace,
                 ]
                 .iter()
                 .enumerate()
@@ -438,8 +501,12 @@ impl Gpu {
                     backlash: backlash as u32,
                     h: sim.h as f32,
                     e_fail2: (sim.e_fail * sim.e_fail) as f32,
+                    trace_n: n_trace as u32,
+                    trace_every: every as u32,
+                    trace_rows: trace_rows as u32,
                     _p0: 0,
                     _p1: 0,
+                    _p2: 0,
                 };
                 self.queue
                     .write_buffer(&b_par, 0, bytemuck::bytes_of(&params));
@@ -461,42 +528,53 @@ impl Gpu {
                 k0 = k1;
             }
             let size = (n * size_of::<GpuState>()) as u64;
-            let staging = dev.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("readback"),
-                size,
-                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-                mapped_at_creation: false,
-            });
-            let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("readback"),
-            });
-            enc.copy_buffer_to_buffer(&b_state, 0, &staging, 0, size);
-            self.queue.submit([enc.finish()]);
-            let slice = staging.slice(..);
-            let (tx, rx) = std::sync::mpsc::channel();
-            slice.map_async(wgpu::MapMode::Read, move |r| {
-                let _ = tx.send(r);
-            });
-            dev.poll(wgpu::PollType::wait_indefinitely())
-                .map_err(|e| GpuError::Readback(e.to_string()))?;
-            rx.recv()
-                .map_err(|e| GpuError::Readback(e.to_string()))?
-                .map_err(|e| GpuError::Readback(e.to_string()))?;
-            {
-                let view = slice
-                    .get_mapped_range()
-                    .map_err(|e| GpuError::Readback(e.to_string()))?;
-                let st: &[GpuState] = bytemuck::cast_slice(&view);
-                out.extend(
-                    st.iter()
-                        .zip(chunk)
-                        .map(|(s, spec)| metrics(s, sim, spec, table)),
-                );
+            let bytes = self.read(&b_state, size)?;
+            let st: &[GpuState] = bytemuck::cast_slice(&bytes);
+            out.extend(
+                st.iter()
+                    .zip(chunk)
+                    .map(|(s, spec)| metrics(s, sim, spec, table)),
+            );
+            if n_trace > 0 {
+                let bytes = self.read(&b_trace, (n_trace * trace_rows * TRACE_COLS * 4) as u64)?;
+                let v: &[f32] = bytemuck::cast_slice(&bytes);
+                for (i, spec) in chunk.iter().enumerate().take(n_trace) {
+                    let arm = Arm::<f64>::new(&spec.arm);
+                    let rows = (0..trace_rows)
+                        .map(|r| {
+                            &v[(i * trace_rows + r) * TRACE_COLS
+                                ..(i * trace_rows + r + 1) * TRACE_COLS]
+                        })
+                        .take_while(|c| c[15] == 1.0)
+                        .map(|c| {
+                            let f = |j: usize| [c[j] as f64, c[j + 1] as f64];
+                            let k = (c[0] as f64 / spec.controller.ts).round() as usize;
+                            TraceRow {
+                                t: c[0] as f64,
+                                q: f(1),
+                                q_ref: f(3),
+                                y_hat0: f(5),
+                                rho0: f(7),
+                                v: f(9),
+                                u: f(11),
+                                ud: f(13),
+                                p: {
+                                    let p = arm.fk(glam::DVec2::from(f(1)));
+                                    [p.x, p.y]
+                                },
+                                p_ref: {
+                                    let p = table.p[(k * sim.r).min(table.p.len() - 1)];
+                                    [p.x, p.y]
+                                },
+                            }
+                        })
+                        .collect();
+                    traces.push(rows);
+                }
             }
-            staging.unmap();
             done += n as u64;
             progress(done);
         }
-        Ok(out)
+        Ok((out, traces))
     }
 }

@@ -18,10 +18,18 @@ pub struct GpuParams {
     pub backlash: u32,
     pub h: f32,
     pub e_fail2: f32,
+    /// The first `trace_n` instances write a trace row every `trace_every` samples.
+    pub trace_n: u32,
+    pub trace_every: u32,
+    pub trace_rows: u32,
     pub _p0: u32,
     pub _p1: u32,
+    pub _p2: u32,
 }
-const _: () = assert!(size_of::<GpuParams>() == 48);
+const _: () = assert!(size_of::<GpuParams>() == 64);
+
+/// Values per trace row: t, q, q*, ŷ0, ρ̂0, v, u, ud (two each but t), and a written flag.
+pub const TRACE_COLS: usize = 16;
 
 /// One instance's constants (WGSL `Inst`).
 #[repr(C)]

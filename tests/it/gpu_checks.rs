@@ -205,3 +205,48 @@ fn run_on_the_gpu_backend_records_the_adapter_and_auto_explains_its_choice() {
         "{err}"
     );
 }
+
+#[test]
+fn gpu_trace_follows_the_cpu_trace() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    for controller in ["adrc_predictor", "adrc"] {
+        let s = study(&format!(
+            "[study]\nname = \"tr\"\ncontrollers = [\"{controller}\"]\n[sim]\nduration = 1.0\n[plant]\ndelay = 0.03\n"
+        ));
+        let spec = s.spec(0, s.controllers[0]);
+        let table = s.reference_table::<f64>().unwrap();
+        let mut cpu = Vec::new();
+        let m = mc_study::model::simulate::<f64>(&spec, &s.sim_config(), &table, Some(&mut cpu));
+        cpu.retain(|r| ((r.t / 1e-3).round() as u64).is_multiple_of(5));
+        let (gm, tr) = gpu()
+            .run_traced(
+                std::slice::from_ref(&spec),
+                s.backlash,
+                &s.sim_config(),
+                &table,
+                &|_| {},
+                1,
+                5,
+            )
+            .unwrap();
+        assert_eq!(tr.len(), 1);
+        // adrc diverges at 30 ms: both traces stop at the same sample.
+        assert_eq!(gm[0].diverged, m.diverged);
+        assert_eq!(tr[0].len(), cpu.len(), "{controller}: rows");
+        for (g, c) in tr[0].iter().zip(&cpu) {
+            assert!((g.t - c.t).abs() < 1e-6);
+            for j in 0..2 {
+                // Bounded runs agree to float32 accuracy; a diverging one drifts apart as it grows.
+                let tol = if m.diverged { 0.05 } else { 1e-4 };
+                assert!(
+                    (g.q[j] - c.q[j]).abs() < tol,
+                    "{controller} t = {}: q{j} {} vs {}",
+                    c.t,
+                    g.q[j],
+                    c.q[j]
+                );
+                assert!((g.p[j] - c.p[j]).abs() < tol, "end effector");
+            }
+        }
+    }
+}
