@@ -3,12 +3,13 @@
 // Rust twin: src/model/sim.rs (Instance), src/model/arm.rs (Arm::deriv8),
 // src/model/controller.rs (Controller::step), src/model/metrics.rs (Acc).
 // Intentional differences from the twin, all for float32 precision:
-// - the plant's angles are integrated as deviations from the reference, δ = q − q*(t_n)
-//   and φ = θm − q*(t_n) (velocities stay absolute). The RK4 update is the twin's,
-//   rearranged: δ_{n+1} = δ_n + (h/6 Σ k_q − Δq*_n), with Δq*_n = q*_{n+1} − q*_n computed
-//   in float64 on the host, so no absolute angle (ulp 1.2e-7 rad) is ever accumulated;
-//   absolute angles q*_n + δ appear only as arguments of sin and cos. The tracking error
-//   is δ itself, and the end-effector error comes from difference formulas.
+// - the plant's state is integrated as deviations from the reference: δ = q − q*(t_n),
+//   w = q̇ − q̇*(t_n), φ = θm − q*(t_n), ψ = θ̇m − q̇*(t_n). The RK4 update is the twin's,
+//   rearranged: δ_{n+1} = δ_n + (h/6 Σ k_q − Δq*_n), w_{n+1} = w_n + (h/6 Σ k_q̇ − Δq̇*_n),
+//   with the reference increments computed in float64 on the host, so no absolute angle
+//   (ulp 1.2e-7 rad) or velocity is ever accumulated; absolute values q*_n + δ,
+//   q̇*_n + w appear only inside the derivative. The tracking error is δ itself, and the
+//   end-effector error comes from difference formulas.
 // - the observer runs in innovation (delta) form (see the observer update below).
 // - sin/cos at every stage from our own polynomial (no angle addition).
 // - no encoder noise (the host refuses studies that need it).
@@ -87,9 +88,9 @@ struct St {
 @group(0) @binding(2) var<storage, read_write> st: array<St>;
 @group(0) @binding(3) var<storage, read_write> vbuf: array<vec2<f32>>;   // slot-major: [slot * n + i]
 @group(0) @binding(4) var<storage, read_write> ubuf: array<vec2<f32>>;   // slot-major
-@group(0) @binding(5) var<storage, read> ref_q: array<vec4<f32>>;        // (q*, p*) on the plant grid
+@group(0) @binding(5) var<storage, read> ref_q: array<vec4<f32>>;        // (q*, q̇*) on the plant grid
 @group(0) @binding(6) var<storage, read> ref_s: array<vec2<f32>>;        // (q*, q̇*, q̈*) per sample, 3 entries each
-@group(0) @binding(7) var<storage, read> ref_dq: array<vec2<f32>>;       // q*_{n+1} − q*_n (from float64)
+@group(0) @binding(7) var<storage, read> ref_dq: array<vec4<f32>>;       // (q*, q̇*)_{n+1} − (q*, q̇*)_n, float64-differenced
 @group(0) @binding(8) var<storage, read_write> trace: array<f32>;        // 16 per row, see TRACE_COLS
 
 var<private> A: array<f32, 20>;
@@ -134,14 +135,16 @@ fn spring(delta: f32, ddelta: f32, alpha: f32) -> f32 {
     return A[13] * dz + damp;
 }
 
-// Arm::deriv8, on x = (δ1, δ2, q̇1, q̇2, φ1, φ2, θ̇m1, θ̇m2) with q = qref + δ.
-fn deriv(x: array<f32, 8>, qref: vec2<f32>, ud: vec2<f32>) -> array<f32, 8> {
+// Arm::deriv8, on x = (δ1, δ2, w1, w2, φ1, φ2, ψ1, ψ2) with q = qref + δ,
+// q̇ = qdref + w, θ̇m = qdref + ψ; returns the absolute derivative (q̇, q̈, θ̇m, θ̈m).
+fn deriv(x: array<f32, 8>, qref: vec2<f32>, qdref: vec2<f32>, ud: vec2<f32>) -> array<f32, 8> {
     let t1 = sincos(qref.x + x[0]);
     let t2 = sincos(qref.y + x[1]);
     let s1 = t1.x; let c1 = t1.y;
     let s2 = t2.x; let c2 = t2.y;
     let c12 = c1 * c2 - s1 * s2;
-    let qd1 = x[2]; let qd2 = x[3];
+    let qd1 = qdref.x + x[2]; let qd2 = qdref.y + x[3];
+    let thd1 = qdref.x + x[6]; let thd2 = qdref.y + x[7];
     let hh = A[1] * s2;
     let cor1 = -hh * qd2 * (2.0 * qd1 + qd2);
     let cor2 = hh * qd1 * qd1;
@@ -160,14 +163,15 @@ fn deriv(x: array<f32, 8>, qref: vec2<f32>, ud: vec2<f32>) -> array<f32, 8> {
     var o: array<f32, 8>;
     o[0] = qd1; o[1] = qd2;
     if (P.backlash != 0u) {
-        let ts1 = spring(x[4] - x[0], x[6] - qd1, A[15]);
-        let ts2 = spring(x[5] - x[1], x[7] - qd2, A[16]);
+        // Δ = θm − q = φ − δ and Δ̇ = ψ − w: differences of small numbers, exact-ish.
+        let ts1 = spring(x[4] - x[0], x[6] - x[2], A[15]);
+        let ts2 = spring(x[5] - x[1], x[7] - x[3], A[16]);
         let r1 = ts1 - bias1; let r2 = ts2 - bias2;
         o[2] = (m22 * r1 - m12 * r2) * inv_det;
         o[3] = (m11 * r2 - m12 * r1) * inv_det;
-        o[4] = x[6]; o[5] = x[7];
-        o[6] = (ud.x - ts1 - x[6] * A[12]) * A[11];
-        o[7] = (ud.y - ts2 - x[7] * A[12]) * A[11];
+        o[4] = thd1; o[5] = thd2;
+        o[6] = (ud.x - ts1 - thd1 * A[12]) * A[11];
+        o[7] = (ud.y - ts2 - thd2 * A[12]) * A[11];
     } else {
         let r1 = ud.x - bias1 - qd1 * A[12];
         let r2 = ud.y - bias2 - qd2 * A[12];
@@ -186,17 +190,20 @@ fn axpy(x: array<f32, 8>, k: array<f32, 8>, a: f32) -> array<f32, 8> {
 
 // Stages are deviations from q*(t_n) throughout; the update subtracts Δq*_n from the
 // angle increments before adding them to the (small) deviations.
-fn rk4(x: array<f32, 8>, qref: vec2<f32>, dqref: vec2<f32>, ud: vec2<f32>, h: f32) -> array<f32, 8> {
-    let k1 = deriv(x, qref, ud);
-    let k2 = deriv(axpy(x, k1, 0.5 * h), qref, ud);
-    let k3 = deriv(axpy(x, k2, 0.5 * h), qref, ud);
-    let k4 = deriv(axpy(x, k3, h), qref, ud);
+fn rk4(x: array<f32, 8>, r: vec4<f32>, dr: vec4<f32>, ud: vec2<f32>, h: f32) -> array<f32, 8> {
+    let qref = r.xy;
+    let qdref = r.zw;
+    let k1 = deriv(x, qref, qdref, ud);
+    let k2 = deriv(axpy(x, k1, 0.5 * h), qref, qdref, ud);
+    let k3 = deriv(axpy(x, k2, 0.5 * h), qref, qdref, ud);
+    let k4 = deriv(axpy(x, k3, h), qref, qdref, ud);
     var o: array<f32, 8>;
     let sixth = h / 6.0;
+    // Reference increment subtracted from each component: Δq* from the angles, Δq̇*
+    // from the velocities (motor side alike).
+    let sub = array<f32, 8>(dr.x, dr.y, dr.z, dr.w, dr.x, dr.y, dr.z, dr.w);
     for (var j = 0u; j < 8u; j++) {
-        var inc = (k1[j] + (k2[j] + k3[j]) * 2.0 + k4[j]) * sixth;
-        if (j == 0u || j == 4u) { inc -= dqref.x; }
-        if (j == 1u || j == 5u) { inc -= dqref.y; }
+        let inc = (k1[j] + (k2[j] + k3[j]) * 2.0 + k4[j]) * sixth - sub[j];
         o[j] = x[j] + inc;
     }
     return o;
@@ -261,13 +268,16 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         var s1 = vec2<f32>(0.0);
         var sw = vec2<f32>(0.0);
         let df = f32(c.d);
+        // Summed as model.md writes it, over a[j] = v[k−D+j] + ρ̂0 (net accelerations, of
+        // order q̈*): the twin sums v and ρ̂0 apart, which in float32 would cancel two sums
+        // of ~D·|v_hold| ≈ 5e3 (and D²|v_hold|/2 ≈ 1e5 for the position).
         for (var j = 0u; j < c.d; j++) {
-            let vj = vbuf[((k - c.d + j + 4096u * L) % L) * n + i];
-            s1 += vj;
-            sw += vj * (df - f32(j) - 0.5);
+            let aj = vbuf[((k - c.d + j + 4096u * L) % L) * n + i] + rho;
+            s1 += aj;
+            sw += aj * (df - f32(j) - 0.5);
         }
-        let y1p = y1 + (s1 + rho * df) * c.ts;
-        let y0p = y0 + y1 * c.tau_hat + (sw + rho * (df * df * 0.5)) * (c.ts * c.ts);
+        let y1p = y1 + s1 * c.ts;
+        let y0p = y0 + y1 * c.tau_hat + sw * (c.ts * c.ts);
         let rb = (k + c.d) * 3u;
         let ep0 = y0p - ref_s[rb];
         let ep1 = y1p - ref_s[rb + 1u];
@@ -327,7 +337,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
             var ud = ub;
             if (st_i < c.dr) { ud = ua; }
             let np = k * P.r + st_i + 1u;
-            x = rk4(x, ref_q[np - 1u].xy, ref_dq[np - 1u], ud, P.h);
+            x = rk4(x, ref_q[np - 1u], ref_dq[np - 1u], ud, P.h);
             let rq = ref_q[np];
             let e = vec2<f32>(x[0], x[1]);
             let e2 = e * e;

@@ -172,7 +172,12 @@ fn f2(a: [f64; 2]) -> [f32; 2] {
 }
 
 /// The constants and initial state of one instance, computed in float64 on the host.
-fn pack(spec: &InstanceSpec, sim: &SimConfig, q_ref0: [f64; 2]) -> (GpuInstance, GpuState) {
+fn pack(
+    spec: &InstanceSpec,
+    sim: &SimConfig,
+    q_ref0: [f64; 2],
+    qd_ref0: [f64; 2],
+) -> (GpuInstance, GpuState) {
     let arm = Arm::<f64>::new(&spec.arm);
     let nom = Arm::<f64>::new(&spec.nominal);
     let q0 = [q_ref0[0] + spec.q_offset[0], q_ref0[1] + spec.q_offset[1]];
@@ -245,10 +250,21 @@ fn pack(spec: &InstanceSpec, sim: &SimConfig, q_ref0: [f64; 2]) -> (GpuInstance,
             (spec.arm.l2 - spec.nominal.l2) as f32,
         ],
     };
-    // Angles as deviations from the reference (see shaders/step.wgsl): δ = φ = q_offset.
+    // Deviations from the reference (see shaders/step.wgsl): δ = φ = q_offset.
     let off = spec.q_offset;
     let mut s = GpuState {
-        x: [off[0], off[1], 0.0, 0.0, off[0], off[1], 0.0, 0.0].map(|x| x as f32),
+        // Velocities too: the arm starts at rest, w = ψ = −q̇*(0).
+        x: [
+            off[0],
+            off[1],
+            -qd_ref0[0],
+            -qd_ref0[1],
+            off[0],
+            off[1],
+            -qd_ref0[0],
+            -qd_ref0[1],
+        ]
+        .map(|x| x as f32),
         y_prev: f2(y0),
         ..Default::default()
     };
@@ -380,8 +396,8 @@ impl Gpu {
         let rq: Vec<[f32; 4]> = table
             .q
             .iter()
-            .zip(&table.p)
-            .map(|(q, p)| [q.x as f32, q.y as f32, p.x as f32, p.y as f32])
+            .zip(&table.qd)
+            .map(|(q, qd)| [q.x as f32, q.y as f32, qd.x as f32, qd.y as f32])
             .collect();
         let rs: Vec<[f32; 2]> = table
             .samp
@@ -389,10 +405,18 @@ impl Gpu {
             .flat_map(|s| s.iter().map(|v| [v.x as f32, v.y as f32]))
             .collect();
         // Reference increments per plant step, differenced in float64.
-        let rdq: Vec<[f32; 2]> = table
+        let rdq: Vec<[f32; 4]> = table
             .q
             .windows(2)
-            .map(|w| [(w[1].x - w[0].x) as f32, (w[1].y - w[0].y) as f32])
+            .zip(table.qd.windows(2))
+            .map(|(w, v)| {
+                [
+                    (w[1].x - w[0].x) as f32,
+                    (w[1].y - w[0].y) as f32,
+                    (v[1].x - v[0].x) as f32,
+                    (v[1].y - v[0].y) as f32,
+                ]
+            })
             .collect();
         let ref_dq = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("ref_dq"),
@@ -425,7 +449,14 @@ impl Gpu {
             let n = chunk.len();
             let (insts, states): (Vec<GpuInstance>, Vec<GpuState>) = chunk
                 .iter()
-                .map(|s| pack(s, sim, [table.q[0].x, table.q[0].y]))
+                .map(|s| {
+                    pack(
+                        s,
+                        sim,
+                        [table.q[0].x, table.q[0].y],
+                        [table.qd[0].x, table.qd[0].y],
+                    )
+                })
                 .unzip();
             let mut vinit = vec![[0f32; 2]; hist as usize * n];
             for slot in 0..hist as usize {

@@ -9,8 +9,8 @@ use std::fmt;
 use crate::model::Metrics;
 
 /// Relative tolerance per instance on ub, ise_* and ee_ub: float32 against float64, where
-/// the largest difference measured on the shipped studies (α = 0) is 1.3e-3 (README, GPU
-/// engine); about four times that.
+/// the largest difference measured on the shipped studies (α = 0) is 1.9e-3 (README, GPU
+/// engine); 2.6 times that.
 pub const RTOL: f64 = 5e-3;
 /// Absolute floor: errors of a few µrad (ub) or tiny ISE are rounding-dominated.
 pub const ATOL: f64 = 1e-6;

@@ -148,6 +148,8 @@ impl Reference {
 #[derive(Clone, Debug)]
 pub struct RefTable<T: Real> {
     pub q: Vec<T::V2>,
+    /// q̇* on the plant grid (the GPU engine integrates deviations from it).
+    pub qd: Vec<T::V2>,
     pub p: Vec<T::V2>,
     pub samp: Vec<[T::V2; 3]>,
 }
@@ -165,9 +167,11 @@ impl<T: Real> RefTable<T> {
     ) -> Result<Self, RefError> {
         let mut q = Vec::with_capacity(n_steps + 1);
         let mut p = Vec::with_capacity(n_steps + 1);
+        let mut qd = Vec::with_capacity(n_steps + 1);
         for n in 0..=n_steps {
             let pt = reference.eval(l, n as f64 * h)?;
             q.push(T::from2(pt.q));
+            qd.push(T::from2(pt.qd));
             p.push(T::from2(pt.p));
         }
         let ts = h * r as f64;
@@ -177,6 +181,6 @@ impl<T: Real> RefTable<T> {
             let pt = reference.eval(l, k as f64 * ts)?;
             samp.push([T::from2(pt.q), T::from2(pt.qd), T::from2(pt.qdd)]);
         }
-        Ok(RefTable { q, p, samp })
+        Ok(RefTable { q, qd, p, samp })
     }
 }
