@@ -56,6 +56,19 @@ enum Cmd {
         /// Replace an existing results folder.
         #[arg(long)]
         force: bool,
+        /// Run only shard K of N (`K/N`, K from 0), or take the shard from the cluster
+        /// engine: `slurm` (SLURM_ARRAY_TASK_ID/_MIN/_COUNT) or `k8s/N`
+        /// (JOB_COMPLETION_INDEX). Results go to results/<name>.shard-K-of-N.
+        #[arg(long)]
+        shard: Option<String>,
+    },
+    /// Merge shard folders into one results folder (identical to an unsharded run).
+    Merge {
+        dirs: Vec<PathBuf>,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long)]
+        force: bool,
     },
     /// Parse, validate and expand a study; print its size.
     Validate {
@@ -136,7 +149,9 @@ fn real_main(cli: Cli) -> Result<()> {
             threads,
             sets,
             force,
-        } => run(study, out, backend, adapter, threads, sets, force),
+            shard,
+        } => run(study, out, backend, adapter, threads, sets, force, shard),
+        Cmd::Merge { dirs, out, force } => merge(dirs, out, force),
         Cmd::Report { dir } => {
             let res = mc_study::report::load::load(&dir)?;
             let p = mc_study::report::page::generate(&res).map_err(anyhow::Error::msg)?;
@@ -267,6 +282,7 @@ impl Progress {
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 fn run(
     path: PathBuf,
     out: Option<PathBuf>,
@@ -275,9 +291,25 @@ fn run(
     threads: usize,
     sets: Vec<String>,
     force: bool,
+    shard: Option<String>,
 ) -> Result<()> {
     let s = study::validate::load(&path, &sets)?;
-    let out = out.unwrap_or_else(|| PathBuf::from("results").join(&s.name));
+    let shard = shard
+        .map(|x| parse_shard(&x, &|k| std::env::var(k).ok()))
+        .transpose()?;
+    let out = out.unwrap_or_else(|| match shard {
+        Some((k, n)) => PathBuf::from("results").join(format!("{}.shard-{k}-of-{n}", s.name)),
+        None => PathBuf::from("results").join(&s.name),
+    });
+    // The jobs this run integrates: all, or those of the shard's instances.
+    let nc = s.controllers.len() as u64;
+    let jobs: Vec<u64> = match shard {
+        Some((k, n)) => tables::shard_instances(&s, k, n)
+            .into_iter()
+            .flat_map(|i| (0..nc).map(move |c| i * nc + c))
+            .collect(),
+        None => (0..s.n_jobs()).collect(),
+    };
     tables::check_out(&out, force)?;
     let threads_used = if threads == 0 {
         std::thread::available_parallelism().map_or(1, |n| n.get())
@@ -326,17 +358,17 @@ fn run(
     let started = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_secs());
-    let progress = Progress::new(s.n_jobs(), s.steps_per_job());
+    let progress = Progress::new(jobs.len() as u64, s.steps_per_job());
     let t0 = Instant::now();
     let metrics = match &gpu {
-        Some(g) => run_gpu(&s, g, &|d| progress.tick(d))?,
-        None => mc_study::engine::cpu::run::<f64>(&s, 0..s.n_jobs(), threads_used, &|d| {
-            progress.tick(d)
-        })?,
+        Some(g) => run_gpu_jobs(&s, &jobs, g, &|d| progress.tick(d))?,
+        None => {
+            mc_study::engine::cpu::run_jobs::<f64>(&s, &jobs, threads_used, &|d| progress.tick(d))?
+        }
     };
     let wall = t0.elapsed().as_secs_f64();
     progress.finish();
-    let rate = (s.n_jobs() * s.steps_per_job()) as f64 / wall.max(1e-9);
+    let rate = (jobs.len() as u64 * s.steps_per_job()) as f64 / wall.max(1e-9);
     let info = RunInfo {
         tool: "mc-study".into(),
         version: env!("CARGO_PKG_VERSION").into(),
@@ -351,6 +383,15 @@ fn run(
         wall_s: wall,
         instance_steps_per_s: rate,
     };
+    if let Some((k, n)) = shard {
+        tables::write_shard(&out, &s, (k, n), &metrics, &info, force)?;
+        eprintln!(
+            "shard {k} of {n}: {} runs in {wall:.2} s ({rate:.3e} instance-steps/s); merge the shards with `mc-study merge DIR... --out DIR`",
+            metrics.len()
+        );
+        println!("{}", out.display());
+        return Ok(());
+    }
     tables::write_all(&out, &s, &metrics, &info, force)?;
     // The report is built from the saved folder, exactly as `mc-study report` rebuilds it.
     let res = mc_study::report::load::load(&out)?;
@@ -368,6 +409,108 @@ fn run(
     );
     println!("{}", out.display());
     Ok(())
+}
+
+/// `K/N`, `slurm` or `k8s/N` → (K, N); `env` reads the environment.
+fn parse_shard(spec: &str, env: &dyn Fn(&str) -> Option<String>) -> Result<(u64, u64)> {
+    let num = |name: &str, v: &str| {
+        v.trim()
+            .parse::<u64>()
+            .with_context(|| format!("{name} = `{v}` is not a whole number"))
+    };
+    let var = |name: &str| {
+        env(name).with_context(|| {
+            format!("--shard {spec}: {name} is not set (is this running as an array task?)")
+        })
+    };
+    let (k, n) = if spec == "slurm" {
+        let id = num("SLURM_ARRAY_TASK_ID", &var("SLURM_ARRAY_TASK_ID")?)?;
+        let min = match env("SLURM_ARRAY_TASK_MIN") {
+            Some(v) => num("SLURM_ARRAY_TASK_MIN", &v)?,
+            None => 0,
+        };
+        let n = num("SLURM_ARRAY_TASK_COUNT", &var("SLURM_ARRAY_TASK_COUNT")?)?;
+        (
+            id.checked_sub(min).with_context(|| {
+                format!("SLURM_ARRAY_TASK_ID {id} is below SLURM_ARRAY_TASK_MIN {min}")
+            })?,
+            n,
+        )
+    } else if let Some(n) = spec.strip_prefix("k8s/") {
+        (
+            num("JOB_COMPLETION_INDEX", &var("JOB_COMPLETION_INDEX")?)?,
+            num("the shard count", n)?,
+        )
+    } else if let Some((k, n)) = spec.split_once('/') {
+        (num("K", k)?, num("N", n)?)
+    } else {
+        bail!("--shard `{spec}`: expected K/N (e.g. 0/4), `slurm`, or `k8s/N`");
+    };
+    if n == 0 || k >= n {
+        bail!("--shard: shard {k} of {n} does not exist; expected 0 <= K < N");
+    }
+    Ok((k, n))
+}
+
+fn merge(dirs: Vec<PathBuf>, out: PathBuf, force: bool) -> Result<()> {
+    let (s, metrics, manifests) = mc_study::report::load::merge(&dirs)?;
+    tables::check_out(&out, force)?;
+    let get = |k: &str| {
+        manifests
+            .iter()
+            .filter_map(|m| m[k].as_f64())
+            .collect::<Vec<_>>()
+    };
+    let wall: f64 = get("wall_s").iter().sum();
+    let mut backends: Vec<String> = manifests
+        .iter()
+        .filter_map(|m| m["backend"].as_str().map(str::to_string))
+        .collect();
+    backends.sort();
+    backends.dedup();
+    let info = RunInfo {
+        tool: "mc-study".into(),
+        version: env!("CARGO_PKG_VERSION").into(),
+        git_commit: manifests[0]["git_commit"]
+            .as_str()
+            .unwrap_or("unknown")
+            .to_string(),
+        backend: backends.join(" + "),
+        threads: manifests[0]["threads"].as_u64().unwrap_or(0) as usize,
+        precision: manifests[0]["precision"]
+            .as_str()
+            .unwrap_or("f64")
+            .to_string(),
+        started_unix_s: manifests
+            .iter()
+            .filter_map(|m| m["started_unix_s"].as_u64())
+            .min()
+            .unwrap_or(0),
+        wall_s: wall,
+        instance_steps_per_s: (s.n_jobs() * s.steps_per_job()) as f64 / wall.max(1e-9),
+    };
+    tables::write_all(&out, &s, &metrics, &info, force)?;
+    let res = mc_study::report::load::load(&out)?;
+    mc_study::report::page::generate(&res).map_err(anyhow::Error::msg)?;
+    eprintln!("merged {} shards: {} runs", dirs.len(), metrics.len());
+    println!("{}", out.display());
+    Ok(())
+}
+
+/// The listed jobs on the GPU, in their order.
+fn run_gpu_jobs(
+    s: &Study,
+    jobs: &[u64],
+    g: &gpu::Gpu,
+    progress: &dyn Fn(u64),
+) -> Result<Vec<mc_study::model::Metrics>> {
+    let nc = s.controllers.len() as u64;
+    let specs: Vec<_> = jobs
+        .iter()
+        .map(|&j| s.spec(j / nc, s.controllers[(j % nc) as usize]))
+        .collect();
+    let table = s.reference_table::<f64>()?;
+    Ok(g.run(&specs, s.backlash, &s.sim_config(), &table, progress)?)
 }
 
 /// Every job of the study on the GPU, in job order.

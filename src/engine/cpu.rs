@@ -19,6 +19,17 @@ pub fn run<T: Real>(
     threads: usize,
     progress: &(dyn Fn(u64) + Sync),
 ) -> Result<Vec<Metrics>, EngineError> {
+    let jobs: Vec<u64> = range.collect();
+    run_jobs::<T>(study, &jobs, threads, progress)
+}
+
+/// As [`run`], for an explicit list of jobs (a shard's), results in the list's order.
+pub fn run_jobs<T: Real>(
+    study: &Study,
+    jobs: &[u64],
+    threads: usize,
+    progress: &(dyn Fn(u64) + Sync),
+) -> Result<Vec<Metrics>, EngineError> {
     let table = study.reference_table::<T>()?;
     let sim = study.sim_config();
     let nc = study.controllers.len() as u64;
@@ -34,23 +45,20 @@ pub fn run<T: Real>(
     Ok(pool.install(|| {
         if let Some(table64) = (&table as &dyn std::any::Any).downcast_ref::<RefTable<f64>>() {
             // float64: groups of LANES consecutive jobs in lockstep.
-            let groups = (range.end - range.start).div_ceil(LANES as u64);
-            let per_group: Vec<Vec<Metrics>> = (0..groups)
-                .into_par_iter()
+            let per_group: Vec<Vec<Metrics>> = jobs
+                .par_chunks(LANES)
                 .map(|g| {
-                    let a = range.start + g * LANES as u64;
-                    let b = (a + LANES as u64).min(range.end);
-                    let specs: Vec<_> = (a..b).map(spec).collect();
+                    let specs: Vec<_> = g.iter().map(|&j| spec(j)).collect();
                     let m = lanes::run(study.backlash, &specs, &sim, table64);
-                    progress(done.fetch_add(b - a, Ordering::Relaxed) + (b - a));
+                    let k = g.len() as u64;
+                    progress(done.fetch_add(k, Ordering::Relaxed) + k);
                     m
                 })
                 .collect();
             per_group.into_iter().flatten().collect()
         } else {
-            range
-                .into_par_iter()
-                .map(|j| {
+            jobs.par_iter()
+                .map(|&j| {
                     let m = simulate::<T>(&spec(j), &sim, &table, None);
                     progress(done.fetch_add(1, Ordering::Relaxed) + 1);
                     m

@@ -44,9 +44,76 @@ pub fn load(dir: &Path) -> Result<Results, LoadError> {
         study::validate::from_str(&dir.join("study.toml").display().to_string(), &toml, &[])?;
     let manifest: serde_json::Value = serde_json::from_str(&manifest_text)
         .map_err(|e| LoadError::Bad(dir.join("manifest.json"), e.to_string()))?;
-    let path = dir.join("instances.csv");
-    let bad =
-        |line: usize, msg: String| LoadError::Bad(path.clone(), format!("line {line}: {msg}"));
+    let all: Vec<u64> = (0..study.n_instances()).collect();
+    let metrics = parse_instances(&dir.join("instances.csv"), &csv_text, &study, &all)?;
+    Ok(Results {
+        dir: dir.to_path_buf(),
+        study,
+        metrics,
+        manifest,
+    })
+}
+
+/// A shard folder written by `mc-study run --shard K/N`.
+pub struct Shard {
+    pub dir: PathBuf,
+    pub toml: String,
+    pub study: Study,
+    pub manifest: serde_json::Value,
+    pub index: u64,
+    pub count: u64,
+    pub metrics: Vec<Metrics>,
+}
+
+/// Loads a shard folder, checking its rows are exactly its share of the study.
+pub fn load_shard(dir: &Path) -> Result<Shard, LoadError> {
+    let toml = read(dir, "study.toml")?;
+    let manifest_text = read(dir, "manifest.json")?;
+    let csv_text = read(dir, "instances.csv")?;
+    let study =
+        study::validate::from_str(&dir.join("study.toml").display().to_string(), &toml, &[])?;
+    let mpath = dir.join("manifest.json");
+    let manifest: serde_json::Value = serde_json::from_str(&manifest_text)
+        .map_err(|e| LoadError::Bad(mpath.clone(), e.to_string()))?;
+    let field = |k: &str| {
+        manifest["shard"][k].as_u64().ok_or_else(|| {
+            LoadError::Bad(
+                mpath.clone(),
+                format!("not a shard: no shard.{k} (was it run with --shard K/N?)"),
+            )
+        })
+    };
+    let (index, count) = (field("index")?, field("count")?);
+    if count == 0 || index >= count {
+        return Err(LoadError::Bad(
+            mpath,
+            format!("shard {index} of {count} is not a valid shard"),
+        ));
+    }
+    let inst = crate::report::tables::shard_instances(&study, index, count);
+    let metrics = parse_instances(&dir.join("instances.csv"), &csv_text, &study, &inst)?;
+    Ok(Shard {
+        dir: dir.to_path_buf(),
+        toml,
+        study,
+        manifest,
+        index,
+        count,
+        metrics,
+    })
+}
+
+/// Parses `instances.csv` text that must hold exactly the runs of `instances`, in order,
+/// each with every controller of the study.
+pub fn parse_instances(
+    path: &Path,
+    csv_text: &str,
+    study: &Study,
+    instances: &[u64],
+) -> Result<Vec<Metrics>, LoadError> {
+    let bad = |line: usize, msg: String| {
+        LoadError::Bad(path.to_path_buf(), format!("line {line}: {msg}"))
+    };
     let mut rd = csv::Reader::from_reader(csv_text.as_bytes());
     let head = rd.headers().map_err(|e| bad(1, e.to_string()))?.clone();
     let col = |name: &str| {
@@ -64,12 +131,14 @@ pub fn load(dir: &Path) -> Result<Results, LoadError> {
         let rec = rec.map_err(|e| bad(line, e.to_string()))?;
         let j = metrics.len() as u64;
         let want_c = study.controllers[(j % nc) as usize].name();
-        if rec.get(ci) != Some(&(j / nc).to_string()) || rec.get(cc) != Some(want_c) {
+        let Some(&want_i) = instances.get((j / nc) as usize) else {
+            return Err(bad(line, "more rows than this folder's share of the study: the table does not match study.toml".into()));
+        };
+        if rec.get(ci) != Some(&want_i.to_string()) || rec.get(cc) != Some(want_c) {
             return Err(bad(
                 line,
                 format!(
-                    "expected instance {} with controller {want_c}: the table does not match study.toml",
-                    j / nc
+                    "expected instance {want_i} with controller {want_c}: the table does not match study.toml"
                 ),
             ));
         }
@@ -107,20 +176,84 @@ pub fn load(dir: &Path) -> Result<Results, LoadError> {
             diverged_at: num(10)?,
         });
     }
-    if metrics.len() as u64 != study.n_jobs() {
+    let want = instances.len() as u64 * nc;
+    if metrics.len() as u64 != want {
         return Err(LoadError::Bad(
-            path,
+            path.to_path_buf(),
             format!(
-                "{} runs, but study.toml has {}: the table is truncated or from another study",
-                metrics.len(),
-                study.n_jobs()
+                "{} runs, but study.toml has {want} here: the table is truncated or from another study",
+                metrics.len()
             ),
         ));
     }
-    Ok(Results {
-        dir: dir.to_path_buf(),
+    Ok(metrics)
+}
+
+/// Assembles shard folders into the whole study's runs, in job order, after checking that
+/// they come from one study and cover every instance exactly once.
+pub fn merge(dirs: &[PathBuf]) -> Result<(Study, Vec<Metrics>, Vec<serde_json::Value>), LoadError> {
+    let shards: Vec<Shard> = dirs
+        .iter()
+        .map(|d| load_shard(d))
+        .collect::<Result<_, _>>()?;
+    let Some(first) = shards.first() else {
+        return Err(LoadError::Bad(
+            PathBuf::from("."),
+            "no shard folders given".into(),
+        ));
+    };
+    let n = first.count;
+    let mut by_index: Vec<Option<&Shard>> = vec![None; n as usize];
+    for s in &shards {
+        if s.toml != first.toml {
+            return Err(LoadError::Bad(
+                s.dir.clone(),
+                format!(
+                    "comes from another study: its study.toml differs from {}'s",
+                    first.dir.display()
+                ),
+            ));
+        }
+        if s.count != n {
+            return Err(LoadError::Bad(
+                s.dir.clone(),
+                format!(
+                    "is shard {} of {}, but {} is one of {n}",
+                    s.index,
+                    s.count,
+                    first.dir.display()
+                ),
+            ));
+        }
+        if let Some(other) = by_index[s.index as usize] {
+            return Err(LoadError::Bad(
+                s.dir.clone(),
+                format!(
+                    "shard {} of {n} appears twice: here and in {}",
+                    s.index,
+                    other.dir.display()
+                ),
+            ));
+        }
+        by_index[s.index as usize] = Some(s);
+    }
+    if let Some(k) = by_index.iter().position(|s| s.is_none()) {
+        return Err(LoadError::Bad(
+            first.dir.clone(),
+            format!("shard {k} of {n} is missing: every instance must be covered exactly once"),
+        ));
+    }
+    let study = first.study.clone();
+    let nc = study.controllers.len();
+    let mut metrics = Vec::with_capacity(study.n_jobs() as usize);
+    for i in 0..study.n_instances() {
+        let s = by_index[(i % n) as usize].expect("checked");
+        let p = ((i / n) as usize) * nc;
+        metrics.extend_from_slice(&s.metrics[p..p + nc]);
+    }
+    Ok((
         study,
         metrics,
-        manifest,
-    })
+        shards.iter().map(|s| s.manifest.clone()).collect(),
+    ))
 }

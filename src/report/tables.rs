@@ -132,7 +132,13 @@ pub fn controller_summaries(study: &Study, metrics: &[Metrics]) -> Vec<CellSumma
         .collect()
 }
 
-fn write_instances(study: &Study, metrics: &[Metrics], w: impl Write) -> std::io::Result<()> {
+/// Writes the rows of `instances` (in order; `metrics` holds their runs, instance-major).
+pub fn write_instances(
+    study: &Study,
+    instances: &[u64],
+    metrics: &[Metrics],
+    w: impl Write,
+) -> std::io::Result<()> {
     let mut w = csv::Writer::from_writer(w);
     let mut head: Vec<String> = ["instance", "cell", "sample", "controller"]
         .iter()
@@ -142,13 +148,13 @@ fn write_instances(study: &Study, metrics: &[Metrics], w: impl Write) -> std::io
     head.extend(study.random.iter().map(|r| r.key.clone()));
     head.extend(METRIC_COLUMNS.iter().map(|s| s.to_string()));
     w.write_record(&head)?;
-    let nc = study.controllers.len() as u64;
-    for i in 0..study.n_instances() {
+    let nc = study.controllers.len();
+    for (row_i, &i) in instances.iter().enumerate() {
         let (cell, sample) = (i / study.samples, i % study.samples);
         let cv = study.cell_values(cell);
         let dv = study.draws(sample);
         for (ci, c) in study.controllers.iter().enumerate() {
-            let m = &metrics[(i * nc) as usize + ci];
+            let m = &metrics[row_i * nc + ci];
             let mut row = vec![
                 i.to_string(),
                 cell.to_string(),
@@ -254,14 +260,12 @@ pub fn check_out(out: &Path, force: bool) -> Result<(), WriteError> {
     Ok(())
 }
 
-/// Writes every table into a temporary sibling folder, then renames it into place, so a
-/// failure leaves either the old folder or the complete new one, never a half-written one.
-pub fn write_all(
+/// Fills a temporary sibling folder with `fill`, then renames it into place, so a failure
+/// leaves either the old folder or the complete new one, never a half-written one.
+fn atomic_dir(
     out: &Path,
-    study: &Study,
-    metrics: &[Metrics],
-    run: &RunInfo,
     force: bool,
+    fill: impl FnOnce(&Path) -> Result<(), WriteError>,
 ) -> Result<(), WriteError> {
     check_out(out, force)?;
     let parent = out
@@ -279,51 +283,7 @@ pub fn write_all(
             std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
         }
         std::fs::create_dir(&tmp).map_err(io(&tmp))?;
-        let file = |name: &str| {
-            let p = tmp.join(name);
-            std::fs::File::create(&p)
-                .map(std::io::BufWriter::new)
-                .map_err(io(&p))
-        };
-        write_instances(study, metrics, file("instances.csv")?)
-            .map_err(io(&tmp.join("instances.csv")))?;
-        let cells = cell_summaries(study, metrics);
-        write_cells(study, &cells, file("cells.csv")?).map_err(io(&tmp.join("cells.csv")))?;
-        let summary = serde_json::json!({
-            "study": study.name,
-            "cells": cells,
-            "controllers": controller_summaries(study, metrics),
-        });
-        let mut f = file("summary.json")?;
-        serde_json::to_writer_pretty(&mut f, &summary).map_err(|e| io(&tmp)(e.into()))?;
-        f.flush().map_err(io(&tmp))?;
-        let manifest = serde_json::json!({
-            "tool": run.tool,
-            "version": run.version,
-            "git_commit": run.git_commit,
-            "backend": run.backend,
-            "precision": run.precision,
-            "threads": run.threads,
-            "seed": study.seed,
-            "cells": study.n_cells(),
-            "samples_per_cell": study.samples,
-            "instances": study.n_instances(),
-            "controllers": study.controllers.iter().map(|c| c.name()).collect::<Vec<_>>(),
-            "jobs": study.n_jobs(),
-            "steps_per_job": study.steps_per_job(),
-            "started_unix_s": run.started_unix_s,
-            "wall_s": run.wall_s,
-            "instance_steps_per_s": run.instance_steps_per_s,
-            "study_file": study.path,
-            "study_resolved": study.resolved,
-        });
-        let mut f = file("manifest.json")?;
-        serde_json::to_writer_pretty(&mut f, &manifest).map_err(|e| io(&tmp)(e.into()))?;
-        f.flush().map_err(io(&tmp))?;
-        let mut f = file("study.toml")?;
-        f.write_all(study.resolved.as_bytes()).map_err(io(&tmp))?;
-        f.flush().map_err(io(&tmp))?;
-        Ok(())
+        fill(&tmp)
     })();
     if let Err(e) = result {
         let _ = std::fs::remove_dir_all(&tmp);
@@ -343,4 +303,101 @@ pub fn write_all(
         return Err(io(out)(e));
     }
     Ok(())
+}
+
+fn create(dir: &Path, name: &str) -> Result<std::io::BufWriter<std::fs::File>, WriteError> {
+    let p = dir.join(name);
+    std::fs::File::create(&p)
+        .map(std::io::BufWriter::new)
+        .map_err(io(&p))
+}
+
+fn write_json(dir: &Path, name: &str, v: &serde_json::Value) -> Result<(), WriteError> {
+    let mut f = create(dir, name)?;
+    serde_json::to_writer_pretty(&mut f, v).map_err(|e| io(dir)(e.into()))?;
+    f.flush().map_err(io(dir))
+}
+
+fn manifest(study: &Study, run: &RunInfo) -> serde_json::Value {
+    serde_json::json!({
+            "tool": run.tool,
+            "version": run.version,
+            "git_commit": run.git_commit,
+            "backend": run.backend,
+            "precision": run.precision,
+            "threads": run.threads,
+            "seed": study.seed,
+            "cells": study.n_cells(),
+            "samples_per_cell": study.samples,
+            "instances": study.n_instances(),
+            "controllers": study.controllers.iter().map(|c| c.name()).collect::<Vec<_>>(),
+            "jobs": study.n_jobs(),
+            "steps_per_job": study.steps_per_job(),
+            "started_unix_s": run.started_unix_s,
+            "wall_s": run.wall_s,
+            "instance_steps_per_s": run.instance_steps_per_s,
+            "study_file": study.path,
+            "study_resolved": study.resolved,
+    })
+}
+
+/// Writes every table of a finished study atomically (see [`atomic_dir`]).
+pub fn write_all(
+    out: &Path,
+    study: &Study,
+    metrics: &[Metrics],
+    run: &RunInfo,
+    force: bool,
+) -> Result<(), WriteError> {
+    atomic_dir(out, force, |tmp| {
+        let all: Vec<u64> = (0..study.n_instances()).collect();
+        write_instances(study, &all, metrics, create(tmp, "instances.csv")?)
+            .map_err(io(&tmp.join("instances.csv")))?;
+        let cells = cell_summaries(study, metrics);
+        write_cells(study, &cells, create(tmp, "cells.csv")?)
+            .map_err(io(&tmp.join("cells.csv")))?;
+        write_json(
+            tmp,
+            "summary.json",
+            &serde_json::json!({
+                "study": study.name,
+                "cells": cells,
+                "controllers": controller_summaries(study, metrics),
+            }),
+        )?;
+        write_json(tmp, "manifest.json", &manifest(study, run))?;
+        let mut f = create(tmp, "study.toml")?;
+        f.write_all(study.resolved.as_bytes()).map_err(io(tmp))?;
+        f.flush().map_err(io(tmp))
+    })
+}
+
+/// The instances of shard `k` of `n`: every instance `i` with `i mod n = k` (round robin,
+/// so every shard gets a share of every cell).
+pub fn shard_instances(study: &Study, k: u64, n: u64) -> Vec<u64> {
+    (k..study.n_instances()).step_by(n as usize).collect()
+}
+
+/// Writes one shard's folder: its rows of `instances.csv`, the manifest (with the shard)
+/// and the resolved study; `mc-study merge` assembles the shards.
+pub fn write_shard(
+    out: &Path,
+    study: &Study,
+    shard: (u64, u64),
+    metrics: &[Metrics],
+    run: &RunInfo,
+    force: bool,
+) -> Result<(), WriteError> {
+    atomic_dir(out, force, |tmp| {
+        let inst = shard_instances(study, shard.0, shard.1);
+        write_instances(study, &inst, metrics, create(tmp, "instances.csv")?)
+            .map_err(io(&tmp.join("instances.csv")))?;
+        let mut m = manifest(study, run);
+        m["shard"] =
+            serde_json::json!({ "index": shard.0, "count": shard.1, "instances": inst.len() });
+        write_json(tmp, "manifest.json", &m)?;
+        let mut f = create(tmp, "study.toml")?;
+        f.write_all(study.resolved.as_bytes()).map_err(io(tmp))?;
+        f.flush().map_err(io(tmp))
+    })
 }

@@ -8,5 +8,6 @@ mod gpu_checks;
 mod model_checks;
 mod report_checks;
 mod rng_checks;
+mod shard_checks;
 mod stats_checks;
 mod study_errors;

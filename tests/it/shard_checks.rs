@@ -1,0 +1,169 @@
+//! Sharding: shards merged are byte-identical to an unsharded run; a missing, duplicated,
+//! foreign or truncated shard is refused by name; the shard index comes from Slurm's or
+//! Kubernetes' environment.
+
+use std::path::Path;
+
+use crate::common::{bin, run, stderr, write};
+
+const STUDY: &str = "[study]\nname = \"sh\"\nseed = 3\nsamples = 5\n[sim]\nduration = 0.4\nwindow = 0.2\n[sweep]\n\"plant.delay\" = [0.02, 0.05]\n[random]\n\"plant.alpha\" = { dist = \"uniform\", min = 0.0, max = 0.003 }\n";
+
+fn ok(args: &[&str]) {
+    let o = run(args);
+    assert!(o.status.success(), "{args:?}: {}", stderr(&o));
+}
+
+fn shards(dir: &Path, study: &Path, n: u64) -> Vec<String> {
+    (0..n)
+        .map(|k| {
+            let out = dir.join(format!("s{k}"));
+            ok(&[
+                "run",
+                study.to_str().unwrap(),
+                "--shard",
+                &format!("{k}/{n}"),
+                "--out",
+                out.to_str().unwrap(),
+            ]);
+            out.to_str().unwrap().to_string()
+        })
+        .collect()
+}
+
+#[test]
+fn merged_shards_are_byte_identical_to_an_unsharded_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(dir.path(), "sh.toml", STUDY);
+    let full = dir.path().join("full");
+    ok(&["run", p.to_str().unwrap(), "--out", full.to_str().unwrap()]);
+    for n in [2, 3] {
+        let d = tempfile::tempdir_in(dir.path()).unwrap();
+        let mut parts = shards(d.path(), &p, n);
+        parts.reverse(); // any order
+        let merged = d.path().join("merged");
+        let mut args = vec!["merge"];
+        args.extend(parts.iter().map(String::as_str));
+        args.extend(["--out", merged.to_str().unwrap()]);
+        ok(&args);
+        for f in ["instances.csv", "cells.csv", "summary.json", "study.toml"] {
+            assert_eq!(
+                std::fs::read(full.join(f)).unwrap(),
+                std::fs::read(merged.join(f)).unwrap(),
+                "{f} differs after merging {n} shards"
+            );
+        }
+        assert!(merged.join("report.md").is_file());
+    }
+}
+
+#[test]
+fn missing_duplicated_foreign_and_truncated_shards_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(dir.path(), "sh.toml", STUDY);
+    let s = shards(dir.path(), &p, 3);
+    let out = dir.path().join("m");
+    let merge = |parts: &[&str]| {
+        let mut args = vec!["merge"];
+        args.extend_from_slice(parts);
+        args.extend(["--out", out.to_str().unwrap()]);
+        let o = run(&args);
+        assert_eq!(o.status.code(), Some(2), "{parts:?} should fail");
+        assert!(!out.exists(), "nothing may be written");
+        stderr(&o)
+    };
+    assert!(merge(&[&s[0], &s[2]]).contains("shard 1 of 3 is missing"));
+    assert!(merge(&[&s[0], &s[1], &s[1], &s[2]]).contains("shard 1 of 3 appears twice"));
+    let other = write(
+        dir.path(),
+        "other.toml",
+        &STUDY.replace("seed = 3", "seed = 4"),
+    );
+    let foreign = dir.path().join("foreign");
+    ok(&[
+        "run",
+        other.to_str().unwrap(),
+        "--shard",
+        "1/3",
+        "--out",
+        foreign.to_str().unwrap(),
+    ]);
+    let e = merge(&[&s[0], foreign.to_str().unwrap(), &s[2]]);
+    assert!(e.contains("foreign") && e.contains("another study"), "{e}");
+    let csv = Path::new(&s[2]).join("instances.csv");
+    let text = std::fs::read_to_string(&csv).unwrap();
+    std::fs::write(
+        &csv,
+        text.lines().take(4).collect::<Vec<_>>().join("\n") + "\n",
+    )
+    .unwrap();
+    let e = merge(&[&s[0], &s[1], &s[2]]);
+    assert!(e.contains("s2") && e.contains("truncated"), "{e}");
+    let e = merge(&[dir.path().to_str().unwrap()]);
+    assert!(e.contains("not an mc-study results folder"), "{e}");
+}
+
+#[test]
+fn shard_index_from_slurm_and_kubernetes_environment() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(dir.path(), "sh.toml", STUDY);
+    let go = |env: &[(&str, &str)], spec: &str, out: &Path| {
+        let mut c = bin();
+        c.args([
+            "run",
+            p.to_str().unwrap(),
+            "--shard",
+            spec,
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        for k in [
+            "SLURM_ARRAY_TASK_ID",
+            "SLURM_ARRAY_TASK_MIN",
+            "SLURM_ARRAY_TASK_COUNT",
+            "JOB_COMPLETION_INDEX",
+        ] {
+            c.env_remove(k);
+        }
+        c.envs(env.iter().copied());
+        c.output().unwrap()
+    };
+    let shard_of = |out: &Path| {
+        let m: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap())
+                .unwrap();
+        (
+            m["shard"]["index"].as_u64().unwrap(),
+            m["shard"]["count"].as_u64().unwrap(),
+        )
+    };
+    // Slurm arrays may start at 1: the index is relative to SLURM_ARRAY_TASK_MIN.
+    let a = dir.path().join("a");
+    let o = go(
+        &[
+            ("SLURM_ARRAY_TASK_ID", "3"),
+            ("SLURM_ARRAY_TASK_MIN", "1"),
+            ("SLURM_ARRAY_TASK_COUNT", "4"),
+        ],
+        "slurm",
+        &a,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(shard_of(&a), (2, 4));
+    let b = dir.path().join("b");
+    let o = go(&[("JOB_COMPLETION_INDEX", "1")], "k8s/3", &b);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(shard_of(&b), (1, 3));
+    let c = dir.path().join("c");
+    let o = go(&[], "slurm", &c);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("SLURM_ARRAY_TASK_ID is not set"),
+        "{}",
+        stderr(&o)
+    );
+    for bad in ["3/3", "x/2", "2"] {
+        let o = go(&[], bad, &c);
+        assert_eq!(o.status.code(), Some(2), "--shard {bad}");
+    }
+    assert!(!c.exists());
+}
