@@ -4,6 +4,7 @@ mod cli;
 mod common;
 mod determinism;
 mod engine_checks;
+mod fuzz_checks;
 mod gpu_checks;
 mod model_checks;
 mod report_checks;
