@@ -156,3 +156,48 @@ fn report_refuses_a_folder_that_is_not_results_or_a_truncated_table() {
         stderr(&o)
     );
 }
+
+/// Copies a committed reference folder to a temporary one.
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let p = e.unwrap().path();
+        let dst = to.join(p.file_name().unwrap());
+        if p.is_dir() {
+            copy_dir(&p, &dst);
+        } else {
+            std::fs::copy(&p, &dst).unwrap();
+        }
+    }
+}
+
+#[test]
+fn committed_reference_reports_are_current_and_complete() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("results");
+    for name in ["paper_delay_sweep", "gain_delay"] {
+        let committed = root.join(name);
+        let dir = tempfile::tempdir().unwrap();
+        let copy = dir.path().join(name);
+        copy_dir(&committed, &copy);
+        let o = run(&["report", copy.to_str().unwrap()]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert_eq!(
+            std::fs::read_to_string(copy.join("report.md")).unwrap(),
+            std::fs::read_to_string(committed.join("report.md")).unwrap(),
+            "results/{name}/report.md is stale: run `mc-study report results/{name}` and commit"
+        );
+        assert_eq!(
+            files(&copy.join("charts")),
+            files(&committed.join("charts")),
+            "results/{name}/charts are stale"
+        );
+        let md = std::fs::read_to_string(committed.join("report.md")).unwrap();
+        for part in md.split("](").skip(1) {
+            let target = &part[..part.find(')').unwrap()];
+            assert!(
+                committed.join(target).is_file(),
+                "results/{name}/report.md links to missing {target}"
+            );
+        }
+    }
+}
