@@ -3,6 +3,7 @@
 use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
@@ -56,6 +57,12 @@ enum Cmd {
         /// Replace an existing results folder.
         #[arg(long)]
         force: bool,
+        /// Continue an interrupted run from its checkpoint folder (<out>.partial).
+        #[arg(long)]
+        resume: bool,
+        /// Instances per checkpointed chunk (default: about 1/100 of the run, at least 64).
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+        chunk: Option<u64>,
         /// Run only shard K of N (`K/N`, K from 0), or take the shard from the cluster
         /// engine: `slurm` (SLURM_ARRAY_TASK_ID/_MIN/_COUNT) or `k8s/N`
         /// (JOB_COMPLETION_INDEX). Results go to results/<name>.shard-K-of-N.
@@ -150,7 +157,11 @@ fn real_main(cli: Cli) -> Result<()> {
             sets,
             force,
             shard,
-        } => run(study, out, backend, adapter, threads, sets, force, shard),
+            resume,
+            chunk,
+        } => run(
+            study, out, backend, adapter, threads, sets, force, shard, resume, chunk,
+        ),
         Cmd::Merge { dirs, out, force } => merge(dirs, out, force),
         Cmd::Report { dir } => {
             let res = mc_study::report::load::load(&dir)?;
@@ -292,8 +303,11 @@ fn run(
     sets: Vec<String>,
     force: bool,
     shard: Option<String>,
+    resume: bool,
+    chunk: Option<u64>,
 ) -> Result<()> {
     let s = study::validate::load(&path, &sets)?;
+    let (out_arg, shard_arg) = (out.clone(), shard.clone());
     let shard = shard
         .map(|x| parse_shard(&x, &|k| std::env::var(k).ok()))
         .transpose()?;
@@ -301,16 +315,22 @@ fn run(
         Some((k, n)) => PathBuf::from("results").join(format!("{}.shard-{k}-of-{n}", s.name)),
         None => PathBuf::from("results").join(&s.name),
     });
-    // The jobs this run integrates: all, or those of the shard's instances.
+    // The instances this run integrates (all, or the shard's), in checkpointed chunks.
     let nc = s.controllers.len() as u64;
-    let jobs: Vec<u64> = match shard {
-        Some((k, n)) => tables::shard_instances(&s, k, n)
-            .into_iter()
-            .flat_map(|i| (0..nc).map(move |c| i * nc + c))
-            .collect(),
-        None => (0..s.n_jobs()).collect(),
+    let instances: Vec<u64> = match shard {
+        Some((k, n)) => tables::shard_instances(&s, k, n),
+        None => (0..s.n_instances()).collect(),
     };
+    let jobs_of = |inst: &[u64]| -> Vec<u64> {
+        inst.iter()
+            .flat_map(|&i| (0..nc).map(move |c| i * nc + c))
+            .collect()
+    };
+    let jobs = jobs_of(&instances);
+    let per_chunk = chunk.unwrap_or_else(|| (instances.len() as u64 / 100).max(64)) as usize;
+    let chunks: Vec<&[u64]> = instances.chunks(per_chunk).collect();
     tables::check_out(&out, force)?;
+    let partial = mc_study::report::chunks::Partial::open(&out, &s, resume, force)?;
     let threads_used = if threads == 0 {
         std::thread::available_parallelism().map_or(1, |n| n.get())
     } else {
@@ -360,15 +380,60 @@ fn run(
         .map_or(0, |d| d.as_secs());
     let progress = Progress::new(jobs.len() as u64, s.steps_per_job());
     let t0 = Instant::now();
-    let metrics = match &gpu {
-        Some(g) => run_gpu_jobs(&s, &jobs, g, &|d| progress.tick(d))?,
-        None => {
-            mc_study::engine::cpu::run_jobs::<f64>(&s, &jobs, threads_used, &|d| progress.tick(d))?
+    // Ctrl-C stops at the end of the running chunk; a second Ctrl-C stops at once.
+    static STOP: AtomicBool = AtomicBool::new(false);
+    let _ = ctrlc::set_handler(|| {
+        if STOP.swap(true, Ordering::SeqCst) {
+            eprintln!("\nstopped at once; finished chunks are kept");
+            std::process::exit(130);
         }
-    };
+        eprintln!("\nstopping after the running chunk (Ctrl-C again to stop at once)");
+    });
+    let mut done_jobs = 0u64;
+    let mut ran_jobs = 0u64;
+    for (c, inst) in chunks.iter().enumerate() {
+        let cj = jobs_of(inst);
+        if partial.done(c) {
+            done_jobs += cj.len() as u64;
+            progress.tick(done_jobs);
+            continue;
+        }
+        let base = done_jobs;
+        let m = match &gpu {
+            Some(g) => run_gpu_jobs(&s, &cj, g, &|d| progress.tick(base + d))?,
+            None => mc_study::engine::cpu::run_jobs::<f64>(&s, &cj, threads_used, &|d| {
+                progress.tick(base + d)
+            })?,
+        };
+        partial.write(c, &s, inst, &m)?;
+        done_jobs += cj.len() as u64;
+        ran_jobs += cj.len() as u64;
+        if STOP.load(Ordering::SeqCst) && c + 1 < chunks.len() {
+            progress.finish();
+            let mut again = format!("mc-study run {} --resume", path.display());
+            for x in &sets {
+                again.push_str(&format!(" --set '{x}'"));
+            }
+            if let Some(o) = out_arg.as_ref() {
+                again.push_str(&format!(" --out {}", o.display()));
+            }
+            if let Some(sh) = shard_arg.as_ref() {
+                again.push_str(&format!(" --shard {sh}"));
+            }
+            eprintln!(
+                "interrupted: {} of {} chunks are saved in {}; continue with\n  {again}",
+                c + 1,
+                chunks.len(),
+                partial.dir.display()
+            );
+            std::process::exit(130);
+        }
+    }
+    let metrics = partial.read_all(&s, &chunks)?;
     let wall = t0.elapsed().as_secs_f64();
     progress.finish();
-    let rate = (jobs.len() as u64 * s.steps_per_job()) as f64 / wall.max(1e-9);
+    let rate = (ran_jobs.max(1) * s.steps_per_job()) as f64 / wall.max(1e-9);
+    let _ = &jobs;
     let info = RunInfo {
         tool: "mc-study".into(),
         version: env!("CARGO_PKG_VERSION").into(),
@@ -385,6 +450,7 @@ fn run(
     };
     if let Some((k, n)) = shard {
         tables::write_shard(&out, &s, (k, n), &metrics, &info, force)?;
+        partial.remove();
         eprintln!(
             "shard {k} of {n}: {} runs in {wall:.2} s ({rate:.3e} instance-steps/s); merge the shards with `mc-study merge DIR... --out DIR`",
             metrics.len()
@@ -393,6 +459,7 @@ fn run(
         return Ok(());
     }
     tables::write_all(&out, &s, &metrics, &info, force)?;
+    partial.remove();
     // The report is built from the saved folder, exactly as `mc-study report` rebuilds it.
     let res = mc_study::report::load::load(&out)?;
     let report = mc_study::report::page::generate(&res).map_err(|e| {

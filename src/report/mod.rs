@@ -2,6 +2,7 @@
 //! summary and the manifest (`tables`), written atomically into the results folder; and the
 //! report (`page`, with `plots`), rebuilt from the saved folder (`load`).
 
+pub mod chunks;
 pub mod load;
 pub mod page;
 pub mod plots;

@@ -8,6 +8,7 @@ mod fuzz_checks;
 mod gpu_checks;
 mod model_checks;
 mod report_checks;
+mod resume_checks;
 mod rng_checks;
 mod shard_checks;
 mod stats_checks;

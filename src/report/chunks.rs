@@ -1,0 +1,126 @@
+//! Checkpoints of a running study: `<out>.partial/` holds the resolved study and one
+//! `chunk-NNNNNN.csv` per finished chunk of instances, each written to a temporary file
+//! and renamed into place, so a crash, Ctrl-C or SIGKILL at any moment leaves only whole
+//! chunks. `run --resume` continues from them; the finished run assembles the chunks and
+//! removes the folder.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use super::load::{LoadError, parse_instances};
+use super::tables::write_instances;
+use crate::model::Metrics;
+use crate::study::Study;
+
+/// Why a checkpoint folder cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ChunkError {
+    #[error(
+        "an interrupted run of this study is at {0}: pass --resume to continue it, or --force to start over"
+    )]
+    Exists(PathBuf),
+    #[error("--resume: nothing to resume, {0} does not exist")]
+    Nothing(PathBuf),
+    #[error(
+        "--resume: {0} holds a run of a different study (its study.toml differs from this study file with these --set values); pass --force to start over"
+    )]
+    Differs(PathBuf),
+    #[error("cannot write the checkpoint {path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error(transparent)]
+    Load(#[from] LoadError),
+}
+
+/// The checkpoint folder of one run.
+pub struct Partial {
+    pub dir: PathBuf,
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> ChunkError + '_ {
+    move |source| ChunkError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// Writes `bytes` to `path` through a temporary file and a rename.
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ChunkError> {
+    let tmp = path.with_extension("tmp");
+    let mut f = std::fs::File::create(&tmp).map_err(io(&tmp))?;
+    f.write_all(bytes).map_err(io(&tmp))?;
+    f.sync_all().map_err(io(&tmp))?;
+    std::fs::rename(&tmp, path).map_err(io(path))
+}
+
+impl Partial {
+    /// Opens (or, with `force` or on a fresh start, creates) the checkpoint of `out`.
+    pub fn open(
+        out: &Path,
+        study: &Study,
+        resume: bool,
+        force: bool,
+    ) -> Result<Partial, ChunkError> {
+        let name = out
+            .file_name()
+            .map(|s| s.to_string_lossy().to_string())
+            .unwrap_or_else(|| "results".into());
+        let dir = out.with_file_name(format!("{name}.partial"));
+        if dir.exists() {
+            if force && !resume {
+                std::fs::remove_dir_all(&dir).map_err(io(&dir))?;
+            } else if resume {
+                let recorded = std::fs::read_to_string(dir.join("study.toml")).map_err(io(&dir))?;
+                if recorded != study.resolved {
+                    return Err(ChunkError::Differs(dir));
+                }
+                return Ok(Partial { dir });
+            } else {
+                return Err(ChunkError::Exists(dir));
+            }
+        } else if resume {
+            return Err(ChunkError::Nothing(dir));
+        }
+        std::fs::create_dir_all(&dir).map_err(io(&dir))?;
+        write_atomic(&dir.join("study.toml"), study.resolved.as_bytes())?;
+        Ok(Partial { dir })
+    }
+
+    fn chunk(&self, c: usize) -> PathBuf {
+        self.dir.join(format!("chunk-{c:06}.csv"))
+    }
+
+    pub fn done(&self, c: usize) -> bool {
+        self.chunk(c).is_file()
+    }
+
+    /// Saves chunk `c`: the rows of `instances` with their runs.
+    pub fn write(
+        &self,
+        c: usize,
+        study: &Study,
+        instances: &[u64],
+        metrics: &[Metrics],
+    ) -> Result<(), ChunkError> {
+        let mut buf = Vec::new();
+        write_instances(study, instances, metrics, &mut buf).map_err(io(&self.chunk(c)))?;
+        write_atomic(&self.chunk(c), &buf)
+    }
+
+    /// Reads every chunk back, in order.
+    pub fn read_all(&self, study: &Study, chunks: &[&[u64]]) -> Result<Vec<Metrics>, ChunkError> {
+        let mut out = Vec::new();
+        for (c, inst) in chunks.iter().enumerate() {
+            let p = self.chunk(c);
+            let text = std::fs::read_to_string(&p).map_err(io(&p))?;
+            out.extend(parse_instances(&p, &text, study, inst)?);
+        }
+        Ok(out)
+    }
+
+    pub fn remove(self) {
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
