@@ -140,3 +140,22 @@ fn keys_reference_in_the_readme_is_current() {
         "README's key table is stale: paste `mc-study keys` into it"
     );
 }
+
+#[test]
+fn an_unwritable_output_folder_is_a_clear_error_and_leaves_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(dir.path(), "s.toml", SMALL);
+    // A results folder inside a regular file cannot be created, even by root.
+    let blocker = write(dir.path(), "blocker", "not a folder");
+    let out = blocker.join("res");
+    let o = run(&["run", p.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = stderr(&o);
+    assert!(err.contains("cannot") && err.contains("blocker"), "{err}");
+    let mut left: Vec<String> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+        .collect();
+    left.sort();
+    assert_eq!(left, ["blocker", "s.toml"]);
+}
