@@ -410,6 +410,34 @@ fn run(
         ran_jobs += cj.len() as u64;
         if STOP.load(Ordering::SeqCst) && c + 1 < chunks.len() {
             progress.finish();
+            // The aggregates of what finished, per controller, beside the chunks.
+            let done: Vec<&[u64]> = chunks
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| partial.done(*i))
+                .map(|(_, x)| *x)
+                .collect();
+            let finished = partial.read_chunks(&s, &chunks)?;
+            let summ = tables::controller_summaries(&s, &finished);
+            partial.write_summary(&serde_json::json!({
+                "study": s.name,
+                "finished_instances": done.iter().map(|x| x.len()).sum::<usize>(),
+                "of_instances": instances.len(),
+                "controllers": summ,
+            }))?;
+            for c in &summ {
+                let ub = c.metrics.iter().find(|(n, _)| n == "ub").map(|x| &x.1);
+                let p95 = ub
+                    .and_then(|m| m.quantiles.get(2))
+                    .map(|q| format!("{:.4}", q.value))
+                    .unwrap_or_else(|| "–".into());
+                eprintln!(
+                    "  so far, {}: {} runs, {:.1} % diverged, ub p95 {p95} rad",
+                    c.controller,
+                    c.n,
+                    100.0 * c.diverged_frac
+                );
+            }
             let mut again = format!("mc-study run {} --resume", path.display());
             for x in &sets {
                 again.push_str(&format!(" --set '{x}'"));

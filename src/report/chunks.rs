@@ -120,6 +120,29 @@ impl Partial {
         Ok(out)
     }
 
+    /// Reads the chunks that are saved (any subset, after an interruption), in order.
+    pub fn read_chunks(
+        &self,
+        study: &Study,
+        chunks: &[&[u64]],
+    ) -> Result<Vec<Metrics>, ChunkError> {
+        let mut out = Vec::new();
+        for (c, inst) in chunks.iter().enumerate() {
+            if self.done(c) {
+                let p = self.chunk(c);
+                let text = std::fs::read_to_string(&p).map_err(io(&p))?;
+                out.extend(parse_instances(&p, &text, study, inst)?);
+            }
+        }
+        Ok(out)
+    }
+
+    /// Writes `summary.json` (the aggregates of the finished chunks) into the checkpoint.
+    pub fn write_summary(&self, v: &serde_json::Value) -> Result<(), ChunkError> {
+        let text = serde_json::to_string_pretty(v).map_err(|e| io(&self.dir)(e.into()))?;
+        write_atomic(&self.dir.join("summary.json"), text.as_bytes())
+    }
+
     pub fn remove(self) {
         let _ = std::fs::remove_dir_all(&self.dir);
     }
