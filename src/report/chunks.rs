@@ -25,7 +25,7 @@ pub enum ChunkError {
         "--resume: {0} holds a run of a different study (its study.toml differs from this study file with these --set values); pass --force to start over"
     )]
     Differs(PathBuf),
-    #[error("cannot write the checkpoint {path}: {source}")]
+    #[error("cannot write the checkpoint {path}")]
     Io {
         path: PathBuf,
         source: std::io::Error,

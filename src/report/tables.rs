@@ -238,7 +238,7 @@ fn write_cells(study: &Study, cells: &[CellSummary], w: impl Write) -> std::io::
 pub enum WriteError {
     #[error("results folder {0} exists; pass --force to replace it")]
     Exists(PathBuf),
-    #[error("cannot write results to {path}: {source}")]
+    #[error("cannot write results to {path}")]
     Io {
         path: PathBuf,
         source: std::io::Error,

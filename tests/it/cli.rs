@@ -159,3 +159,53 @@ fn an_unwritable_output_folder_is_a_clear_error_and_leaves_nothing() {
     left.sort();
     assert_eq!(left, ["blocker", "s.toml"]);
 }
+
+/// A small tmpfs, unmounted on drop (the tests run as root, as CI does).
+struct FullDisk(std::path::PathBuf);
+impl Drop for FullDisk {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("umount").arg(&self.0).status();
+    }
+}
+
+#[test]
+fn a_full_disk_is_a_clear_error_and_earlier_results_stay_intact() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(dir.path(), "s.toml", SMALL);
+    let mnt = dir.path().join("disk");
+    std::fs::create_dir(&mnt).unwrap();
+    let ok = std::process::Command::new("mount")
+        .args(["-t", "tmpfs", "-o", "size=48k", "tmpfs"])
+        .arg(&mnt)
+        .status()
+        .unwrap();
+    assert!(ok.success(), "this test needs root to mount a small tmpfs");
+    let _guard = FullDisk(mnt.clone());
+    // Earlier results, small enough to fit.
+    let out = mnt.join("res");
+    std::fs::create_dir(&out).unwrap();
+    std::fs::write(out.join("instances.csv"), "earlier results\n").unwrap();
+    let o = run(&[
+        "run",
+        p.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--force",
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(
+        err.contains("No space left on device") || err.contains("os error 28"),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(out.join("instances.csv")).unwrap(),
+        "earlier results\n"
+    );
+    let left: Vec<String> = std::fs::read_dir(&mnt)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+        .filter(|n| !n.ends_with(".partial"))
+        .collect();
+    assert_eq!(left, ["res"], "half-written folders left behind");
+}
