@@ -326,7 +326,6 @@ fn run(
             .flat_map(|&i| (0..nc).map(move |c| i * nc + c))
             .collect()
     };
-    let jobs = jobs_of(&instances);
     let per_chunk = chunk.unwrap_or_else(|| (instances.len() as u64 / 100).max(64)) as usize;
     let chunks: Vec<&[u64]> = instances.chunks(per_chunk).collect();
     tables::check_out(&out, force)?;
@@ -378,7 +377,7 @@ fn run(
     let started = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_secs());
-    let progress = Progress::new(jobs.len() as u64, s.steps_per_job());
+    let progress = Progress::new(instances.len() as u64 * nc, s.steps_per_job());
     let t0 = Instant::now();
     // Ctrl-C stops at the end of the running chunk; a second Ctrl-C stops at once.
     static STOP: AtomicBool = AtomicBool::new(false);
@@ -411,17 +410,11 @@ fn run(
         if STOP.load(Ordering::SeqCst) && c + 1 < chunks.len() {
             progress.finish();
             // The aggregates of what finished, per controller, beside the chunks.
-            let done: Vec<&[u64]> = chunks
-                .iter()
-                .enumerate()
-                .filter(|(i, _)| partial.done(*i))
-                .map(|(_, x)| *x)
-                .collect();
             let finished = partial.read_chunks(&s, &chunks)?;
             let summ = tables::controller_summaries(&s, &finished);
             partial.write_summary(&serde_json::json!({
                 "study": s.name,
-                "finished_instances": done.iter().map(|x| x.len()).sum::<usize>(),
+                "finished_instances": finished.len() / nc as usize,
                 "of_instances": instances.len(),
                 "controllers": summ,
             }))?;
@@ -461,7 +454,6 @@ fn run(
     let wall = t0.elapsed().as_secs_f64();
     progress.finish();
     let rate = (ran_jobs.max(1) * s.steps_per_job()) as f64 / wall.max(1e-9);
-    let _ = &jobs;
     let info = RunInfo {
         tool: "mc-study".into(),
         version: env!("CARGO_PKG_VERSION").into(),
@@ -614,12 +606,8 @@ fn run_gpu(
     g: &gpu::Gpu,
     progress: &dyn Fn(u64),
 ) -> Result<Vec<mc_study::model::Metrics>> {
-    let nc = s.controllers.len() as u64;
-    let specs: Vec<_> = (0..s.n_jobs())
-        .map(|j| s.spec(j / nc, s.controllers[(j % nc) as usize]))
-        .collect();
-    let table = s.reference_table::<f64>()?;
-    Ok(g.run(&specs, s.backlash, &s.sim_config(), &table, progress)?)
+    let all: Vec<u64> = (0..s.n_jobs()).collect();
+    run_gpu_jobs(s, &all, g, progress)
 }
 
 fn verify(

@@ -146,11 +146,7 @@ pub fn run_baseline(
     sim: &SimConfig,
     table: &RefTable<f64>,
 ) -> Vec<Metrics> {
-    if backlash {
-        run_group::<true>(specs, sim, table)
-    } else {
-        run_group::<false>(specs, sim, table)
-    }
+    run_either(backlash, specs, sim, table)
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -161,16 +157,24 @@ fn run_avx2(
     sim: &SimConfig,
     table: &RefTable<f64>,
 ) -> Vec<Metrics> {
-    if backlash {
-        run_group::<true>(specs, sim, table)
-    } else {
-        run_group::<false>(specs, sim, table)
-    }
+    run_either(backlash, specs, sim, table)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512dq,avx512vl")]
 fn run_avx512(
+    backlash: bool,
+    specs: &[InstanceSpec],
+    sim: &SimConfig,
+    table: &RefTable<f64>,
+) -> Vec<Metrics> {
+    run_either(backlash, specs, sim, table)
+}
+
+/// The transmission picked at compile time; inlined into each instruction-set entry point
+/// above, so each gets its own vectorized copy of the kernel.
+#[inline(always)]
+fn run_either(
     backlash: bool,
     specs: &[InstanceSpec],
     sim: &SimConfig,

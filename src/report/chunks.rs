@@ -109,15 +109,9 @@ impl Partial {
         write_atomic(&self.chunk(c), &buf)
     }
 
-    /// Reads every chunk back, in order.
+    /// Reads every chunk back, in order (a missing chunk is an error).
     pub fn read_all(&self, study: &Study, chunks: &[&[u64]]) -> Result<Vec<Metrics>, ChunkError> {
-        let mut out = Vec::new();
-        for (c, inst) in chunks.iter().enumerate() {
-            let p = self.chunk(c);
-            let text = std::fs::read_to_string(&p).map_err(io(&p))?;
-            out.extend(parse_instances(&p, &text, study, inst)?);
-        }
-        Ok(out)
+        self.read(study, chunks, false)
     }
 
     /// Reads the chunks that are saved (any subset, after an interruption), in order.
@@ -126,13 +120,23 @@ impl Partial {
         study: &Study,
         chunks: &[&[u64]],
     ) -> Result<Vec<Metrics>, ChunkError> {
+        self.read(study, chunks, true)
+    }
+
+    fn read(
+        &self,
+        study: &Study,
+        chunks: &[&[u64]],
+        saved_only: bool,
+    ) -> Result<Vec<Metrics>, ChunkError> {
         let mut out = Vec::new();
         for (c, inst) in chunks.iter().enumerate() {
-            if self.done(c) {
-                let p = self.chunk(c);
-                let text = std::fs::read_to_string(&p).map_err(io(&p))?;
-                out.extend(parse_instances(&p, &text, study, inst)?);
+            if saved_only && !self.done(c) {
+                continue;
             }
+            let p = self.chunk(c);
+            let text = std::fs::read_to_string(&p).map_err(io(&p))?;
+            out.extend(parse_instances(&p, &text, study, inst)?);
         }
         Ok(out)
     }
