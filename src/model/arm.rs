@@ -26,6 +26,11 @@ pub struct ArmParams {
     pub alpha: [f64; 2],
     pub ka: [f64; 2],
     pub umax: [f64; 2],
+    /// `plant.kind = "double_integrator"`: the linear nominal plant `q̈ = ud` per joint
+    /// (no inertia coupling, gravity, friction or transmission; link lengths kept for the
+    /// reference and the end-effector metrics). Built as the rigid arm with unit decoupled
+    /// inertia, so every engine runs it unchanged.
+    pub double_integrator: bool,
 }
 
 impl Default for ArmParams {
@@ -51,6 +56,7 @@ impl Default for ArmParams {
             alpha: [0.0; 2],
             ka: [1.0; 2],
             umax: [10.0; 2],
+            double_integrator: false,
         }
     }
 }
@@ -173,6 +179,31 @@ impl<T: Real> State<T> {
 impl<T: Real> Arm<T> {
     pub fn new(p: &ArmParams) -> Self {
         let c = T::c;
+        if p.double_integrator {
+            // (M + Jm I) q̈ + C q̇ + g + F + bm q̇ = ud with M = 0, Jm = 1 and no bias terms.
+            let z = T::zero();
+            return Arm {
+                a1: z,
+                a2: z,
+                a3: z,
+                g1: z,
+                g2: z,
+                b1: z,
+                b2: z,
+                fc1: z,
+                fc2: z,
+                inv_vs: c(1.0 / p.vs),
+                jm: T::one(),
+                inv_jm: T::one(),
+                bm: z,
+                ks: z,
+                cs: z,
+                alpha1: z,
+                alpha2: z,
+                l1: c(p.l1),
+                l2: c(p.l2),
+            };
+        }
         Arm {
             a1: c(p.i1 + p.i2 + p.m1 * p.lc1 * p.lc1 + p.m2 * (p.l1 * p.l1 + p.lc2 * p.lc2)),
             a2: c(p.m2 * p.l1 * p.lc2),

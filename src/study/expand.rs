@@ -75,6 +75,7 @@ pub fn arm_params(p: &Params) -> ArmParams {
         alpha: p.joint(P::ALPHA1),
         ka: p.joint(P::KA1),
         umax: p.joint(P::UMAX1),
+        double_integrator: false,
     }
 }
 
@@ -170,7 +171,10 @@ impl Study {
     }
     /// The job for an explicit parameter vector (`sample` keys the encoder noise).
     pub fn spec_from(&self, p: &Params, sample: u64, kind: ControllerKind) -> InstanceSpec {
-        let nominal = arm_params(&self.nominal);
+        let nominal = ArmParams {
+            double_integrator: self.double_integrator,
+            ..arm_params(&self.nominal)
+        };
         let ts = p.get(P::TS);
         let h = p.get(P::H);
         let tau = p.get(P::DELAY);
@@ -208,7 +212,10 @@ impl Study {
             InputGain::Model
         };
         InstanceSpec {
-            arm: arm_params(p),
+            arm: ArmParams {
+                double_integrator: self.double_integrator,
+                ..arm_params(p)
+            },
             nominal,
             backlash: self.backlash,
             delay_steps: (tau / h).round() as usize,
@@ -289,6 +296,17 @@ pub fn resolved_toml(s: &Study) -> String {
             }
         }
     }
+    sections[2].1.insert(
+        "kind".into(),
+        Value::String(
+            if s.double_integrator {
+                "double_integrator"
+            } else {
+                "arm"
+            }
+            .into(),
+        ),
+    );
     sections[2].1.insert(
         "transmission".into(),
         Value::String(if s.backlash { "backlash" } else { "rigid" }.into()),

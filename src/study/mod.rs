@@ -63,6 +63,8 @@ pub struct Study {
     pub controllers: Vec<ControllerKind>,
     pub reference: Reference,
     pub backlash: bool,
+    /// `plant.kind = "double_integrator"`: the linear nominal plant (issue 6).
+    pub double_integrator: bool,
     pub constant_input_gain: bool,
     /// The nominal plant (also the controller's model), controller and sim settings.
     pub nominal: Params,

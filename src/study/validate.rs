@@ -138,7 +138,7 @@ fn section_keys(section: &str) -> Vec<String> {
         })
         .collect();
     match section {
-        "plant" => v.push("transmission".into()),
+        "plant" => v.extend(["transmission".into(), "kind".into()]),
         "controller" => v.push("input_gain".into()),
         _ => {}
     }
@@ -166,6 +166,8 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
     let mut samples = 1;
     let mut controllers: Vec<ControllerKind> = ControllerKind::ALL.to_vec();
     let mut backlash = true;
+    let mut transmission_item: Option<&Item> = None;
+    let mut double_integrator = false;
     let mut constant_gain = false;
     let mut assumed_given = false;
     let mut ub_threshold = 0.02;
@@ -248,6 +250,11 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
             }
             "plant" if rest == "transmission" => {
                 backlash = string(doc, it, key, &["backlash", "rigid"])? == "backlash";
+                transmission_item = Some(it);
+            }
+            "plant" if rest == "kind" => {
+                double_integrator =
+                    string(doc, it, key, &["arm", "double_integrator"])? == "double_integrator";
             }
             "controller" if rest == "input_gain" => {
                 constant_gain = string(doc, it, key, &["model", "constant"])? == "constant";
@@ -290,6 +297,16 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
             }
             _ => unreachable!("raw::parse admits only known sections"),
         }
+    }
+    if double_integrator {
+        if let Some(it) = transmission_item.filter(|_| backlash) {
+            return Err(doc.err(
+                it,
+                "plant.transmission",
+                "plant.kind = \"double_integrator\" has no transmission: remove the key or set it to \"rigid\"",
+            ));
+        }
+        backlash = false;
     }
     if !assumed_given {
         p.set(P::ASSUMED_DELAY, p.get(P::DELAY));
@@ -369,6 +386,7 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
         controllers,
         reference,
         backlash,
+        double_integrator,
         constant_input_gain: constant_gain,
         nominal: p,
         sweep,

@@ -250,3 +250,14 @@ fn gpu_trace_follows_the_cpu_trace() {
         }
     }
 }
+
+#[test]
+fn gpu_matches_cpu_on_the_double_integrator_plant() {
+    // The linear nominal plant of the stability analysis, on both sides of the boundary
+    // (conventional ADRC diverges at 30 ms), every controller.
+    let r = compare(
+        "[study]\nname = \"gpu_double_integrator\"\n[sim]\nduration = 0.5\nwindow = 0.25\n[plant]\nkind = \"double_integrator\"\numax = 1e6\n[controller]\nassumed_delay = \"true\"\n[sweep]\n\"plant.delay\" = [0.0, 0.0137, 0.03]\n",
+    );
+    assert!(r.pass, "{r}");
+    assert_eq!(r.n, 9);
+}

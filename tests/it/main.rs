@@ -11,5 +11,6 @@ mod report_checks;
 mod resume_checks;
 mod rng_checks;
 mod shard_checks;
+mod stability_checks;
 mod stats_checks;
 mod study_errors;

@@ -262,3 +262,23 @@ fn too_large_a_study() {
         "runs",
     );
 }
+
+#[test]
+fn unknown_plant_kind() {
+    expect_error(
+        "[plant]\nkind = \"linear\"\n",
+        Some(5),
+        "plant.kind",
+        "expected one of \"arm\", \"double_integrator\"",
+    );
+}
+
+#[test]
+fn double_integrator_with_a_backlash_transmission() {
+    expect_error(
+        "[plant]\nkind = \"double_integrator\"\ntransmission = \"backlash\"\n",
+        Some(6),
+        "plant.transmission",
+        "has no transmission",
+    );
+}
