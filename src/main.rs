@@ -121,6 +121,22 @@ enum Cmd {
         #[arg(long)]
         adapter: Option<String>,
     },
+    /// Exact stability of each cell's linear nominal loop: spectral radius, dominant
+    /// eigenvalue, delay margin. Writes stability.csv, stability.md and ρ charts.
+    Stability {
+        study: PathBuf,
+        /// Output folder (default: results/<study name>.stability).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+        /// Largest true delay the delay-margin scan looks at [s].
+        #[arg(long, default_value_t = 0.2)]
+        max_delay: f64,
+        /// Replace an existing output folder.
+        #[arg(long)]
+        force: bool,
+    },
     /// Print the reference of every numeric study key (markdown).
     Keys,
     /// Rebuild report.md and its charts from a results folder, without simulating.
@@ -226,6 +242,30 @@ fn real_main(cli: Cli) -> Result<()> {
             gpu,
             adapter,
         } => bench(instances, duration, gpu, adapter),
+        Cmd::Stability {
+            study,
+            out,
+            sets,
+            max_delay,
+            force,
+        } => {
+            if !(max_delay > 0.0 && max_delay <= 2.0) {
+                bail!("--max-delay {max_delay} is out of range: expected a delay in (0, 2] s");
+            }
+            let s = study::validate::load(&study, &sets)?;
+            let out = out.unwrap_or_else(|| PathBuf::from(format!("results/{}.stability", s.name)));
+            let t0 = Instant::now();
+            let md = mc_study::stability::output::write(&s, &out, force, max_delay)
+                .map_err(anyhow::Error::msg)?;
+            println!(
+                "stability of {} cells × {} controllers in {:.2} s: {}",
+                s.n_cells(),
+                s.controllers.len(),
+                t0.elapsed().as_secs_f64(),
+                md.display()
+            );
+            Ok(())
+        }
         Cmd::Keys => {
             print!("{}", study::params::markdown_reference());
             Ok(())

@@ -38,7 +38,7 @@ type Stat<'a> = (
     &'a str,
     &'a str,
     &'a str,
-    Box<dyn Fn(&CellSummary) -> Option<f64>>,
+    Box<dyn Fn(&CellSummary) -> Option<f64> + 'a>,
     bool,
 );
 
@@ -62,11 +62,21 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
     let mut md = String::new();
     let mut figs: Vec<(String, PathBuf)> = Vec::new();
 
+    // --- the linear nominal loop's spectral radius per cell (issue 6)
+    let rho = crate::stability::analysis::cells(s)?;
+    let contours = crate::stability::output::contours(s)?;
+
     // --- heatmaps over two axes
     if s.sweep.len() == 2 {
         let (ax, ay) = (&s.sweep[0], &s.sweep[1]);
         let (nx, ny) = (ax.values.len(), ay.values.len());
-        for c in &s.controllers {
+        for (ci, c) in s.controllers.iter().enumerate() {
+            let contour = &contours[ci];
+            let line = if contour.is_empty() {
+                ""
+            } else {
+                " (line: ρ = 1 of the linear loop)"
+            };
             let grid = |f: &dyn Fn(&CellSummary) -> Option<f64>| -> Vec<Vec<Option<f64>>> {
                 (0..ny)
                     .map(|j| {
@@ -115,7 +125,7 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
             ];
             for (tag, what, scale, f, unit) in stats {
                 let values = grid(&*f);
-                let title = format!("{}: {what}", c.name());
+                let title = format!("{}: {what}{line}", c.name());
                 let stem = charts.join(format!("heat_{}_{tag}", c.name()));
                 let png = plots::heatmap(
                     &stem,
@@ -129,6 +139,8 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
                         scale_label: scale,
                         annotate: nx * ny <= 120,
                         unit_range: unit,
+                        contour,
+                        precise: false,
                     },
                 )?;
                 figs.push((title, png));
@@ -219,6 +231,11 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
             plots::ise_vs_delay(&charts.join("ise_vs_delay"), &axis_label(ax), &joints)?,
         ));
     }
+
+    // --- ρ of the linear nominal loop: heatmaps (two axes) or a line (one axis)
+    figs.extend(crate::stability::output::rho_charts(
+        s, &rho, &contours, &charts,
+    )?);
 
     // --- the page
     let m = &res.manifest;
@@ -345,6 +362,8 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
     }
     writeln!(md, "\n## Reading\n").ok();
     md.push_str(&reading(s, &cells));
+    writeln!(md, "\n## Linear stability of the nominal loop\n").ok();
+    md.push_str(&stability_summary(s, &rho));
     writeln!(md, "\n## Charts\n").ok();
     for (title, png) in &figs {
         let rel = png.strip_prefix(dir).unwrap_or(png).display().to_string();
@@ -355,6 +374,27 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
     let path = dir.join("report.md");
     std::fs::write(&path, md).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
     Ok(path)
+}
+
+/// Per controller: in how many cells the linear nominal loop is stable, and the range of ρ.
+fn stability_summary(s: &Study, rho: &[Vec<crate::stability::analysis::CellStability>]) -> String {
+    let mut out = String::from(
+        "The exact sampled-data model of each cell's loop with the plant replaced by the nominal double integrator `ÿ = ka v(t − τ)` (randomized parameters at their nominal values); ρ < 1 means its error dynamics are exponentially stable. It is the paper's condition on the linear dominant part, not a guarantee for the arm with friction, backlash and saturation (README, *Stability charts*). Delay margins: `mc-study stability`.\n\n| controller | cells with ρ < 1 | ρ min | ρ max |\n|---|---|---|---|\n",
+    );
+    for (c, r) in s.controllers.iter().zip(rho) {
+        let n_stable = r.iter().filter(|x| x.spectrum.stable()).count();
+        let (lo, hi) = r.iter().fold((f64::INFINITY, 0.0f64), |(a, b), x| {
+            (a.min(x.spectrum.rho), b.max(x.spectrum.rho))
+        });
+        writeln!(
+            out,
+            "| {} | {n_stable} of {} | {lo:.5} | {hi:.5} |",
+            c.name(),
+            r.len()
+        )
+        .ok();
+    }
+    out
 }
 
 /// The plain-language reading: where each controller keeps p95(ub) under the study's

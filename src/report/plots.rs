@@ -81,6 +81,11 @@ pub struct Heatmap<'a> {
     pub annotate: bool,
     /// Force a linear colour scale from 0 to 1 (fractions).
     pub unit_range: bool,
+    /// Line segments drawn over the cells (the ρ = 1 boundary), in cell units: cell
+    /// `(i, j)` spans `[i, i+1] × [j, j+1]`.
+    pub contour: &'a [[(f64, f64); 2]],
+    /// Annotate with four decimals (ρ, whose interesting digits sit near 1).
+    pub precise: bool,
 }
 
 fn fmt_tick(x: f64) -> String {
@@ -173,9 +178,14 @@ fn draw_heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, h: &Heatmap) 
                         .map_err(e)?;
                     if h.annotate {
                         let text_col = if t > 0.6 { BLACK } else { WHITE };
+                        let label = if h.precise {
+                            format!("{v:.4}")
+                        } else {
+                            fmt_val(v)
+                        };
                         chart
                             .draw_series(std::iter::once(Text::new(
-                                fmt_val(v),
+                                label,
                                 center,
                                 style.color(&text_col).pos(centered),
                             )))
@@ -197,6 +207,26 @@ fn draw_heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, h: &Heatmap) 
                         )))
                         .map_err(e)?;
                 }
+            }
+        }
+    }
+    // The contour: cell units to pixels through the cell edges' positions.
+    if !h.contour.is_empty() {
+        let px = |x: f64, y: f64| -> (i32, i32) {
+            let (x0, y0) = chart.backend_coord(&(SegmentValue::Exact(0), SegmentValue::Exact(0)));
+            let (x1, y1) = chart.backend_coord(&(SegmentValue::Exact(nx), SegmentValue::Exact(ny)));
+            (
+                x0 + ((x1 - x0) as f64 * x / nx as f64).round() as i32,
+                y0 + ((y1 - y0) as f64 * y / ny as f64).round() as i32,
+            )
+        };
+        for (width, col) in [(5, BLACK), (2, WHITE)] {
+            for [a, b] in h.contour {
+                main.draw(&PathElement::new(
+                    vec![px(a.0, a.1), px(b.0, b.1)],
+                    col.stroke_width(width),
+                ))
+                .map_err(e)?;
             }
         }
     }
@@ -256,7 +286,9 @@ fn draw_heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, h: &Heatmap) 
 }
 
 pub fn heatmap(stem: &Path, h: &Heatmap) -> Result<PathBuf, String> {
-    chart!(stem, (760, 520), draw_heatmap, h)
+    // Wide enough for a four-digit label in every column.
+    let w = (230 + 44 * h.x_ticks.len() as u32).clamp(760, 1600);
+    chart!(stem, (w, 520), draw_heatmap, h)
 }
 
 /// Per-controller samples of one metric (`values`: finite values of the runs that did
@@ -534,6 +566,83 @@ fn draw_ise<DB: DrawingBackend>(
             .map_err(e)?;
     }
     Ok(())
+}
+
+fn draw_rho<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    title: &str,
+    x_label: &str,
+    lines: &[(String, Vec<(f64, f64)>)],
+) -> Res {
+    let pts = lines.iter().flat_map(|l| l.1.iter());
+    let (mut x0, mut x1, mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY, 1.0f64, 1.0f64);
+    for &(x, r) in pts {
+        x0 = x0.min(x);
+        x1 = x1.max(x);
+        lo = lo.min(r);
+        hi = hi.max(r);
+    }
+    if !x0.is_finite() {
+        (x0, x1) = (0.0, 1.0);
+    }
+    let pad = ((x1 - x0) * 0.05).max(1e-3);
+    let ypad = ((hi - lo) * 0.08).max(1e-4);
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, ("sans-serif", 17))
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(70)
+        .build_cartesian_2d((x0 - pad)..(x1 + pad), (lo - ypad)..(hi + ypad))
+        .map_err(e)?;
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .y_desc("spectral radius ρ")
+        .x_label_formatter(&|v| fmt_tick(*v))
+        .y_label_formatter(&|v| format!("{v:.4}"))
+        .label_style(("sans-serif", 12))
+        .draw()
+        .map_err(e)?;
+    chart
+        .draw_series(DashedLineSeries::new(
+            vec![(x0 - pad, 1.0), (x1 + pad, 1.0)],
+            6,
+            4,
+            BLACK.stroke_width(1),
+        ))
+        .map_err(e)?
+        .label("ρ = 1")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(1)));
+    for (name, p) in lines {
+        let col = controller_color(name);
+        chart
+            .draw_series(LineSeries::new(p.clone(), col.stroke_width(2)))
+            .map_err(e)?
+            .label(name.clone())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
+        chart
+            .draw_series(p.iter().map(|q| Circle::new(*q, 3, col.filled())))
+            .map_err(e)?;
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 12))
+        .draw()
+        .map_err(e)?;
+    Ok(())
+}
+
+/// ρ of the linear nominal loop against one sweep axis, a line per controller.
+pub fn rho_line(
+    stem: &Path,
+    title: &str,
+    x_label: &str,
+    lines: &[(String, Vec<(f64, f64)>)],
+) -> Result<PathBuf, String> {
+    chart!(stem, (900, 520), draw_rho, title, x_label, lines)
 }
 
 /// ISE per joint against the swept delay (the paper's Figs. 7–9); × marks divergence.

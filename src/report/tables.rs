@@ -262,7 +262,7 @@ pub fn check_out(out: &Path, force: bool) -> Result<(), WriteError> {
 
 /// Fills a temporary sibling folder with `fill`, then renames it into place, so a failure
 /// leaves either the old folder or the complete new one, never a half-written one.
-fn atomic_dir(
+pub fn atomic_dir(
     out: &Path,
     force: bool,
     fill: impl FnOnce(&Path) -> Result<(), WriteError>,

@@ -70,13 +70,17 @@ pub fn cells(study: &Study) -> Result<Vec<Vec<CellStability>>, String> {
         .collect()
 }
 
-/// ρ over the plane of the first two sweep axes, refined `refine` times between
-/// neighbouring axis values (linear in value between them, which is how the heatmaps lay
-/// out cells); the remaining axes at their first value. `grid[j][i]`, with point
-/// `(i, j)` at cell coordinates `(i / refine, j / refine)`.
-pub fn plane(study: &Study, kind: ControllerKind, refine: usize) -> Result<Vec<Vec<f64>>, String> {
+/// ρ over the plane of the first two sweep axes, refined `refine.0` and `refine.1` times
+/// between neighbouring axis values (linear in value between them, which is how the
+/// heatmaps lay out cells); the remaining axes at their first value. `grid[j][i]`, with
+/// point `(i, j)` at cell coordinates `(i / refine.0, j / refine.1)`.
+pub fn plane(
+    study: &Study,
+    kind: ControllerKind,
+    refine: (usize, usize),
+) -> Result<Vec<Vec<f64>>, String> {
     let (ax, ay) = (&study.sweep[0], &study.sweep[1]);
-    let along = |vals: &[f64], t: usize| -> f64 {
+    let along = |vals: &[f64], t: usize, refine: usize| -> f64 {
         let (i, f) = (t / refine, t % refine);
         if f == 0 {
             vals[i]
@@ -85,8 +89,8 @@ pub fn plane(study: &Study, kind: ControllerKind, refine: usize) -> Result<Vec<V
             vals[i] * (1.0 - w) + vals[i + 1] * w
         }
     };
-    let nx = (ax.values.len() - 1) * refine + 1;
-    let ny = (ay.values.len() - 1) * refine + 1;
+    let nx = (ax.values.len() - 1) * refine.0 + 1;
+    let ny = (ay.values.len() - 1) * refine.1 + 1;
     let base = study.cell_params(0);
     (0..ny)
         .into_par_iter()
@@ -94,8 +98,8 @@ pub fn plane(study: &Study, kind: ControllerKind, refine: usize) -> Result<Vec<V
             (0..nx)
                 .map(|i| {
                     let mut p = base.clone();
-                    p.set_def(ax.def, ax.joint, along(&ax.values, i));
-                    p.set_def(ay.def, ay.joint, along(&ay.values, j));
+                    p.set_def(ax.def, ax.joint, along(&ax.values, i, refine.0));
+                    p.set_def(ay.def, ay.joint, along(&ay.values, j, refine.1));
                     stability(study, &p, kind).map(|s| s.spectrum.rho)
                 })
                 .collect()
@@ -103,59 +107,127 @@ pub fn plane(study: &Study, kind: ControllerKind, refine: usize) -> Result<Vec<V
         .collect()
 }
 
-/// The intervals of true delay `[lo, hi]` (plant steps, inclusive) over `0 ..= max_steps`
-/// where the loop at `p` is stable, the assumed delay following the true one or fixed as
-/// the study says. Scanned at one-sample steps, each change bisected to one plant step;
-/// an unstable window narrower than a sample between two stable scan points can be missed.
-pub fn delay_intervals(
-    study: &Study,
-    p: &Params,
+/// Points per axis of the refined plane behind the drawn boundary.
+pub const BOUNDARY_POINTS: usize = 25;
+
+/// The ρ = 1 line over the heatmap of the first two sweep axes, as segments in the
+/// heatmaps' cell units (cell `(i, j)` spans `[i, i+1] × [j, j+1]`, its value at the
+/// centre): marching squares on ρ computed on a grid refined to about
+/// [`BOUNDARY_POINTS`] points per axis. Empty where ρ is on one side of 1 everywhere.
+pub fn boundary(study: &Study, kind: ControllerKind) -> Result<Vec<[(f64, f64); 2]>, String> {
+    let refine = |n: usize| (BOUNDARY_POINTS - 1).div_ceil(n.max(2) - 1);
+    let (rx, ry) = (
+        refine(study.sweep[0].values.len()),
+        refine(study.sweep[1].values.len()),
+    );
+    let grid = plane(study, kind, (rx, ry))?;
+    Ok(super::contour::segments(&grid, 1.0)
+        .into_iter()
+        .map(|seg| seg.map(|(x, y)| (x / rx as f64 + 0.5, y / ry as f64 + 0.5)))
+        .collect())
+}
+
+/// Evaluates stability at true delays (plant steps) for one cell's other settings, the
+/// assumed delay following the true one or fixed, as the study says; remembers what it saw
+/// so cells that differ only in their delay share the work.
+pub struct DelayScan<'a> {
+    study: &'a Study,
+    p: Params,
     kind: ControllerKind,
-    max_steps: usize,
-) -> Result<Vec<(usize, usize)>, String> {
-    let h = study.nominal.get(P::H);
-    let r = study.sim_config().r;
-    let follow = p.assumed_follows_true();
-    let stable_at = |n: usize| -> Result<bool, String> {
-        let mut q = p.clone();
-        q.set(P::DELAY, n as f64 * h);
-        if follow {
-            q.set(P::ASSUMED_DELAY, f64::NAN);
+    memo: std::collections::HashMap<usize, bool>,
+}
+
+/// The stable interval of true delay around a cell's own, in plant steps (inclusive).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DelayInterval {
+    pub lo: usize,
+    pub hi: usize,
+    /// `hi` is the scan limit: stable at least that far.
+    pub hi_capped: bool,
+}
+
+impl<'a> DelayScan<'a> {
+    pub fn new(study: &'a Study, p: &Params, kind: ControllerKind) -> Self {
+        DelayScan {
+            study,
+            p: p.clone(),
+            kind,
+            memo: Default::default(),
         }
-        Ok(stability(study, &q, kind)?.spectrum.stable())
-    };
-    let mut grid: Vec<usize> = (0..=max_steps).step_by(r).collect();
-    if *grid.last().expect("0 is in the grid") != max_steps {
-        grid.push(max_steps);
     }
-    let flags: Vec<bool> = grid
-        .par_iter()
-        .map(|&n| stable_at(n))
-        .collect::<Result<_, _>>()?;
-    let mut out = Vec::new();
-    let mut start = if flags[0] { Some(0) } else { None };
-    for w in 1..grid.len() {
-        if flags[w] == flags[w - 1] {
-            continue;
+
+    pub fn stable_at(&mut self, n: usize) -> Result<bool, String> {
+        if let Some(&b) = self.memo.get(&n) {
+            return Ok(b);
         }
-        // Bisect (a, b]: a has flags[w-1], b has flags[w].
-        let (mut a, mut b) = (grid[w - 1], grid[w]);
-        while b - a > 1 {
-            let c = (a + b) / 2;
-            if stable_at(c)? == flags[w - 1] {
-                a = c;
-            } else {
-                b = c;
+        let mut q = self.p.clone();
+        q.set(P::DELAY, n as f64 * self.study.nominal.get(P::H));
+        let b = stability(self.study, &q, self.kind)?.spectrum.stable();
+        self.memo.insert(n, b);
+        Ok(b)
+    }
+
+    /// The largest interval `[lo, hi] ∋ n0` of stable delays within `0 ..= max_steps`,
+    /// or `None` where `n0` itself is unstable. Scanned outward from `n0` at one-sample
+    /// steps, each end bisected to one plant step: an unstable window narrower than a
+    /// sample between two stable scan points can be missed.
+    pub fn interval_around(
+        &mut self,
+        n0: usize,
+        max_steps: usize,
+    ) -> Result<Option<DelayInterval>, String> {
+        if !self.stable_at(n0)? {
+            return Ok(None);
+        }
+        let r = self.study.sim_config().r;
+        // Upward.
+        let mut a = n0;
+        let (hi, capped) = loop {
+            if a >= max_steps {
+                break (max_steps.max(n0), true);
             }
-        }
-        if flags[w] {
-            start = Some(b);
-        } else {
-            out.push((start.take().expect("open interval"), a));
-        }
+            let b = (a + r).min(max_steps);
+            if self.stable_at(b)? {
+                a = b;
+                continue;
+            }
+            let (mut s, mut u) = (a, b);
+            while u - s > 1 {
+                let c = (s + u) / 2;
+                if self.stable_at(c)? {
+                    s = c;
+                } else {
+                    u = c;
+                }
+            }
+            break (s, false);
+        };
+        // Downward.
+        let mut a = n0;
+        let lo = loop {
+            if a == 0 {
+                break 0;
+            }
+            let b = a.saturating_sub(r);
+            if self.stable_at(b)? {
+                a = b;
+                continue;
+            }
+            let (mut s, mut u) = (a, b);
+            while s - u > 1 {
+                let c = (s + u) / 2;
+                if self.stable_at(c)? {
+                    s = c;
+                } else {
+                    u = c;
+                }
+            }
+            break s;
+        };
+        Ok(Some(DelayInterval {
+            lo,
+            hi,
+            hi_capped: capped,
+        }))
     }
-    if let Some(s) = start {
-        out.push((s, max_steps));
-    }
-    Ok(out)
 }

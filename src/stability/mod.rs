@@ -18,6 +18,8 @@
 //! delay line makes, see `shared/pitfalls.md`).
 
 pub mod analysis;
+pub mod contour;
+pub mod output;
 
 use crate::model::ControllerKind;
 use crate::model::observer::DiscreteObserver;

@@ -209,3 +209,57 @@ fn a_full_disk_is_a_clear_error_and_earlier_results_stay_intact() {
         .collect();
     assert_eq!(left, ["res"], "half-written folders left behind");
 }
+
+#[test]
+fn stability_writes_its_table_report_and_charts() {
+    let dir = tempfile::tempdir().unwrap();
+    let study = write(
+        dir.path(),
+        "st.toml",
+        "[study]\nname = \"st\"\ncontrollers = [\"adrc\", \"adrc_predictor\"]\n[controller]\nassumed_delay = 0.02\n[sweep]\n\"plant.delay\" = [0.0, 0.01, 0.02, 0.03]\n\"controller.observer.omega_n\" = [20.0, 35.0]\n",
+    );
+    let out = dir.path().join("st.stability");
+    let o = run(&[
+        "stability",
+        study.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--max-delay",
+        "0.06",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let csv = std::fs::read_to_string(out.join("stability.csv")).unwrap();
+    let rows: Vec<&str> = csv.lines().collect();
+    assert_eq!(rows.len(), 1 + 8 * 2);
+    assert!(
+        rows[0].starts_with("cell,plant.delay,controller.observer.omega_n,controller,rho,stable,")
+    );
+    // Unstable cells have no margin; stable ones have one.
+    for r in &rows[1..] {
+        let f: Vec<&str> = r.split(',').collect();
+        let stable = f[5] == "true";
+        assert_eq!(stable, f[4].parse::<f64>().unwrap() < 1.0);
+        assert_eq!(stable, !f[f.len() - 1].is_empty(), "{r}");
+    }
+    for c in ["adrc", "adrc_predictor"] {
+        let png = out.join(format!("charts/heat_{c}_rho.png"));
+        assert!(std::fs::metadata(&png).unwrap().len() > 10_000);
+    }
+    let md = std::fs::read_to_string(out.join("stability.md")).unwrap();
+    assert!(md.contains("| adrc |") && md.contains("charts/heat_adrc_rho.png"));
+    // An existing folder is refused without --force, and left as it was.
+    let o = run(&[
+        "stability",
+        study.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("--force"), "{}", stderr(&o));
+    assert_eq!(
+        std::fs::read_to_string(out.join("stability.csv")).unwrap(),
+        csv
+    );
+    let o = run(&["stability", study.to_str().unwrap(), "--max-delay=3"]);
+    assert!(stderr(&o).contains("--max-delay"), "{}", stderr(&o));
+}

@@ -45,10 +45,11 @@ fn report_is_rebuilt_identically_from_the_saved_tables() {
     assert!(o.status.success(), "{}", stderr(&o));
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     let charts = files(&out.join("charts"));
-    // 3 controllers × 4 statistics heatmaps, ub and ee_ub ECDF and histogram; PNG + SVG.
+    // 3 controllers × (4 statistics + ρ) heatmaps, ub and ee_ub ECDF and histogram; PNG +
+    // SVG.
     assert_eq!(
         charts.len(),
-        2 * (12 + 4),
+        2 * (15 + 4),
         "{:?}",
         charts.iter().map(|c| &c.0).collect::<Vec<_>>()
     );
@@ -174,7 +175,7 @@ fn copy_dir(from: &Path, to: &Path) {
 #[test]
 fn committed_reference_reports_are_current_and_complete() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("results");
-    for name in ["paper_delay_sweep", "gain_delay"] {
+    for name in ["paper_delay_sweep", "gain_delay", "linear_boundary"] {
         let committed = root.join(name);
         let dir = tempfile::tempdir().unwrap();
         let copy = dir.path().join(name);
@@ -199,5 +200,32 @@ fn committed_reference_reports_are_current_and_complete() {
                 "results/{name}/report.md links to missing {target}"
             );
         }
+    }
+}
+
+/// The committed `results/NAME.stability/` folders are what `mc-study stability` writes now.
+#[test]
+fn committed_stability_folders_are_current() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    for name in ["paper_delay_sweep", "gain_delay", "linear_boundary"] {
+        let committed = root.join(format!("results/{name}.stability"));
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("s");
+        let study = root.join(format!("studies/{name}.toml"));
+        let o = run(&[
+            "stability",
+            study.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        for f in ["stability.csv", "stability.md", "study.toml"] {
+            assert_eq!(
+                std::fs::read_to_string(out.join(f)).unwrap(),
+                std::fs::read_to_string(committed.join(f)).unwrap_or_default(),
+                "results/{name}.stability/{f} is stale: run `mc-study stability studies/{name}.toml --force` and commit"
+            );
+        }
+        assert_eq!(files(&out.join("charts")), files(&committed.join("charts")));
     }
 }

@@ -329,3 +329,95 @@ assumed_delay = 0.02
     );
     assert!(in_band * 8 < stable + unstable, "the band is thin");
 }
+
+/// The delay margin's edges are where the loop changes: stable at `hi`, unstable one plant
+/// step further (unless capped), and the same at `lo`; conventional ADRC at the paper's
+/// gains loses stability near 11 ms (model.md 4a), the predictor ADRC with τ̂ = τ not
+/// within the scan.
+#[test]
+fn delay_margins_sit_on_the_stability_edge() {
+    let s = study(
+        r#"
+[study]
+name = "margins"
+controllers = ["adrc", "adrc_predictor", "pid_predictor"]
+[controller]
+assumed_delay = "true"
+[sweep]
+"plant.delay" = [0.0, 0.005, 0.02]
+"#,
+    );
+    let h = 1e-4;
+    let m = mc_study::stability::output::margins(&s, 0.08).unwrap();
+    for (ci, c) in s.controllers.iter().enumerate() {
+        for cell in 0..s.n_cells() {
+            let p = s.cell_params(cell);
+            let iv = m[ci][cell as usize];
+            let mut scan = analysis::DelayScan::new(&s, &p, *c);
+            let n0 = (p.get(mc_study::study::P::DELAY) / h).round() as usize;
+            assert_eq!(iv.is_some(), scan.stable_at(n0).unwrap());
+            let Some(iv) = iv else { continue };
+            assert!(scan.stable_at(iv.hi).unwrap() && scan.stable_at(iv.lo).unwrap());
+            if !iv.hi_capped {
+                assert!(
+                    !scan.stable_at(iv.hi + 1).unwrap(),
+                    "{} hi {}",
+                    c.name(),
+                    iv.hi
+                );
+            }
+            if iv.lo > 0 {
+                assert!(!scan.stable_at(iv.lo - 1).unwrap());
+            }
+            println!(
+                "{} at {:?}: stable for τ in [{}, {}] steps{}",
+                c.name(),
+                s.cell_values(cell),
+                iv.lo,
+                iv.hi,
+                if iv.hi_capped { " (capped)" } else { "" }
+            );
+            match c {
+                ControllerKind::Adrc => {
+                    assert!(
+                        (100..=120).contains(&iv.hi),
+                        "ADRC edge near 11 ms: {}",
+                        iv.hi
+                    )
+                }
+                _ => assert!(iv.hi_capped, "{} stable up to the scan limit", c.name()),
+            }
+        }
+    }
+}
+
+/// Marching squares on a cone: the level set of `hypot(x − 5, y − 5)` at 2.95 is a circle
+/// (a level off the grid values, so no corner sits exactly on it), so every segment end
+/// lies within the linear interpolation error of the radius.
+#[test]
+fn contour_of_a_cone_is_a_circle() {
+    let grid: Vec<Vec<f64>> = (0..11)
+        .map(|j| {
+            (0..11)
+                .map(|i| (i as f64 - 5.0).hypot(j as f64 - 5.0))
+                .collect()
+        })
+        .collect();
+    let segs = mc_study::stability::contour::segments(&grid, 2.95);
+    assert!(segs.len() >= 16, "{}", segs.len());
+    for [a, b] in &segs {
+        for p in [a, b] {
+            let r = (p.0 - 5.0).hypot(p.1 - 5.0);
+            assert!((r - 2.95).abs() < 0.1, "{p:?} at radius {r}");
+        }
+    }
+    // Closed: every end point is shared by exactly two segments.
+    let ends: Vec<(f64, f64)> = segs.iter().flat_map(|s| [s[0], s[1]]).collect();
+    for p in &ends {
+        let n = ends
+            .iter()
+            .filter(|q| (q.0 - p.0).abs() < 1e-12 && (q.1 - p.1).abs() < 1e-12)
+            .count();
+        assert_eq!(n, 2, "{p:?}");
+    }
+}

@@ -1,0 +1,323 @@
+//! What `mc-study stability` writes (`stability.csv`, `stability.md`, the ρ charts, the
+//! resolved study), and the ρ charts that `mc-study run` puts in its report too.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use rayon::prelude::*;
+
+use super::analysis::{self, CellStability, DelayInterval, DelayScan};
+use crate::report::plots::{self, Heatmap};
+use crate::study::{Axis, P, Study};
+
+/// Segments of the ρ = 1 line per controller (empty unless the study has two axes).
+pub type Contours = Vec<Vec<[(f64, f64); 2]>>;
+
+fn axis_label(a: &Axis) -> String {
+    format!("{} [{}]", a.key, a.def.unit)
+}
+
+/// The ρ = 1 lines over the two sweep axes, per controller.
+pub fn contours(study: &Study) -> Result<Contours, String> {
+    if study.sweep.len() != 2 {
+        return Ok(vec![Vec::new(); study.controllers.len()]);
+    }
+    study
+        .controllers
+        .iter()
+        .map(|&c| analysis::boundary(study, c))
+        .collect()
+}
+
+/// The ρ charts into `charts`: a heatmap per controller with the ρ = 1 line (two sweep
+/// axes) or one line chart of ρ against the axis (one axis). Returns (title, PNG) pairs.
+pub fn rho_charts(
+    study: &Study,
+    rho: &[Vec<CellStability>],
+    contours: &Contours,
+    charts: &Path,
+) -> Result<Vec<(String, PathBuf)>, String> {
+    let mut figs = Vec::new();
+    match study.sweep.len() {
+        2 => {
+            let (ax, ay) = (&study.sweep[0], &study.sweep[1]);
+            let (nx, ny) = (ax.values.len(), ay.values.len());
+            for (ci, c) in study.controllers.iter().enumerate() {
+                let values: Vec<Vec<Option<f64>>> = (0..ny)
+                    .map(|j| {
+                        (0..nx)
+                            .map(|i| Some(rho[ci][i + j * nx].spectrum.rho))
+                            .collect()
+                    })
+                    .collect();
+                let title = format!(
+                    "{}: spectral radius ρ of the linear nominal loop{}",
+                    c.name(),
+                    if contours[ci].is_empty() {
+                        ""
+                    } else {
+                        " (line: ρ = 1)"
+                    }
+                );
+                let png = plots::heatmap(
+                    &charts.join(format!("heat_{}_rho", c.name())),
+                    &Heatmap {
+                        title: &title,
+                        x_label: &axis_label(ax),
+                        y_label: &axis_label(ay),
+                        x_ticks: &ax.values,
+                        y_ticks: &ay.values,
+                        values: &values,
+                        scale_label: "ρ",
+                        annotate: nx * ny <= 120,
+                        unit_range: false,
+                        contour: &contours[ci],
+                        precise: true,
+                    },
+                )?;
+                figs.push((title, png));
+            }
+        }
+        1 => {
+            let ax = &study.sweep[0];
+            let lines: Vec<(String, Vec<(f64, f64)>)> = study
+                .controllers
+                .iter()
+                .enumerate()
+                .map(|(ci, c)| {
+                    let pts = ax
+                        .values
+                        .iter()
+                        .zip(&rho[ci])
+                        .map(|(x, r)| (*x, r.spectrum.rho))
+                        .collect();
+                    (c.name().to_string(), pts)
+                })
+                .collect();
+            let t = "spectral radius ρ of the linear nominal loop (stable below the dashed line)"
+                .to_string();
+            let png = plots::rho_line(&charts.join("rho"), &t, &axis_label(ax), &lines)?;
+            figs.push((t, png));
+        }
+        _ => {}
+    }
+    Ok(figs)
+}
+
+/// The stable delay interval around each cell's true delay, per controller and cell.
+/// Cells that differ only in their delay share one scan.
+pub fn margins(study: &Study, max_delay: f64) -> Result<Vec<Vec<Option<DelayInterval>>>, String> {
+    let h = study.nominal.get(P::H);
+    let max_steps = (max_delay / h).round() as usize;
+    study
+        .controllers
+        .iter()
+        .map(|&kind| {
+            // Group cells by their settings other than the true delay.
+            let mut groups: Vec<(Vec<u64>, Vec<u64>)> = Vec::new();
+            for cell in 0..study.n_cells() {
+                let mut p = study.cell_params(cell);
+                p.set(P::DELAY, 0.0);
+                let key: Vec<u64> = p.v.iter().map(|x| x.to_bits()).collect();
+                match groups.iter_mut().find(|g| g.0 == key) {
+                    Some(g) => g.1.push(cell),
+                    None => groups.push((key, vec![cell])),
+                }
+            }
+            let found: Vec<Vec<(u64, Option<DelayInterval>)>> = groups
+                .par_iter()
+                .map(|(_, cells)| {
+                    let p = study.cell_params(cells[0]);
+                    let mut scan = DelayScan::new(study, &p, kind);
+                    cells
+                        .iter()
+                        .map(|&c| {
+                            let n0 = (study.cell_params(c).get(P::DELAY) / h).round() as usize;
+                            scan.interval_around(n0, max_steps.max(n0))
+                                .map(|iv| (c, iv))
+                        })
+                        .collect::<Result<Vec<_>, String>>()
+                })
+                .collect::<Result<_, _>>()?;
+            let mut out = vec![None; study.n_cells() as usize];
+            for (c, iv) in found.into_iter().flatten() {
+                out[c as usize] = iv;
+            }
+            Ok(out)
+        })
+        .collect()
+}
+
+/// A delay that is a whole number of plant steps, without the binary noise of `n · h`.
+fn secs(x: f64) -> String {
+    format!("{}", (x * 1e12).round() / 1e12)
+}
+
+fn opt(x: Option<f64>) -> String {
+    x.map_or(String::new(), secs)
+}
+
+/// `stability.csv`: one row per cell and controller.
+pub fn csv(
+    study: &Study,
+    rho: &[Vec<CellStability>],
+    margins: &[Vec<Option<DelayInterval>>],
+) -> Result<Vec<u8>, String> {
+    let h = study.nominal.get(P::H);
+    let mut w = csv::Writer::from_writer(Vec::new());
+    let mut head: Vec<String> = vec!["cell".into()];
+    head.extend(study.sweep.iter().map(|a| a.key.clone()));
+    head.extend(
+        [
+            "controller",
+            "rho",
+            "stable",
+            "sigma_per_s",
+            "lambda_re",
+            "lambda_im",
+            "osc_hz",
+            "joint",
+            "dim",
+            "delay_s",
+            "assumed_delay_s",
+            "delay_lo_s",
+            "delay_hi_s",
+            "delay_hi_capped",
+            "delay_margin_s",
+        ]
+        .map(String::from),
+    );
+    w.write_record(&head).map_err(|e| e.to_string())?;
+    for cell in 0..study.n_cells() {
+        let p = study.cell_params(cell);
+        for (ci, c) in study.controllers.iter().enumerate() {
+            let r = &rho[ci][cell as usize];
+            let sp = &r.spectrum;
+            let iv = margins.get(ci).and_then(|m| m[cell as usize]);
+            let tau = (p.get(P::DELAY) / h).round() * h;
+            let mut row: Vec<String> = vec![cell.to_string()];
+            row.extend(study.cell_values(cell).iter().map(|v| format!("{v}")));
+            row.extend([
+                c.name().to_string(),
+                format!("{}", sp.rho),
+                sp.stable().to_string(),
+                format!("{}", sp.s.re),
+                format!("{}", sp.dominant.re),
+                format!("{}", sp.dominant.im),
+                format!("{}", sp.s.im / std::f64::consts::TAU),
+                (r.joint + 1).to_string(),
+                r.dim.to_string(),
+                secs(tau),
+                if p.assumed_follows_true() {
+                    "true".into()
+                } else {
+                    format!("{}", p.get(P::ASSUMED_DELAY))
+                },
+                opt(iv.map(|i| i.lo as f64 * h)),
+                opt(iv.map(|i| i.hi as f64 * h)),
+                iv.map_or(String::new(), |i| i.hi_capped.to_string()),
+                opt(iv.map(|i| i.hi as f64 * h - tau)),
+            ]);
+            w.write_record(&row).map_err(|e| e.to_string())?;
+        }
+    }
+    w.into_inner().map_err(|e| e.to_string())
+}
+
+/// Runs the whole analysis and writes `out` atomically: `stability.csv`, `stability.md`,
+/// `charts/`, `study.toml`. Returns the path of `stability.md`.
+pub fn write(study: &Study, out: &Path, force: bool, max_delay: f64) -> Result<PathBuf, String> {
+    crate::report::tables::check_out(out, force).map_err(|e| e.to_string())?;
+    let rho = analysis::cells(study)?;
+    let margins = margins(study, max_delay)?;
+    let contours = contours(study)?;
+    let table = csv(study, &rho, &margins)?;
+    let md = markdown(study, &rho, &margins, max_delay);
+    let mut fail = None;
+    crate::report::tables::atomic_dir(out, force, |tmp| {
+        let put = |name: &str, bytes: &[u8]| {
+            std::fs::write(tmp.join(name), bytes).map_err(|e| {
+                crate::report::tables::WriteError::Io {
+                    path: tmp.join(name),
+                    source: e,
+                }
+            })
+        };
+        put("stability.csv", &table)?;
+        put("study.toml", study.resolved.as_bytes())?;
+        let charts = tmp.join("charts");
+        std::fs::create_dir(&charts).map_err(|e| crate::report::tables::WriteError::Io {
+            path: charts.clone(),
+            source: e,
+        })?;
+        let mut md = md.clone();
+        match rho_charts(study, &rho, &contours, &charts) {
+            Ok(figs) => {
+                for (title, png) in figs {
+                    let rel = png.strip_prefix(tmp).unwrap_or(&png).display().to_string();
+                    let svg = Path::new(&rel).with_extension("svg").display().to_string();
+                    writeln!(md, "\n### {title}\n\n![{title}]({rel})\n\n([SVG]({svg}))").ok();
+                }
+            }
+            Err(e) => fail = Some(e),
+        }
+        put("stability.md", md.as_bytes())
+    })
+    .map_err(|e| format!("{e}"))?;
+    if let Some(e) = fail {
+        return Err(e);
+    }
+    Ok(out.join("stability.md"))
+}
+
+fn markdown(
+    study: &Study,
+    rho: &[Vec<CellStability>],
+    margins: &[Vec<Option<DelayInterval>>],
+    max_delay: f64,
+) -> String {
+    let mut md = String::new();
+    let h = study.nominal.get(P::H);
+    writeln!(md, "# mc-study stability: {}\n", study.name).ok();
+    writeln!(md, "Exact sampled-data stability of each cell's linear nominal loop: the double integrator `ÿ = ka v(t − τ)` per joint, the true delay at resolution h = {h} s (whole samples plus an exactly discretized fraction), the observer as the engine discretizes it, the predictor's D buffered accelerations and the PID's integrator. ρ is the spectral radius of the loop's transition matrix over one sample (stable: ρ < 1); σ = ln ρ / ts is the dominant mode's rate in 1/s. Randomized parameters enter at their nominal values. This is the linear dominant part of the paper's condition, not a guarantee for the arm with friction, backlash and saturation (README, *Stability charts*).\n").ok();
+    writeln!(
+        md,
+        "Delay margin: the stable interval of true delay around each cell's own, {}, scanned at one-sample steps up to {max_delay} s and bisected to one plant step; `delay_hi_capped = true` means stable up to the scan limit (`--max-delay`).\n",
+        if study.nominal.assumed_follows_true() {
+            "with the assumed delay following the true one (the study's `assumed_delay = \"true\"`)"
+        } else {
+            "with the assumed delay fixed at the cell's value"
+        }
+    )
+    .ok();
+    writeln!(md, "| controller | cells with ρ < 1 | ρ min | ρ max | smallest delay margin [s] |\n|---|---|---|---|---|").ok();
+    for (ci, c) in study.controllers.iter().enumerate() {
+        let r = &rho[ci];
+        let n_stable = r.iter().filter(|x| x.spectrum.stable()).count();
+        let (lo, hi) = r.iter().fold((f64::INFINITY, 0.0f64), |(a, b), x| {
+            (a.min(x.spectrum.rho), b.max(x.spectrum.rho))
+        });
+        let min_margin = (0..study.n_cells())
+            .filter_map(|cell| {
+                let iv = margins[ci][cell as usize]?;
+                let tau = (study.cell_params(cell).get(P::DELAY) / h).round();
+                Some(((iv.hi as f64 - tau) * h, iv.hi_capped))
+            })
+            .fold(None, |m: Option<(f64, bool)>, x| {
+                Some(m.map_or(x, |m| if x.0 < m.0 { x } else { m }))
+            });
+        writeln!(
+            md,
+            "| {} | {n_stable} of {} | {lo:.5} | {hi:.5} | {} |",
+            c.name(),
+            r.len(),
+            min_margin.map_or("– (no stable cell)".into(), |(m, capped)| format!(
+                "{}{m:.4}",
+                if capped { "≥ " } else { "" }
+            ))
+        )
+        .ok();
+    }
+    writeln!(md, "\nPer cell: [stability.csv](stability.csv); the study as analysed: [study.toml](study.toml).\n\n## Charts").ok();
+    md
+}
