@@ -10,7 +10,12 @@
 //   (ulp 1.2e-7 rad) or velocity is ever accumulated; absolute values q*_n + δ,
 //   q̇*_n + w appear only inside the derivative. The tracking error is δ itself, and the
 //   end-effector error comes from difference formulas.
-// - the observer runs in innovation (delta) form (see the observer update below).
+// - the observer runs in innovation (delta) form (see the observer update below), and the
+//   controller's angles are deviations from the reference as well: the measurement is
+//   y − q*(t_k) (δ itself without quantization), the observer holds ŷ0 − q*(t_k), and the
+//   predictor compares with q*(t_k + τ̂) − q*(t_k). The per-sample reference comes as a
+//   float32 head and tail (hi + lo), so those differences of reference angles are exact
+//   to the rounding of the small difference; no absolute angle enters the control law.
 // - sin/cos at every stage from our own polynomial (no angle addition).
 // - no encoder noise (the host refuses studies that need it).
 
@@ -89,11 +94,16 @@ struct St {
 @group(0) @binding(3) var<storage, read_write> vbuf: array<vec2<f32>>;   // slot-major: [slot * n + i]
 @group(0) @binding(4) var<storage, read_write> ubuf: array<vec2<f32>>;   // slot-major
 @group(0) @binding(5) var<storage, read> ref_q: array<vec4<f32>>;        // (q*, q̇*) on the plant grid
-@group(0) @binding(6) var<storage, read> ref_s: array<vec2<f32>>;        // (q*, q̇*, q̈*) per sample, 3 entries each
+@group(0) @binding(6) var<storage, read> ref_s: array<vec2<f32>>;        // (q*_hi, q*_lo, q̇*, q̈*) per sample, 4 entries each
 @group(0) @binding(7) var<storage, read> ref_dq: array<vec4<f32>>;       // (q*, q̇*)_{n+1} − (q*, q̇*)_n, float64-differenced
 @group(0) @binding(8) var<storage, read_write> trace: array<f32>;        // 16 per row, see TRACE_COLS
 
 var<private> A: array<f32, 20>;
+
+// q*(t_b) − q*(t_a) on the sample grid from the head/tail split.
+fn ref_diff(b: u32, a: u32) -> vec2<f32> {
+    return (ref_s[b * 4u] - ref_s[a * 4u]) + (ref_s[b * 4u + 1u] - ref_s[a * 4u + 1u]);
+}
 
 // sin and cos, written out rather than taken from the driver: Vulkan lets sin/cos be off by
 // 2^-11 in absolute terms, and real drivers use fast approximations. Cody–Waite reduction
@@ -236,8 +246,14 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     let lu = c.dq + 2u;
     for (var k = P.k0; k < P.k1; k++) {
         // Controller::step at sample k (Instance::sample).
-        var y = ref_q[k * P.r].xy + vec2<f32>(x[0], x[1]);
-        if (c.quantum > 0.0) { y = round(y / c.quantum) * c.quantum; }
+        // The measurement as a deviation from q*(t_k).
+        var y = vec2<f32>(x[0], x[1]);
+        if (c.quantum > 0.0) {
+            let qhi = ref_s[k * 4u];
+            let qlo = ref_s[k * 4u + 1u];
+            let ya = round((qhi + (qlo + y)) / c.quantum) * c.quantum;
+            y = (ya - qhi) - qlo;
+        }
         if (k == 0u) { y = s.y_prev; }
         // v history: slot of v[m] is m mod L (mirrored twice on the CPU; here modulo).
         if (k > 0u) {
@@ -259,6 +275,10 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
                 }
                 o0[a] = z0[a] + acc0; o1[a] = z1[a] + acc1;
             }
+            // ŷ0 − q* moves to the new reference point (Φ − I + Γy e1ᵀ has a zero first
+            // column, so the shift commutes with the update).
+            let dq = ref_diff(k, k - 1u);
+            o0[0] = o0[0] - dq.x; o1[0] = o1[0] - dq.y;
             z0 = o0; z1 = o1;
         }
         let y0 = vec2<f32>(z0[0], z1[0]);
@@ -278,10 +298,10 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         }
         let y1p = y1 + s1 * c.ts;
         let y0p = y0 + y1 * c.tau_hat + sw * (c.ts * c.ts);
-        let rb = (k + c.d) * 3u;
-        let ep0 = y0p - ref_s[rb];
-        let ep1 = y1p - ref_s[rb + 1u];
-        var v = ref_s[rb + 2u] - c.kp * ep0 - c.kd * ep1;
+        let rb = (k + c.d) * 4u;
+        let ep0 = y0p - ref_diff(k + c.d, k);
+        let ep1 = y1p - ref_s[rb + 2u];
+        var v = ref_s[rb + 3u] - c.kp * ep0 - c.kd * ep1;
         if (c.pid != 0u) {
             if (k > 0u) { s.integ = s.integ + ep0 * c.ts; }
             v = v - c.ki * s.integ;
@@ -293,7 +313,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         if (c.const_gain != 0u) {
             u = vec2<f32>(c.nom[4], c.nom[5]) * v;
         } else {
-            let cc = sincos(y0.y).y;
+            let cc = sincos(ref_s[k * 4u].y + (ref_s[k * 4u + 1u].y + y0.y)).y;
             let m11 = c.nom[0] + 2.0 * c.nom[1] * cc + c.nom[3];
             let m12 = c.nom[2] + c.nom[1] * cc;
             let m22 = c.nom[2] + c.nom[3];
@@ -321,8 +341,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
             trace[row + 2u] = qr.y + x[1];
             trace[row + 3u] = qr.x;
             trace[row + 4u] = qr.y;
-            trace[row + 5u] = y0.x;
-            trace[row + 6u] = y0.y;
+            trace[row + 5u] = qr.x + y0.x;
+            trace[row + 6u] = qr.y + y0.y;
             trace[row + 7u] = rho.x;
             trace[row + 8u] = rho.y;
             trace[row + 9u] = v.x;

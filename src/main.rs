@@ -683,7 +683,12 @@ fn verify(
     let report = if backlash_active {
         mc_study::engine::verify::compare_distributions(&got, &want)
     } else {
-        mc_study::engine::verify::compare(&got, &want)
+        // The conditioning probe: the same runs under a tiny persistent perturbation.
+        let mut sp = s.clone();
+        sp.nominal
+            .set(P::SIGMA_MEAS, mc_study::engine::verify::PROBE_SIGMA);
+        let probe = mc_study::engine::cpu::run::<f64>(&sp, 0..sp.n_jobs(), 0, &|_| {})?;
+        mc_study::engine::verify::compare(&got, &want, Some(&probe))
     };
     print!("{report}");
     println!("GPU {t_gpu:.2} s, CPU {t_cpu:.2} s");

@@ -265,11 +265,12 @@ fn pack(
             -qd_ref0[1],
         ]
         .map(|x| x as f32),
-        y_prev: f2(y0),
+        // The controller's angles are deviations from q* too: y − q*, ŷ0 − q*.
+        y_prev: f2([y0[0] - q_ref0[0], y0[1] - q_ref0[1]]),
         ..Default::default()
     };
-    s.z0[0] = y0[0] as f32;
-    s.z1[0] = y0[1] as f32;
+    s.z0[0] = (y0[0] - q_ref0[0]) as f32;
+    s.z1[0] = (y0[1] - q_ref0[1]) as f32;
     if pid {
         s.integ = [(-v_hold.x / c.ki[0]) as f32, (-v_hold.y / c.ki[1]) as f32];
     } else {
@@ -399,10 +400,25 @@ impl Gpu {
             .zip(&table.qd)
             .map(|(q, qd)| [q.x as f32, q.y as f32, qd.x as f32, qd.y as f32])
             .collect();
+        // Per sample: q* split into float32 head and tail (q* = hi + lo to ~1e-15 rad), so
+        // the controller's differences of reference angles are exact to float32 rounding of
+        // the (small) difference; then q̇*, q̈*.
         let rs: Vec<[f32; 2]> = table
             .samp
             .iter()
-            .flat_map(|s| s.iter().map(|v| [v.x as f32, v.y as f32]))
+            .flat_map(|s| {
+                let hi = [s[0].x as f32, s[0].y as f32];
+                let lo = [
+                    (s[0].x - hi[0] as f64) as f32,
+                    (s[0].y - hi[1] as f64) as f32,
+                ];
+                [
+                    hi,
+                    lo,
+                    [s[1].x as f32, s[1].y as f32],
+                    [s[2].x as f32, s[2].y as f32],
+                ]
+            })
             .collect();
         // Reference increments per plant step, differenced in float64.
         let rdq: Vec<[f32; 4]> = table

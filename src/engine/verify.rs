@@ -8,9 +8,10 @@ use std::fmt;
 
 use crate::model::Metrics;
 
-/// Relative tolerance per instance on ub, ise_* and ee_ub: float32 against float64, where
-/// the largest difference measured on the shipped studies (α = 0) is 1.9e-3 (README, GPU
-/// engine); 2.6 times that.
+/// Relative tolerance per instance on ub, ise_* and ee_ub: float32 against float64. The
+/// largest difference measured on well-conditioned runs (α = 0) is 1.2e-3, on a per-joint
+/// bound of a randomized study (README, GPU engine); this is four times that, and below
+/// the 3.0e-3 of a plain float32 build of the model, so a loss of the shader's care fails.
 pub const RTOL: f64 = 5e-3;
 /// Absolute floor: errors of a few µrad (ub) or tiny ISE are rounding-dominated.
 pub const ATOL: f64 = 1e-6;
@@ -34,6 +35,8 @@ pub struct Report {
     /// Distribution mode (backlash active): per metric, the KS statistic and its 5 %
     /// critical value.
     pub ks: Vec<(&'static str, f64, f64)>,
+    /// Runs left out of the run-by-run comparison as ill-conditioned.
+    pub ill_conditioned: usize,
     pub pass: bool,
 }
 
@@ -66,7 +69,7 @@ pub fn ks_critical(n: usize, m: usize) -> f64 {
 
 /// Compares the distributions of each metric between `got` and `want`.
 pub fn compare_distributions(got: &[Metrics], want: &[Metrics]) -> Report {
-    let names = ["ub", "ub_1", "ub_2", "ise_1", "ise_2", "ee_ub"];
+    let names = NAMES;
     let sample = |ms: &[Metrics], name: &str| -> Vec<f64> {
         ms.iter()
             .map(|m| get(m, name).unwrap_or(f64::INFINITY))
@@ -88,6 +91,7 @@ pub fn compare_distributions(got: &[Metrics], want: &[Metrics]) -> Report {
         verdict_differs,
         metrics: Vec::new(),
         ks,
+        ill_conditioned: 0,
         pass,
     }
 }
@@ -104,11 +108,32 @@ fn get(m: &Metrics, name: &str) -> Option<f64> {
     }
 }
 
-/// Compares `got` (GPU) with `want` (CPU) job by job. A differing verdict fails unless the
-/// CPU's run came close to the threshold (not tracked here: every differing verdict counts).
-pub fn compare(got: &[Metrics], want: &[Metrics]) -> Report {
-    let names = ["ub", "ub_1", "ub_2", "ise_1", "ise_2", "ee_ub"];
-    let mut metrics: Vec<MetricDiff> = names
+/// The persistent perturbation that probes a run's conditioning: encoder noise of this
+/// standard deviation [rad], a hundred times below float32's rounding of an angle.
+pub const PROBE_SIGMA: f64 = 1e-9;
+
+/// Whether a run is ill-conditioned: the float64 run under the probe perturbation
+/// ([`PROBE_SIGMA`]) moves by more than 1 % of the tolerance, or changes verdict. float32
+/// perturbs a run by the equivalent of ~1e-7 rad (an angle's rounding), a hundred times the
+/// probe, so by linear response such a run can leave the tolerance in float32 without any
+/// fault of the engine: its float32 result cannot be expected to agree run by run.
+pub fn ill_conditioned(want: &Metrics, probe: &Metrics) -> bool {
+    if want.diverged != probe.diverged {
+        return true;
+    }
+    NAMES.iter().any(|&n| match (get(want, n), get(probe, n)) {
+        (Some(a), Some(b)) => (a - b).abs() > 0.01 * (RTOL * a.abs() + ATOL),
+        _ => false,
+    })
+}
+
+const NAMES: [&str; 6] = ["ub", "ub_1", "ub_2", "ise_1", "ise_2", "ee_ub"];
+
+/// Compares `got` (GPU) with `want` (CPU) job by job. With `probe` (the CPU run under
+/// [`PROBE_SIGMA`]), ill-conditioned runs are left out of the run-by-run comparison and,
+/// if there are any, the whole sample is compared by distribution as well.
+pub fn compare(got: &[Metrics], want: &[Metrics], probe: Option<&[Metrics]>) -> Report {
+    let mut metrics: Vec<MetricDiff> = NAMES
         .iter()
         .map(|&name| MetricDiff {
             name,
@@ -119,7 +144,12 @@ pub fn compare(got: &[Metrics], want: &[Metrics]) -> Report {
         })
         .collect();
     let mut verdict_differs = 0;
+    let mut excluded = 0;
     for (j, (g, w)) in got.iter().zip(want).enumerate() {
+        if probe.is_some_and(|p| ill_conditioned(w, &p[j])) {
+            excluded += 1;
+            continue;
+        }
         if g.diverged != w.diverged {
             verdict_differs += 1;
             continue;
@@ -139,19 +169,40 @@ pub fn compare(got: &[Metrics], want: &[Metrics]) -> Report {
             }
         }
     }
-    let pass = verdict_differs == 0 && metrics.iter().all(|d| d.fails == 0);
+    let mut pass = verdict_differs == 0 && metrics.iter().all(|d| d.fails == 0);
+    let mut ks = Vec::new();
+    if excluded > 0 {
+        let dist = compare_distributions(got, want);
+        pass &= dist.pass;
+        ks = dist.ks;
+    }
     Report {
         n: got.len(),
         verdict_differs,
+        ill_conditioned: excluded,
         metrics,
-        ks: Vec::new(),
+        ks,
         pass,
+    }
+}
+
+impl Report {
+    fn ks_table(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(f, "metric    KS statistic   critical value")?;
+        for (n, d, c) in &self.ks {
+            writeln!(
+                f,
+                "{n:<8}  {d:>12.4}   {c:>14.4}{}",
+                if d > c { "  DIFFERENT" } else { "" }
+            )?;
+        }
+        Ok(())
     }
 }
 
 impl fmt::Display for Report {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        if !self.ks.is_empty() {
+        if !self.ks.is_empty() && self.metrics.is_empty() {
             writeln!(
                 f,
                 "{} runs with backlash active: distributions compared (two-sample Kolmogorov–Smirnov, 5 %)",
@@ -162,14 +213,7 @@ impl fmt::Display for Report {
                 "(verdicts differ in {} runs; single trajectories depend on rounding here)",
                 self.verdict_differs
             )?;
-            writeln!(f, "metric    KS statistic   critical value")?;
-            for (n, d, c) in &self.ks {
-                writeln!(
-                    f,
-                    "{n:<8}  {d:>12.4}   {c:>14.4}{}",
-                    if d > c { "  DIFFERENT" } else { "" }
-                )?;
-            }
+            self.ks_table(f)?;
             return writeln!(f, "{}", if self.pass { "PASS" } else { "FAIL" });
         }
         writeln!(
@@ -187,6 +231,14 @@ impl fmt::Display for Report {
                 "{:<8}  {:>14.3e}  {:>13.3e}  ({:>5})   {}",
                 d.name, d.max_abs, d.max_rel, d.worst, d.fails
             )?;
+        }
+        if self.ill_conditioned > 0 {
+            writeln!(
+                f,
+                "{} ill-conditioned runs left out above (a {PROBE_SIGMA:e} rad persistent perturbation moves their float64 result by more than 1 % of the tolerance); all {} runs by distribution (two-sample Kolmogorov–Smirnov, 5 %):",
+                self.ill_conditioned, self.n
+            )?;
+            self.ks_table(f)?;
         }
         writeln!(f, "{}", if self.pass { "PASS" } else { "FAIL" })
     }

@@ -82,3 +82,38 @@ fn engine_results_do_not_depend_on_the_path() {
     }
     let _ = ControllerKind::Adrc;
 }
+
+/// `verify`'s conditioning probe tells the runs apart: the nominal predictor at 60 ms
+/// (where the GPU agrees to 5e-6) is well-conditioned, and sample 2 of `gain_delay` at
+/// τ = 50 ms, ωn = 35 (a randomized plant that ends at ub ≈ 0.5 rad with 12 % of samples
+/// saturated, where float32 and float64 part by percent) is not.
+#[test]
+fn conditioning_probe_flags_the_runs_that_amplify_rounding() {
+    use mc_study::engine::verify::{PROBE_SIGMA, ill_conditioned};
+    use mc_study::study::P;
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let run = |path: &str, sets: &[&str], i: u64| {
+        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        let s = mc_study::study::validate::load(&root.join(path), &sets).unwrap();
+        let mut sp = s.clone();
+        sp.nominal.set(P::SIGMA_MEAS, PROBE_SIGMA);
+        let sim = s.sim_config();
+        let table = s.reference_table::<f64>().unwrap();
+        let k = ControllerKind::AdrcPredictor;
+        let want = simulate::<f64>(&s.spec(i, k), &sim, &table, None);
+        let probe = simulate::<f64>(&sp.spec(i, k), &sim, &table, None);
+        ill_conditioned(&want, &probe)
+    };
+    // paper_delay_sweep cell 5 = 60 ms.
+    assert!(!run("studies/paper_delay_sweep.toml", &[], 5));
+    // gain_delay with 3 samples: instance 149 = cell 49 (τ = 50 ms, ωn = 35), sample 2;
+    // backlash off (α = 0) so that the difference is not the dead zone's.
+    assert!(run(
+        "studies/gain_delay.toml",
+        &[
+            "study.samples=3",
+            "random.\"plant.alpha\"={dist=\"uniform\",min=0.0,max=0.0}"
+        ],
+        149
+    ));
+}

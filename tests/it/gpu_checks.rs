@@ -67,7 +67,7 @@ fn compare_with(text: &str, tweak: impl Fn(&mut Gpu), dist: bool) -> verify::Rep
     let r = if dist {
         verify::compare_distributions(&got, &want)
     } else {
-        verify::compare(&got, &want)
+        verify::compare(&got, &want, None)
     };
     eprintln!("{} on {}:\n{r}", s.name, g.adapter);
     if !r.pass {
@@ -91,9 +91,10 @@ fn gpu_matches_cpu_for_every_controller_and_both_transmissions() {
         ));
         assert!(r.pass, "{r}");
         assert_eq!(r.n, 18);
-        // The precision reached (README): per-instance relative differences near 1e-3.
+        // The precision reached (README): per-instance relative differences of 3e-6 to
+        // 6e-6 on these runs; a regression of the shader's deviation coordinates shows here.
         let worst = r.metrics.iter().map(|d| d.max_rel).fold(0.0, f64::max);
-        assert!(worst < 2.5e-3, "worst relative difference {worst:e}");
+        assert!(worst < 1e-4, "worst relative difference {worst:e}");
     }
 }
 
