@@ -244,6 +244,24 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     var z1 = s.z1;
     let L = c.d + 1u;
     let lu = c.dq + 2u;
+    // The predictor's sums over the window v[k−D] … v[k−1], of v − v_hold (smaller than v,
+    // so less rounding): summed from the history once per dispatch, then carried from
+    // sample to sample (one history read per sample instead of D, so on a data-centre GPU
+    // the kernel stays bound by arithmetic; re-summing every dispatch bounds the drift of
+    // the running sums to its 250 samples).
+    let vh = c.v_hold;
+    var s1 = vec2<f32>(0.0);   // Σ_j (v[k−D+j] − v_hold)
+    var sw = vec2<f32>(0.0);   // Σ_j (v[k−D+j] − v_hold)(D − j − ½)
+    var c1 = vec2<f32>(0.0);   // their Kahan compensations
+    var cw = vec2<f32>(0.0);
+    let df = f32(c.d);
+    for (var j = 0u; j < c.d; j++) {
+        let aj = vbuf[((P.k0 - c.d + j + 4096u * L) % L) * n + i] - vh;
+        s1 += aj;
+        sw += aj * (df - f32(j) - 0.5);
+    }
+    var va = vh;               // v[k−1−D], the v the observer believes was applied
+    if (P.k0 > 0u) { va = vbuf[((P.k0 - 1u - c.d + 4096u * L) % L) * n + i]; }
     for (var k = P.k0; k < P.k1; k++) {
         // Controller::step at sample k (Instance::sample).
         // The measurement as a deviation from q*(t_k).
@@ -257,7 +275,6 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         if (k == 0u) { y = s.y_prev; }
         // v history: slot of v[m] is m mod L (mirrored twice on the CPU; here modulo).
         if (k > 0u) {
-            let va = vbuf[((k - 1u - c.d + 4096u * L) % L) * n + i];
             let yp = s.y_prev;
             var o0: array<f32, 5>;
             var o1: array<f32, 5>;
@@ -285,19 +302,14 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         let y1 = vec2<f32>(z0[1], z1[1]);
         var rho = vec2<f32>(z0[2], z1[2]);
         if (c.pid != 0u) { rho = vec2<f32>(0.0); }
-        var s1 = vec2<f32>(0.0);
-        var sw = vec2<f32>(0.0);
-        let df = f32(c.d);
-        // Summed as model.md writes it, over a[j] = v[k−D+j] + ρ̂0 (net accelerations, of
-        // order q̈*): the twin sums v and ρ̂0 apart, which in float32 would cancel two sums
-        // of ~D·|v_hold| ≈ 5e3 (and D²|v_hold|/2 ≈ 1e5 for the position).
-        for (var j = 0u; j < c.d; j++) {
-            let aj = vbuf[((k - c.d + j + 4096u * L) % L) * n + i] + rho;
-            s1 += aj;
-            sw += aj * (df - f32(j) - 0.5);
-        }
-        let y1p = y1 + s1 * c.ts;
-        let y0p = y0 + y1 * c.tau_hat + sw * (c.ts * c.ts);
+        // Σ_j a[j] over a[j] = v[k−D+j] + ρ̂0 = (v[k−D+j] − v_hold) + (ρ̂0 + v_hold): both
+        // parts small (ρ̂0 ≈ −v_hold on a held arm), so nothing of size D·|v_hold| ≈ 5e3
+        // cancels.
+        let net = rho + vh;
+        let a1 = s1 + net * df;
+        let aw = sw + net * (df * df * 0.5);
+        let y1p = y1 + a1 * c.ts;
+        let y0p = y0 + y1 * c.tau_hat + aw * (c.ts * c.ts);
         let rb = (k + c.d) * 4u;
         let ep0 = y0p - ref_diff(k + c.d, k);
         let ep1 = y1p - ref_s[rb + 2u];
@@ -307,6 +319,26 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
             v = v - c.ki * s.integ;
         } else {
             v = v - rho;
+        }
+        // Slide the window to v[k+1−D] … v[k]: v[k−D] leaves (it is also the next
+        // sample's v_applied), v[k] enters; each remaining term's weight grows by one.
+        if (c.d > 0u) {
+            let vout = vbuf[((k - c.d + 4096u * L) % L) * n + i];
+            let xo = vout - vh;
+            let xi = v - vh;
+            // Kahan-compensated, so the running sums keep about the accuracy of a direct
+            // sum (s1 ≈ D·|v − v_hold|, sw ≈ D²/2 times that).
+            let yw = ((s1 - xo * (df + 0.5)) + xi * 0.5) - cw;
+            let tw = sw + yw;
+            cw = (tw - sw) - yw;
+            sw = tw;
+            let ys = (xi - xo) - c1;
+            let ts1 = s1 + ys;
+            c1 = (ts1 - s1) - ys;
+            s1 = ts1;
+            va = vout;
+        } else {
+            va = v;
         }
         vbuf[(k % L) * n + i] = v;
         var u: vec2<f32>;
