@@ -363,7 +363,7 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
     writeln!(md, "\n## Reading\n").ok();
     md.push_str(&reading(s, &cells));
     writeln!(md, "\n## Linear stability of the nominal loop\n").ok();
-    md.push_str(&stability_summary(s, &rho));
+    md.push_str(&stability_summary(s, &rho, &cells));
     writeln!(md, "\n## Charts\n").ok();
     for (title, png) in &figs {
         let rel = png.strip_prefix(dir).unwrap_or(png).display().to_string();
@@ -376,21 +376,42 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
     Ok(path)
 }
 
-/// Per controller: in how many cells the linear nominal loop is stable, and the range of ρ.
-fn stability_summary(s: &Study, rho: &[Vec<crate::stability::analysis::CellStability>]) -> String {
+/// Per controller: in how many cells the linear nominal loop is stable, the range of ρ, and
+/// how often the Monte Carlo runs diverged on either side of ρ = 1.
+fn stability_summary(
+    s: &Study,
+    rho: &[Vec<crate::stability::analysis::CellStability>],
+    cells: &[CellSummary],
+) -> String {
     let mut out = String::from(
-        "The exact sampled-data model of each cell's loop with the plant replaced by the nominal double integrator `ÿ = ka v(t − τ)` (randomized parameters at their nominal values); ρ < 1 means its error dynamics are exponentially stable. It is the paper's condition on the linear dominant part, not a guarantee for the arm with friction, backlash and saturation (README, *Stability charts*). Delay margins: `mc-study stability`.\n\n| controller | cells with ρ < 1 | ρ min | ρ max |\n|---|---|---|---|\n",
+        "The exact sampled-data model of each cell's loop with the plant replaced by the nominal double integrator `ÿ = ka v(t − τ)` (randomized parameters at their nominal values); ρ < 1 means its error dynamics are exponentially stable. It is the paper's condition on the linear dominant part, not a guarantee for the arm with friction, backlash and saturation (README, *Stability charts*). Delay margins: `mc-study stability`.\n\n| controller | cells with ρ < 1 | ρ min | ρ max | runs diverged where ρ < 1 | where ρ ≥ 1 |\n|---|---|---|---|---|---|\n",
     );
     for (c, r) in s.controllers.iter().zip(rho) {
         let n_stable = r.iter().filter(|x| x.spectrum.stable()).count();
         let (lo, hi) = r.iter().fold((f64::INFINITY, 0.0f64), |(a, b), x| {
             (a.min(x.spectrum.rho), b.max(x.spectrum.rho))
         });
+        // (diverged, runs) over the cells on each side.
+        let mut side = [(0u64, 0u64); 2];
+        for x in cells.iter().filter(|x| x.controller == c.name()) {
+            let k = usize::from(!r[x.cell as usize].spectrum.stable());
+            side[k].0 += x.diverged;
+            side[k].1 += x.n;
+        }
+        let frac = |(d, n): (u64, u64)| {
+            if n == 0 {
+                "–".to_string()
+            } else {
+                format!("{d} of {n} ({:.1} %)", 100.0 * d as f64 / n as f64)
+            }
+        };
         writeln!(
             out,
-            "| {} | {n_stable} of {} | {lo:.5} | {hi:.5} |",
+            "| {} | {n_stable} of {} | {lo:.5} | {hi:.5} | {} | {} |",
             c.name(),
-            r.len()
+            r.len(),
+            frac(side[0]),
+            frac(side[1])
         )
         .ok();
     }
