@@ -156,15 +156,41 @@ impl<'a> DelayScan<'a> {
         }
     }
 
+    fn eval(&self, n: usize) -> Result<bool, String> {
+        let mut q = self.p.clone();
+        q.set(P::DELAY, n as f64 * self.study.nominal.get(P::H));
+        Ok(stability(self.study, &q, self.kind)?.spectrum.stable())
+    }
+
     pub fn stable_at(&mut self, n: usize) -> Result<bool, String> {
         if let Some(&b) = self.memo.get(&n) {
             return Ok(b);
         }
-        let mut q = self.p.clone();
-        q.set(P::DELAY, n as f64 * self.study.nominal.get(P::H));
-        let b = stability(self.study, &q, self.kind)?.spectrum.stable();
+        let b = self.eval(n)?;
         self.memo.insert(n, b);
         Ok(b)
+    }
+
+    /// Evaluates the scan points `first, first ± r, …` (as many as there are threads,
+    /// twice over, within `0 ..= max`) in parallel ahead of the walk that will ask for them.
+    fn prefetch(&mut self, first: usize, r: usize, up: bool, max: usize) -> Result<(), String> {
+        let k = 2 * rayon::current_num_threads();
+        let pts: Vec<usize> = (0..k)
+            .filter_map(|i| {
+                if up {
+                    Some((first + i * r).min(max))
+                } else {
+                    first.checked_sub(i * r)
+                }
+            })
+            .filter(|n| !self.memo.contains_key(n))
+            .collect();
+        let flags: Vec<bool> = pts
+            .par_iter()
+            .map(|&n| self.eval(n))
+            .collect::<Result<_, _>>()?;
+        self.memo.extend(pts.into_iter().zip(flags));
+        Ok(())
     }
 
     /// The largest interval `[lo, hi] ∋ n0` of stable delays within `0 ..= max_steps`,
@@ -187,6 +213,9 @@ impl<'a> DelayScan<'a> {
                 break (max_steps.max(n0), true);
             }
             let b = (a + r).min(max_steps);
+            if !self.memo.contains_key(&b) {
+                self.prefetch(b, r, true, max_steps)?;
+            }
             if self.stable_at(b)? {
                 a = b;
                 continue;
@@ -209,6 +238,9 @@ impl<'a> DelayScan<'a> {
                 break 0;
             }
             let b = a.saturating_sub(r);
+            if !self.memo.contains_key(&b) {
+                self.prefetch(b, r, false, max_steps)?;
+            }
             if self.stable_at(b)? {
                 a = b;
                 continue;

@@ -111,7 +111,7 @@ pub fn margins(study: &Study, max_delay: f64) -> Result<Vec<Vec<Option<DelayInte
     let max_steps = (max_delay / h).round() as usize;
     study
         .controllers
-        .iter()
+        .par_iter()
         .map(|&kind| {
             // Group cells by their settings other than the true delay.
             let mut groups: Vec<(Vec<u64>, Vec<u64>)> = Vec::new();
@@ -233,7 +233,6 @@ pub fn write(study: &Study, out: &Path, force: bool, max_delay: f64) -> Result<P
     let contours = contours(study)?;
     let table = csv(study, &rho, &margins)?;
     let md = markdown(study, &rho, &margins, max_delay);
-    let mut fail = None;
     crate::report::tables::atomic_dir(out, force, |tmp| {
         let put = |name: &str, bytes: &[u8]| {
             std::fs::write(tmp.join(name), bytes).map_err(|e| {
@@ -251,22 +250,30 @@ pub fn write(study: &Study, out: &Path, force: bool, max_delay: f64) -> Result<P
             source: e,
         })?;
         let mut md = md.clone();
-        match rho_charts(study, &rho, &contours, &charts) {
-            Ok(figs) => {
-                for (title, png) in figs {
-                    let rel = png.strip_prefix(tmp).unwrap_or(&png).display().to_string();
-                    let svg = Path::new(&rel).with_extension("svg").display().to_string();
-                    writeln!(md, "\n### {title}\n\n![{title}]({rel})\n\n([SVG]({svg}))").ok();
-                }
+        // A chart that cannot be drawn fails the whole write: nothing half-done is left.
+        let figs = rho_charts(study, &rho, &contours, &charts).map_err(|e| {
+            crate::report::tables::WriteError::Io {
+                path: charts.clone(),
+                source: std::io::Error::other(e),
             }
-            Err(e) => fail = Some(e),
+        })?;
+        for (title, png) in figs {
+            let rel = png.strip_prefix(tmp).unwrap_or(&png).display().to_string();
+            let svg = Path::new(&rel).with_extension("svg").display().to_string();
+            writeln!(md, "\n### {title}\n\n![{title}]({rel})\n\n([SVG]({svg}))").ok();
         }
         put("stability.md", md.as_bytes())
     })
-    .map_err(|e| format!("{e}"))?;
-    if let Some(e) = fail {
-        return Err(e);
-    }
+    .map_err(|e| {
+        // The message with its causes, as anyhow would print them.
+        let mut m = e.to_string();
+        let mut src = std::error::Error::source(&e);
+        while let Some(c) = src {
+            m.push_str(&format!(": {c}"));
+            src = c.source();
+        }
+        m
+    })?;
     Ok(out.join("stability.md"))
 }
 
