@@ -119,10 +119,13 @@ fn resolved_study_parses_back_to_the_same_study() {
         SMALL,
         include_str!("../../studies/gain_delay.toml"),
         include_str!("../../studies/quickstart.toml"),
+        include_str!("../../studies/linear_boundary.toml"),
     ] {
         let s = study(text);
         let again = study(&s.resolved);
         assert_eq!(again.resolved, s.resolved);
+        assert_eq!(again.double_integrator, s.double_integrator);
+        assert_eq!(again.backlash, s.backlash);
         assert_eq!(again.nominal, s.nominal);
         assert_eq!(again.sweep, s.sweep);
         assert_eq!(again.random, s.random);
