@@ -56,6 +56,32 @@ pub fn stability(study: &Study, p: &Params, kind: ControllerKind) -> Result<Cell
     Ok(best.expect("at least one joint"))
 }
 
+/// The rightmost characteristic root of the continuous-time loop behind joint `joint`'s
+/// sampled loop at `p` (see [`super::continuous`]), found by Newton's method from the
+/// sampled loop's `ln λ / Ts`; `None` if no seed converged.
+pub fn continuous_rightmost(
+    study: &Study,
+    p: &Params,
+    kind: ControllerKind,
+    joint: usize,
+) -> Result<Option<faer::c64>, String> {
+    use crate::model::observer::ContinuousObserver;
+    let spec = study.spec_from(p, 0, kind);
+    let l = LoopSpec::of(&spec, study.sim_config().r, joint);
+    let obs = match kind {
+        ControllerKind::PidPredictor => ContinuousObserver::velocity(p.get(P::PID_WF)),
+        _ => ContinuousObserver::gpi(p.get(P::OBS_P), p.get(P::OBS_ZETA), p.get(P::OBS_WN)),
+    };
+    let seeds: Vec<faer::c64> = l
+        .eigenvalues()?
+        .iter()
+        .filter(|z| z.norm() > 1e-3)
+        .map(|z| faer::c64::new(z.norm().ln(), z.im.atan2(z.re)) / l.ts)
+        .collect();
+    let c = super::continuous::ContinuousLoop::of(&l, obs);
+    Ok(c.roots_from(&seeds).first().copied())
+}
+
 /// ρ at every cell, for every controller: `out[c][cell]`.
 pub fn cells(study: &Study) -> Result<Vec<Vec<CellStability>>, String> {
     study

@@ -18,6 +18,7 @@
 //! delay line makes, see `shared/pitfalls.md`).
 
 pub mod analysis;
+pub mod continuous;
 pub mod contour;
 pub mod output;
 

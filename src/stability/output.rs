@@ -163,6 +163,25 @@ pub fn csv(
     rho: &[Vec<CellStability>],
     margins: &[Vec<Option<DelayInterval>>],
 ) -> Result<Vec<u8>, String> {
+    // The continuous-time loop's rightmost root per cell and controller.
+    let cont: Vec<Vec<Option<faer::c64>>> = study
+        .controllers
+        .iter()
+        .enumerate()
+        .map(|(ci, &k)| {
+            (0..study.n_cells())
+                .into_par_iter()
+                .map(|c| {
+                    analysis::continuous_rightmost(
+                        study,
+                        &study.cell_params(c),
+                        k,
+                        rho[ci][c as usize].joint,
+                    )
+                })
+                .collect::<Result<Vec<_>, String>>()
+        })
+        .collect::<Result<_, _>>()?;
     let h = study.nominal.get(P::H);
     let mut w = csv::Writer::from_writer(Vec::new());
     let mut head: Vec<String> = vec!["cell".into()];
@@ -184,6 +203,8 @@ pub fn csv(
             "delay_hi_s",
             "delay_hi_capped",
             "delay_margin_s",
+            "cont_sigma_per_s",
+            "cont_osc_hz",
         ]
         .map(String::from),
     );
@@ -217,6 +238,10 @@ pub fn csv(
                 opt(iv.map(|i| i.hi as f64 * h)),
                 iv.map_or(String::new(), |i| i.hi_capped.to_string()),
                 opt(iv.map(|i| i.hi as f64 * h - tau)),
+                cont[ci][cell as usize].map_or(String::new(), |z| format!("{}", z.re)),
+                cont[ci][cell as usize].map_or(String::new(), |z| {
+                    format!("{}", z.im.abs() / std::f64::consts::TAU)
+                }),
             ]);
             w.write_record(&row).map_err(|e| e.to_string())?;
         }

@@ -242,7 +242,10 @@ fn stability_writes_its_table_report_and_charts() {
         let f: Vec<&str> = r.split(',').collect();
         let stable = f[5] == "true";
         assert_eq!(stable, f[4].parse::<f64>().unwrap() < 1.0);
-        assert_eq!(stable, !f[f.len() - 1].is_empty(), "{r}");
+        // delay_margin_s, before the two continuous-root columns.
+        assert_eq!(stable, !f[f.len() - 3].is_empty(), "{r}");
+        // The continuous loop's rightmost root is found for every cell here.
+        assert!(f[f.len() - 2].parse::<f64>().is_ok(), "{r}");
     }
     for c in ["adrc", "adrc_predictor"] {
         let png = out.join(format!("charts/heat_{c}_rho.png"));

@@ -421,3 +421,53 @@ fn contour_of_a_cone_is_a_circle() {
         assert_eq!(n, 2, "{p:?}");
     }
 }
+
+/// The continuous-time loop behind the sampled one: with τ = τ̂ (and for conventional ADRC
+/// with τ = 0) its roots separate into the designed poles, so the rightmost is the
+/// observer's P = 5 (the PID's (s + 17)³); conventional ADRC's continuous loop crosses
+/// into instability between 11 and 13 ms at the frequency of the sampled loop's dominant
+/// pair, and the sampled loop (hold plus one-sample lag) is the less stable of the two.
+#[test]
+fn continuous_rightmost_roots_match_the_design_and_the_sampled_loop() {
+    let s = study(
+        "[study]\nname = \"cont\"\ncontrollers = [\"adrc_predictor\", \"adrc\", \"pid_predictor\"]\n[controller]\nassumed_delay = \"true\"\n[sweep]\n\"plant.delay\" = [0.0, 0.011, 0.013, 0.05]\n",
+    );
+    let root = |kind, cell: u64| {
+        let p = s.cell_params(cell);
+        analysis::continuous_rightmost(&s, &p, kind, 0)
+            .unwrap()
+            .expect("a root")
+    };
+    let disc = |kind, cell: u64| {
+        analysis::stability(&s, &s.cell_params(cell), kind)
+            .unwrap()
+            .spectrum
+    };
+    let pred = root(ControllerKind::AdrcPredictor, 3);
+    assert!(
+        (pred.re + 5.0).abs() < 1e-9 && pred.im.abs() < 1e-9,
+        "{pred:?}"
+    );
+    let conv0 = root(ControllerKind::Adrc, 0);
+    assert!((conv0.re + 5.0).abs() < 1e-9, "{conv0:?}");
+    let pid = root(ControllerKind::PidPredictor, 3);
+    assert!((pid.re + 17.0).abs() < 1e-2, "{pid:?}");
+    let (c11, c13) = (root(ControllerKind::Adrc, 1), root(ControllerKind::Adrc, 2));
+    let (d11, d13) = (disc(ControllerKind::Adrc, 1), disc(ControllerKind::Adrc, 2));
+    println!(
+        "adrc 11 ms: continuous {c11:?}, sampled σ {} ω {}; 13 ms: continuous {c13:?}, sampled σ {} ω {}",
+        d11.s.re, d11.s.im, d13.s.re, d13.s.im
+    );
+    assert!(c11.re < 0.0 && c13.re > 0.0);
+    assert!(
+        d11.s.re > c11.re && d13.s.re > c13.re,
+        "the sampled loop is less stable"
+    );
+    for (c, d) in [(c11, d11), (c13, d13)] {
+        assert!(
+            (c.im.abs() - d.s.im.abs()).abs() < 0.05 * c.im.abs(),
+            "{c:?} vs {}",
+            d.s.im
+        );
+    }
+}
