@@ -684,9 +684,7 @@ fn verify(
         mc_study::engine::verify::compare_distributions(&got, &want)
     } else {
         // The conditioning probe: the same runs under a tiny persistent perturbation.
-        let mut sp = s.clone();
-        sp.nominal
-            .set(P::SIGMA_MEAS, mc_study::engine::verify::PROBE_SIGMA);
+        let sp = mc_study::engine::verify::probe_study(&s);
         let probe = mc_study::engine::cpu::run::<f64>(&sp, 0..sp.n_jobs(), 0, &|_| {})?;
         mc_study::engine::verify::compare(&got, &want, Some(&probe))
     };

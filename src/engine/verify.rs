@@ -113,6 +113,13 @@ fn get(m: &Metrics, name: &str) -> Option<f64> {
 /// standard deviation [rad], a hundred times below float32's rounding of an angle.
 pub const PROBE_SIGMA: f64 = 1e-9;
 
+/// The study under the probe perturbation: encoder noise of [`PROBE_SIGMA`].
+pub fn probe_study(s: &crate::study::Study) -> crate::study::Study {
+    let mut sp = s.clone();
+    sp.nominal.set(crate::study::P::SIGMA_MEAS, PROBE_SIGMA);
+    sp
+}
+
 /// Whether a run is ill-conditioned: the float64 run under the probe perturbation
 /// ([`PROBE_SIGMA`]) moves by more than 1 % of the tolerance, or changes verdict. float32
 /// perturbs a run by the equivalent of ~1e-7 rad (an angle's rounding), a hundred times the

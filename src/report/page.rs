@@ -42,7 +42,17 @@ type Stat<'a> = (
     bool,
 );
 
-fn axis_label(a: &Axis) -> String {
+/// One section per chart: its title, the PNG inline (linked relative to `dir`), the SVG.
+pub(crate) fn chart_links(md: &mut String, dir: &Path, figs: &[(String, PathBuf)]) {
+    for (title, png) in figs {
+        let rel = png.strip_prefix(dir).unwrap_or(png).display().to_string();
+        let svg = Path::new(&rel).with_extension("svg").display().to_string();
+        writeln!(md, "### {title}\n\n![{title}]({rel})\n\n([SVG]({svg}))\n").ok();
+    }
+}
+
+/// An axis title: key and unit.
+pub(crate) fn axis_label(a: &Axis) -> String {
     format!("{} [{}]", a.key, a.def.unit)
 }
 
@@ -365,11 +375,7 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
     writeln!(md, "\n## Linear stability of the nominal loop\n").ok();
     md.push_str(&stability_summary(s, &rho, &cells));
     writeln!(md, "\n## Charts\n").ok();
-    for (title, png) in &figs {
-        let rel = png.strip_prefix(dir).unwrap_or(png).display().to_string();
-        let svg = Path::new(&rel).with_extension("svg").display().to_string();
-        writeln!(md, "### {title}\n\n![{title}]({rel})\n\n([SVG]({svg}))\n").ok();
-    }
+    chart_links(&mut md, dir, &figs);
     writeln!(md, "Per-instance results: [instances.csv](instances.csv); per cell: [cells.csv](cells.csv); machine-readable: [summary.json](summary.json), [manifest.json](manifest.json); the study as run: [study.toml](study.toml).").ok();
     let path = dir.join("report.md");
     std::fs::write(&path, md).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
@@ -387,10 +393,7 @@ fn stability_summary(
         "The exact sampled-data model of each cell's loop with the plant replaced by the nominal double integrator `ÿ = ka v(t − τ)` (randomized parameters at their nominal values); ρ < 1 means its error dynamics are exponentially stable. It is the paper's condition on the linear dominant part, not a guarantee for the arm with friction, backlash and saturation (README, *Stability charts*). Delay margins: `mc-study stability`.\n\n| controller | cells with ρ < 1 | ρ min | ρ max | runs diverged where ρ < 1 | where ρ ≥ 1 |\n|---|---|---|---|---|---|\n",
     );
     for (c, r) in s.controllers.iter().zip(rho) {
-        let n_stable = r.iter().filter(|x| x.spectrum.stable()).count();
-        let (lo, hi) = r.iter().fold((f64::INFINITY, 0.0f64), |(a, b), x| {
-            (a.min(x.spectrum.rho), b.max(x.spectrum.rho))
-        });
+        let (n_stable, lo, hi) = crate::stability::analysis::rho_summary(r);
         // (diverged, runs) over the cells on each side.
         let mut side = [(0u64, 0u64); 2];
         for x in cells.iter().filter(|x| x.controller == c.name()) {

@@ -20,17 +20,6 @@ pub struct CellStability {
     pub dim: usize,
 }
 
-impl Study {
-    /// The nominal parameters with a cell's swept values set.
-    pub fn cell_params(&self, cell: u64) -> Params {
-        let mut p = self.nominal.clone();
-        for (a, x) in self.sweep.iter().zip(self.cell_values(cell)) {
-            p.set_def(a.def, a.joint, x);
-        }
-        p
-    }
-}
-
 /// The loops of both joints (the second only where its settings differ).
 pub fn loops(study: &Study, p: &Params, kind: ControllerKind) -> Vec<LoopSpec> {
     let spec = study.spec_from(p, 0, kind);
@@ -80,6 +69,15 @@ pub fn continuous_rightmost(
         .collect();
     let c = super::continuous::ContinuousLoop::of(&l, obs);
     Ok(c.roots_from(&seeds).first().copied())
+}
+
+/// Over one controller's cells: how many are stable, and the smallest and largest ρ.
+pub fn rho_summary(r: &[CellStability]) -> (usize, f64, f64) {
+    let n_stable = r.iter().filter(|x| x.spectrum.stable()).count();
+    let (lo, hi) = r.iter().fold((f64::INFINITY, 0.0f64), |(a, b), x| {
+        (a.min(x.spectrum.rho), b.max(x.spectrum.rho))
+    });
+    (n_stable, lo, hi)
 }
 
 /// ρ at every cell, for every controller: `out[c][cell]`.
@@ -232,22 +230,36 @@ impl<'a> DelayScan<'a> {
             return Ok(None);
         }
         let r = self.study.sim_config().r;
-        // Upward.
+        let (hi, hi_capped) = self.walk(n0, r, true, max_steps)?;
+        let (lo, _) = self.walk(n0, r, false, max_steps)?;
+        Ok(Some(DelayInterval { lo, hi, hi_capped }))
+    }
+
+    /// From the stable `n0`, steps of `r` up (to `max`) or down (to 0) until the first
+    /// unstable point, then bisects to the last stable one. Returns it, and whether the
+    /// walk reached its end stable.
+    fn walk(&mut self, n0: usize, r: usize, up: bool, max: usize) -> Result<(usize, bool), String> {
         let mut a = n0;
-        let (hi, capped) = loop {
-            if a >= max_steps {
-                break (max_steps.max(n0), true);
+        loop {
+            let end = if up { a >= max } else { a == 0 };
+            if end {
+                return Ok((a, true));
             }
-            let b = (a + r).min(max_steps);
+            let b = if up {
+                (a + r).min(max)
+            } else {
+                a.saturating_sub(r)
+            };
             if !self.memo.contains_key(&b) {
-                self.prefetch(b, r, true, max_steps)?;
+                self.prefetch(b, r, up, max)?;
             }
             if self.stable_at(b)? {
                 a = b;
                 continue;
             }
+            // a stable, b unstable: bisect to neighbours.
             let (mut s, mut u) = (a, b);
-            while u - s > 1 {
+            while s.abs_diff(u) > 1 {
                 let c = (s + u) / 2;
                 if self.stable_at(c)? {
                     s = c;
@@ -255,37 +267,7 @@ impl<'a> DelayScan<'a> {
                     u = c;
                 }
             }
-            break (s, false);
-        };
-        // Downward.
-        let mut a = n0;
-        let lo = loop {
-            if a == 0 {
-                break 0;
-            }
-            let b = a.saturating_sub(r);
-            if !self.memo.contains_key(&b) {
-                self.prefetch(b, r, false, max_steps)?;
-            }
-            if self.stable_at(b)? {
-                a = b;
-                continue;
-            }
-            let (mut s, mut u) = (a, b);
-            while s - u > 1 {
-                let c = (s + u) / 2;
-                if self.stable_at(c)? {
-                    s = c;
-                } else {
-                    u = c;
-                }
-            }
-            break s;
-        };
-        Ok(Some(DelayInterval {
-            lo,
-            hi,
-            hi_capped: capped,
-        }))
+            return Ok((s, false));
+        }
     }
 }

@@ -7,15 +7,12 @@ use std::path::{Path, PathBuf};
 use rayon::prelude::*;
 
 use super::analysis::{self, CellStability, DelayInterval, DelayScan};
+use crate::report::page::axis_label;
 use crate::report::plots::{self, Heatmap};
-use crate::study::{Axis, P, Study};
+use crate::study::{P, Study};
 
 /// Segments of the ρ = 1 line per controller (empty unless the study has two axes).
 pub type Contours = Vec<Vec<[(f64, f64); 2]>>;
-
-fn axis_label(a: &Axis) -> String {
-    format!("{} [{}]", a.key, a.def.unit)
-}
 
 /// The ρ = 1 lines over the two sweep axes, per controller.
 pub fn contours(study: &Study) -> Result<Contours, String> {
@@ -258,47 +255,24 @@ pub fn write(study: &Study, out: &Path, force: bool, max_delay: f64) -> Result<P
     let contours = contours(study)?;
     let table = csv(study, &rho, &margins)?;
     let md = markdown(study, &rho, &margins, max_delay);
+    use crate::report::tables::io;
     crate::report::tables::atomic_dir(out, force, |tmp| {
         let put = |name: &str, bytes: &[u8]| {
-            std::fs::write(tmp.join(name), bytes).map_err(|e| {
-                crate::report::tables::WriteError::Io {
-                    path: tmp.join(name),
-                    source: e,
-                }
-            })
+            let p = tmp.join(name);
+            std::fs::write(&p, bytes).map_err(io(&p))
         };
         put("stability.csv", &table)?;
         put("study.toml", study.resolved.as_bytes())?;
         let charts = tmp.join("charts");
-        std::fs::create_dir(&charts).map_err(|e| crate::report::tables::WriteError::Io {
-            path: charts.clone(),
-            source: e,
-        })?;
-        let mut md = md.clone();
+        std::fs::create_dir(&charts).map_err(io(&charts))?;
         // A chart that cannot be drawn fails the whole write: nothing half-done is left.
-        let figs = rho_charts(study, &rho, &contours, &charts).map_err(|e| {
-            crate::report::tables::WriteError::Io {
-                path: charts.clone(),
-                source: std::io::Error::other(e),
-            }
-        })?;
-        for (title, png) in figs {
-            let rel = png.strip_prefix(tmp).unwrap_or(&png).display().to_string();
-            let svg = Path::new(&rel).with_extension("svg").display().to_string();
-            writeln!(md, "\n### {title}\n\n![{title}]({rel})\n\n([SVG]({svg}))").ok();
-        }
+        let figs = rho_charts(study, &rho, &contours, &charts)
+            .map_err(|e| io(&charts)(std::io::Error::other(e)))?;
+        let mut md = md.clone();
+        crate::report::page::chart_links(&mut md, tmp, &figs);
         put("stability.md", md.as_bytes())
     })
-    .map_err(|e| {
-        // The message with its causes, as anyhow would print them.
-        let mut m = e.to_string();
-        let mut src = std::error::Error::source(&e);
-        while let Some(c) = src {
-            m.push_str(&format!(": {c}"));
-            src = c.source();
-        }
-        m
-    })?;
+    .map_err(|e| format!("{:#}", anyhow::Error::new(e)))?;
     Ok(out.join("stability.md"))
 }
 
@@ -325,10 +299,7 @@ fn markdown(
     writeln!(md, "| controller | cells with ρ < 1 | ρ min | ρ max | smallest delay margin [s] |\n|---|---|---|---|---|").ok();
     for (ci, c) in study.controllers.iter().enumerate() {
         let r = &rho[ci];
-        let n_stable = r.iter().filter(|x| x.spectrum.stable()).count();
-        let (lo, hi) = r.iter().fold((f64::INFINITY, 0.0f64), |(a, b), x| {
-            (a.min(x.spectrum.rho), b.max(x.spectrum.rho))
-        });
+        let (n_stable, lo, hi) = analysis::rho_summary(r);
         let min_margin = (0..study.n_cells())
             .filter_map(|cell| {
                 let iv = margins[ci][cell as usize]?;
@@ -350,6 +321,6 @@ fn markdown(
         )
         .ok();
     }
-    writeln!(md, "\nPer cell: [stability.csv](stability.csv); the study as analysed: [study.toml](study.toml).\n\n## Charts").ok();
+    writeln!(md, "\nPer cell: [stability.csv](stability.csv); the study as analysed: [study.toml](study.toml).\n\n## Charts\n").ok();
     md
 }

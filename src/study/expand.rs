@@ -139,13 +139,18 @@ impl Study {
             })
             .collect()
     }
-    /// The full parameter vector of instance `i`.
-    pub fn instance_params(&self, i: u64) -> Params {
-        let (cell, sample) = (i / self.samples, i % self.samples);
+    /// The nominal parameters with a cell's swept values set (no draws).
+    pub fn cell_params(&self, cell: u64) -> Params {
         let mut p = self.nominal.clone();
         for (a, x) in self.sweep.iter().zip(self.cell_values(cell)) {
             p.set_def(a.def, a.joint, x);
         }
+        p
+    }
+    /// The full parameter vector of instance `i`.
+    pub fn instance_params(&self, i: u64) -> Params {
+        let (cell, sample) = (i / self.samples, i % self.samples);
+        let mut p = self.cell_params(cell);
         for (r, x) in self.random.iter().zip(self.draws(sample)) {
             p.set_def(r.def, r.joint, x);
         }

@@ -89,14 +89,12 @@ fn engine_results_do_not_depend_on_the_path() {
 /// saturated, where float32 and float64 part by percent) is not.
 #[test]
 fn conditioning_probe_flags_the_runs_that_amplify_rounding() {
-    use mc_study::engine::verify::{PROBE_SIGMA, ill_conditioned};
-    use mc_study::study::P;
+    use mc_study::engine::verify::{ill_conditioned, probe_study};
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let run = |path: &str, sets: &[&str], i: u64| {
         let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
         let s = mc_study::study::validate::load(&root.join(path), &sets).unwrap();
-        let mut sp = s.clone();
-        sp.nominal.set(P::SIGMA_MEAS, PROBE_SIGMA);
+        let sp = probe_study(&s);
         let sim = s.sim_config();
         let table = s.reference_table::<f64>().unwrap();
         let k = ControllerKind::AdrcPredictor;
