@@ -215,6 +215,9 @@ fn real_main(cli: Cli) -> Result<()> {
             for r in &s.random {
                 println!("  random {} ~ {:?}", r.key, r.dist);
             }
+            for n in s.inert_notes() {
+                println!("  note: {n}");
+            }
             Ok(())
         }
         Cmd::Sim {
@@ -414,6 +417,9 @@ fn run(
         s.n_jobs(),
         s.steps_per_job()
     );
+    for n in s.inert_notes() {
+        eprintln!("note: {n}");
+    }
     let started = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_secs());

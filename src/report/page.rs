@@ -52,6 +52,18 @@ pub(crate) fn chart_links(md: &mut String, dir: &Path, figs: &[(String, PathBuf)
 }
 
 /// An axis title: key and unit.
+/// The study's parameters that do not act on some controller (`study::inert`), as a
+/// list after a lead sentence saying what that means for the page.
+pub(crate) fn inert_list(md: &mut String, s: &Study, meaning: &str) {
+    let notes = s.inert_notes();
+    if !notes.is_empty() {
+        writeln!(md, "\nParameters that do not act ({meaning}):\n").ok();
+        for n in notes {
+            writeln!(md, "- {n}.").ok();
+        }
+    }
+}
+
 pub(crate) fn axis_label(a: &Axis) -> String {
     format!("{} [{}]", a.key, a.def.unit)
 }
@@ -344,6 +356,11 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
     ] {
         writeln!(md, "| {k} | {v} |").ok();
     }
+    inert_list(
+        &mut md,
+        s,
+        "the study's cells repeat the same runs along them; the reading below leaves them out",
+    );
     writeln!(md, "\n## Summary per controller\n").ok();
     writeln!(md, "Over all runs of the study; quantiles over the runs that did not diverge, with 95 % distribution-free intervals; diverged fraction with its 95 % Clopper–Pearson interval.\n").ok();
     writeln!(md, "| controller | runs | diverged | ub p50 [rad] | ub p95 [rad] | ub p99 [rad] | mean ISE₁ | mean ISE₂ |\n|---|---|---|---|---|---|---|---|").ok();
@@ -421,6 +438,96 @@ fn stability_summary(
     out
 }
 
+/// Orders cells from the least bad: fewest runs diverged, then the smallest p95 of ub.
+fn least_bad(a: &CellSummary, b: &CellSummary) -> std::cmp::Ordering {
+    let p95 = |c: &CellSummary| q(metric(c, "ub"), 2).unwrap_or(f64::INFINITY);
+    a.diverged_frac
+        .total_cmp(&b.diverged_frac)
+        .then(p95(a).total_cmp(&p95(b)))
+}
+
+/// The reading of one controller's cells along the delay axis: (true delay, cell), in
+/// the axis's order.
+fn delay_reading(
+    name: &str,
+    mine: &[(f64, &CellSummary)],
+    ok: &dyn Fn(&CellSummary) -> bool,
+) -> String {
+    let robust: Vec<usize> = (0..mine.len()).filter(|&i| ok(mine[i].1)).collect();
+    let mut line = match (robust.first(), robust.last()) {
+        (Some(&i0), Some(&i1)) => {
+            let mut l = if i0 == 0 {
+                format!(
+                    "- **{name}** is robust up to a true delay of {} s",
+                    g(Some(mine[i1].0))
+                )
+            } else {
+                format!(
+                    "- **{name}** is robust for true delays of {}–{} s",
+                    g(Some(mine[i0].0)),
+                    g(Some(mine[i1].0))
+                )
+            };
+            if i1 - i0 + 1 > robust.len() {
+                l.push_str(&format!(
+                    " (at {} of the {} delays in that range)",
+                    robust.len(),
+                    i1 - i0 + 1
+                ));
+            }
+            l
+        }
+        _ => format!("- **{name}** is not robust at any swept delay"),
+    };
+    // Where runs diverge, as runs of neighbouring delays: a mismatched predictor fails
+    // on both sides of its assumed delay, so "from d on" would not do.
+    let mut spans: Vec<(f64, f64, f64)> = Vec::new();
+    let mut prev_div = false;
+    for (v, x) in mine {
+        let div = x.diverged > 0;
+        match spans.last_mut() {
+            Some(sp) if div && prev_div => {
+                sp.1 = *v;
+                sp.2 = sp.2.max(x.diverged_frac);
+            }
+            _ if div => spans.push((*v, *v, x.diverged_frac)),
+            _ => {}
+        }
+        prev_div = div;
+    }
+    if !spans.is_empty() {
+        let parts: Vec<String> = spans
+            .iter()
+            .map(|&(lo, hi, f)| {
+                if lo == hi {
+                    format!("{} s ({:.0} %)", g(Some(lo)), 100.0 * f)
+                } else {
+                    format!(
+                        "{}–{} s (up to {:.0} %)",
+                        g(Some(lo)),
+                        g(Some(hi)),
+                        100.0 * f
+                    )
+                }
+            })
+            .collect();
+        line.push_str(&format!("; runs diverge at {}", parts.join(" and ")));
+    }
+    if robust.is_empty()
+        && let Some((v, b)) = mine.iter().min_by(|a, b| least_bad(a.1, b.1))
+    {
+        line.push_str(&format!(
+            ". Its best delay is {} s: {:.1} % of runs diverged, ub median {} rad, p95 {} rad",
+            g(Some(*v)),
+            100.0 * b.diverged_frac,
+            g(q(metric(b, "ub"), 0)),
+            g(q(metric(b, "ub"), 2))
+        ));
+    }
+    line.push_str(".\n");
+    line
+}
+
 /// The plain-language reading: where each controller keeps p95(ub) under the study's
 /// threshold with no run diverging.
 fn reading(s: &Study, cells: &[CellSummary]) -> String {
@@ -434,51 +541,42 @@ fn reading(s: &Study, cells: &[CellSummary]) -> String {
         (Some(0), 1) => {
             let vals = &s.sweep[0].values;
             for c in &s.controllers {
-                let mine: Vec<&CellSummary> =
-                    cells.iter().filter(|x| x.controller == c.name()).collect();
-                let passing: Vec<f64> = mine
+                let mine: Vec<(f64, &CellSummary)> = cells
                     .iter()
-                    .filter(|x| ok(x))
-                    .map(|x| vals[x.cell as usize])
+                    .filter(|x| x.controller == c.name())
+                    .map(|x| (vals[x.cell as usize], x))
                     .collect();
-                let first_div = mine
-                    .iter()
-                    .find(|x| x.diverged > 0)
-                    .map(|x| (vals[x.cell as usize], x.diverged_frac));
-                let mut line = match passing
-                    .iter()
-                    .copied()
-                    .fold(None, |a: Option<f64>, v| Some(a.map_or(v, |a| a.max(v))))
-                {
-                    Some(d) => format!(
-                        "- **{}** is robust up to a true delay of {} s",
-                        c.name(),
-                        g(Some(d))
-                    ),
-                    None => format!("- **{}** is not robust at any swept delay", c.name()),
-                };
-                if passing.len() < mine.len() && !passing.is_empty() {
-                    line.push_str(&format!(
-                        " (robust at {} of {} delays)",
-                        passing.len(),
-                        mine.len()
-                    ));
-                }
-                if let Some((d, f)) = first_div {
-                    line.push_str(&format!(
-                        "; runs diverge from {} s on ({:.0} % there)",
-                        g(Some(d)),
-                        100.0 * f
-                    ));
-                }
-                out.push_str(&line);
-                out.push_str(".\n");
+                out.push_str(&delay_reading(c.name(), &mine, &ok));
             }
         }
         (Some(di), 2) => {
             let (da, oa) = (&s.sweep[di], &s.sweep[1 - di]);
             let nx = s.sweep[0].values.len();
             for c in &s.controllers {
+                if s.inert(oa.def, *c).is_some() {
+                    // The rows along the other axis repeat the same runs: read the delay
+                    // axis alone, on the first row.
+                    let mine: Vec<(f64, &CellSummary)> = da
+                        .values
+                        .iter()
+                        .enumerate()
+                        .filter_map(|(dj, v)| {
+                            let cell = if di == 0 { dj } else { dj * nx };
+                            cells
+                                .iter()
+                                .find(|x| x.cell == cell as u64 && x.controller == c.name())
+                                .map(|x| (*v, x))
+                        })
+                        .collect();
+                    let line = delay_reading(c.name(), &mine, &ok);
+                    out.push_str(&format!(
+                        "{} {} does not act on it, so this reads {} alone.\n",
+                        line.trim_end(),
+                        oa.key,
+                        da.key
+                    ));
+                    continue;
+                }
                 let mut best: Option<(f64, usize, f64, f64)> = None;
                 let mut lines = Vec::new();
                 for (oj, ov) in oa.values.iter().enumerate() {
@@ -520,13 +618,7 @@ fn reading(s: &Study, cells: &[CellSummary]) -> String {
                 let best_cell = cells
                     .iter()
                     .filter(|x| x.controller == c.name())
-                    .min_by(|a, b| {
-                        a.diverged_frac.total_cmp(&b.diverged_frac).then(
-                            q(metric(a, "ub"), 2)
-                                .unwrap_or(f64::INFINITY)
-                                .total_cmp(&q(metric(b, "ub"), 2).unwrap_or(f64::INFINITY)),
-                        )
-                    });
+                    .min_by(|a, b| least_bad(a, b));
                 if let Some(b) = best_cell {
                     let at: Vec<String> = b
                         .coords

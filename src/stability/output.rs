@@ -321,6 +321,11 @@ fn markdown(
         )
         .ok();
     }
+    crate::report::page::inert_list(
+        &mut md,
+        study,
+        "the cells along them have the same linear loop, so the same ρ and margin",
+    );
     writeln!(md, "\nPer cell: [stability.csv](stability.csv); the study as analysed: [study.toml](study.toml).\n\n## Charts\n").ok();
     md
 }

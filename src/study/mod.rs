@@ -3,6 +3,7 @@
 
 pub mod error;
 pub mod expand;
+pub mod inert;
 pub mod params;
 pub mod raw;
 pub mod validate;

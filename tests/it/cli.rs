@@ -18,6 +18,15 @@ fn validate_prints_the_size_of_the_study() {
         ),
         "{out}"
     );
+    assert!(!out.contains("note:"), "{out}");
+    // A shipped study whose sweep does not act on one of its controllers says so.
+    let o = run(&["validate", "studies/gain_delay.toml"]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        out.contains("  note: controller.observer.omega_n (swept) does not act on pid_predictor: it has no GPI observer"),
+        "{out}"
+    );
 }
 
 #[test]

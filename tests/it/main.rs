@@ -6,6 +6,7 @@ mod determinism;
 mod engine_checks;
 mod fuzz_checks;
 mod gpu_checks;
+mod inert_checks;
 mod model_checks;
 mod report_checks;
 mod resume_checks;

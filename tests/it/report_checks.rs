@@ -71,8 +71,36 @@ fn report_is_rebuilt_identically_from_the_saved_tables() {
         "below 0.05 rad",
         "adrc_predictor",
         "heat_adrc_predictor_ub_p95.png",
+        "- controller.observer.omega_n (swept) does not act on pid_predictor:",
     ] {
         assert!(md.contains(needle), "report lacks `{needle}`:\n{md}");
+    }
+    // The PID's reading is along the delay alone, naming no observer bandwidth as its best.
+    let pid = md
+        .lines()
+        .find(|l| l.starts_with("- **pid_predictor**"))
+        .expect("a reading line for the PID");
+    assert!(pid.ends_with("so this reads plant.delay alone."), "{pid}");
+    assert!(!pid.contains("omega_n ="), "{pid}");
+    // And the note is true of the runs themselves: the PID's rows at the two bandwidths are
+    // the same runs, bit for bit, while the ADRC's differ.
+    let csv = std::fs::read_to_string(out.join("instances.csv")).unwrap();
+    let mut rows = std::collections::BTreeMap::<(String, String, String), Vec<String>>::new();
+    for l in csv.lines().skip(1) {
+        let f: Vec<&str> = l.split(',').collect();
+        // instance, cell, sample, controller, plant.delay, omega_n, then the draws and
+        // the metrics.
+        let key = (f[3].to_string(), f[4].to_string(), f[2].to_string());
+        rows.entry(key).or_default().push(f[6..].join(","));
+    }
+    for ((ctrl, delay, sample), v) in &rows {
+        assert_eq!(v.len(), 2, "{ctrl} {delay} {sample}");
+        let same = v[0] == v[1];
+        assert_eq!(
+            same,
+            ctrl == "pid_predictor",
+            "{ctrl} at {delay}, sample {sample}: {v:?}"
+        );
     }
 }
 
