@@ -34,7 +34,7 @@ struct Params {
     trace_n: u32,       // the first trace_n instances write a trace
     trace_every: u32,   // one trace row every this many samples
     trace_rows: u32,    // rows per traced instance
-    _p0: u32,
+    resum: u32,         // the window sums are re-formed at every sample k ≡ 0 (mod resum)
     _p1: u32,
     _p2: u32,
 }
@@ -85,7 +85,8 @@ struct St {
     sat: u32,
     samples: u32,
     diverged_at: u32,        // plant step of divergence, 0: none
-    _pad: array<u32, 11>,
+    win: array<f32, 8>,      // the predictor's window sums s1, sw and compensations c1, cw
+    _pad: array<u32, 3>,
 }
 
 @group(0) @binding(0) var<uniform> P: Params;
@@ -245,24 +246,28 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     let L = c.d + 1u;
     let lu = c.dq + 2u;
     // The predictor's sums over the window v[k−D] … v[k−1], of v − v_hold (smaller than v,
-    // so less rounding): summed from the history once per dispatch, then carried from
-    // sample to sample (one history read per sample instead of D, so on a data-centre GPU
-    // the kernel stays bound by arithmetic; re-summing every dispatch bounds the drift of
-    // the running sums to its 250 samples).
+    // so less rounding): formed from the history at every sample k ≡ 0 (mod P.resum), and
+    // carried from sample to sample in between (one history read per sample instead of D,
+    // so on a data-centre GPU the kernel stays bound by arithmetic). Re-forming them bounds
+    // the running sums' drift to P.resum samples; they travel in the state across
+    // dispatches, so where a dispatch begins changes nothing.
     let vh = c.v_hold;
-    var s1 = vec2<f32>(0.0);   // Σ_j (v[k−D+j] − v_hold)
-    var sw = vec2<f32>(0.0);   // Σ_j (v[k−D+j] − v_hold)(D − j − ½)
-    var c1 = vec2<f32>(0.0);   // their Kahan compensations
-    var cw = vec2<f32>(0.0);
+    var s1 = vec2<f32>(s.win[0], s.win[1]);   // Σ_j (v[k−D+j] − v_hold)
+    var sw = vec2<f32>(s.win[2], s.win[3]);   // Σ_j (v[k−D+j] − v_hold)(D − j − ½)
+    var c1 = vec2<f32>(s.win[4], s.win[5]);   // their Kahan compensations
+    var cw = vec2<f32>(s.win[6], s.win[7]);
     let df = f32(c.d);
-    for (var j = 0u; j < c.d; j++) {
-        let aj = vbuf[((P.k0 - c.d + j + 4096u * L) % L) * n + i] - vh;
-        s1 += aj;
-        sw += aj * (df - f32(j) - 0.5);
-    }
     var va = vh;               // v[k−1−D], the v the observer believes was applied
     if (P.k0 > 0u) { va = vbuf[((P.k0 - 1u - c.d + 4096u * L) % L) * n + i]; }
     for (var k = P.k0; k < P.k1; k++) {
+        if (k % P.resum == 0u) {
+            s1 = vec2<f32>(0.0); sw = vec2<f32>(0.0); c1 = vec2<f32>(0.0); cw = vec2<f32>(0.0);
+            for (var j = 0u; j < c.d; j++) {
+                let aj = vbuf[((k - c.d + j + 4096u * L) % L) * n + i] - vh;
+                s1 += aj;
+                sw += aj * (df - f32(j) - 0.5);
+            }
+        }
         // Controller::step at sample k (Instance::sample).
         // The measurement as a deviation from q*(t_k).
         var y = vec2<f32>(x[0], x[1]);
@@ -421,5 +426,6 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         }
     }
     s.x = x; s.z0 = z0; s.z1 = z1;
+    s.win = array<f32, 8>(s1.x, s1.y, sw.x, sw.y, c1.x, c1.y, cw.x, cw.y);
     st[i] = s;
 }

@@ -369,10 +369,7 @@ fn run(
             .flat_map(|&i| (0..nc).map(move |c| i * nc + c))
             .collect()
     };
-    let per_chunk = chunk.unwrap_or_else(|| (instances.len() as u64 / 100).max(64)) as usize;
-    let chunks: Vec<&[u64]> = instances.chunks(per_chunk).collect();
     tables::check_out(&out, force)?;
-    let partial = mc_study::report::chunks::Partial::open(&out, &s, resume, force)?;
     let threads_used = if threads == 0 {
         std::thread::available_parallelism().map_or(1, |n| n.get())
     } else {
@@ -405,6 +402,16 @@ fn run(
             }
         },
     };
+    // Chunks of about 1/100 of the run, at least 64 instances; on a hardware GPU at least
+    // 2^18 runs, enough to fill a data-centre GPU (progress is reported per dispatch
+    // there, so large chunks cost only the granularity of Ctrl-C).
+    let mut default_chunk = (instances.len() as u64 / 100).max(64);
+    if gpu.as_ref().is_some_and(|g| !g.software) {
+        default_chunk = default_chunk.max((1u64 << 18).div_ceil(nc));
+    }
+    let partial =
+        mc_study::report::chunks::Partial::open(&out, &s, resume, force, chunk, default_chunk)?;
+    let chunks: Vec<&[u64]> = instances.chunks(partial.chunk as usize).collect();
     let engine = match &gpu {
         Some(g) => format!("the GPU engine on {}", g.adapter),
         None => format!("the CPU engine ({threads_used} threads)"),
@@ -445,10 +452,21 @@ fn run(
         }
         let base = done_jobs;
         let m = match &gpu {
-            Some(g) => run_gpu_jobs(&s, &cj, g, &|d| progress.tick(base + d))?,
+            Some(g) => run_gpu_jobs(&s, &cj, g, &|d| progress.tick(base + d)),
             None => mc_study::engine::cpu::run_jobs::<f64>(&s, &cj, threads_used, &|d| {
                 progress.tick(base + d)
-            })?,
+            })
+            .map_err(anyhow::Error::from),
+        };
+        let m = match m {
+            Ok(m) => m,
+            Err(e) => {
+                // Nothing half-written: a checkpoint with no finished chunk goes too.
+                if !partial.any_saved() {
+                    partial.remove();
+                }
+                return Err(e);
+            }
         };
         partial.write(c, &s, inst, &m)?;
         done_jobs += cj.len() as u64;
@@ -680,13 +698,7 @@ fn verify(
     let t0 = Instant::now();
     let want = mc_study::engine::cpu::run::<f64>(&s, 0..s.n_jobs(), 0, &|_| {})?;
     let t_cpu = t0.elapsed().as_secs_f64();
-    let backlash_active = s.backlash
-        && (s.nominal.joint(P::ALPHA1).iter().any(|a| *a > 0.0)
-            || s.sweep
-                .iter()
-                .any(|a| a.def.slot == P::ALPHA1 && a.values.iter().any(|v| *v > 0.0))
-            || s.random.iter().any(|r| r.def.slot == P::ALPHA1));
-    let report = if backlash_active {
+    let report = if mc_study::engine::verify::backlash_active(&s) {
         mc_study::engine::verify::compare_distributions(&got, &want)
     } else {
         // The conditioning probe: the same runs under a tiny persistent perturbation.
@@ -859,9 +871,12 @@ fn bench(
             let wall = t0.elapsed().as_secs_f64();
             let rate = (s.n_jobs() * s.steps_per_job()) as f64 / wall;
             let div = m.iter().filter(|m| m.diverged).count();
+            let st = g.last_run_stats();
             println!(
-                "  f32, {n} instances: {rate:.3e} instance-steps/s ({wall:.2} s, {div} diverged), {:.2}× the CPU engine on {all} threads",
-                rate / rates[1]
+                "  f32, {n} instances: {rate:.3e} instance-steps/s ({wall:.2} s, {div} diverged), {:.2}× the CPU engine on {all} threads; {} dispatches, longest {:.3} s",
+                rate / rates[1],
+                st.dispatches,
+                st.longest_s
             );
         }
     }

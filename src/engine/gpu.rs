@@ -1,7 +1,8 @@
 //! The GPU engine: `shaders/step.wgsl` through wgpu, one invocation per instance, float32.
 //! Instances go in batches that fit the device's storage-binding limit; the run is cut
-//! into dispatches of a bounded number of samples (state kept in buffers between them),
-//! so no submission runs long enough to trip a watchdog and progress can be reported.
+//! into dispatches (state kept in buffers between them) sized from the measured rate so
+//! that each takes about [`DISPATCH_TARGET_S`]: no submission runs long enough to trip a
+//! watchdog, progress is reported between them, and where they begin changes no result.
 //! Only metrics come back.
 
 use wgpu::util::DeviceExt;
@@ -22,6 +23,8 @@ pub enum GpuError {
     Device(String, String),
     #[error("the GPU engine does not model {0} yet; run with --backend cpu")]
     Unsupported(String),
+    #[error("{0}; run with --backend cpu")]
+    Limit(String),
     #[error("reading results back from the GPU failed: {0}")]
     Readback(String),
 }
@@ -42,7 +45,56 @@ pub struct Gpu {
     /// Workgroups per grid dimension before the grid folds into 2-D (65 535 by the
     /// WebGPU limit; tests lower it to exercise the fold).
     pub max_groups_x: u32,
+    /// How the integration is cut into dispatches.
+    pub dispatch: Dispatch,
+    /// Loop iterations one invocation may run per dispatch, where the driver limits them:
+    /// llvmpipe (lavapipe) ends every loop of an invocation, silently, once all its loops
+    /// together have run 65 535 iterations (Mesa's `LP_MAX_TGSI_LOOP_ITERATIONS`, "shared
+    /// between every loop"), so a longer dispatch returns wrong numbers with no error.
+    /// `None` on hardware adapters.
+    pub loop_budget: Option<u64>,
+    stats: std::cell::Cell<DispatchStats>,
 }
+
+/// The loop budget on llvmpipe: its limit of 65 535 less a margin.
+pub const LLVMPIPE_LOOP_BUDGET: u64 = 60_000;
+
+/// The most samples one dispatch may integrate within `budget` loop iterations per
+/// invocation, counted generously from `shaders/step.wgsl`: per sample the sample loop
+/// itself, the observer's (n_obs + 1)² nested iterations, and per plant step the step
+/// loop, four 8-element loops in the RK4 stage (counted although drivers unroll them) and
+/// a few more; per re-forming of the window sums, D + 1 (at most one more than every
+/// `RESUM_SAMPLES` samples, and one at the dispatch's start). `None`: not one sample fits.
+pub fn samples_within(budget: u64, r: u64, n_obs: u64, d_max: u64) -> Option<usize> {
+    let per_sample = 2 + (n_obs + 1).pow(2) + r * 38;
+    let per_resum = d_max + 1;
+    let avail = budget.checked_sub(2 * per_resum)?;
+    // len · per_sample + (len / RESUM_SAMPLES) · per_resum ≤ avail
+    let len = avail * RESUM_SAMPLES as u64 / (per_sample * RESUM_SAMPLES as u64 + per_resum);
+    (len >= 1).then_some(len as usize)
+}
+
+/// How the last run was cut: dispatches submitted, and the longest one's wall time.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct DispatchStats {
+    pub dispatches: usize,
+    pub longest_s: f64,
+}
+
+/// How many samples each dispatch integrates.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Dispatch {
+    /// Sized from the rate measured on the previous dispatches so that each takes about
+    /// this many seconds: starting from one sample, growing at most fourfold per dispatch.
+    Timed(f64),
+    /// A fixed number of samples (tests: to show the results do not depend on it).
+    Fixed(usize),
+}
+
+/// The wall time a dispatch aims at: far below any driver watchdog (Windows' TDR fires at
+/// 2 s), and long against the cost of a submission and wait (tens of microseconds on a
+/// discrete GPU), so the device stays busy.
+pub const DISPATCH_TARGET_S: f64 = 0.2;
 
 fn describe(a: &wgpu::Adapter) -> (String, bool) {
     let i = a.get_info();
@@ -147,6 +199,9 @@ impl Gpu {
             software,
             max_binding: limits.max_storage_buffer_binding_size as u64,
             max_groups_x: 65_535,
+            dispatch: Dispatch::Timed(DISPATCH_TARGET_S),
+            loop_budget: software.then_some(LLVMPIPE_LOOP_BUDGET),
+            stats: Default::default(),
         })
     }
 }
@@ -325,8 +380,9 @@ fn metrics(s: &GpuState, sim: &SimConfig, spec: &InstanceSpec, table: &RefTable<
     }
 }
 
-/// Samples per dispatch: bounded so each submission stays short.
-pub const SAMPLES_PER_DISPATCH: usize = 250;
+/// The predictor's window sums are re-formed from the history every this many samples
+/// (and carried in between), bounding the running sums' drift.
+pub const RESUM_SAMPLES: u32 = 250;
 const WG: u32 = 64;
 
 impl Gpu {
@@ -342,6 +398,11 @@ impl Gpu {
         Ok(self
             .run_traced(specs, backlash, sim, table, progress, 0, 1)?
             .0)
+    }
+
+    /// How the last run was cut into dispatches.
+    pub fn last_run_stats(&self) -> DispatchStats {
+        self.stats.get()
     }
 
     /// Copies `size` bytes of `buf` back to the host.
@@ -459,8 +520,32 @@ impl Gpu {
         // Batch size from the binding limit (the v history is the largest per-instance buffer).
         let per = (hist.max(uhist) * 8).max(size_of::<GpuInstance>() as u64);
         let batch = ((self.max_binding / per) as usize).clamp(1, 1 << 20);
+        // The longest dispatch the driver's loop limit allows.
+        let n_obs = if specs
+            .iter()
+            .any(|s| s.controller.kind != ControllerKind::PidPredictor)
+        {
+            5
+        } else {
+            2
+        };
+        let max_len = match self.loop_budget {
+            None => n_samples.max(1),
+            Some(b) => samples_within(b, sim.r as u64, n_obs, hist - 1).ok_or_else(|| {
+                GpuError::Limit(format!(
+                    "{} plant steps per sample (sim.ts / sim.h) are too many for {}: its \
+                     shaders stop every loop after 65 535 iterations in all, and about {} fit",
+                    sim.r,
+                    self.adapter,
+                    b.saturating_sub(2 * hist + 40) / 38
+                ))
+            })?,
+        };
         let mut out = Vec::with_capacity(specs.len());
         let mut done = 0u64;
+        // (instance-samples per second, samples) of the last dispatch.
+        let mut rate: Option<(f64, usize)> = None;
+        let mut stats = DispatchStats::default();
         for chunk in specs.chunks(batch) {
             let n = chunk.len();
             let (insts, states): (Vec<GpuInstance>, Vec<GpuState>) = chunk
@@ -536,7 +621,15 @@ impl Gpu {
             );
             let mut k0 = 0;
             while k0 < n_samples {
-                let k1 = (k0 + SAMPLES_PER_DISPATCH).min(n_samples);
+                let len = match self.dispatch {
+                    Dispatch::Fixed(k) => k.max(1),
+                    Dispatch::Timed(target) => match rate {
+                        None => 1,
+                        Some((r, last)) => ((target * r / n as f64) as usize).clamp(1, 4 * last),
+                    },
+                }
+                .min(max_len);
+                let k1 = (k0 + len).min(n_samples);
                 let params = GpuParams {
                     n_inst: n as u32,
                     k0: k0 as u32,
@@ -551,7 +644,7 @@ impl Gpu {
                     trace_n: n_trace as u32,
                     trace_every: every as u32,
                     trace_rows: trace_rows as u32,
-                    _p0: 0,
+                    resum: RESUM_SAMPLES,
                     _p1: 0,
                     _p2: 0,
                 };
@@ -569,10 +662,17 @@ impl Gpu {
                     pass.set_bind_group(0, &bind, &[]);
                     pass.dispatch_workgroups(gx, gy, 1);
                 }
+                let t0 = std::time::Instant::now();
                 self.queue.submit([enc.finish()]);
                 dev.poll(wgpu::PollType::wait_indefinitely())
                     .map_err(|e| GpuError::Readback(e.to_string()))?;
+                // Samples per second per instance, as measured: the next dispatch's size.
+                let dt = t0.elapsed().as_secs_f64().max(1e-6);
+                rate = Some(((k1 - k0) as f64 * n as f64 / dt, k1 - k0));
+                stats.dispatches += 1;
+                stats.longest_s = stats.longest_s.max(dt);
                 k0 = k1;
+                progress(done + (n * k0 / n_samples) as u64);
             }
             let size = (n * size_of::<GpuState>()) as u64;
             let bytes = self.read(&b_state, size)?;
@@ -622,6 +722,7 @@ impl Gpu {
             done += n as u64;
             progress(done);
         }
+        self.stats.set(stats);
         Ok((out, traces))
     }
 }

@@ -22,7 +22,9 @@ pub struct GpuParams {
     pub trace_n: u32,
     pub trace_every: u32,
     pub trace_rows: u32,
-    pub _p0: u32,
+    /// The predictor's window sums are re-formed from the history at every sample
+    /// `k ≡ 0 (mod resum)`, and carried in between (also across dispatches).
+    pub resum: u32,
     pub _p1: u32,
     pub _p2: u32,
 }
@@ -86,7 +88,12 @@ pub struct GpuState {
     pub samples: u32,
     /// Plant step of divergence; 0: none.
     pub diverged_at: u32,
-    pub _pad: [u32; 11],
+    /// The predictor's running window sums and their Kahan compensations, carried from one
+    /// dispatch to the next (s1.x, s1.y, sw.x, sw.y, c1.x, c1.y, cw.x, cw.y), so that the
+    /// results do not depend on where dispatches begin: the sums are formed afresh from
+    /// the history only every `GpuParams::resum` samples.
+    pub win: [f32; 8],
+    pub _pad: [u32; 3],
 }
 const _: () = assert!(size_of::<GpuState>() == 192);
 

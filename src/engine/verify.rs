@@ -113,6 +113,20 @@ fn get(m: &Metrics, name: &str) -> Option<f64> {
 /// standard deviation [rad], a hundred times below float32's rounding of an angle.
 pub const PROBE_SIGMA: f64 = 1e-9;
 
+/// Whether any instance of `s` has a backlash gap (the transmission is `"backlash"` and
+/// some `alpha > 0`; a drawn alpha may still be 0 everywhere): then single trajectories
+/// depend on rounding and `verify` compares distributions.
+pub fn backlash_active(s: &crate::study::Study) -> bool {
+    use crate::study::P;
+    s.backlash
+        && (0..s.n_instances()).any(|i| {
+            s.instance_params(i)
+                .joint(P::ALPHA1)
+                .iter()
+                .any(|a| *a > 0.0)
+        })
+}
+
 /// The study under the probe perturbation: encoder noise of [`PROBE_SIGMA`].
 pub fn probe_study(s: &crate::study::Study) -> crate::study::Study {
     let mut sp = s.clone();

@@ -25,6 +25,18 @@ pub enum ChunkError {
         "--resume: {0} holds a run of a different study (its study.toml differs from this study file with these --set values); pass --force to start over"
     )]
     Differs(PathBuf),
+    #[error(
+        "--resume: {dir} was checkpointed in chunks of {recorded} instances, not {given}: resume without --chunk (or with --chunk {recorded})"
+    )]
+    ChunkDiffers {
+        dir: PathBuf,
+        recorded: u64,
+        given: u64,
+    },
+    #[error(
+        "--resume: {0} is not a valid chunk size record (a positive integer); pass --force to start over"
+    )]
+    BadChunk(PathBuf),
     #[error("cannot write the checkpoint {path}")]
     Io {
         path: PathBuf,
@@ -37,6 +49,10 @@ pub enum ChunkError {
 /// The checkpoint folder of one run.
 pub struct Partial {
     pub dir: PathBuf,
+    /// Instances per chunk: as given or defaulted on a fresh start, as recorded in the
+    /// folder (`chunk.txt`) on `--resume`, so a resumed run cuts the study the same way
+    /// whatever its backend or arguments.
+    pub chunk: u64,
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> ChunkError + '_ {
@@ -56,12 +72,15 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ChunkError> {
 }
 
 impl Partial {
-    /// Opens (or, with `force` or on a fresh start, creates) the checkpoint of `out`.
+    /// Opens (or, with `force` or on a fresh start, creates) the checkpoint of `out`;
+    /// `chunk` is `--chunk` if given, `default_chunk` the size to use otherwise.
     pub fn open(
         out: &Path,
         study: &Study,
         resume: bool,
         force: bool,
+        chunk: Option<u64>,
+        default_chunk: u64,
     ) -> Result<Partial, ChunkError> {
         let name = out
             .file_name()
@@ -76,20 +95,48 @@ impl Partial {
                 if recorded != study.resolved {
                     return Err(ChunkError::Differs(dir));
                 }
-                return Ok(Partial { dir });
+                let rec = dir.join("chunk.txt");
+                let text = std::fs::read_to_string(&rec).map_err(io(&rec))?;
+                let recorded = text
+                    .trim()
+                    .parse::<u64>()
+                    .ok()
+                    .filter(|&n| n > 0)
+                    .ok_or_else(|| ChunkError::BadChunk(rec.clone()))?;
+                if let Some(given) = chunk.filter(|&g| g != recorded) {
+                    return Err(ChunkError::ChunkDiffers {
+                        dir,
+                        recorded,
+                        given,
+                    });
+                }
+                return Ok(Partial {
+                    dir,
+                    chunk: recorded,
+                });
             } else {
                 return Err(ChunkError::Exists(dir));
             }
         } else if resume {
             return Err(ChunkError::Nothing(dir));
         }
+        let chunk = chunk.unwrap_or(default_chunk).max(1);
         std::fs::create_dir_all(&dir).map_err(io(&dir))?;
         write_atomic(&dir.join("study.toml"), study.resolved.as_bytes())?;
-        Ok(Partial { dir })
+        write_atomic(&dir.join("chunk.txt"), format!("{chunk}\n").as_bytes())?;
+        Ok(Partial { dir, chunk })
     }
 
     fn chunk(&self, c: usize) -> PathBuf {
         self.dir.join(format!("chunk-{c:06}.csv"))
+    }
+
+    /// Whether any chunk is saved.
+    pub fn any_saved(&self) -> bool {
+        std::fs::read_dir(&self.dir).is_ok_and(|d| {
+            d.flatten()
+                .any(|e| e.file_name().to_string_lossy().starts_with("chunk-0"))
+        })
     }
 
     pub fn done(&self, c: usize) -> bool {

@@ -3,7 +3,7 @@
 //! every controller and both transmissions, on whatever adapter there is (lavapipe in
 //! CI). A missing adapter fails these tests loudly; it never skips them.
 
-use mc_study::engine::gpu::Gpu;
+use mc_study::engine::gpu::{Dispatch, Gpu, LLVMPIPE_LOOP_BUDGET, samples_within};
 use mc_study::engine::layout::{GpuInstance, GpuParams, GpuState, STEP_WGSL};
 use mc_study::engine::verify::{self, RTOL};
 
@@ -85,7 +85,7 @@ fn compare_with(text: &str, tweak: impl Fn(&mut Gpu), dist: bool) -> verify::Rep
 #[test]
 fn gpu_matches_cpu_for_every_controller_and_both_transmissions() {
     for transmission in ["backlash", "rigid"] {
-        // 0.3 s = 300 samples: two dispatches of at most 250 samples.
+        // 0.3 s = 300 samples: longer than the window sums' re-forming period (250).
         let r = compare(&format!(
             "[study]\nname = \"gpu_{transmission}\"\nsamples = 2\n[sim]\nduration = 0.3\nwindow = 0.15\n[plant]\ntransmission = \"{transmission}\"\n[controller]\nassumed_delay = \"true\"\n[sweep]\n\"plant.delay\" = [0.0, 0.0237, 0.05]\n[random]\n\"plant.m2\" = {{ dist = \"uniform\", min = 0.5, max = 0.7 }}\n\"plant.ka\" = {{ dist = \"uniform\", min = 0.9, max = 1.1 }}\n"
         ));
@@ -95,6 +95,107 @@ fn gpu_matches_cpu_for_every_controller_and_both_transmissions() {
         // 6e-6 on these runs; a regression of the shader's deviation coordinates shows here.
         let worst = r.metrics.iter().map(|d| d.max_rel).fold(0.0, f64::max);
         assert!(worst < 1e-4, "worst relative difference {worst:e}");
+    }
+}
+
+#[test]
+fn gpu_results_do_not_depend_on_where_dispatches_begin() {
+    // Backlash active (rounding-sensitive, model.md 4a), a 50-sample predictor window and
+    // 600 samples: cut into dispatches of 1, 7 and 600 samples and as timed, the runs must
+    // agree bit for bit, as the state carries everything (the window sums included).
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let s = study(
+        "[study]\nname = \"gpu_cuts\"\nsamples = 70\n[sim]\nduration = 0.6\nwindow = 0.3\n[plant]\ndelay = 0.05\n[random]\n\"plant.alpha\" = { dist = \"uniform\", min = 0.0, max = 0.005 }\n\"plant.m2\" = { dist = \"uniform\", min = 0.45, max = 0.75 }\n",
+    );
+    let nc = s.controllers.len() as u64;
+    let specs: Vec<_> = (0..s.n_jobs())
+        .map(|j| s.spec(j / nc, s.controllers[(j % nc) as usize]))
+        .collect();
+    let table = s.reference_table::<f64>().unwrap();
+    let mut g = gpu();
+    // On llvmpipe its loop limit caps a dispatch at 143 samples here.
+    let cap = g
+        .loop_budget
+        .map_or(600, |b| samples_within(b, 10, 5, 50).unwrap());
+    let mut run = |d: Dispatch| {
+        g.dispatch = d;
+        let m = g
+            .run(&specs, s.backlash, &s.sim_config(), &table, &|_| {})
+            .unwrap();
+        (format!("{m:?}"), g.last_run_stats().dispatches)
+    };
+    let (base, n600) = run(Dispatch::Fixed(600));
+    assert_eq!(n600, 600usize.div_ceil(cap));
+    for d in [
+        Dispatch::Fixed(1),
+        Dispatch::Fixed(7),
+        Dispatch::Timed(0.05),
+    ] {
+        let (m, n) = run(d);
+        assert!(m == base, "{d:?} changed the results");
+        match d {
+            Dispatch::Fixed(k) => assert_eq!(n, 600usize.div_ceil(k.min(cap))),
+            _ => assert!(n >= 2, "{n}"),
+        }
+    }
+}
+
+#[test]
+fn gpu_keeps_each_dispatch_within_the_drivers_loop_limit() {
+    // 1000 samples of 40 plant steps: asked for in one dispatch, an invocation would run
+    // some 70 000 loop iterations, past llvmpipe's silent limit of 65 535; the engine cuts
+    // the dispatch so that the runs still match the CPU.
+    let r = compare_with(
+        "[study]\nname = \"gpu_loop_limit\"\nsamples = 2\n[sim]\nduration = 1.0\nwindow = 0.5\nh = 2.5e-5\n[plant]\ndelay = 0.02\n[controller]\nassumed_delay = 0.02\n",
+        |g| {
+            g.dispatch = Dispatch::Fixed(1000);
+            if g.software {
+                assert_eq!(g.loop_budget, Some(LLVMPIPE_LOOP_BUDGET), "{}", g.adapter);
+            }
+        },
+        false,
+    );
+    assert!(r.pass, "{r}");
+    assert_eq!(r.n, 6);
+    // The budget's own arithmetic: generous (every loop counted, unrolled or not), and
+    // refusing a sample that cannot fit at all.
+    assert_eq!(samples_within(60_000, 10, 5, 50), Some(143));
+    assert_eq!(samples_within(60_000, 2000, 5, 50), None);
+    // Where one sample cannot fit, the software adapter refuses the study, saying why.
+    let g = gpu();
+    if g.software {
+        let s = study(
+            "[study]\nname = \"gpu_r2000\"\ncontrollers = [\"adrc\"]\n[sim]\nduration = 0.01\nh = 5e-7\n",
+        );
+        let spec = s.spec(0, s.controllers[0]);
+        let table = s.reference_table::<f64>().unwrap();
+        let e = g
+            .run(&[spec], s.backlash, &s.sim_config(), &table, &|_| {})
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("2000 plant steps per sample") && e.contains("--backend cpu"),
+            "{e}"
+        );
+        // From the command line: a clear error, and no results or checkpoint left behind.
+        let dir = tempfile::tempdir().unwrap();
+        let p = crate::common::write(
+            dir.path(),
+            "r.toml",
+            "[study]\nname = \"gpu_r2000\"\ncontrollers = [\"adrc\"]\n[sim]\nduration = 0.01\nh = 5e-7\n",
+        );
+        let out = dir.path().join("res");
+        let o = crate::common::run(&[
+            "run",
+            p.to_str().unwrap(),
+            "--backend",
+            "gpu",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert_eq!(o.status.code(), Some(2));
+        assert!(crate::common::stderr(&o).contains("are too many for"));
+        assert!(!out.exists() && !dir.path().join("res.partial").exists());
     }
 }
 
@@ -261,4 +362,27 @@ fn gpu_matches_cpu_on_the_double_integrator_plant() {
     );
     assert!(r.pass, "{r}");
     assert_eq!(r.n, 9);
+}
+
+#[test]
+fn verify_compares_run_by_run_unless_a_gap_is_drawn() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let base = "[study]\nname = \"v\"\nsamples = 3\ncontrollers = [\"adrc_predictor\"]\n[sim]\nduration = 0.2\nwindow = 0.1\n[plant]\ndelay = 0.02\n[random]\n";
+    for (alpha, by_run) in [
+        ("{ dist = \"uniform\", min = 0.0, max = 0.0 }", true),
+        ("{ dist = \"uniform\", min = 0.0, max = 0.004 }", false),
+    ] {
+        let p = crate::common::write(
+            dir.path(),
+            "v.toml",
+            &format!("{base}\"plant.alpha\" = {alpha}\n"),
+        );
+        let o = crate::common::run(&["verify", p.to_str().unwrap()]);
+        let out = String::from_utf8_lossy(&o.stdout);
+        assert!(o.status.success(), "{out}{}", crate::common::stderr(&o));
+        assert!(out.contains("PASS"), "{out}");
+        assert_eq!(out.contains("beyond rtol"), by_run, "alpha {alpha}:\n{out}");
+        assert_eq!(out.contains("distributions compared"), !by_run, "{out}");
+    }
 }

@@ -84,13 +84,36 @@ fn ctrl_c_stops_after_the_chunk_and_resume_completes_identically() {
         "{err}"
     );
     assert!(!out.exists(), "no results folder before the run completes");
+    // Another chunk size would cut the study differently from the saved chunks: refused.
     let o = run(&[
         "run",
         p.to_str().unwrap(),
         "--out",
         out.to_str().unwrap(),
         "--chunk",
-        "2",
+        "3",
+        "--resume",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("checkpointed in chunks of 2 instances, not 3"),
+        "{}",
+        stderr(&o)
+    );
+    // The command the interruption printed (no --chunk: the checkpoint records it).
+    let again = err
+        .lines()
+        .skip_while(|l| !l.starts_with("interrupted"))
+        .nth(1)
+        .expect("the resume command")
+        .trim()
+        .to_string();
+    assert!(!again.contains("--chunk"), "{again}");
+    let o = run(&[
+        "run",
+        p.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
         "--resume",
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
