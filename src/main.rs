@@ -283,6 +283,9 @@ struct Progress {
     steps_per_job: u64,
     start: Instant,
     last_decile: Mutex<u64>,
+    /// Runs this process did not integrate (resumed from the checkpoint, or copied from
+    /// an equal run by engine::repeats): not in the rate.
+    skipped: std::sync::atomic::AtomicU64,
 }
 
 impl Progress {
@@ -303,10 +306,12 @@ impl Progress {
             steps_per_job,
             start: Instant::now(),
             last_decile: Mutex::new(0),
+            skipped: Default::default(),
         }
     }
     fn rate(&self, done: u64) -> f64 {
-        (done * self.steps_per_job) as f64 / self.start.elapsed().as_secs_f64().max(1e-9)
+        let ran = done.saturating_sub(self.skipped.load(Ordering::Relaxed));
+        (ran * self.steps_per_job) as f64 / self.start.elapsed().as_secs_f64().max(1e-9)
     }
     fn tick(&self, done: u64) {
         if let Some(b) = &self.bar {
@@ -442,22 +447,30 @@ fn run(
         eprintln!("\nstopping after the running chunk (Ctrl-C again to stop at once)");
     });
     let mut done_jobs = 0u64;
+    // Integrated, and copied from an equal run (engine::repeats), by this process.
     let mut ran_jobs = 0u64;
+    let mut repeats = mc_study::engine::repeats::Repeats::new(&s);
     for (c, inst) in chunks.iter().enumerate() {
         let cj = jobs_of(inst);
         if partial.done(c) {
             done_jobs += cj.len() as u64;
+            progress
+                .skipped
+                .store(done_jobs - ran_jobs, Ordering::Relaxed);
             progress.tick(done_jobs);
             continue;
         }
         let base = done_jobs;
-        let m = match &gpu {
-            Some(g) => run_gpu_jobs(&s, &cj, g, &|d| progress.tick(base + d)),
-            None => mc_study::engine::cpu::run_jobs::<f64>(&s, &cj, threads_used, &|d| {
-                progress.tick(base + d)
-            })
-            .map_err(anyhow::Error::from),
-        };
+        let m = repeats.run(&s, &cj, |todo| {
+            ran_jobs += todo.len() as u64;
+            match &gpu {
+                Some(g) => run_gpu_jobs(&s, todo, g, &|d| progress.tick(base + d)),
+                None => mc_study::engine::cpu::run_jobs::<f64>(&s, todo, threads_used, &|d| {
+                    progress.tick(base + d)
+                })
+                .map_err(anyhow::Error::from),
+            }
+        });
         let m = match m {
             Ok(m) => m,
             Err(e) => {
@@ -470,7 +483,10 @@ fn run(
         };
         partial.write(c, &s, inst, &m)?;
         done_jobs += cj.len() as u64;
-        ran_jobs += cj.len() as u64;
+        progress
+            .skipped
+            .store(done_jobs - ran_jobs, Ordering::Relaxed);
+        progress.tick(done_jobs);
         if STOP.load(Ordering::SeqCst) && c + 1 < chunks.len() {
             progress.finish();
             // The aggregates of what finished, per controller, beside the chunks.
@@ -531,6 +547,7 @@ fn run(
         started_unix_s: started,
         wall_s: wall,
         instance_steps_per_s: rate,
+        copied_runs: repeats.copied,
     };
     if let Some((k, n)) = shard {
         tables::write_shard(&out, &s, (k, n), &metrics, &info, force)?;
@@ -613,6 +630,7 @@ fn merge(dirs: Vec<PathBuf>, out: PathBuf, force: bool) -> Result<()> {
             .collect::<Vec<_>>()
     };
     let wall: f64 = get("wall_s").iter().sum();
+    let copied = (get("copied_runs").iter().sum::<f64>() as u64).min(s.n_jobs());
     let mut backends: Vec<String> = manifests
         .iter()
         .filter_map(|m| m["backend"].as_str().map(str::to_string))
@@ -638,7 +656,8 @@ fn merge(dirs: Vec<PathBuf>, out: PathBuf, force: bool) -> Result<()> {
             .min()
             .unwrap_or(0),
         wall_s: wall,
-        instance_steps_per_s: (s.n_jobs() * s.steps_per_job()) as f64 / wall.max(1e-9),
+        instance_steps_per_s: ((s.n_jobs() - copied) * s.steps_per_job()) as f64 / wall.max(1e-9),
+        copied_runs: copied,
     };
     tables::write_all(&out, &s, &metrics, &info, force)?;
     let res = mc_study::report::load::load(&out)?;

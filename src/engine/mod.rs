@@ -4,6 +4,7 @@ pub mod cpu;
 pub mod gpu;
 pub mod lanes;
 pub mod layout;
+pub mod repeats;
 pub mod verify;
 
 /// Errors an engine can report.

@@ -293,7 +293,18 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
         ),
         (
             "runs",
-            format!("{} of {} plant steps each", s.n_jobs(), s.steps_per_job()),
+            match m
+                .get("copied_runs")
+                .and_then(|v| v.as_u64())
+                .filter(|&c| c > 0)
+            {
+                None => format!("{} of {} plant steps each", s.n_jobs(), s.steps_per_job()),
+                Some(c) => format!(
+                    "{} of {} plant steps each ({c} of them copied from an equal run: a swept parameter that does not act, below)",
+                    s.n_jobs(),
+                    s.steps_per_job()
+                ),
+            },
         ),
         (
             "sweep",

@@ -52,7 +52,10 @@ pub struct RunInfo {
     pub precision: String,
     pub started_unix_s: u64,
     pub wall_s: f64,
+    /// Integrated runs' plant steps per second of wall time.
     pub instance_steps_per_s: f64,
+    /// Runs copied from an equal run rather than integrated (`engine::repeats`).
+    pub copied_runs: u64,
 }
 
 /// Aggregates of one cell × controller.
@@ -336,6 +339,7 @@ fn manifest(study: &Study, run: &RunInfo) -> serde_json::Value {
             "started_unix_s": run.started_unix_s,
             "wall_s": run.wall_s,
             "instance_steps_per_s": run.instance_steps_per_s,
+            "copied_runs": run.copied_runs,
             "study_file": study.path,
             "study_resolved": study.resolved,
     })

@@ -115,3 +115,62 @@ fn conditioning_probe_flags_the_runs_that_amplify_rounding() {
         149
     ));
 }
+
+/// Runs copied from an equal run (`engine::repeats`) are the runs: a sweep over ωn, which
+/// does not act on the PID, with backlash and encoder noise (so any difference in what is
+/// integrated would show), cut into chunks as `run` cuts it, with the table of kept runs
+/// carried across chunks and, as after `--resume` or in another shard, started afresh.
+#[test]
+fn copied_runs_equal_integrating_every_job() {
+    use mc_study::engine::repeats::{Repeats, canonical_job};
+    let s = study(
+        "[study]\nname = \"rep\"\nsamples = 3\n[sim]\nduration = 0.3\nwindow = 0.15\n\
+         [plant]\nalpha = 0.002\nsigma_meas = 1e-5\n\
+         [sweep]\n\"plant.delay\" = [0.02, 0.04]\n\"controller.observer.omega_n\" = [20.0, 30.0, 40.0]\n\
+         [random]\n\"plant.m2\" = { dist = \"uniform\", min = 0.5, max = 0.7 }\n",
+    );
+    let want = mc_study::engine::cpu::run::<f64>(&s, 0..s.n_jobs(), 2, &|_| {}).unwrap();
+    let nc = s.controllers.len() as u64;
+    let pid = s
+        .controllers
+        .iter()
+        .position(|c| *c == ControllerKind::PidPredictor)
+        .unwrap() as u64;
+    // The PID at cell 5 (delay 0.04, ωn 40), sample 1, repeats cell 1 (delay 0.04, ωn 20);
+    // the ADRC there repeats nothing.
+    assert_eq!(
+        canonical_job(&s, (5 * 3 + 1) * nc + pid),
+        (3 + 1) * nc + pid
+    );
+    assert_eq!(canonical_job(&s, (5 * 3 + 1) * nc), (5 * 3 + 1) * nc);
+    for (fresh_at, chunk) in [(usize::MAX, 4usize), (2, 4), (usize::MAX, 18)] {
+        let mut rep = Repeats::new(&s);
+        let mut got = Vec::new();
+        let mut integrated = 0;
+        let inst: Vec<u64> = (0..s.n_instances()).collect();
+        for (c, part) in inst.chunks(chunk).enumerate() {
+            if c == fresh_at {
+                rep = Repeats::new(&s);
+            }
+            let jobs: Vec<u64> = part
+                .iter()
+                .flat_map(|&i| (0..nc).map(move |k| i * nc + k))
+                .collect();
+            got.extend(
+                rep.run(&s, &jobs, |todo| {
+                    integrated += todo.len();
+                    mc_study::engine::cpu::run_jobs::<f64>(&s, todo, 2, &|_| {})
+                })
+                .unwrap(),
+            );
+        }
+        assert_eq!(got, want, "chunks of {chunk}, fresh at {fresh_at}");
+        // Of the PID's 18 runs, the 12 at ωn 30 and 40 repeat those at ωn 20 (a fresh
+        // table after chunk 2 integrates some of them again).
+        if fresh_at == usize::MAX {
+            assert_eq!(integrated as u64, s.n_jobs() - 12);
+        } else {
+            assert!(integrated as u64 > s.n_jobs() - 12);
+        }
+    }
+}

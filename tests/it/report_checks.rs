@@ -93,6 +93,12 @@ fn report_is_rebuilt_identically_from_the_saved_tables() {
         let key = (f[3].to_string(), f[4].to_string(), f[2].to_string());
         rows.entry(key).or_default().push(f[6..].join(","));
     }
+    // Those PID runs were integrated once and copied (2 delays × 4 samples), and the
+    // manifest and the page say so.
+    let man: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(man["copied_runs"], 8, "{man}");
+    assert!(md.contains("(8 of them copied from an equal run"), "{md}");
     for ((ctrl, delay, sample), v) in &rows {
         assert_eq!(v.len(), 2, "{ctrl} {delay} {sample}");
         let same = v[0] == v[1];

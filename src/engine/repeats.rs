@@ -1,0 +1,118 @@
+//! Runs that repeat: where a swept axis does not act on a controller (`study::inert`),
+//! its cells hold the same runs (common random numbers), so each is integrated once and
+//! copied. A job is copied only from a job whose [`InstanceSpec`] is equal to its own,
+//! and both engines are deterministic functions of the spec, so the copy is the run bit
+//! for bit (`tests/it/engine_checks.rs` checks the table against integrating every job).
+//!
+//! [`InstanceSpec`]: crate::model::InstanceSpec
+
+use std::collections::HashMap;
+
+use crate::model::Metrics;
+use crate::study::Study;
+
+/// The job that `job` repeats: the same instance with the coordinate of every swept axis
+/// that does not act on its controller set to the axis's first value. `job` itself where
+/// no axis is inert for its controller.
+pub fn canonical_job(s: &Study, job: u64) -> u64 {
+    let nc = s.controllers.len() as u64;
+    let (inst, ci) = (job / nc, job % nc);
+    let c = s.controllers[ci as usize];
+    let (cell, sample) = (inst / s.samples, inst % s.samples);
+    let mut coords = s.cell_coords(cell);
+    for (a, x) in s.sweep.iter().zip(coords.iter_mut()) {
+        if s.inert(a.def, c).is_some() {
+            *x = 0;
+        }
+    }
+    // Axis 0 varies fastest.
+    let mut canon = 0u64;
+    for (a, x) in s.sweep.iter().zip(&coords).rev() {
+        canon = canon * a.values.len() as u64 + *x as u64;
+    }
+    (canon * s.samples + sample) * nc + ci
+}
+
+/// The runs integrated so far that later jobs may repeat, across the chunks of one run.
+pub struct Repeats {
+    /// Per controller of the study: whether a swept axis is inert for it.
+    idle_axis: Vec<bool>,
+    kept: HashMap<u64, Metrics>,
+    /// Jobs copied rather than integrated, so far.
+    pub copied: u64,
+}
+
+impl Repeats {
+    pub fn new(s: &Study) -> Self {
+        let idle_axis = s
+            .controllers
+            .iter()
+            .map(|&c| s.sweep.iter().any(|a| s.inert(a.def, c).is_some()))
+            .collect();
+        Repeats {
+            idle_axis,
+            kept: HashMap::new(),
+            copied: 0,
+        }
+    }
+
+    /// The metrics of `jobs`, in order: `integrate` runs the jobs it is given (in order)
+    /// and the others are copied from equal runs, earlier or in this call.
+    pub fn run<E>(
+        &mut self,
+        s: &Study,
+        jobs: &[u64],
+        integrate: impl FnOnce(&[u64]) -> Result<Vec<Metrics>, E>,
+    ) -> Result<Vec<Metrics>, E> {
+        if !self.idle_axis.contains(&true) {
+            return integrate(jobs);
+        }
+        let nc = s.controllers.len() as u64;
+        let spec = |j: u64| s.spec(j / nc, s.controllers[(j % nc) as usize]);
+        enum Src {
+            Run(usize),
+            Kept(u64),
+        }
+        let mut todo: Vec<u64> = Vec::new();
+        // Canonical job → its index in `todo`, for the runs to keep after this call.
+        let mut keep: HashMap<u64, usize> = HashMap::new();
+        let mut src = Vec::with_capacity(jobs.len());
+        for &j in jobs {
+            if !self.idle_axis[(j % nc) as usize] {
+                src.push(Src::Run(todo.len()));
+                todo.push(j);
+                continue;
+            }
+            // `j` is its own canonical job (kept for the jobs that repeat it), or repeats
+            // `k` if their specs are equal (they may not be: a double-integrator key that
+            // does not act still changes the spec).
+            let k = canonical_job(s, j);
+            let repeats = k != j && spec(k) == spec(j);
+            if repeats && let Some(&t) = keep.get(&k) {
+                src.push(Src::Run(t));
+            } else if repeats && self.kept.contains_key(&k) {
+                src.push(Src::Kept(k));
+            } else {
+                // Integrated here; kept under `k` if `j` is `k` or repeats it (where `k`
+                // itself is not in this run: another shard's, or resumed).
+                if k == j || repeats {
+                    keep.insert(k, todo.len());
+                }
+                src.push(Src::Run(todo.len()));
+                todo.push(j);
+            }
+        }
+        let got = integrate(&todo)?;
+        for (k, t) in keep {
+            self.kept.entry(k).or_insert_with(|| got[t].clone());
+        }
+        self.copied += (jobs.len() - todo.len()) as u64;
+        Ok(src
+            .into_iter()
+            .map(|x| match x {
+                Src::Run(t) => got[t].clone(),
+                Src::Kept(k) => self.kept[&k].clone(),
+            })
+            .collect())
+    }
+}
