@@ -140,6 +140,10 @@ fn gpu_results_do_not_depend_on_where_dispatches_begin() {
     }
 }
 
+/// 2000 plant steps per sample: more than one sample's loops fit llvmpipe's limit.
+const R2000: &str =
+    "[study]\nname = \"gpu_r2000\"\ncontrollers = [\"adrc\"]\n[sim]\nduration = 0.01\nh = 5e-7\n";
+
 #[test]
 fn gpu_keeps_each_dispatch_within_the_drivers_loop_limit() {
     // 1000 samples of 40 plant steps: asked for in one dispatch, an invocation would run
@@ -164,9 +168,7 @@ fn gpu_keeps_each_dispatch_within_the_drivers_loop_limit() {
     // Where one sample cannot fit, the software adapter refuses the study, saying why.
     let g = gpu();
     if g.software {
-        let s = study(
-            "[study]\nname = \"gpu_r2000\"\ncontrollers = [\"adrc\"]\n[sim]\nduration = 0.01\nh = 5e-7\n",
-        );
+        let s = study(R2000);
         let spec = s.spec(0, s.controllers[0]);
         let table = s.reference_table::<f64>().unwrap();
         let e = g
@@ -179,11 +181,7 @@ fn gpu_keeps_each_dispatch_within_the_drivers_loop_limit() {
         );
         // From the command line: a clear error, and no results or checkpoint left behind.
         let dir = tempfile::tempdir().unwrap();
-        let p = crate::common::write(
-            dir.path(),
-            "r.toml",
-            "[study]\nname = \"gpu_r2000\"\ncontrollers = [\"adrc\"]\n[sim]\nduration = 0.01\nh = 5e-7\n",
-        );
+        let p = crate::common::write(dir.path(), "r.toml", R2000);
         let out = dir.path().join("res");
         let o = crate::common::run(&[
             "run",
