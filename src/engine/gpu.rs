@@ -66,12 +66,30 @@ pub const LLVMPIPE_LOOP_BUDGET: u64 = 60_000;
 /// a few more; per re-forming of the window sums, D + 1 (at most one more than every
 /// `RESUM_SAMPLES` samples, and one at the dispatch's start). `None`: not one sample fits.
 pub fn samples_within(budget: u64, r: u64, n_obs: u64, d_max: u64) -> Option<usize> {
-    let per_sample = 2 + (n_obs + 1).pow(2) + r * 38;
     let per_resum = d_max + 1;
     let avail = budget.checked_sub(2 * per_resum)?;
     // len · per_sample + (len / RESUM_SAMPLES) · per_resum ≤ avail
-    let len = avail * RESUM_SAMPLES as u64 / (per_sample * RESUM_SAMPLES as u64 + per_resum);
+    let len = avail * RESUM_SAMPLES as u64
+        / (iters_per_sample(r, n_obs) * RESUM_SAMPLES as u64 + per_resum);
     (len >= 1).then_some(len as usize)
+}
+
+/// The most plant steps per sample for which [`samples_within`] fits one sample.
+pub fn steps_within(budget: u64, n_obs: u64, d_max: u64) -> u64 {
+    let per_resum = d_max + 1;
+    let avail = budget.saturating_sub(2 * per_resum);
+    // One sample fits while iters_per_sample(r) ≤ avail − per_resum / RESUM_SAMPLES.
+    let per_sample_max =
+        (avail * RESUM_SAMPLES as u64).saturating_sub(per_resum) / RESUM_SAMPLES as u64;
+    per_sample_max.saturating_sub(iters_per_sample(0, n_obs)) / ITERS_PER_STEP
+}
+
+/// Loop iterations per plant step, counted as in [`samples_within`].
+const ITERS_PER_STEP: u64 = 38;
+
+/// Loop iterations per sample of `r` plant steps with an `n_obs`-state observer.
+fn iters_per_sample(r: u64, n_obs: u64) -> u64 {
+    2 + (n_obs + 1).pow(2) + r * ITERS_PER_STEP
 }
 
 /// How the last run was cut: dispatches submitted, and the longest one's wall time.
@@ -521,23 +539,20 @@ impl Gpu {
         let per = (hist.max(uhist) * 8).max(size_of::<GpuInstance>() as u64);
         let batch = ((self.max_binding / per) as usize).clamp(1, 1 << 20);
         // The longest dispatch the driver's loop limit allows.
-        let n_obs = if specs
+        let n_obs = specs
             .iter()
-            .any(|s| s.controller.kind != ControllerKind::PidPredictor)
-        {
-            5
-        } else {
-            2
-        };
+            .map(|s| s.controller.observer.n)
+            .max()
+            .unwrap_or(0) as u64;
         let max_len = match self.loop_budget {
             None => n_samples.max(1),
             Some(b) => samples_within(b, sim.r as u64, n_obs, hist - 1).ok_or_else(|| {
                 GpuError::Limit(format!(
                     "{} plant steps per sample (sim.ts / sim.h) are too many for {}: its \
-                     shaders stop every loop after 65 535 iterations in all, and about {} fit",
+                     shaders stop every loop after 65 535 iterations in all, and at most {} fit",
                     sim.r,
                     self.adapter,
-                    b.saturating_sub(2 * hist + 40) / 38
+                    steps_within(b, n_obs, hist - 1)
                 ))
             })?,
         };

@@ -70,14 +70,13 @@ pub fn ks_critical(n: usize, m: usize) -> f64 {
 
 /// Compares the distributions of each metric between `got` and `want`.
 pub fn compare_distributions(got: &[Metrics], want: &[Metrics]) -> Report {
-    let names = NAMES;
     let sample = |ms: &[Metrics], name: &str| -> Vec<f64> {
         ms.iter()
             .map(|m| get(m, name).unwrap_or(f64::INFINITY))
             .collect()
     };
     let crit = ks_critical(got.len(), want.len());
-    let ks: Vec<_> = names
+    let ks: Vec<_> = NAMES
         .iter()
         .map(|&n| (n, ks_statistic(sample(got, n), sample(want, n)), crit))
         .collect();

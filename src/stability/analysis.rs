@@ -55,8 +55,8 @@ pub fn continuous_rightmost(
     joint: usize,
 ) -> Result<Option<faer::c64>, String> {
     use crate::model::observer::ContinuousObserver;
-    let spec = study.spec_from(p, 0, kind);
-    let l = LoopSpec::of(&spec, study.sim_config().r, joint);
+    // `joint` indexes `loops`, as in `CellStability::joint`.
+    let l = loops(study, p, kind).swap_remove(joint);
     let obs = match kind {
         ControllerKind::PidPredictor => ContinuousObserver::velocity(p.get(P::PID_WF)),
         _ => ContinuousObserver::gpi(p.get(P::OBS_P), p.get(P::OBS_ZETA), p.get(P::OBS_WN)),

@@ -3,7 +3,7 @@
 //! every controller and both transmissions, on whatever adapter there is (lavapipe in
 //! CI). A missing adapter fails these tests loudly; it never skips them.
 
-use mc_study::engine::gpu::{Dispatch, Gpu, LLVMPIPE_LOOP_BUDGET, samples_within};
+use mc_study::engine::gpu::{Dispatch, Gpu, LLVMPIPE_LOOP_BUDGET, samples_within, steps_within};
 use mc_study::engine::layout::{GpuInstance, GpuParams, GpuState, STEP_WGSL};
 use mc_study::engine::verify::{self, RTOL};
 
@@ -165,6 +165,10 @@ fn gpu_keeps_each_dispatch_within_the_drivers_loop_limit() {
     // refusing a sample that cannot fit at all.
     assert_eq!(samples_within(60_000, 10, 5, 50), Some(143));
     assert_eq!(samples_within(60_000, 2000, 5, 50), None);
+    // The refusal's "at most N fit" is the edge of that arithmetic.
+    let r_max = steps_within(60_000, 5, 50);
+    assert!(samples_within(60_000, r_max, 5, 50).is_some(), "{r_max}");
+    assert_eq!(samples_within(60_000, r_max + 1, 5, 50), None);
     // Where one sample cannot fit, the software adapter refuses the study, saying why.
     let g = gpu();
     if g.software {
