@@ -2,11 +2,22 @@
 //! predictor-based ADRC of Castañeda, Luviano-Juárez et al. (CEP 78, 2018) and its two
 //! baselines.
 //!
-//! Data flows one way:
-//! study file → [`study`] (raw TOML → validated `Study` → instances) → [`engine`]
-//! (integrates each instance of the [`model`]) → per-instance [`model::Metrics`] →
-//! [`analysis`] (aggregates) → [`report`] (tables, summary, manifest). [`stability`] gives
-//! the exact sampled-data stability of the linear nominal loop beside it.
+//! Data flows one way, and each module imports only those before it:
+//!
+//! - [`model`]: one instance (arm, delay line, references, controllers, metrics), f64/f32;
+//! - [`study`]: study file (raw TOML → validated `Study`) → cells, instances, jobs, shards;
+//! - [`engine`]: a job list ([`engine::Batch`]) integrated on the CPU (rayon, float64) or
+//!   the GPU (wgpu, float32), and the comparison of the two;
+//! - [`analysis`]: what the runs mean: aggregates, statistics, the linear loop's
+//!   stability; computes, never draws;
+//! - [`results`]: the results folder written and read back (tables, manifest, the saved
+//!   stability);
+//! - [`report`]: `report.md`, charts and the stability folder, drawn from saved data;
+//! - [`run`]: the commands' work: planning and executing a run (progress, Ctrl-C,
+//!   checkpoints, shards), merging, verifying, one traced run, benchmarks.
+//!
+//! [`rng`] (Philox4x32-10) is shared by `model` and `study`. `tests/it/layering.rs`
+//! checks this order.
 
 // `!(x <= limit)` is deliberate throughout: it is also true for NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
@@ -15,8 +26,9 @@ pub mod analysis;
 pub mod engine;
 pub mod model;
 pub mod report;
+pub mod results;
 pub mod rng;
-pub mod stability;
+pub mod run;
 pub mod study;
 
 /// The commit this binary was built from.

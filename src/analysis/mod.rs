@@ -1,3 +1,7 @@
-//! Statistics of a study's results (aggregates per sweep cell and controller).
+//! What a study's runs mean, computed and never drawn: the aggregates per sweep cell and
+//! controller (`aggregate`), the order statistics and intervals behind them (`stats`), and
+//! the exact stability of each cell's linear nominal loop (`stability`).
 
+pub mod aggregate;
+pub mod stability;
 pub mod stats;

@@ -89,6 +89,14 @@ pub struct MetricSummary {
     pub max: Option<f64>,
 }
 
+impl MetricSummary {
+    /// The quantile labelled `label` in [`QUANTILES`] (`"p95"`), if the sample had any.
+    pub fn quantile(&self, label: &str) -> Option<&Quantile> {
+        let i = QUANTILES.iter().position(|(_, l)| *l == label)?;
+        self.quantiles.get(i)
+    }
+}
+
 /// Mean, quantiles (with intervals) and maximum of `xs`.
 pub fn summarize(mut xs: Vec<f64>) -> MetricSummary {
     xs.sort_by(f64::total_cmp);

@@ -7,10 +7,12 @@
 
 use wgpu::util::DeviceExt;
 
+use super::Batch;
 use super::layout::{GpuInstance, GpuParams, GpuState, STEP_WGSL, TRACE_COLS};
-use crate::model::sim::hold;
+use crate::model::metrics::Acc;
+use crate::model::sim::{Start, start_window};
 use crate::model::{
-    Arm, ControllerKind, InputGain, InstanceSpec, Metrics, RefTable, SimConfig, TraceRow,
+    Arm, ControllerKind, InputGain, InstanceSpec, Metrics, Real, RefTable, SimConfig, TraceRow,
 };
 use crate::study::{P, Study};
 
@@ -253,28 +255,10 @@ fn pack(
 ) -> (GpuInstance, GpuState) {
     let arm = Arm::<f64>::new(&spec.arm);
     let nom = Arm::<f64>::new(&spec.nominal);
-    let q0 = [q_ref0[0] + spec.q_offset[0], q_ref0[1] + spec.q_offset[1]];
-    let (u_hold, v_hold) = hold(&nom, spec.controller.input_gain, glam::DVec2::from(q0));
-    let ud_hold = [
-        spec.arm.ka[0] * u_hold.x.clamp(-spec.arm.umax[0], spec.arm.umax[0]),
-        spec.arm.ka[1] * u_hold.y.clamp(-spec.arm.umax[1], spec.arm.umax[1]),
-    ];
+    let st = Start::of(spec, sim, q_ref0);
+    let (q0, y0, v_hold, ud_hold, quantum) = (st.q0, st.y0, st.v_hold, st.ud_hold, st.quantum);
     let c = &spec.controller;
     let pid = c.kind == ControllerKind::PidPredictor;
-    let counts = spec.encoder.counts;
-    let quantum = if counts > 0 {
-        std::f64::consts::TAU / counts as f64
-    } else {
-        0.0
-    };
-    let quant = |x: f64| {
-        if counts > 0 {
-            (x / quantum).round() * quantum
-        } else {
-            x
-        }
-    };
-    let y0 = [quant(q0[0]), quant(q0[1])];
     let (diag, constant) = match c.input_gain {
         InputGain::Model => ([0.0, 0.0], 0),
         InputGain::Constant(m) => (m, 1),
@@ -303,12 +287,12 @@ fn pack(
         ki: f2(c.ki),
         q0: f2(q0),
         ud_hold: f2(ud_hold),
-        v_hold: f2([v_hold.x, v_hold.y]),
+        v_hold: f2(v_hold),
         ts: c.ts as f32,
         tau_hat: (c.ts * c.d as f64) as f32,
         quantum: quantum as f32,
-        dq: (spec.delay_steps / sim.r) as u32,
-        dr: (spec.delay_steps % sim.r) as u32,
+        dq: st.dq as u32,
+        dr: st.dr as u32,
         d: c.d as u32,
         pid: pid as u32,
         n_obs: c.observer.n as u32,
@@ -345,57 +329,38 @@ fn pack(
     s.z0[0] = (y0[0] - q_ref0[0]) as f32;
     s.z1[0] = (y0[1] - q_ref0[1]) as f32;
     if pid {
-        s.integ = [(-v_hold.x / c.ki[0]) as f32, (-v_hold.y / c.ki[1]) as f32];
+        s.integ = [(-v_hold[0] / c.ki[0]) as f32, (-v_hold[1] / c.ki[1]) as f32];
     } else {
-        s.z0[2] = -v_hold.x as f32;
-        s.z1[2] = -v_hold.y as f32;
+        s.z0[2] = -v_hold[0] as f32;
+        s.z1[2] = -v_hold[1] as f32;
     }
     let e0 = [q0[0] - q_ref0[0], q0[1] - q_ref0[1]];
     s.e2_prev = [(e0[0] * e0[0]) as f32, (e0[1] * e0[1]) as f32];
     (g, s)
 }
 
+/// The metrics of a finished state: the GPU's accumulators closed exactly as the CPU
+/// instance closes its own (`Acc::finish`, `start_window`).
 fn metrics(s: &GpuState, sim: &SimConfig, spec: &InstanceSpec, table: &RefTable<f64>) -> Metrics {
-    let sat_frac = if s.samples > 0 {
-        s.sat as f64 / s.samples as f64
-    } else {
-        0.0
+    let v = |a: [f32; 2]| glam::DVec2::new(a[0] as f64, a[1] as f64);
+    let mut acc = Acc::<f64> {
+        ise: v(s.ise),
+        ise_c: glam::DVec2::ZERO,
+        e2_prev: glam::DVec2::ZERO,
+        ub_j: v(s.ub_j),
+        ub2: s.ub2 as f64,
+        ee2: s.ee2 as f64,
+        u_peak: v(s.u_peak),
+        sat: s.sat as usize,
+        samples: s.samples as usize,
     };
-    let u_peak = [s.u_peak[0] as f64, s.u_peak[1] as f64];
-    if s.diverged_at != 0 {
-        return Metrics {
-            u_peak,
-            sat_frac,
-            diverged: true,
-            diverged_at: Some(s.diverged_at as f64 * sim.h),
-            ..Default::default()
-        };
+    let diverged_at = (s.diverged_at != 0).then(|| s.diverged_at as f64 * sim.h);
+    if sim.n_window == 0 && diverged_at.is_none() {
+        let (e, ee2) = start_window(spec, f64::to2(table.q[0]), f64::to2(table.p[0]));
+        let e = glam::DVec2::from(e);
+        acc.window(e, e * e, ee2);
     }
-    let (mut ubj, mut ub2, mut ee2) = (
-        [s.ub_j[0] as f64, s.ub_j[1] as f64],
-        s.ub2 as f64,
-        s.ee2 as f64,
-    );
-    if sim.n_window == 0 {
-        // t = 0 belongs to a window that covers the whole run (as `Instance::finish`).
-        let e = spec.q_offset;
-        let arm = Arm::<f64>::new(&spec.arm);
-        let q0 = table.q[0] + glam::DVec2::from(e);
-        let d = arm.fk(q0) - table.p[0];
-        ubj = [ubj[0].max(e[0].abs()), ubj[1].max(e[1].abs())];
-        ub2 = ub2.max(e[0] * e[0] + e[1] * e[1]);
-        ee2 = ee2.max(d.dot(d));
-    }
-    Metrics {
-        ise: [Some(s.ise[0] as f64), Some(s.ise[1] as f64)],
-        ub_j: [Some(ubj[0]), Some(ubj[1])],
-        ub: Some(ub2.sqrt()),
-        ee_ub: Some(ee2.sqrt()),
-        u_peak,
-        sat_frac,
-        diverged: false,
-        diverged_at: None,
-    }
+    acc.finish(diverged_at)
 }
 
 /// The predictor's window sums are re-formed from the history every this many samples
@@ -404,18 +369,9 @@ pub const RESUM_SAMPLES: u32 = 250;
 const WG: u32 = 64;
 
 impl Gpu {
-    /// Integrates `specs` (one transmission) and returns their metrics in order.
-    pub fn run(
-        &self,
-        specs: &[InstanceSpec],
-        backlash: bool,
-        sim: &SimConfig,
-        table: &RefTable<f64>,
-        progress: &dyn Fn(u64),
-    ) -> Result<Vec<Metrics>, GpuError> {
-        Ok(self
-            .run_traced(specs, backlash, sim, table, progress, 0, 1)?
-            .0)
+    /// Integrates every job of `batch` and returns their metrics in order.
+    pub fn run(&self, batch: &Batch, progress: &dyn Fn(u64)) -> Result<Vec<Metrics>, GpuError> {
+        Ok(self.run_traced(batch, progress, 0, 1)?.0)
     }
 
     /// How the last run was cut into dispatches.
@@ -457,17 +413,15 @@ impl Gpu {
 
     /// As [`Gpu::run`]; the first `trace_n` instances (of the first batch) also return a
     /// trace with one row every `every` samples (`mc-study sim --backend gpu --trace`).
-    #[allow(clippy::too_many_arguments)]
     pub fn run_traced(
         &self,
-        specs: &[InstanceSpec],
-        backlash: bool,
-        sim: &SimConfig,
-        table: &RefTable<f64>,
+        batch: &Batch,
         progress: &dyn Fn(u64),
         trace_n: usize,
         every: usize,
     ) -> Result<(Vec<Metrics>, Vec<Vec<TraceRow>>), GpuError> {
+        let (specs, backlash, sim, table) =
+            (&batch.specs[..], batch.backlash, &batch.sim, &batch.table);
         let dev = &self.device;
         let every = every.max(1);
         let mut traces = Vec::new();

@@ -1,4 +1,7 @@
-//! Engines that integrate many instances: `cpu` (rayon, float64, the reference).
+//! Engines that integrate many runs: `cpu` (rayon over `lanes`, the float64 lockstep
+//! kernel: the reference) and `gpu` (wgpu, float32 WGSL, structs in `layout`). Both take a
+//! [`Batch`], the job list as a value. `repeats` integrates runs that repeat only once;
+//! `verify` compares the two engines' results.
 
 pub mod cpu;
 pub mod gpu;
@@ -6,6 +9,9 @@ pub mod lanes;
 pub mod layout;
 pub mod repeats;
 pub mod verify;
+
+use crate::model::{InstanceSpec, RefTable, SimConfig};
+use crate::study::Study;
 
 /// Errors an engine can report.
 #[derive(Debug, thiserror::Error)]
@@ -16,4 +22,49 @@ pub enum EngineError {
     Gpu(#[from] gpu::GpuError),
     #[error("the reference trajectory cannot be built: {0}")]
     Reference(#[from] crate::model::reference::RefError),
+}
+
+/// The runs to integrate, each fully specified, with what they share: the integration
+/// grid, the transmission and the reference table. Results come back in `specs` order.
+pub struct Batch {
+    pub specs: Vec<InstanceSpec>,
+    pub backlash: bool,
+    pub sim: SimConfig,
+    pub table: RefTable<f64>,
+}
+
+impl Batch {
+    /// The listed jobs of `study`.
+    pub fn of(study: &Study, jobs: &[u64]) -> Result<Batch, EngineError> {
+        Ok(Batch {
+            specs: jobs.iter().map(|&j| study.job_spec(j)).collect(),
+            ..Self::empty(study)?
+        })
+    }
+    /// Every job of `study`, in job order.
+    pub fn all(study: &Study) -> Result<Batch, EngineError> {
+        let jobs: Vec<u64> = (0..study.n_jobs()).collect();
+        Self::of(study, &jobs)
+    }
+    /// Explicit specs on `study`'s grid and reference (one `sim` instance, a bench).
+    pub fn with_specs(study: &Study, specs: Vec<InstanceSpec>) -> Result<Batch, EngineError> {
+        Ok(Batch {
+            specs,
+            ..Self::empty(study)?
+        })
+    }
+    fn empty(study: &Study) -> Result<Batch, EngineError> {
+        Ok(Batch {
+            specs: Vec::new(),
+            backlash: study.backlash,
+            sim: study.sim_config(),
+            table: study.reference_table::<f64>()?,
+        })
+    }
+    pub fn len(&self) -> usize {
+        self.specs.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.specs.is_empty()
+    }
 }

@@ -15,10 +15,9 @@ use crate::study::Study;
 /// that does not act on its controller set to the axis's first value. `job` itself where
 /// no axis is inert for its controller.
 pub fn canonical_job(s: &Study, job: u64) -> u64 {
-    let nc = s.controllers.len() as u64;
-    let (inst, ci) = (job / nc, job % nc);
-    let c = s.controllers[ci as usize];
-    let (cell, sample) = (inst / s.samples, inst % s.samples);
+    let jb = s.job(job);
+    let c = s.controllers[jb.controller];
+    let (cell, sample) = (s.cell_of(jb.instance), s.sample_of(jb.instance));
     let mut coords = s.cell_coords(cell);
     for (a, x) in s.sweep.iter().zip(coords.iter_mut()) {
         if s.inert(a.def, c).is_some() {
@@ -30,7 +29,7 @@ pub fn canonical_job(s: &Study, job: u64) -> u64 {
     for (a, x) in s.sweep.iter().zip(&coords).rev() {
         canon = canon * a.values.len() as u64 + *x as u64;
     }
-    (canon * s.samples + sample) * nc + ci
+    s.job_id(canon * s.samples + sample, jb.controller)
 }
 
 /// The runs integrated so far that later jobs may repeat, across the chunks of one run.
@@ -67,8 +66,7 @@ impl Repeats {
         if !self.idle_axis.contains(&true) {
             return integrate(jobs);
         }
-        let nc = s.controllers.len() as u64;
-        let spec = |j: u64| s.spec(j / nc, s.controllers[(j % nc) as usize]);
+        let spec = |j: u64| s.job_spec(j);
         enum Src {
             Run(usize),
             Kept(u64),
@@ -78,7 +76,7 @@ impl Repeats {
         let mut keep: HashMap<u64, usize> = HashMap::new();
         let mut src = Vec::with_capacity(jobs.len());
         for &j in jobs {
-            if !self.idle_axis[(j % nc) as usize] {
+            if !self.idle_axis[s.job(j).controller] {
                 src.push(Src::Run(todo.len()));
                 todo.push(j);
                 continue;

@@ -108,3 +108,204 @@ impl<T: Real> Acc<T> {
         }
     }
 }
+
+/// How a metric's value is written in a row of `instances.csv`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kind {
+    /// Undefined (an empty cell) for a diverged run: the integral or window never closed.
+    Bound,
+    /// Defined for every run, over the samples it ran.
+    Always,
+    /// `true` or `false`.
+    Flag,
+    /// Defined only for a diverged run.
+    WhenDiverged,
+}
+
+/// One metric: its column name, unit, meaning and how every writer, reader, aggregate and
+/// comparison treats it. [`METRICS`] lists them in the column order of `instances.csv`.
+#[derive(Debug)]
+pub struct MetricDef {
+    pub name: &'static str,
+    pub unit: &'static str,
+    pub meaning: &'static str,
+    pub kind: Kind,
+    /// Position among the per-cell aggregates (quantiles with intervals in `cells.csv`
+    /// and `summary.json`), if aggregated.
+    pub aggregated: Option<u8>,
+    /// Position among the metrics `verify` compares run by run, if compared.
+    pub compared: Option<u8>,
+    get: fn(&Metrics) -> Option<f64>,
+    set: fn(&mut Metrics, Option<f64>),
+}
+
+impl MetricDef {
+    /// The value of this metric in `m` (a flag as 1 or 0).
+    pub fn get(&self, m: &Metrics) -> Option<f64> {
+        (self.get)(m)
+    }
+    /// Sets this metric in `m` (a flag from a non-zero value).
+    pub fn set(&self, m: &mut Metrics, x: Option<f64>) {
+        (self.set)(m, x)
+    }
+    /// The value as written in `instances.csv`: shortest round-trip float, empty where
+    /// undefined, `true`/`false` for a flag.
+    pub fn cell(&self, m: &Metrics) -> String {
+        match (self.kind, self.get(m)) {
+            (Kind::Flag, x) => (x == Some(1.0)).to_string(),
+            (_, Some(x)) => x.to_string(),
+            (_, None) => String::new(),
+        }
+    }
+}
+
+macro_rules! metric {
+    ($name:literal, $unit:literal, $meaning:literal, $kind:ident, $agg:expr, $cmp:expr,
+     |$m:ident| $get:expr, |$w:ident, $x:ident| $set:expr) => {
+        MetricDef {
+            name: $name,
+            unit: $unit,
+            meaning: $meaning,
+            kind: Kind::$kind,
+            aggregated: $agg,
+            compared: $cmp,
+            get: |$m: &Metrics| $get,
+            set: |$w: &mut Metrics, $x: Option<f64>| $set,
+        }
+    };
+}
+
+/// Every metric of a run, in the column order of `instances.csv`.
+pub const METRICS: [MetricDef; 11] = [
+    metric!(
+        "ise_1",
+        "rad^2 s",
+        "integral of e_1^2 over [0, T] (trapezoid)",
+        Bound,
+        Some(1),
+        Some(3),
+        |m| m.ise[0],
+        |m, x| m.ise[0] = x
+    ),
+    metric!(
+        "ise_2",
+        "rad^2 s",
+        "integral of e_2^2 over [0, T] (trapezoid)",
+        Bound,
+        Some(2),
+        Some(4),
+        |m| m.ise[1],
+        |m, x| m.ise[1] = x
+    ),
+    metric!(
+        "ub_1",
+        "rad",
+        "max |e_1| over the window t >= T - Tw",
+        Bound,
+        None,
+        Some(1),
+        |m| m.ub_j[0],
+        |m, x| m.ub_j[0] = x
+    ),
+    metric!(
+        "ub_2",
+        "rad",
+        "max |e_2| over the window",
+        Bound,
+        None,
+        Some(2),
+        |m| m.ub_j[1],
+        |m, x| m.ub_j[1] = x
+    ),
+    metric!(
+        "ub",
+        "rad",
+        "max ||e|| over the window: the empirical ultimate bound",
+        Bound,
+        Some(0),
+        Some(0),
+        |m| m.ub,
+        |m, x| m.ub = x
+    ),
+    metric!(
+        "ee_ub",
+        "m",
+        "max end-effector position error over the window",
+        Bound,
+        Some(3),
+        Some(5),
+        |m| m.ee_ub,
+        |m, x| m.ee_ub = x
+    ),
+    metric!(
+        "u_peak_1",
+        "N m",
+        "max |u_1| commanded, before saturation",
+        Always,
+        None,
+        None,
+        |m| Some(m.u_peak[0]),
+        |m, x| m.u_peak[0] = x.unwrap_or(f64::NAN)
+    ),
+    metric!(
+        "u_peak_2",
+        "N m",
+        "max |u_2| commanded, before saturation",
+        Always,
+        None,
+        None,
+        |m| Some(m.u_peak[1]),
+        |m, x| m.u_peak[1] = x.unwrap_or(f64::NAN)
+    ),
+    metric!(
+        "sat_frac",
+        "1",
+        "fraction of samples with some |u_i| >= umax_i",
+        Always,
+        None,
+        None,
+        |m| Some(m.sat_frac),
+        |m, x| m.sat_frac = x.unwrap_or(f64::NAN)
+    ),
+    metric!(
+        "diverged",
+        "",
+        "the state went non-finite or ||e|| exceeded e_fail",
+        Flag,
+        None,
+        None,
+        |m| Some(if m.diverged { 1.0 } else { 0.0 }),
+        |m, x| m.diverged = x.is_some_and(|v| v != 0.0)
+    ),
+    metric!(
+        "diverged_at",
+        "s",
+        "time of divergence",
+        WhenDiverged,
+        None,
+        None,
+        |m| m.diverged_at,
+        |m, x| m.diverged_at = x
+    ),
+];
+
+/// The metric named `name`.
+pub fn metric(name: &str) -> Option<&'static MetricDef> {
+    METRICS.iter().find(|d| d.name == name)
+}
+
+fn ranked(rank: fn(&MetricDef) -> Option<u8>) -> Vec<&'static MetricDef> {
+    let mut v: Vec<&'static MetricDef> = METRICS.iter().filter(|d| rank(d).is_some()).collect();
+    v.sort_by_key(|d| rank(d));
+    v
+}
+
+/// The metrics aggregated per cell, in the order of their columns in `cells.csv`.
+pub fn aggregated() -> Vec<&'static MetricDef> {
+    ranked(|d| d.aggregated)
+}
+
+/// The metrics `verify` compares run by run, in the order it prints them.
+pub fn compared() -> Vec<&'static MetricDef> {
+    ranked(|d| d.compared)
+}

@@ -130,6 +130,7 @@ pub struct Instance<'a, T: Real> {
 
 impl<'a, T: Real> Instance<'a, T> {
     pub fn new(spec: &'a InstanceSpec, sim: &'a SimConfig, table: &'a RefTable<T>) -> Self {
+        let st = Start::of(spec, sim, T::to2(table.q[0]));
         let arm = Arm::<T>::new(&spec.arm);
         let nominal = Arm::<T>::new(&spec.nominal);
         let umax = T::from2(spec.arm.umax);
@@ -142,32 +143,24 @@ impl<'a, T: Real> Instance<'a, T> {
             th: q0,
             thd: zero,
         };
-        let (u_hold, v_hold) = hold(&nominal, spec.controller.input_gain, q0);
-        let ud_hold = sat::<T>(u_hold, umax, ka);
-        let r = sim.r;
-        let (dq, dr) = (spec.delay_steps / r, spec.delay_steps % r);
-        let enc = &spec.encoder;
-        let quantum = if enc.counts > 0 {
-            T::c(std::f64::consts::TAU / enc.counts as f64)
-        } else {
-            T::zero()
-        };
-        let mut inst = Instance {
+        let ud_hold = T::from2(st.ud_hold);
+        let y0 = T::from2(st.y0);
+        Instance {
             arm,
             x,
             tr: Trig::of(q0),
-            ctrl: Controller::<T>::new(&spec.controller, nominal, q0, v_hold),
+            ctrl: Controller::<T>::new(&spec.controller, nominal, y0, T::from2(st.v_hold)),
             acc: Acc::<T>::new(q0 - table.q[0]),
             umax,
             ka,
             ud_hold,
-            dq,
-            dr,
-            ubuf: vec![ud_hold; dq + 2],
+            dq: st.dq,
+            dr: st.dr,
+            ubuf: vec![ud_hold; st.dq + 2],
             ua: ud_hold,
             ub: ud_hold,
-            y_prev: q0,
-            quantum,
+            y_prev: y0,
+            quantum: T::c(st.quantum),
             noise_stream: rng::stream_id(NOISE_STREAM),
             e_fail2: T::c(sim.e_fail * sim.e_fail),
             half_h: T::c(0.5 * sim.h),
@@ -175,11 +168,7 @@ impl<'a, T: Real> Instance<'a, T> {
             spec,
             sim,
             table,
-        };
-        let y0 = inst.measure(q0, 0);
-        inst.ctrl = Controller::<T>::new(&spec.controller, nominal, y0, v_hold);
-        inst.y_prev = y0;
-        inst
+        }
     }
 
     /// Encoder model: noise, then quantization.
@@ -268,14 +257,87 @@ impl<'a, T: Real> Instance<'a, T> {
 
     pub fn finish(mut self) -> Metrics {
         if self.sim.n_window == 0 && self.diverged_at.is_none() {
-            // t = 0 belongs to a window that covers the whole run.
-            let q0 = self.table.q[0] + T::from2(self.spec.q_offset);
-            let e = q0 - self.table.q[0];
-            let d = self.arm.fk(q0) - self.table.p[0];
-            self.acc.window(e, T::cmul(e, e), T::dot(d, d));
+            let (e, ee2) =
+                start_window(self.spec, T::to2(self.table.q[0]), T::to2(self.table.p[0]));
+            let e = T::from2(e);
+            self.acc.window(e, T::cmul(e, e), T::c(ee2));
         }
         self.acc.finish(self.diverged_at)
     }
+}
+
+/// What every engine derives from an instance before its first sample, in float64: the
+/// CPU instance casts it, the GPU packer (`engine::gpu`) uploads it. The arm starts at
+/// rest at `q0 = q*(0) + q_offset`, held by the nominal static torque (model.md 3).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Start {
+    pub q0: [f64; 2],
+    /// `ĝ(q0)` and `v_hold = Ĝ(q0) ĝ(q0)`.
+    pub u_hold: [f64; 2],
+    pub v_hold: [f64; 2],
+    /// The held torque as it reaches the joints (saturated, times `ka`): what the delay
+    /// line holds before `t = 0`.
+    pub ud_hold: [f64; 2],
+    /// The first measurement `y(0)` (encoder noise and quantization applied).
+    pub y0: [f64; 2],
+    /// Encoder quantum `2π / counts` (0: none).
+    pub quantum: f64,
+    /// The true delay as whole samples `dq` and remaining plant steps `dr`.
+    pub dq: usize,
+    pub dr: usize,
+}
+
+impl Start {
+    pub fn of(spec: &InstanceSpec, sim: &SimConfig, q_ref0: [f64; 2]) -> Start {
+        let nominal = Arm::<f64>::new(&spec.nominal);
+        let q0 = [q_ref0[0] + spec.q_offset[0], q_ref0[1] + spec.q_offset[1]];
+        let (u, v) = hold(&nominal, spec.controller.input_gain, glam::DVec2::from(q0));
+        let ud = sat::<f64>(u, f64::from2(spec.arm.umax), f64::from2(spec.arm.ka));
+        let enc = &spec.encoder;
+        let quantum = if enc.counts > 0 {
+            std::f64::consts::TAU / enc.counts as f64
+        } else {
+            0.0
+        };
+        Start {
+            q0,
+            u_hold: [u.x, u.y],
+            v_hold: [v.x, v.y],
+            ud_hold: [ud.x, ud.y],
+            y0: measure(enc, rng::stream_id(NOISE_STREAM), quantum, q0, 0),
+            quantum,
+            dq: spec.delay_steps / sim.r,
+            dr: spec.delay_steps % sim.r,
+        }
+    }
+}
+
+/// The encoder in float64 (the CPU instance runs the same steps in its own float type):
+/// Gaussian noise keyed by (seed, draw index, sample), then quantization.
+fn measure(enc: &Encoder, stream: u32, quantum: f64, q: [f64; 2], k: usize) -> [f64; 2] {
+    let mut y = q;
+    if enc.sigma > 0.0 {
+        let u = rng::uniform2(enc.seed, enc.draw_index, stream, k as u32);
+        y = [
+            y[0] + probit(u[0]) * enc.sigma,
+            y[1] + probit(u[1]) * enc.sigma,
+        ];
+    }
+    if enc.counts > 0 {
+        y = y.map(|x| (x / quantum).round() * quantum);
+    }
+    y
+}
+
+/// The error at `t = 0`, which belongs to the ultimate-bound window when the window is
+/// the whole run: the joint error and the squared end-effector error.
+pub fn start_window(spec: &InstanceSpec, q_ref0: [f64; 2], p_ref0: [f64; 2]) -> ([f64; 2], f64) {
+    let arm = Arm::<f64>::new(&spec.arm);
+    let r0 = glam::DVec2::from(q_ref0);
+    let q0 = r0 + glam::DVec2::from(spec.q_offset);
+    let e = q0 - r0;
+    let d = arm.fk(q0) - glam::DVec2::from(p_ref0);
+    ([e.x, e.y], d.dot(d))
 }
 
 fn run<T: Real, const BL: bool>(

@@ -1,9 +1,8 @@
-//! What a run leaves behind: per-instance and per-cell tables, the machine-readable
-//! summary and the manifest (`tables`), written atomically into the results folder; and the
-//! report (`page`, with `plots`), rebuilt from the saved folder (`load`).
+//! Reads a results folder's data and draws: `page` writes `report.md` with its charts
+//! (`plots`), `stability` the folder of `mc-study stability` and the ρ charts. It takes
+//! aggregates from `analysis` and saved results from `results`; it never simulates or
+//! solves an eigenproblem.
 
-pub mod chunks;
-pub mod load;
 pub mod page;
 pub mod plots;
-pub mod tables;
+pub mod stability;

@@ -4,23 +4,24 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use super::load::Results;
 use super::plots::{self, Dist, Heatmap, Line};
-use super::tables::{CellSummary, cell_summaries, controller_summaries};
+use crate::analysis::aggregate::{CellSummary, cell_summaries, controller_summaries};
+use crate::analysis::stability::cells::rho_summary;
+use crate::analysis::stability::stable;
 use crate::analysis::stats::MetricSummary;
 use crate::model::Reference;
+use crate::model::metrics::metric as metric_def;
+use crate::results::LinearStability;
+use crate::results::read::Results;
 use crate::study::{Axis, Study};
 
 fn metric<'a>(c: &'a CellSummary, name: &str) -> &'a MetricSummary {
-    &c.metrics
-        .iter()
-        .find(|(n, _)| n == name)
-        .expect("aggregated metric")
-        .1
+    c.metric(name)
 }
 
-fn q(m: &MetricSummary, i: usize) -> Option<f64> {
-    m.quantiles.get(i).map(|q| q.value)
+/// The value of quantile `label` (`"p95"`).
+fn q(m: &MetricSummary, label: &str) -> Option<f64> {
+    m.quantile(label).map(|q| q.value)
 }
 
 fn g(x: Option<f64>) -> String {
@@ -84,16 +85,15 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
     let mut md = String::new();
     let mut figs: Vec<(String, PathBuf)> = Vec::new();
 
-    // --- the linear nominal loop's spectral radius per cell (issue 6)
-    let rho = crate::stability::analysis::cells(s)?;
-    let contours = crate::stability::output::contours(s)?;
+    // --- the linear nominal loop's spectral radius per cell, as saved by the run
+    let linear: &LinearStability = &res.linear;
 
     // --- heatmaps over two axes
     if s.sweep.len() == 2 {
         let (ax, ay) = (&s.sweep[0], &s.sweep[1]);
         let (nx, ny) = (ax.values.len(), ay.values.len());
         for (ci, c) in s.controllers.iter().enumerate() {
-            let contour = &contours[ci];
+            let contour = &linear.controllers[ci].segments();
             let line = if contour.is_empty() {
                 ""
             } else {
@@ -120,14 +120,14 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
                     "ub_p50",
                     "median of the ultimate bound ub",
                     "ub p50 [rad]",
-                    Box::new(|x| q(metric(x, "ub"), 0)),
+                    Box::new(|x| q(metric(x, "ub"), "p50")),
                     false,
                 ),
                 (
                     "ub_p95",
                     "p95 of the ultimate bound ub",
                     "ub p95 [rad]",
-                    Box::new(|x| q(metric(x, "ub"), 2)),
+                    Box::new(|x| q(metric(x, "ub"), "p95")),
                     false,
                 ),
                 (
@@ -141,7 +141,7 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
                     "ise1_p50",
                     "median ISE of joint 1",
                     "ise_1 p50 [rad² s]",
-                    Box::new(|x| q(metric(x, "ise_1"), 0)),
+                    Box::new(|x| q(metric(x, "ise_1"), "p50")),
                     false,
                 ),
             ];
@@ -180,7 +180,7 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
                 let runs: Vec<_> = res.metrics.iter().skip(ci).step_by(nc).collect();
                 let values: Vec<f64> = runs
                     .iter()
-                    .filter_map(|m| if name == "ub" { m.ub } else { m.ee_ub })
+                    .filter_map(|m| metric_def(name).and_then(|d| d.get(m)))
                     .collect();
                 let summ = metric(
                     per_ctrl
@@ -193,7 +193,7 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
                     controller: c.name(),
                     n: runs.len(),
                     values,
-                    p95: q(summ, 2),
+                    p95: q(summ, "p95"),
                 }
             })
             .collect()
@@ -237,7 +237,7 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
                                     if x.diverged == x.n {
                                         None
                                     } else {
-                                        q(metric(x, name), 0)
+                                        q(metric(x, name), "p50")
                                     },
                                 )
                             })
@@ -255,9 +255,7 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
     }
 
     // --- ρ of the linear nominal loop: heatmaps (two axes) or a line (one axis)
-    figs.extend(crate::stability::output::rho_charts(
-        s, &rho, &contours, &charts,
-    )?);
+    figs.extend(super::stability::rho_charts(s, linear, &charts)?);
 
     // --- the page
     let m = &res.manifest;
@@ -377,8 +375,8 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
     writeln!(md, "| controller | runs | diverged | ub p50 [rad] | ub p95 [rad] | ub p99 [rad] | mean ISE₁ | mean ISE₂ |\n|---|---|---|---|---|---|---|---|").ok();
     for c in &per_ctrl {
         let ub = metric(c, "ub");
-        let qi = |i: usize| {
-            ub.quantiles.get(i).map_or("–".into(), |x| {
+        let qi = |label: &str| {
+            ub.quantile(label).map_or("–".into(), |x| {
                 format!("{} [{}, {}]", g(Some(x.value)), g(x.lo), g(x.hi))
             })
         };
@@ -390,9 +388,9 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
             100.0 * c.diverged_frac,
             100.0 * c.diverged_ci95.0,
             100.0 * c.diverged_ci95.1,
-            qi(0),
-            qi(2),
-            qi(3),
+            qi("p50"),
+            qi("p95"),
+            qi("p99"),
             g(metric(c, "ise_1").mean),
             g(metric(c, "ise_2").mean)
         )
@@ -401,7 +399,7 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
     writeln!(md, "\n## Reading\n").ok();
     md.push_str(&reading(s, &cells));
     writeln!(md, "\n## Linear stability of the nominal loop\n").ok();
-    md.push_str(&stability_summary(s, &rho, &cells));
+    md.push_str(&stability_summary(s, linear, &cells));
     writeln!(md, "\n## Charts\n").ok();
     chart_links(&mut md, dir, &figs);
     writeln!(md, "Per-instance results: [instances.csv](instances.csv); per cell: [cells.csv](cells.csv); machine-readable: [summary.json](summary.json), [manifest.json](manifest.json); the study as run: [study.toml](study.toml).").ok();
@@ -412,20 +410,20 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
 
 /// Per controller: in how many cells the linear nominal loop is stable, the range of ρ, and
 /// how often the Monte Carlo runs diverged on either side of ρ = 1.
-fn stability_summary(
-    s: &Study,
-    rho: &[Vec<crate::stability::analysis::CellStability>],
-    cells: &[CellSummary],
-) -> String {
+fn stability_summary(s: &Study, linear: &LinearStability, cells: &[CellSummary]) -> String {
     let mut out = String::from(
         "The exact sampled-data model of each cell's loop with the plant replaced by the nominal double integrator `ÿ = ka v(t − τ)` (randomized parameters at their nominal values); ρ < 1 means its error dynamics are exponentially stable. It is the paper's condition on the linear dominant part, not a guarantee for the arm with friction, backlash and saturation (README, *Stability charts*). Delay margins: `mc-study stability`.\n\n| controller | cells with ρ < 1 | ρ min | ρ max | runs diverged where ρ < 1 | where ρ ≥ 1 |\n|---|---|---|---|---|---|\n",
     );
-    for (c, r) in s.controllers.iter().zip(rho) {
-        let (n_stable, lo, hi) = crate::stability::analysis::rho_summary(r);
+    for (c, r) in s
+        .controllers
+        .iter()
+        .zip(linear.controllers.iter().map(|c| &c.rho))
+    {
+        let (n_stable, lo, hi) = rho_summary(r);
         // (diverged, runs) over the cells on each side.
         let mut side = [(0u64, 0u64); 2];
         for x in cells.iter().filter(|x| x.controller == c.name()) {
-            let k = usize::from(!r[x.cell as usize].spectrum.stable());
+            let k = usize::from(!stable(r[x.cell as usize]));
             side[k].0 += x.diverged;
             side[k].1 += x.n;
         }
@@ -451,7 +449,7 @@ fn stability_summary(
 
 /// Orders cells from the least bad: fewest runs diverged, then the smallest p95 of ub.
 fn least_bad(a: &CellSummary, b: &CellSummary) -> std::cmp::Ordering {
-    let p95 = |c: &CellSummary| q(metric(c, "ub"), 2).unwrap_or(f64::INFINITY);
+    let p95 = |c: &CellSummary| q(metric(c, "ub"), "p95").unwrap_or(f64::INFINITY);
     a.diverged_frac
         .total_cmp(&b.diverged_frac)
         .then(p95(a).total_cmp(&p95(b)))
@@ -531,8 +529,8 @@ fn delay_reading(
             ". Its best delay is {} s: {:.1} % of runs diverged, ub median {} rad, p95 {} rad",
             g(Some(*v)),
             100.0 * b.diverged_frac,
-            g(q(metric(b, "ub"), 0)),
-            g(q(metric(b, "ub"), 2))
+            g(q(metric(b, "ub"), "p50")),
+            g(q(metric(b, "ub"), "p95"))
         ));
     }
     line.push_str(".\n");
@@ -543,7 +541,7 @@ fn delay_reading(
 /// threshold with no run diverging.
 fn reading(s: &Study, cells: &[CellSummary]) -> String {
     let x = s.ub_threshold;
-    let ok = |c: &CellSummary| c.diverged == 0 && q(metric(c, "ub"), 2).is_some_and(|p| p < x);
+    let ok = |c: &CellSummary| c.diverged == 0 && q(metric(c, "ub"), "p95").is_some_and(|p| p < x);
     let mut out = format!(
         "Robust here means: no run diverged and p95 of the ultimate bound `ub` stays below {x} rad (`study.ub_threshold`).\n\n"
     );
@@ -640,8 +638,8 @@ fn reading(s: &Study, cells: &[CellSummary]) -> String {
                         " Its best cell is {}: {:.1} % of runs diverged, ub median {} rad, p95 {} rad.\n",
                         at.join(", "),
                         100.0 * b.diverged_frac,
-                        g(q(metric(b, "ub"), 0)),
-                        g(q(metric(b, "ub"), 2))
+                        g(q(metric(b, "ub"), "p50")),
+                        g(q(metric(b, "ub"), "p95"))
                     ));
                 } else {
                     out.push('\n');
@@ -650,7 +648,7 @@ fn reading(s: &Study, cells: &[CellSummary]) -> String {
         }
         _ => {
             for c in cells.iter().filter(|c| c.cell == 0) {
-                let p = q(metric(c, "ub"), 2);
+                let p = q(metric(c, "ub"), "p95");
                 out.push_str(&format!(
                     "- **{}**: p95 of ub = {} rad, {:.1} % diverged: {}.\n",
                     c.controller,

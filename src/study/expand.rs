@@ -149,7 +149,7 @@ impl Study {
     }
     /// The full parameter vector of instance `i`.
     pub fn instance_params(&self, i: u64) -> Params {
-        let (cell, sample) = (i / self.samples, i % self.samples);
+        let (cell, sample) = (self.cell_of(i), self.sample_of(i));
         let mut p = self.cell_params(cell);
         for (r, x) in self.random.iter().zip(self.draws(sample)) {
             p.set_def(r.def, r.joint, x);
@@ -172,7 +172,7 @@ impl Study {
     /// The job for instance `i` with controller `kind`.
     pub fn spec(&self, i: u64, kind: ControllerKind) -> InstanceSpec {
         let p = self.instance_params(i);
-        self.spec_from(&p, i % self.samples, kind)
+        self.spec_from(&p, self.sample_of(i), kind)
     }
     /// The job for an explicit parameter vector (`sample` keys the encoder noise).
     pub fn spec_from(&self, p: &Params, sample: u64, kind: ControllerKind) -> InstanceSpec {

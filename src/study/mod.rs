@@ -4,12 +4,14 @@
 pub mod error;
 pub mod expand;
 pub mod inert;
+pub mod jobs;
 pub mod params;
 pub mod raw;
 pub mod validate;
 
 use crate::model::{ControllerKind, Reference};
 pub use error::StudyError;
+pub use jobs::Job;
 pub use params::{P, ParamDef, Params};
 
 /// One sweep axis: a parameter and its grid values.

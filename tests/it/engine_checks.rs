@@ -70,7 +70,8 @@ fn engine_results_do_not_depend_on_the_path() {
     let s = study(&format!(
         "{BASE}[random]\n\"plant.alpha\" = {{ dist = \"uniform\", min = 0.0, max = 0.003 }}\n"
     ));
-    let got = mc_study::engine::cpu::run::<f64>(&s, 0..s.n_jobs(), 2, &|_| {}).unwrap();
+    let got =
+        mc_study::engine::cpu::run(&mc_study::engine::Batch::all(&s).unwrap(), 2, &|_| {}).unwrap();
     let table = s.reference_table::<f64>().unwrap();
     for (j, m) in got.iter().enumerate() {
         let (i, c) = (j as u64 / 3, s.controllers[j % 3]);
@@ -129,7 +130,8 @@ fn copied_runs_equal_integrating_every_job() {
          [sweep]\n\"plant.delay\" = [0.02, 0.04]\n\"controller.observer.omega_n\" = [20.0, 30.0, 40.0]\n\
          [random]\n\"plant.m2\" = { dist = \"uniform\", min = 0.5, max = 0.7 }\n",
     );
-    let want = mc_study::engine::cpu::run::<f64>(&s, 0..s.n_jobs(), 2, &|_| {}).unwrap();
+    let want =
+        mc_study::engine::cpu::run(&mc_study::engine::Batch::all(&s).unwrap(), 2, &|_| {}).unwrap();
     let nc = s.controllers.len() as u64;
     let pid = s
         .controllers
@@ -159,7 +161,11 @@ fn copied_runs_equal_integrating_every_job() {
             got.extend(
                 rep.run(&s, &jobs, |todo| {
                     integrated += todo.len();
-                    mc_study::engine::cpu::run_jobs::<f64>(&s, todo, 2, &|_| {})
+                    mc_study::engine::cpu::run(
+                        &mc_study::engine::Batch::of(&s, todo).unwrap(),
+                        2,
+                        &|_| {},
+                    )
                 })
                 .unwrap(),
             );

@@ -3,6 +3,7 @@
 //! every controller and both transmissions, on whatever adapter there is (lavapipe in
 //! CI). A missing adapter fails these tests loudly; it never skips them.
 
+use mc_study::engine::Batch;
 use mc_study::engine::gpu::{Dispatch, Gpu, LLVMPIPE_LOOP_BUDGET, samples_within, steps_within};
 use mc_study::engine::layout::{GpuInstance, GpuParams, GpuState, STEP_WGSL};
 use mc_study::engine::verify::{self, RTOL};
@@ -55,15 +56,9 @@ fn compare_with(text: &str, tweak: impl Fn(&mut Gpu), dist: bool) -> verify::Rep
     let s = study(text);
     let mut g = gpu();
     tweak(&mut g);
-    let nc = s.controllers.len() as u64;
-    let specs: Vec<_> = (0..s.n_jobs())
-        .map(|j| s.spec(j / nc, s.controllers[(j % nc) as usize]))
-        .collect();
-    let table = s.reference_table::<f64>().unwrap();
-    let got = g
-        .run(&specs, s.backlash, &s.sim_config(), &table, &|_| {})
-        .unwrap();
-    let want = mc_study::engine::cpu::run::<f64>(&s, 0..s.n_jobs(), 0, &|_| {}).unwrap();
+    let batch = Batch::all(&s).unwrap();
+    let got = g.run(&batch, &|_| {}).unwrap();
+    let want = mc_study::engine::cpu::run(&batch, 0, &|_| {}).unwrap();
     let r = if dist {
         verify::compare_distributions(&got, &want)
     } else {
@@ -107,11 +102,7 @@ fn gpu_results_do_not_depend_on_where_dispatches_begin() {
     let s = study(
         "[study]\nname = \"gpu_cuts\"\nsamples = 70\n[sim]\nduration = 0.6\nwindow = 0.3\n[plant]\ndelay = 0.05\n[random]\n\"plant.alpha\" = { dist = \"uniform\", min = 0.0, max = 0.005 }\n\"plant.m2\" = { dist = \"uniform\", min = 0.45, max = 0.75 }\n",
     );
-    let nc = s.controllers.len() as u64;
-    let specs: Vec<_> = (0..s.n_jobs())
-        .map(|j| s.spec(j / nc, s.controllers[(j % nc) as usize]))
-        .collect();
-    let table = s.reference_table::<f64>().unwrap();
+    let batch = Batch::all(&s).unwrap();
     let mut g = gpu();
     // On llvmpipe its loop limit caps a dispatch at 143 samples here.
     let cap = g
@@ -119,9 +110,7 @@ fn gpu_results_do_not_depend_on_where_dispatches_begin() {
         .map_or(600, |b| samples_within(b, 10, 5, 50).unwrap());
     let mut run = |d: Dispatch| {
         g.dispatch = d;
-        let m = g
-            .run(&specs, s.backlash, &s.sim_config(), &table, &|_| {})
-            .unwrap();
+        let m = g.run(&batch, &|_| {}).unwrap();
         (format!("{m:?}"), g.last_run_stats().dispatches)
     };
     let (base, n600) = run(Dispatch::Fixed(600));
@@ -173,12 +162,8 @@ fn gpu_keeps_each_dispatch_within_the_drivers_loop_limit() {
     let g = gpu();
     if g.software {
         let s = study(R2000);
-        let spec = s.spec(0, s.controllers[0]);
-        let table = s.reference_table::<f64>().unwrap();
-        let e = g
-            .run(&[spec], s.backlash, &s.sim_config(), &table, &|_| {})
-            .unwrap_err()
-            .to_string();
+        let batch = Batch::of(&s, &[0]).unwrap();
+        let e = g.run(&batch, &|_| {}).unwrap_err().to_string();
         assert!(
             e.contains("2000 plant steps per sample") && e.contains("--backend cpu"),
             "{e}"
@@ -322,17 +307,8 @@ fn gpu_trace_follows_the_cpu_trace() {
         let mut cpu = Vec::new();
         let m = mc_study::model::simulate::<f64>(&spec, &s.sim_config(), &table, Some(&mut cpu));
         cpu.retain(|r| ((r.t / 1e-3).round() as u64).is_multiple_of(5));
-        let (gm, tr) = gpu()
-            .run_traced(
-                std::slice::from_ref(&spec),
-                s.backlash,
-                &s.sim_config(),
-                &table,
-                &|_| {},
-                1,
-                5,
-            )
-            .unwrap();
+        let batch = Batch::with_specs(&s, vec![spec.clone()]).unwrap();
+        let (gm, tr) = gpu().run_traced(&batch, &|_| {}, 1, 5).unwrap();
         assert_eq!(tr.len(), 1);
         // adrc diverges at 30 ms: both traces stop at the same sample.
         assert_eq!(gm[0].diverged, m.diverged);

@@ -3,10 +3,10 @@
 //! loop (`plant.kind = "double_integrator"`, RK4 at `h` through the step-resolution delay
 //! line), the growth rate of a long simulation, and the Monte Carlo divergence verdicts.
 
+use mc_study::analysis::stability::LoopSpec;
+use mc_study::analysis::stability::cells as analysis;
 use mc_study::model::observer::ContinuousObserver;
 use mc_study::model::{ControllerKind, simulate};
-use mc_study::stability::LoopSpec;
-use mc_study::stability::analysis;
 
 use crate::common::study;
 
@@ -285,7 +285,8 @@ assumed_delay = 0.02
 "#,
     );
     let rho = analysis::cells(&s).unwrap();
-    let m = mc_study::engine::cpu::run::<f64>(&s, 0..s.n_jobs(), 0, &|_| {}).unwrap();
+    let m =
+        mc_study::engine::cpu::run(&mc_study::engine::Batch::all(&s).unwrap(), 0, &|_| {}).unwrap();
     let nc = s.controllers.len();
     let sigma_band = (1.0f64 / 1e-3).ln() / 4.0;
     let (mut stable, mut unstable, mut in_band) = (0, 0, 0);
@@ -348,7 +349,7 @@ assumed_delay = "true"
 "#,
     );
     let h = 1e-4;
-    let m = mc_study::stability::output::margins(&s, 0.08).unwrap();
+    let m = mc_study::analysis::stability::cells::margins(&s, 0.08).unwrap();
     for (ci, c) in s.controllers.iter().enumerate() {
         for cell in 0..s.n_cells() {
             let p = s.cell_params(cell);
@@ -403,7 +404,7 @@ fn contour_of_a_cone_is_a_circle() {
                 .collect()
         })
         .collect();
-    let segs = mc_study::stability::contour::segments(&grid, 2.95);
+    let segs = mc_study::analysis::stability::contour::segments(&grid, 2.95);
     assert!(segs.len() >= 16, "{}", segs.len());
     for [a, b] in &segs {
         for p in [a, b] {

@@ -1,41 +1,18 @@
-//! `instances.csv`, `cells.csv`, `summary.json` and `manifest.json`.
+//! Writes a results folder: `instances.csv`, `cells.csv`, `summary.json`,
+//! `manifest.json`, `linear_stability.json` and `study.toml`, or a shard's folder, each
+//! filled in a temporary sibling and renamed into place.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use crate::analysis::stats::{self, MetricSummary, QUANTILES};
+use super::{LINEAR_STABILITY, LinearStability};
+use crate::analysis::aggregate::{CellSummary, cell_summaries, controller_summaries};
+use crate::analysis::stats::QUANTILES;
 use crate::model::Metrics;
+use crate::model::metrics::{METRICS, aggregated};
 use crate::study::Study;
-
-/// Metric columns of `instances.csv`, named as in model.md section 4.
-pub const METRIC_COLUMNS: [&str; 11] = [
-    "ise_1",
-    "ise_2",
-    "ub_1",
-    "ub_2",
-    "ub",
-    "ee_ub",
-    "u_peak_1",
-    "u_peak_2",
-    "sat_frac",
-    "diverged",
-    "diverged_at",
-];
-
-/// The metrics aggregated per cell.
-pub const AGGREGATED: [&str; 4] = ["ub", "ise_1", "ise_2", "ee_ub"];
-
-fn metric(m: &Metrics, name: &str) -> Option<f64> {
-    match name {
-        "ub" => m.ub,
-        "ise_1" => m.ise[0],
-        "ise_2" => m.ise[1],
-        "ee_ub" => m.ee_ub,
-        _ => unreachable!("not aggregated: {name}"),
-    }
-}
 
 fn opt(x: Option<f64>) -> String {
     x.map(|v| v.to_string()).unwrap_or_default()
@@ -58,83 +35,6 @@ pub struct RunInfo {
     pub copied_runs: u64,
 }
 
-/// Aggregates of one cell × controller.
-#[derive(Clone, Debug, Serialize)]
-pub struct CellSummary {
-    pub cell: u64,
-    pub coords: Vec<(String, f64)>,
-    pub controller: String,
-    pub n: u64,
-    pub diverged: u64,
-    pub diverged_frac: f64,
-    pub diverged_ci95: (f64, f64),
-    pub metrics: Vec<(String, MetricSummary)>,
-}
-
-fn aggregate<'a>(
-    cell: u64,
-    coords: Vec<(String, f64)>,
-    controller: &str,
-    ms: impl Iterator<Item = &'a Metrics>,
-) -> CellSummary {
-    let ms: Vec<&Metrics> = ms.collect();
-    let n = ms.len() as u64;
-    let k = ms.iter().filter(|m| m.diverged).count() as u64;
-    let metrics = AGGREGATED
-        .iter()
-        .map(|name| {
-            let xs: Vec<f64> = ms.iter().filter_map(|m| metric(m, name)).collect();
-            (name.to_string(), stats::summarize(xs))
-        })
-        .collect();
-    CellSummary {
-        cell,
-        coords,
-        controller: controller.to_string(),
-        n,
-        diverged: k,
-        diverged_frac: if n > 0 { k as f64 / n as f64 } else { 0.0 },
-        diverged_ci95: stats::clopper_pearson(k, n, 0.95),
-        metrics,
-    }
-}
-
-/// Per cell and controller, in cell order then the study's controller order.
-pub fn cell_summaries(study: &Study, metrics: &[Metrics]) -> Vec<CellSummary> {
-    let nc = study.controllers.len();
-    let per_cell = study.samples as usize * nc;
-    let mut out = Vec::new();
-    for cell in 0..study.n_cells() {
-        let coords: Vec<(String, f64)> = study
-            .sweep
-            .iter()
-            .map(|a| a.key.clone())
-            .zip(study.cell_values(cell))
-            .collect();
-        let block = &metrics[cell as usize * per_cell..(cell as usize + 1) * per_cell];
-        for (ci, c) in study.controllers.iter().enumerate() {
-            out.push(aggregate(
-                cell,
-                coords.clone(),
-                c.name(),
-                block.iter().skip(ci).step_by(nc),
-            ));
-        }
-    }
-    out
-}
-
-/// Per controller over every instance of the study.
-pub fn controller_summaries(study: &Study, metrics: &[Metrics]) -> Vec<CellSummary> {
-    let nc = study.controllers.len();
-    study
-        .controllers
-        .iter()
-        .enumerate()
-        .map(|(ci, c)| aggregate(0, Vec::new(), c.name(), metrics.iter().skip(ci).step_by(nc)))
-        .collect()
-}
-
 /// Writes the rows of `instances` (in order; `metrics` holds their runs, instance-major).
 pub fn write_instances(
     study: &Study,
@@ -149,11 +49,11 @@ pub fn write_instances(
         .collect();
     head.extend(study.sweep.iter().map(|a| a.key.clone()));
     head.extend(study.random.iter().map(|r| r.key.clone()));
-    head.extend(METRIC_COLUMNS.iter().map(|s| s.to_string()));
+    head.extend(METRICS.iter().map(|d| d.name.to_string()));
     w.write_record(&head)?;
     let nc = study.controllers.len();
     for (row_i, &i) in instances.iter().enumerate() {
-        let (cell, sample) = (i / study.samples, i % study.samples);
+        let (cell, sample) = (study.cell_of(i), study.sample_of(i));
         let cv = study.cell_values(cell);
         let dv = study.draws(sample);
         for (ci, c) in study.controllers.iter().enumerate() {
@@ -165,19 +65,7 @@ pub fn write_instances(
                 c.name().to_string(),
             ];
             row.extend(cv.iter().chain(dv.iter()).map(|x| x.to_string()));
-            row.extend([
-                opt(m.ise[0]),
-                opt(m.ise[1]),
-                opt(m.ub_j[0]),
-                opt(m.ub_j[1]),
-                opt(m.ub),
-                opt(m.ee_ub),
-                m.u_peak[0].to_string(),
-                m.u_peak[1].to_string(),
-                m.sat_frac.to_string(),
-                m.diverged.to_string(),
-                opt(m.diverged_at),
-            ]);
+            row.extend(METRICS.iter().map(|d| d.cell(m)));
             w.write_record(&row)?;
         }
     }
@@ -198,7 +86,7 @@ fn write_cells(study: &Study, cells: &[CellSummary], w: impl Write) -> std::io::
     ] {
         head.push(s.into());
     }
-    for m in AGGREGATED {
+    for m in aggregated().iter().map(|d| d.name) {
         head.push(format!("{m}_n"));
         head.push(format!("{m}_mean"));
         for (_, q) in QUANTILES {
@@ -350,10 +238,16 @@ pub fn write_all(
     out: &Path,
     study: &Study,
     metrics: &[Metrics],
+    linear: &LinearStability,
     run: &RunInfo,
     force: bool,
 ) -> Result<(), WriteError> {
     atomic_dir(out, force, |tmp| {
+        write_json(
+            tmp,
+            LINEAR_STABILITY,
+            &serde_json::to_value(linear).map_err(|e| io(tmp)(e.into()))?,
+        )?;
         let all: Vec<u64> = (0..study.n_instances()).collect();
         write_instances(study, &all, metrics, create(tmp, "instances.csv")?)
             .map_err(io(&tmp.join("instances.csv")))?;
@@ -376,12 +270,6 @@ pub fn write_all(
     })
 }
 
-/// The instances of shard `k` of `n`: every instance `i` with `i mod n = k` (round robin,
-/// so every shard gets a share of every cell).
-pub fn shard_instances(study: &Study, k: u64, n: u64) -> Vec<u64> {
-    (k..study.n_instances()).step_by(n as usize).collect()
-}
-
 /// Writes one shard's folder: its rows of `instances.csv`, the manifest (with the shard)
 /// and the resolved study; `mc-study merge` assembles the shards.
 pub fn write_shard(
@@ -393,7 +281,7 @@ pub fn write_shard(
     force: bool,
 ) -> Result<(), WriteError> {
     atomic_dir(out, force, |tmp| {
-        let inst = shard_instances(study, shard.0, shard.1);
+        let inst = study.shard_instances(shard.0, shard.1);
         write_instances(study, &inst, metrics, create(tmp, "instances.csv")?)
             .map_err(io(&tmp.join("instances.csv")))?;
         let mut m = manifest(study, run);

@@ -1,51 +1,36 @@
-//! What `mc-study stability` writes (`stability.csv`, `stability.md`, the ρ charts, the
-//! resolved study), and the ρ charts that `mc-study run` puts in its report too.
+//! Draws and writes what `mc-study stability` computed (`stability.csv`, `stability.md`,
+//! the ρ charts, the resolved study), and the ρ charts that a run's report shows too.
+//! Everything here formats numbers from `analysis::stability`; nothing is solved here.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use rayon::prelude::*;
-
-use super::analysis::{self, CellStability, DelayInterval, DelayScan};
-use crate::report::page::axis_label;
-use crate::report::plots::{self, Heatmap};
+use super::page::{axis_label, chart_links, inert_list};
+use super::plots::{self, Heatmap};
+use crate::analysis::stability::StudyStability;
+use crate::analysis::stability::cells::{DelayInterval, rho_summary};
+use crate::results::LinearStability;
+use crate::results::write::{atomic_dir, check_out, io};
 use crate::study::{P, Study};
-
-/// Segments of the ρ = 1 line per controller (empty unless the study has two axes).
-pub type Contours = Vec<Vec<[(f64, f64); 2]>>;
-
-/// The ρ = 1 lines over the two sweep axes, per controller.
-pub fn contours(study: &Study) -> Result<Contours, String> {
-    if study.sweep.len() != 2 {
-        return Ok(vec![Vec::new(); study.controllers.len()]);
-    }
-    study
-        .controllers
-        .iter()
-        .map(|&c| analysis::boundary(study, c))
-        .collect()
-}
 
 /// The ρ charts into `charts`: a heatmap per controller with the ρ = 1 line (two sweep
 /// axes) or one line chart of ρ against the axis (one axis). Returns (title, PNG) pairs.
 pub fn rho_charts(
     study: &Study,
-    rho: &[Vec<CellStability>],
-    contours: &Contours,
+    linear: &LinearStability,
     charts: &Path,
 ) -> Result<Vec<(String, PathBuf)>, String> {
     let mut figs = Vec::new();
+    let rho: Vec<&[f64]> = linear.controllers.iter().map(|c| &c.rho[..]).collect();
+    let contours: Vec<Vec<[(f64, f64); 2]>> =
+        linear.controllers.iter().map(|c| c.segments()).collect();
     match study.sweep.len() {
         2 => {
             let (ax, ay) = (&study.sweep[0], &study.sweep[1]);
             let (nx, ny) = (ax.values.len(), ay.values.len());
             for (ci, c) in study.controllers.iter().enumerate() {
                 let values: Vec<Vec<Option<f64>>> = (0..ny)
-                    .map(|j| {
-                        (0..nx)
-                            .map(|i| Some(rho[ci][i + j * nx].spectrum.rho))
-                            .collect()
-                    })
+                    .map(|j| (0..nx).map(|i| Some(rho[ci][i + j * nx])).collect())
                     .collect();
                 let title = format!(
                     "{}: spectral radius ρ of the linear nominal loop{}",
@@ -85,8 +70,8 @@ pub fn rho_charts(
                     let pts = ax
                         .values
                         .iter()
-                        .zip(&rho[ci])
-                        .map(|(x, r)| (*x, r.spectrum.rho))
+                        .zip(rho[ci])
+                        .map(|(x, r)| (*x, *r))
                         .collect();
                     (c.name().to_string(), pts)
                 })
@@ -101,50 +86,6 @@ pub fn rho_charts(
     Ok(figs)
 }
 
-/// The stable delay interval around each cell's true delay, per controller and cell.
-/// Cells that differ only in their delay share one scan.
-pub fn margins(study: &Study, max_delay: f64) -> Result<Vec<Vec<Option<DelayInterval>>>, String> {
-    let h = study.nominal.get(P::H);
-    let max_steps = (max_delay / h).round() as usize;
-    study
-        .controllers
-        .par_iter()
-        .map(|&kind| {
-            // Group cells by their settings other than the true delay.
-            let mut groups: Vec<(Vec<u64>, Vec<u64>)> = Vec::new();
-            for cell in 0..study.n_cells() {
-                let mut p = study.cell_params(cell);
-                p.set(P::DELAY, 0.0);
-                let key: Vec<u64> = p.v.iter().map(|x| x.to_bits()).collect();
-                match groups.iter_mut().find(|g| g.0 == key) {
-                    Some(g) => g.1.push(cell),
-                    None => groups.push((key, vec![cell])),
-                }
-            }
-            let found: Vec<Vec<(u64, Option<DelayInterval>)>> = groups
-                .par_iter()
-                .map(|(_, cells)| {
-                    let p = study.cell_params(cells[0]);
-                    let mut scan = DelayScan::new(study, &p, kind);
-                    cells
-                        .iter()
-                        .map(|&c| {
-                            let n0 = (study.cell_params(c).get(P::DELAY) / h).round() as usize;
-                            scan.interval_around(n0, max_steps.max(n0))
-                                .map(|iv| (c, iv))
-                        })
-                        .collect::<Result<Vec<_>, String>>()
-                })
-                .collect::<Result<_, _>>()?;
-            let mut out = vec![None; study.n_cells() as usize];
-            for (c, iv) in found.into_iter().flatten() {
-                out[c as usize] = iv;
-            }
-            Ok(out)
-        })
-        .collect()
-}
-
 /// A delay that is a whole number of plant steps, without the binary noise of `n · h`.
 fn secs(x: f64) -> String {
     format!("{}", (x * 1e12).round() / 1e12)
@@ -155,30 +96,8 @@ fn opt(x: Option<f64>) -> String {
 }
 
 /// `stability.csv`: one row per cell and controller.
-pub fn csv(
-    study: &Study,
-    rho: &[Vec<CellStability>],
-    margins: &[Vec<Option<DelayInterval>>],
-) -> Result<Vec<u8>, String> {
-    // The continuous-time loop's rightmost root per cell and controller.
-    let cont: Vec<Vec<Option<faer::c64>>> = study
-        .controllers
-        .iter()
-        .enumerate()
-        .map(|(ci, &k)| {
-            (0..study.n_cells())
-                .into_par_iter()
-                .map(|c| {
-                    analysis::continuous_rightmost(
-                        study,
-                        &study.cell_params(c),
-                        k,
-                        rho[ci][c as usize].joint,
-                    )
-                })
-                .collect::<Result<Vec<_>, String>>()
-        })
-        .collect::<Result<_, _>>()?;
+pub fn csv(study: &Study, a: &StudyStability) -> Result<Vec<u8>, String> {
+    let (rho, margins, cont) = (&a.rho, &a.margins, &a.continuous);
     let h = study.nominal.get(P::H);
     let mut w = csv::Writer::from_writer(Vec::new());
     let mut head: Vec<String> = vec!["cell".into()];
@@ -248,15 +167,17 @@ pub fn csv(
 
 /// Runs the whole analysis and writes `out` atomically: `stability.csv`, `stability.md`,
 /// `charts/`, `study.toml`. Returns the path of `stability.md`.
-pub fn write(study: &Study, out: &Path, force: bool, max_delay: f64) -> Result<PathBuf, String> {
-    crate::report::tables::check_out(out, force).map_err(|e| e.to_string())?;
-    let rho = analysis::cells(study)?;
-    let margins = margins(study, max_delay)?;
-    let contours = contours(study)?;
-    let table = csv(study, &rho, &margins)?;
-    let md = markdown(study, &rho, &margins, max_delay);
-    use crate::report::tables::io;
-    crate::report::tables::atomic_dir(out, force, |tmp| {
+pub fn write(
+    study: &Study,
+    a: &StudyStability,
+    out: &Path,
+    force: bool,
+    max_delay: f64,
+) -> Result<PathBuf, String> {
+    check_out(out, force).map_err(|e| e.to_string())?;
+    let table = csv(study, a)?;
+    let md = markdown(study, a, max_delay);
+    atomic_dir(out, force, |tmp| {
         let put = |name: &str, bytes: &[u8]| {
             let p = tmp.join(name);
             std::fs::write(&p, bytes).map_err(io(&p))
@@ -266,22 +187,18 @@ pub fn write(study: &Study, out: &Path, force: bool, max_delay: f64) -> Result<P
         let charts = tmp.join("charts");
         std::fs::create_dir(&charts).map_err(io(&charts))?;
         // A chart that cannot be drawn fails the whole write: nothing half-done is left.
-        let figs = rho_charts(study, &rho, &contours, &charts)
+        let figs = rho_charts(study, &a.linear, &charts)
             .map_err(|e| io(&charts)(std::io::Error::other(e)))?;
         let mut md = md.clone();
-        crate::report::page::chart_links(&mut md, tmp, &figs);
+        chart_links(&mut md, tmp, &figs);
         put("stability.md", md.as_bytes())
     })
     .map_err(|e| format!("{:#}", anyhow::Error::new(e)))?;
     Ok(out.join("stability.md"))
 }
 
-fn markdown(
-    study: &Study,
-    rho: &[Vec<CellStability>],
-    margins: &[Vec<Option<DelayInterval>>],
-    max_delay: f64,
-) -> String {
+fn markdown(study: &Study, a: &StudyStability, max_delay: f64) -> String {
+    let margins: &[Vec<Option<DelayInterval>>] = &a.margins;
     let mut md = String::new();
     let h = study.nominal.get(P::H);
     writeln!(md, "# mc-study stability: {}\n", study.name).ok();
@@ -298,8 +215,8 @@ fn markdown(
     .ok();
     writeln!(md, "| controller | cells with ρ < 1 | ρ min | ρ max | smallest delay margin [s] |\n|---|---|---|---|---|").ok();
     for (ci, c) in study.controllers.iter().enumerate() {
-        let r = &rho[ci];
-        let (n_stable, lo, hi) = analysis::rho_summary(r);
+        let r = &a.linear.controllers[ci].rho;
+        let (n_stable, lo, hi) = rho_summary(r);
         let min_margin = (0..study.n_cells())
             .filter_map(|cell| {
                 let iv = margins[ci][cell as usize]?;
@@ -321,7 +238,7 @@ fn markdown(
         )
         .ok();
     }
-    crate::report::page::inert_list(
+    inert_list(
         &mut md,
         study,
         "the cells along them have the same linear loop, so the same ρ and margin",

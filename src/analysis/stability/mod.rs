@@ -17,16 +17,18 @@
 //! (a maintained, pure-Rust dense eigensolver; `nalgebra`'s hangs on the shift matrices a
 //! delay line makes, see `shared/pitfalls.md`).
 
-pub mod analysis;
+pub mod cells;
 pub mod continuous;
 pub mod contour;
-pub mod output;
 
 use crate::model::ControllerKind;
 use crate::model::observer::DiscreteObserver;
 use crate::model::sim::InstanceSpec;
 use faer::Mat;
 use faer::c64;
+use serde::{Deserialize, Serialize};
+
+use crate::study::Study;
 
 /// One joint's linear loop, in the engine's own discretization.
 #[derive(Clone, Debug, PartialEq)]
@@ -273,6 +275,101 @@ impl Spectrum {
     }
 
     pub fn stable(&self) -> bool {
-        self.rho < 1.0
+        stable(self.rho)
+    }
+}
+
+/// Whether a loop of spectral radius `rho` is exponentially stable.
+pub fn stable(rho: f64) -> bool {
+    rho < 1.0
+}
+
+/// Everything `mc-study stability` reports of a study: ρ and the dominant mode per cell,
+/// the delay margins, the continuous-time loop's rightmost roots, and what a run's report
+/// shows (`linear`).
+pub struct StudyStability {
+    /// `rho[controller][cell]`.
+    pub rho: Vec<Vec<cells::CellStability>>,
+    pub margins: Vec<Vec<Option<cells::DelayInterval>>>,
+    pub continuous: Vec<Vec<Option<c64>>>,
+    pub linear: LinearStability,
+}
+
+impl StudyStability {
+    /// The whole analysis; the delay-margin scans go up to `max_delay` [s].
+    pub fn of(study: &Study, max_delay: f64) -> Result<StudyStability, String> {
+        let rho = cells::cells(study)?;
+        let margins = cells::margins(study, max_delay)?;
+        let continuous = cells::continuous_roots(study, &rho)?;
+        let linear = LinearStability::from_cells(study, &rho)?;
+        Ok(StudyStability {
+            rho,
+            margins,
+            continuous,
+            linear,
+        })
+    }
+}
+
+/// The linear nominal loop's stability as the report shows it: computed at run time and
+/// saved in the results folder (`linear_stability.json`), so the report never solves an
+/// eigenproblem.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LinearStability {
+    /// Per controller of the study, in its order.
+    pub controllers: Vec<ControllerStability>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ControllerStability {
+    pub controller: String,
+    /// Spectral radius of each cell's loop, in cell order.
+    pub rho: Vec<f64>,
+    /// Segments `[x0, y0, x1, y1]` of the ρ = 1 line over the first two sweep axes, in
+    /// the heatmaps' cell units (see [`cells::boundary`]; empty unless two axes).
+    pub boundary: Vec<[f64; 4]>,
+}
+
+impl ControllerStability {
+    /// The boundary as the segment pairs the charts draw.
+    pub fn segments(&self) -> Vec<[(f64, f64); 2]> {
+        self.boundary
+            .iter()
+            .map(|s| [(s[0], s[1]), (s[2], s[3])])
+            .collect()
+    }
+}
+
+impl LinearStability {
+    /// ρ of every cell and the ρ = 1 line (two sweep axes), per controller.
+    pub fn of(study: &Study) -> Result<LinearStability, String> {
+        Self::from_cells(study, &cells::cells(study)?)
+    }
+    /// As [`LinearStability::of`], from ρ already computed (`cells::cells`).
+    pub fn from_cells(
+        study: &Study,
+        rho: &[Vec<cells::CellStability>],
+    ) -> Result<LinearStability, String> {
+        let controllers = study
+            .controllers
+            .iter()
+            .zip(rho)
+            .map(|(&c, r)| {
+                let boundary = if study.sweep.len() == 2 {
+                    cells::boundary(study, c)?
+                        .into_iter()
+                        .map(|[(a, b), (x, y)]| [a, b, x, y])
+                        .collect()
+                } else {
+                    Vec::new()
+                };
+                Ok(ControllerStability {
+                    controller: c.name().to_string(),
+                    rho: r.iter().map(|x| x.spectrum.rho).collect(),
+                    boundary,
+                })
+            })
+            .collect::<Result<_, String>>()?;
+        Ok(LinearStability { controllers })
     }
 }

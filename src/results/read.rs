@@ -1,9 +1,12 @@
-//! Reads a results folder back: the resolved study, the manifest and `instances.csv`, so
-//! that `mc-study report` rebuilds the report from saved results without simulating.
+//! Reads a results folder back: the resolved study, the manifest, `instances.csv` (by
+//! column name) and the saved linear stability, so that `mc-study report` rebuilds the
+//! report from saved results without simulating.
 
 use std::path::{Path, PathBuf};
 
+use super::{LINEAR_STABILITY, LinearStability};
 use crate::model::Metrics;
+use crate::model::metrics::{Kind, METRICS};
 use crate::study::{self, Study};
 
 /// A results folder that cannot be read back.
@@ -25,6 +28,7 @@ pub struct Results {
     pub study: Study,
     pub metrics: Vec<Metrics>,
     pub manifest: serde_json::Value,
+    pub linear: LinearStability,
 }
 
 fn read(dir: &Path, name: &'static str) -> Result<String, LoadError> {
@@ -44,6 +48,29 @@ pub fn load(dir: &Path) -> Result<Results, LoadError> {
         study::validate::from_str(&dir.join("study.toml").display().to_string(), &toml, &[])?;
     let manifest: serde_json::Value = serde_json::from_str(&manifest_text)
         .map_err(|e| LoadError::Bad(dir.join("manifest.json"), e.to_string()))?;
+    let lpath = dir.join(LINEAR_STABILITY);
+    let linear: LinearStability = serde_json::from_str(&read(dir, LINEAR_STABILITY)?)
+        .map_err(|e| LoadError::Bad(lpath.clone(), e.to_string()))?;
+    let names: Vec<&str> = study.controllers.iter().map(|c| c.name()).collect();
+    let got: Vec<&str> = linear
+        .controllers
+        .iter()
+        .map(|c| c.controller.as_str())
+        .collect();
+    if got != names
+        || linear
+            .controllers
+            .iter()
+            .any(|c| c.rho.len() as u64 != study.n_cells())
+    {
+        return Err(LoadError::Bad(
+            lpath,
+            format!(
+                "does not match study.toml: expected ρ of {} cells for each of {names:?}",
+                study.n_cells()
+            ),
+        ));
+    }
     let all: Vec<u64> = (0..study.n_instances()).collect();
     let metrics = parse_instances(&dir.join("instances.csv"), &csv_text, &study, &all)?;
     Ok(Results {
@@ -51,6 +78,7 @@ pub fn load(dir: &Path) -> Result<Results, LoadError> {
         study,
         metrics,
         manifest,
+        linear,
     })
 }
 
@@ -90,7 +118,7 @@ pub fn load_shard(dir: &Path) -> Result<Shard, LoadError> {
             format!("shard {index} of {count} is not a valid shard"),
         ));
     }
-    let inst = crate::report::tables::shard_instances(&study, index, count);
+    let inst = study.shard_instances(index, count);
     let metrics = parse_instances(&dir.join("instances.csv"), &csv_text, &study, &inst)?;
     Ok(Shard {
         dir: dir.to_path_buf(),
@@ -121,17 +149,18 @@ pub fn parse_instances(
             .position(|h| h == name)
             .ok_or_else(|| bad(1, format!("no column `{name}`")))
     };
-    let names = crate::report::tables::METRIC_COLUMNS;
-    let idx: Vec<usize> = names.iter().map(|n| col(n)).collect::<Result<_, _>>()?;
+    let idx: Vec<usize> = METRICS
+        .iter()
+        .map(|d| col(d.name))
+        .collect::<Result<_, _>>()?;
     let (ci, cc) = (col("instance")?, col("controller")?);
-    let nc = study.controllers.len() as u64;
     let mut metrics = Vec::new();
     for (r, rec) in rd.records().enumerate() {
         let line = r + 2;
         let rec = rec.map_err(|e| bad(line, e.to_string()))?;
-        let j = metrics.len() as u64;
-        let want_c = study.controllers[(j % nc) as usize].name();
-        let Some(&want_i) = instances.get((j / nc) as usize) else {
+        let job = study.job(metrics.len() as u64);
+        let want_c = study.controllers[job.controller].name();
+        let Some(&want_i) = instances.get(job.instance as usize) else {
             return Err(bad(line, "more rows than this folder's share of the study: the table does not match study.toml".into()));
         };
         if rec.get(ci) != Some(&want_i.to_string()) || rec.get(cc) != Some(want_c) {
@@ -142,40 +171,35 @@ pub fn parse_instances(
                 ),
             ));
         }
-        let num = |k: usize| -> Result<Option<f64>, LoadError> {
-            let s = rec.get(idx[k]).unwrap_or("");
-            if s.is_empty() {
-                return Ok(None);
-            }
-            s.parse::<f64>().map(Some).map_err(|_| {
-                bad(
-                    line,
-                    format!("`{}` is not a number in column {}", s, names[k]),
-                )
-            })
-        };
-        let diverged = match rec.get(idx[9]) {
-            Some("true") => true,
-            Some("false") => false,
-            other => {
-                return Err(bad(
-                    line,
-                    format!("diverged must be true or false, found {other:?}"),
-                ));
-            }
-        };
-        let req = |k: usize| num(k)?.ok_or_else(|| bad(line, format!("empty {}", names[k])));
-        metrics.push(Metrics {
-            ise: [num(0)?, num(1)?],
-            ub_j: [num(2)?, num(3)?],
-            ub: num(4)?,
-            ee_ub: num(5)?,
-            u_peak: [req(6)?, req(7)?],
-            sat_frac: req(8)?,
-            diverged,
-            diverged_at: num(10)?,
-        });
+        let mut m = Metrics::default();
+        for (d, &k) in METRICS.iter().zip(&idx) {
+            let s = rec.get(k).unwrap_or("");
+            let x = match d.kind {
+                Kind::Flag => match s {
+                    "true" => Some(1.0),
+                    "false" => Some(0.0),
+                    other => {
+                        return Err(bad(
+                            line,
+                            format!("{} must be true or false, found {other:?}", d.name),
+                        ));
+                    }
+                },
+                _ if s.is_empty() => {
+                    if d.kind == Kind::Always {
+                        return Err(bad(line, format!("empty {}", d.name)));
+                    }
+                    None
+                }
+                _ => Some(s.parse::<f64>().map_err(|_| {
+                    bad(line, format!("`{s}` is not a number in column {}", d.name))
+                })?),
+            };
+            d.set(&mut m, x);
+        }
+        metrics.push(m);
     }
+    let nc = study.controllers.len() as u64;
     let want = instances.len() as u64 * nc;
     if metrics.len() as u64 != want {
         return Err(LoadError::Bad(
@@ -187,73 +211,4 @@ pub fn parse_instances(
         ));
     }
     Ok(metrics)
-}
-
-/// Assembles shard folders into the whole study's runs, in job order, after checking that
-/// they come from one study and cover every instance exactly once.
-pub fn merge(dirs: &[PathBuf]) -> Result<(Study, Vec<Metrics>, Vec<serde_json::Value>), LoadError> {
-    let shards: Vec<Shard> = dirs
-        .iter()
-        .map(|d| load_shard(d))
-        .collect::<Result<_, _>>()?;
-    let Some(first) = shards.first() else {
-        return Err(LoadError::Bad(
-            PathBuf::from("."),
-            "no shard folders given".into(),
-        ));
-    };
-    let n = first.count;
-    let mut by_index: Vec<Option<&Shard>> = vec![None; n as usize];
-    for s in &shards {
-        if s.toml != first.toml {
-            return Err(LoadError::Bad(
-                s.dir.clone(),
-                format!(
-                    "comes from another study: its study.toml differs from {}'s",
-                    first.dir.display()
-                ),
-            ));
-        }
-        if s.count != n {
-            return Err(LoadError::Bad(
-                s.dir.clone(),
-                format!(
-                    "is shard {} of {}, but {} is one of {n}",
-                    s.index,
-                    s.count,
-                    first.dir.display()
-                ),
-            ));
-        }
-        if let Some(other) = by_index[s.index as usize] {
-            return Err(LoadError::Bad(
-                s.dir.clone(),
-                format!(
-                    "shard {} of {n} appears twice: here and in {}",
-                    s.index,
-                    other.dir.display()
-                ),
-            ));
-        }
-        by_index[s.index as usize] = Some(s);
-    }
-    if let Some(k) = by_index.iter().position(|s| s.is_none()) {
-        return Err(LoadError::Bad(
-            first.dir.clone(),
-            format!("shard {k} of {n} is missing: every instance must be covered exactly once"),
-        ));
-    }
-    let study = first.study.clone();
-    let nc = study.controllers.len();
-    let mut metrics = Vec::with_capacity(study.n_jobs() as usize);
-    for i in 0..study.n_instances() {
-        let s = by_index[(i % n) as usize].expect("checked");
-        let p = ((i / n) as usize) * nc;
-        metrics.extend_from_slice(&s.metrics[p..p + nc]);
-    }
-    Ok((
-        study,
-        metrics,
-        shards.iter().map(|s| s.manifest.clone()).collect(),
-    ))
 }

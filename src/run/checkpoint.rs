@@ -7,9 +7,9 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use super::load::{LoadError, parse_instances};
-use super::tables::write_instances;
 use crate::model::Metrics;
+use crate::results::read::{LoadError, parse_instances};
+use crate::results::write::write_instances;
 use crate::study::Study;
 
 /// Why a checkpoint folder cannot be used.

@@ -71,12 +71,12 @@ pub fn continuous_rightmost(
     Ok(c.roots_from(&seeds).first().copied())
 }
 
-/// Over one controller's cells: how many are stable, and the smallest and largest ρ.
-pub fn rho_summary(r: &[CellStability]) -> (usize, f64, f64) {
-    let n_stable = r.iter().filter(|x| x.spectrum.stable()).count();
-    let (lo, hi) = r.iter().fold((f64::INFINITY, 0.0f64), |(a, b), x| {
-        (a.min(x.spectrum.rho), b.max(x.spectrum.rho))
-    });
+/// Over one controller's cells' ρ: how many are stable, and the smallest and largest ρ.
+pub fn rho_summary(rho: &[f64]) -> (usize, f64, f64) {
+    let n_stable = rho.iter().filter(|&&x| super::stable(x)).count();
+    let (lo, hi) = rho
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(a, b), &x| (a.min(x), b.max(x)));
     (n_stable, lo, hi)
 }
 
@@ -270,4 +270,69 @@ impl<'a> DelayScan<'a> {
             return Ok((s, false));
         }
     }
+}
+
+/// The stable delay interval around each cell's true delay, per controller and cell.
+/// Cells that differ only in their delay share one scan.
+pub fn margins(study: &Study, max_delay: f64) -> Result<Vec<Vec<Option<DelayInterval>>>, String> {
+    let h = study.nominal.get(P::H);
+    let max_steps = (max_delay / h).round() as usize;
+    study
+        .controllers
+        .par_iter()
+        .map(|&kind| {
+            // Group cells by their settings other than the true delay.
+            let mut groups: Vec<(Vec<u64>, Vec<u64>)> = Vec::new();
+            for cell in 0..study.n_cells() {
+                let mut p = study.cell_params(cell);
+                p.set(P::DELAY, 0.0);
+                let key: Vec<u64> = p.v.iter().map(|x| x.to_bits()).collect();
+                match groups.iter_mut().find(|g| g.0 == key) {
+                    Some(g) => g.1.push(cell),
+                    None => groups.push((key, vec![cell])),
+                }
+            }
+            let found: Vec<Vec<(u64, Option<DelayInterval>)>> = groups
+                .par_iter()
+                .map(|(_, cells)| {
+                    let p = study.cell_params(cells[0]);
+                    let mut scan = DelayScan::new(study, &p, kind);
+                    cells
+                        .iter()
+                        .map(|&c| {
+                            let n0 = (study.cell_params(c).get(P::DELAY) / h).round() as usize;
+                            scan.interval_around(n0, max_steps.max(n0))
+                                .map(|iv| (c, iv))
+                        })
+                        .collect::<Result<Vec<_>, String>>()
+                })
+                .collect::<Result<_, _>>()?;
+            let mut out = vec![None; study.n_cells() as usize];
+            for (c, iv) in found.into_iter().flatten() {
+                out[c as usize] = iv;
+            }
+            Ok(out)
+        })
+        .collect()
+}
+
+/// The continuous-time loop's rightmost root per controller and cell, behind the joint
+/// whose sampled loop is the less stable.
+pub fn continuous_roots(
+    study: &Study,
+    rho: &[Vec<CellStability>],
+) -> Result<Vec<Vec<Option<faer::c64>>>, String> {
+    study
+        .controllers
+        .iter()
+        .enumerate()
+        .map(|(ci, &k)| {
+            (0..study.n_cells())
+                .into_par_iter()
+                .map(|c| {
+                    continuous_rightmost(study, &study.cell_params(c), k, rho[ci][c as usize].joint)
+                })
+                .collect::<Result<Vec<_>, String>>()
+        })
+        .collect::<Result<_, _>>()
 }

@@ -1,0 +1,99 @@
+//! Aggregates of runs: per sweep cell and controller, and per controller over the study.
+//! The aggregated metrics are the registry's (`model::metrics::aggregated`).
+
+use serde::Serialize;
+
+use super::stats::{self, MetricSummary};
+use crate::model::Metrics;
+use crate::model::metrics::aggregated;
+use crate::study::Study;
+
+/// Aggregates of one cell × controller.
+#[derive(Clone, Debug, Serialize)]
+pub struct CellSummary {
+    pub cell: u64,
+    pub coords: Vec<(String, f64)>,
+    pub controller: String,
+    pub n: u64,
+    pub diverged: u64,
+    pub diverged_frac: f64,
+    pub diverged_ci95: (f64, f64),
+    pub metrics: Vec<(String, MetricSummary)>,
+}
+
+impl CellSummary {
+    /// The summary of metric `name` (one of the aggregated metrics).
+    pub fn metric(&self, name: &str) -> &MetricSummary {
+        &self
+            .metrics
+            .iter()
+            .find(|(n, _)| n == name)
+            .unwrap_or_else(|| panic!("{name} is not an aggregated metric"))
+            .1
+    }
+}
+
+fn aggregate<'a>(
+    cell: u64,
+    coords: Vec<(String, f64)>,
+    controller: &str,
+    ms: impl Iterator<Item = &'a Metrics>,
+) -> CellSummary {
+    let ms: Vec<&Metrics> = ms.collect();
+    let n = ms.len() as u64;
+    let k = ms.iter().filter(|m| m.diverged).count() as u64;
+    let metrics = aggregated()
+        .into_iter()
+        .map(|d| {
+            let xs: Vec<f64> = ms.iter().filter_map(|m| d.get(m)).collect();
+            (d.name.to_string(), stats::summarize(xs))
+        })
+        .collect();
+    CellSummary {
+        cell,
+        coords,
+        controller: controller.to_string(),
+        n,
+        diverged: k,
+        diverged_frac: if n > 0 { k as f64 / n as f64 } else { 0.0 },
+        diverged_ci95: stats::clopper_pearson(k, n, 0.95),
+        metrics,
+    }
+}
+
+/// Per cell and controller, in cell order then the study's controller order; `metrics`
+/// holds every run of the study in job order.
+pub fn cell_summaries(study: &Study, metrics: &[Metrics]) -> Vec<CellSummary> {
+    let nc = study.controllers.len();
+    let per_cell = study.samples as usize * nc;
+    let mut out = Vec::new();
+    for cell in 0..study.n_cells() {
+        let coords: Vec<(String, f64)> = study
+            .sweep
+            .iter()
+            .map(|a| a.key.clone())
+            .zip(study.cell_values(cell))
+            .collect();
+        let block = &metrics[cell as usize * per_cell..(cell as usize + 1) * per_cell];
+        for (ci, c) in study.controllers.iter().enumerate() {
+            out.push(aggregate(
+                cell,
+                coords.clone(),
+                c.name(),
+                block.iter().skip(ci).step_by(nc),
+            ));
+        }
+    }
+    out
+}
+
+/// Per controller over the given runs (whole instances, in job order).
+pub fn controller_summaries(study: &Study, metrics: &[Metrics]) -> Vec<CellSummary> {
+    let nc = study.controllers.len();
+    study
+        .controllers
+        .iter()
+        .enumerate()
+        .map(|(ci, c)| aggregate(0, Vec::new(), c.name(), metrics.iter().skip(ci).step_by(nc)))
+        .collect()
+}

@@ -1,0 +1,12 @@
+//! The results folder, the one format between a run and everything after it: `write`
+//! fills one (or a shard's) atomically, `read` loads one back and checks it against its
+//! `study.toml`. Columns are named by the metric registry (`model::metrics::METRICS`) and
+//! read by name.
+
+pub mod read;
+pub mod write;
+
+pub use crate::analysis::stability::{ControllerStability, LinearStability};
+
+/// The file that holds the run's [`LinearStability`].
+pub const LINEAR_STABILITY: &str = "linear_stability.json";

@@ -1,0 +1,184 @@
+//! Executing a planned run: chunk by chunk through `engine::repeats` and the chosen
+//! engine, each finished chunk checkpointed; on a stop request (Ctrl-C) after the running
+//! chunk, the aggregates of what finished are saved and the resume command returned; at
+//! the end the results folder (or a shard's) is written atomically and the report drawn.
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Instant, SystemTime, UNIX_EPOCH};
+
+use anyhow::Result;
+
+use super::checkpoint::Partial;
+use super::plan::{Plan, RunArgs, plan, resume_command};
+use super::progress::Progress;
+use crate::analysis::aggregate::controller_summaries;
+use crate::analysis::stability::LinearStability;
+use crate::engine::Batch;
+use crate::engine::repeats::Repeats;
+use crate::results::write;
+
+/// How a run ended.
+#[derive(Debug)]
+pub enum Outcome {
+    /// The results (or shard) folder is complete.
+    Done { out: PathBuf },
+    /// Stopped on request after a chunk; `resume` continues it.
+    Interrupted { resume: String },
+}
+
+/// Plans and runs `args`. `stop` is polled after each chunk.
+pub fn execute(args: &RunArgs, stop: &AtomicBool) -> Result<Outcome> {
+    let p = plan(args, &|k| std::env::var(k).ok())?;
+    run_plan(args, p, stop)
+}
+
+fn now_unix_s() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs())
+}
+
+fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
+    let s = &p.study;
+    let nc = s.controllers.len() as u64;
+    let partial = Partial::open(
+        &p.out,
+        s,
+        args.resume,
+        args.force,
+        args.chunk,
+        p.default_chunk,
+    )?;
+    let chunks: Vec<&[u64]> = p.instances.chunks(partial.chunk as usize).collect();
+    eprintln!(
+        "running {}: {} instances × {} controllers = {} runs of {} steps on {}",
+        s.name,
+        s.n_instances(),
+        s.controllers.len(),
+        s.n_jobs(),
+        s.steps_per_job(),
+        p.engine.describe()
+    );
+    for n in s.inert_notes() {
+        eprintln!("note: {n}");
+    }
+    let started = now_unix_s();
+    let progress = Progress::new(p.instances.len() as u64 * nc, s.steps_per_job());
+    let t0 = Instant::now();
+    let mut done_jobs = 0u64;
+    // Integrated by this process (the rest were resumed or copied by engine::repeats).
+    let mut ran_jobs = 0u64;
+    let mut repeats = Repeats::new(s);
+    for (c, inst) in chunks.iter().enumerate() {
+        let cj = s.jobs_of(inst);
+        if partial.done(c) {
+            done_jobs += cj.len() as u64;
+            progress
+                .skipped
+                .store(done_jobs - ran_jobs, Ordering::Relaxed);
+            progress.tick(done_jobs);
+            continue;
+        }
+        {
+            let base = done_jobs;
+            let m = repeats.run(s, &cj, |todo| {
+                ran_jobs += todo.len() as u64;
+                let batch = Batch::of(s, todo)?;
+                p.engine.run(&batch, &|d| progress.tick(base + d))
+            });
+            let m = match m {
+                Ok(m) => m,
+                Err(e) => {
+                    // Nothing half-written: a checkpoint with no finished chunk goes too.
+                    if !partial.any_saved() {
+                        partial.remove();
+                    }
+                    return Err(e);
+                }
+            };
+            partial.write(c, s, inst, &m)?;
+        }
+        done_jobs += cj.len() as u64;
+        progress
+            .skipped
+            .store(done_jobs - ran_jobs, Ordering::Relaxed);
+        progress.tick(done_jobs);
+        if stop.load(Ordering::SeqCst) && c + 1 < chunks.len() {
+            progress.finish();
+            let resume = interrupted(args, &p, &partial, &chunks, c)?;
+            return Ok(Outcome::Interrupted { resume });
+        }
+    }
+    let metrics = partial.read_all(s, &chunks)?;
+    let wall = t0.elapsed().as_secs_f64();
+    progress.finish();
+    let rate = (ran_jobs.max(1) * s.steps_per_job()) as f64 / wall.max(1e-9);
+    let info = p.engine.run_info(started, wall, rate, repeats.copied);
+    if let Some((k, n)) = p.shard {
+        write::write_shard(&p.out, s, (k, n), &metrics, &info, args.force)?;
+        partial.remove();
+        eprintln!(
+            "shard {k} of {n}: {} runs in {wall:.2} s ({rate:.3e} instance-steps/s); merge the shards with `mc-study merge DIR... --out DIR`",
+            metrics.len()
+        );
+        return Ok(Outcome::Done { out: p.out });
+    }
+    let linear = LinearStability::of(s).map_err(anyhow::Error::msg)?;
+    write::write_all(&p.out, s, &metrics, &linear, &info, args.force)?;
+    partial.remove();
+    // The report is built from the saved folder, exactly as `mc-study report` rebuilds it.
+    let report = super::report(&p.out).map_err(|e| {
+        anyhow::anyhow!(
+            "the results are saved in {}, but the report failed: {e:#}",
+            p.out.display()
+        )
+    })?;
+    eprintln!("report: {}", report.display());
+    let div = metrics.iter().filter(|m| m.diverged).count();
+    eprintln!(
+        "done in {wall:.2} s ({rate:.3e} instance-steps/s); {div} of {} runs diverged",
+        metrics.len()
+    );
+    Ok(Outcome::Done { out: p.out })
+}
+
+/// After chunk `c`: saves and prints the per-controller aggregates of the finished chunks
+/// and returns the command that resumes.
+fn interrupted(
+    args: &RunArgs,
+    p: &Plan,
+    partial: &Partial,
+    chunks: &[&[u64]],
+    c: usize,
+) -> Result<String> {
+    let s = &p.study;
+    let finished = partial.read_chunks(s, chunks)?;
+    let summ = controller_summaries(s, &finished);
+    partial.write_summary(&serde_json::json!({
+        "study": s.name,
+        "finished_instances": finished.len() / s.controllers.len(),
+        "of_instances": p.instances.len(),
+        "controllers": summ,
+    }))?;
+    for c in &summ {
+        let p95 = c
+            .metric("ub")
+            .quantile("p95")
+            .map_or_else(|| "–".into(), |q| format!("{:.4}", q.value));
+        eprintln!(
+            "  so far, {}: {} runs, {:.1} % diverged, ub p95 {p95} rad",
+            c.controller,
+            c.n,
+            100.0 * c.diverged_frac
+        );
+    }
+    let again = resume_command(args);
+    eprintln!(
+        "interrupted: {} of {} chunks are saved in {}; continue with\n  {again}",
+        c + 1,
+        chunks.len(),
+        partial.dir.display()
+    );
+    Ok(again)
+}

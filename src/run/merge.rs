@@ -1,0 +1,138 @@
+//! `mc-study merge`: shard folders assembled into one results folder whose tables are
+//! byte-identical to an unsharded run's, after checking that the shards come from one
+//! study and cover every instance exactly once. The manifest adds up the shards'.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Result;
+
+use crate::analysis::stability::LinearStability;
+use crate::model::Metrics;
+use crate::results::read::{LoadError, Shard, load_shard};
+use crate::results::write::{self, RunInfo};
+use crate::study::Study;
+
+/// Merges `dirs` into `out` and draws its report.
+pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<()> {
+    let (s, metrics, manifests) = assemble(dirs)?;
+    write::check_out(out, force)?;
+    let info = merged_info(&s, &manifests);
+    let linear = LinearStability::of(&s).map_err(anyhow::Error::msg)?;
+    write::write_all(out, &s, &metrics, &linear, &info, force)?;
+    super::report(out)?;
+    eprintln!("merged {} shards: {} runs", dirs.len(), metrics.len());
+    Ok(())
+}
+
+/// The merged run's manifest: wall times and copied runs summed, backends listed, the
+/// earliest start, the rate over the integrated runs.
+pub fn merged_info(s: &Study, manifests: &[serde_json::Value]) -> RunInfo {
+    let get = |k: &str| {
+        manifests
+            .iter()
+            .filter_map(|m| m[k].as_f64())
+            .collect::<Vec<_>>()
+    };
+    let wall: f64 = get("wall_s").iter().sum();
+    let copied = (get("copied_runs").iter().sum::<f64>() as u64).min(s.n_jobs());
+    let mut backends: Vec<String> = manifests
+        .iter()
+        .filter_map(|m| m["backend"].as_str().map(str::to_string))
+        .collect();
+    backends.sort();
+    backends.dedup();
+    RunInfo {
+        tool: "mc-study".into(),
+        version: env!("CARGO_PKG_VERSION").into(),
+        git_commit: manifests[0]["git_commit"]
+            .as_str()
+            .unwrap_or("unknown")
+            .to_string(),
+        backend: backends.join(" + "),
+        threads: manifests[0]["threads"].as_u64().unwrap_or(0) as usize,
+        precision: manifests[0]["precision"]
+            .as_str()
+            .unwrap_or("f64")
+            .to_string(),
+        started_unix_s: manifests
+            .iter()
+            .filter_map(|m| m["started_unix_s"].as_u64())
+            .min()
+            .unwrap_or(0),
+        wall_s: wall,
+        instance_steps_per_s: ((s.n_jobs() - copied) * s.steps_per_job()) as f64 / wall.max(1e-9),
+        copied_runs: copied,
+    }
+}
+
+/// Assembles shard folders into the whole study's runs, in job order, after checking that
+/// they come from one study and cover every instance exactly once.
+pub fn assemble(
+    dirs: &[PathBuf],
+) -> Result<(Study, Vec<Metrics>, Vec<serde_json::Value>), LoadError> {
+    let shards: Vec<Shard> = dirs
+        .iter()
+        .map(|d| load_shard(d))
+        .collect::<Result<_, _>>()?;
+    let Some(first) = shards.first() else {
+        return Err(LoadError::Bad(
+            PathBuf::from("."),
+            "no shard folders given".into(),
+        ));
+    };
+    let n = first.count;
+    let mut by_index: Vec<Option<&Shard>> = vec![None; n as usize];
+    for s in &shards {
+        if s.toml != first.toml {
+            return Err(LoadError::Bad(
+                s.dir.clone(),
+                format!(
+                    "comes from another study: its study.toml differs from {}'s",
+                    first.dir.display()
+                ),
+            ));
+        }
+        if s.count != n {
+            return Err(LoadError::Bad(
+                s.dir.clone(),
+                format!(
+                    "is shard {} of {}, but {} is one of {n}",
+                    s.index,
+                    s.count,
+                    first.dir.display()
+                ),
+            ));
+        }
+        if let Some(other) = by_index[s.index as usize] {
+            return Err(LoadError::Bad(
+                s.dir.clone(),
+                format!(
+                    "shard {} of {n} appears twice: here and in {}",
+                    s.index,
+                    other.dir.display()
+                ),
+            ));
+        }
+        by_index[s.index as usize] = Some(s);
+    }
+    if let Some(k) = by_index.iter().position(|s| s.is_none()) {
+        return Err(LoadError::Bad(
+            first.dir.clone(),
+            format!("shard {k} of {n} is missing: every instance must be covered exactly once"),
+        ));
+    }
+    let study = first.study.clone();
+    let nc = study.controllers.len();
+    let mut metrics = Vec::with_capacity(study.n_jobs() as usize);
+    for i in 0..study.n_instances() {
+        // Instance i is row i div n of shard i mod n (`Study::shard_instances`).
+        let s = by_index[(i % n) as usize].expect("checked");
+        let p = ((i / n) as usize) * nc;
+        metrics.extend_from_slice(&s.metrics[p..p + nc]);
+    }
+    Ok((
+        study,
+        metrics,
+        shards.iter().map(|s| s.manifest.clone()).collect(),
+    ))
+}

@@ -1,0 +1,96 @@
+//! The commands' work, as a library: `execute` runs a study (plan, chunks, progress,
+//! Ctrl-C, checkpoints in `checkpoint`, shards from `plan`), `merge` assembles shards,
+//! `verify` runs both engines on the same jobs, `sim` one traced run, `bench` the engines'
+//! speed, `stability` the linear-loop analysis of a study. `main.rs` only parses flags
+//! and calls these.
+
+pub mod bench;
+pub mod checkpoint;
+pub mod execute;
+pub mod merge;
+pub mod plan;
+pub mod progress;
+pub mod sim;
+pub mod stability;
+pub mod verify;
+
+use crate::engine::{Batch, cpu, gpu};
+use crate::model::Metrics;
+use crate::results::write::RunInfo;
+
+/// Which engine integrates the runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Backend {
+    /// The float64 reference engine on a rayon thread pool.
+    Cpu,
+    /// The float32 WGSL engine on any wgpu adapter (a software one such as lavapipe too).
+    Gpu,
+    /// A hardware GPU adapter if there is one, else the CPU engine.
+    Auto,
+}
+
+/// The engine a run uses, opened.
+pub enum Engine {
+    Cpu { threads: usize },
+    Gpu(Box<gpu::Gpu>),
+}
+
+impl Engine {
+    /// Integrates `batch` on this engine; `progress(done)` as runs finish.
+    pub fn run(
+        &self,
+        batch: &Batch,
+        progress: &(dyn Fn(u64) + Sync),
+    ) -> anyhow::Result<Vec<Metrics>> {
+        Ok(match self {
+            Engine::Cpu { threads } => cpu::run(batch, *threads, progress)?,
+            Engine::Gpu(g) => g.run(batch, progress)?,
+        })
+    }
+    /// How the manifest and the progress line name it.
+    pub fn describe(&self) -> String {
+        match self {
+            Engine::Cpu { threads } => format!("the CPU engine ({threads} threads)"),
+            Engine::Gpu(g) => format!("the GPU engine on {}", g.adapter),
+        }
+    }
+    /// A hardware GPU (not a software rasterizer).
+    pub fn hardware_gpu(&self) -> bool {
+        matches!(self, Engine::Gpu(g) if !g.software)
+    }
+    /// The manifest's description of a run on this engine.
+    pub fn run_info(&self, started_unix_s: u64, wall_s: f64, rate: f64, copied: u64) -> RunInfo {
+        let (backend, threads, precision) = match self {
+            Engine::Cpu { threads } => ("cpu".to_string(), *threads, "f64"),
+            Engine::Gpu(g) => (format!("gpu: {}", g.adapter), 1, "f32"),
+        };
+        RunInfo {
+            tool: "mc-study".into(),
+            version: env!("CARGO_PKG_VERSION").into(),
+            git_commit: crate::GIT_COMMIT.into(),
+            backend,
+            threads,
+            precision: precision.into(),
+            started_unix_s,
+            wall_s,
+            instance_steps_per_s: rate,
+            copied_runs: copied,
+        }
+    }
+}
+
+/// Cores to use for `threads` (0: all).
+pub fn threads(threads: usize) -> usize {
+    if threads == 0 {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    } else {
+        threads
+    }
+}
+
+/// `mc-study report DIR`: loads the saved results folder and draws `report.md` and
+/// `charts/` from it; returns the report's path.
+pub fn report(dir: &std::path::Path) -> anyhow::Result<std::path::PathBuf> {
+    let res = crate::results::read::load(dir)?;
+    crate::report::page::generate(&res).map_err(anyhow::Error::msg)
+}

@@ -1,0 +1,184 @@
+//! Planning a run before anything is integrated: the study, its results folder, the
+//! instances of this run (all, or a shard's), the engine, and the checkpoint chunk size.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+
+use super::{Backend, Engine};
+use crate::engine::gpu;
+use crate::study::{self, Study};
+
+/// What `mc-study run` was asked to do.
+#[derive(Clone, Debug)]
+pub struct RunArgs {
+    pub study: PathBuf,
+    pub out: Option<PathBuf>,
+    pub backend: Backend,
+    pub adapter: Option<String>,
+    /// Worker threads (0: all cores).
+    pub threads: usize,
+    pub sets: Vec<String>,
+    pub force: bool,
+    /// `K/N`, `slurm` or `k8s/N`.
+    pub shard: Option<String>,
+    pub resume: bool,
+    pub chunk: Option<u64>,
+}
+
+/// A run, planned.
+pub struct Plan {
+    pub study: Study,
+    pub out: PathBuf,
+    pub shard: Option<(u64, u64)>,
+    /// The instances this run integrates, in order.
+    pub instances: Vec<u64>,
+    pub engine: Engine,
+    /// Instances per chunk unless `--chunk` or the checkpoint says otherwise.
+    pub default_chunk: u64,
+}
+
+/// Plans `args`; `env` reads the environment (the cluster's shard variables).
+pub fn plan(args: &RunArgs, env: &dyn Fn(&str) -> Option<String>) -> Result<Plan> {
+    let s = study::validate::load(&args.study, &args.sets)?;
+    let shard = args
+        .shard
+        .as_deref()
+        .map(|x| parse_shard(x, env))
+        .transpose()?;
+    let out = args.out.clone().unwrap_or_else(|| default_out(&s, shard));
+    let instances = match shard {
+        Some((k, n)) => s.shard_instances(k, n),
+        None => (0..s.n_instances()).collect(),
+    };
+    crate::results::write::check_out(&out, args.force)?;
+    let engine = open_engine(&s, args.backend, args.adapter.as_deref(), args.threads)?;
+    let default_chunk = default_chunk(
+        instances.len() as u64,
+        s.controllers.len() as u64,
+        engine.hardware_gpu(),
+    );
+    Ok(Plan {
+        study: s,
+        out,
+        shard,
+        instances,
+        engine,
+        default_chunk,
+    })
+}
+
+/// `results/<name>`, or `results/<name>.shard-K-of-N` for a shard.
+pub fn default_out(s: &Study, shard: Option<(u64, u64)>) -> PathBuf {
+    match shard {
+        Some((k, n)) => PathBuf::from("results").join(format!("{}.shard-{k}-of-{n}", s.name)),
+        None => PathBuf::from("results").join(&s.name),
+    }
+}
+
+/// Chunks of about 1/100 of the run, at least 64 instances; on a hardware GPU at least
+/// 2^18 runs, enough to fill a data-centre GPU (progress is reported per dispatch there,
+/// so large chunks cost only the granularity of Ctrl-C).
+pub fn default_chunk(instances: u64, controllers: u64, hardware_gpu: bool) -> u64 {
+    let mut c = (instances / 100).max(64);
+    if hardware_gpu {
+        c = c.max((1u64 << 18).div_ceil(controllers.max(1)));
+    }
+    c
+}
+
+/// Opens the engine `backend` asks for; `auto` says on stderr why it took the CPU.
+pub fn open_engine(
+    s: &Study,
+    backend: Backend,
+    adapter: Option<&str>,
+    threads: usize,
+) -> Result<Engine> {
+    let cpu = Engine::Cpu {
+        threads: super::threads(threads),
+    };
+    Ok(match backend {
+        Backend::Cpu => cpu,
+        Backend::Gpu => {
+            gpu::check_supported(s)?;
+            Engine::Gpu(Box::new(gpu::Gpu::open(adapter)?))
+        }
+        Backend::Auto => match gpu::Gpu::open(adapter) {
+            Ok(g) if g.software => {
+                eprintln!(
+                    "auto: only a software adapter ({}) was found; using the CPU engine",
+                    g.adapter
+                );
+                cpu
+            }
+            Ok(g) => match gpu::check_supported(s) {
+                Ok(()) => Engine::Gpu(Box::new(g)),
+                Err(e) => {
+                    eprintln!("auto: {e}; using the CPU engine");
+                    cpu
+                }
+            },
+            Err(e) => {
+                eprintln!("auto: {e}; using the CPU engine");
+                cpu
+            }
+        },
+    })
+}
+
+/// The command that resumes an interrupted run of `args` (without `--chunk`: the
+/// checkpoint records it).
+pub fn resume_command(args: &RunArgs) -> String {
+    let mut again = format!("mc-study run {} --resume", args.study.display());
+    for x in &args.sets {
+        again.push_str(&format!(" --set '{x}'"));
+    }
+    if let Some(o) = args.out.as_ref() {
+        again.push_str(&format!(" --out {}", o.display()));
+    }
+    if let Some(sh) = args.shard.as_ref() {
+        again.push_str(&format!(" --shard {sh}"));
+    }
+    again
+}
+
+/// `K/N`, `slurm` or `k8s/N` → (K, N); `env` reads the environment.
+pub fn parse_shard(spec: &str, env: &dyn Fn(&str) -> Option<String>) -> Result<(u64, u64)> {
+    let num = |name: &str, v: &str| {
+        v.trim()
+            .parse::<u64>()
+            .with_context(|| format!("{name} = `{v}` is not a whole number"))
+    };
+    let var = |name: &str| {
+        env(name).with_context(|| {
+            format!("--shard {spec}: {name} is not set (is this running as an array task?)")
+        })
+    };
+    let (k, n) = if spec == "slurm" {
+        let id = num("SLURM_ARRAY_TASK_ID", &var("SLURM_ARRAY_TASK_ID")?)?;
+        let min = match env("SLURM_ARRAY_TASK_MIN") {
+            Some(v) => num("SLURM_ARRAY_TASK_MIN", &v)?,
+            None => 0,
+        };
+        let n = num("SLURM_ARRAY_TASK_COUNT", &var("SLURM_ARRAY_TASK_COUNT")?)?;
+        (
+            id.checked_sub(min).with_context(|| {
+                format!("SLURM_ARRAY_TASK_ID {id} is below SLURM_ARRAY_TASK_MIN {min}")
+            })?,
+            n,
+        )
+    } else if let Some(n) = spec.strip_prefix("k8s/") {
+        (
+            num("JOB_COMPLETION_INDEX", &var("JOB_COMPLETION_INDEX")?)?,
+            num("the shard count", n)?,
+        )
+    } else if let Some((k, n)) = spec.split_once('/') {
+        (num("K", k)?, num("N", n)?)
+    } else {
+        bail!("--shard `{spec}`: expected K/N (e.g. 0/4), `slurm`, or `k8s/N`");
+    };
+    if n == 0 || k >= n {
+        bail!("--shard: shard {k} of {n} does not exist; expected 0 <= K < N");
+    }
+    Ok((k, n))
+}

@@ -1,0 +1,24 @@
+//! `mc-study stability`: the linear-loop analysis of every cell (`analysis::stability`),
+//! written as a folder (`report::stability`).
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Result, bail};
+
+use crate::analysis::stability::StudyStability;
+use crate::study::Study;
+
+/// Analyses `s` with delay-margin scans up to `max_delay` [s] and writes `out`; returns
+/// the path of `stability.md` and the seconds it took.
+pub fn stability(s: &Study, out: &Path, force: bool, max_delay: f64) -> Result<(PathBuf, f64)> {
+    if !(max_delay > 0.0 && max_delay <= 2.0) {
+        bail!("--max-delay {max_delay} is out of range: expected a delay in (0, 2] s");
+    }
+    crate::results::write::check_out(out, force)?;
+    let t0 = Instant::now();
+    let a = StudyStability::of(s, max_delay).map_err(anyhow::Error::msg)?;
+    let md = crate::report::stability::write(s, &a, out, force, max_delay)
+        .map_err(anyhow::Error::msg)?;
+    Ok((md, t0.elapsed().as_secs_f64()))
+}

@@ -1,0 +1,52 @@
+//! `mc-study verify`: the same jobs on the GPU and CPU engines, compared run by run with
+//! a conditioning probe, or by distribution where backlash makes single runs depend on
+//! rounding (`engine::verify`).
+
+use std::time::Instant;
+
+use anyhow::Result;
+
+use crate::engine::verify::{Report, backlash_active, compare, compare_distributions, probe_study};
+use crate::engine::{Batch, cpu, gpu};
+use crate::study::Study;
+
+/// The comparison with both engines' wall times [s].
+pub struct Verified {
+    pub report: Report,
+    pub adapter: String,
+    pub gpu_s: f64,
+    pub cpu_s: f64,
+}
+
+/// Runs every job of `s` on both engines and compares them.
+pub fn verify(s: &Study, adapter: Option<&str>) -> Result<Verified> {
+    gpu::check_supported(s)?;
+    let g = gpu::Gpu::open(adapter)?;
+    eprintln!(
+        "verifying {}: {} runs on {} against the CPU engine (f64)",
+        s.name,
+        s.n_jobs(),
+        g.adapter
+    );
+    let batch = Batch::all(s)?;
+    let t0 = Instant::now();
+    let got = g.run(&batch, &|_| {})?;
+    let gpu_s = t0.elapsed().as_secs_f64();
+    let t0 = Instant::now();
+    let want = cpu::run(&batch, 0, &|_| {})?;
+    let cpu_s = t0.elapsed().as_secs_f64();
+    let report = if backlash_active(s) {
+        compare_distributions(&got, &want)
+    } else {
+        // The conditioning probe: the same runs under a tiny persistent perturbation.
+        let sp = probe_study(s);
+        let probe = cpu::run(&Batch::all(&sp)?, 0, &|_| {})?;
+        compare(&got, &want, Some(&probe))
+    };
+    Ok(Verified {
+        report,
+        adapter: g.adapter.clone(),
+        gpu_s,
+        cpu_s,
+    })
+}

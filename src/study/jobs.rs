@@ -1,0 +1,101 @@
+//! Jobs and shards: the numbering every engine, table and checkpoint shares. Instance
+//! `i = cell · samples + sample` (cells axis 0 fastest), and job `j = i · C + c` runs
+//! instance `i` with the study's controller `c` of `C`; a shard `k` of `n` holds the
+//! instances with `i mod n = k`. This file is the only place that does that arithmetic.
+
+use super::Study;
+use crate::model::{ControllerKind, InstanceSpec};
+
+/// One job of a study: an instance with one of the study's controllers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Job {
+    pub id: u64,
+    pub instance: u64,
+    /// Index into `Study::controllers`.
+    pub controller: usize,
+}
+
+impl Study {
+    /// The sweep cell of instance `i`.
+    pub fn cell_of(&self, i: u64) -> u64 {
+        i / self.samples
+    }
+    /// The sample (within its cell) of instance `i`: what keys its random draws.
+    pub fn sample_of(&self, i: u64) -> u64 {
+        i % self.samples
+    }
+    /// Job `j`.
+    pub fn job(&self, j: u64) -> Job {
+        let nc = self.controllers.len() as u64;
+        Job {
+            id: j,
+            instance: j / nc,
+            controller: (j % nc) as usize,
+        }
+    }
+    /// The id of instance `instance` with controller index `controller`.
+    pub fn job_id(&self, instance: u64, controller: usize) -> u64 {
+        instance * self.controllers.len() as u64 + controller as u64
+    }
+    /// The controller of job `j`.
+    pub fn job_controller(&self, j: u64) -> ControllerKind {
+        self.controllers[self.job(j).controller]
+    }
+    /// Every job of the listed instances, in order (each instance with every controller).
+    pub fn jobs_of(&self, instances: &[u64]) -> Vec<u64> {
+        let nc = self.controllers.len();
+        instances
+            .iter()
+            .flat_map(|&i| (0..nc).map(move |c| (i, c)))
+            .map(|(i, c)| self.job_id(i, c))
+            .collect()
+    }
+    /// The full specification of job `j`.
+    pub fn job_spec(&self, j: u64) -> InstanceSpec {
+        let job = self.job(j);
+        self.spec(job.instance, self.controllers[job.controller])
+    }
+    /// The instances of shard `k` of `n`: every `i` with `i mod n = k` (round robin, so
+    /// every shard gets a share of every cell).
+    pub fn shard_instances(&self, k: u64, n: u64) -> Vec<u64> {
+        (k..self.n_instances()).step_by(n as usize).collect()
+    }
+}
+
+impl Study {
+    /// What `mc-study validate` prints: the study's size, axes, draws and inert keys.
+    pub fn describe(&self) -> String {
+        use std::fmt::Write as _;
+        let mut o = String::new();
+        writeln!(
+            o,
+            "study {}: {} cells × {} samples = {} instances, {} controllers → {} runs, {} plant steps each, {:.3e} instance-steps",
+            self.name,
+            self.n_cells(),
+            self.samples,
+            self.n_instances(),
+            self.controllers.len(),
+            self.n_jobs(),
+            self.steps_per_job(),
+            (self.n_jobs() * self.steps_per_job()) as f64
+        )
+        .ok();
+        for a in &self.sweep {
+            writeln!(
+                o,
+                "  sweep {} over {} values: {:?}",
+                a.key,
+                a.values.len(),
+                a.values
+            )
+            .ok();
+        }
+        for r in &self.random {
+            writeln!(o, "  random {} ~ {:?}", r.key, r.dist).ok();
+        }
+        for n in self.inert_notes() {
+            writeln!(o, "  note: {n}").ok();
+        }
+        o
+    }
+}
