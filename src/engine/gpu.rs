@@ -354,7 +354,7 @@ fn metrics(s: &GpuState, sim: &SimConfig, spec: &InstanceSpec, table: &RefTable<
         sat: s.sat as usize,
         samples: s.samples as usize,
     };
-    let diverged_at = (s.diverged_at != 0).then(|| s.diverged_at as f64 * sim.h);
+    let diverged_at = (s.diverged_at != 0).then_some(s.diverged_at as f64 * sim.h);
     if sim.n_window == 0 && diverged_at.is_none() {
         let (e, ee2) = start_window(spec, f64::to2(table.q[0]), f64::to2(table.p[0]));
         let e = glam::DVec2::from(e);

@@ -7,6 +7,7 @@
 use std::fmt;
 
 use crate::model::Metrics;
+use crate::model::metrics::{compared, metric};
 
 /// Relative tolerance per instance on ub, ise_* and ee_ub: float32 against float64. The
 /// largest difference measured on well-conditioned runs (α = 0) is 6.8e-4, on a per-joint
@@ -38,7 +39,14 @@ pub struct Report {
     pub ks: Vec<(&'static str, f64, f64)>,
     /// Runs left out of the run-by-run comparison as ill-conditioned.
     pub ill_conditioned: usize,
+    /// `(got, want)` run counts where they differ: the lists are not of the same jobs,
+    /// and the comparison fails.
+    pub length_mismatch: Option<(usize, usize)>,
     pub pass: bool,
+}
+
+fn mismatch(got: &[Metrics], want: &[Metrics]) -> Option<(usize, usize)> {
+    (got.len() != want.len()).then_some((got.len(), want.len()))
 }
 
 /// Two-sample Kolmogorov–Smirnov statistic `sup |F1 − F2|` (a diverged run counts as +∞,
@@ -76,11 +84,12 @@ pub fn compare_distributions(got: &[Metrics], want: &[Metrics]) -> Report {
             .collect()
     };
     let crit = ks_critical(got.len(), want.len());
-    let ks: Vec<_> = NAMES
-        .iter()
-        .map(|&n| (n, ks_statistic(sample(got, n), sample(want, n)), crit))
+    let ks: Vec<_> = names()
+        .into_iter()
+        .map(|n| (n, ks_statistic(sample(got, n), sample(want, n)), crit))
         .collect();
-    let pass = ks.iter().all(|(_, d, c)| d <= c);
+    let length_mismatch = mismatch(got, want);
+    let pass = length_mismatch.is_none() && ks.iter().all(|(_, d, c)| d <= c);
     let verdict_differs = got
         .iter()
         .zip(want)
@@ -92,20 +101,18 @@ pub fn compare_distributions(got: &[Metrics], want: &[Metrics]) -> Report {
         metrics: Vec::new(),
         ks,
         ill_conditioned: 0,
+        length_mismatch,
         pass,
     }
 }
 
 fn get(m: &Metrics, name: &str) -> Option<f64> {
-    match name {
-        "ub" => m.ub,
-        "ub_1" => m.ub_j[0],
-        "ub_2" => m.ub_j[1],
-        "ise_1" => m.ise[0],
-        "ise_2" => m.ise[1],
-        "ee_ub" => m.ee_ub,
-        _ => None,
-    }
+    metric(name).and_then(|d| d.get(m))
+}
+
+/// The compared metrics' names (the registry's `compared`, in its order).
+fn names() -> Vec<&'static str> {
+    compared().iter().map(|d| d.name).collect()
 }
 
 /// The persistent perturbation that probes a run's conditioning: encoder noise of this
@@ -142,21 +149,21 @@ pub fn ill_conditioned(want: &Metrics, probe: &Metrics) -> bool {
     if want.diverged != probe.diverged {
         return true;
     }
-    NAMES.iter().any(|&n| match (get(want, n), get(probe, n)) {
-        (Some(a), Some(b)) => (a - b).abs() > 0.01 * (RTOL * a.abs() + ATOL),
-        _ => false,
-    })
+    names()
+        .into_iter()
+        .any(|n| match (get(want, n), get(probe, n)) {
+            (Some(a), Some(b)) => (a - b).abs() > 0.01 * (RTOL * a.abs() + ATOL),
+            _ => false,
+        })
 }
-
-const NAMES: [&str; 6] = ["ub", "ub_1", "ub_2", "ise_1", "ise_2", "ee_ub"];
 
 /// Compares `got` (GPU) with `want` (CPU) job by job. With `probe` (the CPU run under
 /// [`PROBE_SIGMA`]), ill-conditioned runs are left out of the run-by-run comparison and,
 /// if there are any, the whole sample is compared by distribution as well.
 pub fn compare(got: &[Metrics], want: &[Metrics], probe: Option<&[Metrics]>) -> Report {
-    let mut metrics: Vec<MetricDiff> = NAMES
-        .iter()
-        .map(|&name| MetricDiff {
+    let mut metrics: Vec<MetricDiff> = names()
+        .into_iter()
+        .map(|name| MetricDiff {
             name,
             max_abs: 0.0,
             max_rel: 0.0,
@@ -167,7 +174,7 @@ pub fn compare(got: &[Metrics], want: &[Metrics], probe: Option<&[Metrics]>) -> 
     let mut verdict_differs = 0;
     let mut excluded = 0;
     for (j, (g, w)) in got.iter().zip(want).enumerate() {
-        if probe.is_some_and(|p| ill_conditioned(w, &p[j])) {
+        if probe.is_some_and(|p| p.get(j).is_none_or(|p| ill_conditioned(w, p))) {
             excluded += 1;
             continue;
         }
@@ -190,7 +197,9 @@ pub fn compare(got: &[Metrics], want: &[Metrics], probe: Option<&[Metrics]>) -> 
             }
         }
     }
-    let mut pass = verdict_differs == 0 && metrics.iter().all(|d| d.fails == 0);
+    let length_mismatch = mismatch(got, want).or(probe.and_then(|p| mismatch(p, want)));
+    let mut pass =
+        length_mismatch.is_none() && verdict_differs == 0 && metrics.iter().all(|d| d.fails == 0);
     let mut ks = Vec::new();
     if excluded > 0 {
         let dist = compare_distributions(got, want);
@@ -203,6 +212,7 @@ pub fn compare(got: &[Metrics], want: &[Metrics], probe: Option<&[Metrics]>) -> 
         ill_conditioned: excluded,
         metrics,
         ks,
+        length_mismatch,
         pass,
     }
 }
@@ -223,6 +233,12 @@ impl Report {
 
 impl fmt::Display for Report {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if let Some((g, w)) = self.length_mismatch {
+            writeln!(
+                f,
+                "the engines returned different numbers of runs ({g} against {w}): not the same jobs"
+            )?;
+        }
         if !self.ks.is_empty() && self.metrics.is_empty() {
             writeln!(
                 f,

@@ -58,10 +58,13 @@ fn exp_neg(y: f64) -> f64 {
 /// `tanh(x)` in float64 from `e = e^{−2|x|}`: `(1 − e)/(1 + e)`, branch-free. Within a few
 /// ulp of libm for |x| ≥ 0.2; below, the absolute error stays under 1e-16 (the relative
 /// error grows like 1e-16/|x|), which for the friction `Fc tanh(q̇/vs)` is an error below
-/// 1e-17 N m. Beyond |x| ≈ 18.7 it rounds to ±1 exactly, as libm's does.
+/// 1e-17 N m. Beyond |x| ≈ 18.7 it rounds to ±1 exactly, as libm's does; NaN gives NaN.
 #[inline(always)]
 pub fn tanh(x: f64) -> f64 {
-    let a = x.abs().min(40.0);
+    // A select, not `min`: `f64::min` ignores a NaN and would return tanh = ±1 for it;
+    // this keeps NaN (the comparison is false) so a non-finite state propagates.
+    let a = x.abs();
+    let a = if a > 40.0 { 40.0 } else { a };
     let e = exp_neg(-2.0 * a);
     ((1.0 - e) / (1.0 + e)).copysign(x)
 }

@@ -67,7 +67,6 @@ fn sim_prints_metrics_and_writes_a_trace() {
     ));
     assert_eq!(t.lines().count(), 1 + 500);
     assert!(dir.path().join("trace.png").is_file() && dir.path().join("trace.svg").is_file());
-    assert!(dir.path().join("trace.png").is_file() && dir.path().join("trace.svg").is_file());
     let o = run(&["sim", p.to_str().unwrap(), "--instance", "99"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("out of range"), "{}", stderr(&o));
@@ -92,6 +91,7 @@ fn run_writes_results_and_refuses_to_overwrite_without_force() {
             "cells.csv",
             "charts",
             "instances.csv",
+            "linear_stability.json",
             "manifest.json",
             "report.md",
             "study.toml",

@@ -81,40 +81,57 @@ fn engine_results_do_not_depend_on_the_path() {
             "job {j}"
         );
     }
-    let _ = ControllerKind::Adrc;
 }
 
 /// `verify`'s conditioning probe tells the runs apart: the nominal predictor at 60 ms
-/// (where the GPU agrees to 5e-6) is well-conditioned, and sample 2 of `gain_delay` at
-/// τ = 50 ms, ωn = 35 (a randomized plant that ends at ub ≈ 0.5 rad with 12 % of samples
-/// saturated, where float32 and float64 part by percent) is not.
+/// (where the GPU agrees to 5e-6) is well-conditioned, and the randomized plant of
+/// `gain_delay`'s cell at τ = 50 ms, ωn = 35 that ends nearest the edge of stability (the
+/// largest bound of a run that did not diverge, over 0.1 rad, with samples saturated,
+/// where float32 and float64 part by percent) is not.
 #[test]
 fn conditioning_probe_flags_the_runs_that_amplify_rounding() {
     use mc_study::engine::verify::{ill_conditioned, probe_study};
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-    let run = |path: &str, sets: &[&str], i: u64| {
+    let load = |path: &str, sets: &[&str]| {
         let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
-        let s = mc_study::study::validate::load(&root.join(path), &sets).unwrap();
-        let sp = probe_study(&s);
-        let sim = s.sim_config();
-        let table = s.reference_table::<f64>().unwrap();
-        let k = ControllerKind::AdrcPredictor;
-        let want = simulate::<f64>(&s.spec(i, k), &sim, &table, None);
-        let probe = simulate::<f64>(&sp.spec(i, k), &sim, &table, None);
-        ill_conditioned(&want, &probe)
+        mc_study::study::validate::load(&root.join(path), &sets).unwrap()
     };
+    let k = ControllerKind::AdrcPredictor;
+    let run = |s: &mc_study::study::Study, i: u64| {
+        let table = s.reference_table::<f64>().unwrap();
+        simulate::<f64>(&s.spec(i, k), &s.sim_config(), &table, None)
+    };
+    let flagged =
+        |s: &mc_study::study::Study, i: u64| ill_conditioned(&run(s, i), &run(&probe_study(s), i));
     // paper_delay_sweep cell 5 = 60 ms.
-    assert!(!run("studies/paper_delay_sweep.toml", &[], 5));
-    // gain_delay with 3 samples: instance 149 = cell 49 (τ = 50 ms, ωn = 35), sample 2;
-    // backlash off (α = 0) so that the difference is not the dead zone's.
-    assert!(run(
+    let paper = load("studies/paper_delay_sweep.toml", &[]);
+    assert_eq!(paper.cell_values(5), [0.06]);
+    assert!(!flagged(&paper, 5));
+    // gain_delay with 3 samples, backlash off (α = 0) so that the difference is not the
+    // dead zone's.
+    let gd = load(
         "studies/gain_delay.toml",
         &[
             "study.samples=3",
-            "random.\"plant.alpha\"={dist=\"uniform\",min=0.0,max=0.0}"
+            "random.\"plant.alpha\"={dist=\"uniform\",min=0.0,max=0.0}",
         ],
-        149
-    ));
+    );
+    let cell = (0..gd.n_cells())
+        .find(|&c| {
+            let v = gd.cell_values(c);
+            (v[0] - 0.05).abs() < 1e-12 && v[1] == 35.0
+        })
+        .expect("the cell at ωn = 35, τ = 50 ms");
+    let (i, edge) = (cell * 3..cell * 3 + 3)
+        .map(|i| (i, run(&gd, i)))
+        .filter(|(_, m)| !m.diverged)
+        .max_by(|a, b| a.1.ub.partial_cmp(&b.1.ub).unwrap())
+        .expect("a bounded run");
+    assert!(
+        edge.ub.unwrap() > 0.1 && edge.sat_frac > 0.0,
+        "instance {i} is not near the edge: {edge:?}"
+    );
+    assert!(flagged(&gd, i), "instance {i}");
 }
 
 /// Runs copied from an equal run (`engine::repeats`) are the runs: a sweep over ωn, which
@@ -179,4 +196,25 @@ fn copied_runs_equal_integrating_every_job() {
             assert!(integrated as u64 > s.n_jobs() - 12);
         }
     }
+}
+
+#[test]
+fn verify_refuses_result_lists_of_different_lengths() {
+    use mc_study::engine::verify::{compare, compare_distributions};
+    let s = study(BASE);
+    let want =
+        mc_study::engine::cpu::run(&mc_study::engine::Batch::all(&s).unwrap(), 2, &|_| {}).unwrap();
+    assert!(want.len() >= 4);
+    // The same runs pass; a truncated list (its runs all equal to the reference) does not.
+    assert!(compare(&want, &want, Some(&want)).pass);
+    let short = &want[..want.len() - 1];
+    let r = compare(short, &want, None);
+    assert!(!r.pass, "{r}");
+    assert_eq!(r.length_mismatch, Some((want.len() - 1, want.len())));
+    assert!(r.to_string().contains("different numbers of runs"), "{r}");
+    assert!(
+        !compare(&want, &want, Some(short)).pass,
+        "a truncated probe"
+    );
+    assert!(!compare_distributions(short, &want).pass);
 }

@@ -7,6 +7,7 @@ mod engine_checks;
 mod fuzz_checks;
 mod gpu_checks;
 mod inert_checks;
+mod layering;
 mod model_checks;
 mod report_checks;
 mod resume_checks;

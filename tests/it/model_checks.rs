@@ -426,7 +426,11 @@ fn fast_tanh_and_angle_addition_agree_with_the_library() {
     assert!(worst_abs < 2e-16, "absolute {worst_abs:e}");
     assert_eq!(tanh(25.0), 1.0);
     assert_eq!(tanh(-25.0), -1.0);
-    assert!(tanh(f64::NAN).is_nan() || tanh(f64::NAN).abs() == 1.0);
+    // A NaN propagates (a non-finite state must stay non-finite), and ±∞ saturate.
+    assert!(tanh(f64::NAN).is_nan());
+    assert!(tanh(-f64::NAN).is_nan());
+    assert_eq!(tanh(f64::INFINITY), 1.0);
+    assert_eq!(tanh(f64::NEG_INFINITY), -1.0);
     let mut worst: f64 = 0.0;
     for i in 0..2000 {
         let a = -3.0 + i as f64 * 3e-3;

@@ -22,7 +22,8 @@ fn unknown_key() {
 
 #[test]
 fn unknown_section() {
-    expect_error("[plnat]\nm2 = 0.6\n", Some(4), "", "unknown section");
+    // The section is the key here: its name, and the valid ones.
+    expect_error("[plnat]\nm2 = 0.6\n", Some(4), "`plnat`", "unknown section");
 }
 
 #[test]
@@ -214,6 +215,11 @@ fn expect_error_head(text: &str, line: Option<usize>, key: &str, words: &str) {
             "no file in:\n{err}"
         ),
     }
+    // Both must be named: an empty string would match anything.
+    assert!(
+        !key.is_empty() && !words.is_empty(),
+        "a case must name what it expects"
+    );
     assert!(err.contains(key), "no key `{key}` in:\n{err}");
     assert!(err.contains(words), "no `{words}` in:\n{err}");
     assert!(!out.exists(), "a results folder was written");
@@ -226,7 +232,9 @@ fn expect_error_head(text: &str, line: Option<usize>, key: &str, words: &str) {
 
 #[test]
 fn syntax_error() {
-    expect_error("[plant]\nm2 = = 0.6\n", Some(5), "", "");
+    // A syntax error names no key: the file, line and column, the line and a caret.
+    expect_error("[plant]\nm2 = = 0.6\n", Some(5), "5 | m2 = = 0.6", "^");
+    expect_error("[plant]\nm2 = = 0.6\n", Some(5), ":5:6:", "expected");
 }
 
 #[test]

@@ -1,0 +1,103 @@
+//! The import graph of `src/`: every top-level module imports only modules before it in
+//! the data flow (so no two import each other), as `src/lib.rs` documents.
+
+use std::collections::BTreeSet;
+use std::path::Path;
+
+/// The data flow, first to last; `rng` is shared by the model and the study.
+const ORDER: [&str; 8] = [
+    "rng", "model", "study", "engine", "analysis", "results", "report", "run",
+];
+
+fn rs_files(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
+    for e in std::fs::read_dir(dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.is_dir() {
+            rs_files(&p, out);
+        } else if p.extension().is_some_and(|x| x == "rs") {
+            out.push(p);
+        }
+    }
+}
+
+/// Edges `(from, to, file)` between top-level modules, from every `crate::to` path.
+fn edges(src: &Path) -> BTreeSet<(String, String, String)> {
+    let mut files = Vec::new();
+    rs_files(src, &mut files);
+    let mut out = BTreeSet::new();
+    for f in files {
+        let rel = f.strip_prefix(src).unwrap();
+        let first = rel
+            .components()
+            .next()
+            .unwrap()
+            .as_os_str()
+            .to_string_lossy();
+        let from = first.trim_end_matches(".rs").to_string();
+        if from == "main" || from == "lib" {
+            continue;
+        }
+        let text = std::fs::read_to_string(&f).unwrap();
+        for (i, _) in text.match_indices("crate::") {
+            let to: String = text[i + 7..]
+                .chars()
+                .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+                .collect();
+            if ORDER.contains(&to.as_str()) && to != from {
+                out.insert((from.clone(), to, rel.display().to_string()));
+            }
+        }
+    }
+    out
+}
+
+fn rank(m: &str) -> usize {
+    ORDER
+        .iter()
+        .position(|x| *x == m)
+        .unwrap_or_else(|| panic!("top-level module `{m}` is not in the layering order"))
+}
+
+#[test]
+fn top_level_modules_import_only_earlier_ones() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let e = edges(&src);
+    assert!(e.len() > 10, "the scan found too few imports: {e:?}");
+    let back: Vec<_> = e
+        .iter()
+        .filter(|(from, to, _)| rank(to) > rank(from))
+        .map(|(from, to, file)| format!("{from} imports {to} (src/{file})"))
+        .collect();
+    assert!(
+        back.is_empty(),
+        "imports against the data flow:\n{}",
+        back.join("\n")
+    );
+    // Every top-level module directory or file is in the order.
+    for e in std::fs::read_dir(&src).unwrap() {
+        let name = e.unwrap().file_name().to_string_lossy().to_string();
+        let m = name.trim_end_matches(".rs");
+        if m != "main" && m != "lib" {
+            rank(m);
+        }
+    }
+}
+
+#[test]
+fn the_layering_check_detects_a_backward_import() {
+    // The same scan on a tree with `model` reaching up into `report` must object.
+    let dir = tempfile::tempdir().unwrap();
+    let src = dir.path();
+    std::fs::create_dir_all(src.join("model")).unwrap();
+    std::fs::write(src.join("model/mod.rs"), "use crate::report::page;\n").unwrap();
+    std::fs::write(src.join("report.rs"), "use crate::model::Metrics;\n").unwrap();
+    let e = edges(src);
+    assert!(
+        e.iter()
+            .any(|(f, t, _)| f == "model" && t == "report" && rank(t) > rank(f))
+    );
+    assert!(
+        e.iter()
+            .any(|(f, t, _)| f == "report" && t == "model" && rank(t) < rank(f))
+    );
+}
