@@ -11,9 +11,7 @@ use super::Batch;
 use super::layout::{GpuInstance, GpuParams, GpuState, STEP_WGSL, TRACE_COLS};
 use crate::model::metrics::Acc;
 use crate::model::sim::{Start, start_window};
-use crate::model::{
-    Arm, ControllerKind, InputGain, InstanceSpec, Metrics, Real, RefTable, SimConfig, TraceRow,
-};
+use crate::model::{Arm, InputGain, InstanceSpec, Metrics, Real, RefTable, SimConfig, TraceRow};
 use crate::study::{P, Study};
 
 /// Why the GPU engine cannot run.
@@ -258,7 +256,7 @@ fn pack(
     let st = Start::of(spec, sim, q_ref0);
     let (q0, y0, v_hold, ud_hold, quantum) = (st.q0, st.y0, st.v_hold, st.ud_hold, st.quantum);
     let c = &spec.controller;
-    let pid = c.kind == ControllerKind::PidPredictor;
+    let pid = c.kind.is_pid();
     let (diag, constant) = match c.input_gain {
         InputGain::Model => ([0.0, 0.0], 0),
         InputGain::Constant(m) => (m, 1),

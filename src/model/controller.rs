@@ -8,7 +8,7 @@ use super::observer::DiscreteObserver;
 use super::real::Real;
 use super::reference::RefTable;
 
-/// Which control law.
+/// Which controller: one entry of [`CONTROLLERS`], where everything else about it is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum ControllerKind {
     AdrcPredictor,
@@ -16,21 +16,94 @@ pub enum ControllerKind {
     PidPredictor,
 }
 
+/// The control law a controller runs (each engine implements both).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Law {
+    /// `v = q̈*(t+τ̂) − kp ep0 − kd ep1 − ρ̂0`: the GPI observer's disturbance estimate
+    /// cancels the lumped disturbance (gains `controller.kp`, `.kd`).
+    Adrc,
+    /// `v = q̈*(t+τ̂) − kp ep0 − kd ep1 − ki ∫ep0`, `ρ̂0 ≡ 0` (gains `controller.pid.*`).
+    Pid,
+}
+
+/// The observer a controller runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ObserverKind {
+    /// The GPI extended state observer `(ŷ0, ŷ1, ρ̂0, ρ̂1, ρ̂2)` (`controller.observer.*`).
+    Gpi,
+    /// A second-order velocity observer `(ŷ0, ŷ1)` of bandwidth `controller.pid.omega_f`.
+    Velocity,
+}
+
+/// One controller: its name in study files and tables, its colour in charts, its law,
+/// its observer, and whether it predicts over the assumed delay.
+#[derive(Debug)]
+pub struct ControllerDef {
+    pub kind: ControllerKind,
+    pub name: &'static str,
+    /// What it is, for the docs and `mc-study keys`.
+    pub meaning: &'static str,
+    /// Series colour in every chart (sRGB).
+    pub colour: (u8, u8, u8),
+    pub law: Law,
+    pub observer: ObserverKind,
+    /// Predicts over `τ̂ = D Ts`, `D = round(τ̂/Ts)`; without, `D = 0`.
+    pub predictor: bool,
+}
+
+/// Every controller, in the default order of a study's `controllers`.
+pub const CONTROLLERS: [ControllerDef; 3] = [
+    ControllerDef {
+        kind: ControllerKind::AdrcPredictor,
+        name: "adrc_predictor",
+        meaning: "predictor-based ADRC with a GPI extended state observer (the paper's)",
+        colour: (31, 119, 180),
+        law: Law::Adrc,
+        observer: ObserverKind::Gpi,
+        predictor: true,
+    },
+    ControllerDef {
+        kind: ControllerKind::Adrc,
+        name: "adrc",
+        meaning: "conventional ADRC: the same law and observer without the predictor",
+        colour: (255, 127, 14),
+        law: Law::Adrc,
+        observer: ObserverKind::Gpi,
+        predictor: false,
+    },
+    ControllerDef {
+        kind: ControllerKind::PidPredictor,
+        name: "pid_predictor",
+        meaning: "predictor-based PID with a velocity observer",
+        colour: (44, 160, 44),
+        law: Law::Pid,
+        observer: ObserverKind::Velocity,
+        predictor: true,
+    },
+];
+
 impl ControllerKind {
     pub const ALL: [ControllerKind; 3] = [
-        ControllerKind::AdrcPredictor,
-        ControllerKind::Adrc,
-        ControllerKind::PidPredictor,
+        CONTROLLERS[0].kind,
+        CONTROLLERS[1].kind,
+        CONTROLLERS[2].kind,
     ];
+    /// Its entry in [`CONTROLLERS`].
+    pub fn def(self) -> &'static ControllerDef {
+        CONTROLLERS
+            .iter()
+            .find(|d| d.kind == self)
+            .expect("every kind has an entry")
+    }
     pub fn name(self) -> &'static str {
-        match self {
-            ControllerKind::AdrcPredictor => "adrc_predictor",
-            ControllerKind::Adrc => "adrc",
-            ControllerKind::PidPredictor => "pid_predictor",
-        }
+        self.def().name
     }
     pub fn from_name(s: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|c| c.name() == s)
+        CONTROLLERS.iter().find(|d| d.name == s).map(|d| d.kind)
+    }
+    /// Whether it runs the PID law (integral action, no disturbance estimate).
+    pub fn is_pid(self) -> bool {
+        self.def().law == Law::Pid
     }
 }
 
@@ -100,7 +173,7 @@ impl<T: Real> Controller<T> {
         let mut z = [[T::zero(); 5]; 2];
         z[0][0] = T::x(y0);
         z[1][0] = T::y(y0);
-        let pid = cfg.kind == ControllerKind::PidPredictor;
+        let pid = cfg.kind.is_pid();
         if !pid {
             z[0][2] = -T::x(v_hold);
             z[1][2] = -T::y(v_hold);
@@ -165,7 +238,7 @@ impl<T: Real> Controller<T> {
             self.observe_joint(0, T::x(y_prev), T::x(va));
             self.observe_joint(1, T::y(y_prev), T::y(va));
         }
-        let pid = self.kind == ControllerKind::PidPredictor;
+        let pid = self.kind.is_pid();
         let zero = T::splat(T::zero());
         let y0 = T::v2(self.z[0][0], self.z[1][0]);
         let y1 = T::v2(self.z[0][1], self.z[1][1]);

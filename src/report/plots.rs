@@ -8,7 +8,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
-use crate::model::TraceRow;
+use crate::model::{ControllerKind, TraceRow};
 
 static FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
 
@@ -20,13 +20,12 @@ fn fonts() {
     });
 }
 
-/// Series colours, one per controller (in the study's controller order by name).
+/// A controller's series colour (its registry entry's), grey for an unknown name.
 pub fn controller_color(name: &str) -> RGBColor {
-    match name {
-        "adrc_predictor" => RGBColor(31, 119, 180),
-        "adrc" => RGBColor(255, 127, 14),
-        _ => RGBColor(44, 160, 44),
-    }
+    ControllerKind::from_name(name).map_or(RGBColor(90, 90, 90), |k| {
+        let (r, g, b) = k.def().colour;
+        RGBColor(r, g, b)
+    })
 }
 
 type Res = Result<(), String>;

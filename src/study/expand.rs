@@ -10,6 +10,7 @@ use statrs::distribution::{ContinuousCDF, Normal};
 
 use super::params::{P, Params};
 use super::{Dist, Study};
+use crate::model::controller::{Law, ObserverKind};
 use crate::model::observer::ContinuousObserver;
 use crate::model::sim::{Encoder, InstanceSpec, SimConfig};
 use crate::model::{
@@ -188,21 +189,20 @@ impl Study {
         } else {
             p.get(P::ASSUMED_DELAY)
         };
-        let d = match kind {
-            ControllerKind::Adrc => 0,
-            _ => (tau_hat / ts).round() as usize,
+        let def = kind.def();
+        let d = if def.predictor {
+            (tau_hat / ts).round() as usize
+        } else {
+            0
         };
-        let cont = match kind {
-            ControllerKind::PidPredictor => ContinuousObserver::velocity(p.get(P::PID_WF)),
-            _ => ContinuousObserver::gpi(p.get(P::OBS_P), p.get(P::OBS_ZETA), p.get(P::OBS_WN)),
-        };
-        let (kp, kd, ki) = match kind {
-            ControllerKind::PidPredictor => (
+        let cont = continuous_observer(p, kind);
+        let (kp, kd, ki) = match def.law {
+            Law::Pid => (
                 p.joint(P::PID_KP1),
                 p.joint(P::PID_KD1),
                 p.joint(P::PID_KI1),
             ),
-            _ => (p.joint(P::KP1), p.joint(P::KD1), [1.0, 1.0]),
+            Law::Adrc => (p.joint(P::KP1), p.joint(P::KD1), [1.0, 1.0]),
         };
         let input_gain = if self.constant_input_gain {
             let arm = crate::model::Arm::<f64>::new(&nominal);
@@ -241,6 +241,17 @@ impl Study {
                 seed: self.seed,
                 draw_index: sample,
             },
+        }
+    }
+}
+
+/// The continuous-time observer controller `kind` runs with parameters `p` (its registry
+/// entry says which; the engines discretize it, the stability analysis uses it as is).
+pub fn continuous_observer(p: &Params, kind: ControllerKind) -> ContinuousObserver {
+    match kind.def().observer {
+        ObserverKind::Velocity => ContinuousObserver::velocity(p.get(P::PID_WF)),
+        ObserverKind::Gpi => {
+            ContinuousObserver::gpi(p.get(P::OBS_P), p.get(P::OBS_ZETA), p.get(P::OBS_WN))
         }
     }
 }

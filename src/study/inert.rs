@@ -12,6 +12,7 @@
 use super::Study;
 use super::params::{P, ParamDef};
 use crate::model::ControllerKind;
+use crate::model::controller::{Law, ObserverKind};
 
 /// The plant keys the double integrator (`q̈ = ka·sat(u(t − τ))`, unit inertia) ignores.
 /// `plant.l1` and `plant.l2` still act: `ee_ub` measures the end effector through them.
@@ -41,8 +42,8 @@ pub fn why(
     backlash: bool,
     double_integrator: bool,
 ) -> Option<&'static str> {
-    use ControllerKind::*;
     let k = def.key;
+    let c = c.def();
     if double_integrator && DI_IGNORES.contains(&def.slot) {
         return Some(
             "plant.kind = \"double_integrator\" has unit inertia and no gravity, friction or transmission",
@@ -51,21 +52,25 @@ pub fn why(
     if !backlash && matches!(def.slot, P::KS | P::CS | P::ALPHA1) {
         return Some("transmission = \"rigid\" has no spring and no gap");
     }
-    match c {
-        PidPredictor if k.starts_with("controller.observer.") => Some(
+    // From the controller's registry entry: its observer, its law's gains, its predictor.
+    if c.observer != ObserverKind::Gpi && k.starts_with("controller.observer.") {
+        return Some(
             "it has no GPI observer, only a velocity observer of bandwidth controller.pid.omega_f",
-        ),
-        PidPredictor if matches!(def.slot, P::KP1 | P::KD1) => {
-            Some("its gains are controller.pid.kp, .kd and .ki")
-        }
-        AdrcPredictor | Adrc if k.starts_with("controller.pid.") => {
-            Some("its gains are controller.kp, .kd and the observer's")
-        }
-        Adrc if def.slot == P::ASSUMED_DELAY => {
-            Some("conventional ADRC has no predictor, so no assumed delay")
-        }
-        _ => None,
+        );
     }
+    match c.law {
+        Law::Pid if matches!(def.slot, P::KP1 | P::KD1) => {
+            return Some("its gains are controller.pid.kp, .kd and .ki");
+        }
+        Law::Adrc if k.starts_with("controller.pid.") => {
+            return Some("its gains are controller.kp, .kd and the observer's");
+        }
+        _ => {}
+    }
+    if !c.predictor && def.slot == P::ASSUMED_DELAY {
+        return Some("it has no predictor, so no assumed delay");
+    }
+    None
 }
 
 impl Study {

@@ -54,13 +54,9 @@ pub fn continuous_rightmost(
     kind: ControllerKind,
     joint: usize,
 ) -> Result<Option<faer::c64>, String> {
-    use crate::model::observer::ContinuousObserver;
     // `joint` indexes `loops`, as in `CellStability::joint`.
     let l = loops(study, p, kind).swap_remove(joint);
-    let obs = match kind {
-        ControllerKind::PidPredictor => ContinuousObserver::velocity(p.get(P::PID_WF)),
-        _ => ContinuousObserver::gpi(p.get(P::OBS_P), p.get(P::OBS_ZETA), p.get(P::OBS_WN)),
-    };
+    let obs = crate::study::expand::continuous_observer(p, kind);
     let seeds: Vec<faer::c64> = l
         .eigenvalues()?
         .iter()

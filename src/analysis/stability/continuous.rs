@@ -53,7 +53,7 @@ impl ContinuousLoop {
     }
 
     fn pid(&self) -> bool {
-        self.kind == ControllerKind::PidPredictor
+        self.kind.is_pid()
     }
 
     /// `Δ(s)`; its zeros are the characteristic roots.

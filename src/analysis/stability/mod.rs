@@ -69,7 +69,7 @@ impl LoopSpec {
     }
 
     fn pid(&self) -> bool {
-        self.kind == ControllerKind::PidPredictor
+        self.kind.is_pid()
     }
 
     /// Length `H` of the `v` history in the state: the plant needs `v[k−m−1]` (when the
