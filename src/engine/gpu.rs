@@ -8,7 +8,10 @@
 use wgpu::util::DeviceExt;
 
 use super::Batch;
-use super::layout::{GpuInstance, GpuParams, GpuState, STEP_WGSL, TRACE_COLS};
+use super::layout::{
+    BINDINGS, Binding, GpuArm, GpuInstance, GpuNominal, GpuParams, GpuState, TRACE_COLS,
+    WORKGROUP_SIZE, shader_source,
+};
 use crate::model::metrics::Acc;
 use crate::model::sim::{Start, start_window};
 use crate::model::{Arm, InputGain, InstanceSpec, Metrics, Real, RefTable, SimConfig, TraceRow};
@@ -158,7 +161,7 @@ impl Gpu {
         let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
         let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("step.wgsl"),
-            source: wgpu::ShaderSource::Wgsl(STEP_WGSL.into()),
+            source: wgpu::ShaderSource::Wgsl(shader_source().into()),
         });
         let entry = |binding: u32, ty: wgpu::BufferBindingType| wgpu::BindGroupLayoutEntry {
             binding,
@@ -170,21 +173,21 @@ impl Gpu {
             },
             count: None,
         };
-        let ro = wgpu::BufferBindingType::Storage { read_only: true };
-        let rw = wgpu::BufferBindingType::Storage { read_only: false };
+        let entries: Vec<wgpu::BindGroupLayoutEntry> = BINDINGS
+            .iter()
+            .enumerate()
+            .map(|(i, (_, b))| {
+                let ty = match b {
+                    Binding::Uniform => wgpu::BufferBindingType::Uniform,
+                    Binding::ReadOnly => wgpu::BufferBindingType::Storage { read_only: true },
+                    Binding::ReadWrite => wgpu::BufferBindingType::Storage { read_only: false },
+                };
+                entry(i as u32, ty)
+            })
+            .collect();
         let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("step"),
-            entries: &[
-                entry(0, wgpu::BufferBindingType::Uniform),
-                entry(1, ro),
-                entry(2, rw),
-                entry(3, rw),
-                entry(4, rw),
-                entry(5, ro),
-                entry(6, ro),
-                entry(7, ro),
-                entry(8, rw),
-            ],
+            entries: &entries,
         });
         let pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("step"),
@@ -271,13 +274,35 @@ fn pack(
         }
     }
     let g = GpuInstance {
-        arm: [
-            arm.a1, arm.a2, arm.a3, arm.g1, arm.g2, arm.b1, arm.b2, arm.fc1, arm.fc2, arm.inv_vs,
-            arm.jm, arm.inv_jm, arm.bm, arm.ks, arm.cs, arm.alpha1, arm.alpha2, arm.l1, arm.l2,
-            0.0,
-        ]
-        .map(|x| x as f32),
-        nom: [nom.a1, nom.a2, nom.a3, nom.jm, diag[0], diag[1]].map(|x| x as f32),
+        arm: GpuArm {
+            a1: arm.a1 as f32,
+            a2: arm.a2 as f32,
+            a3: arm.a3 as f32,
+            g1: arm.g1 as f32,
+            g2: arm.g2 as f32,
+            b1: arm.b1 as f32,
+            b2: arm.b2 as f32,
+            fc1: arm.fc1 as f32,
+            fc2: arm.fc2 as f32,
+            inv_vs: arm.inv_vs as f32,
+            jm: arm.jm as f32,
+            inv_jm: arm.inv_jm as f32,
+            bm: arm.bm as f32,
+            ks: arm.ks as f32,
+            cs: arm.cs as f32,
+            alpha1: arm.alpha1 as f32,
+            alpha2: arm.alpha2 as f32,
+            l1: arm.l1 as f32,
+            l2: arm.l2 as f32,
+            _pad: 0.0,
+        },
+        nom: GpuNominal {
+            a1: nom.a1 as f32,
+            a2: nom.a2 as f32,
+            a3: nom.a3 as f32,
+            jm: nom.jm as f32,
+            diag: f2(diag),
+        },
         umax: f2(spec.arm.umax),
         ka: f2(spec.arm.ka),
         kp: f2(c.kp),
@@ -364,7 +389,6 @@ fn metrics(s: &GpuState, sim: &SimConfig, spec: &InstanceSpec, table: &RefTable<
 /// The predictor's window sums are re-formed from the history every this many samples
 /// (and carried in between), bounding the running sums' drift.
 pub const RESUM_SAMPLES: u32 = 250;
-const WG: u32 = 64;
 
 impl Gpu {
     /// Integrates every job of `batch` and returns their metrics in order.
@@ -581,7 +605,7 @@ impl Gpu {
                 })
                 .collect::<Vec<_>>(),
             });
-            let groups = (n as u32).div_ceil(WG);
+            let groups = (n as u32).div_ceil(WORKGROUP_SIZE);
             let (gx, gy) = (
                 groups.min(self.max_groups_x),
                 groups.div_ceil(self.max_groups_x),
@@ -659,7 +683,7 @@ impl Gpu {
                             &v[(i * trace_rows + r) * TRACE_COLS
                                 ..(i * trace_rows + r + 1) * TRACE_COLS]
                         })
-                        .take_while(|c| c[15] == 1.0)
+                        .take_while(|c| c[TRACE_COLS - 1] == 1.0)
                         .map(|c| {
                             let f = |j: usize| [c[j] as f64, c[j + 1] as f64];
                             let k = (c[0] as f64 / spec.controller.ts).round() as usize;

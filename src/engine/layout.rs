@@ -1,101 +1,206 @@
-//! Structs shared with `shaders/step.wgsl`, defined once here as flat `#[repr(C)]` Pod
-//! types (u32/f32 only, explicit padding). Keep in sync with the WGSL twins; a test checks
-//! both sizes with naga.
+//! Everything the host and `shaders/step.wgsl` share, defined once here: the structs that
+//! cross (flat `#[repr(C)]` Pod types, u32/f32 only, explicit padding, each with its field
+//! offsets in `FIELDS` for the test against naga's layout of the WGSL twin, which has the
+//! same name and field names), and the constants the shader is compiled with (workgroup
+//! size, trace row width, binding numbers), prepended to it as WGSL `const`s by
+//! [`shader_source`].
 
 use bytemuck::{Pod, Zeroable};
 
-/// Per-dispatch parameters (WGSL `Params`, a uniform).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
-pub struct GpuParams {
-    pub n_inst: u32,
-    pub k0: u32,
-    pub k1: u32,
-    pub r: u32,
-    pub n_window: u32,
-    pub hist: u32,
-    pub uhist: u32,
-    pub backlash: u32,
-    pub h: f32,
-    pub e_fail2: f32,
-    /// The first `trace_n` instances write a trace row every `trace_every` samples.
-    pub trace_n: u32,
-    pub trace_every: u32,
-    pub trace_rows: u32,
-    /// The predictor's window sums are re-formed from the history at every sample
-    /// `k ≡ 0 (mod resum)`, and carried in between (also across dispatches).
-    pub resum: u32,
-    pub _p1: u32,
-    pub _p2: u32,
+/// Declares a struct shared with WGSL, checks its size, and lists its fields' offsets.
+macro_rules! gpu_struct {
+    ($(#[$m:meta])* pub struct $name:ident = $size:literal {
+        $($(#[$fm:meta])* pub $f:ident : $t:ty,)*
+    }) => {
+        $(#[$m])*
+        #[repr(C)]
+        #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+        pub struct $name {
+            $($(#[$fm])* pub $f: $t,)*
+        }
+        const _: () = assert!(size_of::<$name>() == $size);
+        impl $name {
+            /// `(field, byte offset)` in declaration order, as the WGSL twin must lay them out.
+            pub const FIELDS: &'static [(&'static str, usize)] =
+                &[$((stringify!($f), std::mem::offset_of!($name, $f)),)*];
+        }
+    };
 }
-const _: () = assert!(size_of::<GpuParams>() == 64);
+
+gpu_struct! {
+    /// Per-dispatch parameters (a uniform).
+    pub struct GpuParams = 64 {
+        pub n_inst: u32,
+        /// First sample of this dispatch and one past its last.
+        pub k0: u32,
+        pub k1: u32,
+        /// Plant steps per sample.
+        pub r: u32,
+        pub n_window: u32,
+        /// v-history slots per instance (D_max + 1).
+        pub hist: u32,
+        /// Command-history slots per instance (dq_max + 2).
+        pub uhist: u32,
+        pub backlash: u32,
+        pub h: f32,
+        pub e_fail2: f32,
+        /// The first `trace_n` instances write a trace row every `trace_every` samples.
+        pub trace_n: u32,
+        pub trace_every: u32,
+        pub trace_rows: u32,
+        /// The predictor's window sums are re-formed from the history at every sample
+        /// `k ≡ 0 (mod resum)`, and carried in between (also across dispatches).
+        pub resum: u32,
+        pub _p1: u32,
+        pub _p2: u32,
+    }
+}
+
+gpu_struct! {
+    /// The true arm's coefficients (`model::Arm`'s fields, in its order).
+    pub struct GpuArm = 80 {
+        pub a1: f32,
+        pub a2: f32,
+        pub a3: f32,
+        pub g1: f32,
+        pub g2: f32,
+        pub b1: f32,
+        pub b2: f32,
+        pub fc1: f32,
+        pub fc2: f32,
+        pub inv_vs: f32,
+        pub jm: f32,
+        pub inv_jm: f32,
+        pub bm: f32,
+        pub ks: f32,
+        pub cs: f32,
+        pub alpha1: f32,
+        pub alpha2: f32,
+        pub l1: f32,
+        pub l2: f32,
+        pub _pad: f32,
+    }
+}
+
+gpu_struct! {
+    /// What the controller knows of the arm: the nominal inertia for `u = M̂(ŷ0) v`, or
+    /// the constant diagonal gain.
+    pub struct GpuNominal = 24 {
+        pub a1: f32,
+        pub a2: f32,
+        pub a3: f32,
+        pub jm: f32,
+        /// `diag(M̂11(q*(0)), M̂22)` where the input gain is constant.
+        pub diag: [f32; 2],
+    }
+}
+
+gpu_struct! {
+    /// One instance's constants.
+    pub struct GpuInstance = 360 {
+        pub arm: GpuArm,
+        pub nom: GpuNominal,
+        pub umax: [f32; 2],
+        pub ka: [f32; 2],
+        pub kp: [f32; 2],
+        pub kd: [f32; 2],
+        pub ki: [f32; 2],
+        pub q0: [f32; 2],
+        pub ud_hold: [f32; 2],
+        pub v_hold: [f32; 2],
+        pub ts: f32,
+        pub tau_hat: f32,
+        /// Encoder quantum; 0: no quantization.
+        pub quantum: f32,
+        /// The true delay as whole samples and remaining plant steps.
+        pub dq: u32,
+        pub dr: u32,
+        /// Prediction horizon in samples.
+        pub d: u32,
+        /// 1: the PID law (`Law::Pid`), 0: the ADRC law.
+        pub pid: u32,
+        pub n_obs: u32,
+        pub const_gain: u32,
+        pub _pad0: u32,
+        /// Innovation-form observer matrix `Φ − I + Γy e1ᵀ`, row-major 5 × 5.
+        pub phi: [f32; 25],
+        pub gv: [f32; 5],
+        pub gy: [f32; 5],
+        pub _pad1: f32,
+        /// True minus nominal link lengths.
+        pub dl: [f32; 2],
+    }
+}
+
+gpu_struct! {
+    /// One instance's running state, kept on the device between dispatches.
+    pub struct GpuState = 192 {
+        /// `(δ1, δ2, w1, w2, φ1, φ2, ψ1, ψ2)`: deviations from the reference.
+        pub x: [f32; 8],
+        /// Observer state per joint, `ŷ0` as a deviation from `q*(t_k)`.
+        pub z0: [f32; 5],
+        pub z1: [f32; 5],
+        pub y_prev: [f32; 2],
+        pub integ: [f32; 2],
+        pub ise: [f32; 2],
+        pub ise_c: [f32; 2],
+        pub e2_prev: [f32; 2],
+        pub ub_j: [f32; 2],
+        pub u_peak: [f32; 2],
+        pub ub2: f32,
+        pub ee2: f32,
+        pub sat: u32,
+        pub samples: u32,
+        /// Plant step of divergence; 0: none.
+        pub diverged_at: u32,
+        /// The predictor's running window sums and their Kahan compensations, carried from
+        /// one dispatch to the next (s1.x, s1.y, sw.x, sw.y, c1.x, c1.y, cw.x, cw.y), so
+        /// that the results do not depend on where dispatches begin: the sums are formed
+        /// afresh from the history only every `GpuParams::resum` samples.
+        pub win: [f32; 8],
+        pub _pad: [u32; 3],
+    }
+}
+
+/// Invocations per workgroup.
+pub const WORKGROUP_SIZE: u32 = 64;
 
 /// Values per trace row: t, q, q*, ŷ0, ρ̂0, v, u, ud (two each but t), and a written flag.
 pub const TRACE_COLS: usize = 16;
 
-/// One instance's constants (WGSL `Inst`).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Pod, Zeroable)]
-pub struct GpuInstance {
-    /// a1 a2 a3 g1 g2 b1 b2 fc1 fc2 inv_vs jm inv_jm bm ks cs alpha1 alpha2 l1 l2 0
-    pub arm: [f32; 20],
-    /// nominal a1 a2 a3 jm, constant-gain diagonal (m11, m22)
-    pub nom: [f32; 6],
-    pub umax: [f32; 2],
-    pub ka: [f32; 2],
-    pub kp: [f32; 2],
-    pub kd: [f32; 2],
-    pub ki: [f32; 2],
-    pub q0: [f32; 2],
-    pub ud_hold: [f32; 2],
-    pub v_hold: [f32; 2],
-    pub ts: f32,
-    pub tau_hat: f32,
-    pub quantum: f32,
-    pub dq: u32,
-    pub dr: u32,
-    pub d: u32,
-    pub pid: u32,
-    pub n_obs: u32,
-    pub const_gain: u32,
-    pub _pad0: u32,
-    pub phi: [f32; 25],
-    pub gv: [f32; 5],
-    pub gy: [f32; 5],
-    pub _pad1: f32,
-    /// True minus nominal link lengths.
-    pub dl: [f32; 2],
-}
-const _: () = assert!(size_of::<GpuInstance>() == 360);
+/// The binding of each buffer of the step pipeline (group 0), in this order.
+pub const BINDINGS: [(&str, Binding); 9] = [
+    ("B_PARAMS", Binding::Uniform),
+    ("B_INST", Binding::ReadOnly),
+    ("B_STATE", Binding::ReadWrite),
+    ("B_VBUF", Binding::ReadWrite),
+    ("B_UBUF", Binding::ReadWrite),
+    ("B_REF_Q", Binding::ReadOnly),
+    ("B_REF_S", Binding::ReadOnly),
+    ("B_REF_DQ", Binding::ReadOnly),
+    ("B_TRACE", Binding::ReadWrite),
+];
 
-/// One instance's running state, kept on the device between dispatches (WGSL `St`).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
-pub struct GpuState {
-    pub x: [f32; 8],
-    pub z0: [f32; 5],
-    pub z1: [f32; 5],
-    pub y_prev: [f32; 2],
-    pub integ: [f32; 2],
-    pub ise: [f32; 2],
-    pub ise_c: [f32; 2],
-    pub e2_prev: [f32; 2],
-    pub ub_j: [f32; 2],
-    pub u_peak: [f32; 2],
-    pub ub2: f32,
-    pub ee2: f32,
-    pub sat: u32,
-    pub samples: u32,
-    /// Plant step of divergence; 0: none.
-    pub diverged_at: u32,
-    /// The predictor's running window sums and their Kahan compensations, carried from one
-    /// dispatch to the next (s1.x, s1.y, sw.x, sw.y, c1.x, c1.y, cw.x, cw.y), so that the
-    /// results do not depend on where dispatches begin: the sums are formed afresh from
-    /// the history only every `GpuParams::resum` samples.
-    pub win: [f32; 8],
-    pub _pad: [u32; 3],
+/// How a binding is accessed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Binding {
+    Uniform,
+    ReadOnly,
+    ReadWrite,
 }
-const _: () = assert!(size_of::<GpuState>() == 192);
 
-/// The shader source, validated by naga in the tests.
+/// The shader file as written (without the constants of [`shader_source`]).
 pub const STEP_WGSL: &str = include_str!("../../shaders/step.wgsl");
+
+/// The shader as compiled: the shared constants as WGSL `const`s, then `step.wgsl`.
+pub fn shader_source() -> String {
+    let mut s =
+        String::from("// Generated by engine::layout::shader_source from the host's constants.\n");
+    s.push_str(&format!("const WORKGROUP_SIZE: u32 = {WORKGROUP_SIZE}u;\n"));
+    s.push_str(&format!("const TRACE_COLS: u32 = {TRACE_COLS}u;\n"));
+    for (i, (name, _)) in BINDINGS.iter().enumerate() {
+        s.push_str(&format!("const {name}: u32 = {i}u;\n"));
+    }
+    s.push_str(STEP_WGSL);
+    s
+}

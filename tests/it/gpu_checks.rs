@@ -5,36 +5,64 @@
 
 use mc_study::engine::Batch;
 use mc_study::engine::gpu::{Dispatch, Gpu, LLVMPIPE_LOOP_BUDGET, samples_within, steps_within};
-use mc_study::engine::layout::{GpuInstance, GpuParams, GpuState, STEP_WGSL};
+use mc_study::engine::layout::{
+    BINDINGS, GpuArm, GpuInstance, GpuNominal, GpuParams, GpuState, STEP_WGSL, WORKGROUP_SIZE,
+    shader_source,
+};
 use mc_study::engine::verify::{self, RTOL};
 
 use crate::common::study;
 
 #[test]
 fn shader_validates_and_its_structs_match_the_rust_layout() {
-    let module = naga::front::wgsl::parse_str(STEP_WGSL)
-        .unwrap_or_else(|e| panic!("{}", e.emit_to_string(STEP_WGSL)));
+    let src = shader_source();
+    let module =
+        naga::front::wgsl::parse_str(&src).unwrap_or_else(|e| panic!("{}", e.emit_to_string(&src)));
     let info = naga::valid::Validator::new(
         naga::valid::ValidationFlags::all(),
         naga::valid::Capabilities::all(),
     )
     .validate(&module);
     if let Err(e) = info {
-        panic!("{}", e.emit_to_string(STEP_WGSL));
+        panic!("{}", e.emit_to_string(&src));
     }
     let mut layouter = naga::proc::Layouter::default();
     layouter.update(module.to_ctx()).unwrap();
-    let size = |name: &str| {
-        let (h, _) = module
+    // Every shared struct: the same name, size, field names, order and byte offsets.
+    let check = |name: &str, size: usize, fields: &[(&str, usize)]| {
+        let (h, t) = module
             .types
             .iter()
             .find(|(_, t)| t.name.as_deref() == Some(name))
-            .unwrap_or_else(|| panic!("no struct {name}"));
-        layouter[h].size as usize
+            .unwrap_or_else(|| panic!("no struct {name} in the shader"));
+        assert_eq!(layouter[h].size as usize, size, "size of {name}");
+        let naga::TypeInner::Struct { members, .. } = &t.inner else {
+            panic!("{name} is not a struct");
+        };
+        let wgsl: Vec<(&str, usize)> = members
+            .iter()
+            .map(|m| (m.name.as_deref().unwrap_or("?"), m.offset as usize))
+            .collect();
+        assert_eq!(wgsl, fields, "fields and offsets of {name}");
     };
-    assert_eq!(size("Params"), size_of::<GpuParams>());
-    assert_eq!(size("Inst"), size_of::<GpuInstance>());
-    assert_eq!(size("St"), size_of::<GpuState>());
+    check("GpuParams", size_of::<GpuParams>(), GpuParams::FIELDS);
+    check("GpuArm", size_of::<GpuArm>(), GpuArm::FIELDS);
+    check("GpuNominal", size_of::<GpuNominal>(), GpuNominal::FIELDS);
+    check("GpuInstance", size_of::<GpuInstance>(), GpuInstance::FIELDS);
+    check("GpuState", size_of::<GpuState>(), GpuState::FIELDS);
+    // The constants come from the host: the workgroup size the host divides by, and one
+    // binding per buffer, numbered as the host binds them.
+    let ep = &module.entry_points[0];
+    assert_eq!(ep.workgroup_size, [WORKGROUP_SIZE, 1, 1]);
+    let mut bound: Vec<u32> = module
+        .global_variables
+        .iter()
+        .filter_map(|(_, g)| g.binding.as_ref().map(|b| b.binding))
+        .collect();
+    bound.sort();
+    assert_eq!(bound, (0..BINDINGS.len() as u32).collect::<Vec<_>>());
+    // The shader file itself names no binding number or workgroup size of its own.
+    assert!(!STEP_WGSL.contains("@binding(0") && !STEP_WGSL.contains("workgroup_size(6"));
 }
 
 /// lavapipe uses every core: the GPU tests take turns.
