@@ -247,8 +247,63 @@ fn f2(a: [f64; 2]) -> [f32; 2] {
     [a[0] as f32, a[1] as f32]
 }
 
+/// The reference as the shader reads it, in float32: `q` = (q*, q̇*) on the plant grid,
+/// `s` = (q*_hi, q*_lo, q̇*, q̈*) per sample (a head and tail, so differences of reference
+/// angles are exact to the rounding of the small difference), `dq` = the per-step
+/// increments of (q*, q̇*), differenced in float64.
+pub struct RefTables {
+    pub q: Vec<[f32; 4]>,
+    pub s: Vec<[f32; 2]>,
+    pub dq: Vec<[f32; 4]>,
+}
+
+impl RefTables {
+    pub fn of(table: &RefTable<f64>) -> RefTables {
+        let q: Vec<[f32; 4]> = table
+            .q
+            .iter()
+            .zip(&table.qd)
+            .map(|(q, qd)| [q.x as f32, q.y as f32, qd.x as f32, qd.y as f32])
+            .collect();
+        // Per sample: q* split into float32 head and tail (q* = hi + lo to ~1e-15 rad), so
+        // the controller's differences of reference angles are exact to float32 rounding of
+        // the (small) difference; then q̇*, q̈*.
+        let s: Vec<[f32; 2]> = table
+            .samp
+            .iter()
+            .flat_map(|s| {
+                let hi = [s[0].x as f32, s[0].y as f32];
+                let lo = [
+                    (s[0].x - hi[0] as f64) as f32,
+                    (s[0].y - hi[1] as f64) as f32,
+                ];
+                [
+                    hi,
+                    lo,
+                    [s[1].x as f32, s[1].y as f32],
+                    [s[2].x as f32, s[2].y as f32],
+                ]
+            })
+            .collect();
+        let dq: Vec<[f32; 4]> = table
+            .q
+            .windows(2)
+            .zip(table.qd.windows(2))
+            .map(|(w, v)| {
+                [
+                    (w[1].x - w[0].x) as f32,
+                    (w[1].y - w[0].y) as f32,
+                    (v[1].x - v[0].x) as f32,
+                    (v[1].y - v[0].y) as f32,
+                ]
+            })
+            .collect();
+        RefTables { q, s, dq }
+    }
+}
+
 /// The constants and initial state of one instance, computed in float64 on the host.
-fn pack(
+pub fn pack(
     spec: &InstanceSpec,
     sim: &SimConfig,
     q_ref0: [f64; 2],
@@ -364,7 +419,12 @@ fn pack(
 
 /// The metrics of a finished state: the GPU's accumulators closed exactly as the CPU
 /// instance closes its own (`Acc::finish`, `start_window`).
-fn metrics(s: &GpuState, sim: &SimConfig, spec: &InstanceSpec, table: &RefTable<f64>) -> Metrics {
+pub fn metrics(
+    s: &GpuState,
+    sim: &SimConfig,
+    spec: &InstanceSpec,
+    table: &RefTable<f64>,
+) -> Metrics {
     let v = |a: [f32; 2]| glam::DVec2::new(a[0] as f64, a[1] as f64);
     let mut acc = Acc::<f64> {
         ise: v(s.ise),
@@ -448,47 +508,11 @@ impl Gpu {
         let every = every.max(1);
         let mut traces = Vec::new();
         let n_samples = sim.n_steps / sim.r;
-        // Reference tables in float32.
-        let rq: Vec<[f32; 4]> = table
-            .q
-            .iter()
-            .zip(&table.qd)
-            .map(|(q, qd)| [q.x as f32, q.y as f32, qd.x as f32, qd.y as f32])
-            .collect();
-        // Per sample: q* split into float32 head and tail (q* = hi + lo to ~1e-15 rad), so
-        // the controller's differences of reference angles are exact to float32 rounding of
-        // the (small) difference; then q̇*, q̈*.
-        let rs: Vec<[f32; 2]> = table
-            .samp
-            .iter()
-            .flat_map(|s| {
-                let hi = [s[0].x as f32, s[0].y as f32];
-                let lo = [
-                    (s[0].x - hi[0] as f64) as f32,
-                    (s[0].y - hi[1] as f64) as f32,
-                ];
-                [
-                    hi,
-                    lo,
-                    [s[1].x as f32, s[1].y as f32],
-                    [s[2].x as f32, s[2].y as f32],
-                ]
-            })
-            .collect();
-        // Reference increments per plant step, differenced in float64.
-        let rdq: Vec<[f32; 4]> = table
-            .q
-            .windows(2)
-            .zip(table.qd.windows(2))
-            .map(|(w, v)| {
-                [
-                    (w[1].x - w[0].x) as f32,
-                    (w[1].y - w[0].y) as f32,
-                    (v[1].x - v[0].x) as f32,
-                    (v[1].y - v[0].y) as f32,
-                ]
-            })
-            .collect();
+        let RefTables {
+            q: rq,
+            s: rs,
+            dq: rdq,
+        } = RefTables::of(table);
         let ref_dq = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("ref_dq"),
             contents: bytemuck::cast_slice(&rdq),

@@ -1,13 +1,15 @@
 //! Engines that integrate many runs: `cpu` (rayon over `lanes`, the float64 lockstep
 //! kernel: the reference) and `gpu` (wgpu, float32 WGSL, structs in `layout`). Both take a
-//! [`Batch`], the job list as a value. `repeats` integrates runs that repeat only once;
-//! `verify` compares the two engines' results.
+//! [`Batch`], the job list as a value. `step` is the exact float32 twin of the GPU's
+//! shader; `repeats` integrates runs that repeat only once; `verify` compares the two
+//! engines' results.
 
 pub mod cpu;
 pub mod gpu;
 pub mod lanes;
 pub mod layout;
 pub mod repeats;
+pub mod step;
 pub mod verify;
 
 use crate::model::{InstanceSpec, RefTable, SimConfig};

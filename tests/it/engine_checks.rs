@@ -218,3 +218,26 @@ fn verify_refuses_result_lists_of_different_lengths() {
     );
     assert!(!compare_distributions(short, &want).pass);
 }
+
+/// The GPU's float32 algorithm, run on the CPU by its twin (`engine::step`, no adapter
+/// needed), against the float64 engine on the paper's delay sweep (21 runs of 8 s): run
+/// by run within `verify`'s tolerance, which a plain float32 port (2.1e-3) and the float32
+/// build of the CPU model (3.0e-3) both exceed (README, GPU engine).
+#[test]
+fn gpu_algorithm_in_float32_keeps_the_reference_accuracy() {
+    use mc_study::engine::verify::{ATOL, RTOL, compare};
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let s =
+        mc_study::study::validate::load(&root.join("studies/paper_delay_sweep.toml"), &[]).unwrap();
+    let batch = mc_study::engine::Batch::all(&s).unwrap();
+    let (_, twin) = mc_study::engine::step::run(&batch);
+    let want = mc_study::engine::cpu::run(&batch, 2, &|_| {}).unwrap();
+    let r = compare(&twin, &want, None);
+    eprintln!("{r}");
+    assert!(r.pass, "{r}");
+    assert_eq!(r.verdict_differs, 0);
+    // And with room to spare: the largest difference is a tenth of the tolerance.
+    for d in &r.metrics {
+        assert!(d.max_rel < 0.1 * RTOL + ATOL, "{}: {:e}", d.name, d.max_rel);
+    }
+}

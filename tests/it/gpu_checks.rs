@@ -397,3 +397,64 @@ fn verify_compares_run_by_run_unless_a_gap_is_drawn() {
         assert_eq!(out.contains("distributions compared"), !by_run, "{out}");
     }
 }
+
+/// The GPU against its float32 twin (`engine::step`, the shader's algorithm line by line
+/// on the same packed inputs): every controller, both transmissions, a delay off the
+/// sample grid, quantization, the constant input gain, the double integrator. Not bit for
+/// bit: lavapipe fuses multiply-adds (Vulkan allows it), so single roundings differ and
+/// the loop's gains spread them. Over 20 ms (200 plant steps) that stays below 5e-7
+/// relative here (measured), against the 1e-3 or more a changed formula gives; the
+/// tolerance is 3e-6. Longer runs must agree on every verdict.
+#[test]
+fn gpu_matches_its_float32_twin() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let g = gpu();
+    let short = "[sim]\nduration = 0.02\nwindow = 0.02\n";
+    let cases = [
+        // Backlash, random gap, payload and gain; a delay of 23.7 samples.
+        format!(
+            "[study]\nname = \"tw1\"\nsamples = 4\n{short}[plant]\ndelay = 0.0237\n[random]\n\"plant.alpha\" = {{ dist = \"uniform\", min = 0.0, max = 0.004 }}\n\"plant.m2\" = {{ dist = \"uniform\", min = 0.45, max = 0.75 }}\n\"plant.ka\" = {{ dist = \"uniform\", min = 0.8, max = 1.2 }}\n"
+        ),
+        // Rigid arm, quantization, constant gain, offsets.
+        format!(
+            "[study]\nname = \"tw2\"\nsamples = 3\n{short}[plant]\ntransmission = \"rigid\"\ndelay = 0.05\ncounts = 40000\n[controller]\ninput_gain = \"constant\"\n[random]\n\"plant.q_offset\" = {{ dist = \"uniform\", min = -0.05, max = 0.05 }}\n"
+        ),
+        // The double integrator.
+        format!(
+            "[study]\nname = \"tw3\"\nsamples = 2\n{short}[plant]\nkind = \"double_integrator\"\ntransmission = \"rigid\"\ndelay = 0.012\n"
+        ),
+    ];
+    let mut worst: f64 = 0.0;
+    for text in &cases {
+        let s = study(text);
+        let batch = Batch::all(&s).unwrap();
+        let got = g.run(&batch, &|_| {}).unwrap();
+        let (_, want) = mc_study::engine::step::run(&batch);
+        assert_eq!(got.len(), want.len());
+        for (j, (a, b)) in got.iter().zip(&want).enumerate() {
+            assert_eq!(a.diverged, b.diverged, "{text}: job {j}");
+            for d in mc_study::model::metrics::METRICS.iter() {
+                if let (Some(x), Some(y)) = (d.get(a), d.get(b)) {
+                    worst = worst.max((x - y).abs() / y.abs().max(1e-30));
+                    assert!(
+                        (x - y).abs() <= 3e-6 * y.abs() + 1e-12,
+                        "{text}: job {j}, {}: GPU {x} against twin {y}",
+                        d.name
+                    );
+                }
+            }
+        }
+    }
+    eprintln!("GPU against its float32 twin over 20 ms: largest relative difference {worst:e}");
+    // 1.5 s at 30 ms: conventional ADRC diverges, the predictors do not, on both.
+    let s = study(
+        "[study]\nname = \"tw4\"\nsamples = 2\n[sim]\nduration = 1.5\n[plant]\ndelay = 0.03\n",
+    );
+    let batch = Batch::all(&s).unwrap();
+    let got = g.run(&batch, &|_| {}).unwrap();
+    let (_, want) = mc_study::engine::step::run(&batch);
+    let verdicts =
+        |m: &[mc_study::model::Metrics]| m.iter().map(|m| m.diverged).collect::<Vec<_>>();
+    assert_eq!(verdicts(&got), verdicts(&want));
+    assert_eq!(verdicts(&want), [false, true, false, false, true, false]);
+}
