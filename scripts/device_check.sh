@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The one prepared GPU check of issue 3, for a session that is lent a device machine
+# The one prepared GPU check, for a session that is lent a device machine
 # (the `device` tool): verify the GPU engine against the CPU engine on real hardware and
 # benchmark it, in one call. Run from the repository root, e.g. with the device tool:
 #

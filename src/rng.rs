@@ -1,8 +1,9 @@
 //! Counter-based random numbers: Philox4x32-10 (Salmon et al., SC'11), written with u32
-//! arithmetic only (`mulhi` from 16-bit halves is unnecessary on the CPU, but the round
-//! function is kept in the form a WGSL twin would use). A draw is a pure function of
-//! (seed, draw index, stream name, counter), so no draw depends on threads, shards or
-//! which other instances run.
+//! arithmetic only, so that it could be mirrored in WGSL (which has no 64-bit multiply);
+//! no shader draws random numbers today (the GPU engine refuses encoder noise), so there
+//! is no WGSL twin yet; the tests check it against Random123's known-answer vectors. A
+//! draw is a pure function of (seed, draw index, stream name, counter), so no draw depends
+//! on threads, shards or which other instances run.
 
 const M0: u32 = 0xD251_1F53;
 const M1: u32 = 0xCD9E_8D57;

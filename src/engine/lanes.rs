@@ -9,7 +9,7 @@ use crate::model::arm::{Arm, Trig};
 use crate::model::sim::Instance;
 use crate::model::{InstanceSpec, Metrics, RefTable, SimConfig, State};
 
-/// Instances per lockstep group (four f64 lanes fill an AVX2 register).
+/// Instances per lockstep group: eight f64 lanes fill an AVX-512 register (two AVX2 ones).
 pub const LANES: usize = 8;
 const L: usize = LANES;
 

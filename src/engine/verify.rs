@@ -1,7 +1,7 @@
 //! GPU (float32) against CPU (float64) on the same instances. Without backlash: per
 //! metric, the largest absolute and relative difference over the runs both engines kept
 //! bounded, and the runs whose verdict (diverged or not) differs. With backlash active,
-//! single trajectories depend on rounding (model.md 4a), so the two samples of each metric
+//! single trajectories depend on rounding (docs/model.md §4a), so the two samples of each metric
 //! are compared as distributions instead (two-sample Kolmogorov–Smirnov).
 
 use std::fmt;

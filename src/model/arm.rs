@@ -1,10 +1,10 @@
-//! The planar two-link arm of model.md section 1: mass matrix, Coriolis, gravity,
+//! The planar two-link arm of docs/model.md §1: mass matrix, Coriolis, gravity,
 //! friction, and the two transmissions (dead-zone backlash spring, rigid), integrated by
 //! classical RK4 with the torque held over the step.
 
 use super::real::Real;
 
-/// Physical parameters of one arm (true or nominal), in SI units (model.md section 1).
+/// Physical parameters of one arm (true or nominal), in SI units (docs/model.md §1).
 #[derive(Clone, Debug, PartialEq)]
 pub struct ArmParams {
     pub l1: f64,
@@ -34,7 +34,7 @@ pub struct ArmParams {
 }
 
 impl Default for ArmParams {
-    /// model.md's defaults.
+    /// the defaults of docs/model.md §1.
     fn default() -> Self {
         ArmParams {
             l1: 0.2,
@@ -295,7 +295,7 @@ impl<T: Real> Arm<T> {
     /// The derivative on plain scalars, `x = (q1, q2, q̇1, q̇2, θm1, θm2, θ̇m1, θ̇m2)`,
     /// `t = (sin q1, cos q1, sin q2, cos q2)`: branch-free and call-free, so the engine's
     /// loop over lanes of instances vectorizes it, and every path runs these very
-    /// operations (model.md section 1).
+    /// operations (docs/model.md §1).
     #[inline(always)]
     pub fn deriv8<const BACKLASH: bool>(&self, x: &[T; 8], t: &[T; 4], ud: [T; 2]) -> [T; 8] {
         let two = T::c(2.0);

@@ -1,4 +1,4 @@
-//! The three controllers of model.md section 3, one code path: the predictor-based ADRC
+//! The three controllers of docs/model.md §3, one code path: the predictor-based ADRC
 //! (3.2), conventional ADRC (3.3, the same law with D = 0) and the predictor-based PID
 //! (3.4, velocity observer, ρ̂0 ≡ 0, integral action). All compute a virtual
 //! acceleration `v` and command `u = M̂(ŷ0) v`.
@@ -107,7 +107,7 @@ impl ControllerKind {
     }
 }
 
-/// How the command maps `v` to torque: `M̂(ŷ0)` or the constant diagonal of model.md 3.
+/// How the command maps `v` to torque: `M̂(ŷ0)` or the constant diagonal of docs/model.md §3.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum InputGain {
     Model,
@@ -157,7 +157,7 @@ pub struct Controller<T: Real> {
 }
 
 impl<T: Real> Controller<T> {
-    /// Starts held at `q0` (model.md 3): `ŷ0 = y0`, `ρ̂0 = −v_hold`, every past `v` is
+    /// Starts held at `q0` (docs/model.md §3): `ŷ0 = y0`, `ρ̂0 = −v_hold`, every past `v` is
     /// `v_hold`, and the PID integrator starts bumpless at `−v_hold/ki`.
     pub fn new(cfg: &ControllerConfig, nominal: Arm<T>, y0: T::V2, v_hold: T::V2) -> Self {
         let c = T::c;

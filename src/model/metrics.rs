@@ -1,4 +1,4 @@
-//! The metrics of one instance (model.md section 4), accumulated on the plant grid.
+//! The metrics of one instance (docs/model.md §4), accumulated on the plant grid.
 
 use super::real::Real;
 

@@ -1,4 +1,4 @@
-//! The model of `shared/model.md`: plant, reference trajectories, controllers and
+//! The model of `docs/model.md`: plant, reference trajectories, controllers and
 //! metrics, generic over the float type (f64 reference, f32 for comparison with the GPU).
 
 pub mod arm;

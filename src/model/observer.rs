@@ -1,11 +1,11 @@
-//! The observers of model.md section 3: the GPI extended state observer (the paper's (8),
+//! The observers of docs/model.md §3: the GPI extended state observer (the paper's (8),
 //! p = 2) and the PID's second-order velocity observer, with their gains and their exact
 //! zero-order-hold discretization over one sample (inputs `v_applied` and `y` held).
 
 use nalgebra::DMatrix;
 
 /// GPI observer gains `(ψ4, ψ3, ψ2, ψ1, ψ0)` placing the error polynomial at
-/// `(s² + 2ζωn s + ωn²)² (s + P)` (model.md 3.1).
+/// `(s² + 2ζωn s + ωn²)² (s + P)` (docs/model.md §3.1).
 pub fn gpi_gains(p: f64, zeta: f64, wn: f64) -> [f64; 5] {
     let (z, w) = (zeta, wn);
     [

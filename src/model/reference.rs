@@ -1,4 +1,4 @@
-//! Reference trajectories (model.md section 2): the paper's circle through the nominal
+//! Reference trajectories (docs/model.md §2): the paper's circle through the nominal
 //! arm's inverse kinematics with analytic derivatives, and independent joint sines; and
 //! the tables the engines read them from, precomputed once per study in float64.
 

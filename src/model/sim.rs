@@ -1,4 +1,4 @@
-//! One instance from start to end (model.md sections 1–4): the sample loop of the
+//! One instance from start to end (docs/model.md §1–§4): the sample loop of the
 //! controller, the plant's delay line at step resolution, RK4 steps between samples, the
 //! measurement, and the metrics. Generic over the float type and, at compile time, over
 //! the transmission, so the step loop does not branch on configuration.
@@ -268,7 +268,7 @@ impl<'a, T: Real> Instance<'a, T> {
 
 /// What every engine derives from an instance before its first sample, in float64: the
 /// CPU instance casts it, the GPU packer (`engine::gpu`) uploads it. The arm starts at
-/// rest at `q0 = q*(0) + q_offset`, held by the nominal static torque (model.md 3).
+/// rest at `q0 = q*(0) + q_offset`, held by the nominal static torque (docs/model.md §3).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Start {
     pub q0: [f64; 2],

@@ -66,7 +66,7 @@ pub struct Study {
     pub controllers: Vec<ControllerKind>,
     pub reference: Reference,
     pub backlash: bool,
-    /// `plant.kind = "double_integrator"`: the linear nominal plant (issue 6).
+    /// `plant.kind = "double_integrator"`: the linear nominal plant.
     pub double_integrator: bool,
     pub constant_input_gain: bool,
     /// The nominal plant (also the controller's model), controller and sim settings.

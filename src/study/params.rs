@@ -1,5 +1,5 @@
 //! The registry of every numeric parameter a study can fix, sweep or draw: its dotted key,
-//! unit, default (model.md), valid range and slot in the flat [`Params`] vector. It is the
+//! unit, default (docs/model.md), valid range and slot in the flat [`Params`] vector. It is the
 //! single source of truth for parsing, validation, sweeps, random draws and the README's
 //! key reference (`mc-study keys`).
 

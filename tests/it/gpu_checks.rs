@@ -123,7 +123,7 @@ fn gpu_matches_cpu_for_every_controller_and_both_transmissions() {
 
 #[test]
 fn gpu_results_do_not_depend_on_where_dispatches_begin() {
-    // Backlash active (rounding-sensitive, model.md 4a), a 50-sample predictor window and
+    // Backlash active (rounding-sensitive, docs/model.md §4a), a 50-sample predictor window and
     // 600 samples: cut into dispatches of 1, 7 and 600 samples and as timed, the runs must
     // agree bit for bit, as the state carries everything (the window sums included).
     let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());

@@ -1,4 +1,4 @@
-//! The sampled-data stability analysis (issue 6) against independent facts: the designed
+//! The sampled-data stability analysis against independent facts: the designed
 //! continuous poles as `ts → 0`, the engine's own fine-step integration of the same linear
 //! loop (`plant.kind = "double_integrator"`, RK4 at `h` through the step-resolution delay
 //! line), the growth rate of a long simulation, and the Monte Carlo divergence verdicts.
@@ -333,7 +333,7 @@ assumed_delay = 0.02
 
 /// The delay margin's edges are where the loop changes: stable at `hi`, unstable one plant
 /// step further (unless capped), and the same at `lo`; conventional ADRC at the paper's
-/// gains loses stability near 11 ms (model.md 4a), the predictor ADRC with τ̂ = τ not
+/// gains loses stability near 11 ms (docs/model.md §4a), the predictor ADRC with τ̂ = τ not
 /// within the scan.
 #[test]
 fn delay_margins_sit_on_the_stability_edge() {

@@ -57,7 +57,7 @@ fn quantile_intervals_cover_at_least_95_percent() {
         // ... and tight: one rank further in would break it.
         assert!(binom_cdf(l as i64, n, p) > 0.025 && 1.0 - binom_cdf(u as i64 - 2, n, p) > 0.025);
     }
-    // shared/pitfalls.md: n = 1000, p95 → ranks 936 and 964.
+    // n = 1000, p95 → ranks 936 and 964 (from exact binomial sums in Python, each tail ≤ 2.5 %).
     assert_eq!(quantile_ci_ranks(1000, 0.95, 0.95), (Some(936), Some(964)));
     // Too few samples to bound p99 from above.
     assert_eq!(quantile_ci_ranks(20, 0.99, 0.95).1, None);

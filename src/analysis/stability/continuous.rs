@@ -1,5 +1,5 @@
-//! The continuous-time closed loop behind the sampled one (issue 6, "beyond the paper"):
-//! model.md's controller with the sampling removed, per joint, on `ÿ = ka v(t − τ)`:
+//! The continuous-time closed loop behind the sampled one:
+//! the controller of docs/model.md §3 with the sampling removed, per joint, on `ÿ = ka v(t − τ)`:
 //! the observer driven by `y` and `v(t − τ̂)`, the predictor's sums as integrals over the
 //! horizon, `v = −kp ε_p,0 − kd ε_p,1 − ρ̂0` (or `− ki ∫ε_p,0` for the PID). In the Laplace
 //! domain every signal is a multiple of `V(s)`, and the loop's characteristic function is
@@ -13,7 +13,7 @@
 //! rightmost ones are found by Newton's method from the sampled loop's eigenvalues
 //! `ln(λ)/Ts`, which approximate them (the sampled loop adds the hold and the one-sample
 //! measurement lag). The paper's Fig. 4 plots such rightmost roots for its equation (12);
-//! that equation is not in this project, so this is model.md's loop, not a transcription.
+//! that equation is not in this project, so this is the loop of docs/model.md §3, not a transcription.
 
 use super::LoopSpec;
 use crate::model::ControllerKind;

@@ -1,4 +1,4 @@
-//! The exact sampled-data stability of the linear nominal loop (issue 6), per joint and
+//! The exact sampled-data stability of the linear nominal loop, per joint and
 //! controller, as mc-study runs it:
 //!
 //! - plant `ÿ = ka v(t − τ)`: the double integrator the controller's model assumes
@@ -7,7 +7,7 @@
 //!   (`Nd = m R + f`, `R = Ts/h`): over `[kTs, (k+1)Ts)` the plant sees `v[k−m−1]` for
 //!   the first `φ` seconds and `v[k−m]` for the rest, integrated exactly;
 //! - the observer exactly as the engine runs it (the same ZOH matrices, the one-sample
-//!   measurement lag of model.md's sample order, `v_applied = v[k−D]` over the interval);
+//!   measurement lag of the sample order of docs/model.md §3, `v_applied = v[k−D]` over the interval);
 //! - the predictor with its `D` buffered accelerations, and the PID's integrator.
 //!
 //! The loop is `x[k+1] = Φ x[k]` with
@@ -15,7 +15,8 @@
 //! controller has computed `v[k]`; the reference enters only as an input and drops out.
 //! Its spectral radius ρ(Φ) decides stability (ρ < 1). The eigenvalues come from `faer`
 //! (a maintained, pure-Rust dense eigensolver; `nalgebra`'s hangs on the shift matrices a
-//! delay line makes, see `shared/pitfalls.md`).
+//! delay line makes: it hung for over 20 s on a 64 × 64 cyclic shift, where faer takes
+//! about 2 ms).
 
 pub mod cells;
 pub mod continuous;
