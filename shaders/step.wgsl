@@ -1,8 +1,8 @@
 // One instance of the model per invocation, in float32, over a range of samples: plant
 // (both transmissions), delay line, RK4, the three controllers, and the metrics.
 //
-// Compiled as engine::layout::shader_source() makes it: WORKGROUP_SIZE, TRACE_COLS and the
-// binding numbers B_* are WGSL consts defined there from the host's constants.
+// Compiled as engine::layout::shader_source() makes it: WORKGROUP_SIZE, TRACE_COLS, the
+// binding numbers B_* and the laws LAW_* are WGSL consts defined there from the host's.
 //
 // Rust twins, function by function in the same order: src/model/fastmath.rs (sin_cos,
 // exp_neg, fast_tanh), src/model/arm.rs (spring, deriv8, rk4), src/model/controller.rs
@@ -88,7 +88,7 @@ struct GpuInstance {
     dq: u32,
     dr: u32,
     d: u32,
-    pid: u32,                // 1: the PID law, 0: ADRC
+    law: u32,                // the control law: LAW_ADRC or LAW_PID
     n_obs: u32,
     const_gain: u32,
     _pad0: u32,
@@ -311,11 +311,11 @@ fn predict(y0: vec2<f32>, y1: vec2<f32>, rho: vec2<f32>, s1: vec2<f32>, sw: vec2
 }
 
 // The control law at sample k on the predicted errors: ADRC subtracts ρ̂0, the PID its
-// integral (advanced from k = 1 on). Returns v[k].
+// integral (advanced from k = 1 on). Returns v[k]. A new law is a new branch here.
 fn control(k: u32, ep0: vec2<f32>, ep1: vec2<f32>, rho: vec2<f32>, integ: ptr<function, vec2<f32>>) -> vec2<f32> {
     let rb = (k + c.d) * 4u;
     var v = ref_s[rb + 3u] - c.kp * ep0 - c.kd * ep1;
-    if (c.pid != 0u) {
+    if (c.law == LAW_PID) {
         if (k > 0u) { *integ = *integ + ep0 * c.ts; }
         v = v - c.ki * *integ;
     } else {
@@ -490,7 +490,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         let y0 = vec2<f32>(z0[0], z1[0]);
         let y1 = vec2<f32>(z0[1], z1[1]);
         var rho = vec2<f32>(z0[2], z1[2]);
-        if (c.pid != 0u) { rho = vec2<f32>(0.0); }
+        if (c.law == LAW_PID) { rho = vec2<f32>(0.0); }
         let pr = predict(y0, y1, rho, w[0], w[1]);
         let ep0 = pr[0] - ref_diff(k + c.d, k);
         let ep1 = pr[1] - ref_s[(k + c.d) * 4u + 2u];

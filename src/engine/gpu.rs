@@ -12,6 +12,7 @@ use super::layout::{
     BINDINGS, Binding, GpuArm, GpuInstance, GpuNominal, GpuParams, GpuState, TRACE_COLS,
     WORKGROUP_SIZE, shader_source,
 };
+use crate::model::controller::Held;
 use crate::model::metrics::Acc;
 use crate::model::sim::{Start, start_window};
 use crate::model::{Arm, InputGain, InstanceSpec, Metrics, Real, RefTable, SimConfig, TraceRow};
@@ -314,7 +315,6 @@ pub fn pack(
     let st = Start::of(spec, sim, q_ref0);
     let (q0, y0, v_hold, ud_hold, quantum) = (st.q0, st.y0, st.v_hold, st.ud_hold, st.quantum);
     let c = &spec.controller;
-    let pid = c.kind.is_pid();
     let (diag, constant) = match c.input_gain {
         InputGain::Model => ([0.0, 0.0], 0),
         InputGain::Constant(m) => (m, 1),
@@ -372,7 +372,7 @@ pub fn pack(
         dq: st.dq as u32,
         dr: st.dr as u32,
         d: c.d as u32,
-        pid: pid as u32,
+        law: c.kind.def().law as u32,
         n_obs: c.observer.n as u32,
         const_gain: constant,
         _pad0: 0,
@@ -406,12 +406,10 @@ pub fn pack(
     };
     s.z0[0] = (y0[0] - q_ref0[0]) as f32;
     s.z1[0] = (y0[1] - q_ref0[1]) as f32;
-    if pid {
-        s.integ = [(-v_hold[0] / c.ki[0]) as f32, (-v_hold[1] / c.ki[1]) as f32];
-    } else {
-        s.z0[2] = -v_hold[0] as f32;
-        s.z1[2] = -v_hold[1] as f32;
-    }
+    let held = Held::of(c, v_hold);
+    s.integ = f2(held.integ);
+    s.z0[2] = held.rho0[0] as f32;
+    s.z1[2] = held.rho0[1] as f32;
     let e0 = [q0[0] - q_ref0[0], q0[1] - q_ref0[1]];
     s.e2_prev = [(e0[0] * e0[0]) as f32, (e0[1] * e0[1]) as f32];
     (g, s)

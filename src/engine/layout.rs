@@ -2,7 +2,8 @@
 //! cross (flat `#[repr(C)]` Pod types, u32/f32 only, explicit padding, each with its field
 //! offsets in `FIELDS` for the test against naga's layout of the WGSL twin, which has the
 //! same name and field names), and the constants the shader is compiled with (workgroup
-//! size, trace row width, binding numbers), prepended to it as WGSL `const`s by
+//! size, trace row width, binding numbers, the control laws), prepended to it as WGSL
+//! `const`s by
 //! [`shader_source`].
 
 use bytemuck::{Pod, Zeroable};
@@ -117,8 +118,8 @@ gpu_struct! {
         pub dr: u32,
         /// Prediction horizon in samples.
         pub d: u32,
-        /// 1: the PID law (`Law::Pid`), 0: the ADRC law.
-        pub pid: u32,
+        /// The control law, `model::controller::Law as u32` (WGSL `LAW_*`).
+        pub law: u32,
         pub n_obs: u32,
         pub const_gain: u32,
         pub _pad0: u32,
@@ -200,6 +201,13 @@ pub fn shader_source() -> String {
     s.push_str(&format!("const TRACE_COLS: u32 = {TRACE_COLS}u;\n"));
     for (i, (name, _)) in BINDINGS.iter().enumerate() {
         s.push_str(&format!("const {name}: u32 = {i}u;\n"));
+    }
+    for law in crate::model::controller::Law::ALL {
+        s.push_str(&format!(
+            "const {}: u32 = {}u;\n",
+            law.wgsl_name(),
+            law as u32
+        ));
     }
     s.push_str(STEP_WGSL);
     s

@@ -19,6 +19,7 @@ use super::Batch;
 use super::gpu::{RESUM_SAMPLES, RefTables, metrics, pack};
 use super::layout::{GpuArm, GpuInstance, GpuState};
 use crate::model::Metrics;
+use crate::model::controller::Law;
 
 /// WGSL's `round`: to the nearest integer, ties to even.
 fn round(x: f32) -> f32 {
@@ -245,7 +246,7 @@ impl Inv<'_> {
         let c = self.c;
         let rb = (k + c.d) * 4;
         let mut v = self.ref_s(rb + 3) - v2(c.kp) * ep0 - v2(c.kd) * ep1;
-        if c.pid != 0 {
+        if c.law == Law::Pid as u32 {
             if k > 0 {
                 *integ += ep0 * c.ts;
             }
@@ -383,7 +384,7 @@ impl Inv<'_> {
             }
             let y0 = Vec2::new(z0[0], z1[0]);
             let y1 = Vec2::new(z0[1], z1[1]);
-            let rho = if c.pid != 0 {
+            let rho = if c.law == Law::Pid as u32 {
                 Vec2::ZERO
             } else {
                 Vec2::new(z0[2], z1[2])

@@ -16,14 +16,45 @@ pub enum ControllerKind {
     PidPredictor,
 }
 
-/// The control law a controller runs (each engine implements both).
+/// The control law a controller runs (each engine implements both; the shader gets the
+/// discriminant as `GpuInstance::law`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u32)]
 pub enum Law {
     /// `v = q̈*(t+τ̂) − kp ep0 − kd ep1 − ρ̂0`: the GPI observer's disturbance estimate
     /// cancels the lumped disturbance (gains `controller.kp`, `.kd`).
     Adrc,
     /// `v = q̈*(t+τ̂) − kp ep0 − kd ep1 − ki ∫ep0`, `ρ̂0 ≡ 0` (gains `controller.pid.*`).
     Pid,
+}
+
+impl Law {
+    pub const ALL: [Law; 2] = [Law::Adrc, Law::Pid];
+    /// The study keys of its gains (the other laws' gains do not act on it).
+    pub fn gain_keys(self) -> &'static [&'static str] {
+        match self {
+            Law::Adrc => &["controller.kp", "controller.kd"],
+            Law::Pid => &[
+                "controller.pid.kp",
+                "controller.pid.kd",
+                "controller.pid.ki",
+            ],
+        }
+    }
+    /// How the docs and notes name its gains.
+    pub fn gains(self) -> &'static str {
+        match self {
+            Law::Adrc => "controller.kp, .kd and the observer's",
+            Law::Pid => "controller.pid.kp, .kd and .ki",
+        }
+    }
+    /// Its name as a WGSL constant (`LAW_ADRC`).
+    pub fn wgsl_name(self) -> &'static str {
+        match self {
+            Law::Adrc => "LAW_ADRC",
+            Law::Pid => "LAW_PID",
+        }
+    }
 }
 
 /// The observer a controller runs.
@@ -33,6 +64,34 @@ pub enum ObserverKind {
     Gpi,
     /// A second-order velocity observer `(ŷ0, ŷ1)` of bandwidth `controller.pid.omega_f`.
     Velocity,
+}
+
+impl ObserverKind {
+    pub const ALL: [ObserverKind; 2] = [ObserverKind::Gpi, ObserverKind::Velocity];
+    /// Its name, short (`GPI observer`) and as a controller's own (with what sets it).
+    pub fn short(self) -> &'static str {
+        match self {
+            ObserverKind::Gpi => "GPI observer",
+            ObserverKind::Velocity => "velocity observer",
+        }
+    }
+    pub fn long(self) -> &'static str {
+        match self {
+            ObserverKind::Gpi => "the GPI observer",
+            ObserverKind::Velocity => "a velocity observer of bandwidth controller.pid.omega_f",
+        }
+    }
+    /// The study keys that set it (the other observers' keys do not act on it).
+    pub fn keys(self) -> &'static [&'static str] {
+        match self {
+            ObserverKind::Gpi => &[
+                "controller.observer.p",
+                "controller.observer.zeta",
+                "controller.observer.omega_n",
+            ],
+            ObserverKind::Velocity => &["controller.pid.omega_f"],
+        }
+    }
 }
 
 /// One controller: its name in study files and tables, its colour in charts, its law,
@@ -130,6 +189,30 @@ pub struct ControllerConfig {
     pub input_gain: InputGain,
 }
 
+/// A controller's starting estimates on the held arm (docs/model.md §3), in float64 for
+/// every engine: `ρ̂0 = −v_hold` where it estimates a disturbance (ADRC), and the PID's
+/// integrator bumpless at `I[0] = −v_hold / ki` (so `v[0] = v_hold`); zero otherwise.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Held {
+    pub rho0: [f64; 2],
+    pub integ: [f64; 2],
+}
+
+impl Held {
+    pub fn of(cfg: &ControllerConfig, v_hold: [f64; 2]) -> Held {
+        match cfg.kind.def().law {
+            Law::Adrc => Held {
+                rho0: [-v_hold[0], -v_hold[1]],
+                integ: [0.0; 2],
+            },
+            Law::Pid => Held {
+                rho0: [0.0; 2],
+                integ: [-v_hold[0] / cfg.ki[0], -v_hold[1] / cfg.ki[1]],
+            },
+        }
+    }
+}
+
 /// Running state of one controller.
 pub struct Controller<T: Real> {
     kind: ControllerKind,
@@ -173,17 +256,11 @@ impl<T: Real> Controller<T> {
         let mut z = [[T::zero(); 5]; 2];
         z[0][0] = T::x(y0);
         z[1][0] = T::y(y0);
-        let pid = cfg.kind.is_pid();
-        if !pid {
-            z[0][2] = -T::x(v_hold);
-            z[1][2] = -T::y(v_hold);
-        }
+        let held = Held::of(cfg, T::to2(v_hold));
+        z[0][2] = c(held.rho0[0]);
+        z[1][2] = c(held.rho0[1]);
         let ki = T::from2(cfg.ki);
-        let integ = if pid {
-            T::v2(-T::x(v_hold) / T::x(ki), -T::y(v_hold) / T::y(ki))
-        } else {
-            T::splat(T::zero())
-        };
+        let integ = T::from2(held.integ);
         Controller {
             kind: cfg.kind,
             kp: T::from2(cfg.kp),

@@ -10,7 +10,7 @@ use statrs::distribution::{ContinuousCDF, Normal};
 
 use super::params::{P, Params};
 use super::{Dist, Study};
-use crate::model::controller::{Law, ObserverKind};
+use crate::model::controller::ObserverKind;
 use crate::model::observer::ContinuousObserver;
 use crate::model::sim::{Encoder, InstanceSpec, SimConfig};
 use crate::model::{
@@ -196,14 +196,7 @@ impl Study {
             0
         };
         let cont = continuous_observer(p, kind);
-        let (kp, kd, ki) = match def.law {
-            Law::Pid => (
-                p.joint(P::PID_KP1),
-                p.joint(P::PID_KD1),
-                p.joint(P::PID_KI1),
-            ),
-            Law::Adrc => (p.joint(P::KP1), p.joint(P::KD1), [1.0, 1.0]),
-        };
+        let [kp, kd, ki] = super::params::law_gains(p, def.law);
         let input_gain = if self.constant_input_gain {
             let arm = crate::model::Arm::<f64>::new(&nominal);
             let q0 = self

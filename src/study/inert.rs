@@ -41,41 +41,41 @@ pub fn why(
     c: ControllerKind,
     backlash: bool,
     double_integrator: bool,
-) -> Option<&'static str> {
+) -> Option<String> {
     let k = def.key;
     let c = c.def();
     if double_integrator && DI_IGNORES.contains(&def.slot) {
         return Some(
-            "plant.kind = \"double_integrator\" has unit inertia and no gravity, friction or transmission",
+            "plant.kind = \"double_integrator\" has unit inertia and no gravity, friction or transmission"
+                .into(),
         );
     }
     if !backlash && matches!(def.slot, P::KS | P::CS | P::ALPHA1) {
-        return Some("transmission = \"rigid\" has no spring and no gap");
+        return Some("transmission = \"rigid\" has no spring and no gap".into());
     }
-    // From the controller's registry entry: its observer, its law's gains, its predictor.
-    if c.observer != ObserverKind::Gpi && k.starts_with("controller.observer.") {
-        return Some(
-            "it has no GPI observer, only a velocity observer of bandwidth controller.pid.omega_f",
-        );
+    // From the controller's registry entry: another observer's keys, another law's
+    // gains, and the assumed delay without a predictor cannot act on it.
+    if !c.observer.keys().contains(&k)
+        && let Some(o) = ObserverKind::ALL.iter().find(|o| o.keys().contains(&k))
+    {
+        return Some(format!(
+            "it has no {}, only {}",
+            o.short(),
+            c.observer.long()
+        ));
     }
-    match c.law {
-        Law::Pid if matches!(def.slot, P::KP1 | P::KD1) => {
-            return Some("its gains are controller.pid.kp, .kd and .ki");
-        }
-        Law::Adrc if k.starts_with("controller.pid.") => {
-            return Some("its gains are controller.kp, .kd and the observer's");
-        }
-        _ => {}
+    if !c.law.gain_keys().contains(&k) && Law::ALL.iter().any(|l| l.gain_keys().contains(&k)) {
+        return Some(format!("its gains are {}", c.law.gains()));
     }
     if !c.predictor && def.slot == P::ASSUMED_DELAY {
-        return Some("it has no predictor, so no assumed delay");
+        return Some("it has no predictor, so no assumed delay".into());
     }
     None
 }
 
 impl Study {
     /// Why the parameter `def` cannot act on controller `c` in this study, if it cannot.
-    pub fn inert(&self, def: &ParamDef, c: ControllerKind) -> Option<&'static str> {
+    pub fn inert(&self, def: &ParamDef, c: ControllerKind) -> Option<String> {
         why(def, c, self.backlash, self.double_integrator)
     }
 
@@ -89,12 +89,12 @@ impl Study {
             .chain(self.random.iter().map(|r| (r.key.as_str(), r.def, None)));
         let mut out = Vec::new();
         for (key, def, n) in keys {
-            let idle: Vec<(ControllerKind, &str)> = self
+            let idle: Vec<(ControllerKind, String)> = self
                 .controllers
                 .iter()
                 .filter_map(|&c| self.inert(def, c).map(|w| (c, w)))
                 .collect();
-            let Some(&(_, why)) = idle.first() else {
+            let Some((_, why)) = idle.first() else {
                 continue;
             };
             let all = idle.len() == self.controllers.len();
@@ -105,7 +105,7 @@ impl Study {
                 names.join(" or ")
             };
             // Reasons differ between controllers only for controller keys; name each.
-            let reason = if idle.iter().all(|(_, w)| *w == why) {
+            let reason = if idle.iter().all(|(_, w)| w == why) {
                 why.to_string()
             } else {
                 idle.iter()

@@ -273,3 +273,17 @@ pub fn markdown_reference() -> String {
     }
     s
 }
+
+/// The gains `[kp, kd, ki]` per joint of control law `law` at parameters `p`, from the keys
+/// `Law::gain_keys` names (`ki = 1`, unused, for a law without integral action).
+pub fn law_gains(p: &Params, law: crate::model::controller::Law) -> [[f64; 2]; 3] {
+    use crate::model::controller::Law;
+    match law {
+        Law::Adrc => [p.joint(P::KP1), p.joint(P::KD1), [1.0, 1.0]],
+        Law::Pid => [
+            p.joint(P::PID_KP1),
+            p.joint(P::PID_KD1),
+            p.joint(P::PID_KI1),
+        ],
+    }
+}
