@@ -13,51 +13,34 @@ use crate::model::{InstanceSpec, Metrics, RefTable, SimConfig, State};
 pub const LANES: usize = 8;
 const L: usize = LANES;
 
-/// Per-lane arm parameters, transposed so each field is one contiguous vector.
-struct ArmSoa {
-    f: [[f64; L]; 20],
-}
+/// Per-lane arm parameters, transposed so each field is one contiguous vector; the field
+/// list is written once, and `lane` builds a whole `Arm`, so a field `Arm` gains and this
+/// list lacks does not compile.
+macro_rules! arm_soa {
+    ($($f:ident),* $(,)?) => {
+        struct ArmSoa {
+            $($f: [f64; L],)*
+        }
 
-impl ArmSoa {
-    fn new(arms: &[Arm<f64>; L]) -> Self {
-        let mut f = [[0.0; L]; 20];
-        for (l, a) in arms.iter().enumerate() {
-            let v = [
-                a.a1, a.a2, a.a3, a.g1, a.g2, a.b1, a.b2, a.fc1, a.fc2, a.inv_vs, a.jm, a.inv_jm,
-                a.bm, a.ks, a.cs, a.alpha1, a.alpha2, a.l1, a.l2, 0.0,
-            ];
-            for (j, x) in v.into_iter().enumerate() {
-                f[j][l] = x;
+        impl ArmSoa {
+            fn new(arms: &[Arm<f64>; L]) -> Self {
+                ArmSoa {
+                    $($f: std::array::from_fn(|l| arms[l].$f),)*
+                }
+            }
+            #[inline(always)]
+            fn lane(&self, l: usize) -> Arm<f64> {
+                Arm {
+                    $($f: self.$f[l],)*
+                }
             }
         }
-        ArmSoa { f }
-    }
-    #[inline(always)]
-    fn lane(&self, l: usize) -> Arm<f64> {
-        let f = &self.f;
-        Arm {
-            a1: f[0][l],
-            a2: f[1][l],
-            a3: f[2][l],
-            g1: f[3][l],
-            g2: f[4][l],
-            b1: f[5][l],
-            b2: f[6][l],
-            fc1: f[7][l],
-            fc2: f[8][l],
-            inv_vs: f[9][l],
-            jm: f[10][l],
-            inv_jm: f[11][l],
-            bm: f[12][l],
-            ks: f[13][l],
-            cs: f[14][l],
-            alpha1: f[15][l],
-            alpha2: f[16][l],
-            l1: f[17][l],
-            l2: f[18][l],
-        }
-    }
+    };
 }
+
+arm_soa!(
+    a1, a2, a3, g1, g2, b1, b2, fc1, fc2, inv_vs, jm, inv_jm, bm, ks, cs, alpha1, alpha2, l1, l2,
+);
 
 type S8 = [[f64; L]; 8];
 type T4 = [[f64; L]; 4];
