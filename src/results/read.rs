@@ -39,8 +39,16 @@ fn read(dir: &Path, name: &'static str) -> Result<String, LoadError> {
     std::fs::read_to_string(&p).map_err(|e| LoadError::Io(p, e))
 }
 
-/// Loads `dir`, checking that `instances.csv` holds exactly the study's runs, in order.
-pub fn load(dir: &Path) -> Result<Results, LoadError> {
+/// What every results or shard folder holds: the study as written, parsed, the manifest,
+/// and the text of `instances.csv`.
+struct Folder {
+    toml: String,
+    study: Study,
+    manifest: serde_json::Value,
+    csv_text: String,
+}
+
+fn folder(dir: &Path) -> Result<Folder, LoadError> {
     let toml = read(dir, "study.toml")?;
     let manifest_text = read(dir, "manifest.json")?;
     let csv_text = read(dir, "instances.csv")?;
@@ -48,6 +56,22 @@ pub fn load(dir: &Path) -> Result<Results, LoadError> {
         study::validate::from_str(&dir.join("study.toml").display().to_string(), &toml, &[])?;
     let manifest: serde_json::Value = serde_json::from_str(&manifest_text)
         .map_err(|e| LoadError::Bad(dir.join("manifest.json"), e.to_string()))?;
+    Ok(Folder {
+        toml,
+        study,
+        manifest,
+        csv_text,
+    })
+}
+
+/// Loads `dir`, checking that `instances.csv` holds exactly the study's runs, in order.
+pub fn load(dir: &Path) -> Result<Results, LoadError> {
+    let Folder {
+        study,
+        manifest,
+        csv_text,
+        ..
+    } = folder(dir)?;
     let lpath = dir.join(LINEAR_STABILITY);
     let linear: LinearStability = serde_json::from_str(&read(dir, LINEAR_STABILITY)?)
         .map_err(|e| LoadError::Bad(lpath.clone(), e.to_string()))?;
@@ -95,14 +119,13 @@ pub struct Shard {
 
 /// Loads a shard folder, checking its rows are exactly its share of the study.
 pub fn load_shard(dir: &Path) -> Result<Shard, LoadError> {
-    let toml = read(dir, "study.toml")?;
-    let manifest_text = read(dir, "manifest.json")?;
-    let csv_text = read(dir, "instances.csv")?;
-    let study =
-        study::validate::from_str(&dir.join("study.toml").display().to_string(), &toml, &[])?;
+    let Folder {
+        toml,
+        study,
+        manifest,
+        csv_text,
+    } = folder(dir)?;
     let mpath = dir.join("manifest.json");
-    let manifest: serde_json::Value = serde_json::from_str(&manifest_text)
-        .map_err(|e| LoadError::Bad(mpath.clone(), e.to_string()))?;
     let field = |k: &str| {
         manifest["shard"][k].as_u64().ok_or_else(|| {
             LoadError::Bad(

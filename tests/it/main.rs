@@ -12,6 +12,7 @@ mod model_checks;
 mod report_checks;
 mod resume_checks;
 mod rng_checks;
+mod run_checks;
 mod shard_checks;
 mod stability_checks;
 mod stats_checks;

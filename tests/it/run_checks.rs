@@ -1,0 +1,159 @@
+//! The run layer (`src/run`) called directly, without the binary: shard parsing from a
+//! given environment, chunk sizing, a stop request between chunks and the resume that
+//! completes identically, and the merged manifest's arithmetic.
+
+use std::path::Path;
+use std::sync::atomic::AtomicBool;
+
+use mc_study::run::Backend;
+use mc_study::run::execute::{Outcome, execute};
+use mc_study::run::plan::{RunArgs, default_chunk, parse_shard, resume_command};
+
+use crate::common::write;
+
+fn env<'a>(vars: &'a [(&'a str, &'a str)]) -> impl Fn(&str) -> Option<String> + 'a {
+    move |k| {
+        vars.iter()
+            .find(|(n, _)| *n == k)
+            .map(|(_, v)| v.to_string())
+    }
+}
+
+#[test]
+fn shards_are_parsed_from_the_given_environment() {
+    let none = env(&[]);
+    assert_eq!(parse_shard("2/5", &none).unwrap(), (2, 5));
+    for bad in ["5/5", "0/0", "x/2", "3", "1/-2"] {
+        assert!(parse_shard(bad, &none).is_err(), "{bad}");
+    }
+    // Slurm arrays may start anywhere: the index is relative to the first task.
+    let slurm = env(&[
+        ("SLURM_ARRAY_TASK_ID", "7"),
+        ("SLURM_ARRAY_TASK_MIN", "5"),
+        ("SLURM_ARRAY_TASK_COUNT", "4"),
+    ]);
+    assert_eq!(parse_shard("slurm", &slurm).unwrap(), (2, 4));
+    let e = parse_shard("slurm", &none).unwrap_err().to_string();
+    assert!(e.contains("SLURM_ARRAY_TASK_ID is not set"), "{e}");
+    let below = env(&[
+        ("SLURM_ARRAY_TASK_ID", "1"),
+        ("SLURM_ARRAY_TASK_MIN", "2"),
+        ("SLURM_ARRAY_TASK_COUNT", "4"),
+    ]);
+    assert!(parse_shard("slurm", &below).is_err());
+    let k8s = env(&[("JOB_COMPLETION_INDEX", "3")]);
+    assert_eq!(parse_shard("k8s/8", &k8s).unwrap(), (3, 8));
+    assert!(
+        parse_shard("k8s/3", &k8s).is_err(),
+        "index 3 of 3 does not exist"
+    );
+}
+
+#[test]
+fn chunks_are_a_hundredth_of_the_run_and_fill_a_hardware_gpu() {
+    assert_eq!(default_chunk(10, 3, false), 64);
+    assert_eq!(default_chunk(100_000, 3, false), 1000);
+    // 2^18 runs at least on a hardware GPU: 87 382 instances of 3 controllers.
+    assert_eq!(default_chunk(100_000, 3, true), 87_382);
+    assert!(87_382 * 3 >= 1 << 18 && 87_381 * 3 < 1 << 18);
+}
+
+fn args(study: &Path, out: &Path) -> RunArgs {
+    RunArgs {
+        study: study.to_path_buf(),
+        out: Some(out.to_path_buf()),
+        backend: Backend::Cpu,
+        adapter: None,
+        threads: 2,
+        sets: vec!["study.samples=6".into()],
+        force: false,
+        shard: None,
+        resume: false,
+        chunk: Some(4),
+    }
+}
+
+const STUDY: &str = "[study]\nname = \"direct\"\nsamples = 3\n[sim]\nduration = 0.2\nwindow = 0.1\n[sweep]\n\"plant.delay\" = [0.02, 0.04]\n[random]\n\"plant.m2\" = { dist = \"uniform\", min = 0.5, max = 0.7 }\n";
+
+#[test]
+fn a_stop_request_ends_after_a_chunk_and_the_resume_completes_identically() {
+    let dir = tempfile::tempdir().unwrap();
+    let study = write(dir.path(), "s.toml", STUDY);
+    // Uninterrupted.
+    let whole = dir.path().join("whole");
+    let a = args(&study, &whole);
+    match execute(&a, &AtomicBool::new(false)).unwrap() {
+        Outcome::Done { out } => assert_eq!(out, whole),
+        o => panic!("{o:?}"),
+    }
+    // Stopped: the flag is already set, so the run ends after its first chunk.
+    let cut = dir.path().join("cut");
+    let b = args(&study, &cut);
+    let resume = match execute(&b, &AtomicBool::new(true)).unwrap() {
+        Outcome::Interrupted { resume } => resume,
+        o => panic!("{o:?}"),
+    };
+    assert_eq!(resume, resume_command(&b));
+    assert!(resume.contains("--resume") && resume.contains("--set 'study.samples=6'"));
+    assert!(!cut.exists(), "no results folder before the run completes");
+    let partial = dir.path().join("cut.partial");
+    assert!(partial.join("chunk-000000.csv").is_file());
+    assert!(!partial.join("chunk-000001.csv").exists());
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(partial.join("summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(summary["finished_instances"], 4);
+    assert_eq!(summary["of_instances"], 12);
+    // Resumed (without --chunk: the checkpoint records it) to the same bytes.
+    let c = RunArgs {
+        resume: true,
+        chunk: None,
+        ..b
+    };
+    match execute(&c, &AtomicBool::new(false)).unwrap() {
+        Outcome::Done { out } => assert_eq!(out, cut),
+        o => panic!("{o:?}"),
+    }
+    assert!(
+        !partial.exists(),
+        "the checkpoint goes when the run completes"
+    );
+    for f in [
+        "instances.csv",
+        "cells.csv",
+        "summary.json",
+        "linear_stability.json",
+    ] {
+        assert_eq!(
+            std::fs::read(cut.join(f)).unwrap(),
+            std::fs::read(whole.join(f)).unwrap(),
+            "{f}"
+        );
+    }
+}
+
+#[test]
+fn merged_manifests_add_up() {
+    let s = crate::common::study(STUDY);
+    let m = |wall: f64, copied: u64, backend: &str, started: u64| {
+        serde_json::json!({
+            "wall_s": wall, "copied_runs": copied, "backend": backend,
+            "started_unix_s": started, "git_commit": "abc", "threads": 2, "precision": "f64",
+        })
+    };
+    let info = mc_study::run::merge::merged_info(
+        &s,
+        &[
+            m(1.5, 2, "cpu", 100),
+            m(2.5, 1, "gpu: x", 90),
+            m(1.0, 0, "cpu", 95),
+        ],
+    );
+    assert_eq!(info.wall_s, 5.0);
+    assert_eq!(info.copied_runs, 3);
+    assert_eq!(info.backend, "cpu + gpu: x");
+    assert_eq!(info.started_unix_s, 90);
+    // The rate counts the integrated runs only: (18 − 3) runs of 2000 steps in 5 s.
+    assert_eq!(s.n_jobs(), 18);
+    assert_eq!(info.instance_steps_per_s, 15.0 * 2000.0 / 5.0);
+}
