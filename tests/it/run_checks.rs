@@ -53,9 +53,9 @@ fn shards_are_parsed_from_the_given_environment() {
 fn chunks_are_a_hundredth_of_the_run_and_fill_a_hardware_gpu() {
     assert_eq!(default_chunk(10, 3, false), 64);
     assert_eq!(default_chunk(100_000, 3, false), 1000);
-    // 2^18 runs at least on a hardware GPU: 87 382 instances of 3 controllers.
+    // 2^18 = 262 144 runs at least on a hardware GPU: 87 382 instances of 3 controllers
+    // (262 146 runs; one fewer would be 262 143).
     assert_eq!(default_chunk(100_000, 3, true), 87_382);
-    assert!(87_382 * 3 >= 1 << 18 && 87_381 * 3 < 1 << 18);
 }
 
 fn args(study: &Path, out: &Path) -> RunArgs {
