@@ -45,8 +45,9 @@ fn aggregate<'a>(
     let metrics = aggregated()
         .into_iter()
         .map(|d| {
-            let xs: Vec<f64> = ms.iter().filter_map(|m| d.get(m)).collect();
-            (d.name.to_string(), stats::summarize(xs))
+            // A diverged run is the worst outcome: +∞ in every quantile (docs/model.md §6).
+            let xs = ms.iter().map(|m| if m.diverged { None } else { d.get(m) });
+            (d.name.to_string(), stats::summarize_runs(xs))
         })
         .collect();
     CellSummary {

@@ -1,7 +1,9 @@
 //! What a study's runs mean, computed and never drawn: the aggregates per sweep cell and
-//! controller (`aggregate`), the order statistics and intervals behind them (`stats`), and
-//! the exact stability of each cell's linear nominal loop (`stability`).
+//! controller (`aggregate`), the order statistics and intervals behind them (`stats`), the
+//! verdicts on those intervals (`verdict`), and the exact stability of each cell's linear
+//! nominal loop (`stability`).
 
 pub mod aggregate;
 pub mod stability;
 pub mod stats;
+pub mod verdict;

@@ -8,15 +8,19 @@ use statrs::distribution::{Beta, Binomial, ContinuousCDF, DiscreteCDF};
 /// The quantiles reported for every metric.
 pub const QUANTILES: [(f64, &str); 4] = [(0.5, "p50"), (0.9, "p90"), (0.95, "p95"), (0.99, "p99")];
 
-/// Quantile `p` of sorted data by linear interpolation (Hyndman & Fan type 7).
+/// Quantile `p` of sorted data by linear interpolation (Hyndman & Fan type 7). Data may
+/// end in `+∞` (diverged runs): a quantile that interpolates towards one is `+∞`, and one
+/// that falls exactly on a finite order statistic is that statistic.
 pub fn quantile_sorted(xs: &[f64], p: f64) -> f64 {
     let n = xs.len();
     assert!(n > 0, "quantile of no data");
     let pos = p * (n - 1) as f64;
     let i = pos.floor() as usize;
     let f = pos - i as f64;
-    if i + 1 >= n {
-        xs[n - 1]
+    if i + 1 >= n || f == 0.0 {
+        xs[i.min(n - 1)]
+    } else if xs[i + 1].is_infinite() {
+        f64::INFINITY
     } else {
         xs[i] + f * (xs[i + 1] - xs[i])
     }
@@ -71,21 +75,46 @@ pub fn clopper_pearson(k: u64, n: u64, level: f64) -> (f64, f64) {
     (lo, hi)
 }
 
-/// A quantile with its 95 % distribution-free interval.
+/// `+∞` as JSON cannot hold it: the string `"inf"`, as in the CSV tables.
+fn ser_f64<S: serde::Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
+    if x.is_infinite() && *x > 0.0 {
+        s.serialize_str("inf")
+    } else {
+        s.serialize_f64(*x)
+    }
+}
+
+fn ser_opt_f64<S: serde::Serializer>(x: &Option<f64>, s: S) -> Result<S::Ok, S::Error> {
+    match x {
+        Some(v) => ser_f64(v, s),
+        None => s.serialize_none(),
+    }
+}
+
+/// A quantile with its 95 % distribution-free interval; `+∞` where it reaches diverged
+/// runs.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct Quantile {
     pub p: f64,
+    #[serde(serialize_with = "ser_f64")]
     pub value: f64,
+    #[serde(serialize_with = "ser_opt_f64")]
     pub lo: Option<f64>,
+    #[serde(serialize_with = "ser_opt_f64")]
     pub hi: Option<f64>,
 }
 
-/// Summary of one metric over the instances that did not diverge.
+/// Summary of one metric over a group of runs (docs/model.md §6): quantiles and the
+/// maximum over all `n` runs, a diverged run counting as `+∞`; the mean over the
+/// `n_finite` runs that did not diverge.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct MetricSummary {
     pub n: u64,
+    /// Runs that did not diverge: what the mean is over.
+    pub n_finite: u64,
     pub mean: Option<f64>,
     pub quantiles: Vec<Quantile>,
+    #[serde(serialize_with = "ser_opt_f64")]
     pub max: Option<f64>,
 }
 
@@ -97,13 +126,21 @@ impl MetricSummary {
     }
 }
 
-/// Mean, quantiles (with intervals) and maximum of `xs`.
-pub fn summarize(mut xs: Vec<f64>) -> MetricSummary {
+/// Quantiles (with intervals) and maximum of a group of runs, `None` marking a diverged
+/// run (counted as `+∞`), and the mean of the others.
+pub fn summarize_runs(values: impl IntoIterator<Item = Option<f64>>) -> MetricSummary {
+    let mut xs: Vec<f64> = values
+        .into_iter()
+        .map(|x| x.unwrap_or(f64::INFINITY))
+        .collect();
     xs.sort_by(f64::total_cmp);
     let n = xs.len() as u64;
+    let finite: Vec<f64> = xs.iter().copied().filter(|x| x.is_finite()).collect();
+    let n_finite = finite.len() as u64;
     if n == 0 {
         return MetricSummary {
             n,
+            n_finite,
             mean: None,
             quantiles: Vec::new(),
             max: None,
@@ -121,11 +158,17 @@ pub fn summarize(mut xs: Vec<f64>) -> MetricSummary {
             }
         })
         .collect();
-    let mean = xs.iter().sum::<f64>() / n as f64;
+    let mean = (n_finite > 0).then(|| finite.iter().sum::<f64>() / n_finite as f64);
     MetricSummary {
         n,
-        mean: Some(mean),
+        n_finite,
+        mean,
         quantiles,
         max: xs.last().copied(),
     }
+}
+
+/// As [`summarize_runs`] for runs that all ended (no diverged one).
+pub fn summarize(xs: Vec<f64>) -> MetricSummary {
+    summarize_runs(xs.into_iter().map(Some))
 }

@@ -9,6 +9,7 @@ use crate::analysis::aggregate::{CellSummary, cell_summaries, controller_summari
 use crate::analysis::stability::cells::rho_summary;
 use crate::analysis::stability::stable;
 use crate::analysis::stats::MetricSummary;
+use crate::analysis::verdict::{Rule, Single, Verdict, runs_to_bound_failures, single, verdict};
 use crate::model::Reference;
 use crate::model::metrics::metric as metric_def;
 use crate::results::LinearStability;
@@ -28,6 +29,7 @@ fn g(x: Option<f64>) -> String {
     match x {
         None => "–".into(),
         Some(0.0) => "0".into(),
+        Some(v) if v.is_infinite() => "∞".into(),
         Some(v) if (1e-3..1e4).contains(&v.abs()) => format!("{v:.4}"),
         Some(v) => format!("{v:.3e}"),
     }
@@ -110,6 +112,8 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
                                         x.cell == (i + j * nx) as u64 && x.controller == c.name()
                                     })
                                     .and_then(f)
+                                    // +∞ (a quantile reaching diverged runs): "div", grey.
+                                    .filter(|v| v.is_finite())
                             })
                             .collect()
                     })
@@ -193,7 +197,7 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
                     controller: c.name(),
                     n: runs.len(),
                     values,
-                    p95: q(summ, "p95"),
+                    p95: q(summ, "p95").filter(|v| v.is_finite()),
                 }
             })
             .collect()
@@ -234,11 +238,7 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
                             .map(|x| {
                                 (
                                     ax.values[x.cell as usize],
-                                    if x.diverged == x.n {
-                                        None
-                                    } else {
-                                        q(metric(x, name), "p50")
-                                    },
+                                    q(metric(x, name), "p50").filter(|v| v.is_finite()),
                                 )
                             })
                             .collect(),
@@ -371,23 +371,36 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
         "the study's cells repeat the same runs along them; the reading below leaves them out",
     );
     writeln!(md, "\n## Summary per controller\n").ok();
-    writeln!(md, "Over all runs of the study; quantiles over the runs that did not diverge, with 95 % distribution-free intervals; diverged fraction with its 95 % Clopper–Pearson interval.\n").ok();
-    writeln!(md, "| controller | runs | diverged | ub p50 [rad] | ub p95 [rad] | ub p99 [rad] | mean ISE₁ | mean ISE₂ |\n|---|---|---|---|---|---|---|---|").ok();
+    writeln!(md, "Pooled over every cell of the study (see the breakdown per cell below). Quantiles over all runs, a diverged run counting as ∞ (so a quantile is ∞ once that share of runs diverged), with 95 % distribution-free intervals; diverged fraction with its 95 % Clopper–Pearson interval; mean ISE over the runs that did not diverge.\n").ok();
+    writeln!(md, "| controller | runs | diverged | ub p50 [rad] | ub p95 [rad] | ub p99 [rad] | mean ISE₁ (bounded runs) | mean ISE₂ (bounded runs) |\n|---|---|---|---|---|---|---|---|").ok();
+    let det = s.samples == 1;
     for c in &per_ctrl {
         let ub = metric(c, "ub");
+        // One run per cell: the pooled runs are a sweep, not a sample; no intervals.
         let qi = |label: &str| {
             ub.quantile(label).map_or("–".into(), |x| {
-                format!("{} [{}, {}]", g(Some(x.value)), g(x.lo), g(x.hi))
+                if det {
+                    g(Some(x.value))
+                } else {
+                    format!("{} [{}, {}]", g(Some(x.value)), g(x.lo), g(x.hi))
+                }
             })
+        };
+        let div = if det {
+            format!("{} of {}", c.diverged, c.n)
+        } else {
+            format!(
+                "{:.1} % [{:.1}, {:.1}]",
+                100.0 * c.diverged_frac,
+                100.0 * c.diverged_ci95.0,
+                100.0 * c.diverged_ci95.1
+            )
         };
         writeln!(
             md,
-            "| {} | {} | {:.1} % [{:.1}, {:.1}] | {} | {} | {} | {} | {} |",
+            "| {} | {} | {div} | {} | {} | {} | {} | {} |",
             c.controller,
             c.n,
-            100.0 * c.diverged_frac,
-            100.0 * c.diverged_ci95.0,
-            100.0 * c.diverged_ci95.1,
             qi("p50"),
             qi("p95"),
             qi("p99"),
@@ -396,8 +409,17 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
         )
         .ok();
     }
+    if det {
+        writeln!(md, "\nOne run per cell: these pool the sweep's cells, so they describe the grid, not a distribution of outcomes; no intervals.").ok();
+    } else {
+        writeln!(md, "\n– : too few runs to bound that side of the interval.").ok();
+    }
     writeln!(md, "\n## Reading\n").ok();
     md.push_str(&reading(s, &cells));
+    if s.n_cells() > 1 {
+        writeln!(md, "\n## Per cell\n").ok();
+        md.push_str(&breakdown(s, &cells));
+    }
     writeln!(md, "\n## Linear stability of the nominal loop\n").ok();
     md.push_str(&stability_summary(s, linear, &cells));
     writeln!(md, "\n## Charts\n").ok();
@@ -455,24 +477,78 @@ fn least_bad(a: &CellSummary, b: &CellSummary) -> std::cmp::Ordering {
         .then(p95(a).total_cmp(&p95(b)))
 }
 
+/// How the reading judges a cell: by the verdict on its intervals, or, with one sample
+/// per cell, by its one run.
+struct Judge {
+    rule: Rule,
+    deterministic: bool,
+}
+
+impl Judge {
+    fn of(s: &Study) -> Judge {
+        Judge {
+            rule: Rule {
+                p_fail_max: s.p_fail_max,
+                ub_threshold: s.ub_threshold,
+            },
+            deterministic: s.samples == 1,
+        }
+    }
+    fn ok(&self, c: &CellSummary) -> bool {
+        if self.deterministic {
+            single(c, self.rule) == Single::Bounded { within: true }
+        } else {
+            verdict(c, self.rule).robust()
+        }
+    }
+    /// Runs per cell that could show what this cell does not, if it is "not shown".
+    fn need(&self, c: &CellSummary) -> Option<u64> {
+        match (self.deterministic, verdict(c, self.rule)) {
+            (false, Verdict::NotShown { need }) => Some(need),
+            _ => None,
+        }
+    }
+    /// "is robust" or, for a deterministic sweep, "stays within the threshold".
+    fn word(&self) -> &'static str {
+        if self.deterministic {
+            "stays bounded within the threshold"
+        } else {
+            "is robust"
+        }
+    }
+    /// The verdict as a table cell.
+    fn label(&self, c: &CellSummary) -> String {
+        if self.deterministic {
+            return match single(c, self.rule) {
+                Single::Diverged => "diverged".into(),
+                Single::Bounded { within: true } => "bounded, within".into(),
+                Single::Bounded { within: false } => "bounded, above threshold".into(),
+            };
+        }
+        match verdict(c, self.rule) {
+            Verdict::Robust => "robust".into(),
+            Verdict::NotRobust { fails: true, .. } => "not robust (fails)".into(),
+            Verdict::NotRobust { .. } => "not robust (ub)".into(),
+            Verdict::NotShown { need } => format!("not shown (needs ≥ {need} runs)"),
+        }
+    }
+}
+
 /// The reading of one controller's cells along the delay axis: (true delay, cell), in
 /// the axis's order.
-fn delay_reading(
-    name: &str,
-    mine: &[(f64, &CellSummary)],
-    ok: &dyn Fn(&CellSummary) -> bool,
-) -> String {
-    let robust: Vec<usize> = (0..mine.len()).filter(|&i| ok(mine[i].1)).collect();
+fn delay_reading(name: &str, mine: &[(f64, &CellSummary)], judge: &Judge) -> String {
+    let robust: Vec<usize> = (0..mine.len()).filter(|&i| judge.ok(mine[i].1)).collect();
+    let word = judge.word();
     let mut line = match (robust.first(), robust.last()) {
         (Some(&i0), Some(&i1)) => {
             let mut l = if i0 == 0 {
                 format!(
-                    "- **{name}** is robust up to a true delay of {} s",
+                    "- **{name}** {word} up to a true delay of {} s",
                     g(Some(mine[i1].0))
                 )
             } else {
                 format!(
-                    "- **{name}** is robust for true delays of {}–{} s",
+                    "- **{name}** {word} for true delays of {}–{} s",
                     g(Some(mine[i0].0)),
                     g(Some(mine[i1].0))
                 )
@@ -486,7 +562,10 @@ fn delay_reading(
             }
             l
         }
-        _ => format!("- **{name}** is not robust at any swept delay"),
+        _ if judge.deterministic => {
+            format!("- **{name}** stays within the threshold at no swept delay")
+        }
+        _ => format!("- **{name}** is shown robust at no swept delay"),
     };
     // Where runs diverge, as runs of neighbouring delays: a mismatched predictor fails
     // on both sides of its assumed delay, so "from d on" would not do.
@@ -508,43 +587,189 @@ fn delay_reading(
         let parts: Vec<String> = spans
             .iter()
             .map(|&(lo, hi, f)| {
-                if lo == hi {
-                    format!("{} s ({:.0} %)", g(Some(lo)), 100.0 * f)
+                let at = if lo == hi {
+                    format!("{} s", g(Some(lo)))
                 } else {
-                    format!(
-                        "{}–{} s (up to {:.0} %)",
-                        g(Some(lo)),
-                        g(Some(hi)),
-                        100.0 * f
-                    )
+                    format!("{}–{} s", g(Some(lo)), g(Some(hi)))
+                };
+                if judge.deterministic {
+                    at
+                } else if lo == hi {
+                    format!("{at} ({:.0} %)", 100.0 * f)
+                } else {
+                    format!("{at} (up to {:.0} %)", 100.0 * f)
                 }
             })
             .collect();
         line.push_str(&format!("; runs diverge at {}", parts.join(" and ")));
     }
-    if robust.is_empty()
-        && let Some((v, b)) = mine.iter().min_by(|a, b| least_bad(a.1, b.1))
-    {
+    let unshown: Vec<(f64, u64)> = mine
+        .iter()
+        .filter_map(|(v, x)| judge.need(x).map(|n| (*v, n)))
+        .collect();
+    if let Some(need) = unshown.iter().map(|x| x.1).max() {
+        let at: Vec<String> = unshown.iter().map(|(v, _)| g(Some(*v))).collect();
         line.push_str(&format!(
-            ". Its best delay is {} s: {:.1} % of runs diverged, ub median {} rad, p95 {} rad",
-            g(Some(*v)),
-            100.0 * b.diverged_frac,
-            g(q(metric(b, "ub"), "p50")),
-            g(q(metric(b, "ub"), "p95"))
+            "; at {} s the sample cannot tell (not shown: that would need at least {need} runs per cell)",
+            at.join(", ")
         ));
+    }
+    if robust.is_empty() {
+        if mine.iter().all(|(_, x)| x.diverged == x.n) {
+            line.push_str("; every run diverged at every delay");
+        } else if let Some((v, b)) = mine.iter().min_by(|a, b| least_bad(a.1, b.1)) {
+            line.push_str(&format!(
+                ". Its best delay is {} s: {}",
+                g(Some(*v)),
+                cell_outcome(b)
+            ));
+        }
     }
     line.push_str(".\n");
     line
 }
 
-/// The plain-language reading: where each controller keeps p95(ub) under the study's
-/// threshold with no run diverging.
-fn reading(s: &Study, cells: &[CellSummary]) -> String {
-    let x = s.ub_threshold;
-    let ok = |c: &CellSummary| c.diverged == 0 && q(metric(c, "ub"), "p95").is_some_and(|p| p < x);
-    let mut out = format!(
-        "Robust here means: no run diverged and p95 of the ultimate bound `ub` stays below {x} rad (`study.ub_threshold`).\n\n"
+/// The most cells per controller the breakdown lists; beyond, the best and worst halves.
+const BREAKDOWN_CELLS: usize = 60;
+
+/// Per controller, a table over the cells: failure probability and p50/p95 of ub with
+/// their intervals, and the verdict.
+fn breakdown(s: &Study, cells: &[CellSummary]) -> String {
+    let judge = Judge::of(s);
+    let mut out = String::new();
+    let keys: Vec<&str> = s.sweep.iter().map(|a| a.key.as_str()).collect();
+    for c in &s.controllers {
+        let mut mine: Vec<&CellSummary> =
+            cells.iter().filter(|x| x.controller == c.name()).collect();
+        let total = mine.len();
+        let note = if total > BREAKDOWN_CELLS {
+            mine.sort_by(|a, b| least_bad(a, b));
+            let k = BREAKDOWN_CELLS / 2;
+            let worst = mine.split_off(total - k);
+            mine.truncate(k);
+            mine.extend(worst);
+            format!(
+                " (the {k} best and {k} worst of {total} cells, by diverged fraction then p95 of ub; all in [cells.csv](cells.csv))"
+            )
+        } else {
+            String::new()
+        };
+        writeln!(out, "**{}**{note}\n", c.name()).ok();
+        let head: Vec<String> = keys.iter().map(|k| format!("`{k}`")).collect();
+        if judge.deterministic {
+            writeln!(
+                out,
+                "| {} | ub [rad] | outcome |\n|{}---|---|",
+                head.join(" | "),
+                "---|".repeat(keys.len())
+            )
+            .ok();
+        } else {
+            writeln!(
+                out,
+                "| {} | runs | diverged | ub p50 [rad] | ub p95 [rad] | verdict |\n|{}---|---|---|---|---|",
+                head.join(" | "),
+                "---|".repeat(keys.len())
+            )
+            .ok();
+        }
+        for x in mine {
+            let ub = metric(x, "ub");
+            let qi = |label: &str| {
+                ub.quantile(label).map_or("–".into(), |x| {
+                    format!("{} [{}, {}]", g(Some(x.value)), g(x.lo), g(x.hi))
+                })
+            };
+            let coords: Vec<String> = x.coords.iter().map(|(_, v)| g(Some(*v))).collect();
+            if judge.deterministic {
+                writeln!(
+                    out,
+                    "| {} | {} | {} |",
+                    coords.join(" | "),
+                    g(q(ub, "p50")),
+                    judge.label(x)
+                )
+                .ok();
+                continue;
+            }
+            let div = {
+                format!(
+                    "{:.1} % [{:.1}, {:.1}]",
+                    100.0 * x.diverged_frac,
+                    100.0 * x.diverged_ci95.0,
+                    100.0 * x.diverged_ci95.1
+                )
+            };
+            writeln!(
+                out,
+                "| {} | {} | {div} | {} | {} | {} |",
+                coords.join(" | "),
+                x.n,
+                qi("p50"),
+                qi("p95"),
+                judge.label(x)
+            )
+            .ok();
+        }
+        out.push('\n');
+    }
+    out
+}
+
+/// A cell in words: how many runs diverged, and ub's median and p95 where they exist.
+fn cell_outcome(b: &CellSummary) -> String {
+    if b.n == 1 {
+        return match q(metric(b, "ub"), "p50").filter(|x| x.is_finite()) {
+            Some(ub) => format!("its run stayed bounded, ub = {} rad", g(Some(ub))),
+            None => "its run diverged".into(),
+        };
+    }
+    let mut o = format!(
+        "{} of {} runs diverged ({:.1} % [{:.1}, {:.1}])",
+        b.diverged,
+        b.n,
+        100.0 * b.diverged_frac,
+        100.0 * b.diverged_ci95.0,
+        100.0 * b.diverged_ci95.1
     );
+    let ub = metric(b, "ub");
+    for label in ["p50", "p95"] {
+        if let Some(x) = ub.quantile(label) {
+            if x.value.is_finite() {
+                o.push_str(&format!(
+                    ", ub {label} {} rad [{}, {}]",
+                    g(Some(x.value)),
+                    g(x.lo),
+                    g(x.hi)
+                ));
+            } else {
+                o.push_str(&format!(", ub {label} ∞ (too many runs diverged)"));
+                break;
+            }
+        }
+    }
+    o
+}
+
+/// The plain-language reading: where each controller is robust by the verdict on its
+/// intervals (`analysis::verdict`), or, with one sample per cell, where its run stays
+/// within the threshold.
+fn reading(s: &Study, cells: &[CellSummary]) -> String {
+    let judge = Judge::of(s);
+    let x = s.ub_threshold;
+    let mut out = if judge.deterministic {
+        format!(
+            "One sample per cell: this is a deterministic sweep, each cell one run, so it says what happened to that run, not how probable anything is. A run *stays within the threshold* when it did not diverge and its ultimate bound `ub` is at most {x} rad (`study.ub_threshold`).\n\n"
+        )
+    } else {
+        format!(
+            "Robust here means, at 95 % confidence: the failure probability is at most {} (the upper Clopper–Pearson bound of the diverged fraction, `study.p_fail_max`) and p95 of the ultimate bound `ub`, over all runs with a diverged one counting as ∞, is at most {x} rad (its upper distribution-free bound, `study.ub_threshold`). Where the intervals straddle either, the cell is *not shown* either way; with no failure, {} runs per cell are the fewest that can show a failure probability of at most {}.\n\n",
+            s.p_fail_max,
+            runs_to_bound_failures(s.p_fail_max),
+            s.p_fail_max
+        )
+    };
+    let ok = |c: &CellSummary| judge.ok(c);
     let delay_axis = s.sweep.iter().position(|a| a.key == "plant.delay");
     match (delay_axis, s.sweep.len()) {
         (Some(0), 1) => {
@@ -555,7 +780,7 @@ fn reading(s: &Study, cells: &[CellSummary]) -> String {
                     .filter(|x| x.controller == c.name())
                     .map(|x| (vals[x.cell as usize], x))
                     .collect();
-                out.push_str(&delay_reading(c.name(), &mine, &ok));
+                out.push_str(&delay_reading(c.name(), &mine, &judge));
             }
         }
         (Some(di), 2) => {
@@ -577,7 +802,7 @@ fn reading(s: &Study, cells: &[CellSummary]) -> String {
                                 .map(|x| (*v, x))
                         })
                         .collect();
-                    let line = delay_reading(c.name(), &mine, &ok);
+                    let line = delay_reading(c.name(), &mine, &judge);
                     out.push_str(&format!(
                         "{} {} does not act on it, so this reads {} alone.\n",
                         line.trim_end(),
@@ -618,10 +843,10 @@ fn reading(s: &Study, cells: &[CellSummary]) -> String {
                 }
                 match best {
                     Some((ov, n, lo, hi)) => out.push_str(&format!(
-                        "- **{}**: widest robust delay band at {} = {} ({} of {} swept delays, {}–{} s). By {}: {}.",
-                        c.name(), oa.key, g(Some(ov)), n, da.values.len(), g(Some(lo)), g(Some(hi)), oa.key, lines.join("; ")
+                        "- **{}**: widest delay band where it {} at {} = {} ({} of {} swept delays, {}–{} s). By {}: {}.",
+                        c.name(), if judge.deterministic { "stays within the threshold" } else { "is robust" }, oa.key, g(Some(ov)), n, da.values.len(), g(Some(lo)), g(Some(hi)), oa.key, lines.join("; ")
                     )),
-                    None => out.push_str(&format!("- **{}** is not robust anywhere on this grid.", c.name())),
+                    None => out.push_str(&format!("- **{}** {} nowhere on this grid.", c.name(), if judge.deterministic { "stays within the threshold" } else { "is shown robust" })),
                 }
                 // The best cell by diverged fraction, then p95: what the grid does offer.
                 let best_cell = cells
@@ -635,11 +860,9 @@ fn reading(s: &Study, cells: &[CellSummary]) -> String {
                         .map(|(k, v)| format!("{k} = {}", g(Some(*v))))
                         .collect();
                     out.push_str(&format!(
-                        " Its best cell is {}: {:.1} % of runs diverged, ub median {} rad, p95 {} rad.\n",
+                        " Its best cell is {}: {}.\n",
                         at.join(", "),
-                        100.0 * b.diverged_frac,
-                        g(q(metric(b, "ub"), "p50")),
-                        g(q(metric(b, "ub"), "p95"))
+                        cell_outcome(b)
                     ));
                 } else {
                     out.push('\n');
@@ -648,13 +871,11 @@ fn reading(s: &Study, cells: &[CellSummary]) -> String {
         }
         _ => {
             for c in cells.iter().filter(|c| c.cell == 0) {
-                let p = q(metric(c, "ub"), "p95");
                 out.push_str(&format!(
-                    "- **{}**: p95 of ub = {} rad, {:.1} % diverged: {}.\n",
+                    "- **{}**: {}: {}.\n",
                     c.controller,
-                    g(p),
-                    100.0 * c.diverged_frac,
-                    if ok(c) { "robust" } else { "not robust" }
+                    cell_outcome(c),
+                    judge.label(c)
                 ));
             }
             if s.n_cells() > 1 {

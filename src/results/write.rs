@@ -87,7 +87,7 @@ fn write_cells(study: &Study, cells: &[CellSummary], w: impl Write) -> std::io::
         head.push(s.into());
     }
     for m in aggregated().iter().map(|d| d.name) {
-        head.push(format!("{m}_n"));
+        head.push(format!("{m}_n_finite"));
         head.push(format!("{m}_mean"));
         for (_, q) in QUANTILES {
             head.push(format!("{m}_{q}"));
@@ -109,7 +109,7 @@ fn write_cells(study: &Study, cells: &[CellSummary], w: impl Write) -> std::io::
             c.diverged_ci95.1.to_string(),
         ]);
         for (_, s) in &c.metrics {
-            row.push(s.n.to_string());
+            row.push(s.n_finite.to_string());
             row.push(opt(s.mean));
             for i in 0..QUANTILES.len() {
                 let q = s.quantiles.get(i);

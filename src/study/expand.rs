@@ -262,6 +262,7 @@ pub fn resolved_toml(s: &Study) -> String {
     }
     study.insert("seed".into(), Value::Integer(s.seed as i64));
     study.insert("ub_threshold".into(), f(s.ub_threshold));
+    study.insert("p_fail_max".into(), f(s.p_fail_max));
     study.insert("samples".into(), Value::Integer(s.samples as i64));
     study.insert(
         "controllers".into(),

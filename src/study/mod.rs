@@ -79,4 +79,7 @@ pub struct Study {
     pub path: String,
     /// The report's robustness threshold on p95 of `ub` [rad].
     pub ub_threshold: f64,
+    /// The report's tolerated failure probability: a cell is robust only where the upper
+    /// bound of its diverged fraction is at most this (default 0.05).
+    pub p_fail_max: f64,
 }

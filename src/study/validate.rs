@@ -155,6 +155,7 @@ const STUDY_KEYS: &[&str] = &[
     "samples",
     "controllers",
     "ub_threshold",
+    "p_fail_max",
 ];
 const REFERENCE_KEYS: &[&str] = &["kind", "center", "radius", "omega", "elbow", "a", "b"];
 
@@ -171,6 +172,7 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
     let mut constant_gain = false;
     let mut assumed_given = false;
     let mut ub_threshold = 0.02;
+    let mut p_fail_max = 0.05;
     let mut window_given = false;
 
     for (key, it) in &doc.keys {
@@ -200,6 +202,17 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
                         ));
                     }
                     ub_threshold = x;
+                }
+                "p_fail_max" => {
+                    let x = num(doc, it, key)?;
+                    if !(x > 0.0 && x < 1.0) {
+                        return Err(doc.err(
+                            it,
+                            key,
+                            &format!("{x} is out of range: expected a probability in (0, 1)"),
+                        ));
+                    }
+                    p_fail_max = x;
                 }
                 "seed" => seed = int(doc, it, key, 0)?,
                 "samples" => samples = int(doc, it, key, 1)?,
@@ -394,6 +407,7 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
         resolved: String::new(),
         path: path.to_string(),
         ub_threshold,
+        p_fail_max,
     };
     // The reference must be reachable by the nominal arm over the whole run and horizon.
     if let Err(e) = study.reference_table::<f64>() {

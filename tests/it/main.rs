@@ -17,3 +17,4 @@ mod shard_checks;
 mod stability_checks;
 mod stats_checks;
 mod study_errors;
+mod verdict_checks;

@@ -1,0 +1,121 @@
+//! Aggregates that count divergence and verdicts on intervals (docs/model.md §6), on
+//! constructed sets of runs whose right answers are worked out by hand.
+
+use mc_study::analysis::aggregate::{CellSummary, controller_summaries};
+use mc_study::analysis::stats::{quantile_sorted, summarize_runs};
+use mc_study::analysis::verdict::{
+    Rule, Verdict, runs_to_bound_failures, runs_to_bound_quantile, verdict,
+};
+use mc_study::model::Metrics;
+
+use crate::common::study;
+
+fn run(ub: Option<f64>) -> Metrics {
+    Metrics {
+        ise: [ub.map(|x| x * x), ub.map(|x| x * x)],
+        ub_j: [ub, ub],
+        ub,
+        ee_ub: ub.map(|x| x * 0.2),
+        u_peak: [1.0, 1.0],
+        sat_frac: 0.0,
+        diverged: ub.is_none(),
+        diverged_at: if ub.is_none() { Some(1.0) } else { None },
+    }
+}
+
+/// One controller's summary over these runs.
+fn summary(runs: &[Option<f64>]) -> CellSummary {
+    let s = study(&format!(
+        "[study]\nname = \"v\"\nsamples = {}\ncontrollers = [\"adrc_predictor\"]\n",
+        runs.len()
+    ));
+    let ms: Vec<Metrics> = runs.iter().map(|&u| run(u)).collect();
+    controller_summaries(&s, &ms).remove(0)
+}
+
+const RULE: Rule = Rule {
+    p_fail_max: 0.05,
+    ub_threshold: 0.02,
+};
+
+#[test]
+fn quantiles_count_a_diverged_run_as_infinite() {
+    let inf = f64::INFINITY;
+    // Type 7: position p (n − 1).
+    let xs = [1.0, 2.0, 3.0, inf];
+    assert_eq!(quantile_sorted(&xs, 0.5), 2.5); // between 2 and 3
+    assert_eq!(quantile_sorted(&xs, 2.0 / 3.0), 3.0); // exactly on the third
+    assert_eq!(quantile_sorted(&xs, 0.75), inf); // towards the diverged run
+    // 99 of 100 diverged, one bounded at 0.0425 rad (gain_delay's worst cell): every
+    // quantile is ∞, the mean is over the one bounded run.
+    let mut runs = vec![None; 99];
+    runs.push(Some(0.0425));
+    let c = summary(&runs);
+    let ub = c.metric("ub");
+    assert_eq!((c.n, c.diverged, ub.n, ub.n_finite), (100, 99, 100, 1));
+    assert_eq!(ub.mean, Some(0.0425));
+    for label in ["p50", "p90", "p95", "p99"] {
+        assert_eq!(ub.quantile(label).unwrap().value, inf, "{label}");
+    }
+    assert_eq!(ub.max, Some(inf));
+    // The same 100 with 3 diverged: p95 sits at position 94.05, between the 95th and
+    // 96th order statistics (both finite: 97 bounded runs), so it is finite.
+    let mut runs: Vec<Option<f64>> = (1..=97).map(|i| Some(i as f64 * 1e-3)).collect();
+    runs.extend([None, None, None]);
+    let ub = summarize_runs(runs.clone());
+    let p95 = ub.quantile("p95").unwrap();
+    assert!(
+        (p95.value - (0.095 + 0.05 * 0.001)).abs() < 1e-15,
+        "{}",
+        p95.value
+    );
+    // Its interval: ranks 90 and 100 at n = 100 (exact binomial sums); rank 100 is a
+    // diverged run, so the upper bound is ∞.
+    assert_eq!(p95.lo, Some(0.090));
+    assert_eq!(p95.hi, Some(inf));
+    // The table writes ∞ as `inf`; JSON carries the string "inf".
+    let json = serde_json::to_value(&ub).unwrap();
+    assert_eq!(json["max"], "inf");
+    assert_eq!(json["quantiles"][2]["hi"], "inf");
+}
+
+#[test]
+fn verdicts_rest_on_the_intervals() {
+    // Zero failures in n runs bound the failure probability by 1 − (α/2)^{1/n}: at most
+    // 0.05 from n = 72 (1 − 0.025^{1/72} = 0.04994; n = 71 gives 0.05063).
+    assert_eq!(runs_to_bound_failures(0.05), 72);
+    assert!((1.0 - 0.025f64.powf(1.0 / 72.0)) <= 0.05 && (1.0 - 0.025f64.powf(1.0 / 71.0)) > 0.05);
+    // p95 has an upper bound once all n runs falling below it is unlikely:
+    // 0.95^n ≤ 0.025 from n = 72.
+    assert_eq!(runs_to_bound_quantile(0.95), 72);
+    // 72 bounded runs well under the threshold: robust.
+    let ok: Vec<Option<f64>> = (0..72).map(|i| Some(0.005 + i as f64 * 1e-5)).collect();
+    assert_eq!(verdict(&summary(&ok), RULE), Verdict::Robust);
+    // The same 20 times: the sample cannot show it, and says what would.
+    assert_eq!(
+        verdict(&summary(&ok[..20]), RULE),
+        Verdict::NotShown { need: 72 }
+    );
+    // 99 of 100 diverged: not robust, and for the failures.
+    let mut bad = vec![None; 99];
+    bad.push(Some(0.0425));
+    assert!(matches!(
+        verdict(&summary(&bad), RULE),
+        Verdict::NotRobust { fails: true, .. }
+    ));
+    // 100 bounded runs all above the threshold: not robust, for the bound.
+    let high: Vec<Option<f64>> = (0..100).map(|i| Some(0.05 + i as f64 * 1e-4)).collect();
+    assert_eq!(
+        verdict(&summary(&high), RULE),
+        Verdict::NotRobust {
+            fails: false,
+            bound: true
+        }
+    );
+    // 100 runs, 2 diverged: the failure interval [0.2 %, 7.0 %] straddles 5 %.
+    let mut two: Vec<Option<f64>> = (0..98).map(|_| Some(0.01)).collect();
+    two.extend([None, None]);
+    let c = summary(&two);
+    assert!(c.diverged_ci95.0 < 0.05 && c.diverged_ci95.1 > 0.05);
+    assert!(matches!(verdict(&c, RULE), Verdict::NotShown { .. }));
+}
