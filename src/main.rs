@@ -253,8 +253,14 @@ fn real_main(cli: Cli) -> Result<()> {
                 run::sim::write_trace(&t, &rows)
                     .with_context(|| format!("cannot write the trace to {}", t.display()))?;
                 let circle = matches!(s.reference, mc_study::model::Reference::Circle { .. });
-                let png = mc_study::report::plots::trace(&t.with_extension(""), &rows, circle)
-                    .map_err(anyhow::Error::msg)?;
+                let title = format!(
+                    "{}: {}",
+                    kind.name(),
+                    instance.map_or("the nominal plant".into(), |i| format!("instance {i}"))
+                );
+                let png =
+                    mc_study::report::plots::trace(&t.with_extension(""), &rows, circle, &title)
+                        .map_err(anyhow::Error::msg)?;
                 eprintln!("trace: {} and {} (+ .svg)", t.display(), png.display());
             }
             let json = run::sim::metrics_json(&m, kind);

@@ -7,3 +7,4 @@ pub mod aggregate;
 pub mod stability;
 pub mod stats;
 pub mod verdict;
+pub mod worst;

@@ -10,10 +10,12 @@ use crate::analysis::stability::cells::rho_summary;
 use crate::analysis::stability::stable;
 use crate::analysis::stats::MetricSummary;
 use crate::analysis::verdict::{Rule, Single, Verdict, runs_to_bound_failures, single, verdict};
+use crate::analysis::worst::{WORST_K, worst_runs};
 use crate::model::Reference;
 use crate::model::metrics::metric as metric_def;
 use crate::results::LinearStability;
 use crate::results::read::Results;
+use crate::results::write::replay_command;
 use crate::study::{Axis, Study};
 
 fn metric<'a>(c: &'a CellSummary, name: &str) -> &'a MetricSummary {
@@ -420,11 +422,13 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
         writeln!(md, "\n## Per cell\n").ok();
         md.push_str(&breakdown(s, &cells));
     }
+    writeln!(md, "\n## Worst runs\n").ok();
+    md.push_str(&worst_section(res, &mut figs)?);
     writeln!(md, "\n## Linear stability of the nominal loop\n").ok();
     md.push_str(&stability_summary(s, linear, &cells));
     writeln!(md, "\n## Charts\n").ok();
     chart_links(&mut md, dir, &figs);
-    writeln!(md, "Per-instance results: [instances.csv](instances.csv); per cell: [cells.csv](cells.csv); machine-readable: [summary.json](summary.json), [manifest.json](manifest.json); the study as run: [study.toml](study.toml).").ok();
+    writeln!(md, "Per-instance results: [instances.csv](instances.csv); per cell: [cells.csv](cells.csv); the worst runs: [worst_runs.csv](worst_runs.csv); machine-readable: [summary.json](summary.json), [manifest.json](manifest.json); the study as run: [study.toml](study.toml).").ok();
     let path = dir.join("report.md");
     std::fs::write(&path, md).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
     Ok(path)
@@ -627,6 +631,92 @@ fn delay_reading(name: &str, mine: &[(f64, &CellSummary)], judge: &Judge) -> Str
     }
     line.push_str(".\n");
     line
+}
+
+/// Per controller, its worst runs with their cell, draws and the command that replays
+/// each; the trace of the worst, drawn from the saved `worst/<controller>.csv`.
+fn worst_section(res: &Results, figs: &mut Vec<(String, PathBuf)>) -> Result<String, String> {
+    let s = &res.study;
+    let flags = if res.manifest["backend"]
+        .as_str()
+        .is_some_and(|b| b.starts_with("gpu"))
+    {
+        " --backend gpu"
+    } else {
+        ""
+    };
+    let mut out = format!(
+        "Per controller, its {WORST_K} worst runs: the earliest divergences first, then the largest ub. Each command, run in this results folder, replays that very row of `instances.csv` (its metrics as JSON, its trace as CSV and a chart); all in [worst_runs.csv](worst_runs.csv).\n\n"
+    );
+    let worst = worst_runs(s, &res.metrics, WORST_K);
+    let circle = matches!(s.reference, Reference::Circle { .. });
+    for c in &s.controllers {
+        writeln!(out, "**{}**\n", c.name()).ok();
+        writeln!(
+            out,
+            "| rank | instance | cell | outcome | replay |\n|---|---|---|---|---|"
+        )
+        .ok();
+        for w in worst.iter().filter(|w| w.controller == c.name()) {
+            let at: Vec<String> = s
+                .sweep
+                .iter()
+                .zip(s.cell_values(w.cell))
+                .map(|(a, v)| format!("{} = {}", a.key, g(Some(v))))
+                .collect();
+            let outcome = match (w.diverged_at, w.ub) {
+                (Some(t), _) => format!("diverged at {} s", g(Some(t))),
+                (None, Some(ub)) => format!("ub = {} rad", g(Some(ub))),
+                _ => "–".into(),
+            };
+            writeln!(
+                out,
+                "| {} | {} | {} | {outcome} | `{}` |",
+                w.rank,
+                w.instance,
+                if at.is_empty() {
+                    "–".into()
+                } else {
+                    at.join(", ")
+                },
+                replay_command(w.instance, c.name(), flags)
+            )
+            .ok();
+        }
+        out.push('\n');
+        if let (Some(w), Some((_, rows))) = (
+            worst.iter().find(|w| w.controller == c.name()),
+            res.worst_traces.iter().find(|(n, _)| n == c.name()),
+        ) {
+            let stem = res.dir.join("charts").join(format!("worst_{}", c.name()));
+            let at: Vec<String> = s
+                .sweep
+                .iter()
+                .zip(s.cell_values(w.cell))
+                .map(|(a, v)| format!("{} = {}", a.key, g(Some(v))))
+                .collect();
+            let every = rows
+                .get(1)
+                .map_or(1.0, |r| (r.t / s.nominal.get(crate::study::P::TS)).round());
+            let title = format!(
+                "{}: worst run, instance {}{}{} (every {every} samples; replay for all)",
+                c.name(),
+                w.instance,
+                if at.is_empty() { "" } else { ", " },
+                at.join(", ")
+            );
+            let png = plots::trace(&stem, rows, circle, &title)?;
+            figs.push((
+                format!(
+                    "{}: its worst run, instance {} (trace)",
+                    c.name(),
+                    w.instance
+                ),
+                png,
+            ));
+        }
+    }
+    Ok(out)
 }
 
 /// The most cells per controller the breakdown lists; beyond, the best and worst halves.

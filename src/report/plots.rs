@@ -644,7 +644,9 @@ fn draw_trace<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     rows: &[TraceRow],
     circle: bool,
+    title: &str,
 ) -> Res {
+    let root = root.titled(title, ("sans-serif", 18)).map_err(e)?;
     let panels = root.split_evenly((2, 2));
     let t1 = rows.last().map_or(1.0, |r| r.t).max(1e-3);
     let range = |v: &mut dyn Iterator<Item = f64>| {
@@ -804,7 +806,7 @@ fn draw_trace<DB: DrawingBackend>(
     Ok(())
 }
 
-/// The four panels of `mc-study sim --trace`.
-pub fn trace(stem: &Path, rows: &[TraceRow], circle: bool) -> Result<PathBuf, String> {
-    chart!(stem, (1200, 860), draw_trace, rows, circle)
+/// The four panels of `mc-study sim --trace`, under `title` (which run it is).
+pub fn trace(stem: &Path, rows: &[TraceRow], circle: bool, title: &str) -> Result<PathBuf, String> {
+    chart!(stem, (1200, 900), draw_trace, rows, circle, title)
 }

@@ -4,6 +4,7 @@
 //! read by name.
 
 pub mod read;
+pub mod trace;
 pub mod write;
 
 pub use crate::analysis::stability::{ControllerStability, LinearStability};

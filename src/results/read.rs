@@ -5,8 +5,9 @@
 use std::path::{Path, PathBuf};
 
 use super::{LINEAR_STABILITY, LinearStability};
-use crate::model::Metrics;
 use crate::model::metrics::{Kind, METRICS};
+use crate::model::{Metrics, TraceRow};
+use crate::results::write::worst_trace_file;
 use crate::study::{self, Study};
 
 /// A results folder that cannot be read back.
@@ -29,6 +30,8 @@ pub struct Results {
     pub metrics: Vec<Metrics>,
     pub manifest: serde_json::Value,
     pub linear: LinearStability,
+    /// Per controller, the trace of its worst run (`worst/<controller>.csv`).
+    pub worst_traces: Vec<(String, Vec<TraceRow>)>,
 }
 
 fn read(dir: &Path, name: &'static str) -> Result<String, LoadError> {
@@ -97,12 +100,25 @@ pub fn load(dir: &Path) -> Result<Results, LoadError> {
     }
     let all: Vec<u64> = (0..study.n_instances()).collect();
     let metrics = parse_instances(&dir.join("instances.csv"), &csv_text, &study, &all)?;
+    let mut worst_traces = Vec::new();
+    for c in &study.controllers {
+        let p = dir.join(worst_trace_file(c.name()));
+        if !p.is_file() {
+            return Err(LoadError::NotResults(
+                dir.to_path_buf(),
+                "a worst run's trace in worst/",
+            ));
+        }
+        let rows = crate::results::trace::read(&p).map_err(|e| LoadError::Bad(p.clone(), e))?;
+        worst_traces.push((c.name().to_string(), rows));
+    }
     Ok(Results {
         dir: dir.to_path_buf(),
         study,
         metrics,
         manifest,
         linear,
+        worst_traces,
     })
 }
 

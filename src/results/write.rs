@@ -10,8 +10,9 @@ use serde::Serialize;
 use super::{LINEAR_STABILITY, LinearStability};
 use crate::analysis::aggregate::{CellSummary, cell_summaries, controller_summaries};
 use crate::analysis::stats::QUANTILES;
-use crate::model::Metrics;
+use crate::analysis::worst::{WORST_K, WorstRun, worst_runs};
 use crate::model::metrics::{METRICS, aggregated};
+use crate::model::{Metrics, TraceRow};
 use crate::study::Study;
 
 fn opt(x: Option<f64>) -> String {
@@ -233,16 +234,89 @@ fn manifest(study: &Study, run: &RunInfo) -> serde_json::Value {
     })
 }
 
+/// What a run computes beyond its runs' metrics and saves for the report: the linear
+/// loop's stability, and the traces of each controller's worst run.
+pub struct Derived {
+    pub linear: LinearStability,
+    /// Per controller (by name), the trace of its worst run (`analysis::worst`).
+    pub worst_traces: Vec<(String, Vec<TraceRow>)>,
+    /// How the worst runs are replayed: `mc-study sim` with these extra flags.
+    pub replay_flags: String,
+}
+
+/// The folder of the worst runs' traces, and a controller's file in it.
+pub const WORST_DIR: &str = "worst";
+pub fn worst_trace_file(controller: &str) -> String {
+    format!("{WORST_DIR}/{controller}.csv")
+}
+
+/// The command that replays instance `i` with `controller`, run in the results folder
+/// (its `study.toml` is the study as run), so the same wherever the folder is.
+pub fn replay_command(instance: u64, controller: &str, flags: &str) -> String {
+    format!(
+        "mc-study sim study.toml --instance {instance} --controller {controller}{flags} --trace {controller}_{instance}.csv"
+    )
+}
+
+/// `worst_runs.csv`: each controller's worst runs with their cell, draws and replay command.
+fn write_worst(
+    study: &Study,
+    worst: &[WorstRun],
+    flags: &str,
+    w: impl Write,
+) -> std::io::Result<()> {
+    let mut w = csv::Writer::from_writer(w);
+    let mut head: Vec<String> = ["controller", "rank", "instance", "cell", "sample"]
+        .map(String::from)
+        .to_vec();
+    head.extend(study.sweep.iter().map(|a| a.key.clone()));
+    head.extend(study.random.iter().map(|r| r.key.clone()));
+    head.extend(["diverged_at", "ub", "replay"].map(String::from));
+    w.write_record(&head)?;
+    for r in worst {
+        let mut row = vec![
+            r.controller.clone(),
+            r.rank.to_string(),
+            r.instance.to_string(),
+            r.cell.to_string(),
+            r.sample.to_string(),
+        ];
+        let cv = study.cell_values(r.cell);
+        let dv = study.draws(r.sample);
+        row.extend(cv.iter().chain(dv.iter()).map(|x| x.to_string()));
+        row.push(opt(r.diverged_at));
+        row.push(opt(r.ub));
+        row.push(replay_command(r.instance, &r.controller, flags));
+        w.write_record(&row)?;
+    }
+    w.flush()
+}
+
 /// Writes every table of a finished study atomically (see [`atomic_dir`]).
 pub fn write_all(
     out: &Path,
     study: &Study,
     metrics: &[Metrics],
-    linear: &LinearStability,
+    derived: &Derived,
     run: &RunInfo,
     force: bool,
 ) -> Result<(), WriteError> {
+    let linear = &derived.linear;
     atomic_dir(out, force, |tmp| {
+        let worst = worst_runs(study, metrics, WORST_K);
+        write_worst(
+            study,
+            &worst,
+            &derived.replay_flags,
+            create(tmp, "worst_runs.csv")?,
+        )
+        .map_err(io(&tmp.join("worst_runs.csv")))?;
+        let wd = tmp.join(WORST_DIR);
+        std::fs::create_dir(&wd).map_err(io(&wd))?;
+        for (c, rows) in &derived.worst_traces {
+            let p = tmp.join(worst_trace_file(c));
+            crate::results::trace::write(&p, rows).map_err(io(&p))?;
+        }
         write_json(
             tmp,
             LINEAR_STABILITY,

@@ -13,7 +13,6 @@ use super::checkpoint::Partial;
 use super::plan::{Plan, RunArgs, plan, resume_command};
 use super::progress::Progress;
 use crate::analysis::aggregate::controller_summaries;
-use crate::analysis::stability::LinearStability;
 use crate::engine::Batch;
 use crate::engine::repeats::Repeats;
 use crate::results::write;
@@ -124,8 +123,8 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
         );
         return Ok(Outcome::Done { out: p.out });
     }
-    let linear = LinearStability::of(s).map_err(anyhow::Error::msg)?;
-    write::write_all(&p.out, s, &metrics, &linear, &info, args.force)?;
+    let derived = super::derive(s, &p.engine, &metrics)?;
+    write::write_all(&p.out, s, &metrics, &derived, &info, args.force)?;
     partial.remove();
     // The report is built from the saved folder, exactly as `mc-study report` rebuilds it.
     let report = super::report(&p.out).map_err(|e| {

@@ -6,7 +6,6 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Result;
 
-use crate::analysis::stability::LinearStability;
 use crate::model::Metrics;
 use crate::results::read::{LoadError, Shard, load_shard};
 use crate::results::write::{self, RunInfo};
@@ -17,8 +16,18 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<()> {
     let (s, metrics, manifests) = assemble(dirs)?;
     write::check_out(out, force)?;
     let info = merged_info(&s, &manifests);
-    let linear = LinearStability::of(&s).map_err(anyhow::Error::msg)?;
-    write::write_all(out, &s, &metrics, &linear, &info, force)?;
+    // The worst runs are traced again on the engine the shards ran on.
+    let on_gpu = manifests
+        .iter()
+        .all(|m| m["backend"].as_str().is_some_and(|b| b.starts_with("gpu")));
+    let backend = if on_gpu {
+        super::Backend::Gpu
+    } else {
+        super::Backend::Cpu
+    };
+    let engine = super::plan::open_engine(&s, backend, None, 0)?;
+    let derived = super::derive(&s, &engine, &metrics)?;
+    write::write_all(out, &s, &metrics, &derived, &info, force)?;
     super::report(out)?;
     eprintln!("merged {} shards: {} runs", dirs.len(), metrics.len());
     Ok(())

@@ -94,3 +94,83 @@ pub fn report(dir: &std::path::Path) -> anyhow::Result<std::path::PathBuf> {
     let res = crate::results::read::load(dir)?;
     crate::report::page::generate(&res).map_err(anyhow::Error::msg)
 }
+
+/// Rows at most in each saved trace of a worst run (one every so many samples).
+pub const WORST_TRACE_ROWS: usize = 400;
+
+impl Engine {
+    /// One run with its trace (one row every `every` samples), on this engine.
+    pub fn trace(
+        &self,
+        s: &crate::study::Study,
+        spec: crate::model::InstanceSpec,
+        every: u64,
+    ) -> anyhow::Result<(Metrics, Vec<crate::model::TraceRow>)> {
+        let batch = Batch::with_specs(s, vec![spec])?;
+        match self {
+            Engine::Cpu { .. } => {
+                let mut rows = Vec::new();
+                let m = crate::model::simulate::<f64>(
+                    &batch.specs[0],
+                    &batch.sim,
+                    &batch.table,
+                    Some(&mut rows),
+                );
+                let ts = s.nominal.get(crate::study::P::TS);
+                rows.retain(|r| ((r.t / ts).round() as u64).is_multiple_of(every));
+                Ok((m, rows))
+            }
+            Engine::Gpu(g) => {
+                let (mut m, mut tr) = g.run_traced(&batch, &|_| {}, 1, every as usize)?;
+                Ok((m.remove(0), tr.pop().unwrap_or_default()))
+            }
+        }
+    }
+    /// `mc-study sim`'s flags that replay a run of this engine.
+    pub fn replay_flags(&self) -> String {
+        match self {
+            Engine::Cpu { .. } => String::new(),
+            Engine::Gpu(_) => " --backend gpu".into(),
+        }
+    }
+}
+
+/// What a finished run saves beside its metrics: the linear loop's stability, and the
+/// trace of each controller's worst run, integrated again on `engine` (it must give the
+/// very row of `instances.csv`; a difference is reported).
+pub fn derive(
+    s: &crate::study::Study,
+    engine: &Engine,
+    metrics: &[Metrics],
+) -> anyhow::Result<crate::results::write::Derived> {
+    use crate::analysis::worst::worst_runs;
+    let linear = crate::analysis::stability::LinearStability::of(s).map_err(anyhow::Error::msg)?;
+    let mut worst_traces = Vec::new();
+    for w in worst_runs(s, metrics, 1) {
+        let kind = crate::model::ControllerKind::from_name(&w.controller)
+            .expect("a controller of the study");
+        let ci = s
+            .controllers
+            .iter()
+            .position(|c| *c == kind)
+            .expect("in the study");
+        // Every sample, then one every so many, so a run that diverged early keeps detail.
+        let (m, mut rows) = engine.trace(s, s.spec(w.instance, kind), 1)?;
+        let every = rows.len().div_ceil(WORST_TRACE_ROWS).max(1);
+        let ts = s.nominal.get(crate::study::P::TS);
+        rows.retain(|r| ((r.t / ts).round() as usize).is_multiple_of(every));
+        let want = &metrics[s.job_id(w.instance, ci) as usize];
+        if &m != want {
+            eprintln!(
+                "warning: the replay of instance {} with {} differs from its row",
+                w.instance, w.controller
+            );
+        }
+        worst_traces.push((w.controller, rows));
+    }
+    Ok(crate::results::write::Derived {
+        linear,
+        worst_traces,
+        replay_flags: engine.replay_flags(),
+    })
+}

@@ -77,40 +77,7 @@ pub fn metrics_json(m: &Metrics, kind: ControllerKind) -> serde_json::Value {
     serde_json::Value::Object(o)
 }
 
-/// The trace's columns, one row per kept sample.
-pub const TRACE_COLUMNS: [&str; 19] = [
-    "t", "q_1", "q_2", "q_ref_1", "q_ref_2", "y_hat0_1", "y_hat0_2", "rho0_1", "rho0_2", "v_1",
-    "v_2", "u_1", "u_2", "ud_1", "ud_2", "x", "y", "x_ref", "y_ref",
-];
-
-/// Writes the trace as CSV.
+/// Writes the trace as CSV (`results::trace`).
 pub fn write_trace(path: &Path, rows: &[TraceRow]) -> Result<()> {
-    let mut w = csv::Writer::from_path(path)?;
-    w.write_record(TRACE_COLUMNS)?;
-    for r in rows {
-        let f = [
-            r.t,
-            r.q[0],
-            r.q[1],
-            r.q_ref[0],
-            r.q_ref[1],
-            r.y_hat0[0],
-            r.y_hat0[1],
-            r.rho0[0],
-            r.rho0[1],
-            r.v[0],
-            r.v[1],
-            r.u[0],
-            r.u[1],
-            r.ud[0],
-            r.ud[1],
-            r.p[0],
-            r.p[1],
-            r.p_ref[0],
-            r.p_ref[1],
-        ];
-        w.write_record(f.iter().map(|x| x.to_string()))?;
-    }
-    w.flush()?;
-    Ok(())
+    Ok(crate::results::trace::write(path, rows)?)
 }

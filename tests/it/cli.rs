@@ -95,7 +95,9 @@ fn run_writes_results_and_refuses_to_overwrite_without_force() {
             "manifest.json",
             "report.md",
             "study.toml",
-            "summary.json"
+            "summary.json",
+            "worst",
+            "worst_runs.csv"
         ]
     );
     let inst = std::fs::read_to_string(out.join("instances.csv")).unwrap();

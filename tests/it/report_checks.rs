@@ -45,11 +45,11 @@ fn report_is_rebuilt_identically_from_the_saved_tables() {
     assert!(o.status.success(), "{}", stderr(&o));
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     let charts = files(&out.join("charts"));
-    // 3 controllers × (4 statistics + ρ) heatmaps, ub and ee_ub ECDF and histogram; PNG +
-    // SVG.
+    // 3 controllers × (4 statistics + ρ) heatmaps, ub and ee_ub ECDF and histogram, each
+    // controller's worst run; PNG + SVG.
     assert_eq!(
         charts.len(),
-        2 * (15 + 4),
+        2 * (15 + 4 + 3),
         "{:?}",
         charts.iter().map(|c| &c.0).collect::<Vec<_>>()
     );
@@ -264,4 +264,93 @@ fn committed_stability_folders_are_current() {
         }
         assert_eq!(files(&out.join("charts")), files(&committed.join("charts")));
     }
+}
+
+/// Each worst run's replay command, run in the results folder, reproduces its row of
+/// `instances.csv` exactly, and the worst come first: diverged before bounded, earlier
+/// before later, then larger ub.
+#[test]
+fn worst_runs_replay_their_rows_exactly() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(
+        dir.path(),
+        "w.toml",
+        "[study]\nname = \"w\"\nsamples = 4\n[sim]\nduration = 1.0\nwindow = 0.5\n[sweep]\n\"plant.delay\" = [0.0, 0.03]\n[random]\n\"plant.m2\" = { dist = \"uniform\", min = 0.4, max = 0.8 }\n\"plant.alpha\" = { dist = \"uniform\", min = 0.0, max = 0.004 }\n",
+    );
+    let out = dir.path().join("res");
+    let o = run(&["run", p.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let inst = std::fs::read_to_string(out.join("instances.csv")).unwrap();
+    let head: Vec<&str> = inst.lines().next().unwrap().split(',').collect();
+    let worst = std::fs::read_to_string(out.join("worst_runs.csv")).unwrap();
+    let wl: Vec<Vec<String>> = worst
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(String::from).collect())
+        .collect();
+    assert_eq!(wl.len(), 3 * 5);
+    let mut replayed = 0;
+    for (k, w) in wl.iter().enumerate() {
+        let (ctrl, instance) = (&w[0], &w[2]);
+        // Ordered within each controller.
+        if k % 5 > 0 {
+            let prev = &wl[k - 1];
+            let key = |r: &Vec<String>| {
+                let n = r.len();
+                (
+                    r[n - 3].parse::<f64>().unwrap_or(f64::INFINITY),
+                    -r[n - 2].parse::<f64>().unwrap_or(0.0),
+                )
+            };
+            assert!(key(prev) <= key(w), "{prev:?} before {w:?}");
+        }
+        if k % 5 != 0 {
+            continue;
+        }
+        let cmd = w.last().unwrap().clone();
+        let args: Vec<&str> = cmd.split(' ').skip(1).collect();
+        let o = crate::common::bin()
+            .args(&args)
+            .current_dir(&out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{cmd}: {}", stderr(&o));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let row: Vec<&str> = inst
+            .lines()
+            .find(|l| {
+                let f: Vec<&str> = l.split(',').collect();
+                f[0] == instance && f[3] == ctrl
+            })
+            .unwrap()
+            .split(',')
+            .collect();
+        for name in [
+            "ise_1",
+            "ise_2",
+            "ub_1",
+            "ub_2",
+            "ub",
+            "ee_ub",
+            "u_peak_1",
+            "sat_frac",
+            "diverged_at",
+        ] {
+            let col = head.iter().position(|h| *h == name).unwrap();
+            let want: Option<f64> = row[col].parse().ok();
+            assert_eq!(v[name].as_f64(), want, "{cmd}: {name}");
+        }
+        assert_eq!(
+            v["diverged"].as_bool().unwrap().to_string(),
+            row[head.iter().position(|h| *h == "diverged").unwrap()]
+        );
+        replayed += 1;
+    }
+    assert_eq!(replayed, 3);
+    // The report lists them and draws each controller's worst trace.
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(
+        md.contains("## Worst runs") && md.contains("charts/worst_adrc.png"),
+        "{md}"
+    );
 }
