@@ -39,6 +39,8 @@ pub struct Report {
     pub ks: Vec<(&'static str, f64, f64)>,
     /// Runs left out of the run-by-run comparison as ill-conditioned.
     pub ill_conditioned: usize,
+    /// Why the runs were compared by distribution only, if they were.
+    pub by_distribution: Option<&'static str>,
     /// `(got, want)` run counts where they differ: the lists are not of the same jobs,
     /// and the comparison fails.
     pub length_mismatch: Option<(usize, usize)>,
@@ -101,6 +103,7 @@ pub fn compare_distributions(got: &[Metrics], want: &[Metrics]) -> Report {
         metrics: Vec::new(),
         ks,
         ill_conditioned: 0,
+        by_distribution: Some("single runs depend on rounding"),
         length_mismatch,
         pass,
     }
@@ -131,6 +134,29 @@ pub fn backlash_active(s: &crate::study::Study) -> bool {
                 .iter()
                 .any(|a| *a > 0.0)
         })
+}
+
+/// Whether any instance of `s` quantizes its measurement (`plant.counts > 0`). Below one
+/// count the controller sees no change at all, so a perturbation smaller than a count
+/// (float32's rounding, or the conditioning probe, which acts before the quantizer) is
+/// hidden until it grows past one: single runs part by ~1e-2 over 8 s (measured on
+/// `paper_delay_sweep` with 16 384 counts) while the probe sees nothing. `verify` then
+/// compares distributions.
+pub fn quantization_active(s: &crate::study::Study) -> bool {
+    use crate::study::P;
+    (0..s.n_instances()).any(|i| s.instance_params(i).get(P::COUNTS) > 0.0)
+}
+
+/// Why single runs cannot be compared between the engines, if they cannot: the study's
+/// backlash gap or its encoder quantization.
+pub fn rounding_sensitive(s: &crate::study::Study) -> Option<&'static str> {
+    if backlash_active(s) {
+        Some("backlash active")
+    } else if quantization_active(s) {
+        Some("encoder quantization")
+    } else {
+        None
+    }
 }
 
 /// The study under the probe perturbation: encoder noise of [`PROBE_SIGMA`].
@@ -210,6 +236,7 @@ pub fn compare(got: &[Metrics], want: &[Metrics], probe: Option<&[Metrics]>) -> 
         n: got.len(),
         verdict_differs,
         ill_conditioned: excluded,
+        by_distribution: None,
         metrics,
         ks,
         length_mismatch,
@@ -239,10 +266,10 @@ impl fmt::Display for Report {
                 "the engines returned different numbers of runs ({g} against {w}): not the same jobs"
             )?;
         }
-        if !self.ks.is_empty() && self.metrics.is_empty() {
+        if let Some(why) = self.by_distribution {
             writeln!(
                 f,
-                "{} runs with backlash active: distributions compared (two-sample Kolmogorov–Smirnov, 5 %)",
+                "{} runs with {why}: distributions compared (two-sample Kolmogorov–Smirnov, 5 %)",
                 self.n
             )?;
             writeln!(

@@ -1,12 +1,14 @@
 //! `mc-study verify`: the same jobs on the GPU and CPU engines, compared run by run with
-//! a conditioning probe, or by distribution where backlash makes single runs depend on
-//! rounding (`engine::verify`).
+//! a conditioning probe, or by distribution where backlash or encoder quantization makes
+//! single runs depend on rounding (`engine::verify`).
 
 use std::time::Instant;
 
 use anyhow::Result;
 
-use crate::engine::verify::{Report, backlash_active, compare, compare_distributions, probe_study};
+use crate::engine::verify::{
+    Report, compare, compare_distributions, probe_study, rounding_sensitive,
+};
 use crate::engine::{Batch, cpu, gpu};
 use crate::study::Study;
 
@@ -35,8 +37,11 @@ pub fn verify(s: &Study, adapter: Option<&str>) -> Result<Verified> {
     let t0 = Instant::now();
     let want = cpu::run(&batch, 0, &|_| {})?;
     let cpu_s = t0.elapsed().as_secs_f64();
-    let report = if backlash_active(s) {
-        compare_distributions(&got, &want)
+    let report = if let Some(why) = rounding_sensitive(s) {
+        Report {
+            by_distribution: Some(why),
+            ..compare_distributions(&got, &want)
+        }
     } else {
         // The conditioning probe: the same runs under a tiny persistent perturbation.
         let sp = probe_study(s);

@@ -380,14 +380,23 @@ fn verify_compares_run_by_run_unless_a_gap_is_drawn() {
     let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tempfile::tempdir().unwrap();
     let base = "[study]\nname = \"v\"\nsamples = 3\ncontrollers = [\"adrc_predictor\"]\n[sim]\nduration = 0.2\nwindow = 0.1\n[plant]\ndelay = 0.02\n[random]\n";
-    for (alpha, by_run) in [
-        ("{ dist = \"uniform\", min = 0.0, max = 0.0 }", true),
-        ("{ dist = \"uniform\", min = 0.0, max = 0.004 }", false),
+    for (alpha, by_run, extra) in [
+        ("{ dist = \"uniform\", min = 0.0, max = 0.0 }", true, ""),
+        ("{ dist = \"uniform\", min = 0.0, max = 0.004 }", false, ""),
+        // No gap, but the encoder quantizes.
+        (
+            "{ dist = \"uniform\", min = 0.0, max = 0.0 }",
+            false,
+            "counts = 16384\n",
+        ),
     ] {
         let p = crate::common::write(
             dir.path(),
             "v.toml",
-            &format!("{base}\"plant.alpha\" = {alpha}\n"),
+            &format!(
+                "{}\"plant.alpha\" = {alpha}\n",
+                base.replace("delay = 0.02\n", &format!("delay = 0.02\n{extra}"))
+            ),
         );
         let o = crate::common::run(&["verify", p.to_str().unwrap()]);
         let out = String::from_utf8_lossy(&o.stdout);
@@ -395,7 +404,44 @@ fn verify_compares_run_by_run_unless_a_gap_is_drawn() {
         assert!(out.contains("PASS"), "{out}");
         assert_eq!(out.contains("beyond rtol"), by_run, "alpha {alpha}:\n{out}");
         assert_eq!(out.contains("distributions compared"), !by_run, "{out}");
+        assert_eq!(
+            out.contains("with encoder quantization"),
+            !extra.is_empty(),
+            "{out}"
+        );
     }
+}
+
+/// Why quantized runs are compared by distribution: below one count the controller sees
+/// no change, so float32's rounding and the conditioning probe (which acts before the
+/// quantizer) are hidden until they grow past a count. On the paper's sweep with 16 384
+/// counts, single runs part beyond the tolerance while the probe flags almost none of
+/// them; by distribution the engines agree.
+#[test]
+fn quantized_runs_are_compared_by_distribution_for_the_reason_above() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let s = mc_study::study::validate::load(
+        &root.join("studies/paper_delay_sweep.toml"),
+        &["plant.counts=16384".to_string()],
+    )
+    .unwrap();
+    assert_eq!(verify::rounding_sensitive(&s), Some("encoder quantization"));
+    let batch = Batch::all(&s).unwrap();
+    let got = gpu().run(&batch, &|_| {}).unwrap();
+    let want = mc_study::engine::cpu::run(&batch, 0, &|_| {}).unwrap();
+    let probe =
+        mc_study::engine::cpu::run(&Batch::all(&verify::probe_study(&s)).unwrap(), 0, &|_| {})
+            .unwrap();
+    let by_run = verify::compare(&got, &want, Some(&probe));
+    let failing: usize = by_run.metrics.iter().map(|d| d.fails).max().unwrap();
+    assert!(failing > 0, "run by run they should part:\n{by_run}");
+    assert!(
+        by_run.ill_conditioned < failing,
+        "the probe should miss most of them:\n{by_run}"
+    );
+    let r = verify::compare_distributions(&got, &want);
+    assert!(r.pass, "{r}");
 }
 
 /// The GPU against its float32 twin (`engine::step`, the shader's algorithm line by line
