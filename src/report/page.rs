@@ -256,6 +256,79 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
         ));
     }
 
+    // --- one axis: ub and the failure probability against it, with their intervals
+    if s.sweep.len() == 1 && s.samples > 1 {
+        let ax = &s.sweep[0];
+        let mut ub_bands = Vec::new();
+        let mut fail_bands = Vec::new();
+        for c in &s.controllers {
+            let mine: Vec<&CellSummary> =
+                cells.iter().filter(|x| x.controller == c.name()).collect();
+            for (label, dashed) in [("p50", false), ("p95", true)] {
+                ub_bands.push(plots::Band {
+                    controller: c.name().to_string(),
+                    label: format!("{} ub {label}", c.name()),
+                    dashed,
+                    points: mine
+                        .iter()
+                        .map(|x| {
+                            let qv = metric(x, "ub").quantile(label);
+                            let v = qv.filter(|q| q.value.is_finite()).map(|q| {
+                                let hi = q.hi.filter(|h| h.is_finite()).unwrap_or(q.value);
+                                (q.lo.unwrap_or(q.value), q.value, hi)
+                            });
+                            (ax.values[x.cell as usize], v)
+                        })
+                        .collect(),
+                });
+            }
+            fail_bands.push(plots::Band {
+                controller: c.name().to_string(),
+                label: c.name().to_string(),
+                dashed: false,
+                points: mine
+                    .iter()
+                    .map(|x| {
+                        (
+                            ax.values[x.cell as usize],
+                            Some((x.diverged_ci95.0, x.diverged_frac, x.diverged_ci95.1)),
+                        )
+                    })
+                    .collect(),
+            });
+        }
+        let t = format!(
+            "ultimate bound ub against {}: p50 (solid), p95 (dashed), 95 % intervals shaded (× : ∞)",
+            ax.key
+        );
+        figs.push((
+            t.clone(),
+            plots::bands(
+                &charts.join("ub_vs_axis"),
+                &t,
+                &axis_label(ax),
+                "ub [rad]",
+                &ub_bands,
+                false,
+            )?,
+        ));
+        let t = format!(
+            "failure probability against {}, 95 % Clopper–Pearson intervals shaded",
+            ax.key
+        );
+        figs.push((
+            t.clone(),
+            plots::bands(
+                &charts.join("pfail_vs_axis"),
+                &t,
+                &axis_label(ax),
+                "fraction of runs diverged",
+                &fail_bands,
+                true,
+            )?,
+        ));
+    }
+
     // --- ρ of the linear nominal loop: heatmaps (two axes) or a line (one axis)
     figs.extend(super::stability::rho_charts(s, linear, &charts)?);
 

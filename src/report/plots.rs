@@ -810,3 +810,146 @@ fn draw_trace<DB: DrawingBackend>(
 pub fn trace(stem: &Path, rows: &[TraceRow], circle: bool, title: &str) -> Result<PathBuf, String> {
     chart!(stem, (1200, 900), draw_trace, rows, circle, title)
 }
+
+/// An estimate with its interval: `(lo, value, hi)`.
+pub type Estimate = (f64, f64, f64);
+
+/// One controller's statistic against a sweep axis: at each axis value the estimate and
+/// its interval (`None` where the estimate is infinite: too many runs diverged).
+pub struct Band {
+    pub controller: String,
+    /// `(x, (lo, value, hi))`; a missing side of the interval is given as the value.
+    pub points: Vec<(f64, Option<Estimate>)>,
+    /// Dashed (a second statistic of the same controller).
+    pub dashed: bool,
+    pub label: String,
+}
+
+fn draw_bands<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    bands: &[Band],
+    unit: bool,
+) -> Res {
+    let mut xs = bands.iter().flat_map(|b| b.points.iter().map(|p| p.0));
+    let (mut x0, mut x1) = xs
+        .clone()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+            (a.min(x), b.max(x))
+        });
+    if xs.next().is_none() {
+        (x0, x1) = (0.0, 1.0);
+    }
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for (_, p) in bands.iter().flat_map(|b| b.points.iter()) {
+        if let Some((a, _, c)) = p {
+            lo = lo.min(*a);
+            hi = hi.max(*c);
+        }
+    }
+    let (lo, hi) = if unit || !lo.is_finite() {
+        (0.0, 1.0)
+    } else {
+        let pad = ((hi - lo) * 0.08).max(1e-9);
+        ((lo - pad).max(0.0), hi + pad)
+    };
+    let pad = ((x1 - x0) * 0.05).max(1e-3);
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, ("sans-serif", 17))
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(70)
+        .build_cartesian_2d((x0 - pad)..(x1 + pad), lo..hi)
+        .map_err(e)?;
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .y_desc(y_label)
+        .x_label_formatter(&|v| fmt_tick(*v))
+        .y_label_formatter(&|v| fmt_val(*v))
+        .label_style(("sans-serif", 12))
+        .draw()
+        .map_err(e)?;
+    for b in bands {
+        let col = controller_color(&b.controller);
+        // The interval as a shaded band over each run of finite points.
+        let mut runs: Vec<Vec<(f64, Estimate)>> = vec![Vec::new()];
+        for (x, p) in &b.points {
+            match p {
+                Some(v) => runs.last_mut().expect("a run").push((*x, *v)),
+                None => runs.push(Vec::new()),
+            }
+        }
+        for r in runs.iter().filter(|r| !r.is_empty()) {
+            let mut poly: Vec<(f64, f64)> = r.iter().map(|(x, v)| (*x, v.2)).collect();
+            poly.extend(r.iter().rev().map(|(x, v)| (*x, v.0)));
+            chart
+                .draw_series(std::iter::once(Polygon::new(poly, col.mix(0.18).filled())))
+                .map_err(e)?;
+        }
+        let style = col.stroke_width(2);
+        let mut first = true;
+        for r in runs.iter().filter(|r| !r.is_empty()) {
+            let pts: Vec<(f64, f64)> = r.iter().map(|(x, v)| (*x, v.1)).collect();
+            let s = if b.dashed {
+                chart
+                    .draw_series(DashedLineSeries::new(pts.clone(), 7, 4, style))
+                    .map_err(e)?
+            } else {
+                chart
+                    .draw_series(LineSeries::new(pts.clone(), style))
+                    .map_err(e)?
+            };
+            if first {
+                let dashed = b.dashed;
+                s.label(b.label.clone()).legend(move |(x, y)| {
+                    if dashed {
+                        PathElement::new(vec![(x, y), (x + 8, y)], col.stroke_width(2))
+                    } else {
+                        PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2))
+                    }
+                });
+                first = false;
+            }
+            chart
+                .draw_series(pts.iter().map(|q| Circle::new(*q, 3, col.filled())))
+                .map_err(e)?;
+        }
+        // × at the top where the estimate is infinite (too many runs diverged).
+        let top = hi - (hi - lo) * 0.03;
+        chart
+            .draw_series(
+                b.points
+                    .iter()
+                    .filter(|p| p.1.is_none())
+                    .map(|p| Cross::new((p.0, top), 5, col.stroke_width(2))),
+            )
+            .map_err(e)?;
+    }
+    legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
+    Ok(())
+}
+
+/// Statistics with their intervals against one sweep axis, every controller on one chart
+/// (`unit`: a probability, on 0–1); × at the top marks an infinite estimate.
+pub fn bands(
+    stem: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    bands: &[Band],
+    unit: bool,
+) -> Result<PathBuf, String> {
+    chart!(
+        stem,
+        (900, 520),
+        draw_bands,
+        title,
+        x_label,
+        y_label,
+        bands,
+        unit
+    )
+}
