@@ -4,6 +4,7 @@
 //! nominal loop (`stability`).
 
 pub mod aggregate;
+pub mod margins;
 pub mod stability;
 pub mod stats;
 pub mod verdict;

@@ -6,7 +6,9 @@ use std::path::{Path, PathBuf};
 
 use super::plots::{self, Dist, Heatmap, Line};
 use crate::analysis::aggregate::{CellSummary, cell_summaries, controller_summaries};
+use crate::analysis::margins::{DelayMargin, delay_margins, no_fail_grid};
 use crate::analysis::stability::cells::rho_summary;
+use crate::analysis::stability::contour::segments;
 use crate::analysis::stability::stable;
 use crate::analysis::stats::MetricSummary;
 use crate::analysis::verdict::{Rule, Single, Verdict, runs_to_bound_failures, single, verdict};
@@ -98,10 +100,16 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
         let (nx, ny) = (ax.values.len(), ay.values.len());
         for (ci, c) in s.controllers.iter().enumerate() {
             let contour = &linear.controllers[ci].segments();
-            let line = if contour.is_empty() {
-                ""
-            } else {
-                " (line: ρ = 1 of the linear loop)"
+            // Where runs stop failing (the measured boundary), from the cells' verdicts.
+            let measured: Vec<[(f64, f64); 2]> = segments(&no_fail_grid(s, &cells, c.name()), 0.5)
+                .into_iter()
+                .map(|seg| seg.map(|(x, y)| (x + 0.5, y + 0.5)))
+                .collect();
+            let line = match (contour.is_empty(), measured.is_empty()) {
+                (true, true) => "",
+                (false, true) => " (line: ρ = 1 of the linear loop)",
+                (true, false) => " (dashed: runs stop failing)",
+                (false, false) => " (line: ρ = 1; dashed: runs stop failing)",
             };
             let grid = |f: &dyn Fn(&CellSummary) -> Option<f64>| -> Vec<Vec<Option<f64>>> {
                 (0..ny)
@@ -168,6 +176,7 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
                         annotate: nx * ny <= 120,
                         unit_range: unit,
                         contour,
+                        measured: &measured,
                         precise: false,
                     },
                 )?;
@@ -495,6 +504,11 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
         writeln!(md, "\n## Per cell\n").ok();
         md.push_str(&breakdown(s, &cells));
     }
+    let margins = delay_margins(s, &cells, &rho_of(linear));
+    if !margins.is_empty() {
+        writeln!(md, "\n## Delay margins, measured and predicted\n").ok();
+        md.push_str(&margins_section(s, &margins));
+    }
     writeln!(md, "\n## Worst runs\n").ok();
     md.push_str(&worst_section(res, &mut figs)?);
     writeln!(md, "\n## Linear stability of the nominal loop\n").ok();
@@ -704,6 +718,101 @@ fn delay_reading(name: &str, mine: &[(f64, &CellSummary)], judge: &Judge) -> Str
     }
     line.push_str(".\n");
     line
+}
+
+fn rho_of(linear: &LinearStability) -> Vec<Vec<f64>> {
+    linear.controllers.iter().map(|c| c.rho.clone()).collect()
+}
+
+/// The measured delay ranges (does not fail, robust) beside the linear loop's ρ < 1, per
+/// controller and value of the other axis, and where the two disagree.
+fn margins_section(s: &Study, margins: &[DelayMargin]) -> String {
+    let range = |r: Option<(f64, f64)>| {
+        r.map_or("–".into(), |(a, b)| {
+            if a == b {
+                format!("{} s", g(Some(a)))
+            } else {
+                format!("{}–{} s", g(Some(a)), g(Some(b)))
+            }
+        })
+    };
+    let follows = s.nominal.assumed_follows_true();
+    let mut out = format!(
+        "Along `plant.delay`, the contiguous range of true delay around {} over which the runs do not fail (the upper bound of the failure probability at most {}{}), over which they are robust (the reading's rule), and over which the linear loop is stable (ρ < 1, the line on the heatmaps; on them the dashed line is where the runs stop failing). – : not even at that delay.\n\n",
+        if follows {
+            "the smallest swept delay (the assumed delay follows the true one)".to_string()
+        } else {
+            format!("the assumed delay ({} s)", g(Some(margins[0].anchor)))
+        },
+        s.p_fail_max,
+        if s.samples == 1 {
+            "; with one run per cell: its run did not diverge"
+        } else {
+            ""
+        }
+    );
+    let other = margins[0].other.as_ref().map(|(k, _)| k.clone());
+    writeln!(
+        out,
+        "| controller |{} does not fail | robust | ρ < 1 | disagreement |\n|---|{}---|---|---|---|",
+        other
+            .as_ref()
+            .map_or(String::new(), |k| format!(" `{k}` |")),
+        if other.is_some() { "---|" } else { "" }
+    )
+    .ok();
+    let mut seen_inert: Vec<&str> = Vec::new();
+    for m in margins {
+        // Along an axis that does not act on the controller its rows repeat: one, as "any".
+        let inert = s.sweep.iter().any(|a| {
+            m.other.as_ref().is_some_and(|(k, _)| *k == a.key)
+                && crate::model::ControllerKind::from_name(&m.controller)
+                    .is_some_and(|c| s.inert(a.def, c).is_some())
+        });
+        if inert {
+            if seen_inert.contains(&m.controller.as_str()) {
+                continue;
+            }
+            seen_inert.push(&m.controller);
+        }
+        let (fail_in, quiet_out): (Vec<f64>, Vec<f64>) = (
+            m.disagree.iter().filter(|d| d.1).map(|d| d.0).collect(),
+            m.disagree.iter().filter(|d| !d.1).map(|d| d.0).collect(),
+        );
+        let list = |v: &[f64]| v.iter().map(|x| g(Some(*x))).collect::<Vec<_>>().join(", ");
+        let mut dis = Vec::new();
+        if !fail_in.is_empty() {
+            dis.push(format!("runs diverge though ρ < 1 at {} s", list(&fail_in)));
+        }
+        if !quiet_out.is_empty() {
+            dis.push(format!(
+                "no run diverges though ρ ≥ 1 at {} s",
+                list(&quiet_out)
+            ));
+        }
+        writeln!(
+            out,
+            "| {} |{} {} | {} | {} | {} |",
+            m.controller,
+            m.other.as_ref().map_or(String::new(), |(_, v)| {
+                if inert {
+                    " any (does not act) |".to_string()
+                } else {
+                    format!(" {} |", g(Some(*v)))
+                }
+            }),
+            range(m.no_fail),
+            range(m.robust),
+            range(m.linear),
+            if dis.is_empty() {
+                "none".into()
+            } else {
+                dis.join("; ")
+            }
+        )
+        .ok();
+    }
+    out
 }
 
 /// Per controller, its worst runs with their cell, draws and the command that replays

@@ -98,6 +98,8 @@ pub struct Heatmap<'a> {
     /// Line segments drawn over the cells (the ρ = 1 boundary), in cell units: cell
     /// `(i, j)` spans `[i, i+1] × [j, j+1]`.
     pub contour: &'a [[(f64, f64); 2]],
+    /// The measured boundary (where runs stop failing), in the same units, drawn dashed.
+    pub measured: &'a [[(f64, f64); 2]],
     /// Annotate with four decimals (ρ, whose interesting digits sit near 1).
     pub precise: bool,
 }
@@ -238,6 +240,27 @@ fn draw_heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, h: &Heatmap) 
             for [a, b] in h.contour {
                 main.draw(&PathElement::new(
                     vec![px(a.0, a.1), px(b.0, b.1)],
+                    col.stroke_width(width),
+                ))
+                .map_err(e)?;
+            }
+        }
+    }
+    if !h.measured.is_empty() {
+        let px = |x: f64, y: f64| -> (i32, i32) {
+            let (x0, y0) = chart.backend_coord(&(SegmentValue::Exact(0), SegmentValue::Exact(0)));
+            let (x1, y1) = chart.backend_coord(&(SegmentValue::Exact(nx), SegmentValue::Exact(ny)));
+            (
+                x0 + ((x1 - x0) as f64 * x / nx as f64).round() as i32,
+                y0 + ((y1 - y0) as f64 * y / ny as f64).round() as i32,
+            )
+        };
+        // Dashed: each segment in two halves, the first drawn.
+        for (width, col) in [(5, BLACK), (2, RGBColor(255, 80, 160))] {
+            for [a, b] in h.measured {
+                let m = ((a.0 + b.0) / 2.0, (a.1 + b.1) / 2.0);
+                main.draw(&PathElement::new(
+                    vec![px(a.0, a.1), px(m.0, m.1)],
                     col.stroke_width(width),
                 ))
                 .map_err(e)?;

@@ -54,6 +54,7 @@ pub fn rho_charts(
                         annotate: nx * ny <= 120,
                         unit_range: false,
                         contour: &contours[ci],
+                        measured: &[],
                         precise: true,
                     },
                 )?;

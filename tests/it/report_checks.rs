@@ -373,12 +373,30 @@ fn the_paper_comparison_quotes_the_committed_results() {
         row[col(name)].parse().unwrap()
     };
     let quoted = [
-        (format!("{:.3e}", get("0.01", "adrc", "ise_1_p50")), "adrc ISE₁ at 10 ms"),
-        (format!("{:.3e}", get("0.01", "adrc_predictor", "ise_1_p50")), "predictor ADRC at 10 ms"),
-        (format!("{:.3e}", get("0.07", "adrc_predictor", "ise_1_p50")), "predictor ADRC at 70 ms"),
-        (format!("{:.3e}", get("0.01", "pid_predictor", "ise_1_p50")), "PID at 10 ms"),
-        (format!("{:.4}", get("0.07", "pid_predictor", "ise_1_p50")), "PID at 70 ms"),
-        (format!("{:.4}", get("0.07", "adrc_predictor", "ub_p50")), "predictor ADRC ub at 70 ms"),
+        (
+            format!("{:.3e}", get("0.01", "adrc", "ise_1_p50")),
+            "adrc ISE₁ at 10 ms",
+        ),
+        (
+            format!("{:.3e}", get("0.01", "adrc_predictor", "ise_1_p50")),
+            "predictor ADRC at 10 ms",
+        ),
+        (
+            format!("{:.3e}", get("0.07", "adrc_predictor", "ise_1_p50")),
+            "predictor ADRC at 70 ms",
+        ),
+        (
+            format!("{:.3e}", get("0.01", "pid_predictor", "ise_1_p50")),
+            "PID at 10 ms",
+        ),
+        (
+            format!("{:.4}", get("0.07", "pid_predictor", "ise_1_p50")),
+            "PID at 70 ms",
+        ),
+        (
+            format!("{:.4}", get("0.07", "adrc_predictor", "ub_p50")),
+            "predictor ADRC ub at 70 ms",
+        ),
     ];
     for (v, what) in quoted {
         assert!(doc.contains(&v), "docs/paper.md should quote {what} as {v}");

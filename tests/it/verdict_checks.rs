@@ -119,3 +119,33 @@ fn verdicts_rest_on_the_intervals() {
     assert!(c.diverged_ci95.0 < 0.05 && c.diverged_ci95.1 > 0.05);
     assert!(matches!(verdict(&c, RULE), Verdict::NotShown { .. }));
 }
+
+/// The measured delay margins on the paper's sweep (one run per delay, read from the
+/// committed results): conventional ADRC holds only at 10 ms, where alone its linear loop
+/// is stable; the predictor ADRC never fails from 10 to 70 ms and stays within 0.02 rad up
+/// to 60 ms (its ub is 0.0225 rad at 70 ms).
+#[test]
+fn delay_margins_on_the_paper_sweep() {
+    use mc_study::analysis::aggregate::cell_summaries;
+    use mc_study::analysis::margins::delay_margins;
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let res = mc_study::results::read::load(&root.join("results/paper_delay_sweep")).unwrap();
+    let cells = cell_summaries(&res.study, &res.metrics);
+    let rho: Vec<Vec<f64>> = res
+        .linear
+        .controllers
+        .iter()
+        .map(|c| c.rho.clone())
+        .collect();
+    let m = delay_margins(&res.study, &cells, &rho);
+    let get = |c: &str| m.iter().find(|x| x.controller == c).unwrap();
+    let adrc = get("adrc");
+    assert_eq!(adrc.anchor, 0.01);
+    assert_eq!(adrc.no_fail, Some((0.01, 0.01)));
+    assert_eq!(adrc.linear, Some((0.01, 0.01)));
+    assert!(adrc.disagree.is_empty(), "{adrc:?}");
+    let p = get("adrc_predictor");
+    assert_eq!(p.no_fail, Some((0.01, 0.07)));
+    assert_eq!(p.robust, Some((0.01, 0.06)));
+    assert_eq!(p.linear, Some((0.01, 0.07)));
+}
