@@ -247,6 +247,7 @@ fn real_main(cli: Cli) -> Result<()> {
             let s = study::validate::load(&study, &sets)?;
             let spec = run::sim::spec(&s, controller.as_deref(), instance)?;
             let kind = spec.controller.kind;
+            let tau = spec.delay_steps as f64 * s.nominal.get(mc_study::study::P::H);
             let on_gpu = (backend == Backend::Gpu).then_some(adapter.as_deref());
             let (m, rows) = run::sim::run(&s, spec, trace.is_some(), trace_every, on_gpu)?;
             if let Some(t) = trace {
@@ -254,9 +255,10 @@ fn real_main(cli: Cli) -> Result<()> {
                     .with_context(|| format!("cannot write the trace to {}", t.display()))?;
                 let circle = matches!(s.reference, mc_study::model::Reference::Circle { .. });
                 let title = format!(
-                    "{}: {}",
+                    "{}: {}, true delay {:.4} s",
                     kind.name(),
-                    instance.map_or("the nominal plant".into(), |i| format!("instance {i}"))
+                    instance.map_or("the nominal plant".into(), |i| format!("instance {i}")),
+                    tau
                 );
                 let png =
                     mc_study::report::plots::trace(&t.with_extension(""), &rows, circle, &title)

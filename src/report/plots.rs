@@ -109,8 +109,26 @@ fn fmt_tick(x: f64) -> String {
     s.trim_end_matches('0').trim_end_matches('.').to_string()
 }
 
+/// A log axis's tick: only at 1, 2 and 5 times a power of ten, so the labels of the nine
+/// ticks per decade do not run together.
+fn fmt_log(x: f64) -> String {
+    if !(x > 0.0) {
+        return String::new();
+    }
+    let m = x / 10f64.powf(x.log10().floor());
+    if [1.0, 2.0, 5.0, 10.0]
+        .iter()
+        .any(|k| (m - k).abs() < 1e-6 * k)
+    {
+        fmt_val(x)
+    } else {
+        String::new()
+    }
+}
+
 fn fmt_val(x: f64) -> String {
-    if x == 0.0 {
+    // Rounding noise around zero (an axis tick at −2.2e-16) reads as 0.
+    if x.abs() < 1e-12 {
         "0".into()
     } else if x.abs() >= 0.01 && x.abs() < 1000.0 {
         format!("{x:.3}")
@@ -177,53 +195,19 @@ fn draw_heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, h: &Heatmap) 
         .label_style(("sans-serif", 12))
         .draw()
         .map_err(e)?;
+    // Cells first, then the lines, then the values, so no line hides a value.
     for j in 0..ny {
         for i in 0..nx {
             let v = h.values[j as usize][i as usize];
             let c0 = (SegmentValue::Exact(i), SegmentValue::Exact(j));
             let c1 = (SegmentValue::Exact(i + 1), SegmentValue::Exact(j + 1));
-            let center = (SegmentValue::CenterOf(i), SegmentValue::CenterOf(j));
-            let centered = Pos::new(HPos::Center, VPos::Center);
-            let style = ("sans-serif", 11).into_font();
-            match v {
-                Some(v) if v.is_finite() => {
-                    let t = norm(v).clamp(0.0, 1.0);
-                    let col = ViridisRGB::get_color(t);
-                    chart
-                        .draw_series(std::iter::once(Rectangle::new([c0, c1], col.filled())))
-                        .map_err(e)?;
-                    if h.annotate {
-                        let text_col = if t > 0.6 { BLACK } else { WHITE };
-                        let label = if h.precise {
-                            format!("{v:.4}")
-                        } else {
-                            fmt_val(v)
-                        };
-                        chart
-                            .draw_series(std::iter::once(Text::new(
-                                label,
-                                center,
-                                style.color(&text_col).pos(centered),
-                            )))
-                            .map_err(e)?;
-                    }
-                }
-                _ => {
-                    chart
-                        .draw_series(std::iter::once(Rectangle::new(
-                            [c0, c1],
-                            RGBColor(200, 200, 200).filled(),
-                        )))
-                        .map_err(e)?;
-                    chart
-                        .draw_series(std::iter::once(Text::new(
-                            "div",
-                            center,
-                            style.color(&RGBColor(90, 90, 90)).pos(centered),
-                        )))
-                        .map_err(e)?;
-                }
-            }
+            let col = match v {
+                Some(v) if v.is_finite() => ViridisRGB::get_color(norm(v).clamp(0.0, 1.0)),
+                _ => RGBColor(200, 200, 200),
+            };
+            chart
+                .draw_series(std::iter::once(Rectangle::new([c0, c1], col.filled())))
+                .map_err(e)?;
         }
     }
     // The contour: cell units to pixels through the cell edges' positions.
@@ -265,6 +249,36 @@ fn draw_heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, h: &Heatmap) 
                 ))
                 .map_err(e)?;
             }
+        }
+    }
+    for j in 0..ny {
+        for i in 0..nx {
+            let v = h.values[j as usize][i as usize];
+            let center = (SegmentValue::CenterOf(i), SegmentValue::CenterOf(j));
+            let centered = Pos::new(HPos::Center, VPos::Center);
+            let style = ("sans-serif", 11).into_font();
+            let (label, text_col) = match v {
+                Some(v) if v.is_finite() => {
+                    if !h.annotate {
+                        continue;
+                    }
+                    let t = norm(v).clamp(0.0, 1.0);
+                    let label = if h.precise {
+                        format!("{v:.4}")
+                    } else {
+                        fmt_val(v)
+                    };
+                    (label, if t > 0.6 { BLACK } else { WHITE })
+                }
+                _ => ("div".to_string(), RGBColor(90, 90, 90)),
+            };
+            chart
+                .draw_series(std::iter::once(Text::new(
+                    label,
+                    center,
+                    style.color(&text_col).pos(centered),
+                )))
+                .map_err(e)?;
         }
     }
     // Colour bar.
@@ -362,7 +376,7 @@ fn draw_ecdf<DB: DrawingBackend>(
         .configure_mesh()
         .x_desc(label)
         .y_desc("fraction of runs ≤ x")
-        .x_label_formatter(&|v| fmt_val(*v))
+        .x_label_formatter(&|v| fmt_log(*v))
         .label_style(("sans-serif", 12))
         .draw()
         .map_err(e)?;
@@ -393,11 +407,21 @@ fn draw_ecdf<DB: DrawingBackend>(
                     col.stroke_width(1),
                 ))
                 .map_err(e)?;
+            // Right of the line, or left of it in the last fifth of the axis (not clipped).
+            let frac = (p.ln() - lo.ln()) / (hi.ln() - lo.ln());
+            let (anchor, label) = if frac > 0.8 {
+                (HPos::Right, format!("p95 {} ", fmt_val(p)))
+            } else {
+                (HPos::Left, format!(" p95 {}", fmt_val(p)))
+            };
             chart
                 .draw_series(std::iter::once(Text::new(
-                    format!("p95 {}", fmt_val(p)),
+                    label,
                     (p, 0.04 + 0.05 * di as f64),
-                    ("sans-serif", 11).into_font().color(&col),
+                    ("sans-serif", 11)
+                        .into_font()
+                        .color(&col)
+                        .pos(Pos::new(anchor, VPos::Bottom)),
                 )))
                 .map_err(e)?;
         }
@@ -458,7 +482,7 @@ fn draw_hist<DB: DrawingBackend>(
         .configure_mesh()
         .x_desc(label)
         .y_desc("fraction of runs per bin (log-spaced bins)")
-        .x_label_formatter(&|v| fmt_val(*v))
+        .x_label_formatter(&|v| fmt_log(*v))
         .label_style(("sans-serif", 12))
         .draw()
         .map_err(e)?;
@@ -700,6 +724,7 @@ fn draw_trace<DB: DrawingBackend>(
         chart
             .configure_mesh()
             .x_desc("t [s]")
+            .x_label_formatter(&|v| fmt_tick(*v))
             .y_desc(ylab)
             .y_label_formatter(&|v| fmt_val(*v))
             .label_style(("sans-serif", 11))
@@ -707,16 +732,20 @@ fn draw_trace<DB: DrawingBackend>(
             .map_err(e)?;
         for (name, col, f) in &series {
             let col = *col;
-            chart
-                .draw_series(LineSeries::new(
-                    rows.iter().map(|r| (r.t, f(r))),
-                    col.stroke_width(2),
-                ))
-                .map_err(e)?
-                .label(*name)
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2))
-                });
+            // References (q*) dashed, so the measured curve shows where they coincide.
+            let pts = rows.iter().map(|r| (r.t, f(r)));
+            let drawn = if name.ends_with('*') {
+                chart
+                    .draw_series(DashedLineSeries::new(pts, 8, 5, col.stroke_width(2)))
+                    .map_err(e)?
+            } else {
+                chart
+                    .draw_series(LineSeries::new(pts, col.stroke_width(2)))
+                    .map_err(e)?
+            };
+            drawn.label(*name).legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2))
+            });
         }
         chart
             .configure_series_labels()
