@@ -248,6 +248,7 @@ fn real_main(cli: Cli) -> Result<()> {
             let spec = run::sim::spec(&s, controller.as_deref(), instance)?;
             let kind = spec.controller.kind;
             let tau = spec.delay_steps as f64 * s.nominal.get(mc_study::study::P::H);
+            let umax = spec.arm.umax;
             let on_gpu = (backend == Backend::Gpu).then_some(adapter.as_deref());
             let (m, rows) = run::sim::run(&s, spec, trace.is_some(), trace_every, on_gpu)?;
             if let Some(t) = trace {
@@ -260,9 +261,14 @@ fn real_main(cli: Cli) -> Result<()> {
                     instance.map_or("the nominal plant".into(), |i| format!("instance {i}")),
                     tau
                 );
-                let png =
-                    mc_study::report::plots::trace(&t.with_extension(""), &rows, circle, &title)
-                        .map_err(anyhow::Error::msg)?;
+                let png = mc_study::report::plots::trace(
+                    &t.with_extension(""),
+                    &rows,
+                    circle,
+                    &title,
+                    umax,
+                )
+                .map_err(anyhow::Error::msg)?;
                 eprintln!("trace: {} and {} (+ .svg)", t.display(), png.display());
             }
             let json = run::sim::metrics_json(&m, kind);

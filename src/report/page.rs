@@ -880,14 +880,20 @@ fn worst_section(res: &Results, figs: &mut Vec<(String, PathBuf)>) -> Result<Str
             let every = rows
                 .get(1)
                 .map_or(1.0, |r| (r.t / s.nominal.get(crate::study::P::TS)).round());
+            let thinned = if every > 1.0 {
+                format!(" (every {every} samples; replay for all)")
+            } else {
+                String::new()
+            };
             let title = format!(
-                "{}: worst run, instance {}{}{} (every {every} samples; replay for all)",
+                "{}: worst run, instance {}{}{}{thinned}",
                 c.name(),
                 w.instance,
                 if at.is_empty() { "" } else { ", " },
                 at.join(", ")
             );
-            let png = plots::trace(&stem, rows, circle, &title)?;
+            let umax = s.instance_params(w.instance).joint(crate::study::P::UMAX1);
+            let png = plots::trace(&stem, rows, circle, &title, umax)?;
             figs.push((
                 format!(
                     "{}: its worst run, instance {} (trace)",

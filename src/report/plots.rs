@@ -289,21 +289,22 @@ fn draw_heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, h: &Heatmap) 
         .y_label_area_size(60)
         .caption(h.scale_label, ("sans-serif", 12));
     if log {
-        let mut c = cb
-            .build_cartesian_2d(0.0..1.0, (lo..hi).log_scale())
-            .map_err(e)?;
+        // Linear in log10 units, labelled by hand at 1, 2 and 5 times each power of ten
+        // (plotters labels a log axis at its decades only: two labels on a short bar).
+        let (la, lb) = (lo.log10(), hi.log10());
+        let mut c = cb.build_cartesian_2d(0.0..1.0, la..lb).map_err(e)?;
         c.configure_mesh()
             .disable_mesh()
             .disable_x_axis()
-            .y_label_formatter(&|v| fmt_val(*v))
-            .label_style(("sans-serif", 11))
+            .y_labels(0)
+            .y_label_formatter(&|_| String::new())
             .draw()
             .map_err(e)?;
         let n = 100;
         c.draw_series((0..n).map(|k| {
             let (a, b) = (
-                lo * (hi / lo).powf(k as f64 / n as f64),
-                lo * (hi / lo).powf((k + 1) as f64 / n as f64),
+                la + (lb - la) * k as f64 / n as f64,
+                la + (lb - la) * (k + 1) as f64 / n as f64,
             );
             Rectangle::new(
                 [(0.0, a), (1.0, b)],
@@ -311,6 +312,27 @@ fn draw_heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, h: &Heatmap) 
             )
         }))
         .map_err(e)?;
+        let style = ("sans-serif", 11)
+            .into_font()
+            .color(&BLACK)
+            .pos(Pos::new(HPos::Right, VPos::Center));
+        for d in (la.floor() as i32)..=(lb.ceil() as i32) {
+            for m in [1.0, 2.0, 5.0] {
+                let v = m * 10f64.powi(d);
+                let lv = v.log10();
+                if lv < la - 1e-9 || lv > lb + 1e-9 {
+                    continue;
+                }
+                let (x, y) = c.backend_coord(&(0.0, lv));
+                root.draw(&Text::new(fmt_val(v), (x - 6, y), style.clone()))
+                    .map_err(e)?;
+                root.draw(&PathElement::new(
+                    vec![(x - 4, y), (x, y)],
+                    BLACK.stroke_width(1),
+                ))
+                .map_err(e)?;
+            }
+        }
     } else {
         let mut c = cb.build_cartesian_2d(0.0..1.0, lo..hi).map_err(e)?;
         c.configure_mesh()
@@ -692,7 +714,13 @@ fn draw_trace<DB: DrawingBackend>(
     rows: &[TraceRow],
     circle: bool,
     title: &str,
+    umax: [f64; 2],
 ) -> Res {
+    // ±umax of either joint (one pair of lines where they are equal).
+    let mut limits = vec![umax[0], -umax[0]];
+    if umax[1] != umax[0] {
+        limits.extend([umax[1], -umax[1]]);
+    }
     let root = root.titled(title, ("sans-serif", 18)).map_err(e)?;
     let panels = root.split_evenly((2, 2));
     let t1 = rows.last().map_or(1.0, |r| r.t).max(1e-3);
@@ -708,11 +736,18 @@ fn draw_trace<DB: DrawingBackend>(
         }
     };
     type Ser<'a> = (&'a str, RGBColor, Box<dyn Fn(&TraceRow) -> f64 + 'a>);
-    let panel = |area: &DrawingArea<DB, Shift>, title: &str, ylab: &str, series: Vec<Ser>| -> Res {
+    // `limits`: horizontal dashed lines (the torque limit ±umax).
+    let panel = |area: &DrawingArea<DB, Shift>,
+                 title: &str,
+                 ylab: &str,
+                 series: Vec<Ser>,
+                 limits: &[f64]|
+     -> Res {
         let (y0, y1) = range(
             &mut rows
                 .iter()
-                .flat_map(|r| series.iter().map(move |s| (s.2)(r))),
+                .flat_map(|r| series.iter().map(move |s| (s.2)(r)))
+                .chain(limits.iter().copied()),
         );
         let mut chart = ChartBuilder::on(area)
             .caption(title, ("sans-serif", 16))
@@ -730,6 +765,16 @@ fn draw_trace<DB: DrawingBackend>(
             .label_style(("sans-serif", 11))
             .draw()
             .map_err(e)?;
+        for &l in limits {
+            chart
+                .draw_series(DashedLineSeries::new(
+                    vec![(0.0, l), (t1, l)],
+                    6,
+                    4,
+                    RGBColor(120, 120, 120).stroke_width(1),
+                ))
+                .map_err(e)?;
+        }
         for (name, col, f) in &series {
             let col = *col;
             // References (q*) dashed, so the measured curve shows where they coincide.
@@ -772,6 +817,7 @@ fn draw_trace<DB: DrawingBackend>(
             ("q2", g, Box::new(|r| r.q[1])),
             ("q2*", r, Box::new(|r| r.q_ref[1])),
         ],
+        &[],
     )?;
     panel(
         &panels[1],
@@ -781,6 +827,7 @@ fn draw_trace<DB: DrawingBackend>(
             ("e1", b, Box::new(|r| r.q[0] - r.q_ref[0])),
             ("e2", g, Box::new(|r| r.q[1] - r.q_ref[1])),
         ],
+        &[],
     )?;
     panel(
         &panels[2],
@@ -792,6 +839,7 @@ fn draw_trace<DB: DrawingBackend>(
             ("u2", g, Box::new(|r| r.u[1])),
             ("ud2", r, Box::new(|r| r.ud[1])),
         ],
+        &limits,
     )?;
     if circle {
         let (x0, x1) = range(&mut rows.iter().flat_map(|r| [r.p[0], r.p_ref[0]]));
@@ -853,14 +901,22 @@ fn draw_trace<DB: DrawingBackend>(
                 ("ρ̂0,1", b, Box::new(|r| r.rho0[0])),
                 ("ρ̂0,2", g, Box::new(|r| r.rho0[1])),
             ],
+            &[],
         )?;
     }
     Ok(())
 }
 
-/// The four panels of `mc-study sim --trace`, under `title` (which run it is).
-pub fn trace(stem: &Path, rows: &[TraceRow], circle: bool, title: &str) -> Result<PathBuf, String> {
-    chart!(stem, (1200, 900), draw_trace, rows, circle, title)
+/// The four panels of `mc-study sim --trace`, under `title` (which run it is); the torque
+/// panel shows the limits ±`umax` dashed.
+pub fn trace(
+    stem: &Path,
+    rows: &[TraceRow],
+    circle: bool,
+    title: &str,
+    umax: [f64; 2],
+) -> Result<PathBuf, String> {
+    chart!(stem, (1200, 900), draw_trace, rows, circle, title, umax)
 }
 
 /// An estimate with its interval: `(lo, value, hi)`.
