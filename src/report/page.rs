@@ -815,6 +815,16 @@ fn margins_section(s: &Study, margins: &[DelayMargin]) -> String {
     out
 }
 
+/// A cell's swept values as `key = value, …` (empty without a sweep).
+fn cell_label(s: &Study, cell: u64) -> String {
+    s.sweep
+        .iter()
+        .zip(s.cell_values(cell))
+        .map(|(a, v)| format!("{} = {}", a.key, g(Some(v))))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
 /// Per controller, its worst runs with their cell, draws and the command that replays
 /// each; the trace of the worst, drawn from the saved `worst/<controller>.csv`.
 fn worst_section(res: &Results, figs: &mut Vec<(String, PathBuf)>) -> Result<String, String> {
@@ -840,12 +850,7 @@ fn worst_section(res: &Results, figs: &mut Vec<(String, PathBuf)>) -> Result<Str
         )
         .ok();
         for w in worst.iter().filter(|w| w.controller == c.name()) {
-            let at: Vec<String> = s
-                .sweep
-                .iter()
-                .zip(s.cell_values(w.cell))
-                .map(|(a, v)| format!("{} = {}", a.key, g(Some(v))))
-                .collect();
+            let at = cell_label(s, w.cell);
             let outcome = match (w.diverged_at, w.ub) {
                 (Some(t), _) => format!("diverged at {} s", g(Some(t))),
                 (None, Some(ub)) => format!("ub = {} rad", g(Some(ub))),
@@ -856,11 +861,7 @@ fn worst_section(res: &Results, figs: &mut Vec<(String, PathBuf)>) -> Result<Str
                 "| {} | {} | {} | {outcome} | `{}` |",
                 w.rank,
                 w.instance,
-                if at.is_empty() {
-                    "–".into()
-                } else {
-                    at.join(", ")
-                },
+                if at.is_empty() { "–" } else { &at },
                 replay_command(w.instance, c.name(), flags)
             )
             .ok();
@@ -871,12 +872,7 @@ fn worst_section(res: &Results, figs: &mut Vec<(String, PathBuf)>) -> Result<Str
             res.worst_traces.iter().find(|(n, _)| n == c.name()),
         ) {
             let stem = res.dir.join("charts").join(format!("worst_{}", c.name()));
-            let at: Vec<String> = s
-                .sweep
-                .iter()
-                .zip(s.cell_values(w.cell))
-                .map(|(a, v)| format!("{} = {}", a.key, g(Some(v))))
-                .collect();
+            let at = cell_label(s, w.cell);
             let every = rows
                 .get(1)
                 .map_or(1.0, |r| (r.t / s.nominal.get(crate::study::P::TS)).round());
@@ -890,7 +886,7 @@ fn worst_section(res: &Results, figs: &mut Vec<(String, PathBuf)>) -> Result<Str
                 c.name(),
                 w.instance,
                 if at.is_empty() { "" } else { ", " },
-                at.join(", ")
+                at
             );
             let umax = s.instance_params(w.instance).joint(crate::study::P::UMAX1);
             let png = plots::trace(&stem, rows, circle, &title, umax)?;

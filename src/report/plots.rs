@@ -210,16 +210,16 @@ fn draw_heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, h: &Heatmap) 
                 .map_err(e)?;
         }
     }
-    // The contour: cell units to pixels through the cell edges' positions.
+    // The lines: cell units to pixels through the cell edges' positions.
+    let px = |x: f64, y: f64| -> (i32, i32) {
+        let (x0, y0) = chart.backend_coord(&(SegmentValue::Exact(0), SegmentValue::Exact(0)));
+        let (x1, y1) = chart.backend_coord(&(SegmentValue::Exact(nx), SegmentValue::Exact(ny)));
+        (
+            x0 + ((x1 - x0) as f64 * x / nx as f64).round() as i32,
+            y0 + ((y1 - y0) as f64 * y / ny as f64).round() as i32,
+        )
+    };
     if !h.contour.is_empty() {
-        let px = |x: f64, y: f64| -> (i32, i32) {
-            let (x0, y0) = chart.backend_coord(&(SegmentValue::Exact(0), SegmentValue::Exact(0)));
-            let (x1, y1) = chart.backend_coord(&(SegmentValue::Exact(nx), SegmentValue::Exact(ny)));
-            (
-                x0 + ((x1 - x0) as f64 * x / nx as f64).round() as i32,
-                y0 + ((y1 - y0) as f64 * y / ny as f64).round() as i32,
-            )
-        };
         for (width, col) in [(5, BLACK), (2, WHITE)] {
             for [a, b] in h.contour {
                 main.draw(&PathElement::new(
@@ -231,14 +231,6 @@ fn draw_heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, h: &Heatmap) 
         }
     }
     if !h.measured.is_empty() {
-        let px = |x: f64, y: f64| -> (i32, i32) {
-            let (x0, y0) = chart.backend_coord(&(SegmentValue::Exact(0), SegmentValue::Exact(0)));
-            let (x1, y1) = chart.backend_coord(&(SegmentValue::Exact(nx), SegmentValue::Exact(ny)));
-            (
-                x0 + ((x1 - x0) as f64 * x / nx as f64).round() as i32,
-                y0 + ((y1 - y0) as f64 * y / ny as f64).round() as i32,
-            )
-        };
         // Dashed: each segment in two halves, the first drawn.
         for (width, col) in [(5, BLACK), (2, RGBColor(255, 80, 160))] {
             for [a, b] in h.measured {
