@@ -219,12 +219,12 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
     }
     for (name, label, tag) in dist_metrics {
         let ds = dists(name);
-        let t = format!("{name} over all runs: empirical CDF (dashed: p95)");
+        let t = format!("{name} over all runs: empirical CDF (dashed: p95, where finite)");
         figs.push((
             t.clone(),
             plots::ecdf(&charts.join(format!("{tag}_ecdf")), &t, label, &ds)?,
         ));
-        let t = format!("{name} over all runs: histogram (dashed: p95)");
+        let t = format!("{name} over all runs: histogram (dashed: p95, where finite)");
         figs.push((
             t.clone(),
             plots::histogram(&charts.join(format!("{tag}_hist")), &t, label, &ds)?,
