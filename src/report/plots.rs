@@ -166,10 +166,13 @@ fn draw_heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, h: &Heatmap) 
             (v - lo) / (hi - lo)
         }
     };
+    // The title across the whole width (chart and colour bar), smaller when long, so a
+    // long controller name does not push it off the edge.
+    let size = if h.title.chars().count() > 64 { 15 } else { 18 };
+    let root = root.titled(h.title, ("sans-serif", size)).map_err(e)?;
     let (w, _) = root.dim_in_pixel();
     let (main, bar) = root.split_horizontally(w.saturating_sub(130));
     let mut chart = ChartBuilder::on(&main)
-        .caption(h.title, ("sans-serif", 18))
         .margin(10)
         .x_label_area_size(45)
         .y_label_area_size(65)
@@ -275,7 +278,7 @@ fn draw_heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, h: &Heatmap) 
     }
     // Colour bar.
     let mut cb = ChartBuilder::on(&bar);
-    cb.margin_top(40)
+    cb.margin_top(22)
         .margin_bottom(55)
         .margin_right(10)
         .y_label_area_size(60)
