@@ -210,7 +210,7 @@ fn copy_dir(from: &Path, to: &Path) {
 
 #[test]
 fn committed_reference_reports_are_current_and_complete() {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("results");
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("reference");
     for name in ["paper_delay_sweep", "gain_delay", "linear_boundary"] {
         let committed = root.join(name);
         let dir = tempfile::tempdir().unwrap();
@@ -221,19 +221,19 @@ fn committed_reference_reports_are_current_and_complete() {
         assert_eq!(
             std::fs::read_to_string(copy.join("report.md")).unwrap(),
             std::fs::read_to_string(committed.join("report.md")).unwrap(),
-            "results/{name}/report.md is stale: run `mc-study report results/{name}` and commit"
+            "reference/{name}/report.md is stale: run `mc-study report reference/{name}` and commit"
         );
         assert_eq!(
             files(&copy.join("charts")),
             files(&committed.join("charts")),
-            "results/{name}/charts are stale"
+            "reference/{name}/charts are stale"
         );
         let md = std::fs::read_to_string(committed.join("report.md")).unwrap();
         for part in md.split("](").skip(1) {
             let target = &part[..part.find(')').unwrap()];
             assert!(
                 committed.join(target).is_file(),
-                "results/{name}/report.md links to missing {target}"
+                "reference/{name}/report.md links to missing {target}"
             );
         }
     }
@@ -244,7 +244,7 @@ fn committed_reference_reports_are_current_and_complete() {
 fn committed_stability_folders_are_current() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     for name in ["paper_delay_sweep", "gain_delay", "linear_boundary"] {
-        let committed = root.join(format!("results/{name}.stability"));
+        let committed = root.join(format!("reference/{name}.stability"));
         let dir = tempfile::tempdir().unwrap();
         let out = dir.path().join("s");
         let study = root.join(format!("studies/{name}.toml"));
@@ -259,7 +259,7 @@ fn committed_stability_folders_are_current() {
             assert_eq!(
                 std::fs::read_to_string(out.join(f)).unwrap(),
                 std::fs::read_to_string(committed.join(f)).unwrap_or_default(),
-                "results/{name}.stability/{f} is stale: run `mc-study stability studies/{name}.toml --force` and commit"
+                "reference/{name}.stability/{f} is stale: run `mc-study stability studies/{name}.toml --out reference/{name}.stability --force` and commit"
             );
         }
         assert_eq!(files(&out.join("charts")), files(&committed.join("charts")));
@@ -361,7 +361,7 @@ fn worst_runs_replay_their_rows_exactly() {
 fn the_paper_comparison_quotes_the_committed_results() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let doc = std::fs::read_to_string(root.join("docs/paper.md")).unwrap();
-    let cells = std::fs::read_to_string(root.join("results/paper_delay_sweep/cells.csv")).unwrap();
+    let cells = std::fs::read_to_string(root.join("reference/paper_delay_sweep/cells.csv")).unwrap();
     let head: Vec<&str> = cells.lines().next().unwrap().split(',').collect();
     let col = |n: &str| head.iter().position(|h| *h == n).unwrap();
     let get = |delay: &str, ctrl: &str, name: &str| -> f64 {
@@ -413,5 +413,33 @@ fn the_paper_comparison_quotes_the_committed_results() {
             .map(|d| get(d, c, "ise_1_p50"))
             .collect();
         assert!(ise.windows(2).all(|w| w[1] > w[0]), "{c}: {ise:?}");
+    }
+}
+
+/// Every shipped study runs on a fresh clone with the README's command: no tracked file
+/// lies where a run writes (`results/`), and each study's name has a reference of its own
+/// apart from it where one is committed.
+#[test]
+fn shipped_studies_write_where_nothing_is_committed() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let o = std::process::Command::new("git")
+        .args(["ls-files", "results"])
+        .current_dir(root)
+        .output()
+        .expect("git runs (the tests run in a checkout)");
+    assert!(o.status.success());
+    let tracked = String::from_utf8_lossy(&o.stdout);
+    assert!(tracked.trim().is_empty(), "tracked files under results/:\n{tracked}");
+    let mut names = Vec::new();
+    for e in std::fs::read_dir(root.join("studies")).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_some_and(|x| x == "toml") {
+            let s = mc_study::study::validate::load(&p, &[]).unwrap();
+            names.push(s.name);
+        }
+    }
+    assert!(names.len() >= 4, "{names:?}");
+    for n in ["paper_delay_sweep", "gain_delay", "linear_boundary"] {
+        assert!(names.iter().any(|x| x == n) && root.join("reference").join(n).is_dir());
     }
 }
