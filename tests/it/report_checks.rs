@@ -361,7 +361,8 @@ fn worst_runs_replay_their_rows_exactly() {
 fn the_paper_comparison_quotes_the_committed_results() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let doc = std::fs::read_to_string(root.join("docs/paper.md")).unwrap();
-    let cells = std::fs::read_to_string(root.join("reference/paper_delay_sweep/cells.csv")).unwrap();
+    let cells =
+        std::fs::read_to_string(root.join("reference/paper_delay_sweep/cells.csv")).unwrap();
     let head: Vec<&str> = cells.lines().next().unwrap().split(',').collect();
     let col = |n: &str| head.iter().position(|h| *h == n).unwrap();
     let get = |delay: &str, ctrl: &str, name: &str| -> f64 {
@@ -429,7 +430,10 @@ fn shipped_studies_write_where_nothing_is_committed() {
         .expect("git runs (the tests run in a checkout)");
     assert!(o.status.success());
     let tracked = String::from_utf8_lossy(&o.stdout);
-    assert!(tracked.trim().is_empty(), "tracked files under results/:\n{tracked}");
+    assert!(
+        tracked.trim().is_empty(),
+        "tracked files under results/:\n{tracked}"
+    );
     let mut names = Vec::new();
     for e in std::fs::read_dir(root.join("studies")).unwrap() {
         let p = e.unwrap().path();
