@@ -413,6 +413,34 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
     if let Err(e) = study.reference_table::<f64>() {
         return Err(item_or_file("reference.kind", &e.to_string()));
     }
+    // An override of a swept or drawn key would change nothing (the axis or the draw sets
+    // it in every instance): say so rather than run the study unchanged.
+    for (key, it) in &doc.keys {
+        if !matches!(it.origin, super::error::Origin::Set(_)) {
+            continue;
+        }
+        let hit = |k: &str, def_key: &str| k == key || def_key == key;
+        if let Some(a) = study.sweep.iter().find(|a| hit(&a.key, a.def.key)) {
+            return Err(doc.err(
+                it,
+                key,
+                &format!(
+                    "{} is swept in [sweep], which sets it in every cell, so this override would change nothing; override the axis instead, e.g. --set 'sweep.\"{}\"=[…]'",
+                    a.key, a.key
+                ),
+            ));
+        }
+        if let Some(r) = study.random.iter().find(|r| hit(&r.key, r.def.key)) {
+            return Err(doc.err(
+                it,
+                key,
+                &format!(
+                    "{} is drawn in [random], which sets it in every instance, so this override would change nothing; override the distribution instead, e.g. --set 'random.\"{}\"={{ dist = \"uniform\", min = …, max = … }}'",
+                    r.key, r.key
+                ),
+            ));
+        }
+    }
     study.resolved = super::expand::resolved_toml(&study);
     Ok(study)
 }

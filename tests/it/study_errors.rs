@@ -290,3 +290,35 @@ fn double_integrator_with_a_backlash_transmission() {
         "has no transmission",
     );
 }
+
+#[test]
+fn an_override_of_a_swept_or_drawn_key_is_an_error_not_a_silent_no_op() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write(
+        dir.path(),
+        "s.toml",
+        &format!(
+            "{HEAD}[sweep]\n\"plant.delay\" = [0.03, 0.05]\n[random]\n\"plant.m2\" = {{ dist = \"uniform\", min = 0.5, max = 0.7 }}\n"
+        ),
+    );
+    for (set, what) in [
+        ("plant.delay=0.09", "is swept in [sweep]"),
+        ("plant.m2=0.7", "is drawn in [random]"),
+    ] {
+        let o = run(&["validate", path.to_str().unwrap(), "--set", set]);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{set}: {err}");
+        assert!(
+            err.contains(&format!("(--set {set})")) && err.contains(what),
+            "{err}"
+        );
+    }
+    // Overriding the axis itself is what the message suggests, and works.
+    let o = run(&[
+        "validate",
+        path.to_str().unwrap(),
+        "--set",
+        "sweep.\"plant.delay\"=[0.04]",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+}
