@@ -52,6 +52,12 @@ struct Folder {
 }
 
 fn folder(dir: &Path) -> Result<Folder, LoadError> {
+    if !dir.is_dir() {
+        return Err(LoadError::Bad(
+            dir.to_path_buf(),
+            "does not exist (or is not a folder): expected a results folder written by `mc-study run`".into(),
+        ));
+    }
     let toml = read(dir, "study.toml")?;
     let manifest_text = read(dir, "manifest.json")?;
     let csv_text = read(dir, "instances.csv")?;

@@ -46,6 +46,15 @@ pub enum ChunkError {
     Load(#[from] LoadError),
 }
 
+/// Where the checkpoint of the run writing `out` lives: `<out>.partial`.
+pub fn partial_dir(out: &Path) -> PathBuf {
+    let name = out
+        .file_name()
+        .map(|s| s.to_string_lossy().to_string())
+        .unwrap_or_else(|| "results".into());
+    out.with_file_name(format!("{name}.partial"))
+}
+
 /// The checkpoint folder of one run.
 pub struct Partial {
     pub dir: PathBuf,
@@ -82,11 +91,7 @@ impl Partial {
         chunk: Option<u64>,
         default_chunk: u64,
     ) -> Result<Partial, ChunkError> {
-        let name = out
-            .file_name()
-            .map(|s| s.to_string_lossy().to_string())
-            .unwrap_or_else(|| "results".into());
-        let dir = out.with_file_name(format!("{name}.partial"));
+        let dir = partial_dir(out);
         if dir.exists() {
             if force && !resume {
                 std::fs::remove_dir_all(&dir).map_err(io(&dir))?;

@@ -51,6 +51,12 @@ pub fn plan(args: &RunArgs, env: &dyn Fn(&str) -> Option<String>) -> Result<Plan
         Some((k, n)) => s.shard_instances(k, n),
         None => (0..s.n_instances()).collect(),
     };
+    if args.resume && out.is_dir() && !super::checkpoint::partial_dir(&out).exists() {
+        bail!(
+            "--resume: the run is complete, its results are in {}; nothing to resume (run again with --force to start over)",
+            out.display()
+        );
+    }
     crate::results::write::check_out(&out, args.force)?;
     let engine = open_engine(&s, args.backend, args.adapter.as_deref(), args.threads)?;
     let default_chunk = default_chunk(

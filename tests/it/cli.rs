@@ -280,3 +280,25 @@ fn stability_writes_its_table_report_and_charts() {
     let o = run(&["stability", study.to_str().unwrap(), "--max-delay=3"]);
     assert!(stderr(&o).contains("--max-delay"), "{}", stderr(&o));
 }
+
+#[test]
+fn report_on_a_missing_folder_and_resume_of_a_complete_run_say_what_is_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("nothing-here");
+    let o = run(&["report", missing.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("does not exist"), "{}", stderr(&o));
+    let p = write(dir.path(), "s.toml", SMALL);
+    let out = dir.path().join("res");
+    let args = ["run", p.to_str().unwrap(), "--out", out.to_str().unwrap()];
+    assert!(run(&args).status.success());
+    let mut again = args.to_vec();
+    again.push("--resume");
+    let o = run(&again);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("the run is complete") && stderr(&o).contains("nothing to resume"),
+        "{}",
+        stderr(&o)
+    );
+}
