@@ -33,6 +33,13 @@ impl CellSummary {
     }
 }
 
+/// The summary of `cell` for `controller` among `cells`.
+pub fn find<'a>(cells: &'a [CellSummary], cell: u64, controller: &str) -> Option<&'a CellSummary> {
+    cells
+        .iter()
+        .find(|x| x.cell == cell && x.controller == controller)
+}
+
 fn aggregate<'a>(
     cell: u64,
     coords: Vec<(String, f64)>,

@@ -8,9 +8,9 @@
 //!   the linear loop's ρ < 1 predicts, so the two are compared;
 //! - *is robust*: by the whole rule of `verdict` (also p95 of `ub` within its threshold).
 
-use super::aggregate::CellSummary;
+use super::aggregate::{CellSummary, find};
 use super::stability::stable;
-use super::verdict::{Rule, verdict};
+use super::verdict::{Rule, holds};
 use crate::study::{P, Study};
 
 /// A range of swept delays `[lo, hi]` [s].
@@ -64,10 +64,7 @@ pub fn delay_margins(study: &Study, cells: &[CellSummary], rho: &[Vec<f64>]) -> 
     let Some(di) = study.sweep.iter().position(|a| a.def.slot == P::DELAY) else {
         return Vec::new();
     };
-    let rule = Rule {
-        p_fail_max: study.p_fail_max,
-        ub_threshold: study.ub_threshold,
-    };
+    let rule = Rule::of(study);
     let delays = &study.sweep[di].values;
     let anchor = if study.nominal.assumed_follows_true() {
         0
@@ -95,25 +92,10 @@ pub fn delay_margins(study: &Study, cells: &[CellSummary], rho: &[Vec<f64>]) -> 
     for (ci, c) in study.controllers.iter().enumerate() {
         for oj in 0..n_other {
             let mine: Vec<&CellSummary> = (0..delays.len())
-                .map(|dj| {
-                    cells
-                        .iter()
-                        .find(|x| x.cell == cell(dj, oj) && x.controller == c.name())
-                        .expect("every cell is summarized")
-                })
+                .map(|dj| find(cells, cell(dj, oj), c.name()).expect("every cell is summarized"))
                 .collect();
             let nf: Vec<bool> = mine.iter().map(|x| no_fail(x, rule)).collect();
-            let rb: Vec<bool> = mine
-                .iter()
-                .map(|x| {
-                    if x.n == 1 {
-                        x.diverged == 0
-                            && x.metric("ub").max.is_some_and(|u| u <= rule.ub_threshold)
-                    } else {
-                        verdict(x, rule).robust()
-                    }
-                })
-                .collect();
+            let rb: Vec<bool> = mine.iter().map(|x| holds(x, rule)).collect();
             let lin: Vec<bool> = (0..delays.len())
                 .map(|dj| stable(rho[ci][cell(dj, oj) as usize]))
                 .collect();
@@ -138,19 +120,14 @@ pub fn delay_margins(study: &Study, cells: &[CellSummary], rho: &[Vec<f64>]) -> 
 /// The cells that do not fail as a grid over the two sweep axes (`grid[j][i]`, 1 or 0),
 /// for the measured boundary drawn on the heatmaps.
 pub fn no_fail_grid(study: &Study, cells: &[CellSummary], controller: &str) -> Vec<Vec<f64>> {
-    let rule = Rule {
-        p_fail_max: study.p_fail_max,
-        ub_threshold: study.ub_threshold,
-    };
+    let rule = Rule::of(study);
     let nx = study.sweep[0].values.len();
     let ny = study.sweep.get(1).map_or(1, |a| a.values.len());
     (0..ny)
         .map(|j| {
             (0..nx)
                 .map(|i| {
-                    cells
-                        .iter()
-                        .find(|x| x.cell == (i + j * nx) as u64 && x.controller == controller)
+                    find(cells, (i + j * nx) as u64, controller)
                         .map_or(0.0, |x| f64::from(u8::from(no_fail(x, rule))))
                 })
                 .collect()

@@ -21,6 +21,16 @@ pub struct Rule {
     pub ub_threshold: f64,
 }
 
+impl Rule {
+    /// The study's rule: `study.p_fail_max` and `study.ub_threshold`.
+    pub fn of(study: &crate::study::Study) -> Rule {
+        Rule {
+            p_fail_max: study.p_fail_max,
+            ub_threshold: study.ub_threshold,
+        }
+    }
+}
+
 /// What the runs of one group show.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Verdict {
@@ -98,5 +108,15 @@ pub fn single(c: &CellSummary, rule: Rule) -> Single {
             within: ub <= rule.ub_threshold,
         },
         _ => Single::Diverged,
+    }
+}
+
+/// Whether a cell holds up by the rule: robust by [`verdict`], or, a one-run cell (a
+/// deterministic sweep), its run bounded within the threshold.
+pub fn holds(c: &CellSummary, rule: Rule) -> bool {
+    if c.n == 1 {
+        single(c, rule) == Single::Bounded { within: true }
+    } else {
+        verdict(c, rule).robust()
     }
 }

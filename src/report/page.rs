@@ -5,13 +5,15 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use super::plots::{self, Dist, Heatmap, Line};
-use crate::analysis::aggregate::{CellSummary, cell_summaries, controller_summaries};
+use crate::analysis::aggregate::{CellSummary, cell_summaries, controller_summaries, find};
 use crate::analysis::margins::{DelayMargin, delay_margins, no_fail_grid};
 use crate::analysis::stability::cells::rho_summary;
 use crate::analysis::stability::contour::segments;
 use crate::analysis::stability::stable;
 use crate::analysis::stats::MetricSummary;
-use crate::analysis::verdict::{Rule, Single, Verdict, runs_to_bound_failures, single, verdict};
+use crate::analysis::verdict::{
+    Rule, Single, Verdict, holds, runs_to_bound_failures, single, verdict,
+};
 use crate::analysis::worst::{WORST_K, worst_runs};
 use crate::model::Reference;
 use crate::model::metrics::metric as metric_def;
@@ -116,11 +118,7 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
                     .map(|j| {
                         (0..nx)
                             .map(|i| {
-                                cells
-                                    .iter()
-                                    .find(|x| {
-                                        x.cell == (i + j * nx) as u64 && x.controller == c.name()
-                                    })
+                                find(&cells, (i + j * nx) as u64, c.name())
                                     .and_then(f)
                                     // +∞ (a quantile reaching diverged runs): "div", grey.
                                     .filter(|v| v.is_finite())
@@ -578,19 +576,12 @@ struct Judge {
 impl Judge {
     fn of(s: &Study) -> Judge {
         Judge {
-            rule: Rule {
-                p_fail_max: s.p_fail_max,
-                ub_threshold: s.ub_threshold,
-            },
+            rule: Rule::of(s),
             deterministic: s.samples == 1,
         }
     }
     fn ok(&self, c: &CellSummary) -> bool {
-        if self.deterministic {
-            single(c, self.rule) == Single::Bounded { within: true }
-        } else {
-            verdict(c, self.rule).robust()
-        }
+        holds(c, self.rule)
     }
     /// Runs per cell that could show what this cell does not, if it is "not shown".
     fn need(&self, c: &CellSummary) -> Option<u64> {
@@ -1070,10 +1061,7 @@ fn reading(s: &Study, cells: &[CellSummary]) -> String {
                         .enumerate()
                         .filter_map(|(dj, v)| {
                             let cell = if di == 0 { dj } else { dj * nx };
-                            cells
-                                .iter()
-                                .find(|x| x.cell == cell as u64 && x.controller == c.name())
-                                .map(|x| (*v, x))
+                            find(cells, cell as u64, c.name()).map(|x| (*v, x))
                         })
                         .collect();
                     let line = delay_reading(c.name(), &mine, &judge);
@@ -1094,9 +1082,7 @@ fn reading(s: &Study, cells: &[CellSummary]) -> String {
                         .enumerate()
                         .filter(|(dj, _)| {
                             let cell = if di == 0 { dj + oj * nx } else { oj + dj * nx };
-                            cells
-                                .iter()
-                                .any(|x| x.cell == cell as u64 && x.controller == c.name() && ok(x))
+                            find(cells, cell as u64, c.name()).is_some_and(ok)
                         })
                         .map(|(_, v)| *v)
                         .collect();
