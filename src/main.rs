@@ -3,10 +3,10 @@
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use anyhow::{Context, Result, bail};
-use clap::{Parser, Subcommand, ValueEnum};
+use anyhow::{Result, bail};
+use clap::{Parser, Subcommand};
 
-use mc_study::run::{self, execute::Outcome, plan::RunArgs};
+use mc_study::run::{self, Backend, execute::Outcome, plan::RunArgs};
 use mc_study::study;
 
 #[derive(Parser)]
@@ -20,50 +20,10 @@ struct Cli {
     cmd: Cmd,
 }
 
-#[derive(Clone, Copy, PartialEq, ValueEnum)]
-enum Backend {
-    /// The float64 reference engine on a rayon thread pool.
-    Cpu,
-    /// The float32 WGSL engine on any wgpu adapter (a software one such as lavapipe too).
-    Gpu,
-    /// A hardware GPU adapter if there is one, else the CPU engine.
-    Auto,
-}
-
 #[derive(Subcommand)]
 enum Cmd {
     /// Run a study and write results/<name>/.
-    Run {
-        study: PathBuf,
-        /// Results folder (default: results/<study name>).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        #[arg(long, value_enum, default_value = "cpu")]
-        backend: Backend,
-        /// With --backend gpu/auto: use the adapter whose name contains this.
-        #[arg(long)]
-        adapter: Option<String>,
-        /// Worker threads (default: all cores).
-        #[arg(long, default_value_t = 0)]
-        threads: usize,
-        /// Override any key of the study file, e.g. --set study.samples=10.
-        #[arg(long = "set", value_name = "KEY=VALUE")]
-        sets: Vec<String>,
-        /// Replace an existing results folder.
-        #[arg(long)]
-        force: bool,
-        /// Continue an interrupted run from its checkpoint folder (<out>.partial).
-        #[arg(long)]
-        resume: bool,
-        /// Instances per checkpointed chunk (default: about 1/100 of the run, at least 64).
-        #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
-        chunk: Option<u64>,
-        /// Run only shard K of N (`K/N`, K from 0), or take the shard from the cluster
-        /// engine: `slurm` (SLURM_ARRAY_TASK_ID/_MIN/_COUNT) or `k8s/N`
-        /// (JOB_COMPLETION_INDEX). Results go to results/<name>.shard-K-of-N.
-        #[arg(long)]
-        shard: Option<String>,
-    },
+    Run(RunArgs),
     /// Merge shard folders into one results folder (identical to an unsharded run).
     Merge {
         dirs: Vec<PathBuf>,
@@ -149,16 +109,6 @@ enum Cmd {
     },
 }
 
-impl From<Backend> for run::Backend {
-    fn from(b: Backend) -> Self {
-        match b {
-            Backend::Cpu => run::Backend::Cpu,
-            Backend::Gpu => run::Backend::Gpu,
-            Backend::Auto => run::Backend::Auto,
-        }
-    }
-}
-
 fn main() {
     let cli = Cli::parse();
     if let Err(e) = real_main(cli) {
@@ -172,18 +122,7 @@ static STOP: AtomicBool = AtomicBool::new(false);
 
 fn real_main(cli: Cli) -> Result<()> {
     match cli.cmd {
-        Cmd::Run {
-            study,
-            out,
-            backend,
-            adapter,
-            threads,
-            sets,
-            force,
-            shard,
-            resume,
-            chunk,
-        } => {
+        Cmd::Run(args) => {
             let _ = ctrlc::set_handler(|| {
                 if STOP.swap(true, Ordering::SeqCst) {
                     eprintln!("\nstopped at once; finished chunks are kept");
@@ -191,18 +130,6 @@ fn real_main(cli: Cli) -> Result<()> {
                 }
                 eprintln!("\nstopping after the running chunk (Ctrl-C again to stop at once)");
             });
-            let args = RunArgs {
-                study,
-                out,
-                backend: backend.into(),
-                adapter,
-                threads,
-                sets,
-                force,
-                shard,
-                resume,
-                chunk,
-            };
             match run::execute::execute(&args, &STOP)? {
                 Outcome::Done { out } => println!("{}", out.display()),
                 Outcome::Interrupted { .. } => std::process::exit(130),
@@ -247,28 +174,16 @@ fn real_main(cli: Cli) -> Result<()> {
             let s = study::validate::load(&study, &sets)?;
             let spec = run::sim::spec(&s, controller.as_deref(), instance)?;
             let kind = spec.controller.kind;
-            let tau = spec.delay_steps as f64 * s.nominal.get(mc_study::study::P::H);
-            let umax = spec.arm.umax;
-            let on_gpu = (backend == Backend::Gpu).then_some(adapter.as_deref());
-            let (m, rows) = run::sim::run(&s, spec, trace.is_some(), trace_every, on_gpu)?;
+            let (m, rows) = run::sim::run(
+                &s,
+                spec.clone(),
+                trace.is_some(),
+                trace_every,
+                backend,
+                adapter.as_deref(),
+            )?;
             if let Some(t) = trace {
-                run::sim::write_trace(&t, &rows)
-                    .with_context(|| format!("cannot write the trace to {}", t.display()))?;
-                let circle = matches!(s.reference, mc_study::model::Reference::Circle { .. });
-                let title = format!(
-                    "{}: {}, true delay {:.4} s",
-                    kind.name(),
-                    instance.map_or("the nominal plant".into(), |i| format!("instance {i}")),
-                    tau
-                );
-                let png = mc_study::report::plots::trace(
-                    &t.with_extension(""),
-                    &rows,
-                    circle,
-                    &title,
-                    umax,
-                )
-                .map_err(anyhow::Error::msg)?;
+                let png = run::sim::save_trace(&s, &spec, instance, &t, &rows)?;
                 eprintln!("trace: {} and {} (+ .svg)", t.display(), png.display());
             }
             let json = run::sim::metrics_json(&m, kind);
@@ -288,7 +203,7 @@ fn real_main(cli: Cli) -> Result<()> {
             force,
         } => {
             let s = study::validate::load(&study, &sets)?;
-            let out = out.unwrap_or_else(|| PathBuf::from(format!("results/{}.stability", s.name)));
+            let out = out.unwrap_or_else(|| run::stability::default_out(&s));
             let (md, secs) = run::stability::stability(&s, &out, force, max_delay)?;
             println!(
                 "stability of {} cells × {} controllers in {secs:.2} s: {}",

@@ -18,8 +18,8 @@ use crate::engine::{Batch, cpu, gpu};
 use crate::model::Metrics;
 use crate::results::write::RunInfo;
 
-/// Which engine integrates the runs.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// Which engine integrates the runs (also the CLI's `--backend`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Backend {
     /// The float64 reference engine on a rayon thread pool.
     Cpu,
@@ -99,11 +99,12 @@ pub fn report(dir: &std::path::Path) -> anyhow::Result<std::path::PathBuf> {
 pub const WORST_TRACE_ROWS: usize = 400;
 
 impl Engine {
-    /// One run with its trace (one row every `every` samples), on this engine.
-    pub fn trace(
+    /// One run on this engine, with its trace (one row every `every` samples) if `traced`.
+    pub fn run_one(
         &self,
         s: &crate::study::Study,
         spec: crate::model::InstanceSpec,
+        traced: bool,
         every: u64,
     ) -> anyhow::Result<(Metrics, Vec<crate::model::TraceRow>)> {
         let batch = Batch::with_specs(s, vec![spec])?;
@@ -114,14 +115,15 @@ impl Engine {
                     &batch.specs[0],
                     &batch.sim,
                     &batch.table,
-                    Some(&mut rows),
+                    traced.then_some(&mut rows),
                 );
                 let ts = s.nominal.get(crate::study::P::TS);
                 rows.retain(|r| ((r.t / ts).round() as u64).is_multiple_of(every));
                 Ok((m, rows))
             }
             Engine::Gpu(g) => {
-                let (mut m, mut tr) = g.run_traced(&batch, &|_| {}, 1, every as usize)?;
+                let (mut m, mut tr) =
+                    g.run_traced(&batch, &|_| {}, usize::from(traced), every as usize)?;
                 Ok((m.remove(0), tr.pop().unwrap_or_default()))
             }
         }
@@ -155,7 +157,7 @@ pub fn derive(
             .position(|c| *c == kind)
             .expect("in the study");
         // Every sample, then one every so many, so a run that diverged early keeps detail.
-        let (m, mut rows) = engine.trace(s, s.spec(w.instance, kind), 1)?;
+        let (m, mut rows) = engine.run_one(s, s.spec(w.instance, kind), true, 1)?;
         let every = rows.len().div_ceil(WORST_TRACE_ROWS).max(1);
         let ts = s.nominal.get(crate::study::P::TS);
         rows.retain(|r| ((r.t / ts).round() as usize).is_multiple_of(every));

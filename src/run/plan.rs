@@ -9,20 +9,37 @@ use super::{Backend, Engine};
 use crate::engine::gpu;
 use crate::study::{self, Study};
 
-/// What `mc-study run` was asked to do.
-#[derive(Clone, Debug)]
+/// What `mc-study run` was asked to do: its command-line flags, declared here once.
+#[derive(Clone, Debug, clap::Args)]
 pub struct RunArgs {
     pub study: PathBuf,
+    /// Results folder (default: results/<study name>).
+    #[arg(long)]
     pub out: Option<PathBuf>,
+    #[arg(long, value_enum, default_value = "cpu")]
     pub backend: Backend,
+    /// With --backend gpu/auto: use the adapter whose name contains this.
+    #[arg(long)]
     pub adapter: Option<String>,
-    /// Worker threads (0: all cores).
+    /// Worker threads (default: all cores).
+    #[arg(long, default_value_t = 0)]
     pub threads: usize,
+    /// Override any key of the study file, e.g. --set study.samples=10.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
+    /// Replace an existing results folder.
+    #[arg(long)]
     pub force: bool,
-    /// `K/N`, `slurm` or `k8s/N`.
+    /// Run only shard K of N (`K/N`, K from 0), or take the shard from the cluster
+    /// engine: `slurm` (SLURM_ARRAY_TASK_ID/_MIN/_COUNT) or `k8s/N`
+    /// (JOB_COMPLETION_INDEX). Results go to results/<name>.shard-K-of-N.
+    #[arg(long)]
     pub shard: Option<String>,
+    /// Continue an interrupted run from its checkpoint folder (<out>.partial).
+    #[arg(long)]
     pub resume: bool,
+    /// Instances per checkpointed chunk (default: about 1/100 of the run, at least 64).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     pub chunk: Option<u64>,
 }
 

@@ -6,9 +6,9 @@ use std::path::Path;
 
 use anyhow::{Context, Result, bail};
 
-use crate::engine::{Batch, gpu};
+use super::{Backend, Engine};
 use crate::model::metrics::{Kind, METRICS};
-use crate::model::{ControllerKind, InstanceSpec, Metrics, TraceRow, simulate};
+use crate::model::{ControllerKind, InstanceSpec, Metrics, TraceRow};
 use crate::study::{P, Study};
 
 /// The spec `sim` runs: instance `instance` of the study, or its nominal plant.
@@ -33,33 +33,54 @@ pub fn spec(s: &Study, controller: Option<&str>, instance: Option<u64>) -> Resul
     })
 }
 
-/// Runs `spec` on the CPU (or on the GPU at `adapter` with `gpu`), with its trace (one row
-/// every `every` samples) when `traced`.
+/// Runs `spec` on the CPU engine, or on the GPU engine (at `adapter`) with
+/// `Backend::Gpu`, with its trace (one row every `every` samples) when `traced`.
 pub fn run(
     s: &Study,
     spec: InstanceSpec,
     traced: bool,
     every: u64,
-    gpu_adapter: Option<Option<&str>>,
+    backend: Backend,
+    adapter: Option<&str>,
 ) -> Result<(Metrics, Vec<TraceRow>)> {
-    let batch = Batch::with_specs(s, vec![spec])?;
-    if let Some(adapter) = gpu_adapter {
-        gpu::check_supported(s)?;
-        let g = gpu::Gpu::open(adapter)?;
+    let backend = if backend == Backend::Gpu {
+        Backend::Gpu
+    } else {
+        Backend::Cpu
+    };
+    let engine = super::plan::open_engine(s, backend, adapter, 0)?;
+    if let Engine::Gpu(g) = &engine {
         eprintln!("on {}", g.adapter);
-        let (mut m, mut tr) = g.run_traced(&batch, &|_| {}, usize::from(traced), every as usize)?;
-        return Ok((m.remove(0), tr.pop().unwrap_or_default()));
     }
-    let mut rows = Vec::new();
-    let m = simulate::<f64>(
-        &batch.specs[0],
-        &batch.sim,
-        &batch.table,
-        traced.then_some(&mut rows),
+    engine.run_one(s, spec, traced, every)
+}
+
+/// Writes the trace of `spec` (instance `instance`, or the nominal plant) to `path` as
+/// CSV and draws it beside (`.png`, `.svg`); returns the PNG's path.
+pub fn save_trace(
+    s: &Study,
+    spec: &InstanceSpec,
+    instance: Option<u64>,
+    path: &Path,
+    rows: &[TraceRow],
+) -> Result<std::path::PathBuf> {
+    write_trace(path, rows)
+        .with_context(|| format!("cannot write the trace to {}", path.display()))?;
+    let circle = matches!(s.reference, crate::model::Reference::Circle { .. });
+    let title = format!(
+        "{}: {}, true delay {:.4} s",
+        spec.controller.kind.name(),
+        instance.map_or("the nominal plant".into(), |i| format!("instance {i}")),
+        spec.delay_steps as f64 * s.nominal.get(P::H)
     );
-    let ts = s.nominal.get(P::TS);
-    rows.retain(|r| ((r.t / ts).round() as u64).is_multiple_of(every));
-    Ok((m, rows))
+    crate::report::plots::trace(
+        &path.with_extension(""),
+        rows,
+        circle,
+        &title,
+        spec.arm.umax,
+    )
+    .map_err(anyhow::Error::msg)
 }
 
 /// One run's metrics as JSON, keyed by the registry's names.

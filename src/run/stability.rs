@@ -9,6 +9,11 @@ use anyhow::{Result, bail};
 use crate::analysis::stability::StudyStability;
 use crate::study::Study;
 
+/// `results/<name>.stability`.
+pub fn default_out(s: &Study) -> PathBuf {
+    PathBuf::from("results").join(format!("{}.stability", s.name))
+}
+
 /// Analyses `s` with delay-margin scans up to `max_delay` [s] and writes `out`; returns
 /// the path of `stability.md` and the seconds it took.
 pub fn stability(s: &Study, out: &Path, force: bool, max_delay: f64) -> Result<(PathBuf, f64)> {
