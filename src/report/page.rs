@@ -820,14 +820,7 @@ fn cell_label(s: &Study, cell: u64) -> String {
 /// each; the trace of the worst, drawn from the saved `worst/<controller>.csv`.
 fn worst_section(res: &Results, figs: &mut Vec<(String, PathBuf)>) -> Result<String, String> {
     let s = &res.study;
-    let flags = if res.manifest["backend"]
-        .as_str()
-        .is_some_and(|b| b.starts_with("gpu"))
-    {
-        " --backend gpu"
-    } else {
-        ""
-    };
+    let backend = res.manifest["backend"].as_str().unwrap_or("cpu");
     let mut out = format!(
         "Per controller, its {WORST_K} worst runs: the earliest divergences first, then the largest ub. Each command, run in this results folder, replays that very row of `instances.csv` (its metrics as JSON, its trace as CSV and a chart); all in [worst_runs.csv](worst_runs.csv).\n\n"
     );
@@ -853,7 +846,7 @@ fn worst_section(res: &Results, figs: &mut Vec<(String, PathBuf)>) -> Result<Str
                 w.rank,
                 w.instance,
                 if at.is_empty() { "–" } else { &at },
-                replay_command(w.instance, c.name(), flags)
+                replay_command(w.instance, c.name(), backend)
             )
             .ok();
         }

@@ -240,8 +240,6 @@ pub struct Derived {
     pub linear: LinearStability,
     /// Per controller (by name), the trace of its worst run (`analysis::worst`).
     pub worst_traces: Vec<(String, Vec<TraceRow>)>,
-    /// How the worst runs are replayed: `mc-study sim` with these extra flags.
-    pub replay_flags: String,
 }
 
 /// The folder of the worst runs' traces, and a controller's file in it.
@@ -250,9 +248,15 @@ pub fn worst_trace_file(controller: &str) -> String {
     format!("{WORST_DIR}/{controller}.csv")
 }
 
-/// The command that replays instance `i` with `controller`, run in the results folder
-/// (its `study.toml` is the study as run), so the same wherever the folder is.
-pub fn replay_command(instance: u64, controller: &str, flags: &str) -> String {
+/// The command that replays instance `i` with `controller` of a run on `backend` (as the
+/// manifest names it), run in the results folder (its `study.toml` is the study as run),
+/// so the same wherever the folder is.
+pub fn replay_command(instance: u64, controller: &str, backend: &str) -> String {
+    let flags = if backend.starts_with("gpu") {
+        " --backend gpu"
+    } else {
+        ""
+    };
     format!(
         "mc-study sim study.toml --instance {instance} --controller {controller}{flags} --trace {controller}_{instance}.csv"
     )
@@ -262,7 +266,7 @@ pub fn replay_command(instance: u64, controller: &str, flags: &str) -> String {
 fn write_worst(
     study: &Study,
     worst: &[WorstRun],
-    flags: &str,
+    backend: &str,
     w: impl Write,
 ) -> std::io::Result<()> {
     let mut w = csv::Writer::from_writer(w);
@@ -286,7 +290,7 @@ fn write_worst(
         row.extend(cv.iter().chain(dv.iter()).map(|x| x.to_string()));
         row.push(opt(r.diverged_at));
         row.push(opt(r.ub));
-        row.push(replay_command(r.instance, &r.controller, flags));
+        row.push(replay_command(r.instance, &r.controller, backend));
         w.write_record(&row)?;
     }
     w.flush()
@@ -304,13 +308,8 @@ pub fn write_all(
     let linear = &derived.linear;
     atomic_dir(out, force, |tmp| {
         let worst = worst_runs(study, metrics, WORST_K);
-        write_worst(
-            study,
-            &worst,
-            &derived.replay_flags,
-            create(tmp, "worst_runs.csv")?,
-        )
-        .map_err(io(&tmp.join("worst_runs.csv")))?;
+        write_worst(study, &worst, &run.backend, create(tmp, "worst_runs.csv")?)
+            .map_err(io(&tmp.join("worst_runs.csv")))?;
         let wd = tmp.join(WORST_DIR);
         std::fs::create_dir(&wd).map_err(io(&wd))?;
         for (c, rows) in &derived.worst_traces {

@@ -128,13 +128,6 @@ impl Engine {
             }
         }
     }
-    /// `mc-study sim`'s flags that replay a run of this engine.
-    pub fn replay_flags(&self) -> String {
-        match self {
-            Engine::Cpu { .. } => String::new(),
-            Engine::Gpu(_) => " --backend gpu".into(),
-        }
-    }
 }
 
 /// What a finished run saves beside its metrics: the linear loop's stability, and the
@@ -173,6 +166,5 @@ pub fn derive(
     Ok(crate::results::write::Derived {
         linear,
         worst_traces,
-        replay_flags: engine.replay_flags(),
     })
 }
