@@ -63,10 +63,4 @@ impl Batch {
             table: study.reference_table::<f64>()?,
         })
     }
-    pub fn len(&self) -> usize {
-        self.specs.len()
-    }
-    pub fn is_empty(&self) -> bool {
-        self.specs.is_empty()
-    }
 }
