@@ -110,6 +110,8 @@ enum Cmd {
 }
 
 fn main() {
+    // SAFETY: first thing in main, before any thread starts.
+    unsafe { mc_study::engine::gpu::quiet_device_select() };
     let cli = Cli::parse();
     if let Err(e) = real_main(cli) {
         eprintln!("error: {e:#}");

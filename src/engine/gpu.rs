@@ -126,6 +126,26 @@ fn describe(a: &wgpu::Adapter) -> (String, bool) {
     )
 }
 
+/// Keeps Mesa's Vulkan device-select layer from printing `error: XDG_RUNTIME_DIR is invalid
+/// or not set in the environment.` at every adapter enumeration. The Vulkan loader loads that
+/// layer implicitly; it asks the Wayland compositor which GPU is the desktop's, and libwayland
+/// prints the line wherever there is no session directory (containers, CI, ssh without a
+/// login session). mc-study orders adapters itself (hardware first, or `--adapter`), so the
+/// layer adds nothing here: where `XDG_RUNTIME_DIR` is not a directory and the user has not
+/// set `NODEVICE_SELECT`, this sets `NODEVICE_SELECT=1`, the layer's documented off switch.
+///
+/// # Safety
+/// It sets a process environment variable: call it before any other thread starts (first
+/// thing in `main`). The test harness gets the same setting from `.cargo/config.toml`.
+pub unsafe fn quiet_device_select() {
+    let session =
+        std::env::var_os("XDG_RUNTIME_DIR").is_some_and(|d| std::path::Path::new(&d).is_dir());
+    if !session && std::env::var_os("NODEVICE_SELECT").is_none() {
+        // SAFETY: the caller guarantees no other thread runs yet.
+        unsafe { std::env::set_var("NODEVICE_SELECT", "1") };
+    }
+}
+
 impl Gpu {
     /// Opens the first adapter whose name contains `name` (any adapter if `None`;
     /// hardware adapters first).

@@ -504,3 +504,25 @@ fn gpu_matches_its_float32_twin() {
     assert_eq!(verdicts(&got), verdicts(&want));
     assert_eq!(verdicts(&want), [false, true, false, false, true, false]);
 }
+
+/// A GPU command without a desktop session (no XDG_RUNTIME_DIR, as in containers and CI)
+/// prints nothing but its own output: Mesa's device-select layer, which would print
+/// "error: XDG_RUNTIME_DIR is invalid or not set" at every adapter enumeration, is off.
+#[test]
+fn a_gpu_command_without_a_desktop_session_prints_no_stray_lines() {
+    let o = crate::common::bin()
+        .args(["sim", "studies/quickstart.toml", "--backend", "gpu"])
+        .env_remove("XDG_RUNTIME_DIR")
+        .env_remove("NODEVICE_SELECT")
+        .output()
+        .unwrap();
+    let err = crate::common::stderr(&o);
+    assert!(o.status.success(), "{err}");
+    // Its one line of its own names the adapter.
+    assert!(
+        err.lines().count() == 1 && err.starts_with("on "),
+        "stray lines on stderr:\n{err}"
+    );
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.trim_start().starts_with('{'), "{out}");
+}
