@@ -1,113 +1,16 @@
 //! The `mc-study` command line: parses flags, calls the library, prints errors (exit 2).
 
-use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Result, bail};
-use clap::{Parser, Subcommand};
+use clap::Parser;
 
-use mc_study::run::{self, Backend, execute::Outcome, plan::RunArgs};
+use mc_study::run::{
+    self,
+    cli::{Cli, Cmd},
+    execute::Outcome,
+};
 use mc_study::study;
-
-#[derive(Parser)]
-#[command(
-    name = "mc-study",
-    version,
-    about = "Monte Carlo robustness studies of a delayed two-link arm under predictor-based ADRC"
-)]
-struct Cli {
-    #[command(subcommand)]
-    cmd: Cmd,
-}
-
-#[derive(Subcommand)]
-enum Cmd {
-    /// Run a study and write results/<name>/.
-    Run(RunArgs),
-    /// Merge shard folders into one results folder (identical to an unsharded run).
-    Merge {
-        dirs: Vec<PathBuf>,
-        #[arg(long)]
-        out: PathBuf,
-        #[arg(long)]
-        force: bool,
-    },
-    /// Parse, validate and expand a study; print its size.
-    Validate {
-        study: PathBuf,
-        #[arg(long = "set", value_name = "KEY=VALUE")]
-        sets: Vec<String>,
-    },
-    /// Simulate one instance and print its metrics as JSON.
-    Sim {
-        study: PathBuf,
-        #[arg(long = "set", value_name = "KEY=VALUE")]
-        sets: Vec<String>,
-        /// Controller (default: the study's first).
-        #[arg(long)]
-        controller: Option<String>,
-        /// Run instance N of the study (its sweep cell and random draws) instead of the
-        /// nominal plant.
-        #[arg(long)]
-        instance: Option<u64>,
-        /// Write the time series (one row per sample) to this CSV file, and draw it.
-        #[arg(long)]
-        trace: Option<PathBuf>,
-        /// Keep one trace row every N samples.
-        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
-        trace_every: u64,
-        /// `gpu`: run the instance (and its trace) on the GPU engine.
-        #[arg(long, value_enum, default_value = "cpu")]
-        backend: Backend,
-        #[arg(long)]
-        adapter: Option<String>,
-    },
-    /// Benchmark the CPU engine on the default backlash circle scenario (adrc_predictor).
-    Bench {
-        /// Instances per measurement.
-        #[arg(long, default_value_t = 128)]
-        instances: u64,
-        /// Simulated time per instance [s] (the default scenario's 8 s).
-        #[arg(long, default_value_t = 8.0)]
-        duration: f64,
-        /// Also run the GPU engine on these batch sizes (e.g. --gpu 1000,10000,100000).
-        #[arg(long, value_delimiter = ',')]
-        gpu: Vec<u64>,
-        #[arg(long)]
-        adapter: Option<String>,
-    },
-    /// Exact stability of each cell's linear nominal loop: spectral radius, dominant
-    /// eigenvalue, delay margin. Writes stability.csv, stability.md and ρ charts.
-    Stability {
-        study: PathBuf,
-        /// Output folder (default: results/<study name>.stability).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        #[arg(long = "set", value_name = "KEY=VALUE")]
-        sets: Vec<String>,
-        /// Largest true delay the delay-margin scan looks at [s].
-        #[arg(long, default_value_t = 0.2)]
-        max_delay: f64,
-        /// Replace an existing output folder.
-        #[arg(long)]
-        force: bool,
-    },
-    /// Print the reference of every numeric study key (markdown).
-    Keys,
-    /// Rebuild report.md and its charts from a results folder, without simulating.
-    Report { dir: PathBuf },
-    /// Run the same instances on the GPU and CPU engines and compare them.
-    Verify {
-        study: PathBuf,
-        #[arg(long = "set", value_name = "KEY=VALUE")]
-        sets: Vec<String>,
-        /// Random instances per cell (overrides study.samples).
-        #[arg(long)]
-        samples: Option<u64>,
-        #[arg(long)]
-        adapter: Option<String>,
-    },
-}
 
 fn main() {
     // SAFETY: first thing in main, before any thread starts.

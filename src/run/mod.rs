@@ -1,11 +1,12 @@
 //! The commands' work, as a library: `execute` runs a study (plan, chunks, progress,
 //! Ctrl-C, checkpoints in `checkpoint`, shards from `plan`), `merge` assembles shards,
 //! `verify` runs both engines on the same jobs, `sim` one traced run, `bench` the engines'
-//! speed, `stability` the linear-loop analysis of a study. `main.rs` only parses flags
-//! and calls these.
+//! speed, `stability` the linear-loop analysis of a study. `cli` is the command line's grammar;
+//! `main.rs` only parses it and calls these.
 
 pub mod bench;
 pub mod checkpoint;
+pub mod cli;
 pub mod execute;
 pub mod merge;
 pub mod plan;

@@ -12,20 +12,20 @@ use crate::study::{self, Study};
 /// What `mc-study run` was asked to do: its command-line flags, declared here once.
 #[derive(Clone, Debug, clap::Args)]
 pub struct RunArgs {
+    #[arg(help = super::cli::STUDY)]
     pub study: PathBuf,
     /// Results folder (default: results/<study name>).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// The engine that integrates the runs.
     #[arg(long, value_enum, default_value = "cpu")]
     pub backend: Backend,
-    /// With --backend gpu/auto: use the adapter whose name contains this.
-    #[arg(long)]
+    #[arg(long, help = super::cli::ADAPTER)]
     pub adapter: Option<String>,
     /// Worker threads (default: all cores).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
-    /// Override any key of the study file, e.g. --set study.samples=10.
-    #[arg(long = "set", value_name = "KEY=VALUE")]
+    #[arg(long = "set", value_name = "KEY=VALUE", help = super::cli::SET)]
     pub sets: Vec<String>,
     /// Replace an existing results folder.
     #[arg(long)]

@@ -252,7 +252,155 @@ impl Params {
     }
 }
 
-/// The README's key reference, generated from the registry (`mc-study keys`).
+/// A study key that is not a number of [`DEFS`]: names, counts, choices, arrays.
+#[derive(Debug, PartialEq)]
+pub struct OtherDef {
+    pub key: &'static str,
+    /// What may be written.
+    pub valid: &'static str,
+    pub default: &'static str,
+    pub doc: &'static str,
+}
+
+/// Every key of `[study]` and `[reference]`, and the choices of `[plant]` and
+/// `[controller]`; with [`DEFS`], every key a study file may set.
+pub const OTHER_DEFS: &[OtherDef] = &[
+    OtherDef {
+        key: "study.name",
+        valid: "letters, digits, `_`, `-`, `.`",
+        default: "required",
+        doc: "names the study and its results folder",
+    },
+    OtherDef {
+        key: "study.description",
+        valid: "text",
+        default: "empty",
+        doc: "copied to the manifest and the report",
+    },
+    OtherDef {
+        key: "study.seed",
+        valid: "integer ≥ 0",
+        default: "0",
+        doc: "seed of every random draw: the same seed gives the same results",
+    },
+    OtherDef {
+        key: "study.samples",
+        valid: "integer ≥ 1",
+        default: "1",
+        doc: "random instances per sweep cell, each run with every controller",
+    },
+    OtherDef {
+        key: "study.controllers",
+        valid: "non-empty array of distinct names from `adrc_predictor`, `adrc`, `pid_predictor`",
+        default: "all three",
+        doc: "the controllers every instance runs with",
+    },
+    OtherDef {
+        key: "study.ub_threshold",
+        valid: "> 0 (rad)",
+        default: "0.02",
+        doc: "the reading's robustness threshold on p95 of the ultimate bound `ub`",
+    },
+    OtherDef {
+        key: "study.p_fail_max",
+        valid: "(0, 1)",
+        default: "0.05",
+        doc: "the reading's tolerated probability of divergence",
+    },
+    OtherDef {
+        key: "reference.kind",
+        valid: "`circle`, `joint_sine`",
+        default: "`circle`",
+        doc: "the reference trajectory",
+    },
+    OtherDef {
+        key: "reference.center",
+        valid: "[x, y] finite (m)",
+        default: "[0.2, 0.2]",
+        doc: "circle: its centre in the arm's plane",
+    },
+    OtherDef {
+        key: "reference.radius",
+        valid: "> 0 (m)",
+        default: "0.05",
+        doc: "circle: its radius",
+    },
+    OtherDef {
+        key: "reference.omega",
+        valid: "finite (rad/s); joint_sine: a number or [ω1, ω2]",
+        default: "π/4",
+        doc: "circle: angular rate; joint_sine: rate of each joint's sine",
+    },
+    OtherDef {
+        key: "reference.elbow",
+        valid: "`down`, `up`",
+        default: "`down`",
+        doc: "circle: the inverse-kinematics branch (down: q2 = +acos)",
+    },
+    OtherDef {
+        key: "reference.a",
+        valid: "a number or [a1, a2] (rad)",
+        default: "[0.3, 1.2]",
+        doc: "joint_sine: offset of q*_i = a_i + b_i sin(ω_i t)",
+    },
+    OtherDef {
+        key: "reference.b",
+        valid: "a number or [b1, b2] (rad)",
+        default: "[0.2, 0.2]",
+        doc: "joint_sine: amplitude of each joint's sine",
+    },
+    OtherDef {
+        key: "plant.kind",
+        valid: "`arm`, `double_integrator`",
+        default: "`arm`",
+        doc: "the two-link arm, or the linear nominal plant (for checking the stability analysis)",
+    },
+    OtherDef {
+        key: "plant.transmission",
+        valid: "`backlash`, `rigid`",
+        default: "`backlash`",
+        doc: "motor-to-link transmission with dead zone, or rigid",
+    },
+    OtherDef {
+        key: "controller.input_gain",
+        valid: "`model`, `constant`",
+        default: "`model`",
+        doc: "u = M̂(ŷ0) v, or the constant diag(M̂11(q*(0)), M̂22)",
+    },
+];
+
+/// The keys of `section` (`study`, `plant`, ...) without the section prefix, numeric
+/// and other, in registry order.
+pub fn section_keys(section: &str) -> Vec<&'static str> {
+    let prefix = format!("{section}.");
+    OTHER_DEFS
+        .iter()
+        .map(|d| d.key)
+        .chain(DEFS.iter().map(|d| d.key))
+        .filter_map(|k| k.strip_prefix(prefix.as_str()))
+        .collect()
+}
+
+/// The valid keys spelled most like `key`: those at the smallest Damerau–Levenshtein
+/// distance (a transposition counts one edit), if it is at most 1 + len/4 edits; at most
+/// three. The "did you mean" of an unknown key.
+pub fn closest<'a>(key: &str, valid: impl IntoIterator<Item = &'a str>) -> Vec<&'a str> {
+    let scored: Vec<(usize, &str)> = valid
+        .into_iter()
+        .map(|v| (strsim::damerau_levenshtein(key, v), v))
+        .filter(|(d, _)| *d <= 1 + key.chars().count() / 4)
+        .collect();
+    let best = scored.iter().map(|(d, _)| *d).min();
+    scored
+        .into_iter()
+        .filter(|(d, _)| Some(*d) == best)
+        .take(3)
+        .map(|(_, v)| v)
+        .collect()
+}
+
+/// The key reference `mc-study keys` prints and the README carries: every numeric key
+/// (units, defaults, ranges), then every other key.
 pub fn markdown_reference() -> String {
     let mut s = String::from(
         "| key | unit | default | valid range | per joint | sweep/random | meaning |\n|---|---|---|---|---|---|---|\n",
@@ -269,6 +417,13 @@ pub fn markdown_reference() -> String {
             if d.joint { "yes" } else { "no" },
             if d.sweepable { "yes" } else { "no" },
             d.doc
+        ));
+    }
+    s.push_str("\n| key | valid | default | meaning |\n|---|---|---|---|\n");
+    for d in OTHER_DEFS {
+        s.push_str(&format!(
+            "| `{}` | {} | {} | {} |\n",
+            d.key, d.valid, d.default, d.doc
         ));
     }
     s

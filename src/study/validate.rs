@@ -128,36 +128,8 @@ fn check(doc: &Doc, it: &Item, key: &str, d: &ParamDef, x: f64) -> Result<f64, S
     Ok(x)
 }
 
-fn section_keys(section: &str) -> Vec<String> {
-    let mut v: Vec<String> = DEFS
-        .iter()
-        .filter_map(|d| {
-            d.key
-                .strip_prefix(&format!("{section}."))
-                .map(str::to_string)
-        })
-        .collect();
-    match section {
-        "plant" => v.extend(["transmission".into(), "kind".into()]),
-        "controller" => v.push("input_gain".into()),
-        _ => {}
-    }
-    v
-}
-
 /// Most (instance, controller) runs one study may have (each result takes ~150 bytes).
 pub const MAX_RUNS: u64 = 20_000_000;
-
-const STUDY_KEYS: &[&str] = &[
-    "name",
-    "description",
-    "seed",
-    "samples",
-    "controllers",
-    "ub_threshold",
-    "p_fail_max",
-];
-const REFERENCE_KEYS: &[&str] = &["kind", "center", "radius", "omega", "elbow", "a", "b"];
 
 fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
     let mut p = Params::default();
@@ -240,25 +212,11 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
                     }
                     controllers = cs;
                 }
-                _ => {
-                    return Err(unknown(
-                        doc,
-                        it,
-                        key,
-                        "study",
-                        STUDY_KEYS.iter().map(|s| s.to_string()).collect(),
-                    ));
-                }
+                _ => return Err(unknown(doc, it, key, "study")),
             },
             "reference" => {
-                if !REFERENCE_KEYS.contains(&rest) {
-                    return Err(unknown(
-                        doc,
-                        it,
-                        key,
-                        "reference",
-                        REFERENCE_KEYS.iter().map(|s| s.to_string()).collect(),
-                    ));
+                if !params::section_keys("reference").contains(&rest) {
+                    return Err(unknown(doc, it, key, "reference"));
                 }
             }
             "plant" if rest == "transmission" => {
@@ -288,7 +246,7 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
             }
             "plant" | "controller" | "sim" => {
                 let Some((d, joint)) = params::lookup(key) else {
-                    return Err(unknown(doc, it, key, section, section_keys(section)));
+                    return Err(unknown(doc, it, key, section));
                 };
                 if d.joint && joint.is_none() {
                     let v = pair(
@@ -410,8 +368,14 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
         p_fail_max,
     };
     // The reference must be reachable by the nominal arm over the whole run and horizon.
+    // Only a circle can fail; the error points at what the file set of it (the radius
+    // first: a circle too large for the arm is the usual case).
     if let Err(e) = study.reference_table::<f64>() {
-        return Err(item_or_file("reference.kind", &e.to_string()));
+        let key = ["reference.radius", "reference.center", "reference.kind"]
+            .into_iter()
+            .find(|k| doc.get(k).is_some())
+            .unwrap_or("reference.kind");
+        return Err(item_or_file(key, &e.to_string()));
     }
     // An override of a swept or drawn key would change nothing (the axis or the draw sets
     // it in every instance): say so rather than run the study unchanged.
@@ -445,12 +409,25 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
     Ok(study)
 }
 
-fn unknown(doc: &Doc, it: &Item, key: &str, section: &str, valid: Vec<String>) -> StudyError {
+/// " (did you mean `x`?)" when some of `valid` are spelled like `key`, else "".
+fn did_you_mean<'a>(key: &str, valid: impl IntoIterator<Item = &'a str>) -> String {
+    let near = params::closest(key, valid);
+    if near.is_empty() {
+        return String::new();
+    }
+    let names: Vec<String> = near.iter().map(|k| format!("`{k}`")).collect();
+    format!(" (did you mean {}?)", names.join(" or "))
+}
+
+fn unknown(doc: &Doc, it: &Item, key: &str, section: &str) -> StudyError {
+    let valid = params::section_keys(section);
+    let rest = key.split_once('.').map_or(key, |(_, r)| r);
     doc.err(
         it,
         key,
         &format!(
-            "unknown key in [{section}]; valid keys are: {}",
+            "unknown key in [{section}]{}; valid keys are: {}",
+            did_you_mean(rest, valid.iter().copied()),
             valid.join(", ")
         ),
     )
@@ -474,7 +451,8 @@ fn reference(doc: &Doc) -> Result<Reference, StudyError> {
                 it,
                 key,
                 &format!(
-                    "not a key of the {kind} reference; valid keys are: {}",
+                    "not a key of the {kind} reference{}; valid keys are: {}",
+                    did_you_mean(rest, allowed.iter().copied()),
                     allowed.join(", ")
                 ),
             ));
@@ -557,7 +535,8 @@ fn param_key(
         Some((d, j)) if d.sweepable => Ok((d, j)),
         Some(_) => Err(doc.err(it, key, "this key cannot be swept or drawn (the sample grid is fixed for a study)")),
         None => Err(doc.err(it, key, &format!(
-            "unknown parameter; keys that can be swept or drawn are: {} (per-joint ones also as KEY.1 and KEY.2)",
+            "unknown parameter{}; keys that can be swept or drawn are: {} (per-joint ones also as KEY.1 and KEY.2)",
+            did_you_mean(key, sweepable.iter().copied()),
             sweepable.join(", ")
         ))),
     }

@@ -302,3 +302,129 @@ fn report_on_a_missing_folder_and_resume_of_a_complete_run_say_what_is_so() {
         stderr(&o)
     );
 }
+
+/// Every subcommand, argument and flag has a description, in the command tree and in what
+/// `mc-study <command> --help` prints (each argument's name followed by its help text).
+#[test]
+fn every_argument_of_every_command_has_a_description() {
+    use clap::CommandFactory;
+    let cli = mc_study::run::cli::Cli::command();
+    let mut checked = 0;
+    for sub in cli.get_subcommands() {
+        let name = sub.get_name();
+        assert!(sub.get_about().is_some(), "`{name}` has no description");
+        let o = run(&[name, "--help"]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let help = String::from_utf8_lossy(&o.stdout).to_string();
+        for a in sub.get_arguments() {
+            let id = a.get_id().as_str();
+            if id == "help" {
+                continue;
+            }
+            let text = a
+                .get_help()
+                .unwrap_or_else(|| panic!("`{name}`: argument `{id}` has no description"))
+                .to_string();
+            assert!(
+                text.len() > 10,
+                "`{name} {id}`: description too short: {text}"
+            );
+            let shown = match a.get_long() {
+                Some(l) => format!("--{l}"),
+                None => format!("<{}>", id.to_uppercase()),
+            };
+            let at = help
+                .find(&format!("  {shown}"))
+                .unwrap_or_else(|| panic!("`{name} --help` does not list {shown}:\n{help}"));
+            // The description follows the name, on its line or the next (long help).
+            let after: String = help[at..].lines().take(2).collect::<Vec<_>>().join(" ");
+            let words: String = text
+                .split_whitespace()
+                .take(3)
+                .collect::<Vec<_>>()
+                .join(" ");
+            assert!(
+                after
+                    .split_whitespace()
+                    .collect::<Vec<_>>()
+                    .join(" ")
+                    .contains(&words),
+                "`{name} --help`: {shown} is not followed by its description `{words}`:\n{help}"
+            );
+            checked += 1;
+        }
+    }
+    assert!(checked > 30, "only {checked} arguments checked");
+}
+
+/// `mc-study keys` lists every key a study file may set, each with its valid values,
+/// default and meaning; every key the shipped studies set is among them.
+#[test]
+fn keys_lists_every_key_with_a_description() {
+    use mc_study::study::params::{DEFS, OTHER_DEFS};
+    let o = run(&["keys"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout).to_string();
+    let mut listed = std::collections::BTreeSet::new();
+    for line in out.lines().filter(|l| l.starts_with("| `")) {
+        let cells: Vec<&str> = line.trim_matches('|').split(" | ").map(str::trim).collect();
+        let key = cells[0].trim_matches('`').to_string();
+        assert!(cells.len() >= 4, "{line}");
+        assert!(
+            cells.iter().all(|c| !c.is_empty()),
+            "`{key}`: an empty column in {line}"
+        );
+        assert!(
+            cells.last().unwrap().len() > 5,
+            "`{key}` has no meaning: {line}"
+        );
+        assert!(listed.insert(key.clone()), "`{key}` listed twice");
+    }
+    let registry: std::collections::BTreeSet<String> = DEFS
+        .iter()
+        .map(|d| d.key)
+        .chain(OTHER_DEFS.iter().map(|d| d.key))
+        .map(str::to_string)
+        .collect();
+    assert_eq!(listed, registry);
+    for k in [
+        "study.name",
+        "study.seed",
+        "reference.radius",
+        "plant.transmission",
+        "controller.input_gain",
+    ] {
+        assert!(listed.contains(k), "{k}");
+    }
+    // Every key of every shipped study (sections' keys; [sweep]/[random] name keys too).
+    for e in std::fs::read_dir("studies").unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_none_or(|x| x != "toml") {
+            continue;
+        }
+        let doc: toml::Table = toml::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+        for (section, t) in &doc {
+            let toml::Value::Table(t) = t else { continue };
+            for (k, v) in t {
+                let key = match section.as_str() {
+                    "sweep" | "random" => k.clone(),
+                    _ => format!("{section}.{k}"),
+                };
+                let keys: Vec<String> = match v {
+                    toml::Value::Table(sub) if !matches!(section.as_str(), "sweep" | "random") => {
+                        sub.keys().map(|s| format!("{key}.{s}")).collect()
+                    }
+                    _ => vec![key],
+                };
+                for key in keys {
+                    let base = key.trim_end_matches(".1").trim_end_matches(".2");
+                    assert!(
+                        listed.contains(base),
+                        "{}: `{key}` is not in `mc-study keys`",
+                        p.display()
+                    );
+                }
+            }
+        }
+    }
+}

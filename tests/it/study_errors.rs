@@ -80,10 +80,51 @@ fn window_longer_than_duration() {
 fn unreachable_circle() {
     expect_error(
         "[reference]\nkind = \"circle\"\ncenter = [0.5, 0.0]\n",
-        Some(5),
-        "reference.kind",
+        Some(6),
+        "reference.center",
         "leaves the arm's reach at t = 0.0000 s",
     );
+}
+
+#[test]
+fn circle_too_large_points_at_its_radius() {
+    expect_error(
+        "[reference]\nkind = \"circle\"\ncenter = [0.2, 0.2]\nradius = 0.2\n",
+        Some(7),
+        "reference.radius",
+        "leaves the arm's reach",
+    );
+}
+
+#[test]
+fn a_misspelt_key_gets_a_suggestion() {
+    expect_error(
+        "[plant]\ndelya = 0.05\n",
+        Some(5),
+        "plant.delya",
+        "(did you mean `delay`?)",
+    );
+    expect_error(
+        "[sweep]\n\"plant.dealy\" = [0.01, 0.02]\n",
+        Some(5),
+        "plant.dealy",
+        "(did you mean `plant.delay`?)",
+    );
+    expect_error(
+        "[reference]\nraduis = 0.1\n",
+        Some(5),
+        "reference.raduis",
+        "(did you mean `radius`?)",
+    );
+    // Nothing close: no suggestion.
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(dir.path(), "s.toml", &format!("{HEAD}[plant]\nzz = 0.6\n"));
+    let err = stderr(&run(&["validate", p.to_str().unwrap()]));
+    assert!(
+        err.contains("plant.zz") && err.contains("valid keys are"),
+        "{err}"
+    );
+    assert!(!err.contains("did you mean"), "{err}");
 }
 
 #[test]

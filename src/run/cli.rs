@@ -1,0 +1,127 @@
+//! The command line's grammar: every subcommand, argument and flag with its help text
+//! (`mc-study <command> --help`). `main.rs` parses it and dispatches to this module's
+//! siblings; `tests/it/cli.rs` checks that every argument has a description.
+
+use std::path::PathBuf;
+
+use clap::{Parser, Subcommand};
+
+use super::{Backend, plan::RunArgs};
+
+/// Help of every `<STUDY>` argument.
+pub const STUDY: &str = "The study file (TOML), e.g. studies/quickstart.toml";
+/// Help of every `--set`.
+pub const SET: &str = "Override a key of the study file, e.g. --set study.samples=10 (repeatable; `mc-study keys` lists the keys)";
+/// Help of every `--adapter`.
+pub const ADAPTER: &str = "With the GPU engine: use the first adapter whose name contains this (case-insensitive; default: a hardware GPU before a software one)";
+
+#[derive(Parser)]
+#[command(
+    name = "mc-study",
+    version,
+    about = "Monte Carlo robustness studies of a delayed two-link arm under predictor-based ADRC"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+pub enum Cmd {
+    /// Run a study and write results/<name>/.
+    Run(RunArgs),
+    /// Merge shard folders into one results folder (identical to an unsharded run).
+    Merge {
+        /// The shard folders (results/<name>.shard-K-of-N), every shard of one study.
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// The merged results folder to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// Replace an existing output folder.
+        #[arg(long)]
+        force: bool,
+    },
+    /// Parse, validate and expand a study; print its size.
+    Validate {
+        #[arg(help = STUDY)]
+        study: PathBuf,
+        #[arg(long = "set", value_name = "KEY=VALUE", help = SET)]
+        sets: Vec<String>,
+    },
+    /// Simulate one instance and print its metrics as JSON.
+    Sim {
+        #[arg(help = STUDY)]
+        study: PathBuf,
+        #[arg(long = "set", value_name = "KEY=VALUE", help = SET)]
+        sets: Vec<String>,
+        /// Controller (default: the study's first).
+        #[arg(long)]
+        controller: Option<String>,
+        /// Run instance N of the study (its sweep cell and random draws) instead of the
+        /// nominal plant.
+        #[arg(long)]
+        instance: Option<u64>,
+        /// Write the time series (one row per sample) to this CSV file, and draw it.
+        #[arg(long)]
+        trace: Option<PathBuf>,
+        /// Keep one trace row every N samples.
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+        trace_every: u64,
+        /// The engine that runs the instance (and its trace).
+        #[arg(long, value_enum, default_value = "cpu")]
+        backend: Backend,
+        #[arg(long, help = ADAPTER)]
+        adapter: Option<String>,
+    },
+    /// Benchmark the CPU engine on the default backlash circle scenario (adrc_predictor).
+    Bench {
+        /// Instances per measurement.
+        #[arg(long, default_value_t = 128)]
+        instances: u64,
+        /// Simulated time per instance [s] (the default scenario's 8 s).
+        #[arg(long, default_value_t = 8.0)]
+        duration: f64,
+        /// Also run the GPU engine on these batch sizes (e.g. --gpu 1000,10000,100000).
+        #[arg(long, value_delimiter = ',')]
+        gpu: Vec<u64>,
+        #[arg(long, help = ADAPTER)]
+        adapter: Option<String>,
+    },
+    /// Exact stability of each cell's linear nominal loop: spectral radius, dominant
+    /// eigenvalue, delay margin. Writes stability.csv, stability.md and ρ charts.
+    Stability {
+        #[arg(help = STUDY)]
+        study: PathBuf,
+        /// Output folder (default: results/<study name>.stability).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        #[arg(long = "set", value_name = "KEY=VALUE", help = SET)]
+        sets: Vec<String>,
+        /// Largest true delay the delay-margin scan looks at [s].
+        #[arg(long, default_value_t = 0.2)]
+        max_delay: f64,
+        /// Replace an existing output folder.
+        #[arg(long)]
+        force: bool,
+    },
+    /// Print the reference of every study key (markdown tables).
+    Keys,
+    /// Rebuild report.md and its charts from a results folder, without simulating.
+    Report {
+        /// A results folder written by `mc-study run` (or `merge`).
+        dir: PathBuf,
+    },
+    /// Run the same instances on the GPU and CPU engines and compare them.
+    Verify {
+        #[arg(help = STUDY)]
+        study: PathBuf,
+        #[arg(long = "set", value_name = "KEY=VALUE", help = SET)]
+        sets: Vec<String>,
+        /// Random instances per cell (overrides study.samples).
+        #[arg(long)]
+        samples: Option<u64>,
+        #[arg(long, help = ADAPTER)]
+        adapter: Option<String>,
+    },
+}
