@@ -32,6 +32,27 @@ pub fn canonical_job(s: &Study, job: u64) -> u64 {
     s.job_id(canon * s.samples + sample, jb.controller)
 }
 
+/// The share of a whole study's runs that are integrated rather than copied: per
+/// controller, one cell in the product of the sizes of the swept axes that do not act on
+/// it (exact where the specs along such an axis are equal, as they are except for keys a
+/// double integrator ignores but its spec still holds). For the progress line's ETA.
+pub fn integrated_share(s: &Study) -> f64 {
+    let per: f64 = s
+        .controllers
+        .iter()
+        .map(|&c| {
+            let idle: usize = s
+                .sweep
+                .iter()
+                .filter(|a| s.inert(a.def, c).is_some())
+                .map(|a| a.values.len())
+                .product();
+            1.0 / idle.max(1) as f64
+        })
+        .sum();
+    per / s.controllers.len().max(1) as f64
+}
+
 /// The runs integrated so far that later jobs may repeat, across the chunks of one run.
 pub struct Repeats {
     /// Per controller of the study: whether a swept axis is inert for it.
@@ -84,8 +105,10 @@ impl Repeats {
             // `j` is its own canonical job (kept for the jobs that repeat it), or repeats
             // `k` if their specs are equal (they may not be: a double-integrator key that
             // does not act still changes the spec).
+            // What is kept under `k` is a run whose spec equals spec(k), so `k` itself may
+            // copy it too (it comes after a job that repeats it where chunks are dealt).
             let k = canonical_job(s, j);
-            let repeats = k != j && spec(k) == spec(j);
+            let repeats = k == j || spec(k) == spec(j);
             if repeats && let Some(&t) = keep.get(&k) {
                 src.push(Src::Run(t));
             } else if repeats && self.kept.contains_key(&k) {
@@ -93,7 +116,7 @@ impl Repeats {
             } else {
                 // Integrated here; kept under `k` if `j` is `k` or repeats it (where `k`
                 // itself is not in this run: another shard's, or resumed).
-                if k == j || repeats {
+                if repeats {
                     keep.insert(k, todo.len());
                 }
                 src.push(Src::Run(todo.len()));

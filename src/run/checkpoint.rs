@@ -2,7 +2,8 @@
 //! `chunk-NNNNNN.csv` per finished chunk of instances, each written to a temporary file
 //! and renamed into place, so a crash, Ctrl-C or SIGKILL at any moment leaves only whole
 //! chunks. `run --resume` continues from them; the finished run assembles the chunks and
-//! removes the folder.
+//! removes the folder. The instances are dealt to the chunks round-robin ([`deal`]), so
+//! each chunk is a sample of the whole study.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -11,6 +12,39 @@ use crate::model::Metrics;
 use crate::results::read::{LoadError, parse_instances};
 use crate::results::write::write_instances;
 use crate::study::Study;
+
+/// The chunks of a run: `instances` dealt round-robin into ⌈len/size⌉ chunks of at most
+/// `size`, chunk `c` holding positions `c, c + n, c + 2n, …`. Each chunk is then a sample of
+/// the whole study (one sample of every cell where there are at least as many samples per
+/// cell as chunks) rather than its next few cells, so the progress line's rate and ETA and
+/// the aggregates of an interrupted run describe the whole study: runs that diverge stop
+/// early, and the cells where they do are not all at the end.
+pub fn deal(instances: &[u64], size: u64) -> Vec<Vec<u64>> {
+    let n = instances.len().div_ceil(size.max(1) as usize).max(1);
+    let mut chunks = vec![Vec::new(); n];
+    for (k, &i) in instances.iter().enumerate() {
+        chunks[k % n].push(i);
+    }
+    chunks
+}
+
+/// `per_chunk` (each chunk's runs, `runs_per_instance` per instance, chunks in order) back
+/// in the order of the instances that [`deal`] dealt.
+pub fn undeal(per_chunk: Vec<Vec<Metrics>>, runs_per_instance: usize) -> Vec<Metrics> {
+    let n = per_chunk.len();
+    let total: usize = per_chunk.iter().map(Vec::len).sum();
+    let mut slots: Vec<Option<Metrics>> = vec![None; total];
+    for (c, runs) in per_chunk.into_iter().enumerate() {
+        for (r, m) in runs.into_iter().enumerate() {
+            let (k, j) = (r / runs_per_instance, r % runs_per_instance);
+            slots[(c + k * n) * runs_per_instance + j] = Some(m);
+        }
+    }
+    slots
+        .into_iter()
+        .map(|m| m.expect("every position dealt once"))
+        .collect()
+}
 
 /// Why a checkpoint folder cannot be used.
 #[derive(Debug, thiserror::Error)]
@@ -161,36 +195,42 @@ impl Partial {
         write_atomic(&self.chunk(c), &buf)
     }
 
-    /// Reads every chunk back, in order (a missing chunk is an error).
+    /// Reads every chunk back, the runs in the order of the instances the chunks were dealt
+    /// from (a missing chunk is an error).
     pub fn read_all(&self, study: &Study, chunks: &[&[u64]]) -> Result<Vec<Metrics>, ChunkError> {
-        self.read(study, chunks, false)
+        let mut per_chunk = Vec::with_capacity(chunks.len());
+        for (c, inst) in chunks.iter().enumerate() {
+            per_chunk.push(self.read_one(study, c, inst)?);
+        }
+        Ok(undeal(per_chunk, study.controllers.len()))
     }
 
-    /// Reads the chunks that are saved (any subset, after an interruption), in order.
+    /// Reads the chunks that are saved (any subset, after an interruption), chunk after
+    /// chunk.
     pub fn read_chunks(
         &self,
         study: &Study,
         chunks: &[&[u64]],
     ) -> Result<Vec<Metrics>, ChunkError> {
-        self.read(study, chunks, true)
-    }
-
-    fn read(
-        &self,
-        study: &Study,
-        chunks: &[&[u64]],
-        saved_only: bool,
-    ) -> Result<Vec<Metrics>, ChunkError> {
         let mut out = Vec::new();
         for (c, inst) in chunks.iter().enumerate() {
-            if saved_only && !self.done(c) {
-                continue;
+            if self.done(c) {
+                out.extend(self.read_one(study, c, inst)?);
             }
-            let p = self.chunk(c);
-            let text = std::fs::read_to_string(&p).map_err(io(&p))?;
-            out.extend(parse_instances(&p, &text, study, inst)?);
         }
         Ok(out)
+    }
+
+    /// Chunk `c`, which must hold exactly the runs of `instances`.
+    fn read_one(
+        &self,
+        study: &Study,
+        c: usize,
+        instances: &[u64],
+    ) -> Result<Vec<Metrics>, ChunkError> {
+        let p = self.chunk(c);
+        let text = std::fs::read_to_string(&p).map_err(io(&p))?;
+        Ok(parse_instances(&p, &text, study, instances)?)
     }
 
     /// Writes `summary.json` (the aggregates of the finished chunks) into the checkpoint.

@@ -49,7 +49,8 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
         args.chunk,
         p.default_chunk,
     )?;
-    let chunks: Vec<&[u64]> = p.instances.chunks(partial.chunk as usize).collect();
+    let dealt = super::checkpoint::deal(&p.instances, partial.chunk);
+    let chunks: Vec<&[u64]> = dealt.iter().map(Vec::as_slice).collect();
     eprintln!(
         "running {}: {} instances × {} controllers = {} runs of {} steps on {}",
         s.name,
@@ -62,8 +63,34 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
     for n in s.inert_notes() {
         eprintln!("note: {n}");
     }
+    if args.resume {
+        let saved = (0..chunks.len()).filter(|&c| partial.done(c)).count();
+        let runs: usize = chunks
+            .iter()
+            .enumerate()
+            .filter(|(c, _)| partial.done(*c))
+            .map(|(_, inst)| inst.len() * s.controllers.len())
+            .sum();
+        eprintln!(
+            "resuming from {}: {saved} of {} chunks ({runs} of {} runs) are saved; integrating the other {}",
+            partial.dir.display(),
+            chunks.len(),
+            p.instances.len() * s.controllers.len(),
+            chunks.len() - saved
+        );
+    }
     let started = now_unix_s();
-    let progress = Progress::new(p.instances.len() as u64 * nc, s.steps_per_job());
+    let left: usize = chunks
+        .iter()
+        .enumerate()
+        .filter(|(c, _)| !partial.done(*c))
+        .map(|(_, inst)| inst.len())
+        .sum();
+    let progress = Progress::new(
+        p.instances.len() as u64 * nc,
+        s.steps_per_job(),
+        (left as u64 * nc) as f64 * crate::engine::repeats::integrated_share(s),
+    );
     let t0 = Instant::now();
     let mut done_jobs = 0u64;
     // Integrated by this process (the rest were resumed or copied by engine::repeats).

@@ -162,12 +162,27 @@ fn copied_runs_equal_integrating_every_job() {
         (3 + 1) * nc + pid
     );
     assert_eq!(canonical_job(&s, (5 * 3 + 1) * nc), (5 * 3 + 1) * nc);
-    for (fresh_at, chunk) in [(usize::MAX, 4usize), (2, 4), (usize::MAX, 18)] {
+    // Chunks cut in order, or dealt round-robin as a run deals them (where a job can come
+    // before the job it repeats).
+    let cases = [
+        (usize::MAX, 4usize, false),
+        (2, 4, false),
+        (usize::MAX, 18, false),
+        (usize::MAX, 4, true),
+        (usize::MAX, 5, true),
+    ];
+    for (fresh_at, chunk, dealt) in cases {
         let mut rep = Repeats::new(&s);
-        let mut got = Vec::new();
+        let mut per_chunk = Vec::new();
         let mut integrated = 0;
         let inst: Vec<u64> = (0..s.n_instances()).collect();
-        for (c, part) in inst.chunks(chunk).enumerate() {
+        let parts: Vec<Vec<u64>> = if dealt {
+            mc_study::run::checkpoint::deal(&inst, chunk as u64)
+        } else {
+            inst.chunks(chunk).map(<[u64]>::to_vec).collect()
+        };
+        assert!(parts.iter().all(|p| p.len() <= chunk));
+        for (c, part) in parts.iter().enumerate() {
             if c == fresh_at {
                 rep = Repeats::new(&s);
             }
@@ -175,7 +190,7 @@ fn copied_runs_equal_integrating_every_job() {
                 .iter()
                 .flat_map(|&i| (0..nc).map(move |k| i * nc + k))
                 .collect();
-            got.extend(
+            per_chunk.push(
                 rep.run(&s, &jobs, |todo| {
                     integrated += todo.len();
                     mc_study::engine::cpu::run(
@@ -187,15 +202,30 @@ fn copied_runs_equal_integrating_every_job() {
                 .unwrap(),
             );
         }
-        assert_eq!(got, want, "chunks of {chunk}, fresh at {fresh_at}");
+        let got = if dealt {
+            mc_study::run::checkpoint::undeal(per_chunk, nc as usize)
+        } else {
+            per_chunk.concat()
+        };
+        assert_eq!(
+            got, want,
+            "chunks of {chunk}, fresh at {fresh_at}, dealt {dealt}"
+        );
         // Of the PID's 18 runs, the 12 at ωn 30 and 40 repeat those at ωn 20 (a fresh
         // table after chunk 2 integrates some of them again).
         if fresh_at == usize::MAX {
-            assert_eq!(integrated as u64, s.n_jobs() - 12);
+            assert_eq!(
+                integrated as u64,
+                s.n_jobs() - 12,
+                "chunks of {chunk}, dealt {dealt}"
+            );
         } else {
             assert!(integrated as u64 > s.n_jobs() - 12);
         }
     }
+    // The share the progress line's ETA expects to integrate.
+    let share = mc_study::engine::repeats::integrated_share(&s);
+    assert!((share * s.n_jobs() as f64 - (s.n_jobs() - 12) as f64).abs() < 1e-9);
 }
 
 #[test]

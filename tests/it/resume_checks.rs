@@ -117,6 +117,21 @@ fn ctrl_c_stops_after_the_chunk_and_resume_completes_identically() {
         "--resume",
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
+    // It says where it continues: the chunks saved before the interruption.
+    let saved = err
+        .lines()
+        .find_map(|l| l.strip_prefix("interrupted: "))
+        .and_then(|l| l.split_whitespace().next())
+        .expect("how many chunks the interruption saved")
+        .to_string();
+    let resumed = stderr(&o);
+    assert!(
+        resumed.contains(&format!(
+            "resuming from {}",
+            dir.path().join("int.partial").display()
+        )) && resumed.contains(&format!(": {saved} of ")),
+        "{resumed}"
+    );
     assert_eq!(std::fs::read(out.join("instances.csv")).unwrap(), want);
     assert!(
         !dir.path().join("int.partial").exists(),

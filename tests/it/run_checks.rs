@@ -157,3 +157,36 @@ fn merged_manifests_add_up() {
     assert_eq!(s.n_jobs(), 18);
     assert_eq!(info.instance_steps_per_s, 15.0 * 2000.0 / 5.0);
 }
+
+/// A run's chunks: the instances dealt round-robin, none larger than asked, every instance
+/// in exactly one; their runs put back in instance order.
+#[test]
+fn chunks_are_dealt_round_robin_and_put_back_in_order() {
+    use mc_study::run::checkpoint::{deal, undeal};
+    let inst: Vec<u64> = (100..110).collect();
+    let d = deal(&inst, 3);
+    assert_eq!(
+        d,
+        vec![
+            vec![100, 104, 108],
+            vec![101, 105, 109],
+            vec![102, 106],
+            vec![103, 107]
+        ]
+    );
+    assert_eq!(deal(&inst, 10), vec![inst.clone()]);
+    assert_eq!(deal(&inst, 100), vec![inst.clone()]);
+    assert_eq!(deal(&[], 4), vec![Vec::<u64>::new()]);
+    // Two runs per instance, tagged by (instance, controller) in their `ub`.
+    let tag = |i: u64, c: u64| mc_study::model::Metrics {
+        ub: Some((i * 10 + c) as f64),
+        ..Default::default()
+    };
+    let per_chunk: Vec<Vec<_>> = d
+        .iter()
+        .map(|part| part.iter().flat_map(|&i| [tag(i, 0), tag(i, 1)]).collect())
+        .collect();
+    let back = undeal(per_chunk, 2);
+    let want: Vec<_> = inst.iter().flat_map(|&i| [tag(i, 0), tag(i, 1)]).collect();
+    assert_eq!(back, want);
+}
