@@ -91,7 +91,7 @@ fn real_main(cli: Cli) -> Result<()> {
                 let png = run::sim::save_trace(&s, &spec, instance, &t, &rows)?;
                 eprintln!("trace: {} and {} (+ .svg)", t.display(), png.display());
             }
-            let json = run::sim::metrics_json(&m, kind);
+            let json = run::sim::metrics_json(&s, instance, &m, kind);
             println!("{}", serde_json::to_string_pretty(&json)?);
         }
         Cmd::Bench {

@@ -12,12 +12,14 @@ use crate::study::Study;
 #[derive(Clone, Debug, Serialize)]
 pub struct CellSummary {
     pub cell: u64,
+    #[serde(serialize_with = "stats::ser_named")]
     pub coords: Vec<(String, f64)>,
     pub controller: String,
     pub n: u64,
     pub diverged: u64,
     pub diverged_frac: f64,
     pub diverged_ci95: (f64, f64),
+    #[serde(serialize_with = "stats::ser_named")]
     pub metrics: Vec<(String, MetricSummary)>,
 }
 

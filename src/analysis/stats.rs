@@ -91,6 +91,26 @@ fn ser_opt_f64<S: serde::Serializer>(x: &Option<f64>, s: S) -> Result<S::Ok, S::
     }
 }
 
+/// A list of `(name, value)` pairs as a JSON object keyed by name, in list order (what an
+/// analyst indexes: `metrics.ub`, `coords["plant.delay"]`).
+pub fn ser_named<T: Serialize, S: serde::Serializer>(
+    v: &[(String, T)],
+    s: S,
+) -> Result<S::Ok, S::Error> {
+    s.collect_map(v.iter().map(|(k, x)| (k, x)))
+}
+
+/// Quantiles as an object keyed by their [`QUANTILES`] label (`quantiles.p95.value`).
+fn ser_quantiles<S: serde::Serializer>(v: &[Quantile], s: S) -> Result<S::Ok, S::Error> {
+    s.collect_map(v.iter().map(|q| {
+        let label = QUANTILES
+            .iter()
+            .find(|(p, _)| *p == q.p)
+            .map_or_else(|| format!("p{}", q.p * 100.0), |(_, l)| l.to_string());
+        (label, q)
+    }))
+}
+
 /// A quantile with its 95 % distribution-free interval; `+∞` where it reaches diverged
 /// runs.
 #[derive(Clone, Debug, Serialize, PartialEq)]
@@ -113,6 +133,7 @@ pub struct MetricSummary {
     /// Runs that did not diverge: what the mean is over.
     pub n_finite: u64,
     pub mean: Option<f64>,
+    #[serde(serialize_with = "ser_quantiles")]
     pub quantiles: Vec<Quantile>,
     #[serde(serialize_with = "ser_opt_f64")]
     pub max: Option<f64>,

@@ -435,6 +435,8 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
                 gm("threads")
             ),
         ),
+        ("machine", machines(m)),
+        ("started", gm("started")),
         (
             "wall time",
             format!("{} s", g(m.get("wall_s").and_then(|v| v.as_f64()))),
@@ -1137,4 +1139,31 @@ fn reading(s: &Study, cells: &[CellSummary]) -> String {
         }
     }
     out
+}
+
+/// The manifest's machines, one phrase each: "Intel Xeon, 2 logical CPUs, linux x86_64".
+fn machines(m: &serde_json::Value) -> String {
+    let list: Vec<String> = m["machines"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .map(|x| {
+            let mut p = format!(
+                "{}, {} logical CPUs, {} {}",
+                x["cpu"].as_str().unwrap_or("unknown CPU"),
+                x["logical_cpus"],
+                x["os"].as_str().unwrap_or("?"),
+                x["arch"].as_str().unwrap_or("?")
+            );
+            if let Some(a) = x["adapter"].as_str() {
+                p.push_str(&format!(", GPU {a}"));
+            }
+            p
+        })
+        .collect();
+    if list.is_empty() {
+        "not recorded".into()
+    } else {
+        list.join("; ")
+    }
 }

@@ -34,6 +34,48 @@ pub struct RunInfo {
     pub instance_steps_per_s: f64,
     /// Runs copied from an equal run rather than integrated (`engine::repeats`).
     pub copied_runs: u64,
+    /// The machines that integrated the runs (one; a merge's distinct shard machines).
+    pub machines: Vec<Machine>,
+}
+
+/// The machine a run ran on, as far as the program can tell.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Machine {
+    /// The CPU's model name (Linux: `/proc/cpuinfo`; `null` where unknown).
+    pub cpu: Option<String>,
+    /// Logical CPUs the process may use.
+    pub logical_cpus: usize,
+    pub os: String,
+    pub arch: String,
+    /// The GPU adapter, where the GPU engine ran.
+    pub adapter: Option<String>,
+}
+
+impl Machine {
+    /// This machine, with the GPU engine's `adapter` if it ran.
+    pub fn here(adapter: Option<String>) -> Machine {
+        let cpu = std::fs::read_to_string("/proc/cpuinfo").ok().and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split_once(':'))
+                .map(|(_, v)| v.trim().to_string())
+        });
+        Machine {
+            cpu,
+            logical_cpus: std::thread::available_parallelism().map_or(1, |n| n.get()),
+            os: std::env::consts::OS.to_string(),
+            arch: std::env::consts::ARCH.to_string(),
+            adapter,
+        }
+    }
+}
+
+/// `unix_s` as an RFC 3339 UTC time, `2026-12-15T18:35:08Z`.
+pub fn rfc3339(unix_s: u64) -> String {
+    humantime::format_rfc3339_seconds(
+        std::time::UNIX_EPOCH + std::time::Duration::from_secs(unix_s),
+    )
+    .to_string()
 }
 
 /// Writes the rows of `instances` (in order; `metrics` holds their runs, instance-major).
@@ -225,10 +267,12 @@ fn manifest(study: &Study, run: &RunInfo) -> serde_json::Value {
             "controllers": study.controllers.iter().map(|c| c.name()).collect::<Vec<_>>(),
             "jobs": study.n_jobs(),
             "steps_per_job": study.steps_per_job(),
+            "started": rfc3339(run.started_unix_s),
             "started_unix_s": run.started_unix_s,
             "wall_s": run.wall_s,
             "instance_steps_per_s": run.instance_steps_per_s,
             "copied_runs": run.copied_runs,
+            "machines": run.machines,
             "study_file": study.path,
             "study_resolved": study.resolved,
     })

@@ -8,7 +8,7 @@ use anyhow::Result;
 
 use crate::model::Metrics;
 use crate::results::read::{LoadError, Shard, load_shard};
-use crate::results::write::{self, RunInfo};
+use crate::results::write::{self, Machine, RunInfo};
 use crate::study::Study;
 
 /// Merges `dirs` into `out` and draws its report.
@@ -71,6 +71,19 @@ pub fn merged_info(s: &Study, manifests: &[serde_json::Value]) -> RunInfo {
         wall_s: wall,
         instance_steps_per_s: ((s.n_jobs() - copied) * s.steps_per_job()) as f64 / wall.max(1e-9),
         copied_runs: copied,
+        machines: {
+            let mut all: Vec<Machine> = Vec::new();
+            for m in manifests {
+                for x in m["machines"].as_array().into_iter().flatten() {
+                    if let Ok(x) = serde_json::from_value::<Machine>(x.clone())
+                        && !all.contains(&x)
+                    {
+                        all.push(x);
+                    }
+                }
+            }
+            all
+        },
     }
 }
 

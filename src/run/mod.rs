@@ -76,6 +76,10 @@ impl Engine {
             wall_s,
             instance_steps_per_s: rate,
             copied_runs: copied,
+            machines: vec![crate::results::write::Machine::here(match self {
+                Engine::Cpu { .. } => None,
+                Engine::Gpu(g) => Some(g.adapter.clone()),
+            })],
         }
     }
 }

@@ -83,10 +83,35 @@ pub fn save_trace(
     .map_err(anyhow::Error::msg)
 }
 
-/// One run's metrics as JSON, keyed by the registry's names.
-pub fn metrics_json(m: &Metrics, kind: ControllerKind) -> serde_json::Value {
+/// One run as JSON: which run it is (`instance`, `cell`, `sample`, and the values of the
+/// swept `coords` and `drawn` keys of that instance: `null` and `{}` for the nominal
+/// plant), then its metrics keyed by the registry's names.
+pub fn metrics_json(
+    s: &Study,
+    instance: Option<u64>,
+    m: &Metrics,
+    kind: ControllerKind,
+) -> serde_json::Value {
     let mut o = serde_json::Map::new();
     o.insert("controller".into(), kind.name().into());
+    o.insert("instance".into(), instance.into());
+    let (mut coords, mut drawn) = (serde_json::Map::new(), serde_json::Map::new());
+    if let Some(i) = instance {
+        let (cell, sample) = (s.cell_of(i), s.sample_of(i));
+        o.insert("cell".into(), cell.into());
+        o.insert("sample".into(), sample.into());
+        for (a, x) in s.sweep.iter().zip(s.cell_values(cell)) {
+            coords.insert(a.key.clone(), x.into());
+        }
+        for (r, x) in s.random.iter().zip(s.draws(sample)) {
+            drawn.insert(r.key.clone(), x.into());
+        }
+    } else {
+        o.insert("cell".into(), serde_json::Value::Null);
+        o.insert("sample".into(), serde_json::Value::Null);
+    }
+    o.insert("coords".into(), coords.into());
+    o.insert("drawn".into(), drawn.into());
     for d in &METRICS {
         let v = match (d.kind, d.get(m)) {
             (Kind::Flag, x) => serde_json::Value::Bool(x == Some(1.0)),

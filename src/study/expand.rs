@@ -374,45 +374,11 @@ pub fn resolved_toml(s: &Study) -> String {
     doc.insert("sweep".into(), Value::Table(sweep));
     let mut random = Table::new();
     for r in &s.random {
+        let (name, fields) = r.dist.fields();
         let mut t = Table::new();
-        let mut put = |k: &str, x: f64| {
-            if x.is_finite() {
-                t.insert(k.into(), f(x));
-            }
-        };
-        let name = match r.dist {
-            Dist::Uniform { min, max } => {
-                put("min", min);
-                put("max", max);
-                "uniform"
-            }
-            Dist::Normal {
-                mean,
-                std,
-                min,
-                max,
-            } => {
-                put("mean", mean);
-                put("std", std);
-                put("min", min);
-                put("max", max);
-                "normal"
-            }
-            Dist::LogNormal {
-                mu,
-                sigma,
-                min,
-                max,
-            } => {
-                put("mu", mu);
-                put("sigma", sigma);
-                if min > 0.0 {
-                    put("min", min);
-                }
-                put("max", max);
-                "lognormal"
-            }
-        };
+        for (k, x) in fields {
+            t.insert(k.into(), f(x));
+        }
         t.insert("dist".into(), Value::String(name.into()));
         random.insert(r.key.clone(), Value::Table(t));
     }

@@ -83,15 +83,16 @@ impl Study {
         for a in &self.sweep {
             writeln!(
                 o,
-                "  sweep {} over {} values: {:?}",
+                "  sweep {} over {} values ({}): {:?}",
                 a.key,
                 a.values.len(),
+                a.def.unit,
                 a.values
             )
             .ok();
         }
         for r in &self.random {
-            writeln!(o, "  random {} ~ {:?}", r.key, r.dist).ok();
+            writeln!(o, "  random {} ~ {} ({})", r.key, r.dist, r.def.unit).ok();
         }
         for n in self.inert_notes() {
             writeln!(o, "  note: {n}").ok();

@@ -46,6 +46,58 @@ pub enum Dist {
     },
 }
 
+impl Dist {
+    /// Its name and fields as a study file writes them (`uniform`, `min`, `max`; bounds
+    /// that do not truncate left out).
+    pub fn fields(&self) -> (&'static str, Vec<(&'static str, f64)>) {
+        let finite = |v: Vec<(&'static str, f64)>| -> Vec<(&'static str, f64)> {
+            v.into_iter().filter(|(_, x)| x.is_finite()).collect()
+        };
+        match *self {
+            Dist::Uniform { min, max } => ("uniform", finite(vec![("min", min), ("max", max)])),
+            Dist::Normal {
+                mean,
+                std,
+                min,
+                max,
+            } => (
+                "normal",
+                finite(vec![
+                    ("mean", mean),
+                    ("std", std),
+                    ("min", min),
+                    ("max", max),
+                ]),
+            ),
+            Dist::LogNormal {
+                mu,
+                sigma,
+                min,
+                max,
+            } => {
+                let mut v = vec![("mu", mu), ("sigma", sigma)];
+                if min > 0.0 {
+                    v.push(("min", min));
+                }
+                v.push(("max", max));
+                ("lognormal", finite(v))
+            }
+        }
+    }
+}
+
+/// As in a study file: `{ dist = "uniform", min = 0.9, max = 1.1 }`.
+impl std::fmt::Display for Dist {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        let (name, fields) = self.fields();
+        write!(f, "{{ dist = \"{name}\"")?;
+        for (k, x) in fields {
+            write!(f, ", {k} = {}", toml::Value::Float(x))?;
+        }
+        write!(f, " }}")
+    }
+}
+
 /// One randomized parameter.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RandomParam {

@@ -9,6 +9,7 @@ mod gpu_checks;
 mod inert_checks;
 mod layering;
 mod model_checks;
+mod outputs_schema;
 mod report_checks;
 mod resume_checks;
 mod rng_checks;

@@ -76,7 +76,7 @@ fn quantiles_count_a_diverged_run_as_infinite() {
     // The table writes ∞ as `inf`; JSON carries the string "inf".
     let json = serde_json::to_value(&ub).unwrap();
     assert_eq!(json["max"], "inf");
-    assert_eq!(json["quantiles"][2]["hi"], "inf");
+    assert_eq!(json["quantiles"]["p95"]["hi"], "inf");
 }
 
 #[test]
