@@ -11,7 +11,7 @@ use crate::model::metrics::{compared, metric};
 
 /// Relative tolerance per instance on ub, ise_* and ee_ub: float32 against float64. The
 /// largest difference measured on well-conditioned runs (α = 0) is 6.8e-4, on a per-joint
-/// bound of a randomized study (README, GPU engine); this is three times that, and below
+/// bound of a randomized study (docs/engines.md, GPU engine); this is three times that, and below
 /// the 2.1e-3 of a plain float32 port and the 3.0e-3 of the float32 build of the CPU
 /// model, so an engine that lost the shader's care for precision fails it.
 pub const RTOL: f64 = 2e-3;

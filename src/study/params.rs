@@ -1,7 +1,8 @@
 //! The registry of every numeric parameter a study can fix, sweep or draw: its dotted key,
 //! unit, default (docs/model.md), valid range and slot in the flat [`Params`] vector. It is the
-//! single source of truth for parsing, validation, sweeps, random draws and the README's
-//! key reference (`mc-study keys`).
+//! single source of truth for parsing, validation, sweeps, random draws and the key
+//! reference (`mc-study keys`, docs/keys.md), with [`OTHER_DEFS`] for the keys that are not
+//! numbers.
 
 /// Slots of the flat parameter vector. Per-joint parameters take two consecutive slots.
 #[allow(non_camel_case_types, clippy::upper_case_acronyms)]
@@ -399,7 +400,7 @@ pub fn closest<'a>(key: &str, valid: impl IntoIterator<Item = &'a str>) -> Vec<&
         .collect()
 }
 
-/// The key reference `mc-study keys` prints and the README carries: every numeric key
+/// The key reference `mc-study keys` prints and docs/keys.md carries: every numeric key
 /// (units, defaults, ranges), then every other key.
 pub fn markdown_reference() -> String {
     let mut s = String::from(

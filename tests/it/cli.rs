@@ -145,13 +145,13 @@ fn resolved_study_parses_back_to_the_same_study() {
 }
 
 #[test]
-fn keys_reference_in_the_readme_is_current() {
+fn keys_reference_in_the_docs_is_current() {
     let o = run(&["keys"]);
     let keys = String::from_utf8_lossy(&o.stdout).to_string();
-    let readme = include_str!("../../README.md");
+    let doc = include_str!("../../docs/keys.md");
     assert!(
-        readme.contains(&keys),
-        "README's key table is stale: paste `mc-study keys` into it"
+        doc.contains(&keys),
+        "docs/keys.md is stale: paste `mc-study keys` into it"
     );
 }
 

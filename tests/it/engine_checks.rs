@@ -252,7 +252,7 @@ fn verify_refuses_result_lists_of_different_lengths() {
 /// The GPU's float32 algorithm, run on the CPU by its twin (`engine::step`, no adapter
 /// needed), against the float64 engine on the paper's delay sweep (21 runs of 8 s): run
 /// by run within `verify`'s tolerance, which a plain float32 port (2.1e-3) and the float32
-/// build of the CPU model (3.0e-3) both exceed (README, GPU engine).
+/// build of the CPU model (3.0e-3) both exceed (docs/engines.md, GPU engine).
 #[test]
 fn gpu_algorithm_in_float32_keeps_the_reference_accuracy() {
     use mc_study::engine::verify::{ATOL, RTOL, compare};

@@ -114,7 +114,7 @@ fn gpu_matches_cpu_for_every_controller_and_both_transmissions() {
         ));
         assert!(r.pass, "{r}");
         assert_eq!(r.n, 18);
-        // The precision reached (README): per-instance relative differences of 3e-6 to
+        // The precision reached (docs/engines.md): per-instance relative differences of 3e-6 to
         // 6e-6 on these runs; a regression of the shader's deviation coordinates shows here.
         let worst = r.metrics.iter().map(|d| d.max_rel).fold(0.0, f64::max);
         assert!(worst < 1e-4, "worst relative difference {worst:e}");

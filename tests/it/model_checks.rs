@@ -402,7 +402,7 @@ fn f32_build_of_the_model_follows_the_f64_reference() {
     let (r_ub, r_ise) = (rel(m32.ub, m64.ub), rel(m32.ise[0], m64.ise[0]));
     eprintln!("f32 vs f64: ub rel {r_ub:.2e}, ise_1 rel {r_ise:.2e}");
     // A plain f32 build accumulates rounding of ~1e-7 rad per step in q over 80 000 steps
-    // (measured 3.0e-3 here, README: GPU engine). This bounds the build as sane (a wrong
+    // (measured 3.0e-3 here, docs/engines.md: GPU engine). This bounds the build as sane (a wrong
     // cast or a lost term is off by far more), not as the GPU's target.
     assert!(r_ub < 5e-2 && r_ise < 5e-2, "ub {r_ub:e}, ise {r_ise:e}");
 }
