@@ -77,6 +77,9 @@ fn real_main(cli: Cli) -> Result<()> {
             adapter,
         } => {
             let s = study::validate::load(&study, &sets)?;
+            if let Some(t) = &trace {
+                run::sim::check_trace_path(&study, t)?;
+            }
             let spec = run::sim::spec(&s, controller.as_deref(), instance)?;
             let kind = spec.controller.kind;
             let (m, rows) = run::sim::run(

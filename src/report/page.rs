@@ -79,13 +79,15 @@ pub(crate) fn axis_label(a: &Axis) -> String {
 
 /// Writes `report.md` and `charts/` into the results folder; returns the report's path.
 pub fn generate(res: &Results) -> Result<PathBuf, String> {
+    crate::results::write::replace_report(&res.dir, |into| generate_into(res, into))
+        .map_err(|e| format!("{e:#}"))
+}
+
+/// Writes `report.md` and `charts/` of `res` into the folder `into`.
+fn generate_into(res: &Results, into: &Path) -> Result<(), String> {
     let s = &res.study;
-    let dir = &res.dir;
+    let dir = into;
     let charts = dir.join("charts");
-    if charts.exists() {
-        std::fs::remove_dir_all(&charts)
-            .map_err(|e| format!("cannot replace {}: {e}", charts.display()))?;
-    }
     std::fs::create_dir_all(&charts)
         .map_err(|e| format!("cannot create {}: {e}", charts.display()))?;
     let cells = cell_summaries(s, &res.metrics);
@@ -510,7 +512,7 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
         md.push_str(&margins_section(s, &margins));
     }
     writeln!(md, "\n## Worst runs\n").ok();
-    md.push_str(&worst_section(res, &mut figs)?);
+    md.push_str(&worst_section(res, &charts, &mut figs)?);
     writeln!(md, "\n## Linear stability of the nominal loop\n").ok();
     md.push_str(&stability_summary(s, linear, &cells));
     writeln!(md, "\n## Charts\n").ok();
@@ -518,7 +520,7 @@ pub fn generate(res: &Results) -> Result<PathBuf, String> {
     writeln!(md, "Per-instance results: [instances.csv](instances.csv); per cell: [cells.csv](cells.csv); the worst runs: [worst_runs.csv](worst_runs.csv); machine-readable: [summary.json](summary.json), [manifest.json](manifest.json); the study as run: [study.toml](study.toml).").ok();
     let path = dir.join("report.md");
     std::fs::write(&path, md).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
-    Ok(path)
+    Ok(())
 }
 
 /// Per controller: in how many cells the linear nominal loop is stable, the range of ρ, and
@@ -820,7 +822,11 @@ fn cell_label(s: &Study, cell: u64) -> String {
 
 /// Per controller, its worst runs with their cell, draws and the command that replays
 /// each; the trace of the worst, drawn from the saved `worst/<controller>.csv`.
-fn worst_section(res: &Results, figs: &mut Vec<(String, PathBuf)>) -> Result<String, String> {
+fn worst_section(
+    res: &Results,
+    charts: &Path,
+    figs: &mut Vec<(String, PathBuf)>,
+) -> Result<String, String> {
     let s = &res.study;
     let backend = res.manifest["backend"].as_str().unwrap_or("cpu");
     let mut out = format!(
@@ -857,7 +863,7 @@ fn worst_section(res: &Results, figs: &mut Vec<(String, PathBuf)>) -> Result<Str
             worst.iter().find(|w| w.controller == c.name()),
             res.worst_traces.iter().find(|(n, _)| n == c.name()),
         ) {
-            let stem = res.dir.join("charts").join(format!("worst_{}", c.name()));
+            let stem = charts.join(format!("worst_{}", c.name()));
             let at = cell_label(s, w.cell);
             let every = rows
                 .get(1)

@@ -1,8 +1,9 @@
 //! The results folder, the one format between a run and everything after it: `write`
 //! fills one (or a shard's) atomically, `read` loads one back and checks it against its
-//! `study.toml`. Columns are named by the metric registry (`model::metrics::METRICS`) and
+//! `study.toml`; `folder` marks and locks the folders the tool writes. Columns are named by the metric registry (`model::metrics::METRICS`) and
 //! read by name.
 
+pub mod folder;
 pub mod read;
 pub mod trace;
 pub mod write;

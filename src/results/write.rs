@@ -5,8 +5,10 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+use anyhow::Context;
 use serde::Serialize;
 
+pub use super::folder::Kind;
 use super::{LINEAR_STABILITY, LinearStability};
 use crate::analysis::aggregate::{CellSummary, cell_summaries, controller_summaries};
 use crate::analysis::stats::QUANTILES;
@@ -170,8 +172,8 @@ fn write_cells(study: &Study, cells: &[CellSummary], w: impl Write) -> std::io::
 /// Error writing results.
 #[derive(Debug, thiserror::Error)]
 pub enum WriteError {
-    #[error("results folder {0} exists; pass --force to replace it")]
-    Exists(PathBuf),
+    #[error(transparent)]
+    Folder(#[from] super::folder::FolderError),
     #[error("cannot write results to {path}")]
     Io {
         path: PathBuf,
@@ -186,12 +188,10 @@ pub(crate) fn io(path: &Path) -> impl FnOnce(std::io::Error) -> WriteError + '_ 
     }
 }
 
-/// Refuses an existing folder unless `force` (checked before simulating).
-pub fn check_out(out: &Path, force: bool) -> Result<(), WriteError> {
-    if out.exists() && !force {
-        return Err(WriteError::Exists(out.to_path_buf()));
-    }
-    Ok(())
+/// Refuses to write `out` as a folder of `kind` where it exists, unless `force` and it is
+/// such a folder the tool wrote (checked before simulating; `folder::check_replace`).
+pub fn check_out(out: &Path, force: bool, kind: Kind) -> Result<(), WriteError> {
+    Ok(super::folder::check_replace(out, force, &[kind])?)
 }
 
 /// Fills a temporary sibling folder with `fill`, then renames it into place, so a failure
@@ -199,9 +199,10 @@ pub fn check_out(out: &Path, force: bool) -> Result<(), WriteError> {
 pub fn atomic_dir(
     out: &Path,
     force: bool,
+    kind: Kind,
     fill: impl FnOnce(&Path) -> Result<(), WriteError>,
 ) -> Result<(), WriteError> {
-    check_out(out, force)?;
+    check_out(out, force, kind)?;
     let parent = out
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
@@ -217,6 +218,7 @@ pub fn atomic_dir(
             std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
         }
         std::fs::create_dir(&tmp).map_err(io(&tmp))?;
+        super::folder::mark(&tmp, kind).map_err(io(&tmp))?;
         fill(&tmp)
     })();
     if let Err(e) = result {
@@ -237,6 +239,49 @@ pub fn atomic_dir(
         return Err(io(out)(e));
     }
     Ok(())
+}
+
+/// Replaces the report of the results folder `dir` (`report.md` and `charts/`): `fill`
+/// writes them into a temporary folder inside `dir`, and only then are they moved into
+/// place, so a report that fails leaves the old one whole. Only a folder the tool wrote
+/// is touched (the caller holds its lock). Returns the path of `report.md`.
+pub fn replace_report(
+    dir: &Path,
+    fill: impl FnOnce(&Path) -> Result<(), String>,
+) -> anyhow::Result<PathBuf> {
+    use super::folder::{FolderError, kind_of};
+    if kind_of(dir) != Some(Kind::Results) {
+        return Err(FolderError::NotOurs(dir.to_path_buf()).into());
+    }
+    let tmp = dir.join(format!(".report.tmp-{}", std::process::id()));
+    let old = dir.join(format!(".charts.old-{}", std::process::id()));
+    let ctx = |p: &Path| format!("cannot write the report in {}", p.display());
+    let staged = (|| -> anyhow::Result<()> {
+        if tmp.exists() {
+            std::fs::remove_dir_all(&tmp).with_context(|| ctx(&tmp))?;
+        }
+        std::fs::create_dir(&tmp).with_context(|| ctx(&tmp))?;
+        fill(&tmp).map_err(anyhow::Error::msg)
+    })();
+    if let Err(e) = staged {
+        let _ = std::fs::remove_dir_all(&tmp);
+        return Err(e);
+    }
+    let charts = dir.join("charts");
+    let swap = (|| -> anyhow::Result<()> {
+        if charts.exists() {
+            std::fs::rename(&charts, &old).with_context(|| ctx(&charts))?;
+        }
+        std::fs::rename(tmp.join("charts"), &charts).with_context(|| ctx(&charts))?;
+        std::fs::rename(tmp.join("report.md"), dir.join("report.md")).with_context(|| ctx(dir))
+    })();
+    if swap.is_err() && !charts.exists() && old.exists() {
+        let _ = std::fs::rename(&old, &charts);
+    }
+    let _ = std::fs::remove_dir_all(&old);
+    let _ = std::fs::remove_dir_all(&tmp);
+    swap?;
+    Ok(dir.join("report.md"))
 }
 
 fn create(dir: &Path, name: &str) -> Result<std::io::BufWriter<std::fs::File>, WriteError> {
@@ -350,7 +395,7 @@ pub fn write_all(
     force: bool,
 ) -> Result<(), WriteError> {
     let linear = &derived.linear;
-    atomic_dir(out, force, |tmp| {
+    atomic_dir(out, force, Kind::Results, |tmp| {
         let worst = worst_runs(study, metrics, WORST_K);
         write_worst(study, &worst, &run.backend, create(tmp, "worst_runs.csv")?)
             .map_err(io(&tmp.join("worst_runs.csv")))?;
@@ -397,7 +442,7 @@ pub fn write_shard(
     run: &RunInfo,
     force: bool,
 ) -> Result<(), WriteError> {
-    atomic_dir(out, force, |tmp| {
+    atomic_dir(out, force, Kind::Shard, |tmp| {
         let inst = study.shard_instances(shard.0, shard.1);
         write_instances(study, &inst, metrics, create(tmp, "instances.csv")?)
             .map_err(io(&tmp.join("instances.csv")))?;

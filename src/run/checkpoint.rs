@@ -78,6 +78,10 @@ pub enum ChunkError {
     },
     #[error(transparent)]
     Load(#[from] LoadError),
+    #[error(
+        "{0} is where this run's checkpoint goes, but it is not a checkpoint mc-study wrote (no .mc-study marker): refusing to use or delete it; move it away or choose another --out"
+    )]
+    NotOurs(PathBuf),
 }
 
 /// Where the checkpoint of the run writing `out` lives: `<out>.partial`.
@@ -127,6 +131,13 @@ impl Partial {
     ) -> Result<Partial, ChunkError> {
         let dir = partial_dir(out);
         if dir.exists() {
+            // Only a checkpoint the tool wrote is resumed or replaced (`results/foo.partial`
+            // could be another study's results folder, or a user's).
+            if crate::results::folder::kind_of(&dir)
+                != Some(crate::results::folder::Kind::Checkpoint)
+            {
+                return Err(ChunkError::NotOurs(dir));
+            }
             if force && !resume {
                 std::fs::remove_dir_all(&dir).map_err(io(&dir))?;
             } else if resume {
@@ -161,6 +172,8 @@ impl Partial {
         }
         let chunk = chunk.unwrap_or(default_chunk).max(1);
         std::fs::create_dir_all(&dir).map_err(io(&dir))?;
+        crate::results::folder::mark(&dir, crate::results::folder::Kind::Checkpoint)
+            .map_err(io(&dir))?;
         write_atomic(&dir.join("study.toml"), study.resolved.as_bytes())?;
         write_atomic(&dir.join("chunk.txt"), format!("{chunk}\n").as_bytes())?;
         Ok(Partial { dir, chunk })

@@ -154,7 +154,7 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
     write::write_all(&p.out, s, &metrics, &derived, &info, args.force)?;
     partial.remove();
     // The report is built from the saved folder, exactly as `mc-study report` rebuilds it.
-    let report = super::report(&p.out).map_err(|e| {
+    let report = super::report_held(&p.out).map_err(|e| {
         anyhow::anyhow!(
             "the results are saved in {}, but the report failed: {e:#}",
             p.out.display()

@@ -14,7 +14,8 @@ use crate::study::Study;
 /// Merges `dirs` into `out` and draws its report.
 pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<()> {
     let (s, metrics, manifests) = assemble(dirs)?;
-    write::check_out(out, force)?;
+    write::check_out(out, force, write::Kind::Results)?;
+    let _lock = crate::results::folder::Lock::take(out)?;
     let info = merged_info(&s, &manifests);
     // The worst runs are traced again on the engine the shards ran on.
     let on_gpu = manifests
@@ -28,7 +29,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<()> {
     let engine = super::plan::open_engine(&s, backend, None, 0)?;
     let derived = super::derive(&s, &engine, &metrics)?;
     write::write_all(out, &s, &metrics, &derived, &info, force)?;
-    super::report(out)?;
+    super::report_held(out)?;
     eprintln!("merged {} shards: {} runs", dirs.len(), metrics.len());
     Ok(())
 }

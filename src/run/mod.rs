@@ -96,6 +96,16 @@ pub fn threads(threads: usize) -> usize {
 /// `mc-study report DIR`: loads the saved results folder and draws `report.md` and
 /// `charts/` from it; returns the report's path.
 pub fn report(dir: &std::path::Path) -> anyhow::Result<std::path::PathBuf> {
+    if !dir.is_dir() {
+        // Says what is wrong with it, before a lock file is made beside it.
+        crate::results::read::load(dir)?;
+    }
+    let _lock = crate::results::folder::Lock::take(dir)?;
+    report_held(dir)
+}
+
+/// [`report`] by a process that already holds `dir`'s lock (a run, a merge).
+pub fn report_held(dir: &std::path::Path) -> anyhow::Result<std::path::PathBuf> {
     let res = crate::results::read::load(dir)?;
     crate::report::page::generate(&res).map_err(anyhow::Error::msg)
 }

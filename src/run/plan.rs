@@ -45,6 +45,8 @@ pub struct RunArgs {
 
 /// A run, planned.
 pub struct Plan {
+    /// This process's exclusive hold on `out` and its checkpoint, for the whole run.
+    pub lock: crate::results::folder::Lock,
     pub study: Study,
     pub out: PathBuf,
     pub shard: Option<(u64, u64)>,
@@ -74,7 +76,13 @@ pub fn plan(args: &RunArgs, env: &dyn Fn(&str) -> Option<String>) -> Result<Plan
             out.display()
         );
     }
-    crate::results::write::check_out(&out, args.force)?;
+    let kind = if shard.is_some() {
+        crate::results::write::Kind::Shard
+    } else {
+        crate::results::write::Kind::Results
+    };
+    crate::results::write::check_out(&out, args.force, kind)?;
+    let lock = crate::results::folder::Lock::take(&out)?;
     let engine = open_engine(&s, args.backend, args.adapter.as_deref(), args.threads)?;
     let default_chunk = default_chunk(
         instances.len() as u64,
@@ -82,6 +90,7 @@ pub fn plan(args: &RunArgs, env: &dyn Fn(&str) -> Option<String>) -> Result<Plan
         engine.hardware_gpu(),
     );
     Ok(Plan {
+        lock,
         study: s,
         out,
         shard,

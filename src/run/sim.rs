@@ -55,6 +55,52 @@ pub fn run(
     engine.run_one(s, spec, traced, every)
 }
 
+/// Checks, before anything runs, that `--trace path` may be written for the study file
+/// `study`: a `.csv` file (its charts go beside it as `.png` and `.svg`), not the study file,
+/// and, where it exists, a trace this tool wrote (its header is the trace's header).
+pub fn check_trace_path(study: &Path, path: &Path) -> Result<()> {
+    if !path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("csv"))
+    {
+        bail!(
+            "--trace {}: the trace is a CSV file and its name must end in .csv (its charts are written beside it, as .png and .svg)",
+            path.display()
+        );
+    }
+    let same = |a: &Path, b: &Path| match (a.canonicalize(), b.canonicalize()) {
+        (Ok(x), Ok(y)) => x == y,
+        _ => false,
+    };
+    if same(study, path) {
+        bail!(
+            "--trace {}: that is the study file; choose another name",
+            path.display()
+        );
+    }
+    if let Ok(meta) = std::fs::symlink_metadata(path) {
+        let header = crate::results::trace::TRACE_COLUMNS.join(",");
+        let first = meta
+            .is_file()
+            .then(|| std::fs::read(path).ok())
+            .flatten()
+            .map(|b| {
+                String::from_utf8_lossy(&b)
+                    .lines()
+                    .next()
+                    .unwrap_or("")
+                    .to_string()
+            });
+        if first.as_deref() != Some(header.as_str()) {
+            bail!(
+                "--trace {}: the file exists and is not a trace mc-study wrote; refusing to overwrite it (choose another name, or remove it)",
+                path.display()
+            );
+        }
+    }
+    Ok(())
+}
+
 /// Writes the trace of `spec` (instance `instance`, or the nominal plant) to `path` as
 /// CSV and draws it beside (`.png`, `.svg`); returns the PNG's path.
 pub fn save_trace(

@@ -20,7 +20,8 @@ pub fn stability(s: &Study, out: &Path, force: bool, max_delay: f64) -> Result<(
     if !(max_delay > 0.0 && max_delay <= 2.0) {
         bail!("--max-delay {max_delay} is out of range: expected a delay in (0, 2] s");
     }
-    crate::results::write::check_out(out, force)?;
+    crate::results::write::check_out(out, force, crate::results::write::Kind::Stability)?;
+    let _lock = crate::results::folder::Lock::take(out)?;
     let t0 = Instant::now();
     let a = StudyStability::of(s, max_delay).map_err(anyhow::Error::msg)?;
     let md = crate::report::stability::write(s, &a, out, force, max_delay)

@@ -88,6 +88,7 @@ fn run_writes_results_and_refuses_to_overwrite_without_force() {
     assert_eq!(
         files,
         [
+            ".mc-study",
             "cells.csv",
             "charts",
             "instances.csv",
@@ -199,6 +200,7 @@ fn a_full_disk_is_a_clear_error_and_earlier_results_stay_intact() {
     let out = mnt.join("res");
     std::fs::create_dir(&out).unwrap();
     std::fs::write(out.join("instances.csv"), "earlier results\n").unwrap();
+    std::fs::write(out.join(".mc-study"), "mc-study results\n").unwrap();
     let o = run(&[
         "run",
         p.to_str().unwrap(),

@@ -6,6 +6,7 @@ mod determinism;
 mod engine_checks;
 mod fuzz_checks;
 mod gpu_checks;
+mod hostile_checks;
 mod inert_checks;
 mod layering;
 mod model_checks;

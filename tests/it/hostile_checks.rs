@@ -1,0 +1,269 @@
+//! What a careless or hostile user cannot do: replace or delete anything the tool did not
+//! write (`--force` or not), write one output from two processes, overwrite a study file
+//! with a trace. Each case failed before the folder marker and the lock.
+
+use std::path::Path;
+
+use crate::common::{bin, run, stderr, write};
+
+const TINY: &str = "[study]\nname = \"tiny\"\nsamples = 2\ncontrollers = [\"adrc_predictor\"]\n[sim]\nduration = 0.2\nwindow = 0.1\n";
+
+fn listing(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn force_never_replaces_a_folder_or_file_the_tool_did_not_write() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(dir.path(), "s.toml", TINY);
+    // A user's own folder.
+    let mine = dir.path().join("thesis");
+    std::fs::create_dir(&mine).unwrap();
+    std::fs::write(mine.join("chapter1.tex"), "precious").unwrap();
+    let o = run(&[
+        "run",
+        p.to_str().unwrap(),
+        "--out",
+        mine.to_str().unwrap(),
+        "--force",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("is not a folder mc-study wrote"),
+        "{}",
+        stderr(&o)
+    );
+    assert_eq!(
+        std::fs::read_to_string(mine.join("chapter1.tex")).unwrap(),
+        "precious"
+    );
+    // The study file itself.
+    let o = run(&[
+        "run",
+        p.to_str().unwrap(),
+        "--out",
+        p.to_str().unwrap(),
+        "--force",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("is a file, not a folder"),
+        "{}",
+        stderr(&o)
+    );
+    assert_eq!(std::fs::read_to_string(&p).unwrap(), TINY);
+    // `.` and `/` name no folder to write.
+    for out in [".", "/"] {
+        let o = run(&["run", p.to_str().unwrap(), "--out", out, "--force"]);
+        assert_eq!(o.status.code(), Some(2), "{out}");
+        assert!(
+            stderr(&o).contains("does not name a folder"),
+            "{}",
+            stderr(&o)
+        );
+    }
+    // Nothing was left behind by any of these.
+    assert_eq!(listing(dir.path()), ["s.toml", "thesis"]);
+    // A stability folder is not a results folder, nor the reverse.
+    let st = dir.path().join("st");
+    let o = run(&[
+        "stability",
+        p.to_str().unwrap(),
+        "--out",
+        st.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = run(&[
+        "run",
+        p.to_str().unwrap(),
+        "--out",
+        st.to_str().unwrap(),
+        "--force",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("is a stability folder, not a results folder"),
+        "{}",
+        stderr(&o)
+    );
+    // `report` writes only into a results folder.
+    let o = run(&["report", mine.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(listing(&mine), ["chapter1.tex"]);
+}
+
+#[test]
+fn a_run_never_deletes_a_checkpoint_it_did_not_write() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(dir.path(), "s.toml", TINY);
+    // results/foo.partial happens to be another study's finished results folder.
+    let other = write(dir.path(), "o.toml", &TINY.replace("tiny", "other"));
+    let out = dir.path().join("foo");
+    let partial = dir.path().join("foo.partial");
+    let o = run(&[
+        "run",
+        other.to_str().unwrap(),
+        "--out",
+        partial.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let before = std::fs::read(partial.join("instances.csv")).unwrap();
+    let o = run(&[
+        "run",
+        p.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--force",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("not a checkpoint mc-study wrote"),
+        "{}",
+        stderr(&o)
+    );
+    assert_eq!(
+        std::fs::read(partial.join("instances.csv")).unwrap(),
+        before
+    );
+    assert!(!out.exists());
+}
+
+#[test]
+fn a_second_process_on_the_same_output_is_refused_and_names_the_first() {
+    let dir = tempfile::tempdir().unwrap();
+    // Long enough to still be running when the second starts.
+    let slow = write(
+        dir.path(),
+        "slow.toml",
+        "[study]\nname = \"slow\"\nsamples = 64\n[sim]\nduration = 4.0\n",
+    );
+    let fast = write(dir.path(), "fast.toml", TINY);
+    let out = dir.path().join("res");
+    let mut first = bin()
+        .args([
+            "run",
+            slow.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--chunk",
+            "8",
+        ])
+        .stderr(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let lock = dir.path().join(".res.lock");
+    let t0 = std::time::Instant::now();
+    while !(lock.exists() && std::fs::read_to_string(&lock).is_ok_and(|s| !s.is_empty())) {
+        assert!(
+            t0.elapsed().as_secs() < 60,
+            "the first run never took its lock"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let o = run(&[
+        "run",
+        fast.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--force",
+    ]);
+    let err = stderr(&o);
+    let _ = first.kill();
+    let _ = first.wait();
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains(&format!("another mc-study process (PID {})", first.id())),
+        "{err}"
+    );
+    // The killed run left its lock file, but no lock: the next run goes ahead.
+    assert!(lock.exists(), "a killed process leaves its lock file");
+    let o = run(&[
+        "run",
+        fast.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--force",
+    ]);
+    assert!(
+        o.status.success(),
+        "a stale lock file is in the way: {}",
+        stderr(&o)
+    );
+    assert!(!lock.exists(), "a finished run removes its lock file");
+    let inst = std::fs::read_to_string(out.join("instances.csv")).unwrap();
+    assert_eq!(inst.lines().count(), 1 + 2, "only the second study's rows");
+}
+
+#[test]
+fn sim_trace_never_overwrites_the_study_or_a_file_of_another_kind() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(dir.path(), "s.toml", TINY);
+    let o = run(&["sim", p.to_str().unwrap(), "--trace", p.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("must end in .csv"), "{}", stderr(&o));
+    let png = dir.path().join("out.png");
+    let o = run(&["sim", p.to_str().unwrap(), "--trace", png.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    let data = write(dir.path(), "data.csv", "a,b\n1,2\n");
+    let o = run(&[
+        "sim",
+        p.to_str().unwrap(),
+        "--trace",
+        data.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("not a trace mc-study wrote"),
+        "{}",
+        stderr(&o)
+    );
+    assert_eq!(std::fs::read_to_string(&data).unwrap(), "a,b\n1,2\n");
+    assert_eq!(std::fs::read_to_string(&p).unwrap(), TINY);
+    // A trace may replace an earlier trace, and its charts go beside it.
+    let t = dir.path().join("t.csv");
+    for _ in 0..2 {
+        let o = run(&["sim", p.to_str().unwrap(), "--trace", t.to_str().unwrap()]);
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    assert!(dir.path().join("t.png").is_file() && dir.path().join("t.svg").is_file());
+}
+
+#[test]
+fn report_replaces_its_charts_only_once_the_new_ones_are_drawn() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(dir.path(), "s.toml", TINY);
+    let out = dir.path().join("res");
+    let o = run(&["run", p.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let before = listing(&out.join("charts"));
+    let report = std::fs::read(out.join("report.md")).unwrap();
+    // A report that cannot be drawn (the saved stability no longer fits the study) fails
+    // and leaves the old report and charts as they were.
+    let ls = out.join("linear_stability.json");
+    let saved = std::fs::read(&ls).unwrap();
+    std::fs::write(&ls, "{\"controllers\": []}").unwrap();
+    let o = run(&["report", out.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert_eq!(listing(&out.join("charts")), before);
+    assert_eq!(std::fs::read(out.join("report.md")).unwrap(), report);
+    std::fs::write(&ls, saved).unwrap();
+    let o = run(&["report", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(std::fs::read(out.join("report.md")).unwrap(), report);
+    assert_eq!(listing(&out.join("charts")), before);
+    // No temporary folder or lock file is left in the folder or beside it.
+    assert!(
+        listing(&out)
+            .iter()
+            .all(|f| !f.contains("tmp") && !f.contains("old")),
+        "{:?}",
+        listing(&out)
+    );
+    assert_eq!(listing(dir.path()), ["res", "s.toml"]);
+}
