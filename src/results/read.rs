@@ -157,10 +157,13 @@ pub fn load_shard(dir: &Path) -> Result<Shard, LoadError> {
         })
     };
     let (index, count) = (field("index")?, field("count")?);
-    if count == 0 || index >= count {
+    if count == 0 || index >= count || count > study.n_instances() {
         return Err(LoadError::Bad(
             mpath,
-            format!("shard {index} of {count} is not a valid shard"),
+            format!(
+                "shard {index} of {count} is not a valid shard of a study with {} instances",
+                study.n_instances()
+            ),
         ));
     }
     let inst = study.shard_instances(index, count);

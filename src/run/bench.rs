@@ -14,7 +14,15 @@ pub fn bench_study(instances: u64, duration: f64) -> Result<Study> {
     let text = format!(
         "[study]\nname = \"bench\"\nsamples = {instances}\ncontrollers = [\"adrc_predictor\"]\n[sim]\nduration = {duration:?}\n[random]\n\"plant.m2\" = {{ dist = \"uniform\", min = 0.55, max = 0.65 }}\n"
     );
-    Ok(study::validate::from_str("<bench>", &text, &[])?)
+    // Errors name the flags, not the study text built from them.
+    study::validate::from_str("<bench>", &text, &[]).map_err(|e| {
+        let flag = if e.key.contains("samples") {
+            "--instances"
+        } else {
+            "--duration"
+        };
+        anyhow::anyhow!("bench {flag}: {}", e.message)
+    })
 }
 
 /// Runs the benchmark and prints its lines to stdout.

@@ -31,7 +31,7 @@ pub struct RunArgs {
     #[arg(long)]
     pub force: bool,
     /// Run only shard K of N (`K/N`, K from 0), or take the shard from the cluster
-    /// engine: `slurm` (SLURM_ARRAY_TASK_ID/_MIN/_COUNT) or `k8s/N`
+    /// engine: `slurm` (SLURM_ARRAY_TASK_ID/_MIN/_STEP/_COUNT) or `k8s/N`
     /// (JOB_COMPLETION_INDEX). Results go to results/<name>.shard-K-of-N.
     #[arg(long)]
     pub shard: Option<String>,
@@ -66,6 +66,15 @@ pub fn plan(args: &RunArgs, env: &dyn Fn(&str) -> Option<String>) -> Result<Plan
         .map(|x| parse_shard(x, env))
         .transpose()?;
     let out = args.out.clone().unwrap_or_else(|| default_out(&s, shard));
+    if let Some((_, n)) = shard
+        && n > s.n_instances()
+    {
+        bail!(
+            "--shard: {n} shards for {} instances would leave shards with nothing to run; use at most {} shards",
+            s.n_instances(),
+            s.n_instances()
+        );
+    }
     let instances = match shard {
         Some((k, n)) => s.shard_instances(k, n),
         None => (0..s.n_instances()).collect(),
@@ -193,12 +202,23 @@ pub fn parse_shard(spec: &str, env: &dyn Fn(&str) -> Option<String>) -> Result<(
             None => 0,
         };
         let n = num("SLURM_ARRAY_TASK_COUNT", &var("SLURM_ARRAY_TASK_COUNT")?)?;
-        (
-            id.checked_sub(min).with_context(|| {
-                format!("SLURM_ARRAY_TASK_ID {id} is below SLURM_ARRAY_TASK_MIN {min}")
-            })?,
-            n,
-        )
+        // `--array=0-15:2` runs tasks 0, 2, …, 14: the shard is the task's position.
+        let step = match env("SLURM_ARRAY_TASK_STEP") {
+            Some(v) => num("SLURM_ARRAY_TASK_STEP", &v)?,
+            None => 1,
+        };
+        if step == 0 {
+            bail!("SLURM_ARRAY_TASK_STEP is 0: expected a step of at least 1");
+        }
+        let off = id.checked_sub(min).with_context(|| {
+            format!("SLURM_ARRAY_TASK_ID {id} is below SLURM_ARRAY_TASK_MIN {min}")
+        })?;
+        if off % step != 0 {
+            bail!(
+                "SLURM_ARRAY_TASK_ID {id} is not on the array's grid (SLURM_ARRAY_TASK_MIN {min}, SLURM_ARRAY_TASK_STEP {step})"
+            );
+        }
+        (off / step, n)
     } else if let Some(n) = spec.strip_prefix("k8s/") {
         (
             num("JOB_COMPLETION_INDEX", &var("JOB_COMPLETION_INDEX")?)?,

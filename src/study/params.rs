@@ -180,7 +180,7 @@ impl ParamDef {
         if !x.is_finite() || !lo_ok || x > self.hi {
             return Err(format!(
                 "{} is out of range: expected a value in {}{}, {}] {}",
-                x,
+                num_text(x),
                 if self.lo_open { "(" } else { "[" },
                 self.lo,
                 self.hi,
@@ -189,7 +189,8 @@ impl ParamDef {
         }
         if self.slot == P::COUNTS && (x.fract() != 0.0 || (x != 0.0 && x < 4.0)) {
             return Err(format!(
-                "{x} is not valid: expected 0 (off) or an integer count of at least 4"
+                "{} is not valid: expected 0 (off) or an integer count of at least 4",
+                num_text(x)
             ));
         }
         Ok(())
@@ -441,5 +442,16 @@ pub fn law_gains(p: &Params, law: crate::model::controller::Law) -> [[f64; 2]; 3
             p.joint(P::PID_KD1),
             p.joint(P::PID_KI1),
         ],
+    }
+}
+
+/// A number as an error message shows it: plainly where that is short, in exponent form
+/// otherwise (`1e308`, not 309 digits; `5e-324`).
+pub fn num_text(x: f64) -> String {
+    let plain = format!("{x}");
+    if plain.len() <= 16 {
+        plain
+    } else {
+        format!("{x:e}")
     }
 }

@@ -188,6 +188,17 @@ pub fn parse(path: &str, text: &str, sets: &[String]) -> Result<Doc, StudyError>
             ));
         };
         let (k, v) = (k.trim(), v.trim());
+        if s.contains(['\n', '\r']) {
+            sources
+                .sets
+                .push((s.replace(['\n', '\r'], " "), String::new()));
+            return Err(sources.error(
+                &Origin::Set(i),
+                0..0,
+                k,
+                "a --set value is one TOML value on one line (this one holds a line break)",
+            ));
+        }
         let as_value = format!("{k} = {v}");
         let as_string = format!("{k} = {}", toml::Value::String(v.to_string()));
         let (toml_text, parsed) = match parse_toml(&as_value) {

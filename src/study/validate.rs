@@ -15,13 +15,27 @@ use crate::model::{ControllerKind, Reference};
 /// Reads, parses and validates a study file with `--set` overrides.
 pub fn load(path: &Path, sets: &[String]) -> Result<Study, StudyError> {
     let shown = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|e| StudyError {
+    let fail = |message: String| StudyError {
         location: shown.clone(),
         key: String::new(),
-        message: format!("cannot read the study file: {e}"),
+        message,
         snippet: String::new(),
         line: 0,
-    })?;
+    };
+    let mut bytes = Vec::new();
+    std::fs::File::open(path)
+        .and_then(|f| {
+            std::io::Read::read_to_end(&mut std::io::Read::take(f, MAX_STUDY_BYTES + 1), &mut bytes)
+        })
+        .map_err(|e| fail(format!("cannot read the study file: {e}")))?;
+    if bytes.len() as u64 > MAX_STUDY_BYTES {
+        return Err(fail(format!(
+            "the study file is larger than {} KiB: is it a study file?",
+            MAX_STUDY_BYTES / 1024
+        )));
+    }
+    let text = String::from_utf8(bytes)
+        .map_err(|e| fail(format!("the study file is not UTF-8 text: {e}")))?;
     from_str(&shown, &text, sets)
 }
 
@@ -128,6 +142,12 @@ fn check(doc: &Doc, it: &Item, key: &str, d: &ParamDef, x: f64) -> Result<f64, S
     Ok(x)
 }
 
+/// Most values one sweep axis may have (checked before any is made).
+pub const MAX_AXIS: usize = 1_000_000;
+
+/// Largest study file read (a study is a few kilobytes; this keeps `/dev/zero` out).
+pub const MAX_STUDY_BYTES: u64 = 1 << 20;
+
 /// Most (instance, controller) runs one study may have (each result takes ~150 bytes).
 pub const MAX_RUNS: u64 = 20_000_000;
 
@@ -170,7 +190,10 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
                         return Err(doc.err(
                             it,
                             key,
-                            &format!("{x} is out of range: expected a bound > 0 in rad"),
+                            &format!(
+                                "{} is out of range: expected a bound > 0 in rad",
+                                params::num_text(x)
+                            ),
                         ));
                     }
                     ub_threshold = x;
@@ -181,7 +204,10 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
                         return Err(doc.err(
                             it,
                             key,
-                            &format!("{x} is out of range: expected a probability in (0, 1)"),
+                            &format!(
+                                "{} is out of range: expected a probability in (0, 1)",
+                                params::num_text(x)
+                            ),
                         ));
                     }
                     p_fail_max = x;
@@ -564,6 +590,13 @@ fn table_nums<'a>(
             ));
         }
         if let Some(x) = as_num(v) {
+            if !x.is_finite() {
+                return Err(doc.err(
+                    it,
+                    key,
+                    &format!("field `{k}`: expected a finite number, found {x}"),
+                ));
+            }
             out.push((k.as_str(), x, v));
         } else if k != "dist" && k != "scale" {
             return Err(doc.err(
@@ -628,6 +661,16 @@ fn sweep_random(doc: &Doc) -> Result<(Vec<Axis>, Vec<RandomParam>), StudyError> 
                 {
                     return Err(doc.err(it, key, &format!("steps = {steps}: expected an integer of at least 1 (0 steps would be an empty sweep)")));
                 }
+                if steps > MAX_AXIS as f64 {
+                    return Err(doc.err(
+                        it,
+                        key,
+                        &format!(
+                            "steps = {}: at most {MAX_AXIS} values per axis",
+                            params::num_text(steps)
+                        ),
+                    ));
+                }
                 let log = match t.get("scale") {
                     None => false,
                     Some(Value::String(s)) if s == "linear" => false,
@@ -670,15 +713,28 @@ fn sweep_random(doc: &Doc) -> Result<(Vec<Axis>, Vec<RandomParam>), StudyError> 
                 ));
             }
         };
-        for (i, x) in values.iter().enumerate() {
+        if values.len() > MAX_AXIS {
+            return Err(doc.err(
+                it,
+                key,
+                &format!("{} values: at most {MAX_AXIS} per axis", values.len()),
+            ));
+        }
+        for x in &values {
             check(doc, it, key, d, *x)?;
-            if values[..i].contains(x) {
-                return Err(doc.err(
-                    it,
-                    key,
-                    &format!("the value {x} appears twice in this sweep"),
-                ));
-            }
+        }
+        // Duplicates, in n log n (the values are finite, checked above).
+        let mut sorted = values.clone();
+        sorted.sort_by(f64::total_cmp);
+        if let Some(w) = sorted.windows(2).find(|w| w[0] == w[1]) {
+            return Err(doc.err(
+                it,
+                key,
+                &format!(
+                    "the value {} appears twice in this sweep",
+                    params::num_text(w[0])
+                ),
+            ));
         }
         if axes.len() == 2 {
             return Err(doc.err(
@@ -750,7 +806,15 @@ fn sweep_random(doc: &Doc) -> Result<(Vec<Axis>, Vec<RandomParam>), StudyError> 
         if let (Some(a), Some(b)) = (lo, hi)
             && a > b
         {
-            return Err(doc.err(it, key, &format!("min = {a} is above max = {b}")));
+            return Err(doc.err(
+                it,
+                key,
+                &format!(
+                    "min = {} is above max = {}",
+                    params::num_text(a),
+                    params::num_text(b)
+                ),
+            ));
         }
         for x in [lo, hi].into_iter().flatten() {
             check(doc, it, key, d, x)?;

@@ -267,3 +267,99 @@ fn report_replaces_its_charts_only_once_the_new_ones_are_drawn() {
     );
     assert_eq!(listing(dir.path()), ["res", "s.toml"]);
 }
+
+/// Runs `validate` on `text` (or `run` with `args`) and expects exit 2 with `words`, fast.
+fn refused(text: &str, extra: &[&str], words: &str) {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(dir.path(), "s.toml", text);
+    let mut args = vec!["validate", p.to_str().unwrap()];
+    args.extend(extra);
+    let t0 = std::time::Instant::now();
+    let o = run(&args);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains(words), "no `{words}` in:\n{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(t0.elapsed().as_secs() < 10, "took {:?}", t0.elapsed());
+}
+
+#[test]
+fn hostile_study_values_are_errors_not_panics_or_hangs() {
+    let head = "[study]\nname = \"h\"\nsamples = 2\n";
+    for (dist, field) in [
+        (
+            "{ dist = \"normal\", mean = nan, std = 0.1, min = 0.4, max = 0.8 }",
+            "mean",
+        ),
+        ("{ dist = \"normal\", mean = 0.6, std = inf }", "std"),
+        (
+            "{ dist = \"lognormal\", mu = nan, sigma = 0.1, max = 0.8 }",
+            "mu",
+        ),
+        ("{ dist = \"uniform\", min = -inf, max = 0.8 }", "min"),
+    ] {
+        refused(
+            &format!("{head}[random]\n\"plant.m2\" = {dist}\n"),
+            &[],
+            &format!("field `{field}`: expected a finite number"),
+        );
+    }
+    // A sweep too long to make is refused before it is made (it hung, or allocated 8 GB).
+    for steps in ["10000000", "1000000000"] {
+        refused(
+            &format!(
+                "{head}[sweep]\n\"plant.delay\" = {{ from = 0.0, to = 0.1, steps = {steps} }}\n"
+            ),
+            &[],
+            "at most 1000000 values per axis",
+        );
+    }
+    // Numbers in errors are short.
+    refused(
+        &format!("{head}[plant]\nm2 = 1e308\n"),
+        &[],
+        "1e308 is out of range",
+    );
+    // A --set value cannot smuggle in a second key.
+    refused(
+        head,
+        &["--set", "study.samples=3\nstudy.seed=5"],
+        "one TOML value on one line",
+    );
+}
+
+#[test]
+fn a_huge_file_a_huge_shard_count_and_bench_flags_are_clear_errors() {
+    let o = run(&["validate", "/dev/zero"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("larger than 1024 KiB"),
+        "{}",
+        stderr(&o)
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(dir.path(), "s.toml", TINY);
+    let out = dir.path().join("r");
+    let o = run(&[
+        "run",
+        p.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--shard",
+        "0/1000000000000",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("use at most 2 shards"),
+        "{}",
+        stderr(&o)
+    );
+    let o = run(&["bench", "--instances", "0"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).starts_with("error: bench --instances: "),
+        "{}",
+        stderr(&o)
+    );
+    assert_eq!(listing(dir.path()), ["s.toml"]);
+}

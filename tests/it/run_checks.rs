@@ -33,6 +33,21 @@ fn shards_are_parsed_from_the_given_environment() {
         ("SLURM_ARRAY_TASK_COUNT", "4"),
     ]);
     assert_eq!(parse_shard("slurm", &slurm).unwrap(), (2, 4));
+    // `--array=1-15:2`: tasks 1, 3, …, 15 are shards 0 … 7.
+    let stepped = env(&[
+        ("SLURM_ARRAY_TASK_ID", "5"),
+        ("SLURM_ARRAY_TASK_MIN", "1"),
+        ("SLURM_ARRAY_TASK_STEP", "2"),
+        ("SLURM_ARRAY_TASK_COUNT", "8"),
+    ]);
+    assert_eq!(parse_shard("slurm", &stepped).unwrap(), (2, 8));
+    let off_grid = env(&[
+        ("SLURM_ARRAY_TASK_ID", "4"),
+        ("SLURM_ARRAY_TASK_MIN", "1"),
+        ("SLURM_ARRAY_TASK_STEP", "2"),
+        ("SLURM_ARRAY_TASK_COUNT", "8"),
+    ]);
+    assert!(parse_shard("slurm", &off_grid).is_err());
     let e = parse_shard("slurm", &none).unwrap_err().to_string();
     assert!(e.contains("SLURM_ARRAY_TASK_ID is not set"), "{e}");
     let below = env(&[
