@@ -359,6 +359,21 @@ pub fn heatmap(stem: &Path, h: &Heatmap) -> Result<PathBuf, String> {
     chart!(stem, (w, 520), draw_heatmap, h)
 }
 
+/// Most decades a logarithmic axis spans: values far below the largest are drawn at the
+/// axis's left edge rather than stretching it over hundreds of decades (a subnormal next
+/// to 1e308 made plotters' tick search run for ever).
+pub const MAX_DECADES: f64 = 12.0;
+
+/// A logarithmic axis range from `lo..hi` (both > 0): within the normal doubles (no
+/// overflow to ∞ from a margin on 1e308) and at most [`MAX_DECADES`] wide, keeping `hi`.
+pub fn log_span(lo: f64, hi: f64) -> (f64, f64) {
+    let hi = if hi.is_finite() { hi } else { f64::MAX }.clamp(1e-290, 1e300);
+    let lo = lo
+        .clamp(1e-300, hi / 10.0)
+        .max(hi / 10f64.powf(MAX_DECADES));
+    (lo, hi)
+}
+
 /// Per-controller samples of one metric (`values`: finite values of the runs that did
 /// not diverge; `n`: all runs), for the distribution charts.
 pub struct Dist<'a> {
@@ -381,7 +396,7 @@ fn draw_ecdf<DB: DrawingBackend>(
         .collect();
     let lo = all.iter().copied().fold(f64::INFINITY, f64::min).min(1e-3);
     let hi = all.iter().copied().fold(0.0, f64::max).max(lo * 10.0);
-    let (lo, hi) = (lo / 1.2, hi * 1.2);
+    let (lo, hi) = log_span(lo / 1.2, hi * 1.2);
     let mut chart = ChartBuilder::on(root)
         .caption(title, ("sans-serif", 18))
         .margin(12)
@@ -468,7 +483,7 @@ fn draw_hist<DB: DrawingBackend>(
     let (lo, hi) = if all.is_empty() {
         (1e-3, 1.0)
     } else {
-        (lo / 1.05, (hi * 1.05).max(lo * 1.5))
+        log_span(lo / 1.05, (hi * 1.05).max(lo * 1.5))
     };
     let nb = 40;
     let edge = |k: usize| lo * (hi / lo).powf(k as f64 / nb as f64);
@@ -565,7 +580,7 @@ fn draw_ise<DB: DrawingBackend>(
         let (lo, hi) = if vals.is_empty() {
             (1e-6, 1.0)
         } else {
-            (lo / 2.0, hi * 4.0)
+            log_span(lo / 2.0, hi * 4.0)
         };
         let xs: Vec<f64> = lines
             .iter()

@@ -65,12 +65,73 @@ fn folder(dir: &Path) -> Result<Folder, LoadError> {
         study::validate::from_str(&dir.join("study.toml").display().to_string(), &toml, &[])?;
     let manifest: serde_json::Value = serde_json::from_str(&manifest_text)
         .map_err(|e| LoadError::Bad(dir.join("manifest.json"), e.to_string()))?;
+    check_manifest(dir, &manifest, &toml, &study)?;
     Ok(Folder {
         toml,
         study,
         manifest,
         csv_text,
     })
+}
+
+/// The manifest has the shape the tool writes, and records the very `study.toml` beside it
+/// (the resolved study's text: an edited `study.toml` would relabel the data).
+fn check_manifest(
+    dir: &Path,
+    m: &serde_json::Value,
+    toml: &str,
+    study: &Study,
+) -> Result<(), LoadError> {
+    let mpath = dir.join("manifest.json");
+    let bad = |msg: String| LoadError::Bad(mpath.clone(), msg);
+    let Some(o) = m.as_object() else {
+        return Err(bad("expected a JSON object, as mc-study writes it".into()));
+    };
+    for k in [
+        "tool",
+        "version",
+        "git_commit",
+        "backend",
+        "precision",
+        "study_resolved",
+    ] {
+        if !o.get(k).is_some_and(|v| v.is_string()) {
+            return Err(bad(format!("`{k}` is missing or not a string")));
+        }
+    }
+    for k in [
+        "threads",
+        "seed",
+        "cells",
+        "instances",
+        "jobs",
+        "steps_per_job",
+        "copied_runs",
+        "started_unix_s",
+    ] {
+        if !o.get(k).is_some_and(|v| v.is_u64()) {
+            return Err(bad(format!("`{k}` is missing or not a whole number")));
+        }
+    }
+    for k in ["wall_s", "instance_steps_per_s"] {
+        if !o
+            .get(k)
+            .and_then(|v| v.as_f64())
+            .is_some_and(|x| x.is_finite() && x >= 0.0)
+        {
+            return Err(bad(format!("`{k}` is missing or not a number ≥ 0")));
+        }
+    }
+    if o["study_resolved"].as_str() != Some(toml) {
+        return Err(LoadError::Bad(
+            dir.join("study.toml"),
+            "differs from the study this folder's runs were made with (manifest.json's study_resolved): it was edited or copied in; restore it".into(),
+        ));
+    }
+    if o["jobs"].as_u64() != Some(study.n_jobs()) || o["seed"].as_u64() != Some(study.seed) {
+        return Err(bad("its counts do not match study.toml".into()));
+    }
+    Ok(())
 }
 
 /// Loads `dir`, checking that `instances.csv` holds exactly the study's runs, in order.
@@ -202,6 +263,16 @@ pub fn parse_instances(
         .map(|d| col(d.name))
         .collect::<Result<_, _>>()?;
     let (ci, cc) = (col("instance")?, col("controller")?);
+    let (ccell, csample) = (col("cell")?, col("sample")?);
+    let value_cols: Vec<usize> = study
+        .sweep
+        .iter()
+        .map(|a| a.key.as_str())
+        .chain(study.random.iter().map(|r| r.key.as_str()))
+        .map(col)
+        .collect::<Result<_, _>>()?;
+    let duration = study.nominal.get(crate::study::P::DURATION);
+    let mut current: Option<(u64, Vec<String>)> = None;
     let mut metrics = Vec::new();
     for (r, rec) in rd.records().enumerate() {
         let line = r + 2;
@@ -218,6 +289,32 @@ pub fn parse_instances(
                     "expected instance {want_i} with controller {want_c}: the table does not match study.toml"
                 ),
             ));
+        }
+        // The instance's own cell, sample, swept values and draws, as the study makes them.
+        if current.as_ref().is_none_or(|(i, _)| *i != want_i) {
+            let (cell, sample) = (study.cell_of(want_i), study.sample_of(want_i));
+            let mut v = vec![cell.to_string(), sample.to_string()];
+            v.extend(
+                study
+                    .cell_values(cell)
+                    .iter()
+                    .chain(study.draws(sample).iter())
+                    .map(|x| x.to_string()),
+            );
+            current = Some((want_i, v));
+        }
+        let expect = &current.as_ref().expect("set above").1;
+        for (&c, want) in [ccell, csample].iter().chain(&value_cols).zip(expect) {
+            if rec.get(c) != Some(want.as_str()) {
+                return Err(bad(
+                    line,
+                    format!(
+                        "column {}: `{}`, but the study makes {want} for instance {want_i}: the table was edited or is from another study",
+                        head.get(c).unwrap_or("?"),
+                        rec.get(c).unwrap_or(""),
+                    ),
+                ));
+            }
         }
         let mut m = Metrics::default();
         for (d, &k) in METRICS.iter().zip(&idx) {
@@ -239,11 +336,57 @@ pub fn parse_instances(
                     }
                     None
                 }
-                _ => Some(s.parse::<f64>().map_err(|_| {
-                    bad(line, format!("`{s}` is not a number in column {}", d.name))
-                })?),
+                _ => {
+                    let x = s.parse::<f64>().map_err(|_| {
+                        bad(line, format!("`{s}` is not a number in column {}", d.name))
+                    })?;
+                    let hi = match d.name {
+                        "sat_frac" => 1.0,
+                        "diverged_at" => duration,
+                        _ => f64::MAX,
+                    };
+                    if !(x >= 0.0 && x <= hi) {
+                        let range = if hi == f64::MAX {
+                            "a finite number ≥ 0".to_string()
+                        } else {
+                            format!("a number in [0, {}]", crate::study::params::num_text(hi))
+                        };
+                        return Err(bad(
+                            line,
+                            format!(
+                                "column {}: `{s}` is not a valid value (expected {range})",
+                                d.name
+                            ),
+                        ));
+                    }
+                    Some(x)
+                }
             };
             d.set(&mut m, x);
+        }
+        // A run's metrics are complete, or those of a diverged run.
+        for (d, &k) in METRICS.iter().zip(&idx) {
+            let empty = rec.get(k).unwrap_or("").is_empty();
+            let ok = match d.kind {
+                Kind::Bound => empty == m.diverged,
+                Kind::WhenDiverged => empty != m.diverged,
+                _ => true,
+            };
+            if !ok {
+                return Err(bad(
+                    line,
+                    format!(
+                        "column {}: {} for a run that {}",
+                        d.name,
+                        if empty { "empty" } else { "a value" },
+                        if m.diverged {
+                            "diverged"
+                        } else {
+                            "did not diverge"
+                        }
+                    ),
+                ));
+            }
         }
         metrics.push(m);
     }

@@ -123,7 +123,17 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
                     return Err(e);
                 }
             };
-            partial.write(c, s, inst, &m)?;
+            if let Err(e) = partial.write(c, s, inst, &m) {
+                if !partial.any_saved() {
+                    partial.remove();
+                    return Err(e.into());
+                }
+                return Err(anyhow::anyhow!(
+                    "{e:#}\nthe chunks finished before are saved in {}; once the cause is fixed, continue with\n  {}",
+                    partial.dir.display(),
+                    resume_command(args)
+                ));
+            }
         }
         done_jobs += cj.len() as u64;
         progress
@@ -142,7 +152,13 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
     let rate = (ran_jobs.max(1) * s.steps_per_job()) as f64 / wall.max(1e-9);
     let info = p.engine.run_info(started, wall, rate, repeats.copied);
     if let Some((k, n)) = p.shard {
-        write::write_shard(&p.out, s, (k, n), &metrics, &info, args.force)?;
+        write::write_shard(&p.out, s, (k, n), &metrics, &info, args.force).map_err(|e| {
+            anyhow::anyhow!(
+                "{e:#}\nevery run is saved in the checkpoint {}; once the cause is fixed, finish with\n  {}",
+                partial.dir.display(),
+                resume_command(args)
+            )
+        })?;
         partial.remove();
         eprintln!(
             "shard {k} of {n}: {} runs in {wall:.2} s ({rate:.3e} instance-steps/s); merge the shards with `mc-study merge DIR... --out DIR`",
@@ -150,8 +166,18 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
         );
         return Ok(Outcome::Done { out: p.out });
     }
-    let derived = super::derive(s, &p.engine, &metrics)?;
-    write::write_all(&p.out, s, &metrics, &derived, &info, args.force)?;
+    // Every run is integrated and checkpointed: a failure to write the folder (a full disk)
+    // loses nothing, and says how to finish.
+    let hint = |e: anyhow::Error| {
+        anyhow::anyhow!(
+            "{e:#}\nevery run is saved in the checkpoint {}; once the cause is fixed, finish with\n  {}",
+            partial.dir.display(),
+            resume_command(args)
+        )
+    };
+    let derived = super::derive(s, &p.engine, &metrics).map_err(hint)?;
+    write::write_all(&p.out, s, &metrics, &derived, &info, args.force)
+        .map_err(|e| hint(e.into()))?;
     partial.remove();
     // The report is built from the saved folder, exactly as `mc-study report` rebuilds it.
     let report = super::report_held(&p.out).map_err(|e| {

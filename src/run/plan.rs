@@ -180,6 +180,10 @@ pub fn resume_command(args: &RunArgs) -> String {
     if let Some(sh) = args.shard.as_ref() {
         again.push_str(&format!(" --shard {sh}"));
     }
+    // The run was replacing an earlier results folder, which is still there.
+    if args.force {
+        again.push_str(" --force");
+    }
     again
 }
 

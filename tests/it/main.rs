@@ -19,4 +19,5 @@ mod shard_checks;
 mod stability_checks;
 mod stats_checks;
 mod study_errors;
+mod tamper_checks;
 mod verdict_checks;
