@@ -506,10 +506,13 @@ fn generate_into(res: &Results, into: &Path) -> Result<(), String> {
         writeln!(md, "\n## Per cell\n").ok();
         md.push_str(&breakdown(s, &cells));
     }
-    let margins = delay_margins(s, &cells, &rho_of(linear));
+    let margins = delay_margins(s, &cells, &rho_of(s, linear));
     if !margins.is_empty() {
         writeln!(md, "\n## Delay margins, measured and predicted\n").ok();
         md.push_str(&margins_section(s, &margins));
+        if linear.skipped.is_some() {
+            md.push_str("\n(The linear loop's column is empty: its stability was not computed for this study; see below.)\n");
+        }
     }
     writeln!(md, "\n## Worst runs\n").ok();
     md.push_str(&worst_section(res, &charts, &mut figs)?);
@@ -526,6 +529,9 @@ fn generate_into(res: &Results, into: &Path) -> Result<(), String> {
 /// Per controller: in how many cells the linear nominal loop is stable, the range of ρ, and
 /// how often the Monte Carlo runs diverged on either side of ρ = 1.
 fn stability_summary(s: &Study, linear: &LinearStability, cells: &[CellSummary]) -> String {
+    if let Some(why) = &linear.skipped {
+        return format!("The linear nominal loop's stability is {why}.\n");
+    }
     let mut out = String::from(
         "The exact sampled-data model of each cell's loop with the plant replaced by the nominal double integrator `ÿ = ka v(t − τ)` (randomized parameters at their nominal values); ρ < 1 means its error dynamics are exponentially stable. It is the paper's condition on the linear dominant part, not a guarantee for the arm with friction, backlash and saturation (mc-study docs/stability.md). Delay margins: `mc-study stability`.\n\n| controller | cells with ρ < 1 | ρ min | ρ max | runs diverged where ρ < 1 | where ρ ≥ 1 |\n|---|---|---|---|---|---|\n",
     );
@@ -715,8 +721,19 @@ fn delay_reading(name: &str, mine: &[(f64, &CellSummary)], judge: &Judge) -> Str
     line
 }
 
-fn rho_of(linear: &LinearStability) -> Vec<Vec<f64>> {
-    linear.controllers.iter().map(|c| c.rho.clone()).collect()
+/// ρ per controller and cell; NaN (not stable, not unstable) where it was not computed.
+fn rho_of(s: &Study, linear: &LinearStability) -> Vec<Vec<f64>> {
+    linear
+        .controllers
+        .iter()
+        .map(|c| {
+            if linear.skipped.is_some() {
+                vec![f64::NAN; s.n_cells() as usize]
+            } else {
+                c.rho.clone()
+            }
+        })
+        .collect()
 }
 
 /// The measured delay ranges (does not fail, robust) beside the linear loop's ρ < 1, per

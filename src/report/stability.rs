@@ -21,6 +21,9 @@ pub fn rho_charts(
     charts: &Path,
 ) -> Result<Vec<(String, PathBuf)>, String> {
     let mut figs = Vec::new();
+    if linear.skipped.is_some() {
+        return Ok(figs);
+    }
     let rho: Vec<&[f64]> = linear.controllers.iter().map(|c| &c.rho[..]).collect();
     let contours: Vec<Vec<[(f64, f64); 2]>> =
         linear.controllers.iter().map(|c| c.segments()).collect();

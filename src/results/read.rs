@@ -152,10 +152,14 @@ pub fn load(dir: &Path) -> Result<Results, LoadError> {
         .map(|c| c.controller.as_str())
         .collect();
     if got != names
-        || linear
-            .controllers
-            .iter()
-            .any(|c| c.rho.len() as u64 != study.n_cells())
+        || linear.controllers.iter().any(|c| {
+            let want = if linear.skipped.is_some() {
+                0
+            } else {
+                study.n_cells()
+            };
+            c.rho.len() as u64 != want
+        })
     {
         return Err(LoadError::Bad(
             lpath,

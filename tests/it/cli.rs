@@ -227,7 +227,10 @@ fn a_full_disk_is_a_clear_error_and_earlier_results_stay_intact() {
     // What the checkpoint keeps, the error says how to finish; it holds no stray file.
     let partial = mnt.join("res.partial");
     if partial.exists() {
-        assert!(err.contains("--resume"), "a checkpoint is left, but no resume hint:\n{err}");
+        assert!(
+            err.contains("--resume"),
+            "a checkpoint is left, but no resume hint:\n{err}"
+        );
         let files: Vec<String> = std::fs::read_dir(&partial)
             .unwrap()
             .map(|e| e.unwrap().file_name().to_string_lossy().to_string())

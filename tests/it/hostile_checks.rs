@@ -363,3 +363,37 @@ fn a_huge_file_a_huge_shard_count_and_bench_flags_are_clear_errors() {
     );
     assert_eq!(listing(dir.path()), ["s.toml"]);
 }
+
+/// Long delays make the linear loop's eigenproblems cubic in the delay line: past the
+/// budget the run skips that analysis, says why and at what cost, and still reports.
+#[test]
+fn a_run_bounds_the_linear_analysis_of_long_delays_and_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(
+        dir.path(),
+        "long.toml",
+        "[study]\nname = \"long\"\nsamples = 1\ncontrollers = [\"adrc_predictor\", \"pid_predictor\"]\n[sim]\nduration = 0.2\n[controller]\nassumed_delay = \"true\"\n[sweep]\n\"plant.delay\" = { from = 1.5, to = 2.0, steps = 20 }\n",
+    );
+    let out = dir.path().join("res");
+    let t0 = std::time::Instant::now();
+    let o = run(&["run", p.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(t0.elapsed().as_secs() < 30, "took {:?}", t0.elapsed());
+    let ls: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("linear_stability.json")).unwrap())
+            .unwrap();
+    let why = ls["skipped"].as_str().expect("skipped, with the reason");
+    assert!(
+        why.contains("would take about") && why.contains("2010 states"),
+        "{why}"
+    );
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(report.contains("stability is not computed"), "{report}");
+    // The report is rebuilt from the folder the same way.
+    let o = run(&["report", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        std::fs::read_to_string(out.join("report.md")).unwrap(),
+        report
+    );
+}
