@@ -152,3 +152,64 @@ fn mutated_study_files_and_overrides_never_panic() {
         "the mutations should exercise both paths: {ok} ok, {err} errors"
     );
 }
+
+/// Every numeric key and every distribution field set to the values that break naive code
+/// (NaN, ±∞, ±1e308, a subnormal): each study is an error, or one whose instances expand and
+/// integrate; never a panic (a NaN mean used to panic when the draws were made).
+#[test]
+fn extreme_values_in_every_key_and_distribution_field_never_panic() {
+    use mc_study::study::params::DEFS;
+    const EXTREMES: [&str; 7] = ["nan", "inf", "-inf", "1e308", "-1e308", "5e-324", "0.0"];
+    let head = "[study]\nname = \"x\"\nsamples = 2\n[sim]\nduration = 0.02\nwindow = 0.01\n";
+    let mut texts = Vec::new();
+    for d in DEFS {
+        let (section, rest) = d.key.split_once('.').unwrap();
+        for v in EXTREMES {
+            let (leaf_sec, leaf) = match rest.rsplit_once('.') {
+                Some((sub, k)) => (format!("{section}.{sub}"), k.to_string()),
+                None => (section.to_string(), rest.to_string()),
+            };
+            texts.push(format!("{head}[{leaf_sec}]\n{leaf} = {v}\n"));
+            if d.sweepable {
+                texts.push(format!("{head}[sweep]\n\"{}\" = [{v}]\n", d.key));
+                for dist in [
+                    format!("{{ dist = \"uniform\", min = {v}, max = 1.0 }}"),
+                    format!("{{ dist = \"normal\", mean = {v}, std = 0.1 }}"),
+                    format!("{{ dist = \"normal\", mean = {v}, std = 0.1, min = 0.1, max = 0.9 }}"),
+                    format!("{{ dist = \"lognormal\", mu = {v}, sigma = 0.1, max = 0.9 }}"),
+                    format!("{{ dist = \"normal\", mean = 0.5, std = {v}, min = 0.1, max = 0.9 }}"),
+                    format!("{{ dist = \"lognormal\", mu = {v}, sigma = 0.1 }}"),
+                    format!("{{ dist = \"lognormal\", median = 1.0, sigma = {v}, max = 2.0 }}"),
+                ] {
+                    texts.push(format!("{head}[random]\n\"{}\" = {dist}\n", d.key));
+                }
+            }
+        }
+    }
+    let (mut studies, mut errors) = (0, 0);
+    for text in &texts {
+        let res = std::panic::catch_unwind(|| {
+            let Ok(s) = from_str("x.toml", text, &[]) else {
+                return false;
+            };
+            let jobs: Vec<u64> = (0..s.n_jobs()).collect();
+            let batch = mc_study::engine::Batch::of(&s, &jobs);
+            if let Ok(b) = batch {
+                for spec in &b.specs {
+                    let m = mc_study::model::simulate::<f64>(spec, &b.sim, &b.table, None);
+                    assert!(m.ub.is_none_or(|x| x.is_finite()), "{text}");
+                }
+            }
+            true
+        });
+        match res {
+            Ok(true) => studies += 1,
+            Ok(false) => errors += 1,
+            Err(_) => panic!("a panic on:\n{text}"),
+        }
+    }
+    assert!(
+        studies > 50 && errors > 500,
+        "{studies} studies, {errors} errors"
+    );
+}
