@@ -1,9 +1,11 @@
 //! What a study's runs mean, computed and never drawn: the aggregates per sweep cell and
 //! controller (`aggregate`), the order statistics and intervals behind them (`stats`), the
 //! verdicts on those intervals (`verdict`), and the exact stability of each cell's linear
-//! nominal loop (`stability`).
+//! nominal loop (`stability`), and which drawn parameters distinguish the failing runs
+//! (`filtering`).
 
 pub mod aggregate;
+pub mod filtering;
 pub mod margins;
 pub mod stability;
 pub mod stats;

@@ -514,6 +514,13 @@ fn generate_into(res: &Results, into: &Path) -> Result<(), String> {
             md.push_str("\n(The linear loop's column is empty: its stability was not computed for this study; see below.)\n");
         }
     }
+    if !s.random.is_empty() {
+        writeln!(md, "\n## What distinguishes the failing runs\n").ok();
+        md.push_str(&filtering_section(
+            s,
+            &crate::analysis::filtering::filtering(s, &res.metrics),
+        ));
+    }
     writeln!(md, "\n## Worst runs\n").ok();
     md.push_str(&worst_section(res, &charts, &mut figs)?);
     writeln!(md, "\n## Linear stability of the nominal loop\n").ok();
@@ -1189,4 +1196,98 @@ fn machines(m: &serde_json::Value) -> String {
     } else {
         list.join("; ")
     }
+}
+
+/// Monte Carlo filtering, per controller: for each drawn key, the largest KS distance
+/// between the draws of the runs that diverged (or whose `ub` is above the threshold) and
+/// the others over the cells where both groups have runs, and its p-value with a
+/// Bonferroni correction over those cells; then which keys distinguish the failures.
+fn filtering_section(s: &Study, rows: &[crate::analysis::filtering::Filter]) -> String {
+    use crate::analysis::filtering::{MIN_GROUP, Split};
+    let mut out = format!(
+        "Within each cell, the draws of each `[random]` key in the runs that diverged are compared with those of the runs that did not (and likewise `ub` above {} rad, a diverged run counting as above, against at most it): the two-sample Kolmogorov–Smirnov distance D, over the cells where both groups have at least {MIN_GROUP} runs, the largest with its p-value multiplied by the number of such cells (Bonferroni). A small p says the key's values differ between failing and other runs; a large one, that these runs cannot tell. Every comparison: [filtering.csv](filtering.csv).\n\n",
+        g(Some(s.ub_threshold))
+    );
+    for c in &s.controllers {
+        let mut lines = String::new();
+        // Per split: whether any cell could be compared, and the keys that differ.
+        let mut matters: [(bool, Vec<String>); 2] = Default::default();
+        let mut tested_any = false;
+        for split in [Split::Diverged, Split::AboveThreshold] {
+            for r in &s.random {
+                let mine: Vec<_> = rows
+                    .iter()
+                    .filter(|x| x.controller == c.name() && x.split == split && x.key == r.key)
+                    .filter(|x| x.d.is_some())
+                    .collect();
+                if mine.is_empty() {
+                    continue;
+                }
+                tested_any = true;
+                let side = &mut matters[usize::from(split == Split::AboveThreshold)];
+                side.0 = true;
+                let best = mine
+                    .iter()
+                    .max_by(|a, b| a.d.unwrap().total_cmp(&b.d.unwrap()))
+                    .expect("non-empty");
+                let p_min = mine.iter().filter_map(|x| x.p).fold(1.0, f64::min);
+                let p_adj = (p_min * mine.len() as f64).min(1.0);
+                if p_adj < 0.05 {
+                    side.1.push(format!("`{}`", r.key));
+                }
+                writeln!(
+                    lines,
+                    "| {} | `{}` | {} | {:.3} | {} | {} |",
+                    split.name(),
+                    r.key,
+                    mine.len(),
+                    best.d.unwrap(),
+                    if s.sweep.is_empty() {
+                        "the study".to_string()
+                    } else {
+                        cell_label(s, best.cell)
+                    },
+                    if p_adj < 1e-4 {
+                        format!("{p_adj:.1e}")
+                    } else {
+                        format!("{p_adj:.4}")
+                    }
+                )
+                .ok();
+            }
+        }
+        if !tested_any {
+            writeln!(
+                out,
+                "- **{}**: no cell has at least {MIN_GROUP} failing and {MIN_GROUP} other runs; nothing to compare.\n",
+                c.name()
+            )
+            .ok();
+            continue;
+        }
+        let say = |(tested, keys): &(bool, Vec<String>), who: &str| -> String {
+            match (tested, keys.is_empty()) {
+                (false, _) => format!(
+                    "the runs {who} cannot be compared with the others (fewer than {MIN_GROUP} on one side in every cell)"
+                ),
+                (true, true) => format!("no drawn parameter distinguishes the runs {who}"),
+                (true, false) => format!(
+                    "the runs {who} differ in {} (p < 0.05 after correction)",
+                    keys.join(", ")
+                ),
+            }
+        };
+        let sentence = format!(
+            "{}; {}",
+            say(&matters[0], "that diverge"),
+            say(&matters[1], "with `ub` above the threshold")
+        );
+        writeln!(
+            out,
+            "- **{}**: {sentence}.\n\n| split | key | cells compared | largest D | at | p (Bonferroni) |\n|---|---|---|---|---|---|\n{lines}",
+            c.name()
+        )
+        .ok();
+    }
+    out
 }

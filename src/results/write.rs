@@ -117,6 +117,36 @@ pub fn write_instances(
     w.flush()
 }
 
+/// The Monte Carlo filtering table (`analysis::filtering`): one row per controller, cell,
+/// split and drawn key.
+pub const FILTERING: &str = "filtering.csv";
+
+fn write_filtering(
+    study: &Study,
+    rows: &[crate::analysis::filtering::Filter],
+    w: impl Write,
+) -> std::io::Result<()> {
+    let mut w = csv::Writer::from_writer(w);
+    let mut head: Vec<String> = vec!["controller".into(), "cell".into()];
+    head.extend(study.sweep.iter().map(|a| a.key.clone()));
+    head.extend(["split", "key", "n_in", "n_out", "ks_d", "p_value"].map(String::from));
+    w.write_record(&head)?;
+    for r in rows {
+        let mut row = vec![r.controller.clone(), r.cell.to_string()];
+        row.extend(study.cell_values(r.cell).iter().map(|x| x.to_string()));
+        row.extend([
+            r.split.name().to_string(),
+            r.key.clone(),
+            r.n_in.to_string(),
+            r.n_out.to_string(),
+            opt(r.d),
+            opt(r.p),
+        ]);
+        w.write_record(&row)?;
+    }
+    w.flush()
+}
+
 fn write_cells(study: &Study, cells: &[CellSummary], w: impl Write) -> std::io::Result<()> {
     let mut w = csv::Writer::from_writer(w);
     let mut head: Vec<String> = vec!["cell".into()];
@@ -425,6 +455,12 @@ pub fn write_all(
                 "controllers": controller_summaries(study, metrics),
             }),
         )?;
+        write_filtering(
+            study,
+            &crate::analysis::filtering::filtering(study, metrics),
+            create(tmp, FILTERING)?,
+        )
+        .map_err(io(&tmp.join(FILTERING)))?;
         write_json(tmp, "manifest.json", &manifest(study, run))?;
         let mut f = create(tmp, "study.toml")?;
         f.write_all(study.resolved.as_bytes()).map_err(io(tmp))?;

@@ -91,6 +91,7 @@ fn run_writes_results_and_refuses_to_overwrite_without_force() {
             ".mc-study",
             "cells.csv",
             "charts",
+            "filtering.csv",
             "instances.csv",
             "linear_stability.json",
             "manifest.json",

@@ -116,6 +116,7 @@ fn every_output_field_is_documented_and_every_documented_field_is_written() {
         ("instances.csv", csv_header(&r.join("instances.csv"))),
         ("cells.csv", csv_header(&r.join("cells.csv"))),
         ("worst_runs.csv", csv_header(&r.join("worst_runs.csv"))),
+        ("filtering.csv", csv_header(&r.join("filtering.csv"))),
         (
             "worst/<controller>.csv",
             csv_header(&r.join("worst/adrc_predictor.csv")),

@@ -89,3 +89,48 @@ fn ks_statistic_and_critical_value() {
     assert_eq!(ks_statistic(vec![1.0, f64::INFINITY], vec![1.0, 2.0]), 0.5);
     assert!((ks_critical(100, 100) - 0.19205).abs() < 1e-4);
 }
+
+/// The Kolmogorov distribution's tail at its tabulated quantiles (λ = 1.224, 1.358, 1.628
+/// are its 10 %, 5 % and 1 % points).
+#[test]
+fn kolmogorov_tail_matches_its_tabulated_quantiles() {
+    use mc_study::analysis::filtering::{kolmogorov_q, ks_p_value};
+    for (lambda, p) in [(1.224, 0.10), (1.358, 0.05), (1.628, 0.01), (1.949, 0.001)] {
+        let q = kolmogorov_q(lambda);
+        assert!(
+            (q - p).abs() < 0.02 * p + 1e-4,
+            "Q({lambda}) = {q}, want {p}"
+        );
+    }
+    assert_eq!(ks_p_value(0.0, 50, 50), 1.0);
+    assert!(ks_p_value(1.0, 50, 50) < 1e-20);
+}
+
+/// Monte Carlo filtering finds the parameter that decides failure and not one that cannot
+/// act: conventional ADRC diverges above about 11 ms of delay, so with the delay drawn the
+/// failing runs are those with the long delays, while `plant.alpha` (backlash) does
+/// nothing with a rigid transmission.
+#[test]
+fn filtering_names_the_driver_of_failure_and_not_an_inert_key() {
+    use mc_study::analysis::filtering::{Split, filtering};
+    let s = crate::common::study(
+        "[study]\nname = \"f\"\nsamples = 60\nseed = 5\ncontrollers = [\"adrc\"]\n[sim]\nduration = 1.5\nwindow = 0.5\n[plant]\ntransmission = \"rigid\"\n[random]\n\"plant.delay\" = { dist = \"uniform\", min = 0.0, max = 0.03 }\n\"plant.alpha\" = { dist = \"uniform\", min = 0.0, max = 0.005 }\n",
+    );
+    let m =
+        mc_study::engine::cpu::run(&mc_study::engine::Batch::all(&s).unwrap(), 2, &|_| {}).unwrap();
+    let div = m.iter().filter(|x| x.diverged).count();
+    assert!(div > 10 && div < 50, "{div} of 60 diverged");
+    let rows = filtering(&s, &m);
+    let get = |key: &str| {
+        rows.iter()
+            .find(|r| r.split == Split::Diverged && r.key == key)
+            .unwrap()
+    };
+    let (delay, alpha) = (get("plant.delay"), get("plant.alpha"));
+    assert_eq!(delay.n_in + delay.n_out, 60);
+    assert!(
+        delay.d.unwrap() > 0.9 && delay.p.unwrap() < 1e-8,
+        "{delay:?}"
+    );
+    assert!(alpha.p.unwrap() > 0.01, "{alpha:?}");
+}

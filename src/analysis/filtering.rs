@@ -1,0 +1,128 @@
+//! Monte Carlo filtering: which drawn parameters distinguish the runs that fail. For each
+//! controller, sweep cell and `[random]` key, the draws of the runs that diverged against
+//! those of the runs that did not, and the draws of the runs whose ultimate bound `ub` is
+//! above the study's threshold (a diverged run counts as above) against the others: the
+//! two-sample Kolmogorov–Smirnov distance `D` and its p-value. Any random study answers it;
+//! no special design is needed. Within one cell every run is a different random plant, so
+//! the two groups are independent samples, as the test assumes (across cells the same
+//! plants recur, by common random numbers, so cells are not pooled).
+
+use crate::model::Metrics;
+use crate::study::Study;
+
+/// The two ways a cell's runs are split.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Split {
+    /// Diverged against did not.
+    Diverged,
+    /// `ub` above `study.ub_threshold` (or diverged) against at most it.
+    AboveThreshold,
+}
+
+impl Split {
+    pub fn name(self) -> &'static str {
+        match self {
+            Split::Diverged => "diverged",
+            Split::AboveThreshold => "ub_above_threshold",
+        }
+    }
+}
+
+/// One comparison.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Filter {
+    pub controller: String,
+    pub cell: u64,
+    pub split: Split,
+    pub key: String,
+    /// Runs in the group (diverged, or above the threshold) and outside it.
+    pub n_in: usize,
+    pub n_out: usize,
+    /// `sup |F_in − F_out|` of the key's draws, and its p-value; `None` where a group has
+    /// fewer than [`MIN_GROUP`] runs.
+    pub d: Option<f64>,
+    pub p: Option<f64>,
+}
+
+/// The fewest runs on each side for a comparison.
+pub const MIN_GROUP: usize = 3;
+
+/// Every comparison of the study, per controller, cell, split and drawn key.
+pub fn filtering(study: &Study, metrics: &[Metrics]) -> Vec<Filter> {
+    let nc = study.controllers.len();
+    let mut out = Vec::new();
+    if study.random.is_empty() {
+        return out;
+    }
+    let draws: Vec<Vec<f64>> = (0..study.samples).map(|s| study.draws(s)).collect();
+    for (ci, c) in study.controllers.iter().enumerate() {
+        for cell in 0..study.n_cells() {
+            let runs: Vec<(&Metrics, &Vec<f64>)> = (0..study.samples)
+                .map(|s| {
+                    let i = cell * study.samples + s;
+                    (&metrics[i as usize * nc + ci], &draws[s as usize])
+                })
+                .collect();
+            for split in [Split::Diverged, Split::AboveThreshold] {
+                let inside = |m: &Metrics| match split {
+                    Split::Diverged => m.diverged,
+                    Split::AboveThreshold => m.ub.is_none_or(|u| u > study.ub_threshold),
+                };
+                for (k, r) in study.random.iter().enumerate() {
+                    let (mut a, mut b) = (Vec::new(), Vec::new());
+                    for (m, d) in &runs {
+                        if inside(m) { &mut a } else { &mut b }.push(d[k]);
+                    }
+                    let (n_in, n_out) = (a.len(), b.len());
+                    let (d, p) = if n_in >= MIN_GROUP && n_out >= MIN_GROUP {
+                        let d = crate::engine::verify::ks_statistic(a, b);
+                        (Some(d), Some(ks_p_value(d, n_in, n_out)))
+                    } else {
+                        (None, None)
+                    };
+                    out.push(Filter {
+                        controller: c.name().to_string(),
+                        cell,
+                        split,
+                        key: r.key.clone(),
+                        n_in,
+                        n_out,
+                        d,
+                        p,
+                    });
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The p-value of a two-sample KS distance `d` between samples of `n` and `m`: the
+/// Kolmogorov distribution's tail `Q(λ) = 2 Σ_{j≥1} (−1)^{j−1} e^{−2 j² λ²}` at
+/// `λ = (√nₑ + 0.12 + 0.11/√nₑ) d`, `nₑ = n m / (n + m)` (Stephens' small-sample
+/// correction, as in Numerical Recipes' `kstwo`). Accurate to a few per cent of p for
+/// `nₑ ≥ 4`; continuous draws, so no ties.
+pub fn ks_p_value(d: f64, n: usize, m: usize) -> f64 {
+    let ne = (n * m) as f64 / (n + m) as f64;
+    let lambda = (ne.sqrt() + 0.12 + 0.11 / ne.sqrt()) * d;
+    kolmogorov_q(lambda)
+}
+
+/// `Q(λ) = 2 Σ_{j≥1} (−1)^{j−1} e^{−2 j² λ²}`, the probability that the Kolmogorov
+/// statistic exceeds `λ` (1 for small `λ`, where the series does not converge fast).
+pub fn kolmogorov_q(lambda: f64) -> f64 {
+    if lambda < 0.2 {
+        return 1.0;
+    }
+    let mut sum = 0.0;
+    let mut sign = 1.0;
+    for j in 1..=100 {
+        let term = (-2.0 * (j * j) as f64 * lambda * lambda).exp();
+        sum += sign * term;
+        if term < 1e-16 * sum.abs() {
+            break;
+        }
+        sign = -sign;
+    }
+    (2.0 * sum).clamp(0.0, 1.0)
+}
