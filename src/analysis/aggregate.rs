@@ -35,11 +35,20 @@ impl CellSummary {
     }
 }
 
-/// The summary of `cell` for `controller` among `cells`.
+/// The summary of `cell` for `controller` among `cells`: a binary search where `cells`
+/// are in cell order, as [`cell_summaries`] makes them (a linear search made the report of
+/// a 100 000-cell study quadratic: minutes), and a plain search otherwise.
 pub fn find<'a>(cells: &'a [CellSummary], cell: u64, controller: &str) -> Option<&'a CellSummary> {
-    cells
+    let at = cells.partition_point(|x| x.cell < cell);
+    cells[at..]
         .iter()
-        .find(|x| x.cell == cell && x.controller == controller)
+        .take_while(|x| x.cell == cell)
+        .find(|x| x.controller == controller)
+        .or_else(|| {
+            cells
+                .iter()
+                .find(|x| x.cell == cell && x.controller == controller)
+        })
 }
 
 fn aggregate<'a>(
