@@ -397,3 +397,29 @@ fn a_run_bounds_the_linear_analysis_of_long_delays_and_says_so() {
         report
     );
 }
+
+/// A study of 62 500 cells runs and reports in bounded time (the report's cell lookups were
+/// quadratic: 2 minutes for 100 000 cells; the linear analysis goes over its budget and is
+/// skipped).
+#[test]
+fn a_study_of_many_cells_reports_in_bounded_time() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(
+        dir.path(),
+        "big.toml",
+        "[study]\nname = \"big\"\nsamples = 1\ncontrollers = [\"adrc_predictor\"]\n[sim]\nduration = 0.005\nwindow = 0.002\n[sweep]\n\"plant.delay\" = { from = 0.0, to = 0.05, steps = 250 }\n\"controller.observer.omega_n\" = { from = 10.0, to = 50.0, steps = 250 }\n",
+    );
+    let out = dir.path().join("res");
+    let t0 = std::time::Instant::now();
+    let o = run(&["run", p.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let t_run = t0.elapsed();
+    let t1 = std::time::Instant::now();
+    let o = run(&["report", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        t_run.as_secs() < 60 && t1.elapsed().as_secs() < 30,
+        "run {t_run:?}, report {:?}",
+        t1.elapsed()
+    );
+}
