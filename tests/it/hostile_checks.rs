@@ -8,6 +8,15 @@ use crate::common::{bin, run, stderr, write};
 
 const TINY: &str = "[study]\nname = \"tiny\"\nsamples = 2\ncontrollers = [\"adrc_predictor\"]\n[sim]\nduration = 0.2\nwindow = 0.1\n";
 
+/// Runs the tool, expects exit 2 with `words` in the error, and returns the error.
+fn fails_with(args: &[&str], words: &str) -> String {
+    let o = run(args);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains(words), "no `{words}` in:\n{err}");
+    err
+}
+
 fn listing(dir: &Path) -> Vec<String> {
     let mut v: Vec<String> = std::fs::read_dir(dir)
         .unwrap()
@@ -25,36 +34,30 @@ fn force_never_replaces_a_folder_or_file_the_tool_did_not_write() {
     let mine = dir.path().join("thesis");
     std::fs::create_dir(&mine).unwrap();
     std::fs::write(mine.join("chapter1.tex"), "precious").unwrap();
-    let o = run(&[
-        "run",
-        p.to_str().unwrap(),
-        "--out",
-        mine.to_str().unwrap(),
-        "--force",
-    ]);
-    assert_eq!(o.status.code(), Some(2));
-    assert!(
-        stderr(&o).contains("is not a folder mc-study wrote"),
-        "{}",
-        stderr(&o)
+    fails_with(
+        &[
+            "run",
+            p.to_str().unwrap(),
+            "--out",
+            mine.to_str().unwrap(),
+            "--force",
+        ],
+        "is not a folder mc-study wrote",
     );
     assert_eq!(
         std::fs::read_to_string(mine.join("chapter1.tex")).unwrap(),
         "precious"
     );
     // The study file itself.
-    let o = run(&[
-        "run",
-        p.to_str().unwrap(),
-        "--out",
-        p.to_str().unwrap(),
-        "--force",
-    ]);
-    assert_eq!(o.status.code(), Some(2));
-    assert!(
-        stderr(&o).contains("is a file, not a folder"),
-        "{}",
-        stderr(&o)
+    fails_with(
+        &[
+            "run",
+            p.to_str().unwrap(),
+            "--out",
+            p.to_str().unwrap(),
+            "--force",
+        ],
+        "is a file, not a folder",
     );
     assert_eq!(std::fs::read_to_string(&p).unwrap(), TINY);
     // `.` and `/` name no folder to write.
@@ -78,18 +81,15 @@ fn force_never_replaces_a_folder_or_file_the_tool_did_not_write() {
         st.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let o = run(&[
-        "run",
-        p.to_str().unwrap(),
-        "--out",
-        st.to_str().unwrap(),
-        "--force",
-    ]);
-    assert_eq!(o.status.code(), Some(2));
-    assert!(
-        stderr(&o).contains("is a stability folder, not a results folder"),
-        "{}",
-        stderr(&o)
+    fails_with(
+        &[
+            "run",
+            p.to_str().unwrap(),
+            "--out",
+            st.to_str().unwrap(),
+            "--force",
+        ],
+        "is a stability folder, not a results folder",
     );
     // `report` writes only into a results folder.
     let o = run(&["report", mine.to_str().unwrap()]);
@@ -113,18 +113,15 @@ fn a_run_never_deletes_a_checkpoint_it_did_not_write() {
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let before = std::fs::read(partial.join("instances.csv")).unwrap();
-    let o = run(&[
-        "run",
-        p.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--force",
-    ]);
-    assert_eq!(o.status.code(), Some(2));
-    assert!(
-        stderr(&o).contains("not a checkpoint mc-study wrote"),
-        "{}",
-        stderr(&o)
+    fails_with(
+        &[
+            "run",
+            p.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--force",
+        ],
+        "not a checkpoint mc-study wrote",
     );
     assert_eq!(
         std::fs::read(partial.join("instances.csv")).unwrap(),
@@ -204,24 +201,22 @@ fn a_second_process_on_the_same_output_is_refused_and_names_the_first() {
 fn sim_trace_never_overwrites_the_study_or_a_file_of_another_kind() {
     let dir = tempfile::tempdir().unwrap();
     let p = write(dir.path(), "s.toml", TINY);
-    let o = run(&["sim", p.to_str().unwrap(), "--trace", p.to_str().unwrap()]);
-    assert_eq!(o.status.code(), Some(2));
-    assert!(stderr(&o).contains("must end in .csv"), "{}", stderr(&o));
+    fails_with(
+        &["sim", p.to_str().unwrap(), "--trace", p.to_str().unwrap()],
+        "must end in .csv",
+    );
     let png = dir.path().join("out.png");
     let o = run(&["sim", p.to_str().unwrap(), "--trace", png.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));
     let data = write(dir.path(), "data.csv", "a,b\n1,2\n");
-    let o = run(&[
-        "sim",
-        p.to_str().unwrap(),
-        "--trace",
-        data.to_str().unwrap(),
-    ]);
-    assert_eq!(o.status.code(), Some(2));
-    assert!(
-        stderr(&o).contains("not a trace mc-study wrote"),
-        "{}",
-        stderr(&o)
+    fails_with(
+        &[
+            "sim",
+            p.to_str().unwrap(),
+            "--trace",
+            data.to_str().unwrap(),
+        ],
+        "not a trace mc-study wrote",
     );
     assert_eq!(std::fs::read_to_string(&data).unwrap(), "a,b\n1,2\n");
     assert_eq!(std::fs::read_to_string(&p).unwrap(), TINY);
@@ -330,29 +325,20 @@ fn hostile_study_values_are_errors_not_panics_or_hangs() {
 
 #[test]
 fn a_huge_file_a_huge_shard_count_and_bench_flags_are_clear_errors() {
-    let o = run(&["validate", "/dev/zero"]);
-    assert_eq!(o.status.code(), Some(2));
-    assert!(
-        stderr(&o).contains("larger than 1024 KiB"),
-        "{}",
-        stderr(&o)
-    );
+    fails_with(&["validate", "/dev/zero"], "larger than 1024 KiB");
     let dir = tempfile::tempdir().unwrap();
     let p = write(dir.path(), "s.toml", TINY);
     let out = dir.path().join("r");
-    let o = run(&[
-        "run",
-        p.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--shard",
-        "0/1000000000000",
-    ]);
-    assert_eq!(o.status.code(), Some(2));
-    assert!(
-        stderr(&o).contains("use at most 2 shards"),
-        "{}",
-        stderr(&o)
+    fails_with(
+        &[
+            "run",
+            p.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--shard",
+            "0/1000000000000",
+        ],
+        "use at most 2 shards",
     );
     let o = run(&["bench", "--instances", "0"]);
     assert_eq!(o.status.code(), Some(2));
