@@ -10,17 +10,18 @@ use crate::study::Study;
 
 /// Aggregates of one cell × controller.
 #[derive(Clone, Debug, Serialize)]
+/// Fields in alphabetical order: as JSON, every object's keys are (docs/outputs.md).
 pub struct CellSummary {
     pub cell: u64,
+    pub controller: String,
     #[serde(serialize_with = "stats::ser_named")]
     pub coords: Vec<(String, f64)>,
-    pub controller: String,
-    pub n: u64,
     pub diverged: u64,
-    pub diverged_frac: f64,
     pub diverged_ci95: (f64, f64),
+    pub diverged_frac: f64,
     #[serde(serialize_with = "stats::ser_named")]
     pub metrics: Vec<(String, MetricSummary)>,
+    pub n: u64,
 }
 
 impl CellSummary {

@@ -91,13 +91,15 @@ fn ser_opt_f64<S: serde::Serializer>(x: &Option<f64>, s: S) -> Result<S::Ok, S::
     }
 }
 
-/// A list of `(name, value)` pairs as a JSON object keyed by name, in list order (what an
+/// A list of `(name, value)` pairs as a JSON object keyed by name, in alphabetical order (what an
 /// analyst indexes: `metrics.ub`, `coords["plant.delay"]`).
 pub fn ser_named<T: Serialize, S: serde::Serializer>(
     v: &[(String, T)],
     s: S,
 ) -> Result<S::Ok, S::Error> {
-    s.collect_map(v.iter().map(|(k, x)| (k, x)))
+    let mut sorted: Vec<&(String, T)> = v.iter().collect();
+    sorted.sort_by(|a, b| a.0.cmp(&b.0));
+    s.collect_map(sorted.into_iter().map(|(k, x)| (k, x)))
 }
 
 /// Quantiles as an object keyed by their [`QUANTILES`] label (`quantiles.p95.value`).
@@ -115,13 +117,13 @@ fn ser_quantiles<S: serde::Serializer>(v: &[Quantile], s: S) -> Result<S::Ok, S:
 /// runs.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct Quantile {
+    #[serde(serialize_with = "ser_opt_f64")]
+    pub hi: Option<f64>,
+    #[serde(serialize_with = "ser_opt_f64")]
+    pub lo: Option<f64>,
     pub p: f64,
     #[serde(serialize_with = "ser_f64")]
     pub value: f64,
-    #[serde(serialize_with = "ser_opt_f64")]
-    pub lo: Option<f64>,
-    #[serde(serialize_with = "ser_opt_f64")]
-    pub hi: Option<f64>,
 }
 
 /// Summary of one metric over a group of runs (docs/model.md §6): quantiles and the
@@ -129,14 +131,14 @@ pub struct Quantile {
 /// `n_finite` runs that did not diverge.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct MetricSummary {
+    #[serde(serialize_with = "ser_opt_f64")]
+    pub max: Option<f64>,
+    pub mean: Option<f64>,
     pub n: u64,
     /// Runs that did not diverge: what the mean is over.
     pub n_finite: u64,
-    pub mean: Option<f64>,
     #[serde(serialize_with = "ser_quantiles")]
     pub quantiles: Vec<Quantile>,
-    #[serde(serialize_with = "ser_opt_f64")]
-    pub max: Option<f64>,
 }
 
 impl MetricSummary {

@@ -446,15 +446,24 @@ pub fn write_all(
         let cells = cell_summaries(study, metrics);
         write_cells(study, &cells, create(tmp, "cells.csv")?)
             .map_err(io(&tmp.join("cells.csv")))?;
-        write_json(
-            tmp,
-            "summary.json",
-            &serde_json::json!({
-                "study": study.name,
-                "cells": cells,
-                "controllers": controller_summaries(study, metrics),
-            }),
-        )?;
+        // Streamed from the summaries (a serde_json::Value of 100 000 cells took 2 GB).
+        #[derive(Serialize)]
+        struct Summary<'a> {
+            cells: &'a [CellSummary],
+            controllers: Vec<CellSummary>,
+            study: &'a str,
+        }
+        let mut f = create(tmp, "summary.json")?;
+        serde_json::to_writer_pretty(
+            &mut f,
+            &Summary {
+                cells: &cells,
+                controllers: controller_summaries(study, metrics),
+                study: &study.name,
+            },
+        )
+        .map_err(|e| io(tmp)(e.into()))?;
+        f.flush().map_err(io(tmp))?;
         write_filtering(
             study,
             &crate::analysis::filtering::filtering(study, metrics),
