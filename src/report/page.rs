@@ -437,6 +437,13 @@ fn generate_into(res: &Results, into: &Path) -> Result<(), String> {
                 gm("threads")
             ),
         ),
+        (
+            "sampling",
+            match s.sampling {
+                crate::study::Sampling::Random => "random (independent draws)".to_string(),
+                crate::study::Sampling::Sobol => "sobol (Owen-scrambled Sobol' points)".to_string(),
+            },
+        ),
         ("machine", machines(m)),
         ("started", gm("started")),
         (

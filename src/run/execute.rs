@@ -60,6 +60,9 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
         s.steps_per_job(),
         p.engine.describe()
     );
+    if let Some(n) = s.sampling_note() {
+        eprintln!("note: {n}");
+    }
     for n in s.inert_notes() {
         eprintln!("note: {n}");
     }

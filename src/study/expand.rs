@@ -134,9 +134,19 @@ impl Study {
     pub fn draws(&self, sample: u64) -> Vec<f64> {
         self.random
             .iter()
-            .map(|r| {
-                r.dist
-                    .sample(rng::uniform2(self.seed, sample, rng::stream_id(&r.key), 0)[0])
+            .enumerate()
+            .map(|(d, r)| {
+                let key = rng::stream_id(&r.key);
+                let u = match self.sampling {
+                    super::Sampling::Random => rng::uniform2(self.seed, sample, key, 0)[0],
+                    super::Sampling::Sobol => {
+                        // The scramble of this key's dimension, from (seed, key).
+                        let seed =
+                            (rng::uniform2(self.seed, 0, key, 1)[0] * 4_294_967_296.0) as u32;
+                        super::sobol::sobol_point(sample as u32, d, seed)
+                    }
+                };
+                r.dist.sample(u)
             })
             .collect()
     }
@@ -263,6 +273,7 @@ pub fn resolved_toml(s: &Study) -> String {
     study.insert("seed".into(), Value::Integer(s.seed as i64));
     study.insert("ub_threshold".into(), f(s.ub_threshold));
     study.insert("p_fail_max".into(), f(s.p_fail_max));
+    study.insert("sampling".into(), Value::String(s.sampling.name().into()));
     study.insert("samples".into(), Value::Integer(s.samples as i64));
     study.insert(
         "controllers".into(),

@@ -94,9 +94,32 @@ impl Study {
         for r in &self.random {
             writeln!(o, "  random {} ~ {} ({})", r.key, r.dist, r.def.unit).ok();
         }
+        if let Some(n) = self.sampling_note() {
+            writeln!(o, "  note: {n}").ok();
+        }
         for n in self.inert_notes() {
             writeln!(o, "  note: {n}").ok();
         }
         o
+    }
+}
+
+impl Study {
+    /// With Sobol' sampling and a `samples` that is not a power of two, a sentence saying
+    /// what that costs (`validate` and `run` print it).
+    pub fn sampling_note(&self) -> Option<String> {
+        (self.sampling == super::Sampling::Sobol
+            && !self.random.is_empty()
+            && !self.samples.is_power_of_two())
+        .then(|| {
+            format!(
+                "sampling = \"sobol\" with samples = {}: Sobol' points are evenly spread (every elementary interval equally filled) for a power of two of them, {} or {}; a run of {} keeps the first {} points and loses that balance",
+                self.samples,
+                self.samples.next_power_of_two() / 2,
+                self.samples.next_power_of_two(),
+                self.samples,
+                self.samples
+            )
+        })
     }
 }

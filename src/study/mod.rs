@@ -7,6 +7,7 @@ pub mod inert;
 pub mod jobs;
 pub mod params;
 pub mod raw;
+pub mod sobol;
 pub mod validate;
 
 use crate::model::{ControllerKind, Reference};
@@ -134,4 +135,25 @@ pub struct Study {
     /// The report's tolerated failure probability: a cell is robust only where the upper
     /// bound of its diverged fraction is at most this (default 0.05).
     pub p_fail_max: f64,
+    /// How the `[random]` draws are made.
+    pub sampling: Sampling,
+}
+
+/// How the `[random]` draws of each sample are made (`study.sampling`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Sampling {
+    /// Independent uniforms from Philox4x32-10, keyed by (seed, sample, key).
+    Random,
+    /// Owen-scrambled Sobol' points ([`sobol`]): sample `s` is point `s`, one dimension
+    /// per `[random]` key in file order, each scrambled by a hash of (seed, key).
+    Sobol,
+}
+
+impl Sampling {
+    pub fn name(self) -> &'static str {
+        match self {
+            Sampling::Random => "random",
+            Sampling::Sobol => "sobol",
+        }
+    }
 }

@@ -310,6 +310,12 @@ pub const OTHER_DEFS: &[OtherDef] = &[
         doc: "the reading's tolerated probability of divergence",
     },
     OtherDef {
+        key: "study.sampling",
+        valid: "`random`, `sobol` (at most 21 `[random]` keys)",
+        default: "`random`",
+        doc: "independent draws, or Owen-scrambled Sobol' points (even coverage; balanced for a power-of-two `samples`)",
+    },
+    OtherDef {
         key: "reference.kind",
         valid: "`circle`, `joint_sine`",
         default: "`circle`",

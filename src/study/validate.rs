@@ -165,6 +165,8 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
     let mut assumed_given = false;
     let mut ub_threshold = 0.02;
     let mut p_fail_max = 0.05;
+    let mut sampling = super::Sampling::Random;
+    let mut sampling_item: Option<&Item> = None;
     let mut window_given = false;
 
     for (key, it) in &doc.keys {
@@ -211,6 +213,13 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
                         ));
                     }
                     p_fail_max = x;
+                }
+                "sampling" => {
+                    sampling = match string(doc, it, key, &["random", "sobol"])? {
+                        "sobol" => super::Sampling::Sobol,
+                        _ => super::Sampling::Random,
+                    };
+                    sampling_item = Some(it);
                 }
                 "seed" => seed = int(doc, it, key, 0)?,
                 "samples" => samples = int(doc, it, key, 1)?,
@@ -392,6 +401,7 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
         path: path.to_string(),
         ub_threshold,
         p_fail_max,
+        sampling,
     };
     // The reference must be reachable by the nominal arm over the whole run and horizon.
     // Only a circle can fail; the error points at what the file set of it (the radius
@@ -430,6 +440,17 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
                 ),
             ));
         }
+    }
+    if sampling == super::Sampling::Sobol && study.random.len() > super::sobol::MAX_DIMS {
+        let msg = format!(
+            "sobol sampling has {} dimensions, and this study draws {} keys: use sampling = \"random\" or draw fewer",
+            super::sobol::MAX_DIMS,
+            study.random.len()
+        );
+        return Err(match sampling_item {
+            Some(it) => doc.err(it, "study.sampling", &msg),
+            None => doc.err_file("study.sampling", &msg),
+        });
     }
     study.resolved = super::expand::resolved_toml(&study);
     Ok(study)
