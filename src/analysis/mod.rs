@@ -2,11 +2,12 @@
 //! controller (`aggregate`), the order statistics and intervals behind them (`stats`), the
 //! verdicts on those intervals (`verdict`), and the exact stability of each cell's linear
 //! nominal loop (`stability`), and which drawn parameters distinguish the failing runs
-//! (`filtering`).
+//! (`filtering`); `sensitivity` holds the variance-based indices' design and estimators.
 
 pub mod aggregate;
 pub mod filtering;
 pub mod margins;
+pub mod sensitivity;
 pub mod stability;
 pub mod stats;
 pub mod verdict;

@@ -134,3 +134,50 @@ fn filtering_names_the_driver_of_failure_and_not_an_inert_key() {
     );
     assert!(alpha.p.unwrap() > 0.01, "{alpha:?}");
 }
+
+/// The Saltelli/Jansen estimators on the Ishigami function (a = 7, b = 0.1), whose indices
+/// are known: S1 = 0.3139, 0.4424, 0 and ST = 0.5576, 0.4424, 0.2437. Each estimate's
+/// t-interval from 10 scramblings holds the true value, and over 20 seeds the intervals
+/// cover it about 95 % of the time.
+#[test]
+fn sensitivity_estimators_recover_the_ishigami_indices() {
+    use mc_study::analysis::sensitivity::{DEFAULT_REPLICATES, Design, indices, t_interval};
+    use std::f64::consts::PI;
+    let f = |u: &[f64]| {
+        let x: Vec<f64> = u.iter().map(|v| -PI + 2.0 * PI * v).collect();
+        x[0].sin() + 7.0 * x[1].sin().powi(2) + 0.1 * x[2].powi(4) * x[0].sin()
+    };
+    let s1 = [0.3139, 0.4424, 0.0];
+    let st = [0.5576, 0.4424, 0.2437];
+    let (mut covered, mut total) = (0, 0);
+    for seed in 0..20u32 {
+        let mut reps: Vec<(Vec<f64>, Vec<f64>)> = Vec::new();
+        for r in 0..DEFAULT_REPLICATES {
+            let d = Design::new(1 << 11, 3, seed * 1000 + r).unwrap();
+            let fa: Vec<f64> = d.a.iter().map(|x| f(x)).collect();
+            let fb: Vec<f64> = d.b.iter().map(|x| f(x)).collect();
+            let fab: Vec<Vec<f64>> = (0..3)
+                .map(|i| d.ab(i).iter().map(|x| f(x)).collect())
+                .collect();
+            let ix = indices(&fa, &fb, &fab);
+            reps.push((ix.first, ix.total));
+        }
+        for i in 0..3 {
+            for (want, got) in [
+                (s1[i], reps.iter().map(|r| r.0[i]).collect::<Vec<_>>()),
+                (st[i], reps.iter().map(|r| r.1[i]).collect()),
+            ] {
+                let iv = t_interval(&got);
+                assert!(
+                    (iv.value - want).abs() < 0.02,
+                    "seed {seed}: {iv:?} for {want}"
+                );
+                total += 1;
+                covered += usize::from(iv.lo <= want && want <= iv.hi);
+            }
+        }
+    }
+    let coverage = covered as f64 / total as f64;
+    eprintln!("Ishigami: intervals cover the true index in {covered} of {total} ({coverage:.2})");
+    assert!(coverage >= 0.85, "coverage {coverage}");
+}
