@@ -10,7 +10,7 @@ use super::plots::{self, Heatmap};
 use crate::analysis::stability::StudyStability;
 use crate::analysis::stability::cells::{DelayInterval, rho_summary};
 use crate::results::LinearStability;
-use crate::results::write::{Kind, atomic_dir, check_out, io};
+use crate::results::write::{Kind, atomic_dir, io};
 use crate::study::{P, Study};
 
 /// The ρ charts into `charts`: a heatmap per controller with the ρ = 1 line (two sweep
@@ -178,7 +178,6 @@ pub fn write(
     force: bool,
     max_delay: f64,
 ) -> Result<PathBuf, String> {
-    check_out(out, force, Kind::Stability).map_err(|e| e.to_string())?;
     let table = csv(study, a)?;
     let md = markdown(study, a, max_delay);
     atomic_dir(out, force, Kind::Stability, |tmp| {

@@ -146,20 +146,22 @@ pub fn load(dir: &Path) -> Result<Results, LoadError> {
     let linear: LinearStability = serde_json::from_str(&read(dir, LINEAR_STABILITY)?)
         .map_err(|e| LoadError::Bad(lpath.clone(), e.to_string()))?;
     let names: Vec<&str> = study.controllers.iter().map(|c| c.name()).collect();
+    // Each controller's ρ of every cell, or none where the run skipped the analysis.
+    let rho_len = if linear.skipped.is_some() {
+        0
+    } else {
+        study.n_cells()
+    };
     let got: Vec<&str> = linear
         .controllers
         .iter()
         .map(|c| c.controller.as_str())
         .collect();
     if got != names
-        || linear.controllers.iter().any(|c| {
-            let want = if linear.skipped.is_some() {
-                0
-            } else {
-                study.n_cells()
-            };
-            c.rho.len() as u64 != want
-        })
+        || linear
+            .controllers
+            .iter()
+            .any(|c| c.rho.len() as u64 != rho_len)
     {
         return Err(LoadError::Bad(
             lpath,
@@ -268,12 +270,9 @@ pub fn parse_instances(
         .collect::<Result<_, _>>()?;
     let (ci, cc) = (col("instance")?, col("controller")?);
     let (ccell, csample) = (col("cell")?, col("sample")?);
-    let value_cols: Vec<usize> = study
-        .sweep
+    let value_cols: Vec<usize> = super::write::value_columns(study)
         .iter()
-        .map(|a| a.key.as_str())
-        .chain(study.random.iter().map(|r| r.key.as_str()))
-        .map(col)
+        .map(|k| col(k))
         .collect::<Result<_, _>>()?;
     let duration = study.nominal.get(crate::study::P::DURATION);
     let mut current: Option<(u64, Vec<String>)> = None;
@@ -298,13 +297,7 @@ pub fn parse_instances(
         if current.as_ref().is_none_or(|(i, _)| *i != want_i) {
             let (cell, sample) = (study.cell_of(want_i), study.sample_of(want_i));
             let mut v = vec![cell.to_string(), sample.to_string()];
-            v.extend(
-                study
-                    .cell_values(cell)
-                    .iter()
-                    .chain(study.draws(sample).iter())
-                    .map(|x| x.to_string()),
-            );
+            v.extend(super::write::value_cells(study, cell, sample));
             current = Some((want_i, v));
         }
         let expect = &current.as_ref().expect("set above").1;

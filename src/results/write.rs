@@ -80,6 +80,28 @@ pub fn rfc3339(unix_s: u64) -> String {
     .to_string()
 }
 
+/// The value columns of every per-instance table (`instances.csv`, a checkpoint's chunks,
+/// `worst_runs.csv`): each swept key, then each drawn key, by its dotted name.
+pub(crate) fn value_columns(study: &Study) -> Vec<String> {
+    study
+        .sweep
+        .iter()
+        .map(|a| a.key.clone())
+        .chain(study.random.iter().map(|r| r.key.clone()))
+        .collect()
+}
+
+/// Those columns' cells for `cell` and `sample`, as the tables write them (the shortest
+/// form that reads back to the same double); `read` checks a table against them.
+pub(crate) fn value_cells(study: &Study, cell: u64, sample: u64) -> Vec<String> {
+    study
+        .cell_values(cell)
+        .iter()
+        .chain(study.draws(sample).iter())
+        .map(|x| x.to_string())
+        .collect()
+}
+
 /// Writes the rows of `instances` (in order; `metrics` holds their runs, instance-major).
 pub fn write_instances(
     study: &Study,
@@ -92,15 +114,13 @@ pub fn write_instances(
         .iter()
         .map(|s| s.to_string())
         .collect();
-    head.extend(study.sweep.iter().map(|a| a.key.clone()));
-    head.extend(study.random.iter().map(|r| r.key.clone()));
+    head.extend(value_columns(study));
     head.extend(METRICS.iter().map(|d| d.name.to_string()));
     w.write_record(&head)?;
     let nc = study.controllers.len();
     for (row_i, &i) in instances.iter().enumerate() {
         let (cell, sample) = (study.cell_of(i), study.sample_of(i));
-        let cv = study.cell_values(cell);
-        let dv = study.draws(sample);
+        let values = value_cells(study, cell, sample);
         for (ci, c) in study.controllers.iter().enumerate() {
             let m = &metrics[row_i * nc + ci];
             let mut row = vec![
@@ -109,7 +129,7 @@ pub fn write_instances(
                 sample.to_string(),
                 c.name().to_string(),
             ];
-            row.extend(cv.iter().chain(dv.iter()).map(|x| x.to_string()));
+            row.extend(values.iter().cloned());
             row.extend(METRICS.iter().map(|d| d.cell(m)));
             w.write_record(&row)?;
         }
@@ -321,7 +341,8 @@ fn create(dir: &Path, name: &str) -> Result<std::io::BufWriter<std::fs::File>, W
         .map_err(io(&p))
 }
 
-fn write_json(dir: &Path, name: &str, v: &serde_json::Value) -> Result<(), WriteError> {
+/// Writes `v` as pretty JSON, streamed (no intermediate `serde_json::Value`).
+fn write_json(dir: &Path, name: &str, v: &impl Serialize) -> Result<(), WriteError> {
     let mut f = create(dir, name)?;
     serde_json::to_writer_pretty(&mut f, v).map_err(|e| io(dir)(e.into()))?;
     f.flush().map_err(io(dir))
@@ -392,8 +413,7 @@ fn write_worst(
     let mut head: Vec<String> = ["controller", "rank", "instance", "cell", "sample"]
         .map(String::from)
         .to_vec();
-    head.extend(study.sweep.iter().map(|a| a.key.clone()));
-    head.extend(study.random.iter().map(|r| r.key.clone()));
+    head.extend(value_columns(study));
     head.extend(["diverged_at", "ub", "replay"].map(String::from));
     w.write_record(&head)?;
     for r in worst {
@@ -404,9 +424,7 @@ fn write_worst(
             r.cell.to_string(),
             r.sample.to_string(),
         ];
-        let cv = study.cell_values(r.cell);
-        let dv = study.draws(r.sample);
-        row.extend(cv.iter().chain(dv.iter()).map(|x| x.to_string()));
+        row.extend(value_cells(study, r.cell, r.sample));
         row.push(opt(r.diverged_at));
         row.push(opt(r.ub));
         row.push(replay_command(r.instance, &r.controller, backend));
@@ -453,17 +471,15 @@ pub fn write_all(
             controllers: Vec<CellSummary>,
             study: &'a str,
         }
-        let mut f = create(tmp, "summary.json")?;
-        serde_json::to_writer_pretty(
-            &mut f,
+        write_json(
+            tmp,
+            "summary.json",
             &Summary {
                 cells: &cells,
                 controllers: controller_summaries(study, metrics),
                 study: &study.name,
             },
-        )
-        .map_err(|e| io(tmp)(e.into()))?;
-        f.flush().map_err(io(tmp))?;
+        )?;
         write_filtering(
             study,
             &crate::analysis::filtering::filtering(study, metrics),

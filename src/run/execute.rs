@@ -38,6 +38,9 @@ fn now_unix_s() -> u64 {
         .map_or(0, |d| d.as_secs())
 }
 
+/// Where the runs are after every chunk is saved, for the error of a failed final write.
+const ALL_SAVED: &str = "every run is saved in the checkpoint";
+
 fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
     let s = &p.study;
     let nc = s.controllers.len() as u64;
@@ -66,29 +69,35 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
     for n in s.inert_notes() {
         eprintln!("note: {n}");
     }
+    // Which chunks the checkpoint holds, looked up once (this process holds the lock).
+    let saved: Vec<bool> = (0..chunks.len()).map(|c| partial.done(c)).collect();
+    let saved_instances: usize = chunks
+        .iter()
+        .zip(&saved)
+        .filter(|(_, d)| **d)
+        .map(|(inst, _)| inst.len())
+        .sum();
+    let left = p.instances.len() - saved_instances;
     if args.resume {
-        let saved = (0..chunks.len()).filter(|&c| partial.done(c)).count();
-        let runs: usize = chunks
-            .iter()
-            .enumerate()
-            .filter(|(c, _)| partial.done(*c))
-            .map(|(_, inst)| inst.len() * s.controllers.len())
-            .sum();
+        let n_saved = saved.iter().filter(|d| **d).count();
         eprintln!(
-            "resuming from {}: {saved} of {} chunks ({runs} of {} runs) are saved; integrating the other {}",
+            "resuming from {}: {n_saved} of {} chunks ({} of {} runs) are saved; integrating the other {}",
             partial.dir.display(),
             chunks.len(),
+            saved_instances * s.controllers.len(),
             p.instances.len() * s.controllers.len(),
-            chunks.len() - saved
+            chunks.len() - n_saved
         );
     }
+    // What an error after some chunks are saved adds: where they are and how to go on.
+    let resume_hint = |e: anyhow::Error, kept: &str, verb: &str| {
+        anyhow::anyhow!(
+            "{e:#}\n{kept} {}; once the cause is fixed, {verb} with\n  {}",
+            partial.dir.display(),
+            resume_command(args)
+        )
+    };
     let started = now_unix_s();
-    let left: usize = chunks
-        .iter()
-        .enumerate()
-        .filter(|(c, _)| !partial.done(*c))
-        .map(|(_, inst)| inst.len())
-        .sum();
     let progress = Progress::new(
         p.instances.len() as u64 * nc,
         s.steps_per_job(),
@@ -101,7 +110,7 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
     let mut repeats = Repeats::new(s);
     for (c, inst) in chunks.iter().enumerate() {
         let cj = s.jobs_of(inst);
-        if partial.done(c) {
+        if saved[c] {
             done_jobs += cj.len() as u64;
             progress
                 .skipped
@@ -131,10 +140,10 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
                     partial.remove();
                     return Err(e.into());
                 }
-                return Err(anyhow::anyhow!(
-                    "{e:#}\nthe chunks finished before are saved in {}; once the cause is fixed, continue with\n  {}",
-                    partial.dir.display(),
-                    resume_command(args)
+                return Err(resume_hint(
+                    e.into(),
+                    "the chunks finished before are saved in",
+                    "continue",
                 ));
             }
         }
@@ -155,13 +164,8 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
     let rate = (ran_jobs.max(1) * s.steps_per_job()) as f64 / wall.max(1e-9);
     let info = p.engine.run_info(started, wall, rate, repeats.copied);
     if let Some((k, n)) = p.shard {
-        write::write_shard(&p.out, s, (k, n), &metrics, &info, args.force).map_err(|e| {
-            anyhow::anyhow!(
-                "{e:#}\nevery run is saved in the checkpoint {}; once the cause is fixed, finish with\n  {}",
-                partial.dir.display(),
-                resume_command(args)
-            )
-        })?;
+        write::write_shard(&p.out, s, (k, n), &metrics, &info, args.force)
+            .map_err(|e| resume_hint(e.into(), ALL_SAVED, "finish"))?;
         partial.remove();
         eprintln!(
             "shard {k} of {n}: {} runs in {wall:.2} s ({rate:.3e} instance-steps/s); merge the shards with `mc-study merge DIR... --out DIR`",
@@ -171,16 +175,10 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
     }
     // Every run is integrated and checkpointed: a failure to write the folder (a full disk)
     // loses nothing, and says how to finish.
-    let hint = |e: anyhow::Error| {
-        anyhow::anyhow!(
-            "{e:#}\nevery run is saved in the checkpoint {}; once the cause is fixed, finish with\n  {}",
-            partial.dir.display(),
-            resume_command(args)
-        )
-    };
-    let derived = super::derive(s, &p.engine, &metrics).map_err(hint)?;
+    let derived =
+        super::derive(s, &p.engine, &metrics).map_err(|e| resume_hint(e, ALL_SAVED, "finish"))?;
     write::write_all(&p.out, s, &metrics, &derived, &info, args.force)
-        .map_err(|e| hint(e.into()))?;
+        .map_err(|e| resume_hint(e.into(), ALL_SAVED, "finish"))?;
     partial.remove();
     // The report is built from the saved folder, exactly as `mc-study report` rebuilds it.
     let report = super::report_held(&p.out).map_err(|e| {

@@ -102,9 +102,7 @@ impl Study {
         }
         o
     }
-}
 
-impl Study {
     /// With Sobol' sampling and a `samples` that is not a power of two, a sentence saying
     /// what that costs (`validate` and `run` print it).
     pub fn sampling_note(&self) -> Option<String> {

@@ -150,6 +150,8 @@ pub enum Sampling {
 }
 
 impl Sampling {
+    pub const ALL: [Sampling; 2] = [Sampling::Random, Sampling::Sobol];
+    /// As `study.sampling` names it.
     pub fn name(self) -> &'static str {
         match self {
             Sampling::Random => "random",

@@ -215,10 +215,12 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
                     p_fail_max = x;
                 }
                 "sampling" => {
-                    sampling = match string(doc, it, key, &["random", "sobol"])? {
-                        "sobol" => super::Sampling::Sobol,
-                        _ => super::Sampling::Random,
-                    };
+                    let names = super::Sampling::ALL.map(super::Sampling::name);
+                    let v = string(doc, it, key, &names)?;
+                    sampling = super::Sampling::ALL
+                        .into_iter()
+                        .find(|x| x.name() == v)
+                        .expect("one of the names");
                     sampling_item = Some(it);
                 }
                 "seed" => seed = int(doc, it, key, 0)?,
