@@ -5,7 +5,8 @@
 //! two-sample Kolmogorov–Smirnov distance `D` and its p-value. Any random study answers it;
 //! no special design is needed. Within one cell every run is a different random plant, so
 //! the two groups are independent samples, as the test assumes (across cells the same
-//! plants recur, by common random numbers, so cells are not pooled).
+//! plants recur, by common random numbers, so cells are not pooled). In a `[sensitivity]`
+//! design only the rows of matrices `A` and `B` enter ([`independent_samples`]).
 
 use crate::model::Metrics;
 use crate::study::Study;
@@ -47,6 +48,20 @@ pub struct Filter {
 /// The fewest runs on each side for a comparison.
 pub const MIN_GROUP: usize = 3;
 
+/// The samples of a cell whose draws are distinct points: all of them, except in a
+/// `[sensitivity]` design, whose `A_B^i` rows repeat all but one coordinate of a row of
+/// `A` and so are left out (the rows of `A` and `B` remain).
+pub fn independent_samples(study: &Study) -> Vec<u64> {
+    use crate::study::saltelli::Matrix;
+    (0..study.samples)
+        .filter(|&s| {
+            study
+                .design_role(s)
+                .is_none_or(|r| matches!(r.matrix, Matrix::A | Matrix::B))
+        })
+        .collect()
+}
+
 /// Every comparison of the study, per controller, cell, split and drawn key.
 pub fn filtering(study: &Study, metrics: &[Metrics]) -> Vec<Filter> {
     let nc = study.controllers.len();
@@ -54,13 +69,16 @@ pub fn filtering(study: &Study, metrics: &[Metrics]) -> Vec<Filter> {
     if study.random.is_empty() {
         return out;
     }
-    let draws: Vec<Vec<f64>> = (0..study.samples).map(|s| study.draws(s)).collect();
+    let samples = independent_samples(study);
+    let draws: Vec<Vec<f64>> = samples.iter().map(|&s| study.draws(s)).collect();
     for (ci, c) in study.controllers.iter().enumerate() {
         for cell in 0..study.n_cells() {
-            let runs: Vec<(&Metrics, &Vec<f64>)> = (0..study.samples)
-                .map(|s| {
+            let runs: Vec<(&Metrics, &Vec<f64>)> = samples
+                .iter()
+                .zip(&draws)
+                .map(|(&s, d)| {
                     let i = cell * study.samples + s;
-                    (&metrics[i as usize * nc + ci], &draws[s as usize])
+                    (&metrics[i as usize * nc + ci], d)
                 })
                 .collect();
             for split in [Split::Diverged, Split::AboveThreshold] {

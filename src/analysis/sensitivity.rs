@@ -1,7 +1,7 @@
 //! Variance-based global sensitivity: the Saltelli design and the first-order (Saltelli
 //! 2010) and total (Jansen 1999) Sobol' indices, with confidence intervals from independent
-//! scramblings of the design. The estimators, checked on the Ishigami function; the study
-//! design built on them (`[sensitivity]`) is not written yet.
+//! scramblings of the design, checked on the Ishigami function; and [`study_indices`], the
+//! indices of a `[sensitivity]` study's runs (its design: `study::saltelli`).
 //!
 //! For `k` inputs, matrices `A` and `B` of `N` rows each are the dimensions `0..k` and
 //! `k..2k` of one Owen-scrambled Sobol' sequence; `A_B^i` is `A` with column `i` from `B`.
@@ -10,7 +10,10 @@
 
 use statrs::distribution::{ContinuousCDF, StudentsT};
 
-use crate::study::sobol::{MAX_DIMS, sobol_point};
+use crate::model::Metrics;
+use crate::study::Study;
+use crate::study::saltelli::{Matrix, Role, unit_point};
+use crate::study::sobol::MAX_DIMS;
 
 /// The design's points in the unit cube: `a[n]`, `b[n]` (each `k` coordinates).
 pub struct Design {
@@ -28,18 +31,10 @@ impl Design {
                 2 * k
             ));
         }
-        let dim_seed = |d: usize| {
-            seed.wrapping_mul(0x9e37_79b9)
-                .wrapping_add((d as u32).wrapping_mul(0x85eb_ca6b))
-        };
-        let row = |i: u32, off: usize| -> Vec<f64> {
-            (0..k)
-                .map(|d| sobol_point(i, off + d, dim_seed(off + d)))
-                .collect()
-        };
+        let rows = |m: Matrix| (0..n).map(|i| unit_point(seed, k, m, i)).collect();
         Ok(Design {
-            a: (0..n).map(|i| row(i, 0)).collect(),
-            b: (0..n).map(|i| row(i, k)).collect(),
+            a: rows(Matrix::A),
+            b: rows(Matrix::B),
         })
     }
     /// `A_B^i`: the rows of `A` with coordinate `i` taken from `B`.
@@ -120,6 +115,171 @@ pub fn t_interval(reps: &[f64]) -> Interval {
     }
 }
 
-/// Replicates chosen by default: 10 scramblings give a t-interval with 9 degrees of
-/// freedom (t = 2.26, against 1.96 for infinitely many).
-pub const DEFAULT_REPLICATES: u32 = 10;
+pub use crate::study::saltelli::DEFAULT_REPLICATES;
+
+/// The outputs a `[sensitivity]` study apportions: the ultimate bound, the failure
+/// indicator 1{diverged}, the per-joint ISE and the end-effector bound. No run is dropped
+/// (the design stays balanced): a diverged run's output enters at [`failed_value`].
+pub const OUTPUTS: [&str; 5] = ["ub", "diverged", "ise_1", "ise_2", "ee_ub"];
+
+/// What output `o` of a diverged run enters as: the most that a run that did not diverge
+/// can have, since such a run keeps `‖e(t)‖ ≤ e_fail` throughout. So `ub` enters as
+/// `e_fail` (the bound it crossed), `ise_i` as `e_fail² T` (each `e_i² ≤ ‖e‖²`), and
+/// `ee_ub` as `e_fail √((l1 + l2)² + l2²) + |l1 − l̂1| + |l2 − l̂2|` (the Frobenius norm of
+/// the arm's Jacobian bounds how far the hand moves for a joint error, plus what the
+/// instance's links differ from the nominal ones the reference is drawn for). `p` is the
+/// instance's parameters, `study` gives the nominal ones.
+pub fn failed_value(o: &str, study: &Study, p: &crate::study::Params) -> f64 {
+    use crate::study::P;
+    let e_fail = p.get(P::E_FAIL);
+    match o {
+        "ub" => e_fail,
+        "diverged" => 1.0,
+        "ise_1" | "ise_2" => e_fail * e_fail * p.get(P::DURATION),
+        "ee_ub" => {
+            let (l1, l2) = (p.get(P::L1), p.get(P::L2));
+            let n = &study.nominal;
+            e_fail * ((l1 + l2).powi(2) + l2 * l2).sqrt()
+                + (l1 - n.get(P::L1)).abs()
+                + (l2 - n.get(P::L2)).abs()
+        }
+        _ => unreachable!("one of OUTPUTS"),
+    }
+}
+
+/// Output `o` of [`OUTPUTS`] of a run that did not diverge (`None`: missing).
+fn output(o: &str, m: &Metrics) -> Option<f64> {
+    match o {
+        "ub" => m.ub,
+        "diverged" => Some(0.0),
+        "ise_1" => m.ise[0],
+        "ise_2" => m.ise[1],
+        "ee_ub" => m.ee_ub,
+        _ => unreachable!("one of OUTPUTS"),
+    }
+}
+
+/// Whether a cell's output could be apportioned.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Status {
+    Ok,
+    /// The output took one value in every run of all but at most one replicate: there is
+    /// no variance to apportion (e.g. 1{diverged} where no run diverged).
+    Constant,
+    /// The output is missing for this many runs that did not diverge (a table edited by
+    /// hand): no index.
+    Undefined(u64),
+}
+
+impl Status {
+    /// As `sensitivity.csv` writes it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Status::Ok => "ok",
+            Status::Constant => "constant",
+            Status::Undefined(_) => "undefined",
+        }
+    }
+}
+
+/// One controller's, cell's and output's indices of one drawn key.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Row {
+    pub controller: String,
+    pub cell: u64,
+    pub output: &'static str,
+    pub key: String,
+    pub first: Option<Interval>,
+    pub total: Option<Interval>,
+    /// Replicates the intervals come from (those in which the output varies).
+    pub replicates: u32,
+    pub status: Status,
+    /// The output's mean over the cell's runs, diverged ones at [`failed_value`] (`None`
+    /// where missing for some).
+    pub mean: Option<f64>,
+}
+
+/// Every index of a `[sensitivity]` study (none for another study), per controller, cell,
+/// output and drawn key, from its runs' metrics (instance-major, as the engines give them).
+pub fn study_indices(study: &Study, metrics: &[Metrics]) -> Vec<Row> {
+    let Some(design) = study.sensitivity else {
+        return Vec::new();
+    };
+    let (k, n) = (study.random.len(), design.base as usize);
+    let nc = study.controllers.len();
+    let mut out = Vec::new();
+    for (ci, c) in study.controllers.iter().enumerate() {
+        for cell in 0..study.n_cells() {
+            let run = |s: u64| &metrics[(cell * study.samples + s) as usize * nc + ci];
+            for o in OUTPUTS {
+                let values: Vec<Option<f64>> = (0..study.samples)
+                    .map(|s| match run(s) {
+                        m if m.diverged => Some(failed_value(
+                            o,
+                            study,
+                            &study.instance_params(cell * study.samples + s),
+                        )),
+                        m => output(o, m),
+                    })
+                    .collect();
+                let undefined = values.iter().filter(|v| v.is_none()).count() as u64;
+                let mut reps: Vec<Indices> = Vec::new();
+                if undefined == 0 {
+                    for r in 0..design.replicates {
+                        let col = |matrix: Matrix| -> Vec<f64> {
+                            (0..n as u32)
+                                .map(|row| {
+                                    let role = Role {
+                                        replicate: r,
+                                        matrix,
+                                        row,
+                                    };
+                                    values[design.sample(role, k) as usize].expect("defined")
+                                })
+                                .collect()
+                        };
+                        let (fa, fb) = (col(Matrix::A), col(Matrix::B));
+                        let fab: Vec<Vec<f64>> = (0..k).map(|i| col(Matrix::AB(i))).collect();
+                        let ix = indices(&fa, &fb, &fab);
+                        // A replicate in which the output is constant has nothing to apportion.
+                        if ix.first.iter().chain(&ix.total).all(|x| x.is_finite()) {
+                            reps.push(ix);
+                        }
+                    }
+                }
+                let status = if undefined > 0 {
+                    Status::Undefined(undefined)
+                } else if reps.len() < 2 {
+                    Status::Constant
+                } else {
+                    Status::Ok
+                };
+                let mean = (undefined == 0).then(|| {
+                    values.iter().map(|v| v.expect("defined")).sum::<f64>() / values.len() as f64
+                });
+                for (i, r) in study.random.iter().enumerate() {
+                    let ci = |f: &dyn Fn(&Indices) -> f64| {
+                        (status == Status::Ok)
+                            .then(|| t_interval(&reps.iter().map(f).collect::<Vec<_>>()))
+                    };
+                    out.push(Row {
+                        controller: c.name().to_string(),
+                        cell,
+                        output: o,
+                        key: r.key.clone(),
+                        first: ci(&|x: &Indices| x.first[i]),
+                        total: ci(&|x: &Indices| x.total[i]),
+                        replicates: if status == Status::Ok {
+                            reps.len() as u32
+                        } else {
+                            0
+                        },
+                        status,
+                        mean,
+                    });
+                }
+            }
+        }
+    }
+    out
+}

@@ -1071,3 +1071,169 @@ pub fn bands(
         unit
     )
 }
+
+/// One output's panel of a sensitivity chart: per drawn key, its first-order and total
+/// index as (value, lo, hi), ranked by the caller; or why there are none.
+pub struct IndexPanel {
+    pub title: String,
+    pub keys: Vec<(String, [f64; 3], [f64; 3])>,
+    pub empty: Option<String>,
+}
+
+fn draw_indices<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    title: &str,
+    controller: &str,
+    panels: &[IndexPanel],
+) -> Res {
+    let root = root.titled(title, ("sans-serif", 18)).map_err(e)?;
+    let cols = panels.len().min(3);
+    let rows = panels.len().div_ceil(cols.max(1));
+    let areas = root.split_evenly((rows, cols.max(1)));
+    let dark = controller_color(controller);
+    let light = dark.mix(0.35);
+    for (area, p) in areas.iter().zip(panels) {
+        let n = p.keys.len().max(1);
+        let ext = p
+            .keys
+            .iter()
+            .flat_map(|(_, f, t)| [f[1], f[2], t[1], t[2]])
+            .filter(|x| x.is_finite());
+        let (lo, hi) = ext.fold((0.0f64, 1.0f64), |(a, b), x| (a.min(x), b.max(x)));
+        let (lo, hi) = (lo.max(-1.0) - 0.02, hi.min(2.0) + 0.02);
+        let mut chart = ChartBuilder::on(area)
+            .caption(&p.title, ("sans-serif", 15))
+            .margin(10)
+            .x_label_area_size(38)
+            .y_label_area_size(8)
+            .build_cartesian_2d(lo..hi, 0.0..n as f64)
+            .map_err(e)?;
+        chart
+            .configure_mesh()
+            .disable_y_mesh()
+            .light_line_style(WHITE)
+            .y_labels(0)
+            .x_desc("Sobol' index")
+            .x_label_formatter(&|v| fmt_tick(*v))
+            .label_style(("sans-serif", 12))
+            .draw()
+            .map_err(e)?;
+        if let Some(why) = &p.empty {
+            chart
+                .draw_series(std::iter::once(Text::new(
+                    why.clone(),
+                    ((lo + hi) / 2.0, n as f64 / 2.0),
+                    ("sans-serif", 13)
+                        .into_font()
+                        .color(&BLACK)
+                        .pos(Pos::new(HPos::Center, VPos::Center)),
+                )))
+                .map_err(e)?;
+            continue;
+        }
+        chart
+            .draw_series(std::iter::once(PathElement::new(
+                vec![(0.0, 0.0), (0.0, n as f64)],
+                BLACK.stroke_width(1),
+            )))
+            .map_err(e)?;
+        // Ranked top-down: the first key on the top row.
+        for (rank, (key, f, t)) in p.keys.iter().enumerate() {
+            let y = (n - 1 - rank) as f64;
+            chart
+                .draw_series(std::iter::once(Text::new(
+                    key.clone(),
+                    (lo + 0.01 * (hi - lo), y + 0.83),
+                    ("sans-serif", 12)
+                        .into_font()
+                        .color(&BLACK)
+                        .pos(Pos::new(HPos::Left, VPos::Center)),
+                )))
+                .map_err(e)?;
+            for (v, y0, y1, style) in [
+                (t, y + 0.36, y + 0.62, dark.filled()),
+                (f, y + 0.06, y + 0.32, light.filled()),
+            ] {
+                let c = v[0].clamp(lo, hi);
+                chart
+                    .draw_series(std::iter::once(Rectangle::new([(0.0, y0), (c, y1)], style)))
+                    .map_err(e)?;
+                let ym = (y0 + y1) / 2.0;
+                let (a, b) = (v[1].clamp(lo, hi), v[2].clamp(lo, hi));
+                chart
+                    .draw_series([
+                        PathElement::new(vec![(a, ym), (b, ym)], BLACK.stroke_width(1)),
+                        PathElement::new(
+                            vec![(a, y0 + 0.04), (a, y1 - 0.04)],
+                            BLACK.stroke_width(1),
+                        ),
+                        PathElement::new(
+                            vec![(b, y0 + 0.04), (b, y1 - 0.04)],
+                            BLACK.stroke_width(1),
+                        ),
+                    ])
+                    .map_err(e)?;
+            }
+        }
+    }
+    // The legend, in the grid's first free panel (below the chart where there is none).
+    let spare = areas.get(panels.len());
+    let area = spare.unwrap_or(&root);
+    let (w, h) = area.dim_in_pixel();
+    let (x0, y0) = if spare.is_some() {
+        (w as i32 / 4, h as i32 / 3)
+    } else {
+        (w as i32 - 170, h as i32 - 60)
+    };
+    let font = ("sans-serif", 13).into_font().color(&BLACK);
+    for (i, (name, style)) in [
+        ("total index S_T", dark.filled()),
+        ("first-order index S_i", light.filled()),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let y = y0 + 24 * i as i32;
+        area.draw(&Rectangle::new([(x0, y - 6), (x0 + 22, y + 6)], style))
+            .map_err(e)?;
+        area.draw(&Text::new(
+            name,
+            (x0 + 30, y),
+            font.clone().pos(Pos::new(HPos::Left, VPos::Center)),
+        ))
+        .map_err(e)?;
+    }
+    let y = y0 + 48;
+    area.draw(&PathElement::new(
+        vec![(x0, y), (x0 + 22, y)],
+        BLACK.stroke_width(1),
+    ))
+    .map_err(e)?;
+    area.draw(&Text::new(
+        "95 % interval",
+        (x0 + 30, y),
+        font.pos(Pos::new(HPos::Left, VPos::Center)),
+    ))
+    .map_err(e)?;
+    Ok(())
+}
+
+/// A controller's Sobol' indices, one panel per output, keys ranked by total index, with
+/// their 95 % intervals as whiskers.
+pub fn sensitivity_bars(
+    stem: &Path,
+    title: &str,
+    controller: &str,
+    panels: &[IndexPanel],
+) -> Result<PathBuf, String> {
+    let rows = panels.len().div_ceil(3).max(1) as u32;
+    let per_row = 60 + 40 * panels.iter().map(|p| p.keys.len()).max().unwrap_or(1) as u32;
+    chart!(
+        stem,
+        (1200, 40 + rows * per_row.max(260)),
+        draw_indices,
+        title,
+        controller,
+        panels
+    )
+}

@@ -81,25 +81,50 @@ pub fn rfc3339(unix_s: u64) -> String {
 }
 
 /// The value columns of every per-instance table (`instances.csv`, a checkpoint's chunks,
-/// `worst_runs.csv`): each swept key, then each drawn key, by its dotted name.
+/// `worst_runs.csv`): each swept key, then each drawn key, by its dotted name; in a
+/// `[sensitivity]` study then the run's role in the design ([`DESIGN_COLUMNS`]).
 pub(crate) fn value_columns(study: &Study) -> Vec<String> {
+    let design = study.sensitivity.map_or(&[][..], |_| &DESIGN_COLUMNS[..]);
     study
         .sweep
         .iter()
         .map(|a| a.key.clone())
         .chain(study.random.iter().map(|r| r.key.clone()))
+        .chain(design.iter().map(|c| c.to_string()))
         .collect()
 }
+
+/// A `[sensitivity]` run's role: its replicate (0-based), matrix (`A`, `B`, `AB`), the
+/// drawn key an `AB` row takes from `B` (empty otherwise), and its row in the matrix.
+pub const DESIGN_COLUMNS: [&str; 4] = [
+    "design_replicate",
+    "design_matrix",
+    "design_swapped",
+    "design_row",
+];
 
 /// Those columns' cells for `cell` and `sample`, as the tables write them (the shortest
 /// form that reads back to the same double); `read` checks a table against them.
 pub(crate) fn value_cells(study: &Study, cell: u64, sample: u64) -> Vec<String> {
-    study
+    let mut v: Vec<String> = study
         .cell_values(cell)
         .iter()
         .chain(study.draws(sample).iter())
         .map(|x| x.to_string())
-        .collect()
+        .collect();
+    if let Some(r) = study.design_role(sample) {
+        let swapped = match r.matrix {
+            crate::study::saltelli::Matrix::AB(i) => study.random[i].key.clone(),
+            _ => String::new(),
+        };
+        v.extend([
+            r.replicate.to_string(),
+            r.matrix.name().to_string(),
+            swapped,
+            r.row.to_string(),
+        ]);
+    }
+    v
 }
 
 /// Writes the rows of `instances` (in order; `metrics` holds their runs, instance-major).
@@ -161,6 +186,57 @@ fn write_filtering(
             r.n_out.to_string(),
             opt(r.d),
             opt(r.p),
+        ]);
+        w.write_record(&row)?;
+    }
+    w.flush()
+}
+
+/// The sensitivity table of a `[sensitivity]` study (`analysis::sensitivity`): one row
+/// per controller, cell, output and drawn key.
+pub const SENSITIVITY: &str = "sensitivity.csv";
+
+fn write_sensitivity(
+    study: &Study,
+    rows: &[crate::analysis::sensitivity::Row],
+    w: impl Write,
+) -> std::io::Result<()> {
+    let mut w = csv::Writer::from_writer(w);
+    let mut head: Vec<String> = vec!["controller".into(), "cell".into()];
+    head.extend(study.sweep.iter().map(|a| a.key.clone()));
+    head.extend(
+        [
+            "output",
+            "key",
+            "first",
+            "first_lo",
+            "first_hi",
+            "total",
+            "total_lo",
+            "total_hi",
+            "replicates",
+            "base",
+            "status",
+            "output_mean",
+        ]
+        .map(String::from),
+    );
+    w.write_record(&head)?;
+    let base = study.sensitivity.map_or(0, |d| d.base);
+    for r in rows {
+        let mut row = vec![r.controller.clone(), r.cell.to_string()];
+        row.extend(study.cell_values(r.cell).iter().map(|x| x.to_string()));
+        row.extend([r.output.to_string(), r.key.clone()]);
+        for x in [r.first, r.total] {
+            row.push(opt(x.map(|x| x.value)));
+            row.push(opt(x.map(|x| x.lo)));
+            row.push(opt(x.map(|x| x.hi)));
+        }
+        row.extend([
+            r.replicates.to_string(),
+            base.to_string(),
+            r.status.name().to_string(),
+            opt(r.mean),
         ]);
         w.write_record(&row)?;
     }
@@ -486,6 +562,14 @@ pub fn write_all(
             create(tmp, FILTERING)?,
         )
         .map_err(io(&tmp.join(FILTERING)))?;
+        if study.sensitivity.is_some() {
+            write_sensitivity(
+                study,
+                &crate::analysis::sensitivity::study_indices(study, metrics),
+                create(tmp, SENSITIVITY)?,
+            )
+            .map_err(io(&tmp.join(SENSITIVITY)))?;
+        }
         write_json(tmp, "manifest.json", &manifest(study, run))?;
         let mut f = create(tmp, "study.toml")?;
         f.write_all(study.resolved.as_bytes()).map_err(io(tmp))?;

@@ -132,23 +132,72 @@ impl Study {
     }
     /// The random draws of sample `s`, in `[random]` order.
     pub fn draws(&self, sample: u64) -> Vec<f64> {
+        let units: Vec<f64> = match (&self.sensitivity, self.sampling) {
+            (Some(d), _) => {
+                let k = self.random.len();
+                let role = d.role(sample, k);
+                super::saltelli::unit_point(
+                    self.replicate_seed(role.replicate),
+                    k,
+                    role.matrix,
+                    role.row,
+                )
+            }
+            (None, super::Sampling::Random) => self
+                .random
+                .iter()
+                .map(|r| rng::uniform2(self.seed, sample, rng::stream_id(&r.key), 0)[0])
+                .collect(),
+            (None, super::Sampling::Sobol) => self
+                .random
+                .iter()
+                .enumerate()
+                .map(|(d, r)| {
+                    // The scramble of this key's dimension, from (seed, key).
+                    let key = rng::stream_id(&r.key);
+                    let seed = (rng::uniform2(self.seed, 0, key, 1)[0] * 4_294_967_296.0) as u32;
+                    super::sobol::sobol_point(sample as u32, d, seed)
+                })
+                .collect(),
+        };
         self.random
             .iter()
-            .enumerate()
-            .map(|(d, r)| {
-                let key = rng::stream_id(&r.key);
-                let u = match self.sampling {
-                    super::Sampling::Random => rng::uniform2(self.seed, sample, key, 0)[0],
-                    super::Sampling::Sobol => {
-                        // The scramble of this key's dimension, from (seed, key).
-                        let seed =
-                            (rng::uniform2(self.seed, 0, key, 1)[0] * 4_294_967_296.0) as u32;
-                        super::sobol::sobol_point(sample as u32, d, seed)
-                    }
-                };
-                r.dist.sample(u)
-            })
+            .zip(units)
+            .map(|(r, u)| r.dist.sample(u))
             .collect()
+    }
+    /// The scramble seed of replicate `r` of a `[sensitivity]` design, from the study seed.
+    pub fn replicate_seed(&self, r: u32) -> u32 {
+        let stream = rng::stream_id("sensitivity");
+        (rng::uniform2(self.seed, r as u64, stream, 0)[0] * 4_294_967_296.0) as u32
+    }
+    /// The role of sample `s` in the `[sensitivity]` design, if the study has one.
+    pub fn design_role(&self, sample: u64) -> Option<super::saltelli::Role> {
+        self.sensitivity.map(|d| d.role(sample, self.random.len()))
+    }
+    /// The sample that keys sample `s`'s encoder noise: itself, except in a
+    /// `[sensitivity]` design, where a row of `A_B^i` has the noise of the same row of `A`
+    /// (so the two runs differ only in key `i`, as the estimators assume).
+    pub fn noise_sample(&self, sample: u64) -> u64 {
+        use super::saltelli::{Matrix, Role};
+        match (self.sensitivity, self.design_role(sample)) {
+            (
+                Some(d),
+                Some(
+                    role @ Role {
+                        matrix: Matrix::AB(_),
+                        ..
+                    },
+                ),
+            ) => d.sample(
+                Role {
+                    matrix: Matrix::A,
+                    ..role
+                },
+                self.random.len(),
+            ),
+            _ => sample,
+        }
     }
     /// The nominal parameters with a cell's swept values set (no draws).
     pub fn cell_params(&self, cell: u64) -> Params {
@@ -183,7 +232,7 @@ impl Study {
     /// The job for instance `i` with controller `kind`.
     pub fn spec(&self, i: u64, kind: ControllerKind) -> InstanceSpec {
         let p = self.instance_params(i);
-        self.spec_from(&p, self.sample_of(i), kind)
+        self.spec_from(&p, self.noise_sample(self.sample_of(i)), kind)
     }
     /// The job for an explicit parameter vector (`sample` keys the encoder noise).
     pub fn spec_from(&self, p: &Params, sample: u64, kind: ControllerKind) -> InstanceSpec {
@@ -285,6 +334,12 @@ pub fn resolved_toml(s: &Study) -> String {
         ),
     );
     doc.insert("study".into(), Value::Table(study));
+    if let Some(d) = &s.sensitivity {
+        let mut t = Table::new();
+        t.insert("base".into(), Value::Integer(d.base as i64));
+        t.insert("replicates".into(), Value::Integer(d.replicates as i64));
+        doc.insert("sensitivity".into(), Value::Table(t));
+    }
     let mut sections: Vec<(&str, Table)> = vec![
         ("sim", Table::new()),
         ("reference", Table::new()),

@@ -107,6 +107,7 @@ impl Study {
     /// what that costs (`validate` and `run` print it).
     pub fn sampling_note(&self) -> Option<String> {
         (self.sampling == super::Sampling::Sobol
+            && self.sensitivity.is_none()
             && !self.random.is_empty()
             && !self.samples.is_power_of_two())
         .then(|| {

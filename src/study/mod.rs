@@ -7,6 +7,7 @@ pub mod inert;
 pub mod jobs;
 pub mod params;
 pub mod raw;
+pub mod saltelli;
 pub mod sobol;
 pub mod validate;
 
@@ -137,6 +138,9 @@ pub struct Study {
     pub p_fail_max: f64,
     /// How the `[random]` draws are made.
     pub sampling: Sampling,
+    /// `[sensitivity]`: the samples of each cell are a Saltelli design over the `[random]`
+    /// keys ([`saltelli`]; `sampling` is then `Sobol`).
+    pub sensitivity: Option<saltelli::Saltelli>,
 }
 
 /// How the `[random]` draws of each sample are made (`study.sampling`).

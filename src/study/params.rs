@@ -316,6 +316,18 @@ pub const OTHER_DEFS: &[OtherDef] = &[
         doc: "independent draws, or Owen-scrambled Sobol' points (even coverage; balanced for a power-of-two `samples`)",
     },
     OtherDef {
+        key: "sensitivity.base",
+        valid: "power of two, 2 to 2^24",
+        default: "128 (where `[sensitivity]` is given)",
+        doc: "rows N of each Saltelli matrix: a cell runs N·(k + 2)·replicates samples (k drawn keys, at most 10); sets `study.samples` and `sampling = \"sobol\"`",
+    },
+    OtherDef {
+        key: "sensitivity.replicates",
+        valid: "integer, 2 to 1000",
+        default: "10",
+        doc: "independent scramblings of the design; the indices' 95 % t-intervals come from their spread",
+    },
+    OtherDef {
         key: "reference.kind",
         valid: "`circle`, `joint_sine`",
         default: "`circle`",

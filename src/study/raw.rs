@@ -53,13 +53,15 @@ pub struct RawDoc {
     pub controller: Option<Entries>,
     pub sweep: Option<Entries>,
     pub random: Option<Entries>,
+    pub sensitivity: Option<Entries>,
 }
 
 /// The merged, flattened study document.
 #[derive(Debug)]
 pub struct Doc {
     pub sources: Sources,
-    /// Every key of `[study]`, `[sim]`, `[reference]`, `[plant]`, `[controller]`, dotted.
+    /// Every key of `[study]`, `[sim]`, `[reference]`, `[plant]`, `[controller]`,
+    /// `[sensitivity]`, dotted.
     pub keys: Vec<(String, Item)>,
     /// `[sweep]` axes and `[random]` draws, in file order, keyed by parameter.
     pub sweep: Vec<(String, Item)>,
@@ -142,6 +144,7 @@ fn absorb(doc: &mut Doc, raw: RawDoc, origin: Origin) {
         ("reference", raw.reference),
         ("plant", raw.plant),
         ("controller", raw.controller),
+        ("sensitivity", raw.sensitivity),
     ] {
         if let Some(sec) = sec {
             flatten(name, sec, &origin, &mut keys);

@@ -151,6 +151,9 @@ pub const MAX_STUDY_BYTES: u64 = 1 << 20;
 /// Most (instance, controller) runs one study may have (each result takes ~150 bytes).
 pub const MAX_RUNS: u64 = 20_000_000;
 
+/// `[sensitivity] base` where only `replicates` is given.
+pub const DEFAULT_BASE: u32 = 128;
+
 fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
     let mut p = Params::default();
     let mut name = None;
@@ -168,6 +171,9 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
     let mut sampling = super::Sampling::Random;
     let mut sampling_item: Option<&Item> = None;
     let mut window_given = false;
+    let mut base: Option<(u64, &Item)> = None;
+    let mut replicates: Option<(u64, &Item)> = None;
+    let mut samples_item: Option<&Item> = None;
 
     for (key, it) in &doc.keys {
         let (section, rest) = key.split_once('.').unwrap_or((key, ""));
@@ -224,7 +230,10 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
                     sampling_item = Some(it);
                 }
                 "seed" => seed = int(doc, it, key, 0)?,
-                "samples" => samples = int(doc, it, key, 1)?,
+                "samples" => {
+                    samples = int(doc, it, key, 1)?;
+                    samples_item = Some(it);
+                }
                 "controllers" => {
                     let valid: Vec<&str> = ControllerKind::ALL.iter().map(|c| c.name()).collect();
                     let bad = || {
@@ -250,6 +259,31 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
                     controllers = cs;
                 }
                 _ => return Err(unknown(doc, it, key, "study")),
+            },
+            "sensitivity" => match rest {
+                "base" => {
+                    let n = int(doc, it, key, 2)?;
+                    if !n.is_power_of_two() || n > 1 << 24 {
+                        let lo = 1u64 << (63 - n.leading_zeros()).min(24);
+                        return Err(doc.err(it, key, &format!(
+                            "{n} rows: expected a power of two from 2 to 2^24, which keeps the Sobol' design balanced (e.g. {lo} or {})",
+                            (lo * 2).min(1 << 24)
+                        )));
+                    }
+                    base = Some((n, it));
+                }
+                "replicates" => {
+                    let r = int(doc, it, key, 2)?;
+                    if r > 1000 {
+                        return Err(doc.err(
+                            it,
+                            key,
+                            &format!("{r} replicates: expected 2 to 1000 (each is a whole design)"),
+                        ));
+                    }
+                    replicates = Some((r, it));
+                }
+                _ => return Err(unknown(doc, it, key, "sensitivity")),
             },
             "reference" => {
                 if !params::section_keys("reference").contains(&rest) {
@@ -370,6 +404,40 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
 
     let reference = reference(doc)?;
     let (sweep, random) = sweep_random(doc)?;
+    let sensitivity = match (base, replicates) {
+        (None, None) => None,
+        (b, r) => {
+            let (b_item, r_item) = (b.map(|x| x.1), r.map(|x| x.1));
+            let at = b_item.or(r_item).expect("one is given");
+            let d = super::saltelli::Saltelli {
+                base: b.map_or(DEFAULT_BASE, |x| x.0 as u32),
+                replicates: r.map_or(super::saltelli::DEFAULT_REPLICATES, |x| x.0 as u32),
+            };
+            let k = random.len();
+            if k == 0 {
+                return Err(doc.err(at, "sensitivity", "a [sensitivity] design apportions the variance among the [random] keys, and this study draws none: add a [random] table"));
+            }
+            if k > super::saltelli::MAX_KEYS {
+                return Err(doc.err(at, "sensitivity", &format!(
+                    "a [sensitivity] design uses two Sobol' dimensions per drawn key, so at most {} keys; this study draws {k}",
+                    super::saltelli::MAX_KEYS
+                )));
+            }
+            if let Some(it) = sampling_item.filter(|_| sampling != super::Sampling::Sobol) {
+                return Err(doc.err(it, "study.sampling", "a [sensitivity] study's samples are its Saltelli design, built from Sobol' points: remove study.sampling or set it to \"sobol\""));
+            }
+            let want = d.samples(k);
+            if let Some(it) = samples_item.filter(|_| samples != want) {
+                return Err(doc.err(it, "study.samples", &format!(
+                    "a [sensitivity] study has base × (k + 2) × replicates = {} × {} × {} = {want} samples per cell ({k} drawn keys): remove study.samples or set it to {want}",
+                    d.base, k + 2, d.replicates
+                )));
+            }
+            samples = want;
+            sampling = super::Sampling::Sobol;
+            Some(d)
+        }
+    };
     // Results are held in memory until written: bound the study's size.
     let cells = sweep
         .iter()
@@ -404,6 +472,7 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
         ub_threshold,
         p_fail_max,
         sampling,
+        sensitivity,
     };
     // The reference must be reachable by the nominal arm over the whole run and horizon.
     // Only a circle can fail; the error points at what the file set of it (the radius

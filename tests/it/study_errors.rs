@@ -363,3 +363,87 @@ fn an_override_of_a_swept_or_drawn_key_is_an_error_not_a_silent_no_op() {
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
 }
+
+/// `[sensitivity]` errors: the design fixes the samples and the sampling.
+const SENS: &str = "[study]\nname = \"bad\"\n";
+const DRAWN: &str = "[random]\n\"plant.ka\" = { dist = \"uniform\", min = 0.9, max = 1.1 }\n\"plant.m2\" = { dist = \"uniform\", min = 0.5, max = 0.7 }\n";
+
+#[test]
+fn sensitivity_samples_that_disagree_with_the_design() {
+    // base 8, k = 2, replicates 3: 8 × 4 × 3 = 96 samples, not 2.
+    expect_error(
+        &format!("[sensitivity]\nbase = 8\nreplicates = 3\n{DRAWN}"),
+        Some(3),
+        "study.samples",
+        "= 96 samples per cell",
+    );
+}
+
+#[test]
+fn sensitivity_base_not_a_power_of_two() {
+    expect_error_head(
+        &format!("{SENS}[sensitivity]\nbase = 100\n{DRAWN}"),
+        Some(4),
+        "sensitivity.base",
+        "e.g. 64 or 128",
+    );
+}
+
+#[test]
+fn sensitivity_with_random_sampling() {
+    expect_error_head(
+        &format!("{SENS}sampling = \"random\"\n[sensitivity]\nbase = 8\n{DRAWN}"),
+        Some(3),
+        "study.sampling",
+        "built from Sobol' points",
+    );
+}
+
+#[test]
+fn sensitivity_without_drawn_keys() {
+    expect_error_head(
+        &format!("{SENS}[sensitivity]\nbase = 8\n"),
+        Some(4),
+        "sensitivity",
+        "draws none",
+    );
+}
+
+#[test]
+fn sensitivity_misspelt_key() {
+    expect_error_head(
+        &format!("{SENS}[sensitivity]\nreplicate = 8\n{DRAWN}"),
+        Some(4),
+        "sensitivity.replicate",
+        "did you mean `replicates`",
+    );
+}
+
+#[test]
+fn sensitivity_with_too_many_drawn_keys() {
+    let keys = [
+        "plant.ka",
+        "plant.m2",
+        "plant.m1",
+        "plant.b",
+        "plant.fc",
+        "plant.alpha",
+        "plant.jm",
+        "plant.bm",
+        "plant.i1",
+        "plant.i2",
+        "plant.lc1",
+    ];
+    let mut random = String::from("[random]\n");
+    for k in keys {
+        random.push_str(&format!(
+            "\"{k}\" = {{ dist = \"uniform\", min = 0.001, max = 0.002 }}\n"
+        ));
+    }
+    expect_error_head(
+        &format!("{SENS}[sensitivity]\nbase = 8\n{random}"),
+        Some(4),
+        "sensitivity",
+        "at most 10 keys; this study draws 11",
+    );
+}
