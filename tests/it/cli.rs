@@ -133,6 +133,7 @@ fn resolved_study_parses_back_to_the_same_study() {
         include_str!("../../studies/gain_delay.toml"),
         include_str!("../../studies/quickstart.toml"),
         include_str!("../../studies/linear_boundary.toml"),
+        include_str!("../../studies/sensitivity.toml"),
     ] {
         let s = study(text);
         let again = study(&s.resolved);

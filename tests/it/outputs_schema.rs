@@ -146,6 +146,38 @@ fn every_output_field_is_documented_and_every_documented_field_is_written() {
         );
         checked += got.len();
     }
+    // A [sensitivity] study: its own table, and the design columns after the draws.
+    let z = mc_study::study::validate::load(Path::new("studies/sensitivity.toml"), &[]).unwrap();
+    let zf = vec![
+        ("axis", z.sweep.iter().map(|a| a.key.clone()).collect()),
+        ("drawn", z.random.iter().map(|r| r.key.clone()).collect()),
+    ];
+    let zwant = |heading: &str| -> BTreeSet<String> {
+        documented(&doc, heading)
+            .iter()
+            .flat_map(|p| expand(p, &zf))
+            .collect()
+    };
+    let zr = Path::new("reference/sensitivity");
+    let design = zwant("Design columns");
+    for (file, want) in [
+        ("sensitivity.csv", zwant("sensitivity.csv")),
+        (
+            "instances.csv",
+            zwant("instances.csv").union(&design).cloned().collect(),
+        ),
+        (
+            "worst_runs.csv",
+            zwant("worst_runs.csv").union(&design).cloned().collect(),
+        ),
+    ] {
+        let got = csv_header(&zr.join(file));
+        assert_eq!(
+            got, want,
+            "reference/sensitivity/{file} against docs/outputs.md"
+        );
+        checked += got.len();
+    }
     // Every worst trace has the same columns; the nominal sim run has no cell.
     for c in &s.controllers {
         assert_eq!(

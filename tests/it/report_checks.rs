@@ -211,7 +211,12 @@ fn copy_dir(from: &Path, to: &Path) {
 #[test]
 fn committed_reference_reports_are_current_and_complete() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("reference");
-    for name in ["paper_delay_sweep", "gain_delay", "linear_boundary"] {
+    for name in [
+        "paper_delay_sweep",
+        "gain_delay",
+        "linear_boundary",
+        "sensitivity",
+    ] {
         let committed = root.join(name);
         let dir = tempfile::tempdir().unwrap();
         let copy = dir.path().join(name);
@@ -442,8 +447,13 @@ fn shipped_studies_write_where_nothing_is_committed() {
             names.push(s.name);
         }
     }
-    assert!(names.len() >= 4, "{names:?}");
-    for n in ["paper_delay_sweep", "gain_delay", "linear_boundary"] {
+    assert!(names.len() >= 5, "{names:?}");
+    for n in [
+        "paper_delay_sweep",
+        "gain_delay",
+        "linear_boundary",
+        "sensitivity",
+    ] {
         assert!(names.iter().any(|x| x == n) && root.join("reference").join(n).is_dir());
     }
 }

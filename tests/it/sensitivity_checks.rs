@@ -91,18 +91,75 @@ fn num(r: &HashMap<String, String>, k: &str) -> f64 {
         .unwrap_or_else(|_| panic!("{k} = {:?} is not a number", r[k]))
 }
 
-#[test]
-fn inert_keys_get_total_indices_that_contain_zero_and_csv_recomputes_them() {
-    let dir = tempfile::tempdir().unwrap();
-    let path = write(dir.path(), "inert.toml", INERT);
-    let out = dir.path().join("res");
-    let o = run(&[
+/// Runs `text` (on the GPU engine with `gpu`) and returns its folder.
+fn run_inert(dir: &std::path::Path, gpu: bool, text: &str) -> std::path::PathBuf {
+    let path = write(dir, "inert.toml", text);
+    let out = dir.join(if gpu { "gpu" } else { "cpu" });
+    let mut args = vec![
         "run",
         path.to_str().unwrap(),
         "--out",
         out.to_str().unwrap(),
-    ]);
+    ];
+    if gpu {
+        args.extend(["--backend", "gpu"]);
+    }
+    let o = run(&args);
     assert!(o.status.success(), "{}", stderr(&o));
+    out
+}
+
+/// The GPU engine runs the same design: the inert key's total index is exactly 0 there
+/// too (each A_B^alpha run equals its A run), and the acting key's agrees with the CPU's
+/// within its interval. Fails, not skips, without an adapter. (The GPU engine has no
+/// encoder noise, so both run without it.)
+#[test]
+fn the_gpu_engine_runs_the_same_design() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = INERT.replace("sigma_meas = 1e-4\n", "");
+    let (cpu, gpu) = (
+        run_inert(dir.path(), false, &text),
+        run_inert(dir.path(), true, &text),
+    );
+    let (c, g) = (
+        table(&cpu.join("sensitivity.csv")),
+        table(&gpu.join("sensitivity.csv")),
+    );
+    assert_eq!(c.len(), g.len());
+    for (a, b) in c.iter().zip(&g) {
+        assert_eq!(
+            (&a["controller"], &a["output"], &a["key"]),
+            (&b["controller"], &b["output"], &b["key"])
+        );
+        assert_eq!(a["status"], b["status"]);
+        if a["status"] != "ok" {
+            continue;
+        }
+        if a["key"] == "plant.alpha" {
+            assert_eq!(
+                num(b, "total"),
+                0.0,
+                "GPU {} {}",
+                b["controller"],
+                b["output"]
+            );
+        } else {
+            let (x, lo, hi) = (num(b, "total"), num(a, "total_lo"), num(a, "total_hi"));
+            assert!(
+                x >= lo && x <= hi,
+                "{} {} {}: GPU S_T {x} outside the CPU's [{lo}, {hi}]",
+                a["controller"],
+                a["output"],
+                a["key"]
+            );
+        }
+    }
+}
+
+#[test]
+fn inert_keys_get_total_indices_that_contain_zero_and_csv_recomputes_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = run_inert(dir.path(), false, INERT);
     let rows = table(&out.join("sensitivity.csv"));
     // 2 controllers × 1 cell × 5 outputs × 3 keys.
     assert_eq!(rows.len(), 30);
