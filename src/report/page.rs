@@ -1352,15 +1352,19 @@ fn sensitivity_section(
     .ok();
     writeln!(out, "The statistics above pool every run of the design: each is drawn from the study's distributions, so the estimates are unbiased, but a row of A_B^i shares all but one parameter with the same row of A, so their intervals are narrower than the runs justify; the filtering section uses only the rows of A and B.\n").ok();
     for c in &s.controllers {
-        let cell = cells
+        // The cell where it fails most; where it fails nowhere, where its p95 of ub is
+        // largest (ties: the first cell).
+        let p95 = |x: &CellSummary| q(metric(x, "ub"), "p95").unwrap_or(f64::INFINITY);
+        let worst = cells
             .iter()
             .filter(|x| x.controller == c.name())
             .max_by(|a, b| {
                 a.diverged_frac
                     .total_cmp(&b.diverged_frac)
+                    .then(p95(a).total_cmp(&p95(b)))
                     .then(b.cell.cmp(&a.cell))
-            })
-            .map_or(0, |x| x.cell);
+            });
+        let cell = worst.map_or(0, |x| x.cell);
         let mine: Vec<&Row> = rows
             .iter()
             .filter(|r| r.controller == c.name() && r.cell == cell)
@@ -1371,8 +1375,13 @@ fn sensitivity_section(
             String::new()
         } else {
             format!(
-                " (in cell {cell}, {}, where it fails most)",
-                cell_label(s, cell)
+                " (in cell {cell}, {}, {})",
+                cell_label(s, cell),
+                if worst.is_some_and(|x| x.diverged > 0) {
+                    "where it fails most"
+                } else {
+                    "where its p95 of ub is largest; no run of it diverged"
+                }
             )
         };
         // The keys that matter for ub and for failure, ranked; those that matter for none.
