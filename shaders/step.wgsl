@@ -475,6 +475,10 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     var w = array<vec2<f32>, 4>(
         vec2<f32>(s.win[0], s.win[1]), vec2<f32>(s.win[2], s.win[3]),
         vec2<f32>(s.win[4], s.win[5]), vec2<f32>(s.win[6], s.win[7]));
+    // The v history before sample 0 is v_hold: filled here, not uploaded.
+    if (P.k0 == 0u) {
+        for (var slot = 0u; slot < L; slot++) { vbuf[slot * nn + i] = c.v_hold; }
+    }
     var va = c.v_hold;         // v[k−1−D], the v the observer believes was applied
     if (P.k0 > 0u) { va = v_hist(P.k0 - 1u - c.d + 4096u * L, L); }
     for (var k = P.k0; k < P.k1; k++) {

@@ -57,7 +57,7 @@ pub struct Gpu {
     /// between every loop"), so a longer dispatch returns wrong numbers with no error.
     /// `None` on hardware adapters.
     pub loop_budget: Option<u64>,
-    stats: std::cell::Cell<DispatchStats>,
+    stats: std::sync::Mutex<DispatchStats>,
 }
 
 /// The loop budget on llvmpipe: its limit of 65 535 less a margin.
@@ -68,10 +68,11 @@ pub const LLVMPIPE_LOOP_BUDGET: u64 = 60_000;
 /// itself, the observer's (n_obs + 1)² nested iterations, and per plant step the step
 /// loop, four 8-element loops in the RK4 stage (counted although drivers unroll them) and
 /// a few more; per re-forming of the window sums, D + 1 (at most one more than every
-/// `RESUM_SAMPLES` samples, and one at the dispatch's start). `None`: not one sample fits.
+/// `RESUM_SAMPLES` samples, and one at the dispatch's start), and D + 1 more for filling
+/// the v history at sample 0. `None`: not one sample fits.
 pub fn samples_within(budget: u64, r: u64, n_obs: u64, d_max: u64) -> Option<usize> {
     let per_resum = d_max + 1;
-    let avail = budget.checked_sub(2 * per_resum)?;
+    let avail = budget.checked_sub(3 * per_resum)?;
     // len · per_sample + (len / RESUM_SAMPLES) · per_resum ≤ avail
     let len = avail * RESUM_SAMPLES as u64
         / (iters_per_sample(r, n_obs) * RESUM_SAMPLES as u64 + per_resum);
@@ -81,7 +82,7 @@ pub fn samples_within(budget: u64, r: u64, n_obs: u64, d_max: u64) -> Option<usi
 /// The most plant steps per sample for which [`samples_within`] fits one sample.
 pub fn steps_within(budget: u64, n_obs: u64, d_max: u64) -> u64 {
     let per_resum = d_max + 1;
-    let avail = budget.saturating_sub(2 * per_resum);
+    let avail = budget.saturating_sub(3 * per_resum);
     // One sample fits while iters_per_sample(r) ≤ avail − per_resum / RESUM_SAMPLES.
     let per_sample_max =
         (avail * RESUM_SAMPLES as u64).saturating_sub(per_resum) / RESUM_SAMPLES as u64;
@@ -96,11 +97,33 @@ fn iters_per_sample(r: u64, n_obs: u64) -> u64 {
     2 + (n_obs + 1).pow(2) + r * ITERS_PER_STEP
 }
 
-/// How the last run was cut: dispatches submitted, and the longest one's wall time.
+/// How the last run was cut: dispatches submitted, and the longest one's wall time; and
+/// where its time went.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct DispatchStats {
     pub dispatches: usize,
     pub longest_s: f64,
+    /// The dispatches' wall time summed (submit to completion): the kernel's time.
+    pub kernel_s: f64,
+    /// Host work inside the engine: packing and uploading each batch (overlapped with the
+    /// previous batch's dispatches, except the first) and reading back and closing the
+    /// metrics. Building the jobs' specs (`Batch::of`) is the caller's.
+    pub host_s: f64,
+}
+
+/// The most instances in one batch: 2^18 fill a data-centre GPU (an H100 holds about
+/// 2.7e5 resident invocations at full occupancy, fewer at this kernel's register count),
+/// and a run beyond it is cut into batches whose host work overlaps the GPU's.
+pub const BATCH_MAX: usize = 1 << 18;
+
+/// A batch on the device, ready to dispatch.
+struct Prepared {
+    n: usize,
+    n_trace: usize,
+    b_state: wgpu::Buffer,
+    b_par: wgpu::Buffer,
+    b_trace: wgpu::Buffer,
+    bind: wgpu::BindGroup,
 }
 
 /// How many samples each dispatch integrates.
@@ -476,7 +499,7 @@ impl Gpu {
 
     /// How the last run was cut into dispatches.
     pub fn last_run_stats(&self) -> DispatchStats {
-        self.stats.get()
+        *self.stats.lock().unwrap_or_else(|e| e.into_inner())
     }
 
     /// Copies `size` bytes of `buf` back to the host.
@@ -555,7 +578,9 @@ impl Gpu {
             .unwrap_or(2) as u64;
         // Batch size from the binding limit (the v history is the largest per-instance buffer).
         let per = (hist.max(uhist) * 8).max(size_of::<GpuInstance>() as u64);
-        let batch = ((self.max_binding / per) as usize).clamp(1, 1 << 20);
+        // At most BATCH_MAX, so a large run is several batches and the next one's packing
+        // and upload overlap this one's integration.
+        let batch = ((self.max_binding / per) as usize).clamp(1, BATCH_MAX);
         // The longest dispatch the driver's loop limit allows.
         let n_obs = specs
             .iter()
@@ -579,25 +604,18 @@ impl Gpu {
         // (instance-samples per second, samples) of the last dispatch.
         let mut rate: Option<(f64, usize)> = None;
         let mut stats = DispatchStats::default();
-        for chunk in specs.chunks(batch) {
+        let trace_rows = n_samples.div_ceil(every);
+        let layout = &self.layout;
+        // Packs a batch's instances (in parallel) and uploads them with its fresh buffers;
+        // the v history is not uploaded: the shader fills it with v_hold at sample 0.
+        let prepare = |chunk: &[InstanceSpec], n_trace: usize| -> (Prepared, f64) {
+            use rayon::prelude::*;
+            let t0 = std::time::Instant::now();
             let n = chunk.len();
-            let (insts, states): (Vec<GpuInstance>, Vec<GpuState>) = chunk
-                .iter()
-                .map(|s| {
-                    pack(
-                        s,
-                        sim,
-                        [table.q[0].x, table.q[0].y],
-                        [table.qd[0].x, table.qd[0].y],
-                    )
-                })
-                .unzip();
-            let mut vinit = vec![[0f32; 2]; hist as usize * n];
-            for slot in 0..hist as usize {
-                for (i, g) in insts.iter().enumerate() {
-                    vinit[slot * n + i] = g.v_hold;
-                }
-            }
+            let q0 = [table.q[0].x, table.q[0].y];
+            let qd0 = [table.qd[0].x, table.qd[0].y];
+            let (insts, states): (Vec<GpuInstance>, Vec<GpuState>) =
+                chunk.par_iter().map(|s| pack(s, sim, q0, qd0)).unzip();
             let b_inst = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
                 label: Some("inst"),
                 contents: bytemuck::cast_slice(&insts),
@@ -608,34 +626,29 @@ impl Gpu {
                 contents: bytemuck::cast_slice(&states),
                 usage: storage | wgpu::BufferUsages::COPY_SRC,
             });
-            let b_v = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some("vbuf"),
-                contents: bytemuck::cast_slice(&vinit),
-                usage: storage,
-            });
-            let b_u = dev.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("ubuf"),
-                size: uhist * n as u64 * 8,
-                usage: storage,
-                mapped_at_creation: false,
-            });
-            let b_par = dev.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("params"),
-                size: size_of::<GpuParams>() as u64,
-                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-                mapped_at_creation: false,
-            });
-            let n_trace = if traces.is_empty() { trace_n.min(n) } else { 0 };
-            let trace_rows = n_samples.div_ceil(every);
-            let b_trace = dev.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("trace"),
-                size: ((n_trace * trace_rows).max(1) * TRACE_COLS * 4) as u64,
-                usage: storage | wgpu::BufferUsages::COPY_SRC,
-                mapped_at_creation: false,
-            });
+            let empty = |label: &str, size: u64, usage: wgpu::BufferUsages| {
+                dev.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some(label),
+                    size,
+                    usage,
+                    mapped_at_creation: false,
+                })
+            };
+            let b_v = empty("vbuf", hist * n as u64 * 8, storage);
+            let b_u = empty("ubuf", uhist * n as u64 * 8, storage);
+            let b_par = empty(
+                "params",
+                size_of::<GpuParams>() as u64,
+                wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            );
+            let b_trace = empty(
+                "trace",
+                ((n_trace * trace_rows).max(1) * TRACE_COLS * 4) as u64,
+                storage | wgpu::BufferUsages::COPY_SRC,
+            );
             let bind = dev.create_bind_group(&wgpu::BindGroupDescriptor {
                 label: Some("step"),
-                layout: &self.layout,
+                layout,
                 entries: &[
                     &b_par, &b_inst, &b_state, &b_v, &b_u, &ref_q, &ref_s, &ref_dq, &b_trace,
                 ]
@@ -647,115 +660,161 @@ impl Gpu {
                 })
                 .collect::<Vec<_>>(),
             });
-            let groups = (n as u32).div_ceil(WORKGROUP_SIZE);
-            let (gx, gy) = (
-                groups.min(self.max_groups_x),
-                groups.div_ceil(self.max_groups_x),
-            );
-            let mut k0 = 0;
-            while k0 < n_samples {
-                let len = match self.dispatch {
-                    Dispatch::Fixed(k) => k.max(1),
-                    Dispatch::Timed(target) => match rate {
-                        None => 1,
-                        Some((r, last)) => ((target * r / n as f64) as usize).clamp(1, 4 * last),
-                    },
+            let p = Prepared {
+                n,
+                n_trace,
+                b_state,
+                b_par,
+                b_trace,
+                bind,
+            };
+            (p, t0.elapsed().as_secs_f64())
+        };
+        let chunks: Vec<&[InstanceSpec]> = specs.chunks(batch).collect();
+        std::thread::scope(|scope| -> Result<(), GpuError> {
+            // The next batch is packed and uploaded on another thread while the GPU
+            // integrates this one.
+            let mut next = chunks
+                .first()
+                .map(|c| scope.spawn(move || prepare(c, trace_n.min(c.len()))));
+            for (bi, &chunk) in chunks.iter().enumerate() {
+                let (pr, host_s) = next
+                    .take()
+                    .expect("prepared")
+                    .join()
+                    .expect("packing does not panic");
+                stats.host_s += host_s;
+                if let Some(&c) = chunks.get(bi + 1) {
+                    next = Some(scope.spawn(move || prepare(c, 0)));
                 }
-                .min(max_len);
-                let k1 = (k0 + len).min(n_samples);
-                let params = GpuParams {
-                    n_inst: n as u32,
-                    k0: k0 as u32,
-                    k1: k1 as u32,
-                    r: sim.r as u32,
-                    n_window: sim.n_window as u32,
-                    hist: hist as u32,
-                    uhist: uhist as u32,
-                    backlash: backlash as u32,
-                    h: sim.h as f32,
-                    e_fail2: (sim.e_fail * sim.e_fail) as f32,
-                    trace_n: n_trace as u32,
-                    trace_every: every as u32,
-                    trace_rows: trace_rows as u32,
-                    resum: RESUM_SAMPLES,
-                    _p1: 0,
-                    _p2: 0,
-                };
-                self.queue
-                    .write_buffer(&b_par, 0, bytemuck::bytes_of(&params));
-                let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                    label: Some("step"),
-                });
-                {
-                    let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                        label: Some("step"),
-                        timestamp_writes: None,
-                    });
-                    pass.set_pipeline(&self.pipeline);
-                    pass.set_bind_group(0, &bind, &[]);
-                    pass.dispatch_workgroups(gx, gy, 1);
-                }
-                let t0 = std::time::Instant::now();
-                self.queue.submit([enc.finish()]);
-                dev.poll(wgpu::PollType::wait_indefinitely())
-                    .map_err(|e| GpuError::Readback(e.to_string()))?;
-                // Samples per second per instance, as measured: the next dispatch's size.
-                let dt = t0.elapsed().as_secs_f64().max(1e-6);
-                rate = Some(((k1 - k0) as f64 * n as f64 / dt, k1 - k0));
-                stats.dispatches += 1;
-                stats.longest_s = stats.longest_s.max(dt);
-                k0 = k1;
-                progress(done + (n * k0 / n_samples) as u64);
-            }
-            let size = (n * size_of::<GpuState>()) as u64;
-            let bytes = self.read(&b_state, size)?;
-            let st: &[GpuState] = bytemuck::cast_slice(&bytes);
-            out.extend(
-                st.iter()
-                    .zip(chunk)
-                    .map(|(s, spec)| metrics(s, sim, spec, table)),
-            );
-            if n_trace > 0 {
-                let bytes = self.read(&b_trace, (n_trace * trace_rows * TRACE_COLS * 4) as u64)?;
-                let v: &[f32] = bytemuck::cast_slice(&bytes);
-                for (i, spec) in chunk.iter().enumerate().take(n_trace) {
-                    let arm = Arm::<f64>::new(&spec.arm);
-                    let rows = (0..trace_rows)
-                        .map(|r| {
-                            &v[(i * trace_rows + r) * TRACE_COLS
-                                ..(i * trace_rows + r + 1) * TRACE_COLS]
-                        })
-                        .take_while(|c| c[TRACE_COLS - 1] == 1.0)
-                        .map(|c| {
-                            let f = |j: usize| [c[j] as f64, c[j + 1] as f64];
-                            let k = (c[0] as f64 / spec.controller.ts).round() as usize;
-                            TraceRow {
-                                t: c[0] as f64,
-                                q: f(1),
-                                q_ref: f(3),
-                                y_hat0: f(5),
-                                rho0: f(7),
-                                v: f(9),
-                                u: f(11),
-                                ud: f(13),
-                                p: {
-                                    let p = arm.fk(glam::DVec2::from(f(1)));
-                                    [p.x, p.y]
-                                },
-                                p_ref: {
-                                    let p = table.p[(k * sim.r).min(table.p.len() - 1)];
-                                    [p.x, p.y]
-                                },
+                let Prepared {
+                    n,
+                    n_trace,
+                    b_state,
+                    b_par,
+                    b_trace,
+                    bind,
+                } = pr;
+                let groups = (n as u32).div_ceil(WORKGROUP_SIZE);
+                let (gx, gy) = (
+                    groups.min(self.max_groups_x),
+                    groups.div_ceil(self.max_groups_x),
+                );
+                let mut k0 = 0;
+                while k0 < n_samples {
+                    let len = match self.dispatch {
+                        Dispatch::Fixed(k) => k.max(1),
+                        Dispatch::Timed(target) => match rate {
+                            None => 1,
+                            Some((r, last)) => {
+                                ((target * r / n as f64) as usize).clamp(1, 4 * last)
                             }
-                        })
-                        .collect();
-                    traces.push(rows);
+                        },
+                    }
+                    .min(max_len);
+                    let k1 = (k0 + len).min(n_samples);
+                    let params = GpuParams {
+                        n_inst: n as u32,
+                        k0: k0 as u32,
+                        k1: k1 as u32,
+                        r: sim.r as u32,
+                        n_window: sim.n_window as u32,
+                        hist: hist as u32,
+                        uhist: uhist as u32,
+                        backlash: backlash as u32,
+                        h: sim.h as f32,
+                        e_fail2: (sim.e_fail * sim.e_fail) as f32,
+                        trace_n: n_trace as u32,
+                        trace_every: every as u32,
+                        trace_rows: trace_rows as u32,
+                        resum: RESUM_SAMPLES,
+                        _p1: 0,
+                        _p2: 0,
+                    };
+                    self.queue
+                        .write_buffer(&b_par, 0, bytemuck::bytes_of(&params));
+                    let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                        label: Some("step"),
+                    });
+                    {
+                        let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                            label: Some("step"),
+                            timestamp_writes: None,
+                        });
+                        pass.set_pipeline(&self.pipeline);
+                        pass.set_bind_group(0, &bind, &[]);
+                        pass.dispatch_workgroups(gx, gy, 1);
+                    }
+                    let t0 = std::time::Instant::now();
+                    self.queue.submit([enc.finish()]);
+                    dev.poll(wgpu::PollType::wait_indefinitely())
+                        .map_err(|e| GpuError::Readback(e.to_string()))?;
+                    // Samples per second per instance, as measured: the next dispatch's size.
+                    let dt = t0.elapsed().as_secs_f64().max(1e-6);
+                    rate = Some(((k1 - k0) as f64 * n as f64 / dt, k1 - k0));
+                    stats.dispatches += 1;
+                    stats.longest_s = stats.longest_s.max(dt);
+                    stats.kernel_s += dt;
+                    k0 = k1;
+                    progress(done + (n * k0 / n_samples) as u64);
                 }
+                let t_read = std::time::Instant::now();
+                let size = (n * size_of::<GpuState>()) as u64;
+                let bytes = self.read(&b_state, size)?;
+                let st: &[GpuState] = bytemuck::cast_slice(&bytes);
+                {
+                    use rayon::prelude::*;
+                    out.par_extend(
+                        st.par_iter()
+                            .zip(chunk)
+                            .map(|(s, spec)| metrics(s, sim, spec, table)),
+                    );
+                }
+                stats.host_s += t_read.elapsed().as_secs_f64();
+                if n_trace > 0 {
+                    let bytes =
+                        self.read(&b_trace, (n_trace * trace_rows * TRACE_COLS * 4) as u64)?;
+                    let v: &[f32] = bytemuck::cast_slice(&bytes);
+                    for (i, spec) in chunk.iter().enumerate().take(n_trace) {
+                        let arm = Arm::<f64>::new(&spec.arm);
+                        let rows = (0..trace_rows)
+                            .map(|r| {
+                                &v[(i * trace_rows + r) * TRACE_COLS
+                                    ..(i * trace_rows + r + 1) * TRACE_COLS]
+                            })
+                            .take_while(|c| c[TRACE_COLS - 1] == 1.0)
+                            .map(|c| {
+                                let f = |j: usize| [c[j] as f64, c[j + 1] as f64];
+                                let k = (c[0] as f64 / spec.controller.ts).round() as usize;
+                                TraceRow {
+                                    t: c[0] as f64,
+                                    q: f(1),
+                                    q_ref: f(3),
+                                    y_hat0: f(5),
+                                    rho0: f(7),
+                                    v: f(9),
+                                    u: f(11),
+                                    ud: f(13),
+                                    p: {
+                                        let p = arm.fk(glam::DVec2::from(f(1)));
+                                        [p.x, p.y]
+                                    },
+                                    p_ref: {
+                                        let p = table.p[(k * sim.r).min(table.p.len() - 1)];
+                                        [p.x, p.y]
+                                    },
+                                }
+                            })
+                            .collect();
+                        traces.push(rows);
+                    }
+                }
+                done += n as u64;
+                progress(done);
             }
-            done += n as u64;
-            progress(done);
-        }
-        self.stats.set(stats);
+            Ok(())
+        })?;
+        *self.stats.lock().unwrap_or_else(|e| e.into_inner()) = stats;
         Ok((out, traces))
     }
 }

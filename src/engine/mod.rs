@@ -36,10 +36,11 @@ pub struct Batch {
 }
 
 impl Batch {
-    /// The listed jobs of `study`.
+    /// The listed jobs of `study`, their specs built in parallel (rayon's pool).
     pub fn of(study: &Study, jobs: &[u64]) -> Result<Batch, EngineError> {
+        use rayon::prelude::*;
         Ok(Batch {
-            specs: jobs.iter().map(|&j| study.job_spec(j)).collect(),
+            specs: jobs.par_iter().map(|&j| study.job_spec(j)).collect(),
             ..Self::empty(study)?
         })
     }

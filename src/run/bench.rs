@@ -58,22 +58,31 @@ pub fn bench(
     }
     let g = gpu::Gpu::open(adapter)?;
     println!(
-        "GPU engine on {} (job list, upload, dispatch and readback included):",
+        "GPU engine on {} (end to end: job list, packing, upload, dispatch and readback; kernel: the dispatches alone):",
         g.adapter
     );
     for &n in gpu_sizes {
         let s = bench_study(n, duration)?;
         let t0 = Instant::now();
-        let m = g.run(&Batch::all(&s)?, &|_| {})?;
+        let batch = Batch::all(&s)?;
+        let build = t0.elapsed().as_secs_f64();
+        let m = g.run(&batch, &|_| {})?;
         let wall = t0.elapsed().as_secs_f64();
-        let rate = (s.n_jobs() * s.steps_per_job()) as f64 / wall;
+        let steps = (s.n_jobs() * s.steps_per_job()) as f64;
+        let rate = steps / wall;
         let div = m.iter().filter(|m| m.diverged).count();
         let st = g.last_run_stats();
+        let jobs = s.n_jobs() as f64;
         println!(
-            "  f32, {n} instances: {rate:.3e} instance-steps/s ({wall:.2} s, {div} diverged), {:.2}× the CPU engine on {all} threads; {} dispatches, longest {:.3} s",
+            "  f32, {n} instances: {rate:.3e} instance-steps/s end to end ({wall:.2} s, {div} diverged), {:.2}× the CPU engine on {all} threads; kernel {:.3e} instance-steps/s ({:.2} s in {} dispatches, longest {:.3} s); host {:.2} µs per instance (job specs {:.2}, packing, upload and readback {:.2})",
             rate / rates[1],
+            steps / st.kernel_s.max(1e-9),
+            st.kernel_s,
             st.dispatches,
-            st.longest_s
+            st.longest_s,
+            (build + st.host_s) / jobs * 1e6,
+            build / jobs * 1e6,
+            st.host_s / jobs * 1e6,
         );
     }
     Ok(())

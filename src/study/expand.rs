@@ -284,7 +284,7 @@ impl Study {
                 ki,
                 d,
                 ts,
-                observer: cont.discretize(ts),
+                observer: cont.discretize_cached(ts),
                 input_gain,
             },
             encoder: Encoder {

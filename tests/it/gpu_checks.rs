@@ -181,9 +181,10 @@ fn gpu_keeps_each_dispatch_within_the_drivers_loop_limit() {
     // The budget's own arithmetic: generous (every loop counted, unrolled or not), and
     // refusing a sample that cannot fit at all.
     // Counted by hand from the shader: per sample 2 + (5 + 1)² + 10 · 38 = 418 iterations,
-    // 51 per re-forming of the window sums (two of them spare, one more per 250 samples):
-    // 143 samples use 102 + 143 · 418 + 0 = 59 876 ≤ 60 000, and 144 would use 60 294.
-    let used = |n: u64| 2 * 51 + n * 418 + (n / 250) * 51;
+    // 51 per re-forming of the window sums (two of them spare, one more per 250 samples)
+    // and 51 for filling the v history at sample 0: 143 samples use
+    // 153 + 143 · 418 + 0 = 59 927 ≤ 60 000, and 144 would use 60 345.
+    let used = |n: u64| 3 * 51 + n * 418 + (n / 250) * 51;
     assert!(used(143) <= 60_000 && used(144) > 60_000);
     assert_eq!(samples_within(60_000, 10, 5, 50), Some(143));
     assert_eq!(samples_within(60_000, 2000, 5, 50), None);

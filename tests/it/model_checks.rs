@@ -487,3 +487,25 @@ fn joint_sine_reference_is_tracked() {
     );
     assert!(!m.diverged && m.ub.unwrap() < 0.05, "{m:?}");
 }
+
+/// The remembered discretization is the discretization, bit for bit, and tells apart
+/// observers and sample periods that differ in the last bit.
+#[test]
+fn cached_observer_discretization_equals_the_direct_one() {
+    let obs = [
+        ContinuousObserver::gpi(5.0, 1.0, 35.0),
+        ContinuousObserver::gpi(5.0, 1.0, f64::from_bits(35f64.to_bits() + 1)),
+        ContinuousObserver::velocity(100.0),
+    ];
+    for o in &obs {
+        for ts in [1e-3, 1.0000000000000002e-3, 2e-3] {
+            for _ in 0..2 {
+                assert_eq!(o.discretize_cached(ts), o.discretize(ts), "{o:?} at {ts}");
+            }
+        }
+    }
+    assert_ne!(
+        obs[0].discretize_cached(1e-3),
+        obs[1].discretize_cached(1e-3)
+    );
+}
