@@ -27,7 +27,7 @@
 // - the predictor's window sums are carried from sample to sample as Kahan-compensated
 //   running sums of v − v_hold and re-formed from the history every P.resum samples
 //   (window_sums, slide_window); the float64 model sums the window afresh each sample.
-// - sin/cos at every stage from our own polynomial (no angle addition).
+// - sin/cos from our own polynomial once per step, the stages' by angle addition in float32.
 // - no encoder noise (the host refuses studies that need it).
 
 // Keep in sync with `GpuParams` in src/engine/layout.rs (64 bytes; fields checked by test).
@@ -39,7 +39,7 @@ struct GpuParams {
     n_window: u32,
     hist: u32,          // v-history slots per instance (Dmax + 1)
     uhist: u32,         // command-history slots per instance (dqmax + 2)
-    backlash: u32,
+    backlash: u32,      // as the pipeline's BACKLASH override (not read here)
     h: f32,
     e_fail2: f32,
     trace_n: u32,       // the first trace_n instances write a trace
@@ -120,6 +120,11 @@ struct GpuState {
     _pad: array<u32, 3>,
 }
 
+// The transmission, fixed per pipeline (the host compiles one for each): with the rigid
+// one the motor states do not exist and a step integrates NS = 4 states, not 8.
+override BACKLASH: bool = true;
+override NS: u32 = select(4u, 8u, BACKLASH);
+
 @group(0) @binding(B_PARAMS) var<uniform> P: GpuParams;
 @group(0) @binding(B_INST) var<storage, read> inst: array<GpuInstance>;
 @group(0) @binding(B_STATE) var<storage, read_write> st: array<GpuState>;
@@ -147,12 +152,13 @@ fn sin_cos(x: f32) -> vec2<f32> {
     let z = r * r;
     let s = r + r * z * (-1.6666654611e-1 + z * (8.3321608736e-3 + z * -1.9515295891e-4));
     let co = 1.0 - 0.5 * z + z * z * (4.166664568298827e-2 + z * (-1.388731625493765e-3 + z * 2.443315711809948e-5));
-    switch (i32(j) & 3) {
-        case 0: { return vec2<f32>(s, co); }
-        case 1: { return vec2<f32>(co, -s); }
-        case 2: { return vec2<f32>(-s, -co); }
-        default: { return vec2<f32>(-co, s); }
-    }
+    // The quadrant without branches: odd quadrants swap sin and cos, quadrants 2 and 3
+    // negate sin, 1 and 2 negate cos (the twin's match, as selects).
+    let q = u32(i32(j) & 3);
+    let odd = (q & 1u) != 0u;
+    let sv = select(s, co, odd);
+    let cv = select(co, s, odd);
+    return vec2<f32>(select(sv, -sv, q >= 2u), select(cv, -cv, q == 1u || q == 2u));
 }
 
 // e^y for y in [-80, 0]: 2^k e^r, |r| <= ln2/2, Taylor to r^6; 2^k built from its bits
@@ -183,11 +189,10 @@ fn spring(delta: f32, ddelta: f32, alpha: f32) -> f32 {
 
 // Arm::deriv8, on x = (δ1, δ2, w1, w2, φ1, φ2, ψ1, ψ2) with q = qref + δ,
 // q̇ = qdref + w, θ̇m = qdref + ψ; returns the absolute derivative (q̇, q̈, θ̇m, θ̈m).
-fn deriv8(x: array<f32, 8>, qref: vec2<f32>, qdref: vec2<f32>, ud: vec2<f32>) -> array<f32, 8> {
-    let t1 = sin_cos(qref.x + x[0]);
-    let t2 = sin_cos(qref.y + x[1]);
-    let s1 = t1.x; let c1 = t1.y;
-    let s2 = t2.x; let c2 = t2.y;
+// `tr` = (sin q1, cos q1, sin q2, cos q2) at this point ([`trig`], [`trig_shift`]).
+fn deriv8(x: array<f32, 8>, tr: vec4<f32>, qdref: vec2<f32>, ud: vec2<f32>) -> array<f32, 8> {
+    let s1 = tr.x; let c1 = tr.y;
+    let s2 = tr.z; let c2 = tr.w;
     let c12 = c1 * c2 - s1 * s2;
     let qd1 = qdref.x + x[2]; let qd2 = qdref.y + x[3];
     let thd1 = qdref.x + x[6]; let thd2 = qdref.y + x[7];
@@ -201,14 +206,14 @@ fn deriv8(x: array<f32, 8>, qref: vec2<f32>, qdref: vec2<f32>, ud: vec2<f32>) ->
     let bias1 = cor1 + g1 + f1;
     let bias2 = cor2 + g2 + f2;
     var extra = arm.jm;
-    if (P.backlash != 0u) { extra = 0.0; }
+    if (BACKLASH) { extra = 0.0; }
     let m11 = arm.a1 + 2.0 * arm.a2 * c2 + extra;
     let m12 = arm.a3 + arm.a2 * c2;
     let m22 = arm.a3 + extra;
     let inv_det = 1.0 / (m11 * m22 - m12 * m12);
     var o: array<f32, 8>;
     o[0] = qd1; o[1] = qd2;
-    if (P.backlash != 0u) {
+    if (BACKLASH) {
         // Δ = θm − q = φ − δ and Δ̇ = ψ − w: differences of small numbers, exact-ish.
         let ts1 = spring(x[4] - x[0], x[6] - x[2], arm.alpha1);
         let ts2 = spring(x[5] - x[1], x[7] - x[3], arm.alpha2);
@@ -228,10 +233,38 @@ fn deriv8(x: array<f32, 8>, qref: vec2<f32>, qdref: vec2<f32>, ud: vec2<f32>) ->
     return o;
 }
 
+// sin and cos of both joint angles q* + δ at a stage point, from our polynomial.
+fn trig(qref: vec2<f32>, x: array<f32, 8>) -> vec4<f32> {
+    let a = sin_cos(qref.x + x[0]);
+    let b = sin_cos(qref.y + x[1]);
+    return vec4<f32>(a.x, a.y, b.x, b.y);
+}
+
+// (sin(a + d), cos(a + d)) from (sin a, cos a) by angle addition, for |d| ≤ SHIFT_MAX:
+// sin d and cos d − 1 by their series to d⁵ and d⁶ (the next terms are below 1e-10 of d
+// there, far under float32 rounding), as fastmath::sin_cos_shift does in float64.
+const SHIFT_MAX: f32 = 0.1;
+fn shift(s: f32, co: f32, d: f32) -> vec2<f32> {
+    let d2 = d * d;
+    let sd = d * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0)));
+    let cdm1 = -d2 * 0.5 * (1.0 - d2 * (1.0 / 12.0) * (1.0 - d2 * (1.0 / 30.0)));
+    return vec2<f32>(s + (s * cdm1 + co * sd), co + (co * cdm1 - s * sd));
+}
+
+// The trigonometry at stage point xs from t0, that at the step's start x0, by angle
+// addition over the stage's shift xs − x0 (a difference of small deviations, so exact
+// to their rounding); directly where a shift is larger than SHIFT_MAX (a run blowing up).
+fn trig_shift(t0: vec4<f32>, x0: array<f32, 8>, xs: array<f32, 8>, qref: vec2<f32>) -> vec4<f32> {
+    let d1 = xs[0] - x0[0];
+    let d2 = xs[1] - x0[1];
+    if (abs(d1) > SHIFT_MAX || abs(d2) > SHIFT_MAX) { return trig(qref, xs); }
+    return vec4<f32>(shift(t0.x, t0.y, d1), shift(t0.z, t0.w, d2));
+}
+
 // State::axpy: x + k a.
 fn axpy(x: array<f32, 8>, k: array<f32, 8>, a: f32) -> array<f32, 8> {
     var o: array<f32, 8>;
-    for (var j = 0u; j < 8u; j++) { o[j] = x[j] + k[j] * a; }
+    for (var j = 0u; j < NS; j++) { o[j] = x[j] + k[j] * a; }
     return o;
 }
 
@@ -240,16 +273,21 @@ fn axpy(x: array<f32, 8>, k: array<f32, 8>, a: f32) -> array<f32, 8> {
 fn rk4(x: array<f32, 8>, r: vec4<f32>, dr: vec4<f32>, ud: vec2<f32>, h: f32) -> array<f32, 8> {
     let qref = r.xy;
     let qdref = r.zw;
-    let k1 = deriv8(x, qref, qdref, ud);
-    let k2 = deriv8(axpy(x, k1, 0.5 * h), qref, qdref, ud);
-    let k3 = deriv8(axpy(x, k2, 0.5 * h), qref, qdref, ud);
-    let k4 = deriv8(axpy(x, k3, h), qref, qdref, ud);
+    // sin/cos once per step; the stages' by angle addition (as the CPU engine does).
+    let t0 = trig(qref, x);
+    let k1 = deriv8(x, t0, qdref, ud);
+    let x2 = axpy(x, k1, 0.5 * h);
+    let k2 = deriv8(x2, trig_shift(t0, x, x2, qref), qdref, ud);
+    let x3 = axpy(x, k2, 0.5 * h);
+    let k3 = deriv8(x3, trig_shift(t0, x, x3, qref), qdref, ud);
+    let x4 = axpy(x, k3, h);
+    let k4 = deriv8(x4, trig_shift(t0, x, x4, qref), qdref, ud);
     var o: array<f32, 8>;
     let sixth = h / 6.0;
     // Reference increment subtracted from each component: Δq* from the angles, Δq̇*
     // from the velocities (motor side alike).
     let sub = array<f32, 8>(dr.x, dr.y, dr.z, dr.w, dr.x, dr.y, dr.z, dr.w);
-    for (var j = 0u; j < 8u; j++) {
+    for (var j = 0u; j < NS; j++) {
         let inc = (k1[j] + (k2[j] + k3[j]) * 2.0 + k4[j]) * sixth - sub[j];
         o[j] = x[j] + inc;
     }
@@ -278,22 +316,23 @@ fn ref_diff(b: u32, a: u32) -> vec2<f32> {
 // ŷ0 − q* moves to the new reference point q*(t_k) (Φ − I + Γy e1ᵀ has a zero first
 // column, so the shift commutes with the update).
 fn observe_joint(z0: ptr<function, array<f32, 5>>, z1: ptr<function, array<f32, 5>>, yp: vec2<f32>, va: vec2<f32>, k: u32) {
-    var o0: array<f32, 5>;
-    var o1: array<f32, 5>;
-    let inn0 = yp.x - (*z0)[0];
-    let inn1 = yp.y - (*z1)[0];
-    for (var a = 0u; a < c.n_obs; a++) {
-        var acc0 = c.gv[a] * va.x + c.gy[a] * inn0;
-        var acc1 = c.gv[a] * va.y + c.gy[a] * inn1;
-        for (var b = 0u; b < c.n_obs; b++) {
-            acc0 += c.phi[a * 5u + b] * (*z0)[b];
-            acc1 += c.phi[a * 5u + b] * (*z1)[b];
-        }
-        o0[a] = (*z0)[a] + acc0; o1[a] = (*z1)[a] + acc1;
-    }
+    // Unrolled over all five states with constant indices (the matrix stays in registers;
+    // a loop to n_obs indexed it dynamically, through memory). A smaller observer is
+    // padded: its extra rows and columns add exact zeros, so the result is the loop's.
+    // Both joints at once, joint 1 in .x, joint 2 in .y.
+    var z: array<vec2<f32>, 5>;
+    for (var b = 0u; b < 5u; b++) { z[b] = vec2<f32>((*z0)[b], (*z1)[b]); }
+    let inn = yp - z[0];
+    var o: array<vec2<f32>, 5>;
+    var acc: vec2<f32>;
+    acc = c.gv[0] * va + c.gy[0] * inn; acc = acc + c.phi[0] * z[0]; acc = acc + c.phi[1] * z[1]; acc = acc + c.phi[2] * z[2]; acc = acc + c.phi[3] * z[3]; acc = acc + c.phi[4] * z[4]; o[0] = z[0] + acc;
+    acc = c.gv[1] * va + c.gy[1] * inn; acc = acc + c.phi[5] * z[0]; acc = acc + c.phi[6] * z[1]; acc = acc + c.phi[7] * z[2]; acc = acc + c.phi[8] * z[3]; acc = acc + c.phi[9] * z[4]; o[1] = z[1] + acc;
+    acc = c.gv[2] * va + c.gy[2] * inn; acc = acc + c.phi[10] * z[0]; acc = acc + c.phi[11] * z[1]; acc = acc + c.phi[12] * z[2]; acc = acc + c.phi[13] * z[3]; acc = acc + c.phi[14] * z[4]; o[2] = z[2] + acc;
+    acc = c.gv[3] * va + c.gy[3] * inn; acc = acc + c.phi[15] * z[0]; acc = acc + c.phi[16] * z[1]; acc = acc + c.phi[17] * z[2]; acc = acc + c.phi[18] * z[3]; acc = acc + c.phi[19] * z[4]; o[3] = z[3] + acc;
+    acc = c.gv[4] * va + c.gy[4] * inn; acc = acc + c.phi[20] * z[0]; acc = acc + c.phi[21] * z[1]; acc = acc + c.phi[22] * z[2]; acc = acc + c.phi[23] * z[3]; acc = acc + c.phi[24] * z[4]; o[4] = z[4] + acc;
     let dq = ref_diff(k, k - 1u);
-    o0[0] = o0[0] - dq.x; o1[0] = o1[0] - dq.y;
-    *z0 = o0; *z1 = o1;
+    o[0] = o[0] - dq;
+    for (var b = 0u; b < 5u; b++) { (*z0)[b] = o[b].x; (*z1)[b] = o[b].y; }
 }
 
 // The predicted (ŷ0(t+τ̂) − q*(t_k), ŷ1(t+τ̂)) over τ̂ = D Ts with ÿ = v + ρ̂0 (ρ̂0 frozen),
@@ -390,11 +429,11 @@ fn v_hist(m_plus: u32, L: u32) -> vec2<f32> {
     return vbuf[(m_plus % L) * nn + ii];
 }
 
-// Instance::applied: the command of sample j as it reaches the joints (the held torque
-// before t = 0).
-fn applied(k: u32, back: u32, lu: u32) -> vec2<f32> {
+// Instance::applied: the command of sample k − back as it reaches the joints (the held
+// torque before t = 0); `slot` is where it sits in the ring, (k − back) mod lu.
+fn applied(k: u32, back: u32, slot: u32) -> vec2<f32> {
     if (k < back) { return c.ud_hold; }
-    return ubuf[((k - back) % lu) * nn + ii];
+    return ubuf[slot * nn + ii];
 }
 
 // The window sums formed afresh from the history v[k−D] … v[k−1].
@@ -481,8 +520,14 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     }
     var va = c.v_hold;         // v[k−1−D], the v the observer believes was applied
     if (P.k0 > 0u) { va = v_hist(P.k0 - 1u - c.d + 4096u * L, L); }
+    // Ring positions as counters, wrapped by compare (no modulo per sample): vs = k mod L
+    // (v[k] goes there; v[k−D] is at vs + 1), us = k mod lu (u[k]; the commands of
+    // samples k − dq − 1 and k − dq at us + 1 and us + 2), rs = k mod P.resum.
+    var vs = P.k0 % L;
+    var us = P.k0 % lu;
+    var rs = P.k0 % P.resum;
     for (var k = P.k0; k < P.k1; k++) {
-        if (k % P.resum == 0u) {
+        if (rs == 0u) {
             let f = window_sums(k, L);
             w = array<vec2<f32>, 4>(f[0], f[1], vec2<f32>(0.0), vec2<f32>(0.0));
         }
@@ -499,21 +544,24 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         let ep0 = pr[0] - ref_diff(k + c.d, k);
         let ep1 = pr[1] - ref_s[(k + c.d) * 4u + 2u];
         let v = control(k, ep0, ep1, rho, &integ);
+        let vnext = select(vs + 1u, 0u, vs + 1u == L);
         if (c.d > 0u) {
-            let vout = v_hist(k - c.d + 4096u * L, L);
+            let vout = vbuf[vnext * nn + i];
             slide_window(&w, vout, v);
             va = vout;
         } else {
             va = v;
         }
-        vbuf[(k % L) * nn + i] = v;
+        vbuf[vs * nn + i] = v;
         let u = command(k, y0, v);
         s.y_prev = y;
         acc_command(&s, u);
         // The delay line: this interval's two torques (Instance::sample's ua, ub).
-        ubuf[(k % lu) * nn + i] = c.ka * clamp(u, -c.umax, c.umax);
-        let ua = applied(k, c.dq + 1u, lu);
-        let ub = applied(k, c.dq, lu);
+        ubuf[us * nn + i] = c.ka * clamp(u, -c.umax, c.umax);
+        let u1 = select(us + 1u, us + 1u - lu, us + 1u >= lu);
+        let u2 = select(us + 2u, us + 2u - lu, us + 2u >= lu);
+        let ua = applied(k, c.dq + 1u, u1);
+        let ub = applied(k, c.dq, u2);
         if (i < P.trace_n && (k % P.trace_every) == 0u) {
             var udt = ub;
             if (c.dr > 0u) { udt = ua; }
@@ -537,6 +585,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
             acc_ise_step(&s, e2);
             if (np >= P.n_window) { acc_window(&s, np, e, en2); }
         }
+        vs = vnext;
+        us = select(us + 1u, 0u, us + 1u == lu);
+        rs = select(rs + 1u, 0u, rs + 1u == P.resum);
     }
     s.x = x; s.z0 = z0; s.z1 = z1; s.integ = integ;
     s.win = array<f32, 8>(w[0].x, w[0].y, w[1].x, w[1].y, w[2].x, w[2].y, w[3].x, w[3].y);

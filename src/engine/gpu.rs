@@ -37,7 +37,8 @@ pub enum GpuError {
 pub struct Gpu {
     device: wgpu::Device,
     queue: wgpu::Queue,
-    pipeline: wgpu::ComputePipeline,
+    /// The step pipeline for the rigid transmission and for backlash.
+    pipelines: [wgpu::ComputePipeline; 2],
     layout: wgpu::BindGroupLayout,
     /// "name (device type, backend)".
     pub adapter: String,
@@ -238,13 +239,23 @@ impl Gpu {
             bind_group_layouts: &[Some(&layout)],
             immediate_size: 0,
         });
-        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some("step"),
-            layout: Some(&pl),
-            module: &module,
-            entry_point: Some("main"),
-            compilation_options: Default::default(),
-            cache: None,
+        // One pipeline per transmission (the shader's BACKLASH override).
+        let pipelines = [false, true].map(|backlash| {
+            device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(if backlash {
+                    "step (backlash)"
+                } else {
+                    "step (rigid)"
+                }),
+                layout: Some(&pl),
+                module: &module,
+                entry_point: Some("main"),
+                compilation_options: wgpu::PipelineCompilationOptions {
+                    constants: &[("BACKLASH", if backlash { 1.0 } else { 0.0 })],
+                    ..Default::default()
+                },
+                cache: None,
+            })
         });
         if let Some(e) = pollster::block_on(scope.pop()) {
             return Err(GpuError::Device(
@@ -258,7 +269,7 @@ impl Gpu {
         Ok(Gpu {
             device,
             queue,
-            pipeline,
+            pipelines,
             layout,
             adapter: desc,
             software,
@@ -366,6 +377,11 @@ pub fn pack(
     for a in 0..5 {
         for b in 0..5 {
             // Φ − I + Γy e1ᵀ, formed in float64 (the shader's innovation form).
+            // Zero outside the observer's n states, so the shader's unrolled 5 × 5
+            // update leaves the padding as it is.
+            if a >= c.observer.n || b >= c.observer.n {
+                continue;
+            }
             let eye = if a == b { 1.0 } else { 0.0 };
             let inj = if b == 0 { c.observer.gy[a] } else { 0.0 };
             phi[a * 5 + b] = (c.observer.phi[a][b] - eye + inj) as f32;
@@ -741,7 +757,7 @@ impl Gpu {
                             label: Some("step"),
                             timestamp_writes: None,
                         });
-                        pass.set_pipeline(&self.pipeline);
+                        pass.set_pipeline(&self.pipelines[backlash as usize]);
                         pass.set_bind_group(0, &bind, &[]);
                         pass.dispatch_workgroups(gx, gy, 1);
                     }

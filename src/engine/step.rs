@@ -95,18 +95,9 @@ fn spring(arm: &GpuArm, delta: f32, ddelta: f32, alpha: f32) -> f32 {
     arm.ks * dz + damp
 }
 
-fn deriv8(
-    arm: &GpuArm,
-    backlash: bool,
-    x: &[f32; 8],
-    qref: Vec2,
-    qdref: Vec2,
-    ud: Vec2,
-) -> [f32; 8] {
-    let t1 = sin_cos(qref.x + x[0]);
-    let t2 = sin_cos(qref.y + x[1]);
-    let (s1, c1) = (t1.x, t1.y);
-    let (s2, c2) = (t2.x, t2.y);
+fn deriv8(arm: &GpuArm, backlash: bool, x: &[f32; 8], tr: Vec4, qdref: Vec2, ud: Vec2) -> [f32; 8] {
+    let (s1, c1) = (tr.x, tr.y);
+    let (s2, c2) = (tr.z, tr.w);
     let c12 = c1 * c2 - s1 * s2;
     let (qd1, qd2) = (qdref.x + x[2], qdref.y + x[3]);
     let (thd1, thd2) = (qdref.x + x[6], qdref.y + x[7]);
@@ -146,6 +137,30 @@ fn deriv8(
     o
 }
 
+fn trig(qref: Vec2, x: &[f32; 8]) -> Vec4 {
+    let a = sin_cos(qref.x + x[0]);
+    let b = sin_cos(qref.y + x[1]);
+    Vec4::new(a.x, a.y, b.x, b.y)
+}
+
+const SHIFT_MAX: f32 = 0.1;
+
+fn shift(s: f32, co: f32, d: f32) -> Vec2 {
+    let d2 = d * d;
+    let sd = d * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0)));
+    let cdm1 = -d2 * 0.5 * (1.0 - d2 * (1.0 / 12.0) * (1.0 - d2 * (1.0 / 30.0)));
+    Vec2::new(s + (s * cdm1 + co * sd), co + (co * cdm1 - s * sd))
+}
+
+fn trig_shift(t0: Vec4, x0: &[f32; 8], xs: &[f32; 8], qref: Vec2) -> Vec4 {
+    let (d1, d2) = (xs[0] - x0[0], xs[1] - x0[1]);
+    if d1.abs() > SHIFT_MAX || d2.abs() > SHIFT_MAX {
+        return trig(qref, xs);
+    }
+    let (a, b) = (shift(t0.x, t0.y, d1), shift(t0.z, t0.w, d2));
+    Vec4::new(a.x, a.y, b.x, b.y)
+}
+
 fn axpy(x: &[f32; 8], k: &[f32; 8], a: f32) -> [f32; 8] {
     std::array::from_fn(|j| x[j] + k[j] * a)
 }
@@ -160,10 +175,14 @@ fn rk4(
     h: f32,
 ) -> [f32; 8] {
     let (qref, qdref) = (Vec2::new(r.x, r.y), Vec2::new(r.z, r.w));
-    let k1 = deriv8(arm, backlash, x, qref, qdref, ud);
-    let k2 = deriv8(arm, backlash, &axpy(x, &k1, 0.5 * h), qref, qdref, ud);
-    let k3 = deriv8(arm, backlash, &axpy(x, &k2, 0.5 * h), qref, qdref, ud);
-    let k4 = deriv8(arm, backlash, &axpy(x, &k3, h), qref, qdref, ud);
+    let t0 = trig(qref, x);
+    let k1 = deriv8(arm, backlash, x, t0, qdref, ud);
+    let x2 = axpy(x, &k1, 0.5 * h);
+    let k2 = deriv8(arm, backlash, &x2, trig_shift(t0, x, &x2, qref), qdref, ud);
+    let x3 = axpy(x, &k2, 0.5 * h);
+    let k3 = deriv8(arm, backlash, &x3, trig_shift(t0, x, &x3, qref), qdref, ud);
+    let x4 = axpy(x, &k3, h);
+    let k4 = deriv8(arm, backlash, &x4, trig_shift(t0, x, &x4, qref), qdref, ud);
     let sixth = h / 6.0;
     let sub = [dr.x, dr.y, dr.z, dr.w, dr.x, dr.y, dr.z, dr.w];
     std::array::from_fn(|j| {
