@@ -121,6 +121,7 @@ fn real_main(cli: Cli) -> Result<()> {
             );
         }
         Cmd::Keys => print!("{}", study::params::markdown_reference()),
+        Cmd::Shader => print!("{}", mc_study::engine::layout::STEP_WGSL),
     }
     Ok(())
 }

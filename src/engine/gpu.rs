@@ -520,6 +520,17 @@ impl Gpu {
 
     /// Copies `size` bytes of `buf` back to the host.
     fn read(&self, buf: &wgpu::Buffer, size: u64) -> Result<Vec<u8>, GpuError> {
+        self.read_with(buf, size, |b| b.to_vec())
+    }
+
+    /// Copies `size` bytes of `buf` to a mapped staging buffer and hands them to `f`
+    /// where they lie (no copy to a vector).
+    fn read_with<R>(
+        &self,
+        buf: &wgpu::Buffer,
+        size: u64,
+        f: impl FnOnce(&[u8]) -> R,
+    ) -> Result<R, GpuError> {
         let dev = &self.device;
         let staging = dev.create_buffer(&wgpu::BufferDescriptor {
             label: Some("readback"),
@@ -542,12 +553,11 @@ impl Gpu {
         rx.recv()
             .map_err(|e| GpuError::Readback(e.to_string()))?
             .map_err(|e| GpuError::Readback(e.to_string()))?;
-        let bytes = slice
+        let out = f(&slice
             .get_mapped_range()
-            .map_err(|e| GpuError::Readback(e.to_string()))?
-            .to_vec();
+            .map_err(|e| GpuError::Readback(e.to_string()))?);
         staging.unmap();
-        Ok(bytes)
+        Ok(out)
     }
 
     /// As [`Gpu::run`]; the first `trace_n` instances (of the first batch) also return a
@@ -624,68 +634,69 @@ impl Gpu {
         let layout = &self.layout;
         // Packs a batch's instances (in parallel) and uploads them with its fresh buffers;
         // the v history is not uploaded: the shader fills it with v_hold at sample 0.
-        let prepare = |chunk: &[InstanceSpec], n_trace: usize| -> (Prepared, f64) {
-            use rayon::prelude::*;
-            let t0 = std::time::Instant::now();
-            let n = chunk.len();
-            let q0 = [table.q[0].x, table.q[0].y];
-            let qd0 = [table.qd[0].x, table.qd[0].y];
-            let (insts, states): (Vec<GpuInstance>, Vec<GpuState>) =
-                chunk.par_iter().map(|s| pack(s, sim, q0, qd0)).unzip();
-            let b_inst = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some("inst"),
-                contents: bytemuck::cast_slice(&insts),
-                usage: storage,
-            });
-            let b_state = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some("state"),
-                contents: bytemuck::cast_slice(&states),
-                usage: storage | wgpu::BufferUsages::COPY_SRC,
-            });
-            let empty = |label: &str, size: u64, usage: wgpu::BufferUsages| {
-                dev.create_buffer(&wgpu::BufferDescriptor {
-                    label: Some(label),
-                    size,
-                    usage,
-                    mapped_at_creation: false,
-                })
+        let prepare =
+            |chunk: &[InstanceSpec], n_trace: usize| -> Result<(Prepared, f64), GpuError> {
+                use rayon::prelude::*;
+                let t0 = std::time::Instant::now();
+                let n = chunk.len();
+                let q0 = [table.q[0].x, table.q[0].y];
+                let qd0 = [table.qd[0].x, table.qd[0].y];
+                let (insts, states): (Vec<GpuInstance>, Vec<GpuState>) =
+                    chunk.par_iter().map(|s| pack(s, sim, q0, qd0)).unzip();
+                let b_inst = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: Some("inst"),
+                    contents: bytemuck::cast_slice(&insts),
+                    usage: storage,
+                });
+                let b_state = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: Some("state"),
+                    contents: bytemuck::cast_slice(&states),
+                    usage: storage | wgpu::BufferUsages::COPY_SRC,
+                });
+                let empty = |label: &str, size: u64, usage: wgpu::BufferUsages| {
+                    dev.create_buffer(&wgpu::BufferDescriptor {
+                        label: Some(label),
+                        size,
+                        usage,
+                        mapped_at_creation: false,
+                    })
+                };
+                let b_v = empty("vbuf", hist * n as u64 * 8, storage);
+                let b_u = empty("ubuf", uhist * n as u64 * 8, storage);
+                let b_par = empty(
+                    "params",
+                    size_of::<GpuParams>() as u64,
+                    wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+                );
+                let b_trace = empty(
+                    "trace",
+                    ((n_trace * trace_rows).max(1) * TRACE_COLS * 4) as u64,
+                    storage | wgpu::BufferUsages::COPY_SRC,
+                );
+                let bind = dev.create_bind_group(&wgpu::BindGroupDescriptor {
+                    label: Some("step"),
+                    layout,
+                    entries: &[
+                        &b_par, &b_inst, &b_state, &b_v, &b_u, &ref_q, &ref_s, &ref_dq, &b_trace,
+                    ]
+                    .iter()
+                    .enumerate()
+                    .map(|(i, b)| wgpu::BindGroupEntry {
+                        binding: i as u32,
+                        resource: b.as_entire_binding(),
+                    })
+                    .collect::<Vec<_>>(),
+                });
+                let p = Prepared {
+                    n,
+                    n_trace,
+                    b_state,
+                    b_par,
+                    b_trace,
+                    bind,
+                };
+                Ok((p, t0.elapsed().as_secs_f64()))
             };
-            let b_v = empty("vbuf", hist * n as u64 * 8, storage);
-            let b_u = empty("ubuf", uhist * n as u64 * 8, storage);
-            let b_par = empty(
-                "params",
-                size_of::<GpuParams>() as u64,
-                wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-            );
-            let b_trace = empty(
-                "trace",
-                ((n_trace * trace_rows).max(1) * TRACE_COLS * 4) as u64,
-                storage | wgpu::BufferUsages::COPY_SRC,
-            );
-            let bind = dev.create_bind_group(&wgpu::BindGroupDescriptor {
-                label: Some("step"),
-                layout,
-                entries: &[
-                    &b_par, &b_inst, &b_state, &b_v, &b_u, &ref_q, &ref_s, &ref_dq, &b_trace,
-                ]
-                .iter()
-                .enumerate()
-                .map(|(i, b)| wgpu::BindGroupEntry {
-                    binding: i as u32,
-                    resource: b.as_entire_binding(),
-                })
-                .collect::<Vec<_>>(),
-            });
-            let p = Prepared {
-                n,
-                n_trace,
-                b_state,
-                b_par,
-                b_trace,
-                bind,
-            };
-            (p, t0.elapsed().as_secs_f64())
-        };
         let chunks: Vec<&[InstanceSpec]> = specs.chunks(batch).collect();
         std::thread::scope(|scope| -> Result<(), GpuError> {
             // The next batch is packed and uploaded on another thread while the GPU
@@ -698,7 +709,7 @@ impl Gpu {
                     .take()
                     .expect("prepared")
                     .join()
-                    .expect("packing does not panic");
+                    .expect("packing does not panic")?;
                 stats.host_s += host_s;
                 if let Some(&c) = chunks.get(bi + 1) {
                     next = Some(scope.spawn(move || prepare(c, 0)));
@@ -776,16 +787,15 @@ impl Gpu {
                 }
                 let t_read = std::time::Instant::now();
                 let size = (n * size_of::<GpuState>()) as u64;
-                let bytes = self.read(&b_state, size)?;
-                let st: &[GpuState] = bytemuck::cast_slice(&bytes);
-                {
+                self.read_with(&b_state, size, |bytes| {
                     use rayon::prelude::*;
+                    let st: &[GpuState] = bytemuck::cast_slice(bytes);
                     out.par_extend(
                         st.par_iter()
                             .zip(chunk)
                             .map(|(s, spec)| metrics(s, sim, spec, table)),
                     );
-                }
+                })?;
                 stats.host_s += t_read.elapsed().as_secs_f64();
                 if n_trace > 0 {
                     let bytes =

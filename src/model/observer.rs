@@ -65,36 +65,6 @@ impl ContinuousObserver {
         }
     }
 
-    /// [`ContinuousObserver::discretize`], remembered: the instances of a study share a
-    /// few observers (one per controller and swept observer setting), and the matrix
-    /// exponential was 95 % of building an instance's job. A pure function of the
-    /// observer's matrices and `ts` (their bits are the key), so the result is the same
-    /// value bit for bit; each thread keeps its own table (no lock), emptied beyond 4096.
-    pub fn discretize_cached(&self, ts: f64) -> DiscreteObserver {
-        use std::collections::HashMap;
-        thread_local! {
-            static SEEN: std::cell::RefCell<HashMap<Vec<u64>, DiscreteObserver>> =
-                Default::default();
-        }
-        let key: Vec<u64> = std::iter::once(self.n as u64)
-            .chain(std::iter::once(ts.to_bits()))
-            .chain(self.f.iter().map(|x| x.to_bits()))
-            .chain(self.gv.iter().chain(&self.gy).map(|x| x.to_bits()))
-            .collect();
-        SEEN.with(|seen| {
-            let mut seen = seen.borrow_mut();
-            if let Some(d) = seen.get(&key) {
-                return d.clone();
-            }
-            if seen.len() >= 4096 {
-                seen.clear();
-            }
-            let d = self.discretize(ts);
-            seen.insert(key, d.clone());
-            d
-        })
-    }
-
     /// Exact ZOH discretization over `ts`: the exponential of the augmented matrix
     /// `[[F, Gv, Gy], [0, 0, 0]] ts` holds `Φ = e^{F ts}` and `Γ = ∫0^ts e^{F s} ds G`.
     pub fn discretize(&self, ts: f64) -> DiscreteObserver {

@@ -107,6 +107,9 @@ pub enum Cmd {
     },
     /// Print the reference of every study key (markdown tables).
     Keys,
+    /// Print the WGSL shader compiled into this binary (shaders/step.wgsl as it was
+    /// built), e.g. to check that a copied binary matches the source tree.
+    Shader,
     /// Rebuild report.md and its charts from a results folder, without simulating.
     Report {
         /// A results folder written by `mc-study run` (or `merge`).

@@ -11,7 +11,7 @@ use statrs::distribution::{ContinuousCDF, Normal};
 use super::params::{P, Params};
 use super::{Dist, Study};
 use crate::model::controller::ObserverKind;
-use crate::model::observer::ContinuousObserver;
+use crate::model::observer::{ContinuousObserver, DiscreteObserver};
 use crate::model::sim::{Encoder, InstanceSpec, SimConfig};
 use crate::model::{
     ArmParams, ControllerConfig, ControllerKind, InputGain, Real, RefTable, Reference,
@@ -254,7 +254,6 @@ impl Study {
         } else {
             0
         };
-        let cont = continuous_observer(p, kind);
         let [kp, kd, ki] = super::params::law_gains(p, def.law);
         let input_gain = if self.constant_input_gain {
             let arm = crate::model::Arm::<f64>::new(&nominal);
@@ -284,7 +283,7 @@ impl Study {
                 ki,
                 d,
                 ts,
-                observer: cont.discretize_cached(ts),
+                observer: discrete_observer(p, kind, ts),
                 input_gain,
             },
             encoder: Encoder {
@@ -306,6 +305,40 @@ pub fn continuous_observer(p: &Params, kind: ControllerKind) -> ContinuousObserv
             ContinuousObserver::gpi(p.get(P::OBS_P), p.get(P::OBS_ZETA), p.get(P::OBS_WN))
         }
     }
+}
+
+/// `continuous_observer(p, kind).discretize(ts)`, remembered: the jobs of a study share a
+/// few observers (one per controller and swept observer setting), and building and
+/// exponentiating the matrix was 95 % of building a job's spec. A pure function of the
+/// observer kind, its parameters and `ts` (their bits are the key), so the value is the
+/// same bit for bit; each thread keeps its own table (no lock), emptied beyond 4096.
+pub fn discrete_observer(p: &Params, kind: ControllerKind, ts: f64) -> DiscreteObserver {
+    use std::collections::HashMap;
+    thread_local! {
+        static SEEN: std::cell::RefCell<HashMap<[u64; 5], DiscreteObserver>> = Default::default();
+    }
+    let key = match kind.def().observer {
+        ObserverKind::Velocity => [0, p.get(P::PID_WF).to_bits(), 0, 0, ts.to_bits()],
+        ObserverKind::Gpi => [
+            1,
+            p.get(P::OBS_P).to_bits(),
+            p.get(P::OBS_ZETA).to_bits(),
+            p.get(P::OBS_WN).to_bits(),
+            ts.to_bits(),
+        ],
+    };
+    SEEN.with(|seen| {
+        let mut seen = seen.borrow_mut();
+        if let Some(d) = seen.get(&key) {
+            return d.clone();
+        }
+        if seen.len() >= 4096 {
+            seen.clear();
+        }
+        let d = continuous_observer(p, kind).discretize(ts);
+        seen.insert(key, d.clone());
+        d
+    })
 }
 
 /// The study as resolved, as TOML that parses back to the same study.

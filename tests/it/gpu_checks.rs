@@ -527,3 +527,61 @@ fn a_gpu_command_without_a_desktop_session_prints_no_stray_lines() {
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(out.trim_start().starts_with('{'), "{out}");
 }
+
+/// `scripts/device_check.sh` end to end on lavapipe at its small sizes: every verify and
+/// benchmark runs and it says PASS; and it refuses, with a message and before running
+/// anything, a missing binary or one built from another shader than the tree's.
+#[test]
+fn the_device_check_runs_end_to_end_and_refuses_a_stale_binary() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let script = root.join("scripts/device_check.sh");
+    let dir = tempfile::tempdir().unwrap();
+    let check = |cwd: &std::path::Path, bin: &str| {
+        std::process::Command::new("bash")
+            .arg(&script)
+            .current_dir(cwd)
+            .env("ADAPTER", "llvmpipe")
+            .env("QUICK", "1")
+            .env("B", bin)
+            .env("OUT", dir.path())
+            .output()
+            .unwrap()
+    };
+    let bin = env!("CARGO_BIN_EXE_mc-study");
+    let o = check(root, bin);
+    let text = String::from_utf8_lossy(&o.stdout).to_string();
+    assert_eq!(o.status.code(), Some(0), "{text}");
+    assert!(text.contains("PASS: every step"), "{text}");
+    assert!(
+        text.contains("adapter: llvmpipe") && text.contains("binary: "),
+        "{text}"
+    );
+    assert_eq!(text.matches("\nPASS\n").count(), 4, "four verifies: {text}");
+    assert_eq!(
+        std::fs::read_to_string(dir.path().join("device_check.txt")).unwrap(),
+        text
+    );
+    // A missing binary.
+    let o = check(root, "/nonexistent/mc-study");
+    let text = String::from_utf8_lossy(&o.stdout).to_string();
+    assert_eq!(o.status.code(), Some(2), "{text}");
+    assert!(text.contains("FAIL: no binary"), "{text}");
+    // A binary built from another shader than the tree's.
+    let tree = tempfile::tempdir().unwrap();
+    std::fs::create_dir(tree.path().join("shaders")).unwrap();
+    let shader = std::fs::read_to_string(root.join("shaders/step.wgsl")).unwrap();
+    std::fs::write(
+        tree.path().join("shaders/step.wgsl"),
+        shader + "// edited\n",
+    )
+    .unwrap();
+    let o = check(tree.path(), bin);
+    let text = String::from_utf8_lossy(&o.stdout).to_string();
+    assert_eq!(o.status.code(), Some(2), "{text}");
+    assert!(
+        text.contains("built from another shaders/step.wgsl"),
+        "{text}"
+    );
+    assert!(!text.contains("+ "), "nothing ran: {text}");
+}

@@ -492,20 +492,36 @@ fn joint_sine_reference_is_tracked() {
 /// observers and sample periods that differ in the last bit.
 #[test]
 fn cached_observer_discretization_equals_the_direct_one() {
-    let obs = [
-        ContinuousObserver::gpi(5.0, 1.0, 35.0),
-        ContinuousObserver::gpi(5.0, 1.0, f64::from_bits(35f64.to_bits() + 1)),
-        ContinuousObserver::velocity(100.0),
-    ];
-    for o in &obs {
-        for ts in [1e-3, 1.0000000000000002e-3, 2e-3] {
+    use mc_study::study::expand::{continuous_observer, discrete_observer};
+    let s = study("[study]\nname = \"obs\"\n");
+    let next = |x: f64| f64::from_bits(x.to_bits() + 1);
+    for kind in [ControllerKind::AdrcPredictor, ControllerKind::PidPredictor] {
+        for (wn, ts) in [
+            (35.0, 1e-3),
+            (next(35.0), 1e-3),
+            (35.0, next(1e-3)),
+            (20.0, 2e-3),
+        ] {
+            let mut p = s.nominal.clone();
+            p.set(mc_study::study::P::OBS_WN, wn);
+            p.set(mc_study::study::P::PID_WF, wn * 3.0);
             for _ in 0..2 {
-                assert_eq!(o.discretize_cached(ts), o.discretize(ts), "{o:?} at {ts}");
+                assert_eq!(
+                    discrete_observer(&p, kind, ts),
+                    continuous_observer(&p, kind).discretize(ts),
+                    "{kind:?}, ωn {wn}, ts {ts}"
+                );
             }
         }
     }
+    let mut p = s.nominal.clone();
+    let a = discrete_observer(&p, ControllerKind::AdrcPredictor, 1e-3);
+    p.set(
+        mc_study::study::P::OBS_WN,
+        next(p.get(mc_study::study::P::OBS_WN)),
+    );
     assert_ne!(
-        obs[0].discretize_cached(1e-3),
-        obs[1].discretize_cached(1e-3)
+        discrete_observer(&p, ControllerKind::AdrcPredictor, 1e-3),
+        a
     );
 }
