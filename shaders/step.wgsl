@@ -134,6 +134,7 @@ override NS: u32 = select(4u, 8u, BACKLASH);
 @group(0) @binding(B_REF_S) var<storage, read> ref_s: array<vec2<f32>>;       // (q*_hi, q*_lo, q̇*, q̈*) per sample, 4 entries each
 @group(0) @binding(B_REF_DQ) var<storage, read> ref_dq: array<vec4<f32>>;     // (q*, q̇*)_{n+1} − (q*, q̇*)_n, float64-differenced
 @group(0) @binding(B_TRACE) var<storage, read_write> trace: array<f32>;       // TRACE_COLS per row
+@group(0) @binding(B_REF_W) var<storage, read> ref_w: array<vec4<f32>>;       // (sin q*1, cos q*1, sin q*12, cos q*12) on the plant grid, from float64
 
 // This invocation's instance: its constants, its arm, its index and the batch size.
 var<private> c: GpuInstance;
@@ -295,11 +296,13 @@ fn rk4(x: array<f32, 8>, r: vec4<f32>, dr: vec4<f32>, ud: vec2<f32>, h: f32) -> 
 }
 
 // Arm::fk's error in difference form: cos(a + d) − cos(a) and sin(a + d) − sin(a),
-// without cancellation.
-fn dcs(a: f32, d: f32) -> vec2<f32> {
-    let m = sin_cos(a + 0.5 * d);
-    let h = sin_cos(0.5 * d).x;
-    return vec2<f32>(-2.0 * m.x * h, 2.0 * m.y * h);
+// without cancellation, from (sin a, cos a) = sc (a host table) and one sin_cos of d/2:
+// sin(a + d/2) and cos(a + d/2) by angle addition.
+fn dcs(sc: vec2<f32>, d: f32) -> vec2<f32> {
+    let hh = sin_cos(0.5 * d);
+    let ms = sc.x * hh.y + sc.y * hh.x;
+    let mc = sc.y * hh.y - sc.x * hh.x;
+    return vec2<f32>(-2.0 * ms * hh.x, 2.0 * mc * hh.x);
 }
 
 // ---- model/controller.rs ----------------------------------------------------------------
@@ -398,11 +401,10 @@ fn acc_ise_step(s: ptr<function, GpuState>, e2: vec2<f32>) {
 // Acc::window at plant-grid point np: |e_i|, ‖e‖², and the end-effector error
 // FK_true(q*+δ) − FK_nom(q*) = Σ l_i (Δcos, Δsin)_i + Σ (l_i − l̂_i)(cos, sin)(q*_i).
 fn acc_window(s: ptr<function, GpuState>, np: u32, e: vec2<f32>, en2: f32) {
-    let rq = ref_q[np];
-    let a12 = rq.x + rq.y;
-    let r1 = sin_cos(rq.x);
-    let r12 = sin_cos(a12);
-    let d = arm.l1 * dcs(rq.x, e.x) + arm.l2 * dcs(a12, e.x + e.y)
+    let tw = ref_w[np];
+    let r1 = tw.xy;
+    let r12 = tw.zw;
+    let d = arm.l1 * dcs(r1, e.x) + arm.l2 * dcs(r12, e.x + e.y)
         + c.dl.x * vec2<f32>(r1.y, r1.x) + c.dl.y * vec2<f32>(r12.y, r12.x);
     (*s).ub_j = max((*s).ub_j, abs(e));
     (*s).ub2 = max((*s).ub2, en2);

@@ -310,6 +310,9 @@ pub struct RefTables {
     pub q: Vec<[f32; 4]>,
     pub s: Vec<[f32; 2]>,
     pub dq: Vec<[f32; 4]>,
+    /// `(sin q*1, cos q*1, sin(q*1 + q*2), cos(q*1 + q*2))` on the plant grid, formed in
+    /// float64: the window metrics' reference trigonometry.
+    pub w: Vec<[f32; 4]>,
 }
 
 impl RefTables {
@@ -353,7 +356,16 @@ impl RefTables {
                 ]
             })
             .collect();
-        RefTables { q, s, dq }
+        let w: Vec<[f32; 4]> = table
+            .q
+            .iter()
+            .map(|q| {
+                let (s1, c1) = q.x.sin_cos();
+                let (s12, c12) = (q.x + q.y).sin_cos();
+                [s1 as f32, c1 as f32, s12 as f32, c12 as f32]
+            })
+            .collect();
+        RefTables { q, s, dq, w }
     }
 }
 
@@ -579,7 +591,13 @@ impl Gpu {
             q: rq,
             s: rs,
             dq: rdq,
+            w: rw,
         } = RefTables::of(table);
+        let ref_w = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("ref_w"),
+            contents: bytemuck::cast_slice(&rw),
+            usage: wgpu::BufferUsages::STORAGE,
+        });
         let ref_dq = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("ref_dq"),
             contents: bytemuck::cast_slice(&rdq),
@@ -678,6 +696,7 @@ impl Gpu {
                     layout,
                     entries: &[
                         &b_par, &b_inst, &b_state, &b_v, &b_u, &ref_q, &ref_s, &ref_dq, &b_trace,
+                        &ref_w,
                     ]
                     .iter()
                     .enumerate()

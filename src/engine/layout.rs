@@ -170,7 +170,7 @@ pub const WORKGROUP_SIZE: u32 = 64;
 pub const TRACE_COLS: usize = 16;
 
 /// The binding of each buffer of the step pipeline (group 0), in this order.
-pub const BINDINGS: [(&str, Binding); 9] = [
+pub const BINDINGS: [(&str, Binding); 10] = [
     ("B_PARAMS", Binding::Uniform),
     ("B_INST", Binding::ReadOnly),
     ("B_STATE", Binding::ReadWrite),
@@ -180,6 +180,7 @@ pub const BINDINGS: [(&str, Binding); 9] = [
     ("B_REF_S", Binding::ReadOnly),
     ("B_REF_DQ", Binding::ReadOnly),
     ("B_TRACE", Binding::ReadWrite),
+    ("B_REF_W", Binding::ReadOnly),
 ];
 
 /// How a binding is accessed.

@@ -191,10 +191,11 @@ fn rk4(
     })
 }
 
-fn dcs(a: f32, d: f32) -> Vec2 {
-    let m = sin_cos(a + 0.5 * d);
-    let h = sin_cos(0.5 * d).x;
-    Vec2::new(-2.0 * m.x * h, 2.0 * m.y * h)
+fn dcs(sc: Vec2, d: f32) -> Vec2 {
+    let hh = sin_cos(0.5 * d);
+    let ms = sc.x * hh.y + sc.y * hh.x;
+    let mc = sc.y * hh.y - sc.x * hh.x;
+    Vec2::new(-2.0 * ms * hh.x, 2.0 * mc * hh.x)
 }
 
 /// One invocation's inputs and histories (the shader's buffers, for one instance).
@@ -310,12 +311,10 @@ impl Inv<'_> {
 
     fn acc_window(&self, s: &mut GpuState, np: u32, e: Vec2, en2: f32) {
         let (c, arm) = (self.c, &self.c.arm);
-        let rq = self.ref_q(np);
-        let a12 = rq.x + rq.y;
-        let r1 = sin_cos(rq.x);
-        let r12 = sin_cos(a12);
-        let d = arm.l1 * dcs(rq.x, e.x)
-            + arm.l2 * dcs(a12, e.x + e.y)
+        let tw = self.t.w[np as usize];
+        let (r1, r12) = (Vec2::new(tw[0], tw[1]), Vec2::new(tw[2], tw[3]));
+        let d = arm.l1 * dcs(r1, e.x)
+            + arm.l2 * dcs(r12, e.x + e.y)
             + c.dl[0] * Vec2::new(r1.y, r1.x)
             + c.dl[1] * Vec2::new(r12.y, r12.x);
         s.ub_j = v2(s.ub_j).max(e.abs()).to_array();
