@@ -70,7 +70,7 @@ struct GpuNominal {
     diag: vec2<f32>,         // constant-gain diagonal (m11, m22)
 }
 
-// Keep in sync with `GpuInstance` (360 bytes).
+// Keep in sync with `GpuInstance` (400 bytes).
 struct GpuInstance {
     arm: GpuArm,
     nom: GpuNominal,
@@ -97,6 +97,11 @@ struct GpuInstance {
     gy: array<f32, 5>,
     _pad1: f32,
     dl: vec2<f32>,           // true minus nominal link lengths
+    off: vec2<f32>,          // the initial state (set at sample 0, not uploaded): δ = φ
+    y0d: vec2<f32>,          // y − q* and ŷ0 − q* at t = 0
+    integ0: vec2<f32>,       // PID integrator
+    rho00: vec2<f32>,        // ρ̂0
+    e2_0: vec2<f32>,         // e² at t = 0
 }
 
 // Keep in sync with `GpuState` (192 bytes).
@@ -500,7 +505,22 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     nn = P.n_inst;
     c = inst[i];
     arm = c.arm;
-    var s = st[i];
+    var s: GpuState;
+    if (P.k0 == 0u) {
+        // The initial state, as gpu::pack forms it (the host uploads no state): at rest
+        // on the offset, w = ψ = −q̇*(0); the observer on the first measurement.
+        let qd0 = ref_q[0].zw;
+        s.x = array<f32, 8>(c.off.x, c.off.y, -qd0.x, -qd0.y, c.off.x, c.off.y, -qd0.x, -qd0.y);
+        s.y_prev = c.y0d;
+        s.z0[0] = c.y0d.x;
+        s.z1[0] = c.y0d.y;
+        s.integ = c.integ0;
+        s.z0[2] = c.rho00.x;
+        s.z1[2] = c.rho00.y;
+        s.e2_prev = c.e2_0;
+    } else {
+        s = st[i];
+    }
     if (s.diverged_at != 0u) { return; }
     var x = s.x;
     var z0 = s.z0;

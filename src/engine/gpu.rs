@@ -59,6 +59,7 @@ pub struct Gpu {
     /// `None` on hardware adapters.
     pub loop_budget: Option<u64>,
     stats: std::sync::Mutex<DispatchStats>,
+    kept: std::sync::Mutex<Vec<GpuState>>,
 }
 
 /// The loop budget on llvmpipe: its limit of 65 535 less a margin.
@@ -135,6 +136,9 @@ pub enum Dispatch {
     Timed(f64),
     /// A fixed number of samples (tests: to show the results do not depend on it).
     Fixed(usize),
+    /// One dispatch of no samples: the state as the shader forms it at sample 0, kept for
+    /// [`Gpu::initial_states`] (tests: it must be `pack`'s, bit for bit).
+    InitOnly,
 }
 
 /// The wall time a dispatch aims at: far below any driver watchdog (Windows' TDR fires at
@@ -278,6 +282,7 @@ impl Gpu {
             dispatch: Dispatch::Timed(DISPATCH_TARGET_S),
             loop_budget: software.then_some(LLVMPIPE_LOOP_BUDGET),
             stats: Default::default(),
+            kept: Default::default(),
         })
     }
 }
@@ -455,6 +460,7 @@ pub fn pack(
             (spec.arm.l1 - spec.nominal.l1) as f32,
             (spec.arm.l2 - spec.nominal.l2) as f32,
         ],
+        ..Default::default()
     };
     // Deviations from the reference (see shaders/step.wgsl): δ = φ = q_offset.
     let off = spec.q_offset;
@@ -483,6 +489,15 @@ pub fn pack(
     s.z1[2] = held.rho0[1] as f32;
     let e0 = [q0[0] - q_ref0[0], q0[1] - q_ref0[1]];
     s.e2_prev = [(e0[0] * e0[0]) as f32, (e0[1] * e0[1]) as f32];
+    // What the shader needs to form this state itself at sample 0.
+    let g = GpuInstance {
+        off: f2(off),
+        y0d: s.y_prev,
+        integ0: s.integ,
+        rho00: [s.z0[2], s.z1[2]],
+        e2_0: s.e2_prev,
+        ..g
+    };
     (g, s)
 }
 
@@ -523,6 +538,17 @@ impl Gpu {
     /// Integrates every job of `batch` and returns their metrics in order.
     pub fn run(&self, batch: &Batch, progress: &dyn Fn(u64)) -> Result<Vec<Metrics>, GpuError> {
         Ok(self.run_traced(batch, progress, 0, 1)?.0)
+    }
+
+    /// The states the shader formed at sample 0 for `batch` (one dispatch of no samples).
+    pub fn initial_states(&mut self, batch: &Batch) -> Result<Vec<GpuState>, GpuError> {
+        let was = std::mem::replace(&mut self.dispatch, Dispatch::InitOnly);
+        let r = self.run(batch, &|_| {});
+        self.dispatch = was;
+        r?;
+        Ok(std::mem::take(
+            &mut *self.kept.lock().unwrap_or_else(|e| e.into_inner()),
+        ))
     }
 
     /// How the last run was cut into dispatches.
@@ -659,17 +685,19 @@ impl Gpu {
                 let n = chunk.len();
                 let q0 = [table.q[0].x, table.q[0].y];
                 let qd0 = [table.qd[0].x, table.qd[0].y];
-                let (insts, states): (Vec<GpuInstance>, Vec<GpuState>) =
-                    chunk.par_iter().map(|s| pack(s, sim, q0, qd0)).unzip();
+                // Only the constants go up: the shader forms the initial state at sample 0.
+                let insts: Vec<GpuInstance> =
+                    chunk.par_iter().map(|s| pack(s, sim, q0, qd0).0).collect();
                 let b_inst = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
                     label: Some("inst"),
                     contents: bytemuck::cast_slice(&insts),
                     usage: storage,
                 });
-                let b_state = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                let b_state = dev.create_buffer(&wgpu::BufferDescriptor {
                     label: Some("state"),
-                    contents: bytemuck::cast_slice(&states),
+                    size: (n * size_of::<GpuState>()) as u64,
                     usage: storage | wgpu::BufferUsages::COPY_SRC,
+                    mapped_at_creation: false,
                 });
                 let empty = |label: &str, size: u64, usage: wgpu::BufferUsages| {
                     dev.create_buffer(&wgpu::BufferDescriptor {
@@ -717,6 +745,7 @@ impl Gpu {
                 Ok((p, t0.elapsed().as_secs_f64()))
             };
         let chunks: Vec<&[InstanceSpec]> = specs.chunks(batch).collect();
+        let mut kept: Vec<GpuState> = Vec::new();
         std::thread::scope(|scope| -> Result<(), GpuError> {
             // The next batch is packed and uploaded on another thread while the GPU
             // integrates this one.
@@ -749,6 +778,7 @@ impl Gpu {
                 let mut k0 = 0;
                 while k0 < n_samples {
                     let len = match self.dispatch {
+                        Dispatch::InitOnly => 0,
                         Dispatch::Fixed(k) => k.max(1),
                         Dispatch::Timed(target) => match rate {
                             None => 1,
@@ -801,6 +831,9 @@ impl Gpu {
                     stats.dispatches += 1;
                     stats.longest_s = stats.longest_s.max(dt);
                     stats.kernel_s += dt;
+                    if self.dispatch == Dispatch::InitOnly {
+                        break;
+                    }
                     k0 = k1;
                     progress(done + (n * k0 / n_samples) as u64);
                 }
@@ -809,6 +842,9 @@ impl Gpu {
                 self.read_with(&b_state, size, |bytes| {
                     use rayon::prelude::*;
                     let st: &[GpuState] = bytemuck::cast_slice(bytes);
+                    if self.dispatch == Dispatch::InitOnly {
+                        kept.extend_from_slice(st);
+                    }
                     out.par_extend(
                         st.par_iter()
                             .zip(chunk)
@@ -860,6 +896,7 @@ impl Gpu {
             Ok(())
         })?;
         *self.stats.lock().unwrap_or_else(|e| e.into_inner()) = stats;
+        *self.kept.lock().unwrap_or_else(|e| e.into_inner()) = kept;
         Ok((out, traces))
     }
 }

@@ -98,7 +98,7 @@ gpu_struct! {
 
 gpu_struct! {
     /// One instance's constants.
-    pub struct GpuInstance = 360 {
+    pub struct GpuInstance = 400 {
         pub arm: GpuArm,
         pub nom: GpuNominal,
         pub umax: [f32; 2],
@@ -130,6 +130,14 @@ gpu_struct! {
         pub _pad1: f32,
         /// True minus nominal link lengths.
         pub dl: [f32; 2],
+        /// The initial state's values the shader sets at sample 0 (the state is not
+        /// uploaded): the angle offset (δ = φ), y − q* and ŷ0 − q* at t = 0, the PID
+        /// integrator, ρ̂0, and e² at t = 0, as `gpu::pack` forms them.
+        pub off: [f32; 2],
+        pub y0d: [f32; 2],
+        pub integ0: [f32; 2],
+        pub rho00: [f32; 2],
+        pub e2_0: [f32; 2],
     }
 }
 

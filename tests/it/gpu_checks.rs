@@ -585,3 +585,42 @@ fn the_device_check_runs_end_to_end_and_refuses_a_stale_binary() {
     );
     assert!(!text.contains("+ "), "nothing ran: {text}");
 }
+
+/// The host uploads no state: the shader forms each instance's initial state at sample 0,
+/// and it is exactly `gpu::pack`'s (which the float32 twin starts from), bit for bit, for
+/// every controller, both transmissions, offsets, quantization and the constant gain.
+#[test]
+fn the_shader_forms_packs_initial_state_bit_for_bit() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let mut g = gpu();
+    for text in [
+        "[study]\nname = \"i1\"\nsamples = 3\n[plant]\ndelay = 0.0237\n[random]\n\"plant.alpha\" = { dist = \"uniform\", min = 0.0, max = 0.004 }\n\"plant.q_offset\" = { dist = \"uniform\", min = -0.05, max = 0.05 }\n",
+        "[study]\nname = \"i2\"\nsamples = 2\n[plant]\ntransmission = \"rigid\"\ncounts = 40000\n[controller]\ninput_gain = \"constant\"\n[random]\n\"plant.q_offset\" = { dist = \"uniform\", min = -0.05, max = 0.05 }\n",
+    ] {
+        let s = study(text);
+        let batch = Batch::all(&s).unwrap();
+        let got = g.initial_states(&batch).unwrap();
+        let t = &batch.table;
+        let want: Vec<_> = batch
+            .specs
+            .iter()
+            .map(|spec| {
+                mc_study::engine::gpu::pack(
+                    spec,
+                    &batch.sim,
+                    [t.q[0].x, t.q[0].y],
+                    [t.qd[0].x, t.qd[0].y],
+                )
+                .1
+            })
+            .collect();
+        assert_eq!(got.len(), want.len());
+        for (j, (a, b)) in got.iter().zip(&want).enumerate() {
+            assert_eq!(
+                bytemuck::bytes_of(a),
+                bytemuck::bytes_of(b),
+                "{text}: job {j}: {a:?} against {b:?}"
+            );
+        }
+    }
+}
