@@ -19,10 +19,11 @@
 #   B         the binary (default ./target/release/mc-study)
 #
 # Run time on a data-centre GPU, by the sizes below: the verifies take well under a
-# minute; the 1 s benchmark about 1e11 instance-steps, the 8 s one 1.1e11 (at the
-# ~1e10 instance-steps/s the kernel is estimated at, some 25 s), plus the CPU engine's
-# part (2048 runs of 1 s and of 8 s on all cores, about 10 s): a few minutes in all, and
-# each step is cut off by its timeout (10 minutes in total at most).
+# minute; the 1 s benchmark about 1e11 instance-steps, the 8 s one 1.1e11, the three
+# workgroup sizes 262 144 runs of 1 s each, 7.9e10 (at the ~1e10 instance-steps/s the
+# kernel is estimated at, some 30 s in all), plus the CPU engine's part (2048 runs of 1 s
+# and of 8 s on all cores, about 10 s): a few minutes in all, and each step is cut off by
+# its timeout (at most 90 s per verify, 120 and 180 s for the two benchmarks, 60 s per workgroup size).
 set -uo pipefail
 ADAPTER="${ADAPTER:-NVIDIA}"
 B="${B:-./target/release/mc-study}"
@@ -53,7 +54,7 @@ main() {
   probe=$(timeout 60 "$B" bench --instances 1 --duration 0.01 --gpu 1 --adapter "$ADAPTER" 2>&1)
   local rc=$?
   local adapter
-  adapter=$(printf '%s\n' "$probe" | sed -n 's/^GPU engine on \(.*\) (end to end.*/\1/p')
+  adapter=$(printf '%s\n' "$probe" | sed -n 's/^GPU engine on \(.*\), workgroups of .*/\1/p')
   if [ $rc -ne 0 ] || [ -z "$adapter" ]; then
     printf '%s\n' "$probe"
     echo "FAIL: no adapter matching \`${ADAPTER}\` could run the engine (exit $rc)"
@@ -71,14 +72,20 @@ main() {
   fi
   # Run by run where backlash is off (paper sweep; the rigid arm); the randomized study
   # without a gap, then by distribution where backlash is active.
-  step 120 "$B" verify studies/paper_delay_sweep.toml --adapter "$ADAPTER" "${short[@]}"
-  step 120 "$B" verify studies/quickstart.toml --adapter "$ADAPTER" --set plant.transmission=rigid "${short[@]}"
-  step 120 "$B" verify studies/gain_delay.toml --samples 3 --adapter "$ADAPTER" \
+  step 90 "$B" verify studies/paper_delay_sweep.toml --adapter "$ADAPTER" "${short[@]}"
+  step 90 "$B" verify studies/quickstart.toml --adapter "$ADAPTER" --set plant.transmission=rigid "${short[@]}"
+  step 90 "$B" verify studies/gain_delay.toml --samples 3 --adapter "$ADAPTER" \
     --set 'random."plant.alpha"={dist="uniform",min=0.0,max=0.0}' "${short[@]}"
-  step 120 "$B" verify studies/quickstart.toml --adapter "$ADAPTER" "${short[@]}"
+  step 90 "$B" verify studies/quickstart.toml --adapter "$ADAPTER" "${short[@]}"
   # Throughput: the CPU engine on all cores against the GPU engine, short and 8 s runs.
-  step 150 "$B" bench --instances "$cpu" --duration "$d1" --gpu "$sizes" --adapter "$ADAPTER"
-  step 240 "$B" bench --instances "$cpu" --duration "$d8" --gpu "$long" --adapter "$ADAPTER"
+  step 120 "$B" bench --instances "$cpu" --duration "$d1" --gpu "$sizes" --adapter "$ADAPTER"
+  step 180 "$B" bench --instances "$cpu" --duration "$d8" --gpu "$long" --adapter "$ADAPTER"
+  # Other workgroup sizes (the shader's WG override; results must not change): one verify,
+  # and the kernel's rate at the first long size.
+  MC_STUDY_WORKGROUP=256 step 90 "$B" verify studies/paper_delay_sweep.toml --adapter "$ADAPTER" "${short[@]}"
+  for wg in 32 128 256; do
+    MC_STUDY_WORKGROUP=$wg step 60 "$B" bench --instances 16 --duration "$d1" --gpu "${long%%,*}" --adapter "$ADAPTER"
+  done
   if [ $failed -ne 0 ]; then
     echo "FAIL: $failed step(s) failed"
     return 1

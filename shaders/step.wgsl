@@ -497,9 +497,13 @@ fn write_trace(k: u32, x: array<f32, 8>, y0: vec2<f32>, rho: vec2<f32>, v: vec2<
 }
 
 // Instance::sample then Instance::advance over each plant step, for samples k0 .. k1.
-@compute @workgroup_size(WORKGROUP_SIZE)
+// Invocations per workgroup: the host's WORKGROUP_SIZE unless the pipeline overrides it
+// (MC_STUDY_WORKGROUP, for measuring other sizes on a device without rebuilding).
+override WG: u32 = WORKGROUP_SIZE;
+
+@compute @workgroup_size(WG)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = gid.x + gid.y * nwg.x * WORKGROUP_SIZE;
+    let i = gid.x + gid.y * nwg.x * WG;
     if (i >= P.n_inst) { return; }
     ii = i;
     nn = P.n_inst;

@@ -10,7 +10,7 @@ use wgpu::util::DeviceExt;
 use super::Batch;
 use super::layout::{
     BINDINGS, Binding, GpuArm, GpuInstance, GpuNominal, GpuParams, GpuState, TRACE_COLS,
-    WORKGROUP_SIZE, shader_source,
+    shader_source,
 };
 use crate::model::controller::Held;
 use crate::model::metrics::Acc;
@@ -39,6 +39,8 @@ pub struct Gpu {
     queue: wgpu::Queue,
     /// The step pipeline for the rigid transmission and for backlash.
     pipelines: [wgpu::ComputePipeline; 2],
+    /// Invocations per workgroup the pipelines were compiled with.
+    pub workgroup: u32,
     layout: wgpu::BindGroupLayout,
     /// "name (device type, backend)".
     pub adapter: String,
@@ -243,6 +245,8 @@ impl Gpu {
             bind_group_layouts: &[Some(&layout)],
             immediate_size: 0,
         });
+        let workgroup = super::layout::workgroup_size(limits.max_compute_invocations_per_workgroup)
+            .map_err(|e| GpuError::Device(desc.clone(), e))?;
         // One pipeline per transmission (the shader's BACKLASH override).
         let pipelines = [false, true].map(|backlash| {
             device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
@@ -255,7 +259,10 @@ impl Gpu {
                 module: &module,
                 entry_point: Some("main"),
                 compilation_options: wgpu::PipelineCompilationOptions {
-                    constants: &[("BACKLASH", if backlash { 1.0 } else { 0.0 })],
+                    constants: &[
+                        ("BACKLASH", if backlash { 1.0 } else { 0.0 }),
+                        ("WG", workgroup as f64),
+                    ],
                     ..Default::default()
                 },
                 cache: None,
@@ -275,6 +282,7 @@ impl Gpu {
             queue,
             pipelines,
             layout,
+            workgroup,
             adapter: desc,
             software,
             max_binding: limits.max_storage_buffer_binding_size as u64,
@@ -770,7 +778,7 @@ impl Gpu {
                     b_trace,
                     bind,
                 } = pr;
-                let groups = (n as u32).div_ceil(WORKGROUP_SIZE);
+                let groups = (n as u32).div_ceil(self.workgroup);
                 let (gx, gy) = (
                     groups.min(self.max_groups_x),
                     groups.div_ceil(self.max_groups_x),

@@ -171,8 +171,26 @@ gpu_struct! {
     }
 }
 
-/// Invocations per workgroup.
+/// Invocations per workgroup, unless `MC_STUDY_WORKGROUP` says otherwise
+/// ([`workgroup_size`]). On lavapipe 32, 64, 128 and 256 measured the same to within the
+/// machine's noise (docs/engines.md); the choice for a data-centre GPU is its to measure.
 pub const WORKGROUP_SIZE: u32 = 64;
+
+/// The workgroup size the GPU engine compiles its pipelines with: `MC_STUDY_WORKGROUP` if
+/// set (a power of two from 32 to 1024, within the device's limit), else
+/// [`WORKGROUP_SIZE`]. The shader's `WG` override; results do not depend on it.
+pub fn workgroup_size(device_max: u32) -> Result<u32, String> {
+    match std::env::var("MC_STUDY_WORKGROUP") {
+        Err(_) => Ok(WORKGROUP_SIZE),
+        Ok(v) => match v.trim().parse::<u32>() {
+            Ok(n) if n.is_power_of_two() && (32..=1024).contains(&n) && n <= device_max => Ok(n),
+            _ => Err(format!(
+                "MC_STUDY_WORKGROUP = {v:?}: expected a power of two from 32 to {} (this device's limit)",
+                device_max.min(1024)
+            )),
+        },
+    }
+}
 
 /// Values per trace row: t, q, q*, ŷ0, ρ̂0, v, u, ud (two each but t), and a written flag.
 pub const TRACE_COLS: usize = 16;

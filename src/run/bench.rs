@@ -58,8 +58,8 @@ pub fn bench(
     }
     let g = gpu::Gpu::open(adapter)?;
     println!(
-        "GPU engine on {} (end to end: job list, packing, upload, dispatch and readback; kernel: the dispatches alone):",
-        g.adapter
+        "GPU engine on {}, workgroups of {} (end to end: job list, packing, upload, dispatch and readback; kernel: the dispatches alone):",
+        g.adapter, g.workgroup
     );
     for &n in gpu_sizes {
         let s = bench_study(n, duration)?;

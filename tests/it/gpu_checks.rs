@@ -53,7 +53,30 @@ fn shader_validates_and_its_structs_match_the_rust_layout() {
     // The constants come from the host: the workgroup size the host divides by, and one
     // binding per buffer, numbered as the host binds them.
     let ep = &module.entry_points[0];
-    assert_eq!(ep.workgroup_size, [WORKGROUP_SIZE, 1, 1]);
+    // The workgroup size is the override WG, whose default is the host's WORKGROUP_SIZE.
+    assert!(
+        ep.workgroup_size_overrides
+            .is_some_and(|o| o[0].is_some() && o[1].is_none() && o[2].is_none()),
+        "@workgroup_size(WG)"
+    );
+    let o = module
+        .overrides
+        .iter()
+        .find(|(_, o)| o.name.as_deref() == Some("WG"))
+        .expect("override WG")
+        .1;
+    let mut init = o.init.expect("a default");
+    if let naga::Expression::Constant(c) = module.global_expressions[init] {
+        init = module.constants[c].init;
+    }
+    assert!(
+        matches!(
+            module.global_expressions[init],
+            naga::Expression::Literal(naga::Literal::U32(w)) if w == WORKGROUP_SIZE
+        ),
+        "WG defaults to {:?}",
+        module.global_expressions[init]
+    );
     let mut bound: Vec<u32> = module
         .global_variables
         .iter()
@@ -557,7 +580,11 @@ fn the_device_check_runs_end_to_end_and_refuses_a_stale_binary() {
         text.contains("adapter: llvmpipe") && text.contains("binary: "),
         "{text}"
     );
-    assert_eq!(text.matches("\nPASS\n").count(), 4, "four verifies: {text}");
+    assert_eq!(text.matches("\nPASS\n").count(), 5, "five verifies: {text}");
+    assert!(
+        text.contains("workgroups of 256") && text.contains("workgroups of 32"),
+        "{text}"
+    );
     assert_eq!(
         std::fs::read_to_string(dir.path().join("device_check.txt")).unwrap(),
         text
