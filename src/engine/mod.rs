@@ -32,7 +32,8 @@ pub struct Batch {
     pub specs: Vec<InstanceSpec>,
     pub backlash: bool,
     pub sim: SimConfig,
-    pub table: RefTable<f64>,
+    /// Shared with every other batch of the study (built once).
+    pub table: std::sync::Arc<RefTable<f64>>,
 }
 
 impl Batch {
@@ -61,7 +62,7 @@ impl Batch {
             specs: Vec::new(),
             backlash: study.backlash,
             sim: study.sim_config(),
-            table: study.reference_table::<f64>()?,
+            table: study.shared_reference_table()?,
         })
     }
 }

@@ -229,6 +229,17 @@ impl Study {
         let l = [self.nominal.get(P::L1), self.nominal.get(P::L2)];
         RefTable::build(&self.reference, l, s.h, s.n_steps, s.r, self.max_horizon())
     }
+    /// [`Study::reference_table`] in float64, built once and shared (every batch of a run
+    /// uses the same one).
+    pub fn shared_reference_table(
+        &self,
+    ) -> Result<std::sync::Arc<RefTable<f64>>, crate::model::reference::RefError> {
+        if let Some(t) = self.table_cache.get() {
+            return Ok(t.clone());
+        }
+        let t = std::sync::Arc::new(self.reference_table::<f64>()?);
+        Ok(self.table_cache.get_or_init(|| t).clone())
+    }
     /// The job for instance `i` with controller `kind`.
     pub fn spec(&self, i: u64, kind: ControllerKind) -> InstanceSpec {
         let p = self.instance_params(i);

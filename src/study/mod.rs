@@ -141,6 +141,12 @@ pub struct Study {
     /// `[sensitivity]`: the samples of each cell are a Saltelli design over the `[random]`
     /// keys ([`saltelli`]; `sampling` is then `Sobol`).
     pub sensitivity: Option<saltelli::Saltelli>,
+    /// The float64 reference table on this study's grid, built once on first use
+    /// ([`Study::shared_reference_table`]) and shared by every batch of the run. It
+    /// depends on `reference`, the nominal link lengths and `sim`: code that changes
+    /// those on a study already used must reset it (`Default::default()`); changing
+    /// anything else (the probe's noise, the samples) leaves it valid.
+    pub table_cache: std::sync::OnceLock<std::sync::Arc<crate::model::RefTable<f64>>>,
 }
 
 /// How the `[random]` draws of each sample are made (`study.sampling`).

@@ -473,6 +473,7 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
         p_fail_max,
         sampling,
         sensitivity,
+        table_cache: Default::default(),
     };
     // The reference must be reachable by the nominal arm over the whole run and horizon.
     // Only a circle can fail; the error points at what the file set of it (the radius
