@@ -31,8 +31,8 @@ pub struct RunArgs {
     #[arg(long)]
     pub force: bool,
     /// Run only shard K of N (`K/N`, K from 0), or take the shard from the cluster
-    /// engine: `slurm` (SLURM_ARRAY_TASK_ID/_MIN/_STEP/_COUNT) or `k8s/N`
-    /// (JOB_COMPLETION_INDEX). Results go to results/<name>.shard-K-of-N.
+    /// engine: `slurm` (SLURM_ARRAY_TASK_ID/_MIN/_STEP/_COUNT), `k8s/N`
+    /// (JOB_COMPLETION_INDEX) or `aws/N` (AWS Batch: AWS_BATCH_JOB_ARRAY_INDEX). Results go to results/<name>.shard-K-of-N.
     #[arg(long)]
     pub shard: Option<String>,
     /// Continue an interrupted run from its checkpoint folder (<out>.partial).
@@ -187,7 +187,7 @@ pub fn resume_command(args: &RunArgs) -> String {
     again
 }
 
-/// `K/N`, `slurm` or `k8s/N` → (K, N); `env` reads the environment.
+/// `K/N`, `slurm`, `k8s/N` or `aws/N` → (K, N); `env` reads the environment.
 pub fn parse_shard(spec: &str, env: &dyn Fn(&str) -> Option<String>) -> Result<(u64, u64)> {
     let num = |name: &str, v: &str| {
         v.trim()
@@ -228,10 +228,20 @@ pub fn parse_shard(spec: &str, env: &dyn Fn(&str) -> Option<String>) -> Result<(
             num("JOB_COMPLETION_INDEX", &var("JOB_COMPLETION_INDEX")?)?,
             num("the shard count", n)?,
         )
+    } else if let Some(n) = spec.strip_prefix("aws/") {
+        // AWS Batch array jobs: the child's index, from 0; the count is the array's size,
+        // which the child is not told.
+        (
+            num(
+                "AWS_BATCH_JOB_ARRAY_INDEX",
+                &var("AWS_BATCH_JOB_ARRAY_INDEX")?,
+            )?,
+            num("the shard count", n)?,
+        )
     } else if let Some((k, n)) = spec.split_once('/') {
         (num("K", k)?, num("N", n)?)
     } else {
-        bail!("--shard `{spec}`: expected K/N (e.g. 0/4), `slurm`, or `k8s/N`");
+        bail!("--shard `{spec}`: expected K/N (e.g. 0/4), `slurm`, `k8s/N` or `aws/N`");
     };
     if n == 0 || k >= n {
         bail!("--shard: shard {k} of {n} does not exist; expected 0 <= K < N");

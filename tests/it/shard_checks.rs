@@ -167,3 +167,77 @@ fn shard_index_from_slurm_and_kubernetes_environment() {
     }
     assert!(!c.exists());
 }
+
+/// AWS Batch array jobs: `--shard aws/N` takes K from `AWS_BATCH_JOB_ARRAY_INDEX`, and says
+/// so when it is missing.
+#[test]
+fn shard_index_from_aws_batch_environment() {
+    use mc_study::run::plan::parse_shard;
+    let env = |k: &str| (k == "AWS_BATCH_JOB_ARRAY_INDEX").then(|| "3".to_string());
+    assert_eq!(parse_shard("aws/8", &env).unwrap(), (3, 8));
+    let e = parse_shard("aws/3", &env).unwrap_err().to_string();
+    assert!(e.contains("shard 3 of 3 does not exist"), "{e}");
+    let e = parse_shard("aws/8", &|_| None).unwrap_err().to_string();
+    assert!(e.contains("AWS_BATCH_JOB_ARRAY_INDEX is not set"), "{e}");
+    let e = parse_shard("aws", &env).unwrap_err().to_string();
+    assert!(e.contains("aws/N"), "{e}");
+}
+
+/// The HTCondor submit files' command lines, with their macros filled in as HTCondor
+/// would, run shards that merge into the unsharded run's table (HTCondor itself is not
+/// installed here; this checks the commands the files give it).
+#[test]
+fn htcondor_submit_files_run_shards_that_merge() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let args_of = |file: &str| -> String {
+        let text = std::fs::read_to_string(root.join("studies/htcondor").join(file)).unwrap();
+        let line = text
+            .lines()
+            .find(|l| l.trim_start().starts_with("arguments"))
+            .expect("an arguments line");
+        let v = line.split_once('=').unwrap().1.trim();
+        v.trim_matches('"').to_string()
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(dir.path(), "sh.toml", STUDY);
+    let n = 3;
+    for k in 0..n {
+        let a = args_of("array.sub")
+            .replace("$(STUDY)", p.to_str().unwrap())
+            .replace("$(Process)", &k.to_string())
+            .replace("$(N)", &n.to_string())
+            .replace("$(request_cpus)", "1");
+        let o = bin()
+            .args(a.split_whitespace())
+            .current_dir(dir.path())
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{a}: {}", stderr(&o));
+    }
+    let name = mc_study::study::validate::load(&p, &[]).unwrap().name;
+    let m = args_of("merge.sub")
+        .replace("$(MC_STUDY)", env!("CARGO_BIN_EXE_mc-study"))
+        .replace("$(NAME)", &name)
+        .replace("$(N)", &n.to_string());
+    let script = m
+        .strip_prefix("-c '")
+        .and_then(|s| s.strip_suffix('\''))
+        .expect("-c '…'");
+    let o = std::process::Command::new("/bin/sh")
+        .args(["-c", script])
+        .current_dir(dir.path())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{script}: {}", stderr(&o));
+    let whole = dir.path().join("whole");
+    let o = bin()
+        .args(["run", p.to_str().unwrap(), "--out", whole.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let merged = dir.path().join("results").join(&name);
+    assert_eq!(
+        std::fs::read(merged.join("instances.csv")).unwrap(),
+        std::fs::read(whole.join("instances.csv")).unwrap()
+    );
+}
