@@ -429,7 +429,7 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
             let want = d.samples(k);
             if let Some(it) = samples_item.filter(|_| samples != want) {
                 return Err(doc.err(it, "study.samples", &format!(
-                    "a [sensitivity] study has base × (k + 2) × replicates = {} × {} × {} = {want} samples per cell ({k} drawn keys): remove study.samples or set it to {want}",
+                    "a [sensitivity] study has base × (k + 2) × replicates = {} × {} × {} = {want} samples per cell ({k} drawn keys): remove study.samples or set it to {want} (for fewer runs, lower sensitivity.base or sensitivity.replicates)",
                     d.base, k + 2, d.replicates
                 )));
             }
