@@ -210,18 +210,22 @@ pub fn study_indices(study: &Study, metrics: &[Metrics]) -> Vec<Row> {
     let mut out = Vec::new();
     for (ci, c) in study.controllers.iter().enumerate() {
         for cell in 0..study.n_cells() {
-            let run = |s: u64| &metrics[(cell * study.samples + s) as usize * nc + ci];
-            for o in OUTPUTS {
-                let values: Vec<Option<f64>> = (0..study.samples)
-                    .map(|s| match run(s) {
-                        m if m.diverged => Some(failed_value(
-                            o,
-                            study,
-                            &study.instance_params(cell * study.samples + s),
-                        )),
-                        m => output(o, m),
-                    })
-                    .collect();
+            // Every output of every run of the cell, a diverged run's parameters looked up
+            // once for all of them.
+            let runs: Vec<[Option<f64>; OUTPUTS.len()]> = (0..study.samples)
+                .map(|s| {
+                    let i = cell * study.samples + s;
+                    match &metrics[i as usize * nc + ci] {
+                        m if m.diverged => {
+                            let p = study.instance_params(i);
+                            OUTPUTS.map(|o| Some(failed_value(o, study, &p)))
+                        }
+                        m => OUTPUTS.map(|o| output(o, m)),
+                    }
+                })
+                .collect();
+            for (oi, o) in OUTPUTS.into_iter().enumerate() {
+                let values: Vec<Option<f64>> = runs.iter().map(|v| v[oi]).collect();
                 let undefined = values.iter().filter(|v| v.is_none()).count() as u64;
                 let mut reps: Vec<Indices> = Vec::new();
                 if undefined == 0 {
@@ -258,7 +262,7 @@ pub fn study_indices(study: &Study, metrics: &[Metrics]) -> Vec<Row> {
                     values.iter().map(|v| v.expect("defined")).sum::<f64>() / values.len() as f64
                 });
                 for (i, r) in study.random.iter().enumerate() {
-                    let ci = |f: &dyn Fn(&Indices) -> f64| {
+                    let interval = |f: &dyn Fn(&Indices) -> f64| {
                         (status == Status::Ok)
                             .then(|| t_interval(&reps.iter().map(f).collect::<Vec<_>>()))
                     };
@@ -267,8 +271,8 @@ pub fn study_indices(study: &Study, metrics: &[Metrics]) -> Vec<Row> {
                         cell,
                         output: o,
                         key: r.key.clone(),
-                        first: ci(&|x: &Indices| x.first[i]),
-                        total: ci(&|x: &Indices| x.total[i]),
+                        first: interval(&|x: &Indices| x.first[i]),
+                        total: interval(&|x: &Indices| x.total[i]),
                         replicates: if status == Status::Ok {
                             reps.len() as u32
                         } else {

@@ -162,6 +162,24 @@ pub fn write_instances(
     w.flush()
 }
 
+/// The leading columns of the per-controller, per-cell analysis tables (`filtering.csv`,
+/// `sensitivity.csv`): `controller`, `cell`, then each swept key.
+fn controller_cell_head(study: &Study) -> Vec<String> {
+    ["controller", "cell"]
+        .map(String::from)
+        .into_iter()
+        .chain(study.sweep.iter().map(|a| a.key.clone()))
+        .collect()
+}
+
+/// Those columns' cells for `controller` in `cell`.
+fn controller_cell_row(study: &Study, controller: &str, cell: u64) -> Vec<String> {
+    [controller.to_string(), cell.to_string()]
+        .into_iter()
+        .chain(study.cell_values(cell).iter().map(|x| x.to_string()))
+        .collect()
+}
+
 /// The Monte Carlo filtering table (`analysis::filtering`): one row per controller, cell,
 /// split and drawn key.
 pub const FILTERING: &str = "filtering.csv";
@@ -172,13 +190,11 @@ fn write_filtering(
     w: impl Write,
 ) -> std::io::Result<()> {
     let mut w = csv::Writer::from_writer(w);
-    let mut head: Vec<String> = vec!["controller".into(), "cell".into()];
-    head.extend(study.sweep.iter().map(|a| a.key.clone()));
+    let mut head = controller_cell_head(study);
     head.extend(["split", "key", "n_in", "n_out", "ks_d", "p_value"].map(String::from));
     w.write_record(&head)?;
     for r in rows {
-        let mut row = vec![r.controller.clone(), r.cell.to_string()];
-        row.extend(study.cell_values(r.cell).iter().map(|x| x.to_string()));
+        let mut row = controller_cell_row(study, &r.controller, r.cell);
         row.extend([
             r.split.name().to_string(),
             r.key.clone(),
@@ -202,8 +218,7 @@ fn write_sensitivity(
     w: impl Write,
 ) -> std::io::Result<()> {
     let mut w = csv::Writer::from_writer(w);
-    let mut head: Vec<String> = vec!["controller".into(), "cell".into()];
-    head.extend(study.sweep.iter().map(|a| a.key.clone()));
+    let mut head = controller_cell_head(study);
     head.extend(
         [
             "output",
@@ -224,8 +239,7 @@ fn write_sensitivity(
     w.write_record(&head)?;
     let base = study.sensitivity.map_or(0, |d| d.base);
     for r in rows {
-        let mut row = vec![r.controller.clone(), r.cell.to_string()];
-        row.extend(study.cell_values(r.cell).iter().map(|x| x.to_string()));
+        let mut row = controller_cell_row(study, &r.controller, r.cell);
         row.extend([r.output.to_string(), r.key.clone()]);
         for x in [r.first, r.total] {
             row.push(opt(x.map(|x| x.value)));

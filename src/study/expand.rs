@@ -180,21 +180,20 @@ impl Study {
     /// (so the two runs differ only in key `i`, as the estimators assume).
     pub fn noise_sample(&self, sample: u64) -> u64 {
         use super::saltelli::{Matrix, Role};
-        match (self.sensitivity, self.design_role(sample)) {
-            (
-                Some(d),
-                Some(
-                    role @ Role {
-                        matrix: Matrix::AB(_),
-                        ..
-                    },
-                ),
-            ) => d.sample(
+        let Some(d) = self.sensitivity else {
+            return sample;
+        };
+        let k = self.random.len();
+        match d.role(sample, k) {
+            role @ Role {
+                matrix: Matrix::AB(_),
+                ..
+            } => d.sample(
                 Role {
                     matrix: Matrix::A,
                     ..role
                 },
-                self.random.len(),
+                k,
             ),
             _ => sample,
         }

@@ -263,11 +263,18 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
             "sensitivity" => match rest {
                 "base" => {
                     let n = int(doc, it, key, 2)?;
-                    if !n.is_power_of_two() || n > 1 << 24 {
-                        let lo = 1u64 << (63 - n.leading_zeros()).min(24);
+                    if n > 1 << 24 {
+                        return Err(doc.err(
+                            it,
+                            key,
+                            &format!("{n} rows: expected a power of two from 2 to 2^24 = 16777216"),
+                        ));
+                    }
+                    if !n.is_power_of_two() {
+                        let lo = 1u64 << (63 - n.leading_zeros());
                         return Err(doc.err(it, key, &format!(
                             "{n} rows: expected a power of two from 2 to 2^24, which keeps the Sobol' design balanced (e.g. {lo} or {})",
-                            (lo * 2).min(1 << 24)
+                            lo * 2
                         )));
                     }
                     base = Some((n, it));
