@@ -52,7 +52,7 @@ pub fn find<'a>(cells: &'a [CellSummary], cell: u64, controller: &str) -> Option
         })
 }
 
-fn aggregate<'a>(
+pub(crate) fn aggregate<'a>(
     cell: u64,
     coords: Vec<(String, f64)>,
     controller: &str,
@@ -82,38 +82,16 @@ fn aggregate<'a>(
 }
 
 /// Per cell and controller, in cell order then the study's controller order; `metrics`
-/// holds every run of the study in job order.
+/// holds every run of the study in job order (`analysis::stream` makes them cell by cell).
 pub fn cell_summaries(study: &Study, metrics: &[Metrics]) -> Vec<CellSummary> {
-    let nc = study.controllers.len();
-    let per_cell = study.samples as usize * nc;
-    let mut out = Vec::new();
-    for cell in 0..study.n_cells() {
-        let coords: Vec<(String, f64)> = study
-            .sweep
-            .iter()
-            .map(|a| a.key.clone())
-            .zip(study.cell_values(cell))
-            .collect();
-        let block = &metrics[cell as usize * per_cell..(cell as usize + 1) * per_cell];
-        for (ci, c) in study.controllers.iter().enumerate() {
-            out.push(aggregate(
-                cell,
-                coords.clone(),
-                c.name(),
-                block.iter().skip(ci).step_by(nc),
-            ));
-        }
-    }
-    out
+    super::stream::in_memory(study, metrics).cells
 }
 
 /// Per controller over the given runs (whole instances, in job order).
 pub fn controller_summaries(study: &Study, metrics: &[Metrics]) -> Vec<CellSummary> {
-    let nc = study.controllers.len();
-    study
-        .controllers
-        .iter()
-        .enumerate()
-        .map(|(ci, c)| aggregate(0, Vec::new(), c.name(), metrics.iter().skip(ci).step_by(nc)))
-        .collect()
+    let src = super::stream::Held { study, metrics };
+    match super::stream::controller_summaries(study, &src) {
+        Ok(a) => a,
+        Err(e) => match e {},
+    }
 }

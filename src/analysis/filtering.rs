@@ -62,57 +62,65 @@ pub fn independent_samples(study: &Study) -> Vec<u64> {
         .collect()
 }
 
-/// Every comparison of the study, per controller, cell, split and drawn key.
+/// Every comparison of the study, per controller, cell, split and drawn key; `metrics`
+/// holds every run of the study in job order (`analysis::stream` makes them cell by cell).
 pub fn filtering(study: &Study, metrics: &[Metrics]) -> Vec<Filter> {
+    super::stream::in_memory(study, metrics).filtering
+}
+
+/// The comparisons of `cell`, per controller of the study: `block` holds the cell's runs
+/// (instance-major), `samples` the cell's [`independent_samples`] and `draws` their draws.
+pub fn cell_filters(
+    study: &Study,
+    cell: u64,
+    block: &[Metrics],
+    samples: &[u64],
+    draws: &[Vec<f64>],
+) -> Vec<Vec<Filter>> {
     let nc = study.controllers.len();
-    let mut out = Vec::new();
     if study.random.is_empty() {
-        return out;
+        return vec![Vec::new(); nc];
     }
-    let samples = independent_samples(study);
-    let draws: Vec<Vec<f64>> = samples.iter().map(|&s| study.draws(s)).collect();
+    let mut per = Vec::with_capacity(nc);
     for (ci, c) in study.controllers.iter().enumerate() {
-        for cell in 0..study.n_cells() {
-            let runs: Vec<(&Metrics, &Vec<f64>)> = samples
-                .iter()
-                .zip(&draws)
-                .map(|(&s, d)| {
-                    let i = cell * study.samples + s;
-                    (&metrics[i as usize * nc + ci], d)
-                })
-                .collect();
-            for split in [Split::Diverged, Split::AboveThreshold] {
-                let inside = |m: &Metrics| match split {
-                    Split::Diverged => m.diverged,
-                    Split::AboveThreshold => m.ub.is_none_or(|u| u > study.ub_threshold),
-                };
-                for (k, r) in study.random.iter().enumerate() {
-                    let (mut a, mut b) = (Vec::new(), Vec::new());
-                    for (m, d) in &runs {
-                        if inside(m) { &mut a } else { &mut b }.push(d[k]);
-                    }
-                    let (n_in, n_out) = (a.len(), b.len());
-                    let (d, p) = if n_in >= MIN_GROUP && n_out >= MIN_GROUP {
-                        let d = crate::engine::verify::ks_statistic(a, b);
-                        (Some(d), Some(ks_p_value(d, n_in, n_out)))
-                    } else {
-                        (None, None)
-                    };
-                    out.push(Filter {
-                        controller: c.name().to_string(),
-                        cell,
-                        split,
-                        key: r.key.clone(),
-                        n_in,
-                        n_out,
-                        d,
-                        p,
-                    });
+        let mut out = Vec::new();
+        let runs: Vec<(&Metrics, &Vec<f64>)> = samples
+            .iter()
+            .zip(draws)
+            .map(|(&s, d)| (&block[s as usize * nc + ci], d))
+            .collect();
+        for split in [Split::Diverged, Split::AboveThreshold] {
+            let inside = |m: &Metrics| match split {
+                Split::Diverged => m.diverged,
+                Split::AboveThreshold => m.ub.is_none_or(|u| u > study.ub_threshold),
+            };
+            for (k, r) in study.random.iter().enumerate() {
+                let (mut a, mut b) = (Vec::new(), Vec::new());
+                for (m, d) in &runs {
+                    if inside(m) { &mut a } else { &mut b }.push(d[k]);
                 }
+                let (n_in, n_out) = (a.len(), b.len());
+                let (d, p) = if n_in >= MIN_GROUP && n_out >= MIN_GROUP {
+                    let d = crate::engine::verify::ks_statistic(a, b);
+                    (Some(d), Some(ks_p_value(d, n_in, n_out)))
+                } else {
+                    (None, None)
+                };
+                out.push(Filter {
+                    controller: c.name().to_string(),
+                    cell,
+                    split,
+                    key: r.key.clone(),
+                    n_in,
+                    n_out,
+                    d,
+                    p,
+                });
             }
         }
+        per.push(out);
     }
-    out
+    per
 }
 
 /// The p-value of a two-sample KS distance `d` between samples of `n` and `m`: the

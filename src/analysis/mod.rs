@@ -7,8 +7,10 @@
 pub mod aggregate;
 pub mod filtering;
 pub mod margins;
+pub mod select;
 pub mod sensitivity;
 pub mod stability;
 pub mod stats;
+pub mod stream;
 pub mod verdict;
 pub mod worst;

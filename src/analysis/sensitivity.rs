@@ -200,28 +200,33 @@ pub struct Row {
 }
 
 /// Every index of a `[sensitivity]` study (none for another study), per controller, cell,
-/// output and drawn key, from its runs' metrics (instance-major, as the engines give them).
+/// output and drawn key, from its runs' metrics (job order; `analysis::stream` makes them
+/// cell by cell).
 pub fn study_indices(study: &Study, metrics: &[Metrics]) -> Vec<Row> {
+    super::stream::in_memory(study, metrics).sensitivity
+}
+
+/// The indices of `cell` of a `[sensitivity]` study, per controller of the study (none
+/// for another study): `block` holds the cell's runs, instance-major.
+pub fn cell_indices(study: &Study, cell: u64, block: &[Metrics]) -> Vec<Vec<Row>> {
+    let nc = study.controllers.len();
     let Some(design) = study.sensitivity else {
-        return Vec::new();
+        return vec![Vec::new(); nc];
     };
     let (k, n) = (study.random.len(), design.base as usize);
-    let nc = study.controllers.len();
-    let mut out = Vec::new();
+    let mut per = Vec::with_capacity(nc);
     for (ci, c) in study.controllers.iter().enumerate() {
-        for cell in 0..study.n_cells() {
+        let mut out = Vec::new();
+        {
             // Every output of every run of the cell, a diverged run's parameters looked up
             // once for all of them.
             let runs: Vec<[Option<f64>; OUTPUTS.len()]> = (0..study.samples)
-                .map(|s| {
-                    let i = cell * study.samples + s;
-                    match &metrics[i as usize * nc + ci] {
-                        m if m.diverged => {
-                            let p = study.instance_params(i);
-                            OUTPUTS.map(|o| Some(failed_value(o, study, &p)))
-                        }
-                        m => OUTPUTS.map(|o| output(o, m)),
+                .map(|s| match &block[s as usize * nc + ci] {
+                    m if m.diverged => {
+                        let p = study.instance_params(cell * study.samples + s);
+                        OUTPUTS.map(|o| Some(failed_value(o, study, &p)))
                     }
+                    m => OUTPUTS.map(|o| output(o, m)),
                 })
                 .collect();
             for (oi, o) in OUTPUTS.into_iter().enumerate() {
@@ -284,6 +289,7 @@ pub fn study_indices(study: &Study, metrics: &[Metrics]) -> Vec<Row> {
                 }
             }
         }
+        per.push(out);
     }
-    out
+    per
 }

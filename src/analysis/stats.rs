@@ -12,18 +12,41 @@ pub const QUANTILES: [(f64, &str); 4] = [(0.5, "p50"), (0.9, "p90"), (0.95, "p95
 /// end in `+∞` (diverged runs): a quantile that interpolates towards one is `+∞`, and one
 /// that falls exactly on a finite order statistic is that statistic.
 pub fn quantile_sorted(xs: &[f64], p: f64) -> f64 {
-    let n = xs.len();
-    assert!(n > 0, "quantile of no data");
-    let pos = p * (n - 1) as f64;
-    let i = pos.floor() as usize;
-    let f = pos - i as f64;
+    assert!(!xs.is_empty(), "quantile of no data");
+    quantile_of(xs.len() as u64, p, |r| xs[r as usize])
+}
+
+/// [`quantile_sorted`] of `n` values given by rank (0-based, ascending): it reads the
+/// ranks that [`quantile_ranks`] names.
+pub fn quantile_of(n: u64, p: f64, x: impl Fn(u64) -> f64) -> f64 {
+    let (i, f) = quantile_pos(n, p);
     if i + 1 >= n || f == 0.0 {
-        xs[i.min(n - 1)]
-    } else if xs[i + 1].is_infinite() {
+        x(i.min(n - 1))
+    } else if x(i + 1).is_infinite() {
         f64::INFINITY
     } else {
-        xs[i] + f * (xs[i + 1] - xs[i])
+        x(i) + f * (x(i + 1) - x(i))
     }
+}
+
+fn quantile_pos(n: u64, p: f64) -> (u64, f64) {
+    let pos = p * (n - 1) as f64;
+    let i = pos.floor();
+    (i as u64, pos - i)
+}
+
+/// The 0-based ranks a summary of `n` values (`n > 0`) reads: for each of [`QUANTILES`],
+/// the two order statistics it interpolates between and those bounding its interval; and
+/// the largest.
+pub fn quantile_ranks(n: u64) -> Vec<u64> {
+    let mut r = vec![n - 1];
+    for &(p, _) in &QUANTILES {
+        let (i, _) = quantile_pos(n, p);
+        r.extend([i.min(n - 1), (i + 1).min(n - 1)]);
+        let (l, u) = quantile_ci_ranks(n, p, 0.95);
+        r.extend(l.into_iter().chain(u).map(|k| k - 1));
+    }
+    r
 }
 
 /// 1-based ranks `(l, u)` of the order statistics that bracket quantile `p` with at least
@@ -157,9 +180,21 @@ pub fn summarize_runs(values: impl IntoIterator<Item = Option<f64>>) -> MetricSu
         .map(|x| x.unwrap_or(f64::INFINITY))
         .collect();
     xs.sort_by(f64::total_cmp);
-    let n = xs.len() as u64;
     let finite: Vec<f64> = xs.iter().copied().filter(|x| x.is_finite()).collect();
     let n_finite = finite.len() as u64;
+    let mean = (n_finite > 0).then(|| finite.iter().sum::<f64>() / n_finite as f64);
+    summary_of(xs.len() as u64, n_finite, mean, |r| xs[r as usize])
+}
+
+/// The summary of `n` values given by rank (0-based, ascending; `+∞` for a diverged run),
+/// `n_finite` of them finite with mean `mean`: `x` is asked only for the ranks that
+/// [`quantile_ranks`] names and the last.
+pub fn summary_of(
+    n: u64,
+    n_finite: u64,
+    mean: Option<f64>,
+    x: impl Fn(u64) -> f64,
+) -> MetricSummary {
     if n == 0 {
         return MetricSummary {
             n,
@@ -175,19 +210,18 @@ pub fn summarize_runs(values: impl IntoIterator<Item = Option<f64>>) -> MetricSu
             let (l, u) = quantile_ci_ranks(n, p, 0.95);
             Quantile {
                 p,
-                value: quantile_sorted(&xs, p),
-                lo: l.map(|r| xs[r as usize - 1]),
-                hi: u.map(|r| xs[r as usize - 1]),
+                value: quantile_of(n, p, &x),
+                lo: l.map(|r| x(r - 1)),
+                hi: u.map(|r| x(r - 1)),
             }
         })
         .collect();
-    let mean = (n_finite > 0).then(|| finite.iter().sum::<f64>() / n_finite as f64);
     MetricSummary {
         n,
         n_finite,
         mean,
         quantiles,
-        max: xs.last().copied(),
+        max: Some(x(n - 1)),
     }
 }
 

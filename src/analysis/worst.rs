@@ -18,6 +18,8 @@ pub struct WorstRun {
     pub sample: u64,
     pub diverged_at: Option<f64>,
     pub ub: Option<f64>,
+    /// The run's metrics (its replay must give them again).
+    pub run: Metrics,
 }
 
 /// Worse first: a diverged run before any bounded one, an earlier divergence before a
@@ -33,28 +35,56 @@ fn worse(a: (u64, &Metrics), b: (u64, &Metrics)) -> std::cmp::Ordering {
 /// The `k` worst runs of each controller among `metrics` (every run of the study, in job
 /// order), per controller in the study's order.
 pub fn worst_runs(study: &Study, metrics: &[Metrics], k: usize) -> Vec<WorstRun> {
-    let nc = study.controllers.len();
-    let mut out = Vec::new();
-    for (ci, c) in study.controllers.iter().enumerate() {
-        let mut runs: Vec<(u64, &Metrics)> = metrics
-            .iter()
-            .enumerate()
-            .skip(ci)
-            .step_by(nc)
-            .map(|(j, m)| (study.job(j as u64).instance, m))
-            .collect();
-        runs.sort_by(|a, b| worse(*a, *b));
-        for (rank, (i, m)) in runs.into_iter().take(k).enumerate() {
-            out.push(WorstRun {
-                controller: c.name().to_string(),
-                rank: rank + 1,
-                instance: i,
-                cell: study.cell_of(i),
-                sample: study.sample_of(i),
-                diverged_at: m.diverged_at,
-                ub: m.ub,
-            });
+    let mut w = Worst::new(study, k);
+    for (j, m) in metrics.iter().enumerate() {
+        let jb = study.job(j as u64);
+        w.offer(jb.controller, jb.instance, m);
+    }
+    w.runs(study)
+}
+
+/// The `k` worst runs of each controller so far, offered one by one in any order.
+pub struct Worst {
+    k: usize,
+    /// Per controller, worst first.
+    kept: Vec<Vec<(u64, Metrics)>>,
+}
+
+impl Worst {
+    pub fn new(study: &Study, k: usize) -> Self {
+        Worst {
+            k,
+            kept: vec![Vec::new(); study.controllers.len()],
         }
     }
-    out
+
+    /// The run of `instance` with controller index `ci`.
+    pub fn offer(&mut self, ci: usize, instance: u64, m: &Metrics) {
+        let kept = &mut self.kept[ci];
+        let at = kept.partition_point(|(i, x)| worse((*i, x), (instance, m)).is_lt());
+        if at < self.k {
+            kept.insert(at, (instance, m.clone()));
+            kept.truncate(self.k);
+        }
+    }
+
+    /// The worst runs, per controller in the study's order, worst first.
+    pub fn runs(&self, study: &Study) -> Vec<WorstRun> {
+        let mut out = Vec::new();
+        for (ci, c) in study.controllers.iter().enumerate() {
+            for (rank, (i, m)) in self.kept[ci].iter().enumerate() {
+                out.push(WorstRun {
+                    controller: c.name().to_string(),
+                    rank: rank + 1,
+                    instance: *i,
+                    cell: study.cell_of(*i),
+                    sample: study.sample_of(*i),
+                    diverged_at: m.diverged_at,
+                    ub: m.ub,
+                    run: m.clone(),
+                });
+            }
+        }
+        out
+    }
 }

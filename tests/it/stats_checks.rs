@@ -181,3 +181,114 @@ fn sensitivity_estimators_recover_the_ishigami_indices() {
     eprintln!("Ishigami: intervals cover the true index in {covered} of {total} ({coverage:.2})");
     assert!(coverage >= 0.85, "coverage {coverage}");
 }
+
+/// A small deterministic generator (SplitMix64), independent of the tool's own streams.
+fn splitmix(state: &mut u64) -> u64 {
+    *state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    let mut z = *state;
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// `analysis::select` gives the very order statistics a full sort gives, over as many
+/// passes as it asks for, on data it cannot hold: spread, clustered within one binary
+/// order of magnitude, heavy with ties and +∞, and constant.
+#[test]
+fn streamed_order_statistics_equal_a_full_sort() {
+    use mc_study::analysis::select::{COLLECT, Select};
+    use mc_study::analysis::stats::quantile_ranks;
+    let n = 40 * COLLECT + 7;
+    let mut st = 7u64;
+    let mut u = move || (splitmix(&mut st) >> 11) as f64 / (1u64 << 53) as f64;
+    let sets: Vec<(&str, Vec<f64>)> = vec![
+        (
+            "log-spread",
+            (0..n).map(|_| (20.0 * u() - 10.0).exp()).collect(),
+        ),
+        ("one octave", (0..n).map(|_| 1.0 + 0.999 * u()).collect()),
+        (
+            "ties and +inf",
+            (0..n)
+                .map(|_| {
+                    let x = u();
+                    if x < 0.07 {
+                        f64::INFINITY
+                    } else {
+                        (x * 50.0).floor() / 8.0
+                    }
+                })
+                .collect(),
+        ),
+        ("constant", vec![0.25; n]),
+        ("tiny", vec![3.0, 1.0, 2.0]),
+    ];
+    for (name, xs) in sets {
+        let mut sorted = xs.clone();
+        sorted.sort_by(f64::total_cmp);
+        let mut ranks = quantile_ranks(xs.len() as u64);
+        ranks.extend([0, xs.len() as u64 / 3]);
+        let mut s = Select::new();
+        xs.iter().for_each(|&x| s.push(x));
+        s.want(&ranks);
+        let mut passes = 1;
+        while s.needs_pass() {
+            // Later passes may come in any order.
+            xs.iter().rev().for_each(|&x| s.offer(x));
+            s.end_pass();
+            passes += 1;
+            assert!(passes <= 8, "{name}: too many passes");
+        }
+        for &r in &ranks {
+            assert_eq!(
+                s.get(r).to_bits(),
+                sorted[r as usize].to_bits(),
+                "{name}: rank {r}"
+            );
+        }
+        eprintln!("{name}: {passes} passes");
+        if xs.len() > COLLECT && name != "constant" {
+            assert!(passes >= 2, "{name}: more than it holds, yet one pass");
+        }
+    }
+}
+
+/// The per-controller summaries made in passes (`analysis::stream`) equal those of
+/// sorting every run, on more runs than one pass holds.
+#[test]
+fn study_summaries_over_many_runs_equal_sorting_them() {
+    use mc_study::analysis::stats::summarize_runs;
+    use mc_study::model::Metrics;
+    let s = crate::common::study(
+        "[study]\nname = \"many\"\nsamples = 70000\ncontrollers = [\"adrc\", \"pid_predictor\"]\n",
+    );
+    let mut st = 3u64;
+    let metrics: Vec<Metrics> = (0..s.n_jobs())
+        .map(|_| {
+            let x = (splitmix(&mut st) >> 11) as f64 / (1u64 << 53) as f64;
+            let diverged = x < 0.02;
+            let v = (!diverged).then_some(0.01 + x * x);
+            Metrics {
+                ise: [v, v.map(|v| v * 2.0)],
+                ub_j: [v, v],
+                ub: v,
+                ee_ub: v.map(|v| v / 3.0),
+                u_peak: [1.0, 1.0],
+                sat_frac: 0.0,
+                diverged,
+                diverged_at: diverged.then_some(1.0),
+            }
+        })
+        .collect();
+    let got = mc_study::analysis::aggregate::controller_summaries(&s, &metrics);
+    for (ci, c) in got.iter().enumerate() {
+        let runs: Vec<&Metrics> = metrics.iter().skip(ci).step_by(2).collect();
+        let want = summarize_runs(runs.iter().map(|m| m.ub));
+        let ub = c.metric("ub");
+        assert_eq!(ub.quantiles, want.quantiles, "{}", c.controller);
+        assert_eq!(ub.max, want.max);
+        assert_eq!(ub.n_finite, want.n_finite);
+        let (m, w) = (ub.mean.unwrap(), want.mean.unwrap());
+        assert!((m - w).abs() <= 1e-12 * w, "mean {m} vs {w}");
+    }
+}
