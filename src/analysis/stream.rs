@@ -50,7 +50,7 @@ impl RunSource for Held<'_> {
 pub const DIST_METRICS: [&str; 2] = ["ub", "ee_ub"];
 
 /// Values a [`Distribution`] keeps one by one; above this, only its histogram.
-pub const EXACT_VALUES: u64 = 4096;
+pub const EXACT_VALUES: u64 = 1 << 16;
 
 /// Bits of a positive double kept in a histogram bucket's key: the exponent and the top
 /// six bits of the mantissa, 64 buckets per binary order of magnitude (1.1 % wide).

@@ -5,7 +5,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use super::plots::{self, Dist, Heatmap, Line};
-use crate::analysis::aggregate::{CellSummary, cell_summaries, controller_summaries, find};
+use crate::analysis::aggregate::{CellSummary, find};
 use crate::analysis::margins::{DelayMargin, delay_margins, no_fail_grid};
 use crate::analysis::stability::cells::rho_summary;
 use crate::analysis::stability::contour::segments;
@@ -14,9 +14,8 @@ use crate::analysis::stats::MetricSummary;
 use crate::analysis::verdict::{
     Rule, Single, Verdict, holds, runs_to_bound_failures, single, verdict,
 };
-use crate::analysis::worst::{WORST_K, worst_runs};
+use crate::analysis::worst::WORST_K;
 use crate::model::Reference;
-use crate::model::metrics::metric as metric_def;
 use crate::results::LinearStability;
 use crate::results::read::Results;
 use crate::results::write::replay_command;
@@ -90,8 +89,8 @@ fn generate_into(res: &Results, into: &Path) -> Result<(), String> {
     let charts = dir.join("charts");
     std::fs::create_dir_all(&charts)
         .map_err(|e| format!("cannot create {}: {e}", charts.display()))?;
-    let cells = cell_summaries(s, &res.metrics);
-    let per_ctrl = controller_summaries(s, &res.metrics);
+    let cells = &res.agg.cells;
+    let per_ctrl = &res.agg.controllers;
     let mut md = String::new();
     let mut figs: Vec<(String, PathBuf)> = Vec::new();
 
@@ -187,27 +186,20 @@ fn generate_into(res: &Results, into: &Path) -> Result<(), String> {
 
     // --- distributions
     let dists = |name: &str| -> Vec<Dist> {
-        let nc = s.controllers.len();
-        s.controllers
+        res.agg
+            .dists
             .iter()
-            .enumerate()
-            .map(|(ci, c)| {
-                let runs: Vec<_> = res.metrics.iter().skip(ci).step_by(nc).collect();
-                let values: Vec<f64> = runs
-                    .iter()
-                    .filter_map(|m| metric_def(name).and_then(|d| d.get(m)))
-                    .collect();
+            .filter(|d| d.metric == name)
+            .map(|d| {
                 let summ = metric(
                     per_ctrl
                         .iter()
-                        .find(|x| x.controller == c.name())
+                        .find(|x| x.controller == d.controller)
                         .expect("controller"),
                     name,
                 );
                 Dist {
-                    controller: c.name(),
-                    n: runs.len(),
-                    values,
+                    d,
                     p95: q(summ, "p95").filter(|v| v.is_finite()),
                 }
             })
@@ -467,7 +459,7 @@ fn generate_into(res: &Results, into: &Path) -> Result<(), String> {
     writeln!(md, "Pooled over every cell of the study (see the breakdown per cell below). Quantiles over all runs, a diverged run counting as ∞ (so a quantile is ∞ once that share of runs diverged), with 95 % distribution-free intervals; diverged fraction with its 95 % Clopper–Pearson interval; mean ISE over the runs that did not diverge.\n").ok();
     writeln!(md, "| controller | runs | diverged | ub p50 [rad] | ub p95 [rad] | ub p99 [rad] | mean ISE₁ (bounded runs) | mean ISE₂ (bounded runs) |\n|---|---|---|---|---|---|---|---|").ok();
     let det = s.samples == 1;
-    for c in &per_ctrl {
+    for c in per_ctrl {
         let ub = metric(c, "ub");
         // One run per cell: the pooled runs are a sweep, not a sample; no intervals.
         let qi = |label: &str| {
@@ -527,10 +519,7 @@ fn generate_into(res: &Results, into: &Path) -> Result<(), String> {
     }
     if !s.random.is_empty() {
         writeln!(md, "\n## What distinguishes the failing runs\n").ok();
-        md.push_str(&filtering_section(
-            s,
-            &crate::analysis::filtering::filtering(s, &res.metrics),
-        ));
+        md.push_str(&filtering_section(s, &res.agg.filtering));
     }
     writeln!(md, "\n## Worst runs\n").ok();
     md.push_str(&worst_section(res, &charts, &mut figs)?);
@@ -867,7 +856,7 @@ fn worst_section(
     let mut out = format!(
         "Per controller, its {WORST_K} worst runs: the earliest divergences first, then the largest ub. Each command, run in this results folder, replays that very row of `instances.csv` (its metrics as JSON, its trace as CSV and a chart); all in [worst_runs.csv](worst_runs.csv).\n\n"
     );
-    let worst = worst_runs(s, &res.metrics, WORST_K);
+    let worst = &res.agg.worst;
     let circle = matches!(s.reference, Reference::Circle { .. });
     for c in &s.controllers {
         writeln!(out, "**{}**\n", c.name()).ok();
@@ -1334,10 +1323,10 @@ fn sensitivity_section(
     charts: &Path,
     figs: &mut Vec<(String, PathBuf)>,
 ) -> Result<String, String> {
-    use crate::analysis::sensitivity::{OUTPUTS, Row, Status, study_indices};
+    use crate::analysis::sensitivity::{OUTPUTS, Row, Status};
     let d = s.sensitivity.expect("a [sensitivity] study");
     let k = s.random.len();
-    let rows = study_indices(s, &res.metrics);
+    let rows = &res.agg.sensitivity;
     let mut out = String::new();
     writeln!(
         out,

@@ -374,13 +374,40 @@ pub fn log_span(lo: f64, hi: f64) -> (f64, f64) {
     (lo, hi)
 }
 
-/// Per-controller samples of one metric (`values`: finite values of the runs that did
-/// not diverge; `n`: all runs), for the distribution charts.
+/// One controller's distribution of one metric (`analysis::stream::Distribution`) and its
+/// p95 where finite, for the distribution charts.
 pub struct Dist<'a> {
-    pub controller: &'a str,
-    pub values: Vec<f64>,
-    pub n: usize,
+    pub d: &'a crate::analysis::stream::Distribution,
     pub p95: Option<f64>,
+}
+
+impl Dist<'_> {
+    fn controller(&self) -> &str {
+        &self.d.controller
+    }
+    fn n(&self) -> usize {
+        self.d.n as usize
+    }
+    /// The positive values, as `(x, weight)`: each value where the distribution holds them
+    /// all, else each histogram bucket at its (geometric) middle.
+    fn weighted(&self) -> Vec<(f64, u64)> {
+        match &self.d.exact {
+            Some(v) => v.iter().filter(|x| **x > 0.0).map(|&x| (x, 1)).collect(),
+            None => self
+                .d
+                .buckets
+                .iter()
+                .map(|&(lo, hi, c)| ((lo * hi).sqrt(), c))
+                .collect(),
+        }
+    }
+}
+
+/// The smallest and largest positive values of any of `ds`.
+fn positive_range(ds: &[Dist]) -> Option<(f64, f64)> {
+    ds.iter()
+        .filter_map(|d| d.d.positive_range)
+        .reduce(|(a, b), (c, d)| (a.min(c), b.max(d)))
 }
 
 fn draw_ecdf<DB: DrawingBackend>(
@@ -389,13 +416,9 @@ fn draw_ecdf<DB: DrawingBackend>(
     label: &str,
     ds: &[Dist],
 ) -> Res {
-    let all: Vec<f64> = ds
-        .iter()
-        .flat_map(|d| d.values.iter().copied())
-        .filter(|v| *v > 0.0)
-        .collect();
-    let lo = all.iter().copied().fold(f64::INFINITY, f64::min).min(1e-3);
-    let hi = all.iter().copied().fold(0.0, f64::max).max(lo * 10.0);
+    let range = positive_range(ds);
+    let lo = range.map_or(f64::INFINITY, |r| r.0).min(1e-3);
+    let hi = range.map_or(0.0, |r| r.1).max(lo * 10.0);
     let (lo, hi) = log_span(lo / 1.2, hi * 1.2);
     let mut chart = ChartBuilder::on(root)
         .caption(title, ("sans-serif", 18))
@@ -413,18 +436,31 @@ fn draw_ecdf<DB: DrawingBackend>(
         .draw()
         .map_err(e)?;
     for (di, d) in ds.iter().enumerate() {
-        let col = controller_color(d.controller);
-        let mut v: Vec<f64> = d.values.iter().copied().filter(|x| *x > 0.0).collect();
-        v.sort_by(f64::total_cmp);
-        let n = d.n.max(1) as f64;
+        let col = controller_color(d.controller());
+        let n = d.n().max(1) as f64;
         let mut pts = vec![(lo, 0.0)];
-        for (k, x) in v.iter().enumerate() {
-            pts.push((*x, k as f64 / n));
-            pts.push((*x, (k + 1) as f64 / n));
+        let mut below = 0u64;
+        match &d.d.exact {
+            // A step at each value.
+            Some(_) => {
+                for (x, _) in d.weighted() {
+                    pts.push((x, below as f64 / n));
+                    below += 1;
+                    pts.push((x, below as f64 / n));
+                }
+            }
+            // Linear across each bucket (1.1 % wide), exact at its edges.
+            None => {
+                for &(a, b, c) in &d.d.buckets {
+                    pts.push((a, below as f64 / n));
+                    below += c;
+                    pts.push((b, below as f64 / n));
+                }
+            }
         }
-        pts.push((hi, v.len() as f64 / n));
-        let div = d.n - d.values.len();
-        let name = format!("{} (n = {}, {} diverged)", d.controller, d.n, div);
+        pts.push((hi, below as f64 / n));
+        let div = d.d.n - d.d.n_values;
+        let name = format!("{} (n = {}, {} diverged)", d.controller(), d.d.n, div);
         chart
             .draw_series(LineSeries::new(pts, col.stroke_width(2)))
             .map_err(e)?
@@ -472,34 +508,25 @@ fn draw_hist<DB: DrawingBackend>(
     label: &str,
     ds: &[Dist],
 ) -> Res {
-    let all: Vec<f64> = ds
-        .iter()
-        .flat_map(|d| d.values.iter().copied())
-        .filter(|v| *v > 0.0)
-        .collect();
-    let (lo, hi) = all
-        .iter()
-        .fold((f64::INFINITY, 0.0f64), |(a, b), &v| (a.min(v), b.max(v)));
-    let (lo, hi) = if all.is_empty() {
-        (1e-3, 1.0)
-    } else {
-        log_span(lo / 1.05, (hi * 1.05).max(lo * 1.5))
+    let (lo, hi) = match positive_range(ds) {
+        None => (1e-3, 1.0),
+        Some((lo, hi)) => log_span(lo / 1.05, (hi * 1.05).max(lo * 1.5)),
     };
     let nb = 40;
     let edge = |k: usize| lo * (hi / lo).powf(k as f64 / nb as f64);
-    let bins = |v: &[f64]| {
-        let mut c = vec![0usize; nb];
-        for x in v.iter().filter(|x| **x > 0.0) {
+    let bins = |d: &Dist| {
+        let mut c = vec![0u64; nb];
+        for (x, w) in d.weighted() {
             let k = (((x / lo).ln() / (hi / lo).ln()) * nb as f64)
                 .floor()
                 .clamp(0.0, (nb - 1) as f64) as usize;
-            c[k] += 1;
+            c[k] += w;
         }
         c
     };
     let ymax = ds
         .iter()
-        .map(|d| bins(&d.values).into_iter().max().unwrap_or(0) as f64 / d.n.max(1) as f64)
+        .map(|d| bins(d).into_iter().max().unwrap_or(0) as f64 / d.n().max(1) as f64)
         .fold(0.0, f64::max)
         .max(0.01)
         * 1.15;
@@ -519,9 +546,9 @@ fn draw_hist<DB: DrawingBackend>(
         .draw()
         .map_err(e)?;
     for d in ds {
-        let col = controller_color(d.controller);
-        let c = bins(&d.values);
-        let n = d.n.max(1) as f64;
+        let col = controller_color(d.controller());
+        let c = bins(d);
+        let n = d.n().max(1) as f64;
         let mut pts = vec![(edge(0), 0.0)];
         for (k, cnt) in c.iter().enumerate() {
             let f = *cnt as f64 / n;
@@ -535,7 +562,7 @@ fn draw_hist<DB: DrawingBackend>(
         chart
             .draw_series(LineSeries::new(pts, col.stroke_width(2)))
             .map_err(e)?
-            .label(d.controller.to_string())
+            .label(d.controller().to_string())
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
         if let Some(p) = d.p95 {
             chart

@@ -5,6 +5,7 @@
 
 pub mod folder;
 pub mod read;
+pub mod rows;
 pub mod trace;
 pub mod write;
 

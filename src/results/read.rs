@@ -4,11 +4,16 @@
 
 use std::path::{Path, PathBuf};
 
+use super::rows::Tables;
 use super::{LINEAR_STABILITY, LinearStability};
-use crate::model::metrics::{Kind, METRICS};
-use crate::model::{Metrics, TraceRow};
+use crate::analysis::stream::{Aggregates, aggregate};
+use crate::model::TraceRow;
 use crate::results::write::worst_trace_file;
+use crate::study::jobs::Instances;
 use crate::study::{self, Study};
+
+/// The per-run table of a results or shard folder.
+pub const INSTANCES: &str = "instances.csv";
 
 /// A results folder that cannot be read back.
 #[derive(Debug, thiserror::Error)]
@@ -27,7 +32,9 @@ pub enum LoadError {
 pub struct Results {
     pub dir: PathBuf,
     pub study: Study,
-    pub metrics: Vec<Metrics>,
+    /// What the report draws from the runs (`analysis::stream`), made in passes over
+    /// `instances.csv`.
+    pub agg: Aggregates,
     pub manifest: serde_json::Value,
     pub linear: LinearStability,
     /// Per controller, the trace of its worst run (`worst/<controller>.csv`).
@@ -42,13 +49,12 @@ fn read(dir: &Path, name: &'static str) -> Result<String, LoadError> {
     std::fs::read_to_string(&p).map_err(|e| LoadError::Io(p, e))
 }
 
-/// What every results or shard folder holds: the study as written, parsed, the manifest,
-/// and the text of `instances.csv`.
+/// What every results or shard folder holds beside its runs: the study as written,
+/// parsed, and the manifest.
 struct Folder {
     toml: String,
     study: Study,
     manifest: serde_json::Value,
-    csv_text: String,
 }
 
 fn folder(dir: &Path) -> Result<Folder, LoadError> {
@@ -60,7 +66,9 @@ fn folder(dir: &Path) -> Result<Folder, LoadError> {
     }
     let toml = read(dir, "study.toml")?;
     let manifest_text = read(dir, "manifest.json")?;
-    let csv_text = read(dir, "instances.csv")?;
+    if !dir.join(INSTANCES).is_file() {
+        return Err(LoadError::NotResults(dir.to_path_buf(), INSTANCES));
+    }
     let study =
         study::validate::from_str(&dir.join("study.toml").display().to_string(), &toml, &[])?;
     let manifest: serde_json::Value = serde_json::from_str(&manifest_text)
@@ -70,7 +78,6 @@ fn folder(dir: &Path) -> Result<Folder, LoadError> {
         toml,
         study,
         manifest,
-        csv_text,
     })
 }
 
@@ -134,13 +141,17 @@ fn check_manifest(
     Ok(())
 }
 
-/// Loads `dir`, checking that `instances.csv` holds exactly the study's runs, in order.
+/// Loads `dir`, checking that `instances.csv` holds exactly the study's runs, in order,
+/// and aggregating them in passes over it (never holding them all).
 pub fn load(dir: &Path) -> Result<Results, LoadError> {
+    load_with(dir, None)
+}
+
+/// [`load`], with the aggregates of its runs where the caller has just made them from the
+/// same runs (a run or a merge, which wrote the folder): no pass over `instances.csv`.
+pub fn load_with(dir: &Path, agg: Option<Aggregates>) -> Result<Results, LoadError> {
     let Folder {
-        study,
-        manifest,
-        csv_text,
-        ..
+        study, manifest, ..
     } = folder(dir)?;
     let lpath = dir.join(LINEAR_STABILITY);
     let linear: LinearStability = serde_json::from_str(&read(dir, LINEAR_STABILITY)?)
@@ -171,8 +182,17 @@ pub fn load(dir: &Path) -> Result<Results, LoadError> {
             ),
         ));
     }
-    let all: Vec<u64> = (0..study.n_instances()).collect();
-    let metrics = parse_instances(&dir.join("instances.csv"), &csv_text, &study, &all)?;
+    let agg = match agg {
+        Some(a) => a,
+        None => {
+            let src = Tables::one(
+                &study,
+                dir.join(INSTANCES),
+                Instances::all(study.n_instances()),
+            );
+            aggregate(&study, &src, |_, _| {})?
+        }
+    };
     let mut worst_traces = Vec::new();
     for c in &study.controllers {
         let p = dir.join(worst_trace_file(c.name()));
@@ -188,7 +208,7 @@ pub fn load(dir: &Path) -> Result<Results, LoadError> {
     Ok(Results {
         dir: dir.to_path_buf(),
         study,
-        metrics,
+        agg,
         manifest,
         linear,
         worst_traces,
@@ -203,16 +223,15 @@ pub struct Shard {
     pub manifest: serde_json::Value,
     pub index: u64,
     pub count: u64,
-    pub metrics: Vec<Metrics>,
 }
 
-/// Loads a shard folder, checking its rows are exactly its share of the study.
+/// Opens a shard folder: its study and manifest, checked; its rows are read (and checked
+/// to be exactly its share of the study) as the merge streams them.
 pub fn load_shard(dir: &Path) -> Result<Shard, LoadError> {
     let Folder {
         toml,
         study,
         manifest,
-        csv_text,
     } = folder(dir)?;
     let mpath = dir.join("manifest.json");
     let field = |k: &str| {
@@ -233,8 +252,6 @@ pub fn load_shard(dir: &Path) -> Result<Shard, LoadError> {
             ),
         ));
     }
-    let inst = study.shard_instances(index, count);
-    let metrics = parse_instances(&dir.join("instances.csv"), &csv_text, &study, &inst)?;
     Ok(Shard {
         dir: dir.to_path_buf(),
         toml,
@@ -242,161 +259,5 @@ pub fn load_shard(dir: &Path) -> Result<Shard, LoadError> {
         manifest,
         index,
         count,
-        metrics,
     })
-}
-
-/// Parses `instances.csv` text that must hold exactly the runs of `instances`, in order,
-/// each with every controller of the study.
-pub fn parse_instances(
-    path: &Path,
-    csv_text: &str,
-    study: &Study,
-    instances: &[u64],
-) -> Result<Vec<Metrics>, LoadError> {
-    let bad = |line: usize, msg: String| {
-        LoadError::Bad(path.to_path_buf(), format!("line {line}: {msg}"))
-    };
-    let mut rd = csv::Reader::from_reader(csv_text.as_bytes());
-    let head = rd.headers().map_err(|e| bad(1, e.to_string()))?.clone();
-    let col = |name: &str| {
-        head.iter()
-            .position(|h| h == name)
-            .ok_or_else(|| bad(1, format!("no column `{name}`")))
-    };
-    let idx: Vec<usize> = METRICS
-        .iter()
-        .map(|d| col(d.name))
-        .collect::<Result<_, _>>()?;
-    let (ci, cc) = (col("instance")?, col("controller")?);
-    let (ccell, csample) = (col("cell")?, col("sample")?);
-    let value_cols: Vec<usize> = super::write::value_columns(study)
-        .iter()
-        .map(|k| col(k))
-        .collect::<Result<_, _>>()?;
-    let duration = study.nominal.get(crate::study::P::DURATION);
-    let mut current: Option<(u64, Vec<String>)> = None;
-    let mut metrics = Vec::new();
-    for (r, rec) in rd.records().enumerate() {
-        let line = r + 2;
-        let rec = rec.map_err(|e| bad(line, e.to_string()))?;
-        let job = study.job(metrics.len() as u64);
-        let want_c = study.controllers[job.controller].name();
-        let Some(&want_i) = instances.get(job.instance as usize) else {
-            return Err(bad(line, "more rows than this folder's share of the study: the table does not match study.toml".into()));
-        };
-        if rec.get(ci) != Some(&want_i.to_string()) || rec.get(cc) != Some(want_c) {
-            return Err(bad(
-                line,
-                format!(
-                    "expected instance {want_i} with controller {want_c}: the table does not match study.toml"
-                ),
-            ));
-        }
-        // The instance's own cell, sample, swept values and draws, as the study makes them.
-        if current.as_ref().is_none_or(|(i, _)| *i != want_i) {
-            let (cell, sample) = (study.cell_of(want_i), study.sample_of(want_i));
-            let mut v = vec![cell.to_string(), sample.to_string()];
-            v.extend(super::write::value_cells(study, cell, sample));
-            current = Some((want_i, v));
-        }
-        let expect = &current.as_ref().expect("set above").1;
-        for (&c, want) in [ccell, csample].iter().chain(&value_cols).zip(expect) {
-            if rec.get(c) != Some(want.as_str()) {
-                return Err(bad(
-                    line,
-                    format!(
-                        "column {}: `{}`, but the study makes {want} for instance {want_i}: the table was edited or is from another study",
-                        head.get(c).unwrap_or("?"),
-                        rec.get(c).unwrap_or(""),
-                    ),
-                ));
-            }
-        }
-        let mut m = Metrics::default();
-        for (d, &k) in METRICS.iter().zip(&idx) {
-            let s = rec.get(k).unwrap_or("");
-            let x = match d.kind {
-                Kind::Flag => match s {
-                    "true" => Some(1.0),
-                    "false" => Some(0.0),
-                    other => {
-                        return Err(bad(
-                            line,
-                            format!("{} must be true or false, found {other:?}", d.name),
-                        ));
-                    }
-                },
-                _ if s.is_empty() => {
-                    if d.kind == Kind::Always {
-                        return Err(bad(line, format!("empty {}", d.name)));
-                    }
-                    None
-                }
-                _ => {
-                    let x = s.parse::<f64>().map_err(|_| {
-                        bad(line, format!("`{s}` is not a number in column {}", d.name))
-                    })?;
-                    let hi = match d.name {
-                        "sat_frac" => 1.0,
-                        "diverged_at" => duration,
-                        _ => f64::MAX,
-                    };
-                    if !(x >= 0.0 && x <= hi) {
-                        let range = if hi == f64::MAX {
-                            "a finite number ≥ 0".to_string()
-                        } else {
-                            format!("a number in [0, {}]", crate::study::params::num_text(hi))
-                        };
-                        return Err(bad(
-                            line,
-                            format!(
-                                "column {}: `{s}` is not a valid value (expected {range})",
-                                d.name
-                            ),
-                        ));
-                    }
-                    Some(x)
-                }
-            };
-            d.set(&mut m, x);
-        }
-        // A run's metrics are complete, or those of a diverged run.
-        for (d, &k) in METRICS.iter().zip(&idx) {
-            let empty = rec.get(k).unwrap_or("").is_empty();
-            let ok = match d.kind {
-                Kind::Bound => empty == m.diverged,
-                Kind::WhenDiverged => empty != m.diverged,
-                _ => true,
-            };
-            if !ok {
-                return Err(bad(
-                    line,
-                    format!(
-                        "column {}: {} for a run that {}",
-                        d.name,
-                        if empty { "empty" } else { "a value" },
-                        if m.diverged {
-                            "diverged"
-                        } else {
-                            "did not diverge"
-                        }
-                    ),
-                ));
-            }
-        }
-        metrics.push(m);
-    }
-    let nc = study.controllers.len() as u64;
-    let want = instances.len() as u64 * nc;
-    if metrics.len() as u64 != want {
-        return Err(LoadError::Bad(
-            path.to_path_buf(),
-            format!(
-                "{} runs, but study.toml has {want} here: the table is truncated or from another study",
-                metrics.len()
-            ),
-        ));
-    }
-    Ok(metrics)
 }

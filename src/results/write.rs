@@ -9,11 +9,14 @@ use anyhow::Context;
 use serde::Serialize;
 
 pub use super::folder::Kind;
+use super::read::INSTANCES;
+use super::rows::RowWriter;
 use super::{LINEAR_STABILITY, LinearStability};
-use crate::analysis::aggregate::{CellSummary, cell_summaries, controller_summaries};
+use crate::analysis::aggregate::CellSummary;
 use crate::analysis::stats::QUANTILES;
-use crate::analysis::worst::{WORST_K, WorstRun, worst_runs};
-use crate::model::metrics::{METRICS, aggregated};
+use crate::analysis::stream::{Aggregates, RunSource, aggregate};
+use crate::analysis::worst::WorstRun;
+use crate::model::metrics::aggregated;
 use crate::model::{Metrics, TraceRow};
 use crate::study::Study;
 
@@ -134,32 +137,12 @@ pub fn write_instances(
     metrics: &[Metrics],
     w: impl Write,
 ) -> std::io::Result<()> {
-    let mut w = csv::Writer::from_writer(w);
-    let mut head: Vec<String> = ["instance", "cell", "sample", "controller"]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
-    head.extend(value_columns(study));
-    head.extend(METRICS.iter().map(|d| d.name.to_string()));
-    w.write_record(&head)?;
+    let mut w = RowWriter::new(study, w)?;
     let nc = study.controllers.len();
-    for (row_i, &i) in instances.iter().enumerate() {
-        let (cell, sample) = (study.cell_of(i), study.sample_of(i));
-        let values = value_cells(study, cell, sample);
-        for (ci, c) in study.controllers.iter().enumerate() {
-            let m = &metrics[row_i * nc + ci];
-            let mut row = vec![
-                i.to_string(),
-                cell.to_string(),
-                sample.to_string(),
-                c.name().to_string(),
-            ];
-            row.extend(values.iter().cloned());
-            row.extend(METRICS.iter().map(|d| d.cell(m)));
-            w.write_record(&row)?;
-        }
+    for (k, &i) in instances.iter().enumerate() {
+        w.write(i, &metrics[k * nc..(k + 1) * nc])?;
     }
-    w.flush()
+    w.finish().map(|_| ())
 }
 
 /// The leading columns of the per-controller, per-cell analysis tables (`filtering.csv`,
@@ -314,6 +297,12 @@ fn write_cells(study: &Study, cells: &[CellSummary], w: impl Write) -> std::io::
 pub enum WriteError {
     #[error(transparent)]
     Folder(#[from] super::folder::FolderError),
+    /// Reading the runs back (a checkpoint's chunks, the shards).
+    #[error(transparent)]
+    Load(#[from] super::read::LoadError),
+    /// Tracing the worst runs again.
+    #[error(transparent)]
+    Derive(anyhow::Error),
     #[error("cannot write results to {path}")]
     Io {
         path: PathBuf,
@@ -336,12 +325,12 @@ pub fn check_out(out: &Path, force: bool, kind: Kind) -> Result<(), WriteError> 
 
 /// Fills a temporary sibling folder with `fill`, then renames it into place, so a failure
 /// leaves either the old folder or the complete new one, never a half-written one.
-pub fn atomic_dir(
+pub fn atomic_dir<T>(
     out: &Path,
     force: bool,
     kind: Kind,
-    fill: impl FnOnce(&Path) -> Result<(), WriteError>,
-) -> Result<(), WriteError> {
+    fill: impl FnOnce(&Path) -> Result<T, WriteError>,
+) -> Result<T, WriteError> {
     check_out(out, force, kind)?;
     let parent = out
         .parent()
@@ -361,10 +350,13 @@ pub fn atomic_dir(
         super::folder::mark(&tmp, kind).map_err(io(&tmp))?;
         fill(&tmp)
     })();
-    if let Err(e) = result {
-        let _ = std::fs::remove_dir_all(&tmp);
-        return Err(e);
-    }
+    let value = match result {
+        Ok(v) => v,
+        Err(e) => {
+            let _ = std::fs::remove_dir_all(&tmp);
+            return Err(e);
+        }
+    };
     if out.exists() {
         let old = parent.join(format!(".{base}.old-{}", std::process::id()));
         std::fs::rename(out, &old).map_err(io(out))?;
@@ -378,7 +370,7 @@ pub fn atomic_dir(
         let _ = std::fs::remove_dir_all(&tmp);
         return Err(io(out)(e));
     }
-    Ok(())
+    Ok(value)
 }
 
 /// Replaces the report of the results folder `dir` (`report.md` and `charts/`): `fill`
@@ -523,20 +515,51 @@ fn write_worst(
     w.flush()
 }
 
-/// Writes every table of a finished study atomically (see [`atomic_dir`]).
-pub fn write_all(
+/// Writes `src`'s runs to `dir/instances.csv` as a pass reads them, with `pass` doing the
+/// reading (and whatever else it does with the runs).
+fn write_rows<T>(
+    study: &Study,
+    dir: &Path,
+    pass: impl FnOnce(&mut dyn FnMut(u64, &[Metrics])) -> Result<T, WriteError>,
+) -> Result<T, WriteError> {
+    let p = dir.join(INSTANCES);
+    let mut w = RowWriter::new(study, create(dir, INSTANCES)?).map_err(io(&p))?;
+    let mut failed = None;
+    let value = pass(&mut |i, runs| {
+        if failed.is_none()
+            && let Err(e) = w.write(i, runs)
+        {
+            failed = Some(e);
+        }
+    })?;
+    if let Some(e) = failed {
+        return Err(io(&p)(e));
+    }
+    w.finish().map_err(io(&p))?;
+    Ok(value)
+}
+
+/// Writes every table of a finished study atomically (see [`atomic_dir`]): its runs from
+/// `src` (every instance, in order), read in passes and never held whole, and what
+/// `derive` makes from their aggregates. Returns the aggregates, for the report.
+pub fn write_all<S: RunSource<Error = super::read::LoadError>>(
     out: &Path,
     study: &Study,
-    metrics: &[Metrics],
-    derived: &Derived,
+    src: &S,
+    derive: impl FnOnce(&Aggregates) -> anyhow::Result<Derived>,
     run: &RunInfo,
     force: bool,
-) -> Result<(), WriteError> {
-    let linear = &derived.linear;
+) -> Result<Aggregates, WriteError> {
     atomic_dir(out, force, Kind::Results, |tmp| {
-        let worst = worst_runs(study, metrics, WORST_K);
-        write_worst(study, &worst, &run.backend, create(tmp, "worst_runs.csv")?)
-            .map_err(io(&tmp.join("worst_runs.csv")))?;
+        let agg = write_rows(study, tmp, |each| Ok(aggregate(study, src, each)?))?;
+        let derived = derive(&agg).map_err(WriteError::Derive)?;
+        write_worst(
+            study,
+            &agg.worst,
+            &run.backend,
+            create(tmp, "worst_runs.csv")?,
+        )
+        .map_err(io(&tmp.join("worst_runs.csv")))?;
         let wd = tmp.join(WORST_DIR);
         std::fs::create_dir(&wd).map_err(io(&wd))?;
         for (c, rows) in &derived.worst_traces {
@@ -546,68 +569,57 @@ pub fn write_all(
         write_json(
             tmp,
             LINEAR_STABILITY,
-            &serde_json::to_value(linear).map_err(|e| io(tmp)(e.into()))?,
+            &serde_json::to_value(&derived.linear).map_err(|e| io(tmp)(e.into()))?,
         )?;
-        let all: Vec<u64> = (0..study.n_instances()).collect();
-        write_instances(study, &all, metrics, create(tmp, "instances.csv")?)
-            .map_err(io(&tmp.join("instances.csv")))?;
-        let cells = cell_summaries(study, metrics);
-        write_cells(study, &cells, create(tmp, "cells.csv")?)
+        write_cells(study, &agg.cells, create(tmp, "cells.csv")?)
             .map_err(io(&tmp.join("cells.csv")))?;
         // Streamed from the summaries (a serde_json::Value of 100 000 cells took 2 GB).
         #[derive(Serialize)]
         struct Summary<'a> {
             cells: &'a [CellSummary],
-            controllers: Vec<CellSummary>,
+            controllers: &'a [CellSummary],
             study: &'a str,
         }
         write_json(
             tmp,
             "summary.json",
             &Summary {
-                cells: &cells,
-                controllers: controller_summaries(study, metrics),
+                cells: &agg.cells,
+                controllers: &agg.controllers,
                 study: &study.name,
             },
         )?;
-        write_filtering(
-            study,
-            &crate::analysis::filtering::filtering(study, metrics),
-            create(tmp, FILTERING)?,
-        )
-        .map_err(io(&tmp.join(FILTERING)))?;
+        write_filtering(study, &agg.filtering, create(tmp, FILTERING)?)
+            .map_err(io(&tmp.join(FILTERING)))?;
         if study.sensitivity.is_some() {
-            write_sensitivity(
-                study,
-                &crate::analysis::sensitivity::study_indices(study, metrics),
-                create(tmp, SENSITIVITY)?,
-            )
-            .map_err(io(&tmp.join(SENSITIVITY)))?;
+            write_sensitivity(study, &agg.sensitivity, create(tmp, SENSITIVITY)?)
+                .map_err(io(&tmp.join(SENSITIVITY)))?;
         }
         write_json(tmp, "manifest.json", &manifest(study, run))?;
         let mut f = create(tmp, "study.toml")?;
         f.write_all(study.resolved.as_bytes()).map_err(io(tmp))?;
-        f.flush().map_err(io(tmp))
+        f.flush().map_err(io(tmp))?;
+        Ok(agg)
     })
 }
 
-/// Writes one shard's folder: its rows of `instances.csv`, the manifest (with the shard)
-/// and the resolved study; `mc-study merge` assembles the shards.
-pub fn write_shard(
+/// Writes one shard's folder: its rows of `instances.csv` from `src` (the shard's
+/// instances, in order), the manifest (with the shard) and the resolved study; `mc-study
+/// merge` assembles the shards.
+pub fn write_shard<S: RunSource<Error = super::read::LoadError>>(
     out: &Path,
     study: &Study,
     shard: (u64, u64),
-    metrics: &[Metrics],
+    src: &S,
     run: &RunInfo,
     force: bool,
 ) -> Result<(), WriteError> {
     atomic_dir(out, force, Kind::Shard, |tmp| {
+        write_rows(study, tmp, |each| Ok(src.pass(true, each)?))?;
         let inst = study.shard_instances(shard.0, shard.1);
-        write_instances(study, &inst, metrics, create(tmp, "instances.csv")?)
-            .map_err(io(&tmp.join("instances.csv")))?;
         let mut m = manifest(study, run);
         m["shard"] =
-            serde_json::json!({ "index": shard.0, "count": shard.1, "instances": inst.len() });
+            serde_json::json!({ "index": shard.0, "count": shard.1, "instances": inst.len });
         write_json(tmp, "manifest.json", &m)?;
         let mut f = create(tmp, "study.toml")?;
         f.write_all(study.resolved.as_bytes()).map_err(io(tmp))?;

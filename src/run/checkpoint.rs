@@ -9,41 +9,22 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use crate::model::Metrics;
-use crate::results::read::{LoadError, parse_instances};
+use crate::results::read::LoadError;
+use crate::results::rows::Tables;
 use crate::results::write::write_instances;
 use crate::study::Study;
+use crate::study::jobs::Instances;
 
 /// The chunks of a run: `instances` dealt round-robin into ⌈len/size⌉ chunks of at most
 /// `size`, chunk `c` holding positions `c, c + n, c + 2n, …`. Each chunk is then a sample of
 /// the whole study (one sample of every cell where there are at least as many samples per
 /// cell as chunks) rather than its next few cells, so the progress line's rate and ETA and
 /// the aggregates of an interrupted run describe the whole study: runs that diverge stop
-/// early, and the cells where they do are not all at the end.
-pub fn deal(instances: &[u64], size: u64) -> Vec<Vec<u64>> {
-    let n = instances.len().div_ceil(size.max(1) as usize).max(1);
-    let mut chunks = vec![Vec::new(); n];
-    for (k, &i) in instances.iter().enumerate() {
-        chunks[k % n].push(i);
-    }
-    chunks
-}
-
-/// `per_chunk` (each chunk's runs, `runs_per_instance` per instance, chunks in order) back
-/// in the order of the instances that [`deal`] dealt.
-pub fn undeal(per_chunk: Vec<Vec<Metrics>>, runs_per_instance: usize) -> Vec<Metrics> {
-    let n = per_chunk.len();
-    let total: usize = per_chunk.iter().map(Vec::len).sum();
-    let mut slots: Vec<Option<Metrics>> = vec![None; total];
-    for (c, runs) in per_chunk.into_iter().enumerate() {
-        for (r, m) in runs.into_iter().enumerate() {
-            let (k, j) = (r / runs_per_instance, r % runs_per_instance);
-            slots[(c + k * n) * runs_per_instance + j] = Some(m);
-        }
-    }
-    slots
-        .into_iter()
-        .map(|m| m.expect("every position dealt once"))
-        .collect()
+/// early, and the cells where they do are not all at the end. The finished run reads the
+/// chunks back interleaved, in instance order ([`Partial::runs`]).
+pub fn deal(instances: Instances, size: u64) -> Vec<Instances> {
+    let n = instances.len.div_ceil(size.max(1)).max(1);
+    (0..n).map(|c| instances.every(c, n)).collect()
 }
 
 /// Why a checkpoint folder cannot be used.
@@ -215,42 +196,26 @@ impl Partial {
         write_atomic(&self.chunk(c), &buf)
     }
 
-    /// Reads every chunk back, the runs in the order of the instances the chunks were dealt
-    /// from (a missing chunk is an error).
-    pub fn read_all(&self, study: &Study, chunks: &[&[u64]]) -> Result<Vec<Metrics>, ChunkError> {
-        let mut per_chunk = Vec::with_capacity(chunks.len());
-        for (c, inst) in chunks.iter().enumerate() {
-            per_chunk.push(self.read_one(study, c, inst)?);
-        }
-        Ok(undeal(per_chunk, study.controllers.len()))
+    /// Every chunk's runs, read back in the order of `instances`, which the chunks were
+    /// dealt from (a missing chunk is an error when read).
+    pub fn runs<'a>(&self, study: &'a Study, instances: Instances, n_chunks: usize) -> Tables<'a> {
+        let paths = (0..n_chunks).map(|c| self.chunk(c)).collect();
+        Tables::interleaved(study, instances, paths)
     }
 
-    /// Reads the chunks that are saved (any subset, after an interruption), chunk after
-    /// chunk.
-    pub fn read_chunks(
-        &self,
-        study: &Study,
-        chunks: &[&[u64]],
-    ) -> Result<Vec<Metrics>, ChunkError> {
-        let mut out = Vec::new();
-        for (c, inst) in chunks.iter().enumerate() {
-            if self.done(c) {
-                out.extend(self.read_one(study, c, inst)?);
-            }
+    /// The runs of the chunks that are saved (any subset, after an interruption), chunk
+    /// after chunk.
+    pub fn saved_runs<'a>(&self, study: &'a Study, chunks: &[Instances]) -> Tables<'a> {
+        Tables {
+            study,
+            parts: chunks
+                .iter()
+                .enumerate()
+                .filter(|(c, _)| self.done(*c))
+                .map(|(c, inst)| (self.chunk(c), *inst))
+                .collect(),
+            interleaved: false,
         }
-        Ok(out)
-    }
-
-    /// Chunk `c`, which must hold exactly the runs of `instances`.
-    fn read_one(
-        &self,
-        study: &Study,
-        c: usize,
-        instances: &[u64],
-    ) -> Result<Vec<Metrics>, ChunkError> {
-        let p = self.chunk(c);
-        let text = std::fs::read_to_string(&p).map_err(io(&p))?;
-        Ok(parse_instances(&p, &text, study, instances)?)
     }
 
     /// Writes `summary.json` (the aggregates of the finished chunks) into the checkpoint.

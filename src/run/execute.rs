@@ -12,10 +12,11 @@ use anyhow::Result;
 use super::checkpoint::Partial;
 use super::plan::{Plan, RunArgs, plan, resume_command};
 use super::progress::Progress;
-use crate::analysis::aggregate::controller_summaries;
+use crate::analysis::stream::controller_summaries;
 use crate::engine::Batch;
 use crate::engine::repeats::Repeats;
 use crate::results::write;
+use crate::study::jobs::Instances;
 
 /// How a run ended.
 #[derive(Debug)]
@@ -52,8 +53,7 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
         args.chunk,
         p.default_chunk,
     )?;
-    let dealt = super::checkpoint::deal(&p.instances, partial.chunk);
-    let chunks: Vec<&[u64]> = dealt.iter().map(Vec::as_slice).collect();
+    let chunks = super::checkpoint::deal(p.instances, partial.chunk);
     eprintln!(
         "running {}: {} instances × {} controllers = {} runs of {} steps on {}",
         s.name,
@@ -71,21 +71,21 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
     }
     // Which chunks the checkpoint holds, looked up once (this process holds the lock).
     let saved: Vec<bool> = (0..chunks.len()).map(|c| partial.done(c)).collect();
-    let saved_instances: usize = chunks
+    let saved_instances: u64 = chunks
         .iter()
         .zip(&saved)
         .filter(|(_, d)| **d)
-        .map(|(inst, _)| inst.len())
+        .map(|(inst, _)| inst.len)
         .sum();
-    let left = p.instances.len() - saved_instances;
+    let left = p.instances.len - saved_instances;
     if args.resume {
         let n_saved = saved.iter().filter(|d| **d).count();
         eprintln!(
             "resuming from {}: {n_saved} of {} chunks ({} of {} runs) are saved; integrating the other {}",
             partial.dir.display(),
             chunks.len(),
-            saved_instances * s.controllers.len(),
-            p.instances.len() * s.controllers.len(),
+            saved_instances * nc,
+            p.instances.len * nc,
             chunks.len() - n_saved
         );
     }
@@ -99,9 +99,9 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
     };
     let started = now_unix_s();
     let progress = Progress::new(
-        p.instances.len() as u64 * nc,
+        p.instances.len * nc,
         s.steps_per_job(),
-        (left as u64 * nc) as f64 * crate::engine::repeats::integrated_share(s),
+        (left * nc) as f64 * crate::engine::repeats::integrated_share(s),
     );
     let t0 = Instant::now();
     let mut done_jobs = 0u64;
@@ -109,7 +109,8 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
     let mut ran_jobs = 0u64;
     let mut repeats = Repeats::new(s);
     for (c, inst) in chunks.iter().enumerate() {
-        let cj = s.jobs_of(inst);
+        let list: Vec<u64> = inst.iter().collect();
+        let cj = s.jobs_of(&list);
         if saved[c] {
             done_jobs += cj.len() as u64;
             progress
@@ -135,7 +136,7 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
                     return Err(e);
                 }
             };
-            if let Err(e) = partial.write(c, s, inst, &m) {
+            if let Err(e) = partial.write(c, s, &list, &m) {
                 if !partial.any_saved() {
                     partial.remove();
                     return Err(e.into());
@@ -158,41 +159,40 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
             return Ok(Outcome::Interrupted { resume });
         }
     }
-    let metrics = partial.read_all(s, &chunks)?;
     let wall = t0.elapsed().as_secs_f64();
     progress.finish();
     let rate = (ran_jobs.max(1) * s.steps_per_job()) as f64 / wall.max(1e-9);
     let info = p.engine.run_info(started, wall, rate, repeats.copied);
+    // The chunks, read back in instance order as the folder is written (never held whole).
+    let runs = partial.runs(s, p.instances, chunks.len());
     if let Some((k, n)) = p.shard {
-        write::write_shard(&p.out, s, (k, n), &metrics, &info, args.force)
+        write::write_shard(&p.out, s, (k, n), &runs, &info, args.force)
             .map_err(|e| resume_hint(e.into(), ALL_SAVED, "finish"))?;
         partial.remove();
         eprintln!(
             "shard {k} of {n}: {} runs in {wall:.2} s ({rate:.3e} instance-steps/s); merge the shards with `mc-study merge DIR... --out DIR`",
-            metrics.len()
+            p.instances.len * nc
         );
         return Ok(Outcome::Done { out: p.out });
     }
     // Every run is integrated and checkpointed: a failure to write the folder (a full disk)
     // loses nothing, and says how to finish.
-    let derived =
-        super::derive(s, &p.engine, &metrics).map_err(|e| resume_hint(e, ALL_SAVED, "finish"))?;
-    write::write_all(&p.out, s, &metrics, &derived, &info, args.force)
+    let derive =
+        |agg: &crate::analysis::stream::Aggregates| super::derive(s, &p.engine, &agg.worst);
+    let agg = write::write_all(&p.out, s, &runs, derive, &info, args.force)
         .map_err(|e| resume_hint(e.into(), ALL_SAVED, "finish"))?;
     partial.remove();
-    // The report is built from the saved folder, exactly as `mc-study report` rebuilds it.
-    let report = super::report_held(&p.out).map_err(|e| {
+    let (n_runs, div) = agg.runs();
+    // The report is built from the saved folder and these aggregates of its runs, exactly
+    // as `mc-study report` rebuilds it.
+    let report = super::report_held(&p.out, Some(agg)).map_err(|e| {
         anyhow::anyhow!(
             "the results are saved in {}, but the report failed: {e:#}",
             p.out.display()
         )
     })?;
     eprintln!("report: {}", report.display());
-    let div = metrics.iter().filter(|m| m.diverged).count();
-    eprintln!(
-        "done in {wall:.2} s ({rate:.3e} instance-steps/s); {div} of {} runs diverged",
-        metrics.len()
-    );
+    eprintln!("done in {wall:.2} s ({rate:.3e} instance-steps/s); {div} of {n_runs} runs diverged");
     Ok(Outcome::Done { out: p.out })
 }
 
@@ -202,16 +202,21 @@ fn interrupted(
     args: &RunArgs,
     p: &Plan,
     partial: &Partial,
-    chunks: &[&[u64]],
+    chunks: &[Instances],
     c: usize,
 ) -> Result<String> {
     let s = &p.study;
-    let finished = partial.read_chunks(s, chunks)?;
-    let summ = controller_summaries(s, &finished);
+    let finished: u64 = chunks
+        .iter()
+        .enumerate()
+        .filter(|(c, _)| partial.done(*c))
+        .map(|(_, i)| i.len)
+        .sum();
+    let summ = controller_summaries(s, &partial.saved_runs(s, chunks))?;
     partial.write_summary(&serde_json::json!({
         "study": s.name,
-        "finished_instances": finished.len() / s.controllers.len(),
-        "of_instances": p.instances.len(),
+        "finished_instances": finished,
+        "of_instances": p.instances.len,
         "controllers": summ,
     }))?;
     for c in &summ {

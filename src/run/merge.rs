@@ -6,14 +6,18 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Result;
 
-use crate::model::Metrics;
-use crate::results::read::{LoadError, Shard, load_shard};
+use crate::results::read::{INSTANCES, LoadError, Shard, load_shard};
+use crate::results::rows::Tables;
 use crate::results::write::{self, Machine, RunInfo};
 use crate::study::Study;
+use crate::study::jobs::Instances;
 
 /// Merges `dirs` into `out` and draws its report.
 pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<()> {
-    let (s, metrics, manifests) = assemble(dirs)?;
+    let (s, paths, manifests) = assemble(dirs)?;
+    // Instance i is row i div n of shard i mod n (`Study::shard_instances`): the shards
+    // read interleaved give every instance in order, none held whole.
+    let runs = Tables::interleaved(&s, Instances::all(s.n_instances()), paths);
     write::check_out(out, force, write::Kind::Results)?;
     let _lock = crate::results::folder::Lock::take(out)?;
     let info = merged_info(&s, &manifests);
@@ -27,10 +31,11 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<()> {
         super::Backend::Cpu
     };
     let engine = super::plan::open_engine(&s, backend, None, 0)?;
-    let derived = super::derive(&s, &engine, &metrics)?;
-    write::write_all(out, &s, &metrics, &derived, &info, force)?;
-    super::report_held(out)?;
-    eprintln!("merged {} shards: {} runs", dirs.len(), metrics.len());
+    let derive = |agg: &crate::analysis::stream::Aggregates| super::derive(&s, &engine, &agg.worst);
+    let agg = write::write_all(out, &s, &runs, derive, &info, force)?;
+    let (n, _) = agg.runs();
+    super::report_held(out, Some(agg))?;
+    eprintln!("merged {} shards: {n} runs", dirs.len());
     Ok(())
 }
 
@@ -88,11 +93,12 @@ pub fn merged_info(s: &Study, manifests: &[serde_json::Value]) -> RunInfo {
     }
 }
 
-/// Assembles shard folders into the whole study's runs, in job order, after checking that
-/// they come from one study and cover every instance exactly once.
+/// Checks that shard folders come from one study and cover every instance exactly once;
+/// returns the study, each shard's `instances.csv` by shard index, and the manifests.
+/// Their rows are checked as the merge reads them.
 pub fn assemble(
     dirs: &[PathBuf],
-) -> Result<(Study, Vec<Metrics>, Vec<serde_json::Value>), LoadError> {
+) -> Result<(Study, Vec<PathBuf>, Vec<serde_json::Value>), LoadError> {
     let shards: Vec<Shard> = dirs
         .iter()
         .map(|d| load_shard(d))
@@ -145,17 +151,13 @@ pub fn assemble(
         ));
     }
     let study = first.study.clone();
-    let nc = study.controllers.len();
-    let mut metrics = Vec::with_capacity(study.n_jobs() as usize);
-    for i in 0..study.n_instances() {
-        // Instance i is row i div n of shard i mod n (`Study::shard_instances`).
-        let s = by_index[(i % n) as usize].expect("checked");
-        let p = ((i / n) as usize) * nc;
-        metrics.extend_from_slice(&s.metrics[p..p + nc]);
-    }
+    let paths = by_index
+        .iter()
+        .map(|s| s.expect("checked").dir.join(INSTANCES))
+        .collect();
     Ok((
         study,
-        metrics,
+        paths,
         shards.iter().map(|s| s.manifest.clone()).collect(),
     ))
 }

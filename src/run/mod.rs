@@ -101,12 +101,17 @@ pub fn report(dir: &std::path::Path) -> anyhow::Result<std::path::PathBuf> {
         crate::results::read::load(dir)?;
     }
     let _lock = crate::results::folder::Lock::take(dir)?;
-    report_held(dir)
+    report_held(dir, None)
 }
 
-/// [`report`] by a process that already holds `dir`'s lock (a run, a merge).
-pub fn report_held(dir: &std::path::Path) -> anyhow::Result<std::path::PathBuf> {
-    let res = crate::results::read::load(dir)?;
+/// [`report`] by a process that already holds `dir`'s lock (a run, a merge), with the
+/// aggregates of its runs where it has just made them (else they are made in passes over
+/// its `instances.csv`).
+pub fn report_held(
+    dir: &std::path::Path,
+    agg: Option<crate::analysis::stream::Aggregates>,
+) -> anyhow::Result<std::path::PathBuf> {
+    let res = crate::results::read::load_with(dir, agg)?;
     crate::report::page::generate(&res).map_err(anyhow::Error::msg)
 }
 
@@ -146,37 +151,31 @@ impl Engine {
 }
 
 /// What a finished run saves beside its metrics: the linear loop's stability, and the
-/// trace of each controller's worst run, integrated again on `engine` (it must give the
-/// very row of `instances.csv`; a difference is reported).
+/// trace of each controller's worst run (of `worst`, each controller's worst first),
+/// integrated again on `engine` (it must give the very row of `instances.csv`; a difference
+/// is reported).
 pub fn derive(
     s: &crate::study::Study,
     engine: &Engine,
-    metrics: &[Metrics],
+    worst: &[crate::analysis::worst::WorstRun],
 ) -> anyhow::Result<crate::results::write::Derived> {
-    use crate::analysis::worst::worst_runs;
     let linear = crate::analysis::stability::LinearStability::of(s).map_err(anyhow::Error::msg)?;
     let mut worst_traces = Vec::new();
-    for w in worst_runs(s, metrics, 1) {
+    for w in worst.iter().filter(|w| w.rank == 1) {
         let kind = crate::model::ControllerKind::from_name(&w.controller)
             .expect("a controller of the study");
-        let ci = s
-            .controllers
-            .iter()
-            .position(|c| *c == kind)
-            .expect("in the study");
         // Every sample, then one every so many, so a run that diverged early keeps detail.
         let (m, mut rows) = engine.run_one(s, s.spec(w.instance, kind), true, 1)?;
         let every = rows.len().div_ceil(WORST_TRACE_ROWS).max(1);
         let ts = s.nominal.get(crate::study::P::TS);
         rows.retain(|r| ((r.t / ts).round() as usize).is_multiple_of(every));
-        let want = &metrics[s.job_id(w.instance, ci) as usize];
-        if &m != want {
+        if m != w.run {
             eprintln!(
                 "warning: the replay of instance {} with {} differs from its row",
                 w.instance, w.controller
             );
         }
-        worst_traces.push((w.controller, rows));
+        worst_traces.push((w.controller.clone(), rows));
     }
     Ok(crate::results::write::Derived {
         linear,

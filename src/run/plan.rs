@@ -51,7 +51,7 @@ pub struct Plan {
     pub out: PathBuf,
     pub shard: Option<(u64, u64)>,
     /// The instances this run integrates, in order.
-    pub instances: Vec<u64>,
+    pub instances: crate::study::jobs::Instances,
     pub engine: Engine,
     /// Instances per chunk unless `--chunk` or the checkpoint says otherwise.
     pub default_chunk: u64,
@@ -77,7 +77,7 @@ pub fn plan(args: &RunArgs, env: &dyn Fn(&str) -> Option<String>) -> Result<Plan
     }
     let instances = match shard {
         Some((k, n)) => s.shard_instances(k, n),
-        None => (0..s.n_instances()).collect(),
+        None => crate::study::jobs::Instances::all(s.n_instances()),
     };
     if args.resume && out.is_dir() && !super::checkpoint::partial_dir(&out).exists() {
         bail!(
@@ -94,7 +94,7 @@ pub fn plan(args: &RunArgs, env: &dyn Fn(&str) -> Option<String>) -> Result<Plan
     let lock = crate::results::folder::Lock::take(&out)?;
     let engine = open_engine(&s, args.backend, args.adapter.as_deref(), args.threads)?;
     let default_chunk = default_chunk(
-        instances.len() as u64,
+        instances.len,
         s.controllers.len() as u64,
         engine.hardware_gpu(),
     );

@@ -6,6 +6,42 @@
 use super::Study;
 use crate::model::{ControllerKind, InstanceSpec};
 
+/// Instances `start, start + step, …` (`len` of them): the instances of a run (all, or a
+/// shard's) and of each of its checkpoint chunks, without listing them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Instances {
+    pub start: u64,
+    pub step: u64,
+    pub len: u64,
+}
+
+impl Instances {
+    /// `0..n`.
+    pub fn all(n: u64) -> Self {
+        Instances {
+            start: 0,
+            step: 1,
+            len: n,
+        }
+    }
+    /// The `k`-th.
+    pub fn get(&self, k: u64) -> u64 {
+        debug_assert!(k < self.len);
+        self.start + k * self.step
+    }
+    pub fn iter(&self) -> impl Iterator<Item = u64> + '_ {
+        (0..self.len).map(|k| self.get(k))
+    }
+    /// Every `n`-th from the `j`-th (`j < n`): positions `j, j + n, j + 2n, …`.
+    pub fn every(&self, j: u64, n: u64) -> Instances {
+        Instances {
+            start: self.start + j * self.step,
+            step: self.step * n,
+            len: self.len.saturating_sub(j).div_ceil(n),
+        }
+    }
+}
+
 /// One job of a study: an instance with one of the study's controllers.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Job {
@@ -57,8 +93,8 @@ impl Study {
     }
     /// The instances of shard `k` of `n`: every `i` with `i mod n = k` (round robin, so
     /// every shard gets a share of every cell).
-    pub fn shard_instances(&self, k: u64, n: u64) -> Vec<u64> {
-        (k..self.n_instances()).step_by(n as usize).collect()
+    pub fn shard_instances(&self, k: u64, n: u64) -> Instances {
+        Instances::all(self.n_instances()).every(k, n)
     }
 }
 

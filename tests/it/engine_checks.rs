@@ -177,7 +177,11 @@ fn copied_runs_equal_integrating_every_job() {
         let mut integrated = 0;
         let inst: Vec<u64> = (0..s.n_instances()).collect();
         let parts: Vec<Vec<u64>> = if dealt {
-            mc_study::run::checkpoint::deal(&inst, chunk as u64)
+            let all = mc_study::study::jobs::Instances::all(s.n_instances());
+            mc_study::run::checkpoint::deal(all, chunk as u64)
+                .iter()
+                .map(|p| p.iter().collect())
+                .collect()
         } else {
             inst.chunks(chunk).map(<[u64]>::to_vec).collect()
         };
@@ -202,11 +206,15 @@ fn copied_runs_equal_integrating_every_job() {
                 .unwrap(),
             );
         }
-        let got = if dealt {
-            mc_study::run::checkpoint::undeal(per_chunk, nc as usize)
-        } else {
-            per_chunk.concat()
-        };
+        // Back in job order.
+        let mut got = vec![mc_study::model::Metrics::default(); want.len()];
+        for (part, runs) in parts.iter().zip(&per_chunk) {
+            for (k, &i) in part.iter().enumerate() {
+                for c in 0..nc as usize {
+                    got[i as usize * nc as usize + c] = runs[k * nc as usize + c].clone();
+                }
+            }
+        }
         assert_eq!(
             got, want,
             "chunks of {chunk}, fresh at {fresh_at}, dealt {dealt}"

@@ -174,14 +174,21 @@ fn merged_manifests_add_up() {
 }
 
 /// A run's chunks: the instances dealt round-robin, none larger than asked, every instance
-/// in exactly one; their runs put back in instance order.
+/// in exactly one (a shard's instances too, and a shard's chunks).
 #[test]
-fn chunks_are_dealt_round_robin_and_put_back_in_order() {
-    use mc_study::run::checkpoint::{deal, undeal};
-    let inst: Vec<u64> = (100..110).collect();
-    let d = deal(&inst, 3);
+fn chunks_are_dealt_round_robin() {
+    use mc_study::run::checkpoint::deal;
+    use mc_study::study::jobs::Instances;
+    let list =
+        |d: Vec<Instances>| -> Vec<Vec<u64>> { d.iter().map(|p| p.iter().collect()).collect() };
+    let inst = Instances {
+        start: 100,
+        step: 1,
+        len: 10,
+    };
+    let all: Vec<u64> = (100..110).collect();
     assert_eq!(
-        d,
+        list(deal(inst, 3)),
         vec![
             vec![100, 104, 108],
             vec![101, 105, 109],
@@ -189,19 +196,11 @@ fn chunks_are_dealt_round_robin_and_put_back_in_order() {
             vec![103, 107]
         ]
     );
-    assert_eq!(deal(&inst, 10), vec![inst.clone()]);
-    assert_eq!(deal(&inst, 100), vec![inst.clone()]);
-    assert_eq!(deal(&[], 4), vec![Vec::<u64>::new()]);
-    // Two runs per instance, tagged by (instance, controller) in their `ub`.
-    let tag = |i: u64, c: u64| mc_study::model::Metrics {
-        ub: Some((i * 10 + c) as f64),
-        ..Default::default()
-    };
-    let per_chunk: Vec<Vec<_>> = d
-        .iter()
-        .map(|part| part.iter().flat_map(|&i| [tag(i, 0), tag(i, 1)]).collect())
-        .collect();
-    let back = undeal(per_chunk, 2);
-    let want: Vec<_> = inst.iter().flat_map(|&i| [tag(i, 0), tag(i, 1)]).collect();
-    assert_eq!(back, want);
+    assert_eq!(list(deal(inst, 10)), vec![all.clone()]);
+    assert_eq!(list(deal(inst, 100)), vec![all.clone()]);
+    assert_eq!(list(deal(Instances::all(0), 4)), vec![Vec::<u64>::new()]);
+    // Shard 1 of 3 of 11 instances, in chunks of 2.
+    let shard = Instances::all(11).every(1, 3);
+    assert_eq!(shard.iter().collect::<Vec<_>>(), vec![1, 4, 7, 10]);
+    assert_eq!(list(deal(shard, 2)), vec![vec![1, 7], vec![4, 10]]);
 }

@@ -126,11 +126,10 @@ fn verdicts_rest_on_the_intervals() {
 /// to 60 ms (its ub is 0.0225 rad at 70 ms).
 #[test]
 fn delay_margins_on_the_paper_sweep() {
-    use mc_study::analysis::aggregate::cell_summaries;
     use mc_study::analysis::margins::delay_margins;
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let res = mc_study::results::read::load(&root.join("reference/paper_delay_sweep")).unwrap();
-    let cells = cell_summaries(&res.study, &res.metrics);
+    let cells = &res.agg.cells;
     let rho: Vec<Vec<f64>> = res
         .linear
         .controllers
