@@ -89,7 +89,7 @@ fn generate_into(res: &Results, into: &Path) -> Result<(), String> {
     let charts = dir.join("charts");
     std::fs::create_dir_all(&charts)
         .map_err(|e| format!("cannot create {}: {e}", charts.display()))?;
-    let cells = &res.agg.cells;
+    let cells: &[CellSummary] = &res.agg.cells;
     let per_ctrl = &res.agg.controllers;
     let mut md = String::new();
     let mut figs: Vec<(String, PathBuf)> = Vec::new();
@@ -104,7 +104,7 @@ fn generate_into(res: &Results, into: &Path) -> Result<(), String> {
         for (ci, c) in s.controllers.iter().enumerate() {
             let contour = &linear.controllers[ci].segments();
             // Where runs stop failing (the measured boundary), from the cells' verdicts.
-            let measured: Vec<[(f64, f64); 2]> = segments(&no_fail_grid(s, &cells, c.name()), 0.5)
+            let measured: Vec<[(f64, f64); 2]> = segments(&no_fail_grid(s, cells, c.name()), 0.5)
                 .into_iter()
                 .map(|seg| seg.map(|(x, y)| (x + 0.5, y + 0.5)))
                 .collect();
@@ -119,7 +119,7 @@ fn generate_into(res: &Results, into: &Path) -> Result<(), String> {
                     .map(|j| {
                         (0..nx)
                             .map(|i| {
-                                find(&cells, (i + j * nx) as u64, c.name())
+                                find(cells, (i + j * nx) as u64, c.name())
                                     .and_then(f)
                                     // +∞ (a quantile reaching diverged runs): "div", grey.
                                     .filter(|v| v.is_finite())
@@ -500,12 +500,12 @@ fn generate_into(res: &Results, into: &Path) -> Result<(), String> {
         writeln!(md, "\n– : too few runs to bound that side of the interval.").ok();
     }
     writeln!(md, "\n## Reading\n").ok();
-    md.push_str(&reading(s, &cells));
+    md.push_str(&reading(s, cells));
     if s.n_cells() > 1 {
         writeln!(md, "\n## Per cell\n").ok();
-        md.push_str(&breakdown(s, &cells));
+        md.push_str(&breakdown(s, cells));
     }
-    let margins = delay_margins(s, &cells, &rho_of(s, linear));
+    let margins = delay_margins(s, cells, &rho_of(s, linear));
     if !margins.is_empty() {
         writeln!(md, "\n## Delay margins, measured and predicted\n").ok();
         md.push_str(&margins_section(s, &margins));
@@ -515,7 +515,7 @@ fn generate_into(res: &Results, into: &Path) -> Result<(), String> {
     }
     if s.sensitivity.is_some() {
         writeln!(md, "\n## Which drawn parameters matter\n").ok();
-        md.push_str(&sensitivity_section(s, res, &cells, &charts, &mut figs)?);
+        md.push_str(&sensitivity_section(s, res, cells, &charts, &mut figs)?);
     }
     if !s.random.is_empty() {
         writeln!(md, "\n## What distinguishes the failing runs\n").ok();
@@ -524,7 +524,7 @@ fn generate_into(res: &Results, into: &Path) -> Result<(), String> {
     writeln!(md, "\n## Worst runs\n").ok();
     md.push_str(&worst_section(res, &charts, &mut figs)?);
     writeln!(md, "\n## Linear stability of the nominal loop\n").ok();
-    md.push_str(&stability_summary(s, linear, &cells));
+    md.push_str(&stability_summary(s, linear, cells));
     writeln!(md, "\n## Charts\n").ok();
     chart_links(&mut md, dir, &figs);
     writeln!(md, "Per-instance results: [instances.csv](instances.csv); per cell: [cells.csv](cells.csv); the worst runs: [worst_runs.csv](worst_runs.csv); machine-readable: [summary.json](summary.json), [manifest.json](manifest.json); the study as run: [study.toml](study.toml).").ok();

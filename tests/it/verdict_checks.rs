@@ -136,7 +136,7 @@ fn delay_margins_on_the_paper_sweep() {
         .iter()
         .map(|c| c.rho.clone())
         .collect();
-    let m = delay_margins(&res.study, &cells, &rho);
+    let m = delay_margins(&res.study, cells, &rho);
     let get = |c: &str| m.iter().find(|x| x.controller == c).unwrap();
     let adrc = get("adrc");
     assert_eq!(adrc.anchor, 0.01);
