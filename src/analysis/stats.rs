@@ -59,12 +59,12 @@ pub fn quantile_ci_ranks(n: u64, p: f64, level: f64) -> (Option<u64>, Option<u64
     let a = (1.0 - level) / 2.0;
     let b = Binomial::new(p, n).expect("0 <= p <= 1");
     // P(B < l) = F(l − 1) ≤ a: l = the largest such rank.
-    let mut l = b.inverse_cdf(a); // smallest k with F(k) ≥ a
+    let mut l = cdf_at_least(&b, n, a);
     if b.cdf(l) <= a {
         l += 1;
     }
     // P(B ≥ u) = 1 − F(u − 1) ≤ a.
-    let u = b.inverse_cdf(1.0 - a) + 1;
+    let u = cdf_at_least(&b, n, 1.0 - a) + 1;
     let lo = if l >= 1 && b.cdf(l - 1) <= a {
         Some(l)
     } else {
@@ -74,7 +74,24 @@ pub fn quantile_ci_ranks(n: u64, p: f64, level: f64) -> (Option<u64>, Option<u64
     (lo, hi)
 }
 
-/// Clopper–Pearson interval for `k` successes in `n` trials.
+/// The smallest `k` with `F(k) ≥ x` for `B ~ Bin(n, p)`, by bisection on the CDF (statrs's
+/// own `inverse_cdf` took minutes at n = 1e7: it inverts the incomplete beta function at
+/// every step).
+fn cdf_at_least(b: &Binomial, n: u64, x: f64) -> u64 {
+    let (mut lo, mut hi) = (0u64, n);
+    while lo < hi {
+        let m = lo + (hi - lo) / 2;
+        if b.cdf(m) >= x {
+            hi = m;
+        } else {
+            lo = m + 1;
+        }
+    }
+    lo
+}
+
+/// Clopper–Pearson interval for `k` successes in `n` trials: quantiles of the beta
+/// distribution, in closed form at `k = 0` and `k = n`.
 pub fn clopper_pearson(k: u64, n: u64, level: f64) -> (f64, f64) {
     if n == 0 {
         return (0.0, 1.0);
@@ -83,19 +100,38 @@ pub fn clopper_pearson(k: u64, n: u64, level: f64) -> (f64, f64) {
     let (kf, nf) = (k as f64, n as f64);
     let lo = if k == 0 {
         0.0
+    } else if k == n {
+        (a.ln() / nf).exp()
     } else {
-        Beta::new(kf, nf - kf + 1.0)
-            .expect("shape > 0")
-            .inverse_cdf(a)
+        beta_quantile(kf, nf - kf + 1.0, a)
     };
     let hi = if k == n {
         1.0
+    } else if k == 0 {
+        -(a.ln() / nf).exp_m1()
     } else {
-        Beta::new(kf + 1.0, nf - kf)
-            .expect("shape > 0")
-            .inverse_cdf(1.0 - a)
+        beta_quantile(kf + 1.0, nf - kf, 1.0 - a)
     };
     (lo, hi)
+}
+
+/// The `q`-quantile of Beta(a, b), by bisection on its CDF to the last bit (statrs's own
+/// inverse never returns for quantiles below about 1e-7: Clopper–Pearson with a few
+/// failures in ten million runs).
+fn beta_quantile(a: f64, b: f64, q: f64) -> f64 {
+    let d = Beta::new(a, b).expect("shape > 0");
+    let (mut lo, mut hi) = (0.0f64, 1.0f64);
+    loop {
+        let m = 0.5 * (lo + hi);
+        if m <= lo || m >= hi {
+            return hi;
+        }
+        if d.cdf(m) >= q {
+            hi = m;
+        } else {
+            lo = m;
+        }
+    }
 }
 
 /// `+∞` as JSON cannot hold it: the string `"inf"`, as in the CSV tables.

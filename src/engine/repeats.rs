@@ -10,6 +10,7 @@ use std::collections::HashMap;
 
 use crate::model::Metrics;
 use crate::study::Study;
+use crate::study::jobs::Instances;
 
 /// The job that `job` repeats: the same instance with the coordinate of every swept axis
 /// that does not act on its controller set to the axis's first value. `job` itself where
@@ -53,11 +54,19 @@ pub fn integrated_share(s: &Study) -> f64 {
     per / s.controllers.len().max(1) as f64
 }
 
+/// Runs kept at most for later chunks to copy (about 200 bytes each): beyond, a job whose
+/// run is not kept is integrated again (the same run: only the time differs).
+pub const KEEP_MAX: usize = 1 << 17;
+
 /// The runs integrated so far that later jobs may repeat, across the chunks of one run.
 pub struct Repeats {
     /// Per controller of the study: whether a swept axis is inert for it.
     idle_axis: Vec<bool>,
-    kept: HashMap<u64, Metrics>,
+    /// Each kept run, under its canonical job, with the last chunk that may copy it.
+    kept: HashMap<u64, (Metrics, usize)>,
+    /// The run's instances and how many chunks they are dealt to (`run::checkpoint::deal`),
+    /// to tell when no later chunk can copy a kept run.
+    dealt: Option<(Instances, u64)>,
     /// Jobs copied rather than integrated, so far.
     pub copied: u64,
 }
@@ -72,8 +81,67 @@ impl Repeats {
         Repeats {
             idle_axis,
             kept: HashMap::new(),
+            dealt: None,
             copied: 0,
         }
+    }
+
+    /// For a run of `instances` dealt round-robin to `chunks` chunks, run in order: a
+    /// kept run is let go once the last chunk that may copy it is done ([`Self::chunk_done`]).
+    pub fn dealt(s: &Study, instances: Instances, chunks: u64) -> Self {
+        Repeats {
+            dealt: Some((instances, chunks)),
+            ..Repeats::new(s)
+        }
+    }
+
+    /// The last chunk holding a job that repeats canonical job `k` (the last chunk where
+    /// the layout is unknown).
+    fn last_chunk(&self, s: &Study, k: u64) -> usize {
+        let Some((inst, n)) = self.dealt else {
+            return usize::MAX;
+        };
+        let jb = s.job(k);
+        let c = s.controllers[jb.controller];
+        let (cell, sample) = (s.cell_of(jb.instance), s.sample_of(jb.instance));
+        let base = s.cell_coords(cell);
+        // Every cell that differs from the canonical one only along axes inert for `c`.
+        let idle: Vec<usize> = (0..s.sweep.len())
+            .filter(|&a| s.inert(s.sweep[a].def, c).is_some())
+            .collect();
+        let mut last = 0u64;
+        let mut coords = base.clone();
+        let sizes: Vec<usize> = idle.iter().map(|&a| s.sweep[a].values.len()).collect();
+        let total: usize = sizes.iter().product();
+        for mut m in 0..total {
+            for (&a, &len) in idle.iter().zip(&sizes) {
+                coords[a] = m % len;
+                m /= len;
+            }
+            let mut cell = 0u64;
+            for (a, x) in s.sweep.iter().zip(&coords).rev() {
+                cell = cell * a.values.len() as u64 + *x as u64;
+            }
+            let i = cell * s.samples + sample;
+            // Its position among the run's instances, if it is one of them.
+            if i >= inst.start && (i - inst.start) % inst.step == 0 {
+                let q = (i - inst.start) / inst.step;
+                if q < inst.len {
+                    last = last.max(q % n);
+                }
+            }
+        }
+        last as usize
+    }
+
+    /// Runs kept for later chunks now.
+    pub fn kept(&self) -> usize {
+        self.kept.len()
+    }
+
+    /// Chunk `c` is done: the runs no later chunk can copy are let go.
+    pub fn chunk_done(&mut self, c: usize) {
+        self.kept.retain(|_, (_, last)| *last > c);
     }
 
     /// The metrics of `jobs`, in order: `integrate` runs the jobs it is given (in order)
@@ -125,14 +193,17 @@ impl Repeats {
         }
         let got = integrate(&todo)?;
         for (k, t) in keep {
-            self.kept.entry(k).or_insert_with(|| got[t].clone());
+            if self.kept.len() < KEEP_MAX && !self.kept.contains_key(&k) {
+                let last = self.last_chunk(s, k);
+                self.kept.insert(k, (got[t].clone(), last));
+            }
         }
         self.copied += (jobs.len() - todo.len()) as u64;
         Ok(src
             .into_iter()
             .map(|x| match x {
                 Src::Run(t) => got[t].clone(),
-                Src::Kept(k) => self.kept[&k].clone(),
+                Src::Kept(k) => self.kept[&k].0.clone(),
             })
             .collect())
     }

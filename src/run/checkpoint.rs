@@ -92,10 +92,20 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> ChunkError + '_ {
 
 /// Writes `bytes` to `path` through a temporary file and a rename.
 fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ChunkError> {
+    write_atomic_with(path, |f| f.write_all(bytes))
+}
+
+/// Writes what `fill` writes to `path` through a temporary file and a rename.
+fn write_atomic_with(
+    path: &Path,
+    fill: impl FnOnce(&mut std::io::BufWriter<&std::fs::File>) -> std::io::Result<()>,
+) -> Result<(), ChunkError> {
     let tmp = path.with_extension("tmp");
     let written = (|| {
-        let mut f = std::fs::File::create(&tmp).map_err(io(&tmp))?;
-        f.write_all(bytes).map_err(io(&tmp))?;
+        let f = std::fs::File::create(&tmp).map_err(io(&tmp))?;
+        let mut w = std::io::BufWriter::new(&f);
+        fill(&mut w).and_then(|_| w.flush()).map_err(io(&tmp))?;
+        drop(w);
         f.sync_all().map_err(io(&tmp))?;
         std::fs::rename(&tmp, path).map_err(io(path))
     })();
@@ -191,9 +201,9 @@ impl Partial {
         instances: &[u64],
         metrics: &[Metrics],
     ) -> Result<(), ChunkError> {
-        let mut buf = Vec::new();
-        write_instances(study, instances, metrics, &mut buf).map_err(io(&self.chunk(c)))?;
-        write_atomic(&self.chunk(c), &buf)
+        write_atomic_with(&self.chunk(c), |w| {
+            write_instances(study, instances, metrics, w)
+        })
     }
 
     /// Every chunk's runs, read back in the order of `instances`, which the chunks were

@@ -107,7 +107,7 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
     let mut done_jobs = 0u64;
     // Integrated by this process (the rest were resumed or copied by engine::repeats).
     let mut ran_jobs = 0u64;
-    let mut repeats = Repeats::new(s);
+    let mut repeats = Repeats::dealt(s, p.instances, chunks.len() as u64);
     for (c, inst) in chunks.iter().enumerate() {
         let list: Vec<u64> = inst.iter().collect();
         let cj = s.jobs_of(&list);
@@ -123,8 +123,15 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
             let base = done_jobs;
             let m = repeats.run(s, &cj, |todo| {
                 ran_jobs += todo.len() as u64;
-                let batch = Batch::of(s, todo)?;
-                p.engine.run(&batch, &|d| progress.tick(base + d))
+                // In batches of a bounded size, so a chunk's memory is its runs' metrics
+                // and one batch's specifications, whatever the chunk's size.
+                let mut got = Vec::with_capacity(todo.len());
+                for part in todo.chunks(p.engine.batch_jobs()) {
+                    let batch = Batch::of(s, part)?;
+                    let at = base + got.len() as u64;
+                    got.extend(p.engine.run(&batch, &|d| progress.tick(at + d))?);
+                }
+                Ok(got)
             });
             let m = match m {
                 Ok(m) => m,
@@ -148,6 +155,7 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
                 ));
             }
         }
+        repeats.chunk_done(c);
         done_jobs += cj.len() as u64;
         progress
             .skipped
@@ -170,8 +178,9 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
             .map_err(|e| resume_hint(e.into(), ALL_SAVED, "finish"))?;
         partial.remove();
         eprintln!(
-            "shard {k} of {n}: {} runs in {wall:.2} s ({rate:.3e} instance-steps/s); merge the shards with `mc-study merge DIR... --out DIR`",
-            p.instances.len * nc
+            "shard {k} of {n}: {} runs in {wall:.2} s ({rate:.3e} instance-steps/s){}; merge the shards with `mc-study merge DIR... --out DIR`",
+            p.instances.len * nc,
+            super::peak_memory_note()
         );
         return Ok(Outcome::Done { out: p.out });
     }
@@ -192,7 +201,10 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
         )
     })?;
     eprintln!("report: {}", report.display());
-    eprintln!("done in {wall:.2} s ({rate:.3e} instance-steps/s); {div} of {n_runs} runs diverged");
+    eprintln!(
+        "done in {wall:.2} s ({rate:.3e} instance-steps/s); {div} of {n_runs} runs diverged{}",
+        super::peak_memory_note()
+    );
     Ok(Outcome::Done { out: p.out })
 }
 

@@ -35,7 +35,11 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<()> {
     let agg = write::write_all(out, &s, &runs, derive, &info, force)?;
     let (n, _) = agg.runs();
     super::report_held(out, Some(agg))?;
-    eprintln!("merged {} shards: {n} runs", dirs.len());
+    eprintln!(
+        "merged {} shards: {n} runs{}",
+        dirs.len(),
+        super::peak_memory_note()
+    );
     Ok(())
 }
 

@@ -48,6 +48,15 @@ impl Engine {
             Engine::Gpu(g) => g.run(batch, progress)?,
         })
     }
+    /// Jobs at most in one batch a run hands it: on the CPU engine 2^14 (some 30 MB of
+    /// specifications), on the GPU engine four of its dispatch batches (`gpu::BATCH_MAX`),
+    /// so it can prepare each next one while the GPU runs the current one.
+    pub fn batch_jobs(&self) -> usize {
+        match self {
+            Engine::Cpu { .. } => 1 << 14,
+            Engine::Gpu(_) => 4 * gpu::BATCH_MAX,
+        }
+    }
     /// How the manifest and the progress line name it.
     pub fn describe(&self) -> String {
         match self {
@@ -82,6 +91,31 @@ impl Engine {
             })],
         }
     }
+}
+
+/// This process's peak resident memory so far, in MiB (Linux and other Unix: the
+/// high-water mark `getrusage` keeps).
+pub fn peak_memory_mib() -> Option<f64> {
+    #[cfg(unix)]
+    {
+        // SAFETY: getrusage with a valid pointer to a zeroed local struct.
+        let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+        if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) } == 0 {
+            // ru_maxrss is in KiB on Linux (bytes on macOS).
+            let kib = if cfg!(target_os = "macos") {
+                u.ru_maxrss as f64 / 1024.0
+            } else {
+                u.ru_maxrss as f64
+            };
+            return Some(kib / 1024.0);
+        }
+    }
+    None
+}
+
+/// `; peak memory N MiB` for the closing line of a run, where it is known.
+pub fn peak_memory_note() -> String {
+    peak_memory_mib().map_or_else(String::new, |m| format!("; peak memory {m:.0} MiB"))
 }
 
 /// Cores to use for `threads` (0: all).

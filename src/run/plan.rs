@@ -91,6 +91,7 @@ pub fn plan(args: &RunArgs, env: &dyn Fn(&str) -> Option<String>) -> Result<Plan
         crate::results::write::Kind::Results
     };
     crate::results::write::check_out(&out, args.force, kind)?;
+    check_disk(&out, &s, instances.len)?;
     let lock = crate::results::folder::Lock::take(&out)?;
     let engine = open_engine(&s, args.backend, args.adapter.as_deref(), args.threads)?;
     let default_chunk = default_chunk(
@@ -109,6 +110,60 @@ pub fn plan(args: &RunArgs, env: &dyn Fn(&str) -> Option<String>) -> Result<Plan
     })
 }
 
+/// About how many bytes a run's per-run tables take: its row of `instances.csv` (the
+/// instance's swept values and draws as the first instance has them, its metrics at the
+/// length they print, ~20 characters each) and as much again in the checkpoint while it
+/// runs.
+pub fn disk_bytes(s: &Study, instances: u64) -> u64 {
+    let values: usize = crate::results::write::value_cells(s, 0, 0)
+        .iter()
+        .map(|v| v.len() + 1)
+        .sum();
+    let row = 40 + values + 20 * crate::model::metrics::METRICS.len();
+    2 * row as u64 * instances * s.controllers.len() as u64
+}
+
+/// Refuses a run whose tables would not fit on the disk that `out` is on (a run that fills
+/// it stops at the chunk where it does, resumable once there is room, but hours may be lost
+/// to learn it).
+fn check_disk(out: &std::path::Path, s: &Study, instances: u64) -> Result<()> {
+    let need = disk_bytes(s, instances);
+    let Some(free) = free_bytes(out) else {
+        return Ok(());
+    };
+    if need > free {
+        let gb = |b: u64| b as f64 / 1e9;
+        bail!(
+            "the run needs about {:.1} GB on the disk of {} (its {} runs' rows in instances.csv, and as much again in the checkpoint while it runs), but {:.1} GB are free: free space, choose another --out, or run fewer samples (or shards on other machines: --shard K/N)",
+            gb(need),
+            out.display(),
+            instances * s.controllers.len() as u64,
+            gb(free)
+        );
+    }
+    Ok(())
+}
+
+/// Bytes free to this user on the filesystem that holds `p` (its nearest existing
+/// ancestor), where the system says.
+fn free_bytes(p: &std::path::Path) -> Option<u64> {
+    #[cfg(unix)]
+    {
+        use std::os::unix::ffi::OsStrExt;
+        let abs = std::path::absolute(p).ok()?;
+        let dir = abs.ancestors().find(|a| a.exists())?;
+        let c = std::ffi::CString::new(dir.as_os_str().as_bytes()).ok()?;
+        // SAFETY: statvfs with a NUL-terminated path and a pointer to a zeroed local.
+        let mut v: libc::statvfs = unsafe { std::mem::zeroed() };
+        if unsafe { libc::statvfs(c.as_ptr(), &mut v) } == 0 {
+            return Some((v.f_bavail as u64).saturating_mul(v.f_frsize as u64));
+        }
+    }
+    #[cfg(not(unix))]
+    let _ = p;
+    None
+}
+
 /// `results/<name>`, or `results/<name>.shard-K-of-N` for a shard.
 pub fn default_out(s: &Study, shard: Option<(u64, u64)>) -> PathBuf {
     match shard {
@@ -117,16 +172,29 @@ pub fn default_out(s: &Study, shard: Option<(u64, u64)>) -> PathBuf {
     }
 }
 
-/// Chunks of about 1/100 of the run, at least 64 instances; on a hardware GPU at least
-/// 2^18 runs, enough to fill a data-centre GPU (progress is reported per dispatch there,
-/// so large chunks cost only the granularity of Ctrl-C).
+/// Chunks of about 1/100 of the run, at least 64 instances and at most [`CHUNK_RUNS`] runs
+/// (what a chunk holds in memory while it runs), and at least 1/[`MAX_CHUNKS`] of the run
+/// (a finished run reads every chunk at once); on a hardware GPU at least 2^18 runs,
+/// enough to fill a data-centre GPU (progress is reported per dispatch there, so large
+/// chunks cost only the granularity of Ctrl-C).
 pub fn default_chunk(instances: u64, controllers: u64, hardware_gpu: bool) -> u64 {
-    let mut c = (instances / 100).max(64);
+    let per = controllers.max(1);
+    let mut c = (instances / 100)
+        .min(CHUNK_RUNS / per)
+        .max(instances.div_ceil(MAX_CHUNKS))
+        .max(64);
     if hardware_gpu {
         c = c.max((1u64 << 18).div_ceil(controllers.max(1)));
     }
     c
 }
+
+/// Runs at most in a default chunk: what one holds in memory while it runs (about 270
+/// bytes each: its metrics, as integrated and as saved), so 2^16 take some 17 MiB.
+pub const CHUNK_RUNS: u64 = 1 << 16;
+
+/// Chunks at most by default: a finished run reads them interleaved, each file open.
+pub const MAX_CHUNKS: u64 = 4096;
 
 /// Opens the engine `backend` asks for; `auto` says on stderr why it took the CPU.
 pub fn open_engine(

@@ -148,8 +148,16 @@ pub const MAX_AXIS: usize = 1_000_000;
 /// Largest study file read (a study is a few kilobytes; this keeps `/dev/zero` out).
 pub const MAX_STUDY_BYTES: u64 = 1 << 20;
 
-/// Most (instance, controller) runs one study may have (each result takes ~150 bytes).
-pub const MAX_RUNS: u64 = 20_000_000;
+/// Most (instance, controller) runs one study may have: 2^40, about 1.1e12. Results are
+/// streamed (memory does not grow with the runs), so the real limit is the disk: about
+/// 300 bytes a run in `instances.csv` and as much again in the checkpoint while it runs
+/// (`run::plan` checks the free space before a run starts).
+pub const MAX_RUNS: u64 = 1 << 40;
+
+/// Most runs in one cell (samples × controllers): a cell's runs are held together while it
+/// is summarised (its exact quantiles, filtering, sensitivity indices), about 200 bytes
+/// each, so 2^22 runs take about 0.8 GB.
+pub const MAX_CELL_RUNS: u64 = 1 << 22;
 
 /// `[sensitivity] base` where only `replicates` is given.
 pub const DEFAULT_BASE: u32 = 128;
@@ -445,7 +453,22 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
             Some(d)
         }
     };
-    // Results are held in memory until written: bound the study's size.
+    // A cell's runs are held together while it is summarised; the study's, never.
+    let cell_runs = samples.checked_mul(controllers.len() as u64);
+    if cell_runs.is_none_or(|n| n > MAX_CELL_RUNS) {
+        let hint = if sensitivity.is_some() {
+            "lower sensitivity.base or sensitivity.replicates"
+        } else {
+            "lower samples (for more runs, sweep more cells)"
+        };
+        return Err(item_or_file(
+            "study.samples",
+            &format!(
+                "each cell has {} runs (samples × controllers); at most {MAX_CELL_RUNS} fit in one cell, which is held in memory while it is summarised: {hint}",
+                cell_runs.map_or("more than 2^64".to_string(), |n| n.to_string())
+            ),
+        ));
+    }
     let cells = sweep
         .iter()
         .try_fold(1u64, |a, x| a.checked_mul(x.values.len() as u64));
@@ -456,7 +479,7 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
         return Err(item_or_file(
             "study.samples",
             &format!(
-                "the study has {} runs (cells × samples × controllers); at most {MAX_RUNS} fit in one run: lower samples or the sweep",
+                "the study has {} runs (cells × samples × controllers); at most {MAX_RUNS} (2^40) fit in one run: lower samples or the sweep",
                 runs.map_or("more than 2^64".to_string(), |n| n.to_string())
             ),
         ));

@@ -171,13 +171,12 @@ fn copied_runs_equal_integrating_every_job() {
         (usize::MAX, 4, true),
         (usize::MAX, 5, true),
     ];
+    let all = mc_study::study::jobs::Instances::all(s.n_instances());
     for (fresh_at, chunk, dealt) in cases {
-        let mut rep = Repeats::new(&s);
         let mut per_chunk = Vec::new();
         let mut integrated = 0;
         let inst: Vec<u64> = (0..s.n_instances()).collect();
         let parts: Vec<Vec<u64>> = if dealt {
-            let all = mc_study::study::jobs::Instances::all(s.n_instances());
             mc_study::run::checkpoint::deal(all, chunk as u64)
                 .iter()
                 .map(|p| p.iter().collect())
@@ -186,6 +185,13 @@ fn copied_runs_equal_integrating_every_job() {
             inst.chunks(chunk).map(<[u64]>::to_vec).collect()
         };
         assert!(parts.iter().all(|p| p.len() <= chunk));
+        // Dealt as a run deals them, a kept run is let go after the last chunk that may
+        // copy it: by the end, none is kept, and none was let go too early.
+        let mut rep = if dealt {
+            Repeats::dealt(&s, all, parts.len() as u64)
+        } else {
+            Repeats::new(&s)
+        };
         for (c, part) in parts.iter().enumerate() {
             if c == fresh_at {
                 rep = Repeats::new(&s);
@@ -204,6 +210,14 @@ fn copied_runs_equal_integrating_every_job() {
                     )
                 })
                 .unwrap(),
+            );
+            rep.chunk_done(c);
+        }
+        if dealt {
+            assert_eq!(
+                rep.kept(),
+                0,
+                "chunks of {chunk}: runs kept after the last chunk"
             );
         }
         // Back in job order.

@@ -71,6 +71,60 @@ fn chunks_are_a_hundredth_of_the_run_and_fill_a_hardware_gpu() {
     // 2^18 = 262 144 runs at least on a hardware GPU: 87 382 instances of 3 controllers
     // (262 146 runs; one fewer would be 262 143).
     assert_eq!(default_chunk(100_000, 3, true), 87_382);
+    // At most 2^16 runs held by a chunk, unless that would make more than 4096 chunks.
+    assert_eq!(default_chunk(100_000_000, 1, false), 65_536);
+    assert_eq!(default_chunk(100_000_000, 4, false), 24_415);
+    assert_eq!(default_chunk(10_000_000_000, 1, false), 2_441_407);
+}
+
+/// A run's memory does not grow with its runs: the scale study at 20 000 and at 200 000
+/// runs peaks within a few MiB (holding the larger one's runs would take 27 MB more, its
+/// `instances.csv` 57 MB), and the disk estimate a run checks first is near the table it
+/// writes.
+#[test]
+fn peak_memory_does_not_grow_with_the_runs() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let dir = tempfile::tempdir().unwrap();
+    let run = |samples: u64| -> (f64, u64) {
+        let out = dir.path().join(format!("s{samples}"));
+        let o = crate::common::run(&[
+            "run",
+            root.join("studies/scale.toml").to_str().unwrap(),
+            "--set",
+            &format!("study.samples={samples}"),
+            "--backend",
+            "cpu",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        let err = crate::common::stderr(&o);
+        assert!(o.status.success(), "{err}");
+        let peak = err
+            .split("peak memory ")
+            .nth(1)
+            .and_then(|t| t.split(' ').next())
+            .and_then(|t| t.parse::<f64>().ok())
+            .unwrap_or_else(|| panic!("no peak memory in: {err}"));
+        let bytes = std::fs::metadata(out.join("instances.csv")).unwrap().len();
+        (peak, bytes)
+    };
+    let (small, _) = run(200);
+    let (large, bytes) = run(2000);
+    assert!(
+        large <= small + 12.0,
+        "peak memory {small} MiB at 20 000 runs, {large} MiB at 200 000"
+    );
+    let s = mc_study::study::validate::load(
+        &root.join("studies/scale.toml"),
+        &["study.samples=2000".to_string()],
+    )
+    .unwrap();
+    let est = mc_study::run::plan::disk_bytes(&s, s.n_instances()) as f64 / 2.0;
+    let ratio = est / bytes as f64;
+    assert!(
+        (0.8..1.5).contains(&ratio),
+        "estimated {est} bytes for a table of {bytes}"
+    );
 }
 
 fn args(study: &Path, out: &Path) -> RunArgs {

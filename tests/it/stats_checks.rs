@@ -292,3 +292,25 @@ fn study_summaries_over_many_runs_equal_sorting_them() {
         assert!((m - w).abs() <= 1e-12 * w, "mean {m} vs {w}");
     }
 }
+
+/// Clopper–Pearson with a few failures in ten million runs (statrs's beta inverse never
+/// returned there): against the Poisson limit, upper = χ²₀.₉₇₅(2k + 2) / 2n and lower =
+/// χ²₀.₀₂₅(2k) / 2n (tabulated quantiles), and k = 0 against its closed form.
+#[test]
+fn clopper_pearson_at_ten_million_runs() {
+    let n = 10_000_000u64;
+    let (lo, hi) = clopper_pearson(1, n, 0.95);
+    let rel = |a: f64, b: f64| (a - b).abs() / b;
+    assert!(rel(hi, 11.1433 / (2.0 * n as f64)) < 1e-4, "{hi}");
+    assert!(rel(lo, 0.0506356 / (2.0 * n as f64)) < 1e-4, "{lo}");
+    let (_, hi) = clopper_pearson(5, n, 0.95);
+    assert!(rel(hi, 23.3367 / (2.0 * n as f64)) < 1e-4, "{hi}");
+    let (lo, hi) = clopper_pearson(0, n, 0.95);
+    assert_eq!(lo, 0.0);
+    assert!(rel(hi, 3.688_879e-7) < 1e-6, "{hi}");
+    // And the order-statistic ranks of a quantile at a billion runs, quickly.
+    let (l, u) = quantile_ci_ranks(1_000_000_000, 0.95, 0.95);
+    let (l, u) = (l.unwrap() as f64, u.unwrap() as f64);
+    let sd = (1e9f64 * 0.95 * 0.05).sqrt();
+    assert!((l - (0.95e9 - 1.96 * sd)).abs() < 3.0 && (u - (0.95e9 + 1.96 * sd)).abs() < 3.0);
+}

@@ -447,3 +447,25 @@ fn sensitivity_with_too_many_drawn_keys() {
         "at most 10 keys; this study draws 11",
     );
 }
+
+#[test]
+fn cell_larger_than_memory_holds() {
+    // A cell's runs are held while it is summarised: at most 2^22 = 4194304 of them.
+    expect_error_head(
+        "[study]\nname = \"bad\"\nsamples = 2500000\ncontrollers = [\"adrc\", \"pid_predictor\"]\n",
+        Some(3),
+        "study.samples",
+        "each cell has 5000000 runs (samples × controllers); at most 4194304 fit in one cell",
+    );
+}
+
+#[test]
+fn sensitivity_design_larger_than_a_cell_holds() {
+    // base 2^20, k = 2, replicates 2: 2^20 × 4 × 2 samples × 3 controllers.
+    expect_error(
+        &format!("[sensitivity]\nbase = 1048576\nreplicates = 2\n{DRAWN}"),
+        Some(3),
+        "study.samples",
+        "lower sensitivity.base or sensitivity.replicates",
+    );
+}
