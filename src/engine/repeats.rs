@@ -124,7 +124,7 @@ impl Repeats {
             }
             let i = cell * s.samples + sample;
             // Its position among the run's instances, if it is one of them.
-            if i >= inst.start && (i - inst.start) % inst.step == 0 {
+            if i >= inst.start && (i - inst.start).is_multiple_of(inst.step) {
                 let q = (i - inst.start) / inst.step;
                 if q < inst.len {
                     last = last.max(q % n);
