@@ -56,6 +56,15 @@ impl<'a, W: Write> RowWriter<'a, W> {
         Ok(())
     }
 
+    /// Rows as read from another per-run table of the same study (`RowReader::rows`),
+    /// written as they are: the text this writer would make of them.
+    pub fn copy(&mut self, rows: &[csv::StringRecord]) -> std::io::Result<()> {
+        for r in rows {
+            self.w.write_record(r)?;
+        }
+        Ok(())
+    }
+
     pub fn finish(mut self) -> std::io::Result<W> {
         self.w.flush()?;
         self.w.into_inner().map_err(|e| e.into_error())
@@ -69,6 +78,8 @@ pub struct RowReader<R: Read> {
     rd: csv::Reader<R>,
     head: csv::StringRecord,
     rec: csv::StringRecord,
+    /// The last instance's rows, as read.
+    rows: Vec<csv::StringRecord>,
     metric_cols: Vec<usize>,
     instance_col: usize,
     controller_col: usize,
@@ -122,6 +133,7 @@ impl<R: Read> RowReader<R> {
             head,
             rd,
             rec: csv::StringRecord::new(),
+            rows: Vec::new(),
             duration: study.nominal.get(crate::study::P::DURATION),
             instances,
             k: 0,
@@ -197,9 +209,18 @@ impl<R: Read> RowReader<R> {
             let m = parse_metrics(&self.rec, &self.metric_cols, self.duration)
                 .map_err(|msg| self.bad(msg))?;
             out.push(m);
+            if self.rows.len() <= ci {
+                self.rows.push(csv::StringRecord::new());
+            }
+            std::mem::swap(&mut self.rec, &mut self.rows[ci]);
         }
         self.k += 1;
         Ok(want_i)
+    }
+
+    /// The rows of the instance [`Self::next`] read last, as read.
+    pub fn rows(&self) -> &[csv::StringRecord] {
+        &self.rows
     }
 
     /// Ends the table: every instance is read, and there is nothing after them.
@@ -330,9 +351,14 @@ impl<'a> Tables<'a> {
     }
 }
 
-impl RunSource for Tables<'_> {
-    type Error = LoadError;
-    fn pass(&self, first: bool, f: &mut dyn FnMut(u64, &[Metrics])) -> Result<(), LoadError> {
+impl Tables<'_> {
+    /// A pass, as [`RunSource::pass`], with `rows` given each instance's rows as read.
+    pub fn read(
+        &self,
+        first: bool,
+        f: &mut dyn FnMut(u64, &[Metrics]),
+        mut rows: Option<&mut dyn FnMut(&[csv::StringRecord])>,
+    ) -> Result<(), LoadError> {
         let s = self.study;
         let mut buf = Vec::with_capacity(s.controllers.len());
         if !self.interleaved {
@@ -340,6 +366,9 @@ impl RunSource for Tables<'_> {
                 let mut r = RowReader::open(p, s, *inst)?;
                 for _ in 0..inst.len {
                     let i = r.next(s, first, &mut buf)?;
+                    if let Some(g) = rows.as_mut() {
+                        g(r.rows());
+                    }
                     f(i, &buf);
                 }
                 r.finish()?;
@@ -357,10 +386,40 @@ impl RunSource for Tables<'_> {
         let total: u64 = self.parts.iter().map(|(_, i)| i.len).sum();
         let n = readers.len();
         for q in 0..total {
-            let i = readers[(q % n as u64) as usize].next(s, first, &mut buf)?;
+            let r = &mut readers[(q % n as u64) as usize];
+            let i = r.next(s, first, &mut buf)?;
+            if let Some(g) = rows.as_mut() {
+                g(r.rows());
+            }
             f(i, &buf);
         }
         readers.into_iter().try_for_each(RowReader::finish)
+    }
+}
+
+impl RunSource for Tables<'_> {
+    type Error = LoadError;
+    fn pass(&self, first: bool, f: &mut dyn FnMut(u64, &[Metrics])) -> Result<(), LoadError> {
+        self.read(first, f, None)
+    }
+}
+
+/// [`Tables`] whose first pass also hands each instance's rows, as read, to `rows` (to copy
+/// them into the results folder's table without formatting them again).
+pub struct Copying<'a, 'b> {
+    pub tables: &'a Tables<'a>,
+    pub rows: std::cell::RefCell<&'b mut dyn FnMut(&[csv::StringRecord])>,
+}
+
+impl RunSource for Copying<'_, '_> {
+    type Error = LoadError;
+    fn pass(&self, first: bool, f: &mut dyn FnMut(u64, &[Metrics])) -> Result<(), LoadError> {
+        if first {
+            let mut g = self.rows.borrow_mut();
+            self.tables.read(true, f, Some(&mut **g))
+        } else {
+            self.tables.read(false, f, None)
+        }
     }
 }
 

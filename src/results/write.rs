@@ -10,7 +10,7 @@ use serde::Serialize;
 
 pub use super::folder::Kind;
 use super::read::INSTANCES;
-use super::rows::RowWriter;
+use super::rows::{Copying, RowWriter, Tables};
 use super::{LINEAR_STABILITY, LinearStability};
 use crate::analysis::aggregate::CellSummary;
 use crate::analysis::stats::QUANTILES;
@@ -515,23 +515,31 @@ fn write_worst(
     w.flush()
 }
 
-/// Writes `src`'s runs to `dir/instances.csv` as a pass reads them, with `pass` doing the
-/// reading (and whatever else it does with the runs).
+/// Writes `src`'s rows to `dir/instances.csv` as a pass reads them, copied as read (the
+/// same writer made them: checkpoint chunks, shards), with `pass` doing the reading (and
+/// whatever else it does with the runs) through the [`Copying`] source it is given.
 fn write_rows<T>(
     study: &Study,
     dir: &Path,
-    pass: impl FnOnce(&mut dyn FnMut(u64, &[Metrics])) -> Result<T, WriteError>,
+    src: &Tables,
+    pass: impl FnOnce(&Copying) -> Result<T, WriteError>,
 ) -> Result<T, WriteError> {
     let p = dir.join(INSTANCES);
     let mut w = RowWriter::new(study, create(dir, INSTANCES)?).map_err(io(&p))?;
     let mut failed = None;
-    let value = pass(&mut |i, runs| {
+    let mut sink = |rows: &[csv::StringRecord]| {
         if failed.is_none()
-            && let Err(e) = w.write(i, runs)
+            && let Err(e) = w.copy(rows)
         {
             failed = Some(e);
         }
-    })?;
+    };
+    let copying = Copying {
+        tables: src,
+        rows: std::cell::RefCell::new(&mut sink),
+    };
+    let value = pass(&copying)?;
+    drop(copying);
     if let Some(e) = failed {
         return Err(io(&p)(e));
     }
@@ -542,16 +550,16 @@ fn write_rows<T>(
 /// Writes every table of a finished study atomically (see [`atomic_dir`]): its runs from
 /// `src` (every instance, in order), read in passes and never held whole, and what
 /// `derive` makes from their aggregates. Returns the aggregates, for the report.
-pub fn write_all<S: RunSource<Error = super::read::LoadError>>(
+pub fn write_all(
     out: &Path,
     study: &Study,
-    src: &S,
+    src: &Tables,
     derive: impl FnOnce(&Aggregates) -> anyhow::Result<Derived>,
     run: &RunInfo,
     force: bool,
 ) -> Result<Aggregates, WriteError> {
     atomic_dir(out, force, Kind::Results, |tmp| {
-        let agg = write_rows(study, tmp, |each| Ok(aggregate(study, src, each)?))?;
+        let agg = write_rows(study, tmp, src, |c| Ok(aggregate(study, c, |_, _| {})?))?;
         let derived = derive(&agg).map_err(WriteError::Derive)?;
         write_worst(
             study,
@@ -606,16 +614,16 @@ pub fn write_all<S: RunSource<Error = super::read::LoadError>>(
 /// Writes one shard's folder: its rows of `instances.csv` from `src` (the shard's
 /// instances, in order), the manifest (with the shard) and the resolved study; `mc-study
 /// merge` assembles the shards.
-pub fn write_shard<S: RunSource<Error = super::read::LoadError>>(
+pub fn write_shard(
     out: &Path,
     study: &Study,
     shard: (u64, u64),
-    src: &S,
+    src: &Tables,
     run: &RunInfo,
     force: bool,
 ) -> Result<(), WriteError> {
     atomic_dir(out, force, Kind::Shard, |tmp| {
-        write_rows(study, tmp, |each| Ok(src.pass(true, each)?))?;
+        write_rows(study, tmp, src, |c| Ok(c.pass(true, &mut |_, _| {})?))?;
         let inst = study.shard_instances(shard.0, shard.1);
         let mut m = manifest(study, run);
         m["shard"] =

@@ -91,7 +91,7 @@ pub fn plan(args: &RunArgs, env: &dyn Fn(&str) -> Option<String>) -> Result<Plan
         crate::results::write::Kind::Results
     };
     crate::results::write::check_out(&out, args.force, kind)?;
-    check_disk(&out, &s, instances.len)?;
+    check_disk(&out, &s, instances.len, args.resume)?;
     let lock = crate::results::folder::Lock::take(&out)?;
     let engine = open_engine(&s, args.backend, args.adapter.as_deref(), args.threads)?;
     let default_chunk = default_chunk(
@@ -125,9 +125,10 @@ pub fn disk_bytes(s: &Study, instances: u64) -> u64 {
 
 /// Refuses a run whose tables would not fit on the disk that `out` is on (a run that fills
 /// it stops at the chunk where it does, resumable once there is room, but hours may be lost
-/// to learn it).
-fn check_disk(out: &std::path::Path, s: &Study, instances: u64) -> Result<()> {
-    let need = disk_bytes(s, instances);
+/// to learn it). A resumed run's checkpoint is partly written already: it needs at least
+/// the final table's half.
+fn check_disk(out: &std::path::Path, s: &Study, instances: u64, resume: bool) -> Result<()> {
+    let need = disk_bytes(s, instances) / if resume { 2 } else { 1 };
     let Some(free) = free_bytes(out) else {
         return Ok(());
     };
