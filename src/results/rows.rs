@@ -351,13 +351,16 @@ impl<'a> Tables<'a> {
     }
 }
 
+/// What is given each instance's rows as read.
+pub type RowSink<'a> = dyn FnMut(&[csv::StringRecord]) + 'a;
+
 impl Tables<'_> {
     /// A pass, as [`RunSource::pass`], with `rows` given each instance's rows as read.
     pub fn read(
         &self,
         first: bool,
         f: &mut dyn FnMut(u64, &[Metrics]),
-        mut rows: Option<&mut dyn FnMut(&[csv::StringRecord])>,
+        mut rows: Option<&mut RowSink<'_>>,
     ) -> Result<(), LoadError> {
         let s = self.study;
         let mut buf = Vec::with_capacity(s.controllers.len());
@@ -408,7 +411,7 @@ impl RunSource for Tables<'_> {
 /// them into the results folder's table without formatting them again).
 pub struct Copying<'a, 'b> {
     pub tables: &'a Tables<'a>,
-    pub rows: std::cell::RefCell<&'b mut dyn FnMut(&[csv::StringRecord])>,
+    pub rows: std::cell::RefCell<&'b mut RowSink<'b>>,
 }
 
 impl RunSource for Copying<'_, '_> {

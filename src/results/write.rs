@@ -539,7 +539,6 @@ fn write_rows<T>(
         rows: std::cell::RefCell::new(&mut sink),
     };
     let value = pass(&copying)?;
-    drop(copying);
     if let Some(e) = failed {
         return Err(io(&p)(e));
     }
