@@ -5,8 +5,9 @@
 //! summary is kept. What spans every cell (each controller's quantiles over the whole
 //! study) is exact too, from [`select`](super::select) over further passes where there
 //! are more values than it holds; each controller's worst runs are kept as they come, and
-//! the distribution charts' data is a histogram. Memory is one cell's runs, the per-cell
-//! summaries and a bounded amount per controller, whatever the number of runs.
+//! the distribution charts' data is every value up to [`EXACT_VALUES`] per controller, a
+//! log-bucket histogram beyond. Memory is one cell's runs, the per-cell summaries and a
+//! bounded amount per controller, whatever the number of runs.
 
 use std::collections::BTreeMap;
 
