@@ -25,6 +25,32 @@ pub struct CellSummary {
 }
 
 impl CellSummary {
+    /// The summary of `controller` in `cell` at `coords`: `n` runs, `diverged` of them
+    /// diverged (their fraction with its 95 % Clopper–Pearson interval), and the metrics'.
+    pub fn new(
+        cell: u64,
+        coords: Vec<(String, f64)>,
+        controller: &str,
+        n: u64,
+        diverged: u64,
+        metrics: Vec<(String, MetricSummary)>,
+    ) -> Self {
+        CellSummary {
+            cell,
+            coords,
+            controller: controller.to_string(),
+            n,
+            diverged,
+            diverged_frac: if n > 0 {
+                diverged as f64 / n as f64
+            } else {
+                0.0
+            },
+            diverged_ci95: stats::clopper_pearson(diverged, n, 0.95),
+            metrics,
+        }
+    }
+
     /// The summary of metric `name` (one of the aggregated metrics).
     pub fn metric(&self, name: &str) -> &MetricSummary {
         &self
@@ -69,16 +95,7 @@ pub(crate) fn aggregate<'a>(
             (d.name.to_string(), stats::summarize_runs(xs))
         })
         .collect();
-    CellSummary {
-        cell,
-        coords,
-        controller: controller.to_string(),
-        n,
-        diverged: k,
-        diverged_frac: if n > 0 { k as f64 / n as f64 } else { 0.0 },
-        diverged_ci95: stats::clopper_pearson(k, n, 0.95),
-        metrics,
-    }
+    CellSummary::new(cell, coords, controller, n, k, metrics)
 }
 
 /// Per cell and controller, in cell order then the study's controller order; `metrics`

@@ -15,7 +15,7 @@ use super::aggregate::{self, CellSummary};
 use super::filtering::{Filter, cell_filters, independent_samples};
 use super::select::Select;
 use super::sensitivity::{Row, cell_indices};
-use super::stats::{MetricSummary, clopper_pearson, quantile_ranks, summary_of};
+use super::stats::{MetricSummary, quantile_ranks, summary_of};
 use super::worst::{WORST_K, Worst, WorstRun};
 use crate::model::Metrics;
 use crate::model::metrics::{MetricDef, aggregated, metric};
@@ -217,7 +217,7 @@ impl ControllerAcc {
     }
 
     fn summary(&self, controller: &str) -> CellSummary {
-        let (n, k) = (self.n, self.diverged);
+        let n = self.n;
         let metrics = aggregated()
             .iter()
             .zip(&self.metrics)
@@ -227,16 +227,7 @@ impl ControllerAcc {
                 (d.name.to_string(), s)
             })
             .collect();
-        CellSummary {
-            cell: 0,
-            coords: Vec::new(),
-            controller: controller.to_string(),
-            n,
-            diverged: k,
-            diverged_frac: if n > 0 { k as f64 / n as f64 } else { 0.0 },
-            diverged_ci95: clopper_pearson(k, n, 0.95),
-            metrics,
-        }
+        CellSummary::new(0, Vec::new(), controller, n, self.diverged, metrics)
     }
 }
 

@@ -25,12 +25,7 @@ pub fn canonical_job(s: &Study, job: u64) -> u64 {
             *x = 0;
         }
     }
-    // Axis 0 varies fastest.
-    let mut canon = 0u64;
-    for (a, x) in s.sweep.iter().zip(&coords).rev() {
-        canon = canon * a.values.len() as u64 + *x as u64;
-    }
-    s.job_id(canon * s.samples + sample, jb.controller)
+    s.job_id(s.cell_at(&coords) * s.samples + sample, jb.controller)
 }
 
 /// The share of a whole study's runs that are integrated rather than copied: per
@@ -104,13 +99,12 @@ impl Repeats {
         let jb = s.job(k);
         let c = s.controllers[jb.controller];
         let (cell, sample) = (s.cell_of(jb.instance), s.sample_of(jb.instance));
-        let base = s.cell_coords(cell);
+        let mut coords = s.cell_coords(cell);
         // Every cell that differs from the canonical one only along axes inert for `c`.
         let idle: Vec<usize> = (0..s.sweep.len())
             .filter(|&a| s.inert(s.sweep[a].def, c).is_some())
             .collect();
         let mut last = 0u64;
-        let mut coords = base.clone();
         let sizes: Vec<usize> = idle.iter().map(|&a| s.sweep[a].values.len()).collect();
         let total: usize = sizes.iter().product();
         for mut m in 0..total {
@@ -118,17 +112,8 @@ impl Repeats {
                 coords[a] = m % len;
                 m /= len;
             }
-            let mut cell = 0u64;
-            for (a, x) in s.sweep.iter().zip(&coords).rev() {
-                cell = cell * a.values.len() as u64 + *x as u64;
-            }
-            let i = cell * s.samples + sample;
-            // Its position among the run's instances, if it is one of them.
-            if i >= inst.start && (i - inst.start).is_multiple_of(inst.step) {
-                let q = (i - inst.start) / inst.step;
-                if q < inst.len {
-                    last = last.max(q % n);
-                }
+            if let Some(q) = inst.position(s.cell_at(&coords) * s.samples + sample) {
+                last = last.max(q % n);
             }
         }
         last as usize

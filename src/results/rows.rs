@@ -71,6 +71,10 @@ impl<'a, W: Write> RowWriter<'a, W> {
     }
 }
 
+/// The error of a row beyond the instances a table must hold.
+const TOO_MANY_ROWS: &str =
+    "more rows than this folder's share of the study: the table does not match study.toml";
+
 /// Reads a per-run table that must hold exactly the runs of `instances`, in order, each
 /// with every controller of the study, instance after instance.
 pub struct RowReader<R: Read> {
@@ -156,7 +160,7 @@ impl<R: Read> RowReader<R> {
         out.clear();
         let nc = study.controllers.len() as u64;
         if self.k >= self.instances.len {
-            return Err(self.bad("more rows than this folder's share of the study: the table does not match study.toml".into()));
+            return Err(self.bad(TOO_MANY_ROWS.into()));
         }
         let want_i = self.instances.get(self.k);
         let mut expect: Option<Vec<String>> = None;
@@ -237,7 +241,7 @@ impl<R: Read> RowReader<R> {
             .map_err(|e| self.bad(e.to_string()))?;
         if more {
             self.line += 1;
-            return Err(self.bad("more rows than this folder's share of the study: the table does not match study.toml".into()));
+            return Err(self.bad(TOO_MANY_ROWS.into()));
         }
         Ok(())
     }

@@ -109,10 +109,9 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
     let mut ran_jobs = 0u64;
     let mut repeats = Repeats::dealt(s, p.instances, chunks.len() as u64);
     for (c, inst) in chunks.iter().enumerate() {
-        let list: Vec<u64> = inst.iter().collect();
-        let cj = s.jobs_of(&list);
+        let chunk_jobs = inst.len * nc;
         if saved[c] {
-            done_jobs += cj.len() as u64;
+            done_jobs += chunk_jobs;
             progress
                 .skipped
                 .store(done_jobs - ran_jobs, Ordering::Relaxed);
@@ -120,6 +119,8 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
             continue;
         }
         {
+            let list: Vec<u64> = inst.iter().collect();
+            let cj = s.jobs_of(&list);
             let base = done_jobs;
             let m = repeats.run(s, &cj, |todo| {
                 ran_jobs += todo.len() as u64;
@@ -156,7 +157,7 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
             }
         }
         repeats.chunk_done(c);
-        done_jobs += cj.len() as u64;
+        done_jobs += chunk_jobs;
         progress
             .skipped
             .store(done_jobs - ran_jobs, Ordering::Relaxed);
@@ -218,13 +219,9 @@ fn interrupted(
     c: usize,
 ) -> Result<String> {
     let s = &p.study;
-    let finished: u64 = chunks
-        .iter()
-        .enumerate()
-        .filter(|(c, _)| partial.done(*c))
-        .map(|(_, i)| i.len)
-        .sum();
-    let summ = controller_summaries(s, &partial.saved_runs(s, chunks))?;
+    let saved = partial.saved_runs(s, chunks);
+    let finished: u64 = saved.parts.iter().map(|(_, i)| i.len).sum();
+    let summ = controller_summaries(s, &saved)?;
     partial.write_summary(&serde_json::json!({
         "study": s.name,
         "finished_instances": finished,

@@ -122,6 +122,14 @@ impl Study {
             })
             .collect()
     }
+    /// The cell at value indices `coords` (the inverse of [`Self::cell_coords`]).
+    pub fn cell_at(&self, coords: &[usize]) -> u64 {
+        self.sweep
+            .iter()
+            .zip(coords)
+            .rev()
+            .fold(0, |cell, (a, &x)| cell * a.values.len() as u64 + x as u64)
+    }
     /// The swept values of a cell, in axis order.
     pub fn cell_values(&self, cell: u64) -> Vec<f64> {
         self.cell_coords(cell)

@@ -29,6 +29,11 @@ impl Instances {
         debug_assert!(k < self.len);
         self.start + k * self.step
     }
+    /// Where instance `i` is among these, if it is one of them.
+    pub fn position(&self, i: u64) -> Option<u64> {
+        let d = i.checked_sub(self.start)?;
+        (d.is_multiple_of(self.step) && d / self.step < self.len).then(|| d / self.step)
+    }
     pub fn iter(&self) -> impl Iterator<Item = u64> + '_ {
         (0..self.len).map(|k| self.get(k))
     }
