@@ -40,8 +40,13 @@ fn real_main(cli: Cli) -> Result<()> {
                 Outcome::Interrupted { .. } => std::process::exit(130),
             }
         }
-        Cmd::Merge { dirs, out, force } => {
-            run::merge::merge(&dirs, &out, force)?;
+        Cmd::Merge {
+            dirs,
+            out,
+            instances,
+            force,
+        } => {
+            run::merge::merge(&dirs, &out, instances, force)?;
             println!("{}", out.display());
         }
         Cmd::Report { dir } => println!("{}", run::report(&dir)?.display()),

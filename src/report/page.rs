@@ -527,7 +527,10 @@ fn generate_into(res: &Results, into: &Path) -> Result<(), String> {
     md.push_str(&stability_summary(s, linear, cells));
     writeln!(md, "\n## Charts\n").ok();
     chart_links(&mut md, dir, &figs);
-    writeln!(md, "Per-instance results: [instances.csv](instances.csv); per cell: [cells.csv](cells.csv); the worst runs: [worst_runs.csv](worst_runs.csv); machine-readable: [summary.json](summary.json), [manifest.json](manifest.json); the study as run: [study.toml](study.toml).").ok();
+    writeln!(md, "Per-instance results: {}; per cell: [cells.csv](cells.csv); the worst runs: [worst_runs.csv](worst_runs.csv); machine-readable: [summary.json](summary.json), [manifest.json](manifest.json); the study as run: [study.toml](study.toml).", match res.table.file() {
+        Some(f) => format!("[{f}]({f})"),
+        None => "not kept (the run was written with `--instances none`), their aggregates in [aggregates.json](aggregates.json)".to_string(),
+    }).ok();
     let path = dir.join("report.md");
     std::fs::write(&path, md).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
     Ok(())
@@ -853,8 +856,12 @@ fn worst_section(
 ) -> Result<String, String> {
     let s = &res.study;
     let backend = res.manifest["backend"].as_str().unwrap_or("cpu");
+    let replays = match res.table.file() {
+        Some(f) => format!("that very row of `{f}`"),
+        None => "that very run".to_string(),
+    };
     let mut out = format!(
-        "Per controller, its {WORST_K} worst runs: the earliest divergences first, then the largest ub. Each command, run in this results folder, replays that very row of `instances.csv` (its metrics as JSON, its trace as CSV and a chart); all in [worst_runs.csv](worst_runs.csv).\n\n"
+        "Per controller, its {WORST_K} worst runs: the earliest divergences first, then the largest ub. Each command, run in this results folder, replays {replays} (its metrics as JSON, its trace as CSV and a chart); all in [worst_runs.csv](worst_runs.csv).\n\n"
     );
     let worst = &res.agg.worst;
     let circle = matches!(s.reference, Reference::Circle { .. });
@@ -1330,13 +1337,17 @@ fn sensitivity_section(
     let mut out = String::new();
     writeln!(
         out,
-        "A Saltelli design over the {k} drawn keys: matrices A and B of N = {} rows and, for each key, A with that key's column from B, so {} × (k + 2) = {} runs per replicate, in {} independently scrambled replicates ({} runs per controller and cell). The first-order index S_i (Saltelli 2010) is the share of the output's variance that key i causes alone; the total index S_T,i (Jansen 1999) adds its interactions, so S_T,i ≈ 0 means the key can be fixed anywhere in its range without changing the output. Each is the mean over the replicates with a 95 % Student-t interval. No run is left out: a diverged run's output enters as the most a run that did not diverge can have (ub as e_fail = {} rad, the bound it crossed; each ISE as e_fail² T; the end-effector bound as e_fail √((l1 + l2)² + l2²)), so where runs diverge these indices mostly apportion the failures. Every index: [sensitivity.csv](sensitivity.csv); every run's role in the design (replicate, matrix, swapped key, row): the `design_*` columns of [instances.csv](instances.csv), enough to recompute them with SALib.\n",
+        "A Saltelli design over the {k} drawn keys: matrices A and B of N = {} rows and, for each key, A with that key's column from B, so {} × (k + 2) = {} runs per replicate, in {} independently scrambled replicates ({} runs per controller and cell). The first-order index S_i (Saltelli 2010) is the share of the output's variance that key i causes alone; the total index S_T,i (Jansen 1999) adds its interactions, so S_T,i ≈ 0 means the key can be fixed anywhere in its range without changing the output. Each is the mean over the replicates with a 95 % Student-t interval. No run is left out: a diverged run's output enters as the most a run that did not diverge can have (ub as e_fail = {} rad, the bound it crossed; each ISE as e_fail² T; the end-effector bound as e_fail √((l1 + l2)² + l2²)), so where runs diverge these indices mostly apportion the failures. Every index: [sensitivity.csv](sensitivity.csv); every run's role in the design (replicate, matrix, swapped key, row): the `design_*` columns of {}, enough to recompute them with SALib.\n",
         d.base,
         d.base,
         d.base as u64 * (k as u64 + 2),
         d.replicates,
         s.samples,
         s.sim_config().e_fail,
+        match res.table.file() {
+            Some(f) => format!("[{f}]({f})"),
+            None => "the per-run table (not kept here: the run was written with `--instances none`)".to_string(),
+        },
     )
     .ok();
     writeln!(out, "The statistics above pool every run of the design: each is drawn from the study's distributions, so the estimates are unbiased, but a row of A_B^i shares all but one parameter with the same row of A, so their intervals are narrower than the runs justify; the filtering section uses only the rows of A and B.\n").ok();

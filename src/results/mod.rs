@@ -3,9 +3,11 @@
 //! `study.toml`; `folder` marks and locks the folders the tool writes. Columns are named by the metric registry (`model::metrics::METRICS`) and
 //! read by name.
 
+pub mod columnar;
 pub mod folder;
 pub mod read;
 pub mod rows;
+pub mod saved;
 pub mod trace;
 pub mod write;
 

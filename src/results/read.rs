@@ -1,19 +1,18 @@
-//! Reads a results folder back: the resolved study, the manifest, `instances.csv` (by
-//! column name) and the saved linear stability, so that `mc-study report` rebuilds the
+//! Reads a results folder back: the resolved study, the manifest, its per-run table
+//! (`instances.csv` or `instances.parquet`, by column name; or, where it keeps none, the
+//! saved aggregates) and the saved linear stability, so that `mc-study report` rebuilds the
 //! report from saved results without simulating.
 
 use std::path::{Path, PathBuf};
 
-use super::rows::Tables;
+use super::rows::{Format, Tables};
+use super::saved::AGGREGATES;
 use super::{LINEAR_STABILITY, LinearStability};
 use crate::analysis::stream::{Aggregates, aggregate};
 use crate::model::TraceRow;
 use crate::results::write::worst_trace_file;
 use crate::study::jobs::Instances;
 use crate::study::{self, Study};
-
-/// The per-run table of a results or shard folder.
-pub const INSTANCES: &str = "instances.csv";
 
 /// A results folder that cannot be read back.
 #[derive(Debug, thiserror::Error)]
@@ -33,8 +32,10 @@ pub struct Results {
     pub dir: PathBuf,
     pub study: Study,
     /// What the report draws from the runs (`analysis::stream`), made in passes over
-    /// `instances.csv`.
+    /// the per-run table (or read from `aggregates.json` where the folder keeps none).
     pub agg: Aggregates,
+    /// The form of the folder's per-run table.
+    pub table: Format,
     pub manifest: serde_json::Value,
     pub linear: LinearStability,
     /// Per controller, the trace of its worst run (`worst/<controller>.csv`).
@@ -55,6 +56,34 @@ struct Folder {
     toml: String,
     study: Study,
     manifest: serde_json::Value,
+    table: Format,
+}
+
+/// The form of `dir`'s per-run table: which one of `instances.csv`, `instances.parquet`
+/// and (no table) `aggregates.json` it holds.
+fn table_of(dir: &Path) -> Result<Format, LoadError> {
+    let present: Vec<Format> = Format::ALL
+        .into_iter()
+        .filter(|f| dir.join(f.file().unwrap_or(AGGREGATES)).is_file())
+        .collect();
+    match present[..] {
+        [f] => Ok(f),
+        [] => Err(LoadError::NotResults(
+            dir.to_path_buf(),
+            "its per-run table (instances.csv or instances.parquet) or, written with --instances none, aggregates.json",
+        )),
+        _ => Err(LoadError::Bad(
+            dir.to_path_buf(),
+            format!(
+                "holds {}: a folder keeps one (the run wrote one; the others were copied in): remove the others",
+                present
+                    .iter()
+                    .map(|f| f.file().unwrap_or(AGGREGATES))
+                    .collect::<Vec<_>>()
+                    .join(" and ")
+            ),
+        )),
+    }
 }
 
 fn folder(dir: &Path) -> Result<Folder, LoadError> {
@@ -66,18 +95,29 @@ fn folder(dir: &Path) -> Result<Folder, LoadError> {
     }
     let toml = read(dir, "study.toml")?;
     let manifest_text = read(dir, "manifest.json")?;
-    if !dir.join(INSTANCES).is_file() {
-        return Err(LoadError::NotResults(dir.to_path_buf(), INSTANCES));
-    }
+    let table = table_of(dir)?;
     let study =
         study::validate::from_str(&dir.join("study.toml").display().to_string(), &toml, &[])?;
     let manifest: serde_json::Value = serde_json::from_str(&manifest_text)
         .map_err(|e| LoadError::Bad(dir.join("manifest.json"), e.to_string()))?;
     check_manifest(dir, &manifest, &toml, &study)?;
+    // Written since the table's form became a choice: it names the table the run wrote.
+    if let Some(named) = manifest.get("instances_table")
+        && named.as_str() != table.file()
+    {
+        return Err(LoadError::Bad(
+            dir.join("manifest.json"),
+            format!(
+                "names the per-run table {named}, but the folder holds {}: the folder was edited",
+                table.file().unwrap_or(AGGREGATES)
+            ),
+        ));
+    }
     Ok(Folder {
         toml,
         study,
         manifest,
+        table,
     })
 }
 
@@ -141,17 +181,21 @@ fn check_manifest(
     Ok(())
 }
 
-/// Loads `dir`, checking that `instances.csv` holds exactly the study's runs, in order,
-/// and aggregating them in passes over it (never holding them all).
+/// Loads `dir`, checking that its per-run table holds exactly the study's runs, in order,
+/// and aggregating them in passes over it (never holding them all); or, where the folder
+/// keeps no table, reading the aggregates it saved.
 pub fn load(dir: &Path) -> Result<Results, LoadError> {
     load_with(dir, None)
 }
 
 /// [`load`], with the aggregates of its runs where the caller has just made them from the
-/// same runs (a run or a merge, which wrote the folder): no pass over `instances.csv`.
+/// same runs (a run or a merge, which wrote the folder): no pass over its table.
 pub fn load_with(dir: &Path, agg: Option<Aggregates>) -> Result<Results, LoadError> {
     let Folder {
-        study, manifest, ..
+        study,
+        manifest,
+        table,
+        ..
     } = folder(dir)?;
     let lpath = dir.join(LINEAR_STABILITY);
     let linear: LinearStability = serde_json::from_str(&read(dir, LINEAR_STABILITY)?)
@@ -182,16 +226,13 @@ pub fn load_with(dir: &Path, agg: Option<Aggregates>) -> Result<Results, LoadErr
             ),
         ));
     }
-    let agg = match agg {
-        Some(a) => a,
-        None => {
-            let src = Tables::one(
-                &study,
-                dir.join(INSTANCES),
-                Instances::all(study.n_instances()),
-            );
+    let agg = match (agg, table.file()) {
+        (Some(a), _) => a,
+        (None, Some(name)) => {
+            let src = Tables::one(&study, dir.join(name), Instances::all(study.n_instances()));
             aggregate(&study, &src, |_, _| {})?
         }
+        (None, None) => super::saved::read(&dir.join(AGGREGATES), &study)?,
     };
     let mut worst_traces = Vec::new();
     for c in &study.controllers {
@@ -209,6 +250,7 @@ pub fn load_with(dir: &Path, agg: Option<Aggregates>) -> Result<Results, LoadErr
         dir: dir.to_path_buf(),
         study,
         agg,
+        table,
         manifest,
         linear,
         worst_traces,
@@ -218,6 +260,8 @@ pub fn load_with(dir: &Path, agg: Option<Aggregates>) -> Result<Results, LoadErr
 /// A shard folder written by `mc-study run --shard K/N`.
 pub struct Shard {
     pub dir: PathBuf,
+    /// Its per-run table.
+    pub table: PathBuf,
     pub toml: String,
     pub study: Study,
     pub manifest: serde_json::Value,
@@ -232,8 +276,15 @@ pub fn load_shard(dir: &Path) -> Result<Shard, LoadError> {
         toml,
         study,
         manifest,
+        table,
     } = folder(dir)?;
     let mpath = dir.join("manifest.json");
+    let Some(table) = table.file() else {
+        return Err(LoadError::Bad(
+            dir.to_path_buf(),
+            "keeps no per-run table (aggregates.json only): it is a results folder, not a shard, and cannot be merged".into(),
+        ));
+    };
     let field = |k: &str| {
         manifest["shard"][k].as_u64().ok_or_else(|| {
             LoadError::Bad(
@@ -254,6 +305,7 @@ pub fn load_shard(dir: &Path) -> Result<Shard, LoadError> {
     }
     Ok(Shard {
         dir: dir.to_path_buf(),
+        table: dir.join(table),
         toml,
         study,
         manifest,

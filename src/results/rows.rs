@@ -1,10 +1,13 @@
-//! Per-run tables (`instances.csv`, a shard's, a checkpoint's chunks) written and read one
-//! instance at a time, and [`Tables`]: a study's runs spread over such tables, read back
-//! in instance order as an `analysis::stream` source, never held whole.
+//! Per-run tables (`instances.csv` or `instances.parquet`, a shard's, a checkpoint's
+//! chunks) written and read one instance at a time, and [`Tables`]: a study's runs spread
+//! over such tables, read back in instance order as an `analysis::stream` source, never
+//! held whole. Both formats go through a row's CSV text (`csv::StringRecord`), checked and
+//! copied the same way; `columnar` maps it to and from Parquet's typed columns.
 
-use std::io::{Read, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
+use super::columnar::{ParquetRows, ParquetWriter};
 use super::read::LoadError;
 use super::write::{value_cells, value_columns};
 use crate::analysis::stream::RunSource;
@@ -12,6 +15,49 @@ use crate::model::Metrics;
 use crate::model::metrics::{Kind, METRICS};
 use crate::study::Study;
 use crate::study::jobs::Instances;
+
+/// The form of a results folder's per-run table (`--instances`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Format {
+    /// `instances.csv`.
+    Csv,
+    /// `instances.parquet` (Apache Parquet, Snappy-compressed).
+    Parquet,
+    /// No per-run table: the aggregates are saved instead (`aggregates.json`).
+    None,
+}
+
+impl Format {
+    /// Every form, in the order a folder is searched for its table.
+    pub const ALL: [Format; 3] = [Format::Csv, Format::Parquet, Format::None];
+
+    /// The table's file name in a results or shard folder (`None` for [`Format::None`]).
+    pub fn file(self) -> Option<&'static str> {
+        match self {
+            Format::Csv => Some("instances.csv"),
+            Format::Parquet => Some("instances.parquet"),
+            Format::None => None,
+        }
+    }
+
+    /// As `--instances` and the manifest name it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Format::Csv => "csv",
+            Format::Parquet => "parquet",
+            Format::None => "none",
+        }
+    }
+
+    /// The form of the table at `path`, by its extension.
+    pub fn of_path(path: &Path) -> Format {
+        match path.extension().and_then(|e| e.to_str()) {
+            Some("parquet") => Format::Parquet,
+            _ => Format::Csv,
+        }
+    }
+}
 
 /// The columns of a per-run table.
 pub fn header(study: &Study) -> Vec<String> {
@@ -25,16 +71,40 @@ pub fn header(study: &Study) -> Vec<String> {
 }
 
 /// Writes a per-run table, instance after instance.
-pub struct RowWriter<'a, W: Write> {
+pub struct RowWriter<'a, W: Write + Send> {
     study: &'a Study,
-    w: csv::Writer<W>,
+    sink: Sink<W>,
+    rec: csv::StringRecord,
 }
 
-impl<'a, W: Write> RowWriter<'a, W> {
-    pub fn new(study: &'a Study, w: W) -> std::io::Result<Self> {
-        let mut w = csv::Writer::from_writer(w);
-        w.write_record(header(study))?;
-        Ok(RowWriter { study, w })
+enum Sink<W: Write + Send> {
+    Csv(csv::Writer<W>),
+    Parquet(ParquetWriter<W>),
+}
+
+impl<'a, W: Write + Send> RowWriter<'a, W> {
+    /// A table in `format` (CSV or Parquet) written to `w`.
+    pub fn new(study: &'a Study, format: Format, w: W) -> std::io::Result<Self> {
+        let sink = match format {
+            Format::Parquet => Sink::Parquet(ParquetWriter::new(study, w)?),
+            _ => {
+                let mut w = csv::Writer::from_writer(w);
+                w.write_record(header(study))?;
+                Sink::Csv(w)
+            }
+        };
+        Ok(RowWriter {
+            study,
+            sink,
+            rec: csv::StringRecord::new(),
+        })
+    }
+
+    fn put(&mut self, rec: &csv::StringRecord) -> std::io::Result<()> {
+        match &mut self.sink {
+            Sink::Csv(w) => Ok(w.write_record(rec)?),
+            Sink::Parquet(w) => w.push(rec),
+        }
     }
 
     /// The rows of instance `i`: `runs` holds its run with each controller, in order.
@@ -42,32 +112,39 @@ impl<'a, W: Write> RowWriter<'a, W> {
         let s = self.study;
         let (cell, sample) = (s.cell_of(i), s.sample_of(i));
         let values = value_cells(s, cell, sample);
+        let mut rec = std::mem::take(&mut self.rec);
         for (c, m) in s.controllers.iter().zip(runs) {
-            let mut row = vec![
-                i.to_string(),
-                cell.to_string(),
-                sample.to_string(),
-                c.name().to_string(),
-            ];
-            row.extend(values.iter().cloned());
-            row.extend(METRICS.iter().map(|d| d.cell(m)));
-            self.w.write_record(&row)?;
+            rec.clear();
+            rec.push_field(&i.to_string());
+            rec.push_field(&cell.to_string());
+            rec.push_field(&sample.to_string());
+            rec.push_field(c.name());
+            for v in &values {
+                rec.push_field(v);
+            }
+            for d in &METRICS {
+                rec.push_field(&d.cell(m));
+            }
+            self.put(&rec)?;
         }
+        self.rec = rec;
         Ok(())
     }
 
     /// Rows as read from another per-run table of the same study (`RowReader::rows`),
     /// written as they are: the text this writer would make of them.
     pub fn copy(&mut self, rows: &[csv::StringRecord]) -> std::io::Result<()> {
-        for r in rows {
-            self.w.write_record(r)?;
-        }
-        Ok(())
+        rows.iter().try_for_each(|r| self.put(r))
     }
 
-    pub fn finish(mut self) -> std::io::Result<W> {
-        self.w.flush()?;
-        self.w.into_inner().map_err(|e| e.into_error())
+    pub fn finish(self) -> std::io::Result<W> {
+        match self.sink {
+            Sink::Csv(mut w) => {
+                w.flush()?;
+                w.into_inner().map_err(|e| e.into_error())
+            }
+            Sink::Parquet(w) => w.finish(),
+        }
     }
 }
 
@@ -75,11 +152,12 @@ impl<'a, W: Write> RowWriter<'a, W> {
 const TOO_MANY_ROWS: &str =
     "more rows than this folder's share of the study: the table does not match study.toml";
 
-/// Reads a per-run table that must hold exactly the runs of `instances`, in order, each
-/// with every controller of the study, instance after instance.
-pub struct RowReader<R: Read> {
+/// Reads a per-run table (CSV or Parquet, by its extension) that must hold exactly the
+/// runs of `instances`, in order, each with every controller of the study, instance after
+/// instance.
+pub struct RowReader {
     path: PathBuf,
-    rd: csv::Reader<R>,
+    src: Source,
     head: csv::StringRecord,
     rec: csv::StringRecord,
     /// The last instance's rows, as read.
@@ -93,32 +171,41 @@ pub struct RowReader<R: Read> {
     instances: Instances,
     /// Instances read so far.
     k: u64,
+    /// The CSV line (or the Parquet row, from 1) last read.
     line: u64,
 }
 
-impl RowReader<std::io::BufReader<std::fs::File>> {
+enum Source {
+    Csv(csv::Reader<std::io::BufReader<std::fs::File>>),
+    Parquet(Box<ParquetRows>),
+}
+
+impl RowReader {
     /// Opens the table at `path`.
     pub fn open(path: &Path, study: &Study, instances: Instances) -> Result<Self, LoadError> {
         let f = std::fs::File::open(path).map_err(|e| LoadError::Io(path.to_path_buf(), e))?;
-        RowReader::new(
-            path,
-            std::io::BufReader::with_capacity(1 << 16, f),
-            study,
-            instances,
-        )
-    }
-}
-
-impl<R: Read> RowReader<R> {
-    /// Reads the header of the table `r` (named `path` in errors).
-    pub fn new(path: &Path, r: R, study: &Study, instances: Instances) -> Result<Self, LoadError> {
-        let bad = |msg: String| LoadError::Bad(path.to_path_buf(), format!("line 1: {msg}"));
-        let mut rd = csv::Reader::from_reader(r);
-        let head = rd.headers().map_err(|e| bad(e.to_string()))?.clone();
+        let bad = |msg: String| LoadError::Bad(path.to_path_buf(), msg);
+        let (src, head, line) = match Format::of_path(path) {
+            Format::Parquet => {
+                drop(f);
+                let p = ParquetRows::open(path, study).map_err(bad)?;
+                let head = p.header();
+                (Source::Parquet(Box::new(p)), head, 0)
+            }
+            _ => {
+                let mut rd =
+                    csv::Reader::from_reader(std::io::BufReader::with_capacity(1 << 16, f));
+                let head = rd
+                    .headers()
+                    .map_err(|e| bad(format!("line 1: {e}")))?
+                    .clone();
+                (Source::Csv(rd), head, 1)
+            }
+        };
         let col = |name: &str| {
             head.iter()
                 .position(|h| h == name)
-                .ok_or_else(|| bad(format!("no column `{name}`")))
+                .ok_or_else(|| bad(format!("line 1: no column `{name}`")))
         };
         let metric_cols = METRICS
             .iter()
@@ -135,18 +222,44 @@ impl<R: Read> RowReader<R> {
             metric_cols,
             checked_cols,
             head,
-            rd,
+            src,
             rec: csv::StringRecord::new(),
             rows: Vec::new(),
             duration: study.nominal.get(crate::study::P::DURATION),
             instances,
             k: 0,
-            line: 1,
+            line,
         })
     }
 
+    /// Reads the next row into `self.rec`; `false` after the last.
+    fn read(&mut self) -> Result<bool, LoadError> {
+        let more = match &mut self.src {
+            Source::Csv(rd) => match rd.read_record(&mut self.rec) {
+                Ok(more) => {
+                    self.line += 1;
+                    if let Some(p) = self.rec.position() {
+                        self.line = p.line();
+                    }
+                    more
+                }
+                Err(e) => return Err(self.bad(e.to_string())),
+            },
+            Source::Parquet(p) => {
+                let more = p.read_record(&mut self.rec);
+                self.line = p.row + u64::from(more.is_err());
+                more.map_err(|e| self.bad(e))?
+            }
+        };
+        Ok(more)
+    }
+
     fn bad(&self, msg: String) -> LoadError {
-        LoadError::Bad(self.path.clone(), format!("line {}: {msg}", self.line))
+        let at = match self.src {
+            Source::Csv(_) => "line",
+            Source::Parquet(_) => "row",
+        };
+        LoadError::Bad(self.path.clone(), format!("{at} {}: {msg}", self.line))
     }
 
     /// Reads the runs of the next instance into `out` and returns the instance. With
@@ -165,12 +278,7 @@ impl<R: Read> RowReader<R> {
         let want_i = self.instances.get(self.k);
         let mut expect: Option<Vec<String>> = None;
         for (ci, c) in study.controllers.iter().enumerate() {
-            let more = self
-                .rd
-                .read_record(&mut self.rec)
-                .map_err(|e| self.bad(e.to_string()))?;
-            self.line += 1;
-            if !more {
+            if !self.read()? {
                 let runs = self.k * nc + ci as u64;
                 return Err(LoadError::Bad(
                     self.path.clone(),
@@ -179,9 +287,6 @@ impl<R: Read> RowReader<R> {
                         self.instances.len * nc
                     ),
                 ));
-            }
-            if let Some(p) = self.rec.position() {
-                self.line = p.line();
             }
             let want_c = c.name();
             if self.rec.get(self.instance_col) != Some(&want_i.to_string())
@@ -235,12 +340,7 @@ impl<R: Read> RowReader<R> {
                 self.k, self.instances.len
             )));
         }
-        let more = self
-            .rd
-            .read_record(&mut self.rec)
-            .map_err(|e| self.bad(e.to_string()))?;
-        if more {
-            self.line += 1;
+        if self.read()? {
             return Err(self.bad(TOO_MANY_ROWS.into()));
         }
         Ok(())

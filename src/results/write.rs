@@ -9,8 +9,8 @@ use anyhow::Context;
 use serde::Serialize;
 
 pub use super::folder::Kind;
-use super::read::INSTANCES;
-use super::rows::{Copying, RowWriter, Tables};
+use super::rows::{Copying, Format, RowWriter, Tables};
+use super::saved::AGGREGATES;
 use super::{LINEAR_STABILITY, LinearStability};
 use crate::analysis::aggregate::CellSummary;
 use crate::analysis::stats::QUANTILES;
@@ -41,6 +41,8 @@ pub struct RunInfo {
     pub copied_runs: u64,
     /// The machines that integrated the runs (one; a merge's distinct shard machines).
     pub machines: Vec<Machine>,
+    /// The form of the per-run table the folder keeps (`--instances`).
+    pub table: Format,
 }
 
 /// The machine a run ran on, as far as the program can tell.
@@ -135,9 +137,9 @@ pub fn write_instances(
     study: &Study,
     instances: &[u64],
     metrics: &[Metrics],
-    w: impl Write,
+    w: impl Write + Send,
 ) -> std::io::Result<()> {
-    let mut w = RowWriter::new(study, w)?;
+    let mut w = RowWriter::new(study, Format::Csv, w)?;
     let nc = study.controllers.len();
     for (k, &i) in instances.iter().enumerate() {
         w.write(i, &metrics[k * nc..(k + 1) * nc])?;
@@ -451,6 +453,7 @@ fn manifest(study: &Study, run: &RunInfo) -> serde_json::Value {
             "instance_steps_per_s": run.instance_steps_per_s,
             "copied_runs": run.copied_runs,
             "machines": run.machines,
+            "instances_table": run.table.file(),
             "study_file": study.path,
             "study_resolved": study.resolved,
     })
@@ -515,17 +518,26 @@ fn write_worst(
     w.flush()
 }
 
-/// Writes `src`'s rows to `dir/instances.csv` as a pass reads them, copied as read (the
-/// same writer made them: checkpoint chunks, shards), with `pass` doing the reading (and
-/// whatever else it does with the runs) through the [`Copying`] source it is given.
+/// Writes `src`'s rows to `dir`'s per-run table in `format` (none for
+/// [`Format::None`]) as a pass reads them, copied as read (the same writer made them:
+/// checkpoint chunks, shards), with `pass` doing the reading (and whatever else it does
+/// with the runs) through the [`Copying`] source it is given.
 fn write_rows<T>(
     study: &Study,
     dir: &Path,
+    format: Format,
     src: &Tables,
     pass: impl FnOnce(&Copying) -> Result<T, WriteError>,
 ) -> Result<T, WriteError> {
-    let p = dir.join(INSTANCES);
-    let mut w = RowWriter::new(study, create(dir, INSTANCES)?).map_err(io(&p))?;
+    let Some(name) = format.file() else {
+        let mut sink = |_: &[csv::StringRecord]| {};
+        return pass(&Copying {
+            tables: src,
+            rows: std::cell::RefCell::new(&mut sink),
+        });
+    };
+    let p = dir.join(name);
+    let mut w = RowWriter::new(study, format, create(dir, name)?).map_err(io(&p))?;
     let mut failed = None;
     let mut sink = |rows: &[csv::StringRecord]| {
         if failed.is_none()
@@ -542,7 +554,7 @@ fn write_rows<T>(
     if let Some(e) = failed {
         return Err(io(&p)(e));
     }
-    w.finish().map_err(io(&p))?;
+    w.finish().map_err(io(&p))?.flush().map_err(io(&p))?;
     Ok(value)
 }
 
@@ -558,7 +570,15 @@ pub fn write_all(
     force: bool,
 ) -> Result<Aggregates, WriteError> {
     atomic_dir(out, force, Kind::Results, |tmp| {
-        let agg = write_rows(study, tmp, src, |c| Ok(aggregate(study, c, |_, _| {})?))?;
+        let agg = write_rows(study, tmp, run.table, src, |c| {
+            Ok(aggregate(study, c, |_, _| {})?)
+        })?;
+        if run.table == Format::None {
+            let p = tmp.join(AGGREGATES);
+            let mut f = create(tmp, AGGREGATES)?;
+            crate::results::saved::write(study, &agg, &mut f).map_err(|e| io(&p)(e.into()))?;
+            f.flush().map_err(io(&p))?;
+        }
         let derived = derive(&agg).map_err(WriteError::Derive)?;
         write_worst(
             study,
@@ -622,7 +642,9 @@ pub fn write_shard(
     force: bool,
 ) -> Result<(), WriteError> {
     atomic_dir(out, force, Kind::Shard, |tmp| {
-        write_rows(study, tmp, src, |c| Ok(c.pass(true, &mut |_, _| {})?))?;
+        write_rows(study, tmp, run.table, src, |c| {
+            Ok(c.pass(true, &mut |_, _| {})?)
+        })?;
         let inst = study.shard_instances(shard.0, shard.1);
         let mut m = manifest(study, run);
         m["shard"] =

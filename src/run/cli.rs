@@ -38,6 +38,10 @@ pub enum Cmd {
         /// The merged results folder to write.
         #[arg(long)]
         out: PathBuf,
+        /// The merged folder's per-run table: csv, parquet or none (as `run --instances`;
+        /// default: the form the shards have, csv where they differ).
+        #[arg(long, value_enum)]
+        instances: Option<crate::results::rows::Format>,
         /// Replace an existing output folder.
         #[arg(long)]
         force: bool,

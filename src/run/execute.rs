@@ -171,7 +171,9 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
     let wall = t0.elapsed().as_secs_f64();
     progress.finish();
     let rate = (ran_jobs.max(1) * s.steps_per_job()) as f64 / wall.max(1e-9);
-    let info = p.engine.run_info(started, wall, rate, repeats.copied);
+    let info = p
+        .engine
+        .run_info(started, wall, rate, repeats.copied, args.instances);
     // The chunks, read back in instance order as the folder is written (never held whole).
     let runs = partial.runs(s, p.instances, chunks.len());
     if let Some((k, n)) = p.shard {

@@ -6,21 +6,30 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Result;
 
-use crate::results::read::{INSTANCES, LoadError, Shard, load_shard};
-use crate::results::rows::Tables;
+use crate::results::read::{LoadError, Shard, load_shard};
+use crate::results::rows::{Format, Tables};
 use crate::results::write::{self, Machine, RunInfo};
 use crate::study::Study;
 use crate::study::jobs::Instances;
 
-/// Merges `dirs` into `out` and draws its report.
-pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<()> {
+/// Merges `dirs` into `out`, its per-run table in `table` (default: the shards' form, CSV
+/// where they differ), and draws its report.
+pub fn merge(dirs: &[PathBuf], out: &Path, table: Option<Format>, force: bool) -> Result<()> {
     let (s, paths, manifests) = assemble(dirs)?;
+    let table = table.unwrap_or_else(|| {
+        let of = |p: &PathBuf| Format::of_path(p);
+        if paths.iter().all(|p| of(p) == of(&paths[0])) {
+            of(&paths[0])
+        } else {
+            Format::Csv
+        }
+    });
     // Instance i is row i div n of shard i mod n (`Study::shard_instances`): the shards
     // read interleaved give every instance in order, none held whole.
     let runs = Tables::interleaved(&s, Instances::all(s.n_instances()), paths);
     write::check_out(out, force, write::Kind::Results)?;
     let _lock = crate::results::folder::Lock::take(out)?;
-    let info = merged_info(&s, &manifests);
+    let info = merged_info(&s, &manifests, table);
     // The worst runs are traced again on the engine the shards ran on.
     let on_gpu = manifests
         .iter()
@@ -45,7 +54,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<()> {
 
 /// The merged run's manifest: wall times and copied runs summed, backends listed, the
 /// earliest start, the rate over the integrated runs.
-pub fn merged_info(s: &Study, manifests: &[serde_json::Value]) -> RunInfo {
+pub fn merged_info(s: &Study, manifests: &[serde_json::Value], table: Format) -> RunInfo {
     let get = |k: &str| {
         manifests
             .iter()
@@ -81,6 +90,7 @@ pub fn merged_info(s: &Study, manifests: &[serde_json::Value]) -> RunInfo {
         wall_s: wall,
         instance_steps_per_s: ((s.n_jobs() - copied) * s.steps_per_job()) as f64 / wall.max(1e-9),
         copied_runs: copied,
+        table,
         machines: {
             let mut all: Vec<Machine> = Vec::new();
             for m in manifests {
@@ -98,7 +108,7 @@ pub fn merged_info(s: &Study, manifests: &[serde_json::Value]) -> RunInfo {
 }
 
 /// Checks that shard folders come from one study and cover every instance exactly once;
-/// returns the study, each shard's `instances.csv` by shard index, and the manifests.
+/// returns the study, each shard's per-run table by shard index, and the manifests.
 /// Their rows are checked as the merge reads them.
 pub fn assemble(
     dirs: &[PathBuf],
@@ -157,7 +167,7 @@ pub fn assemble(
     let study = first.study.clone();
     let paths = by_index
         .iter()
-        .map(|s| s.expect("checked").dir.join(INSTANCES))
+        .map(|s| s.expect("checked").table.clone())
         .collect();
     Ok((
         study,

@@ -69,7 +69,14 @@ impl Engine {
         matches!(self, Engine::Gpu(g) if !g.software)
     }
     /// The manifest's description of a run on this engine.
-    pub fn run_info(&self, started_unix_s: u64, wall_s: f64, rate: f64, copied: u64) -> RunInfo {
+    pub fn run_info(
+        &self,
+        started_unix_s: u64,
+        wall_s: f64,
+        rate: f64,
+        copied: u64,
+        table: crate::results::rows::Format,
+    ) -> RunInfo {
         let (backend, threads, precision) = match self {
             Engine::Cpu { threads } => ("cpu".to_string(), *threads, "f64"),
             Engine::Gpu(g) => (format!("gpu: {}", g.adapter), 1, "f32"),
@@ -85,6 +92,7 @@ impl Engine {
             wall_s,
             instance_steps_per_s: rate,
             copied_runs: copied,
+            table,
             machines: vec![crate::results::write::Machine::here(match self {
                 Engine::Cpu { .. } => None,
                 Engine::Gpu(g) => Some(g.adapter.clone()),

@@ -7,6 +7,7 @@ use anyhow::{Context, Result, bail};
 
 use super::{Backend, Engine};
 use crate::engine::gpu;
+use crate::results::rows::Format;
 use crate::study::{self, Study};
 
 /// What `mc-study run` was asked to do: its command-line flags, declared here once.
@@ -41,6 +42,12 @@ pub struct RunArgs {
     /// Instances per checkpointed chunk (default: about 1/100 of the run, at least 64).
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     pub chunk: Option<u64>,
+    /// The per-run table: `csv` (instances.csv), `parquet` (instances.parquet: typed,
+    /// compressed, about a third the size), or `none` (no per-run table; the cells,
+    /// summary and report are complete, and aggregates.json keeps what `mc-study report`
+    /// needs). A shard needs a table: csv or parquet.
+    #[arg(long, value_enum, default_value = "csv")]
+    pub instances: Format,
 }
 
 /// A run, planned.
@@ -65,6 +72,11 @@ pub fn plan(args: &RunArgs, env: &dyn Fn(&str) -> Option<String>) -> Result<Plan
         .as_deref()
         .map(|x| parse_shard(x, env))
         .transpose()?;
+    if shard.is_some() && args.instances == Format::None {
+        bail!(
+            "--instances none with --shard: a shard's runs are only kept in its per-run table, which `mc-study merge` reads; use --instances csv or parquet (the merge can then drop the table: mc-study merge ... --instances none)"
+        );
+    }
     let out = args.out.clone().unwrap_or_else(|| default_out(&s, shard));
     if let Some((_, n)) = shard
         && n > s.n_instances()
@@ -91,7 +103,7 @@ pub fn plan(args: &RunArgs, env: &dyn Fn(&str) -> Option<String>) -> Result<Plan
         crate::results::write::Kind::Results
     };
     crate::results::write::check_out(&out, args.force, kind)?;
-    check_disk(&out, &s, instances.len, args.resume)?;
+    check_disk(&out, &s, instances.len, args.instances, args.resume)?;
     let lock = crate::results::folder::Lock::take(&out)?;
     let engine = open_engine(&s, args.backend, args.adapter.as_deref(), args.threads)?;
     let default_chunk = default_chunk(
@@ -110,35 +122,60 @@ pub fn plan(args: &RunArgs, env: &dyn Fn(&str) -> Option<String>) -> Result<Plan
     })
 }
 
-/// About how many bytes a run's per-run tables take: its row of `instances.csv` (the
-/// instance's swept values and draws as the first instance has them, its metrics at the
-/// length they print, ~20 characters each) and as much again in the checkpoint while it
-/// runs.
-pub fn disk_bytes(s: &Study, instances: u64) -> u64 {
+/// About how many bytes a run's row of `instances.csv` (and of the checkpoint's chunks)
+/// takes: the instance's swept values and draws as the first instance has them, its
+/// metrics at the length they print, ~20 characters each.
+pub fn row_bytes(s: &Study) -> u64 {
     let values: usize = crate::results::write::value_cells(s, 0, 0)
         .iter()
         .map(|v| v.len() + 1)
         .sum();
-    let row = 40 + values + 20 * crate::model::metrics::METRICS.len();
-    2 * row as u64 * instances * s.controllers.len() as u64
+    (40 + values + 20 * crate::model::metrics::METRICS.len()) as u64
+}
+
+/// About how many bytes a run of `instances` needs on disk: its checkpoint's chunks (CSV)
+/// while it runs, none of them yet where it resumes (partly written already), and the
+/// final table in `format` (Parquet at most half the CSV; none for `none`).
+pub fn disk_bytes(s: &Study, instances: u64, format: Format, resume: bool) -> u64 {
+    let csv = row_bytes(s) * instances * s.controllers.len() as u64;
+    let table = match format {
+        Format::Csv => csv,
+        Format::Parquet => csv / 2,
+        Format::None => 0,
+    };
+    table + if resume { 0 } else { csv }
 }
 
 /// Refuses a run whose tables would not fit on the disk that `out` is on (a run that fills
 /// it stops at the chunk where it does, resumable once there is room, but hours may be lost
-/// to learn it). A resumed run's checkpoint is partly written already: it needs at least
-/// the final table's half.
-fn check_disk(out: &std::path::Path, s: &Study, instances: u64, resume: bool) -> Result<()> {
-    let need = disk_bytes(s, instances) / if resume { 2 } else { 1 };
+/// to learn it).
+fn check_disk(
+    out: &std::path::Path,
+    s: &Study,
+    instances: u64,
+    format: Format,
+    resume: bool,
+) -> Result<()> {
+    let need = disk_bytes(s, instances, format, resume);
     let Some(free) = free_bytes(out) else {
         return Ok(());
     };
     if need > free {
         let gb = |b: u64| b as f64 / 1e9;
+        let table = match format.file() {
+            Some(f) => format!(
+                "its {} runs' rows in {f}, and the checkpoint's while it runs",
+                instances * s.controllers.len() as u64
+            ),
+            None => format!(
+                "its {} runs' rows in the checkpoint while it runs",
+                instances * s.controllers.len() as u64
+            ),
+        };
         bail!(
-            "the run needs about {:.1} GB on the disk of {} (its {} runs' rows in instances.csv, and as much again in the checkpoint while it runs), but {:.1} GB are free: free space, choose another --out, or run fewer samples (or shards on other machines: --shard K/N)",
+            "the run needs about {:.1} GB on the disk of {} ({table}), but {:.1} GB are free: free space, choose another --out, or run fewer samples (or shards on other machines: --shard K/N)",
             gb(need),
             out.display(),
-            instances * s.controllers.len() as u64,
             gb(free)
         );
     }
@@ -248,6 +285,9 @@ pub fn resume_command(args: &RunArgs) -> String {
     }
     if let Some(sh) = args.shard.as_ref() {
         again.push_str(&format!(" --shard {sh}"));
+    }
+    if args.instances != Format::Csv {
+        again.push_str(&format!(" --instances {}", args.instances.name()));
     }
     // The run was replacing an earlier results folder, which is still there.
     if args.force {

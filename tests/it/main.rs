@@ -20,5 +20,6 @@ mod shard_checks;
 mod stability_checks;
 mod stats_checks;
 mod study_errors;
+mod table_checks;
 mod tamper_checks;
 mod verdict_checks;

@@ -1,6 +1,7 @@
 //! Interruption and resumption: Ctrl-C (SIGINT) stops after the running chunk and says how
 //! to resume; SIGKILL at any point leaves only whole chunks; `--resume` ends with exactly
-//! the `instances.csv` of an uninterrupted run, and refuses a changed study.
+//! the per-run table (`instances.csv`, or `instances.parquet`) of an uninterrupted run, and
+//! refuses a changed study.
 
 use std::path::Path;
 use std::process::Stdio;
@@ -23,8 +24,9 @@ fn chunks(partial: &Path) -> usize {
     })
 }
 
-/// Starts a run and waits until `k` chunks are saved; returns the child.
-fn start_and_wait(study: &Path, out: &Path, k: usize) -> std::process::Child {
+/// Starts a run (with `more` arguments) and waits until `k` chunks are saved; returns
+/// the child.
+fn start_and_wait(study: &Path, out: &Path, k: usize, more: &[&str]) -> std::process::Child {
     let child = bin()
         .args([
             "run",
@@ -36,6 +38,7 @@ fn start_and_wait(study: &Path, out: &Path, k: usize) -> std::process::Child {
             "--threads",
             "2",
         ])
+        .args(more)
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
@@ -52,25 +55,37 @@ fn start_and_wait(study: &Path, out: &Path, k: usize) -> std::process::Child {
     child
 }
 
-fn reference(dir: &Path, study: &Path) -> Vec<u8> {
+/// The per-run table of an uninterrupted run, written as `table` ("csv", "parquet").
+fn reference(dir: &Path, study: &Path, table: &str) -> Vec<u8> {
     let out = dir.join("full");
     let o = run(&[
         "run",
         study.to_str().unwrap(),
         "--out",
         out.to_str().unwrap(),
+        "--instances",
+        table,
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    std::fs::read(out.join("instances.csv")).unwrap()
+    std::fs::read(out.join(format!("instances.{table}"))).unwrap()
 }
 
 #[test]
 fn ctrl_c_stops_after_the_chunk_and_resume_completes_identically() {
+    ctrl_c_and_resume("csv");
+}
+
+#[test]
+fn ctrl_c_and_resume_complete_identically_with_a_parquet_table() {
+    ctrl_c_and_resume("parquet");
+}
+
+fn ctrl_c_and_resume(table: &str) {
     let dir = tempfile::tempdir().unwrap();
     let p = write(dir.path(), "rs.toml", STUDY);
-    let want = reference(dir.path(), &p);
+    let want = reference(dir.path(), &p, table);
     let out = dir.path().join("int");
-    let child = start_and_wait(&p, &out, 2);
+    let child = start_and_wait(&p, &out, 2, &["--instances", table]);
     let ok = std::process::Command::new("kill")
         .args(["-INT", &child.id().to_string()])
         .status()
@@ -109,12 +124,20 @@ fn ctrl_c_stops_after_the_chunk_and_resume_completes_identically() {
         .trim()
         .to_string();
     assert!(!again.contains("--chunk"), "{again}");
+    // It names the table's form where it is not the default.
+    assert_eq!(
+        again.contains(&format!("--instances {table}")),
+        table != "csv",
+        "{again}"
+    );
     let o = run(&[
         "run",
         p.to_str().unwrap(),
         "--out",
         out.to_str().unwrap(),
         "--resume",
+        "--instances",
+        table,
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     // It says where it continues: the chunks saved before the interruption.
@@ -132,7 +155,10 @@ fn ctrl_c_stops_after_the_chunk_and_resume_completes_identically() {
         )) && resumed.contains(&format!(": {saved} of ")),
         "{resumed}"
     );
-    assert_eq!(std::fs::read(out.join("instances.csv")).unwrap(), want);
+    assert_eq!(
+        std::fs::read(out.join(format!("instances.{table}"))).unwrap(),
+        want
+    );
     assert!(
         !dir.path().join("int.partial").exists(),
         "the checkpoint is removed at the end"
@@ -143,10 +169,10 @@ fn ctrl_c_stops_after_the_chunk_and_resume_completes_identically() {
 fn sigkill_at_several_points_loses_only_the_running_chunk() {
     let dir = tempfile::tempdir().unwrap();
     let p = write(dir.path(), "rs.toml", STUDY);
-    let want = reference(dir.path(), &p);
+    let want = reference(dir.path(), &p, "csv");
     for (i, k) in [1usize, 4, 9].into_iter().enumerate() {
         let out = dir.path().join(format!("k{i}"));
-        let mut child = start_and_wait(&p, &out, k);
+        let mut child = start_and_wait(&p, &out, k, &[]);
         child.kill().unwrap();
         child.wait().unwrap();
         let partial = dir.path().join(format!("k{i}.partial"));
@@ -190,7 +216,7 @@ fn resume_refuses_a_changed_study_and_a_missing_checkpoint() {
     ]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("nothing to resume"), "{}", stderr(&o));
-    let mut child = start_and_wait(&p, &out, 1);
+    let mut child = start_and_wait(&p, &out, 1, &[]);
     child.kill().unwrap();
     child.wait().unwrap();
     let o = run(&[

@@ -119,7 +119,7 @@ fn peak_memory_does_not_grow_with_the_runs() {
         &["study.samples=2000".to_string()],
     )
     .unwrap();
-    let est = mc_study::run::plan::disk_bytes(&s, s.n_instances()) as f64 / 2.0;
+    let est = (mc_study::run::plan::row_bytes(&s) * s.n_jobs()) as f64;
     let ratio = est / bytes as f64;
     assert!(
         (0.8..1.5).contains(&ratio),
@@ -139,6 +139,7 @@ fn args(study: &Path, out: &Path) -> RunArgs {
         shard: None,
         resume: false,
         chunk: Some(4),
+        instances: mc_study::results::rows::Format::Csv,
     }
 }
 
@@ -217,6 +218,7 @@ fn merged_manifests_add_up() {
             m(2.5, 1, "gpu: x", 90),
             m(1.0, 0, "cpu", 95),
         ],
+        mc_study::results::rows::Format::Csv,
     );
     assert_eq!(info.wall_s, 5.0);
     assert_eq!(info.copied_runs, 3);
