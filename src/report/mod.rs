@@ -1,8 +1,9 @@
 //! Reads a results folder's data and draws: `page` writes `report.md` with its charts
-//! (`plots`), `stability` the folder of `mc-study stability` and the ρ charts. It takes
+//! (`plots`) and `html` the same as one self-contained `report.html`, `stability` the folder of `mc-study stability` and the ρ charts. It takes
 //! aggregates from `analysis` and saved results from `results`; it never simulates or
 //! solves an eigenproblem.
 
+pub mod html;
 pub mod page;
 pub mod plots;
 pub mod stability;

@@ -345,7 +345,7 @@ fn generate_into(res: &Results, into: &Path) -> Result<(), String> {
         writeln!(md, "{}\n", s.description).ok();
     }
     writeln!(md, "## What was run\n").ok();
-    writeln!(md, "| | |\n|---|---|").ok();
+    writeln!(md, "| item | value |\n|---|---|").ok();
     for (k, v) in [
         ("study file", gm("study_file")),
         (
@@ -532,7 +532,8 @@ fn generate_into(res: &Results, into: &Path) -> Result<(), String> {
         None => "not kept (the run was written with `--instances none`), their aggregates in [aggregates.json](aggregates.json)".to_string(),
     }).ok();
     let path = dir.join("report.md");
-    std::fs::write(&path, md).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    std::fs::write(&path, &md).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    super::html::write(res, &md, dir)?;
     Ok(())
 }
 

@@ -375,7 +375,8 @@ pub fn atomic_dir<T>(
     Ok(value)
 }
 
-/// Replaces the report of the results folder `dir` (`report.md` and `charts/`): `fill`
+/// Replaces the report of the results folder `dir` (`report.md`, `report.html` and
+/// `charts/`): `fill`
 /// writes them into a temporary folder inside `dir`, and only then are they moved into
 /// place, so a report that fails leaves the old one whole. Only a folder the tool wrote
 /// is touched (the caller holds its lock). Returns the path of `report.md`.
@@ -407,6 +408,8 @@ pub fn replace_report(
             std::fs::rename(&charts, &old).with_context(|| ctx(&charts))?;
         }
         std::fs::rename(tmp.join("charts"), &charts).with_context(|| ctx(&charts))?;
+        std::fs::rename(tmp.join("report.html"), dir.join("report.html"))
+            .with_context(|| ctx(dir))?;
         std::fs::rename(tmp.join("report.md"), dir.join("report.md")).with_context(|| ctx(dir))
     })();
     if swap.is_err() && !charts.exists() && old.exists() {

@@ -95,6 +95,7 @@ fn run_writes_results_and_refuses_to_overwrite_without_force() {
             "instances.csv",
             "linear_stability.json",
             "manifest.json",
+            "report.html",
             "report.md",
             "study.toml",
             "summary.json",

@@ -1,5 +1,6 @@
 //! The one integration-test binary of mc-study, a module per concern.
 
+mod browser_checks;
 mod cli;
 mod common;
 mod determinism;

@@ -53,11 +53,14 @@ fn report_is_rebuilt_identically_from_the_saved_tables() {
         "{:?}",
         charts.iter().map(|c| &c.0).collect::<Vec<_>>()
     );
+    let html = std::fs::read(out.join("report.html")).unwrap();
     std::fs::remove_dir_all(out.join("charts")).unwrap();
     std::fs::remove_file(out.join("report.md")).unwrap();
+    std::fs::remove_file(out.join("report.html")).unwrap();
     let o = run(&["report", out.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(std::fs::read_to_string(out.join("report.md")).unwrap(), md);
+    assert_eq!(std::fs::read(out.join("report.html")).unwrap(), html);
     assert_eq!(
         files(&out.join("charts")),
         charts,
@@ -232,6 +235,11 @@ fn committed_reference_reports_are_current_and_complete() {
             files(&copy.join("charts")),
             files(&committed.join("charts")),
             "reference/{name}/charts are stale"
+        );
+        assert!(
+            std::fs::read(copy.join("report.html")).unwrap()
+                == std::fs::read(committed.join("report.html")).unwrap_or_default(),
+            "reference/{name}/report.html is stale: run `mc-study report reference/{name}` and commit"
         );
         let md = std::fs::read_to_string(committed.join("report.md")).unwrap();
         for part in md.split("](").skip(1) {

@@ -1,0 +1,611 @@
+//! `report.html`: the report as one self-contained page to open from the file system. It is
+//! `report.md` rendered (pulldown-cmark), every chart inlined as the SVG `page` drew beside
+//! its PNG, with what only a browser can add: the controllers' heatmaps side by side on one
+//! colour scale per statistic, each cell carrying its numbers in an SVG `<title>` (shown on
+//! hover, no script needed), every cell of the study in one sortable table, and headings
+//! with anchors and a table of contents. Styles and the few lines of script (sorting a
+//! table by a header) are inline: the page requests nothing.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use plotters::style::colors::colormaps::ViridisRGB;
+use pulldown_cmark::{CowStr, Event, HeadingLevel, Options, Parser, Tag, TagEnd};
+
+use crate::analysis::aggregate::{CellSummary, find};
+use crate::results::read::Results;
+use crate::study::Study;
+
+/// The most cells the page's table of every cell lists (beyond: `cells.csv`).
+pub const TABLE_CELLS: usize = 5000;
+
+const STYLE: &str = r#"
+:root { color-scheme: light; }
+body { font: 15px/1.5 system-ui, -apple-system, "Segoe UI", Roboto, "DejaVu Sans", sans-serif; color: #1a1a1a; background: #fff; margin: 0; }
+main { max-width: 1100px; margin: 0 auto; padding: 1rem 1.25rem 4rem; }
+h1 { font-size: 1.7rem; margin: 0.5rem 0 1rem; }
+h2 { font-size: 1.35rem; margin-top: 2.2rem; border-bottom: 1px solid #ddd; padding-bottom: 0.2rem; }
+h3 { font-size: 1.1rem; margin-top: 1.6rem; }
+a { color: #0b57a4; }
+code { font: 13px/1.4 ui-monospace, "DejaVu Sans Mono", monospace; background: #f3f3f3; padding: 0 0.2em; border-radius: 3px; overflow-wrap: anywhere; }
+.table-wrap { overflow-x: auto; margin: 0.8rem 0; }
+table { border-collapse: collapse; font-size: 13px; }
+th, td { border: 1px solid #d0d0d0; padding: 0.25rem 0.5rem; text-align: left; vertical-align: top; }
+th { background: #f0f0f0; position: sticky; top: 0; }
+th[aria-sort] { cursor: pointer; }
+th[aria-sort]::after { content: " \2195"; color: #777; }
+th[aria-sort="ascending"]::after { content: " \2191"; color: #000; }
+th[aria-sort="descending"]::after { content: " \2193"; color: #000; }
+tbody tr:nth-child(even) { background: #fafafa; }
+figure { margin: 1rem 0; overflow-x: auto; }
+figure svg { display: block; max-width: none; height: auto; }
+figcaption { font-size: 13px; color: #444; margin-top: 0.3rem; }
+nav.toc { background: #f7f7f7; border: 1px solid #e2e2e2; padding: 0.5rem 1rem; font-size: 14px; }
+nav.toc ol { margin: 0.2rem 0; padding-left: 1.4rem; }
+.side { display: flex; flex-wrap: wrap; gap: 1rem; align-items: flex-start; }
+.note { font-size: 13px; color: #444; }
+@media print {
+  body { font-size: 11pt; }
+  main { max-width: none; padding: 0; }
+  nav.toc { display: none; }
+  figure, table, .side { break-inside: avoid; }
+  th { position: static; }
+  a { color: inherit; }
+}
+"#;
+
+/// Sorts a table by the column of a clicked header: numbers (the leading number of a
+/// cell such as `0.0230 [0.0211, 0.0263]`; `∞` above all; `–` below) or text.
+const SCRIPT: &str = r#"
+(function () {
+  function key(t) {
+    t = t.trim();
+    if (t.indexOf("\u221e") === 0) return Infinity;
+    var m = t.match(/^-?\d+(\.\d+)?(e[-+]?\d+)?/i);
+    return m ? parseFloat(m[0]) : null;
+  }
+  document.querySelectorAll("table.sortable").forEach(function (table) {
+    var heads = table.querySelectorAll("thead th");
+    var named = Array.prototype.some.call(heads, function (h) { return h.textContent.trim() !== ""; });
+    if (!named || !table.tBodies.length || table.tBodies[0].rows.length < 2) return;
+    heads.forEach(function (th, col) {
+      th.setAttribute("aria-sort", "none");
+      th.tabIndex = 0;
+      function sort() {
+        var asc = th.getAttribute("aria-sort") !== "ascending";
+        heads.forEach(function (h) { h.setAttribute("aria-sort", "none"); });
+        th.setAttribute("aria-sort", asc ? "ascending" : "descending");
+        var body = table.tBodies[0];
+        var rows = Array.prototype.slice.call(body.rows);
+        rows.sort(function (a, b) {
+          var x = a.cells[col].textContent, y = b.cells[col].textContent;
+          var p = key(x), q = key(y), r;
+          if (p !== null && q !== null) r = p < q ? -1 : p > q ? 1 : 0;
+          else if (p !== null) r = -1;
+          else if (q !== null) r = 1;
+          else r = x.localeCompare(y);
+          return asc ? r : -r;
+        });
+        rows.forEach(function (row) { body.appendChild(row); });
+      }
+      th.addEventListener("click", sort);
+      th.addEventListener("keydown", function (e) { if (e.key === "Enter" || e.key === " ") { e.preventDefault(); sort(); } });
+    });
+  });
+})();
+"#;
+
+fn esc(s: &str) -> String {
+    let mut o = String::with_capacity(s.len());
+    for ch in s.chars() {
+        match ch {
+            '&' => o.push_str("&amp;"),
+            '<' => o.push_str("&lt;"),
+            '>' => o.push_str("&gt;"),
+            '"' => o.push_str("&quot;"),
+            _ => o.push(ch),
+        }
+    }
+    o
+}
+
+/// A heading's anchor: its words, lower case, joined by `-`.
+fn slug(text: &str) -> String {
+    let mut s = String::new();
+    for ch in text.chars().flat_map(char::to_lowercase) {
+        if ch.is_alphanumeric() {
+            s.push(ch);
+        } else if !s.ends_with('-') && !s.is_empty() {
+            s.push('-');
+        }
+    }
+    s.trim_end_matches('-').to_string()
+}
+
+/// A number as the report prints it.
+fn g(x: Option<f64>) -> String {
+    match x {
+        None => "–".into(),
+        Some(0.0) => "0".into(),
+        Some(v) if v.is_infinite() => "∞".into(),
+        Some(v) if (1e-3..1e4).contains(&v.abs()) => format!("{v:.4}"),
+        Some(v) => format!("{v:.3e}"),
+    }
+}
+
+/// A quantile of `ub` with its interval: `0.0230 [0.0211, 0.0263]`.
+fn quantile_text(c: &CellSummary, metric: &str, label: &str) -> String {
+    match c.metric(metric).quantile(label) {
+        Some(q) => format!("{} [{}, {}]", g(Some(q.value)), g(q.lo), g(q.hi)),
+        None => "–".into(),
+    }
+}
+
+fn fail_text(c: &CellSummary) -> String {
+    format!(
+        "{:.1} % [{:.1}, {:.1}]",
+        100.0 * c.diverged_frac,
+        100.0 * c.diverged_ci95.0,
+        100.0 * c.diverged_ci95.1
+    )
+}
+
+fn coords_text(c: &CellSummary) -> String {
+    c.coords
+        .iter()
+        .map(|(k, v)| format!("{k} = {}", g(Some(*v))))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// What a heatmap cell says on hover.
+fn cell_title(c: &CellSummary) -> String {
+    format!(
+        "{}\n{}\nruns: {}\nfailure probability: {}\nub p50 [rad]: {}\nub p95 [rad]: {}",
+        c.controller,
+        coords_text(c),
+        c.n,
+        fail_text(c),
+        quantile_text(c, "ub", "p50"),
+        quantile_text(c, "ub", "p95")
+    )
+}
+
+/// One statistic of the side-by-side heatmaps.
+struct Stat {
+    title: &'static str,
+    unit: &'static str,
+    get: fn(&CellSummary) -> Option<f64>,
+    fraction: bool,
+}
+
+const STATS: [Stat; 3] = [
+    Stat {
+        title: "Failure probability (fraction of runs diverged)",
+        unit: "",
+        get: |c| Some(c.diverged_frac),
+        fraction: true,
+    },
+    Stat {
+        title: "Median of the ultimate bound ub",
+        unit: " rad",
+        get: |c| c.metric("ub").quantile("p50").map(|q| q.value),
+        fraction: false,
+    },
+    Stat {
+        title: "p95 of the ultimate bound ub",
+        unit: " rad",
+        get: |c| c.metric("ub").quantile("p95").map(|q| q.value),
+        fraction: false,
+    },
+];
+
+fn hex(v: f64) -> String {
+    let c = ViridisRGB::get_color(v.clamp(0.0, 1.0));
+    format!("#{:02x}{:02x}{:02x}", c.0, c.1, c.2)
+}
+
+/// The controllers' heatmaps of one statistic side by side, on one colour scale, over the
+/// first swept axis (columns) and the second (rows; one row with one axis).
+fn side_by_side(s: &Study, cells: &[CellSummary], st: &Stat) -> String {
+    let ax = &s.sweep[0];
+    let ay = s.sweep.get(1);
+    let (nx, ny) = (ax.values.len(), ay.map_or(1, |a| a.values.len()));
+    let finite: Vec<f64> = cells
+        .iter()
+        .filter_map(|c| (st.get)(c))
+        .filter(|v| v.is_finite())
+        .collect();
+    let (mut lo, mut hi) = finite
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
+    if st.fraction || finite.is_empty() {
+        (lo, hi) = (0.0, 1.0);
+    }
+    let log = !st.fraction && lo > 0.0 && hi / lo > 100.0;
+    if hi <= lo {
+        hi = lo + if lo == 0.0 { 1.0 } else { lo.abs() * 0.1 };
+    }
+    let norm = |v: f64| {
+        if log {
+            (v.ln() - lo.ln()) / (hi.ln() - lo.ln())
+        } else {
+            (v - lo) / (hi - lo)
+        }
+    };
+    let cw = (360 / nx).clamp(14, 48);
+    let ch = if ay.is_some() {
+        (280 / ny).clamp(14, 40)
+    } else {
+        36
+    };
+    let (left, top, bottom) = (84usize, 28usize, 46usize);
+    let (w, h) = (left + nx * cw + 12, top + ny * ch + bottom);
+    let mut out = String::from("<div class=\"side\">");
+    for c in &s.controllers {
+        let _ = write!(
+            out,
+            "<svg role=\"img\" aria-label=\"{}: {}\" width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\" xmlns=\"http://www.w3.org/2000/svg\" font-family=\"sans-serif\" font-size=\"12\">",
+            esc(c.name()),
+            esc(st.title)
+        );
+        let _ = write!(
+            out,
+            "<text x=\"{}\" y=\"16\" text-anchor=\"middle\" font-size=\"14\">{}</text>",
+            left + nx * cw / 2,
+            esc(c.name())
+        );
+        for j in 0..ny {
+            for i in 0..nx {
+                let cell = (i + j * nx) as u64;
+                let Some(x) = find(cells, cell, c.name()) else {
+                    continue;
+                };
+                let v = (st.get)(x);
+                let fill = match v {
+                    Some(v) if v.is_finite() => hex(norm(v)),
+                    _ => "#9e9e9e".into(),
+                };
+                // Row 0 at the bottom, as on the PNG heatmaps.
+                let (px, py) = (left + i * cw, top + (ny - 1 - j) * ch);
+                let _ = write!(
+                    out,
+                    "<rect x=\"{px}\" y=\"{py}\" width=\"{cw}\" height=\"{ch}\" fill=\"{fill}\" stroke=\"#fff\" stroke-width=\"0.5\"><title>{}\n{}: {}{}</title></rect>",
+                    esc(&cell_title(x)),
+                    esc(st.title),
+                    g(v),
+                    st.unit
+                );
+            }
+        }
+        // Axis ticks: first, middle and last values.
+        let ticks = |n: usize| {
+            let mut t = vec![0, n / 2, n - 1];
+            t.dedup();
+            t
+        };
+        for i in ticks(nx) {
+            let _ = write!(
+                out,
+                "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{}</text>",
+                left + i * cw + cw / 2,
+                top + ny * ch + 16,
+                g(Some(ax.values[i]))
+            );
+        }
+        let _ = write!(
+            out,
+            "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{}</text>",
+            left + nx * cw / 2,
+            top + ny * ch + 36,
+            esc(&ax.key)
+        );
+        if let Some(ay) = ay {
+            let _ = write!(
+                out,
+                "<text x=\"14\" y=\"{y}\" text-anchor=\"middle\" transform=\"rotate(270, 14, {y})\">{}</text>",
+                esc(&ay.key),
+                y = top + ny * ch / 2
+            );
+            for j in ticks(ny) {
+                let _ = write!(
+                    out,
+                    "<text x=\"{}\" y=\"{}\" text-anchor=\"end\" dominant-baseline=\"middle\">{}</text>",
+                    left - 4,
+                    top + (ny - 1 - j) * ch + ch / 2,
+                    g(Some(ay.values[j]))
+                );
+            }
+        }
+        out.push_str("</svg>");
+    }
+    // The shared colour bar.
+    let (bw, bh) = (300usize, 14usize);
+    let _ = write!(
+        out,
+        "<svg role=\"img\" aria-label=\"colour scale\" width=\"{}\" height=\"64\" viewBox=\"0 0 {} 64\" xmlns=\"http://www.w3.org/2000/svg\" font-family=\"sans-serif\" font-size=\"12\">",
+        bw + 80,
+        bw + 80
+    );
+    let steps = 60;
+    for k in 0..steps {
+        let _ = write!(
+            out,
+            "<rect x=\"{}\" y=\"10\" width=\"{}\" height=\"{bh}\" fill=\"{}\"/>",
+            10 + k * bw / steps,
+            bw / steps + 1,
+            hex(k as f64 / (steps - 1) as f64)
+        );
+    }
+    let _ = write!(
+        out,
+        "<text x=\"10\" y=\"42\">{}</text><text x=\"{}\" y=\"42\" text-anchor=\"end\">{}</text><rect x=\"{}\" y=\"10\" width=\"{bh}\" height=\"{bh}\" fill=\"#9e9e9e\"/><text x=\"{}\" y=\"22\">∞/none</text><text x=\"10\" y=\"60\">{}{}</text></svg>",
+        g(Some(lo)),
+        10 + bw,
+        g(Some(hi)),
+        bw + 16,
+        bw + 34,
+        if log { "log scale" } else { "linear scale" },
+        if st.unit.is_empty() {
+            String::new()
+        } else {
+            format!(",{}", st.unit)
+        }
+    );
+    out.push_str("</div>");
+    out
+}
+
+/// Every cell and controller in one sortable table.
+fn every_cell(s: &Study, cells: &[CellSummary]) -> String {
+    let mut out = String::new();
+    let _ = write!(
+        out,
+        "<div class=\"table-wrap\"><table class=\"sortable\" id=\"every-cell-table\"><thead><tr><th scope=\"col\">cell</th>"
+    );
+    for a in &s.sweep {
+        let _ = write!(out, "<th scope=\"col\"><code>{}</code></th>", esc(&a.key));
+    }
+    out.push_str("<th scope=\"col\">controller</th><th scope=\"col\">runs</th><th scope=\"col\">diverged [95 % CI]</th><th scope=\"col\">ub p50 [rad]</th><th scope=\"col\">ub p95 [rad]</th><th scope=\"col\">ub max [rad]</th></tr></thead><tbody>");
+    for c in cells.iter().take(TABLE_CELLS) {
+        let _ = write!(out, "<tr><td>{}</td>", c.cell);
+        for (_, v) in &c.coords {
+            let _ = write!(out, "<td>{}</td>", g(Some(*v)));
+        }
+        let _ = write!(
+            out,
+            "<td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            esc(&c.controller),
+            c.n,
+            fail_text(c),
+            quantile_text(c, "ub", "p50"),
+            quantile_text(c, "ub", "p95"),
+            g(c.metric("ub").max)
+        );
+    }
+    out.push_str("</tbody></table></div>");
+    if cells.len() > TABLE_CELLS {
+        let _ = write!(
+            out,
+            "<p class=\"note\">The first {TABLE_CELLS} of {} rows; all in <a href=\"cells.csv\">cells.csv</a>.</p>",
+            cells.len()
+        );
+    }
+    out
+}
+
+/// The smallest text the page shows [px].
+pub const MIN_TEXT_PX: f64 = 11.5;
+
+/// A chart's SVG drawn at a size where its smallest text is at least [`MIN_TEXT_PX`]
+/// (its `width` and `height` scaled; the `viewBox` keeps the drawing).
+fn legible(svg: &str) -> String {
+    let sizes = svg
+        .split("font-size=\"")
+        .skip(1)
+        .filter_map(|t| t.split('"').next()?.parse::<f64>().ok());
+    let min = sizes.fold(f64::INFINITY, f64::min);
+    let head_end = svg.find('>').unwrap_or(0);
+    let head = &svg[..head_end];
+    let attr = |name: &str| -> Option<f64> {
+        let at = head.find(&format!(" {name}=\""))? + name.len() + 3;
+        head[at..].split('"').next()?.parse().ok()
+    };
+    let (Some(w), Some(h)) = (attr("width"), attr("height")) else {
+        return svg.to_string();
+    };
+    if !(min.is_finite() && min < MIN_TEXT_PX) {
+        return svg.to_string();
+    }
+    let k = MIN_TEXT_PX / min;
+    let new_head = head
+        .replacen(
+            &format!(" width=\"{w}\""),
+            &format!(" width=\"{:.0}\"", w * k),
+            1,
+        )
+        .replacen(
+            &format!(" height=\"{h}\""),
+            &format!(" height=\"{:.0}\"", h * k),
+            1,
+        );
+    format!("{new_head}{}", &svg[head_end..])
+}
+
+/// The events of `md` with each paragraph that is only a chart's PNG replaced by the chart
+/// inlined from its SVG in `dir` (`svgs` counts them), and each heading given an anchor.
+fn events<'a>(md: &'a str, dir: &Path, svgs: &mut usize) -> Result<Vec<Event<'a>>, String> {
+    let evs: Vec<Event> = Parser::new_ext(md, Options::ENABLE_TABLES).collect();
+    let mut out = Vec::with_capacity(evs.len());
+    let mut k = 0;
+    while k < evs.len() {
+        // [Start(Paragraph), Start(Image), Text…, End(Image), End(Paragraph)]
+        if let (Event::Start(Tag::Paragraph), Some(Event::Start(Tag::Image { dest_url, .. }))) =
+            (&evs[k], evs.get(k + 1))
+        {
+            let mut j = k + 2;
+            let mut alt = String::new();
+            while let Some(Event::Text(t)) = evs.get(j) {
+                alt.push_str(t);
+                j += 1;
+            }
+            if matches!(evs.get(j), Some(Event::End(TagEnd::Image)))
+                && matches!(evs.get(j + 1), Some(Event::End(TagEnd::Paragraph)))
+                && dest_url.ends_with(".png")
+            {
+                let svg = dir.join(Path::new(dest_url.as_ref()).with_extension("svg"));
+                let text = std::fs::read_to_string(&svg)
+                    .map_err(|e| format!("cannot read {}: {e}", svg.display()))?;
+                let body = legible(text.trim()).replacen(
+                    "<svg ",
+                    &format!("<svg role=\"img\" aria-label=\"{}\" ", esc(&alt)),
+                    1,
+                );
+                out.push(Event::Html(CowStr::from(format!(
+                    "<figure class=\"chart\">{body}<figcaption>{}</figcaption></figure>\n",
+                    esc(&alt)
+                ))));
+                *svgs += 1;
+                k = j + 2;
+                continue;
+            }
+        }
+        match &evs[k] {
+            Event::Start(Tag::Heading {
+                level,
+                classes,
+                attrs,
+                ..
+            }) => {
+                let mut text = String::new();
+                for e in &evs[k + 1..] {
+                    match e {
+                        Event::Text(t) | Event::Code(t) => text.push_str(t),
+                        Event::End(TagEnd::Heading(_)) => break,
+                        _ => {}
+                    }
+                }
+                out.push(Event::Start(Tag::Heading {
+                    level: *level,
+                    id: Some(CowStr::from(slug(&text))),
+                    classes: classes.clone(),
+                    attrs: attrs.clone(),
+                }));
+            }
+            Event::Start(Tag::Table(_)) => {
+                out.push(Event::Html(CowStr::from("<div class=\"table-wrap\">")));
+                out.push(evs[k].clone());
+            }
+            Event::End(TagEnd::Table) => {
+                out.push(evs[k].clone());
+                out.push(Event::Html(CowStr::from("</div>")));
+            }
+            e => out.push(e.clone()),
+        }
+        k += 1;
+    }
+    Ok(out)
+}
+
+/// Writes `report.html` into `dir` from the report's markdown `md` (with its charts in
+/// `dir/charts/`); returns the number of charts it inlined.
+pub fn write(res: &Results, md: &str, dir: &Path) -> Result<usize, String> {
+    let s = &res.study;
+    let mut svgs = 0;
+    let evs = events(md, dir, &mut svgs)?;
+    // The table of contents: every second-level heading.
+    let mut toc = Vec::new();
+    let mut in_h2 = None::<String>;
+    for e in &evs {
+        match e {
+            Event::Start(Tag::Heading {
+                level: HeadingLevel::H2,
+                id: Some(id),
+                ..
+            }) => in_h2 = Some(id.to_string()),
+            Event::Text(t) | Event::Code(t) if in_h2.is_some() => {
+                toc.push((in_h2.take().unwrap_or_default(), t.to_string()));
+            }
+            _ => {}
+        }
+    }
+    let mut body = String::new();
+    pulldown_cmark::html::push_html(&mut body, evs.into_iter());
+    // The side-by-side heatmaps and the table of every cell, after the md's "Per cell".
+    let mut extra = String::new();
+    if !s.sweep.is_empty() && s.sweep.len() <= 2 {
+        extra.push_str("<h2 id=\"controllers-side-by-side\">Controllers side by side</h2>\n<p>Each statistic on one colour scale for every controller (viridis; grey: ∞, a quantile that reaches diverged runs). Hover over a cell for its numbers: failure probability and p50/p95 of ub with their 95 % intervals, and its runs.</p>\n");
+        for st in &STATS {
+            let _ = write!(
+                extra,
+                "<h3 id=\"{}\">{}</h3>\n<figure class=\"side-by-side\">{}</figure>\n",
+                slug(st.title),
+                esc(st.title),
+                side_by_side(s, &res.agg.cells, st)
+            );
+        }
+    }
+    let _ = write!(
+        extra,
+        "<h2 id=\"every-cell\">Every cell</h2>\n<p>Every sweep cell with every controller (click a header to sort; also in <a href=\"cells.csv\">cells.csv</a>).</p>\n{}",
+        every_cell(s, &res.agg.cells)
+    );
+    let at = [
+        "<h2 id=\"delay-margins",
+        "<h2 id=\"what-distinguishes",
+        "<h2 id=\"worst-runs",
+    ]
+    .iter()
+    .find_map(|h| body.find(h))
+    .or_else(|| body.find("<h2 id=\"charts"))
+    .unwrap_or(body.len());
+    body.insert_str(at, &extra);
+    toc.insert(
+        toc.iter()
+            .position(|(id, _)| body.find(&format!("<h2 id=\"{id}\"")).unwrap_or(0) > at)
+            .unwrap_or(toc.len()),
+        ("every-cell".into(), "Every cell".into()),
+    );
+    if !s.sweep.is_empty() && s.sweep.len() <= 2 {
+        let i = toc
+            .iter()
+            .position(|(id, _)| id == "every-cell")
+            .unwrap_or(0);
+        toc.insert(
+            i,
+            (
+                "controllers-side-by-side".into(),
+                "Controllers side by side".into(),
+            ),
+        );
+    }
+    // Tables the md made get the sorting too.
+    let body = body.replace("<table>", "<table class=\"sortable\">");
+    let mut page = String::new();
+    let _ = write!(
+        page,
+        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">\n<title>mc-study report: {}</title>\n<style>{STYLE}</style>\n</head>\n<body>\n<main>\n",
+        esc(&s.name)
+    );
+    // The title first, then the contents.
+    let (title, rest) = match body.find("</h1>") {
+        Some(i) => body.split_at(i + 5),
+        None => ("", body.as_str()),
+    };
+    page.push_str(title);
+    page.push_str("\n<nav class=\"toc\" aria-label=\"Contents\"><strong>Contents</strong><ol>");
+    for (id, text) in &toc {
+        let _ = write!(page, "<li><a href=\"#{id}\">{}</a></li>", esc(text));
+    }
+    page.push_str("</ol></nav>\n");
+    page.push_str(rest);
+    let _ = write!(
+        page,
+        "</main>\n<script>{SCRIPT}</script>\n</body>\n</html>\n"
+    );
+    let path = dir.join("report.html");
+    std::fs::write(&path, page).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    Ok(svgs)
+}
