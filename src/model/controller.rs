@@ -102,7 +102,8 @@ pub struct ControllerDef {
     pub name: &'static str,
     /// What it is, for the docs and `mc-study keys`.
     pub meaning: &'static str,
-    /// Series colour in every chart (sRGB).
+    /// Series colour in every chart (sRGB): the Okabe–Ito palette, whose colours stay
+    /// apart for readers with the common colour-vision deficiencies.
     pub colour: (u8, u8, u8),
     pub law: Law,
     pub observer: ObserverKind,
@@ -116,7 +117,7 @@ pub const CONTROLLERS: [ControllerDef; 3] = [
         kind: ControllerKind::AdrcPredictor,
         name: "adrc_predictor",
         meaning: "predictor-based ADRC with a GPI extended state observer (the paper's)",
-        colour: (31, 119, 180),
+        colour: (0, 114, 178),
         law: Law::Adrc,
         observer: ObserverKind::Gpi,
         predictor: true,
@@ -125,7 +126,7 @@ pub const CONTROLLERS: [ControllerDef; 3] = [
         kind: ControllerKind::Adrc,
         name: "adrc",
         meaning: "conventional ADRC: the same law and observer without the predictor",
-        colour: (255, 127, 14),
+        colour: (213, 94, 0),
         law: Law::Adrc,
         observer: ObserverKind::Gpi,
         predictor: false,
@@ -134,7 +135,7 @@ pub const CONTROLLERS: [ControllerDef; 3] = [
         kind: ControllerKind::PidPredictor,
         name: "pid_predictor",
         meaning: "predictor-based PID with a velocity observer",
-        colour: (44, 160, 44),
+        colour: (0, 158, 115),
         law: Law::Pid,
         observer: ObserverKind::Velocity,
         predictor: true,

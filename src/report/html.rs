@@ -50,6 +50,7 @@ nav.toc ol { margin: 0.2rem 0; padding-left: 1.4rem; }
   nav.toc { display: none; }
   figure, table, .side { break-inside: avoid; }
   th { position: static; }
+  th[aria-sort]::after { content: none; }
   a { color: inherit; }
 }
 "#;

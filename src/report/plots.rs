@@ -838,11 +838,12 @@ fn draw_trace<DB: DrawingBackend>(
             .map_err(e)?;
         Ok(())
     };
+    // Okabe–Ito: blue, orange, bluish green, vermillion (apart for colour-blind readers).
     let (b, o, g, r) = (
-        RGBColor(31, 119, 180),
-        RGBColor(255, 127, 14),
-        RGBColor(44, 160, 44),
-        RGBColor(214, 39, 40),
+        RGBColor(0, 114, 178),
+        RGBColor(230, 159, 0),
+        RGBColor(0, 158, 115),
+        RGBColor(213, 94, 0),
     );
     panel(
         &panels[0],
