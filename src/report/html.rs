@@ -397,6 +397,48 @@ fn every_cell(s: &Study, cells: &[CellSummary]) -> String {
     out
 }
 
+/// The controller whose heatmap over the two swept axes the chart `stem` is
+/// (`heat_<controller>_<statistic>`; the longest name that fits, as `adrc` is a prefix of
+/// `adrc_predictor`).
+fn heatmap_of<'a>(res: &'a Results, stem: &str) -> Option<&'a str> {
+    if res.study.sweep.len() != 2 {
+        return None;
+    }
+    let rest = stem.strip_prefix("heat_")?;
+    res.study
+        .controllers
+        .iter()
+        .map(|c| c.name())
+        .filter(|n| rest.starts_with(&format!("{n}_")))
+        .max_by_key(|n| n.len())
+}
+
+/// A heatmap's SVG (as `plots::heatmap` draws it: a background, then one `<rect/>` per
+/// cell, row by row from the first value of the second axis) with each cell's numbers in
+/// a `<title>`; `None` where the drawing does not have that layout.
+fn with_titles(res: &Results, svg: &str, controller: &str) -> Option<String> {
+    let s = &res.study;
+    let (nx, ny) = (s.sweep[0].values.len(), s.sweep[1].values.len());
+    let mut out = String::with_capacity(svg.len() + nx * ny * 200);
+    let mut rest = svg;
+    // The background, then the cells.
+    for k in 0..=nx * ny {
+        let at = rest.find("<rect ")?;
+        let end = at + rest[at..].find("/>")?;
+        out.push_str(&rest[..end]);
+        rest = &rest[end + 2..];
+        if k == 0 {
+            out.push_str("/>");
+            continue;
+        }
+        let cell = (k - 1) as u64;
+        let c = find(&res.agg.cells, cell, controller)?;
+        let _ = write!(out, "><title>{}</title></rect>", esc(&cell_title(c)));
+    }
+    out.push_str(rest);
+    Some(out)
+}
+
 /// The smallest text the page shows [px].
 pub const MIN_TEXT_PX: f64 = 11.5;
 
@@ -437,7 +479,12 @@ fn legible(svg: &str) -> String {
 
 /// The events of `md` with each paragraph that is only a chart's PNG replaced by the chart
 /// inlined from its SVG in `dir` (`svgs` counts them), and each heading given an anchor.
-fn events<'a>(md: &'a str, dir: &Path, svgs: &mut usize) -> Result<Vec<Event<'a>>, String> {
+fn events<'a>(
+    res: &Results,
+    md: &'a str,
+    dir: &Path,
+    svgs: &mut usize,
+) -> Result<Vec<Event<'a>>, String> {
     let evs: Vec<Event> = Parser::new_ext(md, Options::ENABLE_TABLES).collect();
     let mut out = Vec::with_capacity(evs.len());
     let mut k = 0;
@@ -459,6 +506,13 @@ fn events<'a>(md: &'a str, dir: &Path, svgs: &mut usize) -> Result<Vec<Event<'a>
                 let svg = dir.join(Path::new(dest_url.as_ref()).with_extension("svg"));
                 let text = std::fs::read_to_string(&svg)
                     .map_err(|e| format!("cannot read {}: {e}", svg.display()))?;
+                let stem = svg.file_stem().map(|x| x.to_string_lossy().to_string());
+                let text = match stem.as_deref().and_then(|st| heatmap_of(res, st)) {
+                    Some(controller) => with_titles(res, &text, controller).ok_or_else(|| {
+                        format!("{}: not the heatmap layout the page expects", svg.display())
+                    })?,
+                    None => text,
+                };
                 let body = legible(text.trim()).replacen(
                     "<svg ",
                     &format!("<svg role=\"img\" aria-label=\"{}\" ", esc(&alt)),
@@ -515,7 +569,7 @@ fn events<'a>(md: &'a str, dir: &Path, svgs: &mut usize) -> Result<Vec<Event<'a>
 pub fn write(res: &Results, md: &str, dir: &Path) -> Result<usize, String> {
     let s = &res.study;
     let mut svgs = 0;
-    let evs = events(md, dir, &mut svgs)?;
+    let evs = events(res, md, dir, &mut svgs)?;
     // The table of contents: every second-level heading.
     let mut toc = Vec::new();
     let mut in_h2 = None::<String>;

@@ -193,6 +193,72 @@ fn problems(dir: &Path, work: &Path) -> Vec<String> {
             "{inline} inline charts for the {charts} of report.md"
         ));
     }
+    // Every heatmap cell carries its numbers: one <title> per cell and controller in each
+    // side-by-side statistic (with one or two swept axes) and in each heatmap chart (two).
+    let study = mc_study::study::validate::load(&dir.join("study.toml"), &[]).unwrap();
+    let rows = (study.n_cells() * study.controllers.len() as u64) as usize;
+    let heat = md
+        .lines()
+        .filter(|l| l.starts_with("![") && l.contains("](charts/heat_"))
+        .count();
+    let sweeps = study.sweep.len();
+    let want = rows * if (1..=2).contains(&sweeps) { 3 } else { 0 }
+        + if sweeps == 2 {
+            heat / study.controllers.len() * rows
+        } else {
+            0
+        };
+    let titles = l.dom.matches("<title>").count().saturating_sub(1);
+    if titles != want {
+        bad.push(format!(
+            "{titles} heatmap cells with their numbers, expected {want}"
+        ));
+    }
+    if sweeps == 2 {
+        // In drawing order: the first cell is the axes' first values, the last their last.
+        // As the page prints a number.
+        let g = |x: f64| match x {
+            0.0 => "0".to_string(),
+            x if (1e-3..1e4).contains(&x.abs()) => format!("{x:.4}"),
+            x => format!("{x:.3e}"),
+        };
+        let (a, b) = (&study.sweep[0], &study.sweep[1]);
+        let first = format!(
+            "{} = {}, {} = {}",
+            a.key,
+            g(a.values[0]),
+            b.key,
+            g(b.values[0])
+        );
+        let last = format!(
+            "{} = {}, {} = {}",
+            a.key,
+            g(*a.values.last().unwrap()),
+            b.key,
+            g(*b.values.last().unwrap())
+        );
+        let chart = l
+            .dom
+            .find("<figure class=\"chart\"><svg role=\"img\" aria-label=\"");
+        let fig = chart.map(|at| &l.dom[at..at + l.dom[at..].find("</figure>").unwrap()]);
+        let titles: Vec<&str> = fig
+            .map(|f| {
+                f.split("<title>")
+                    .skip(1)
+                    .map(|t| &t[..t.find("</title>").unwrap()])
+                    .collect()
+            })
+            .unwrap_or_default();
+        if !(titles.first().is_some_and(|t| t.contains(&first))
+            && titles.last().is_some_and(|t| t.contains(&last)))
+        {
+            bad.push(format!(
+                "the first heatmap's cells are not in drawing order: {:?} … {:?}",
+                titles.first(),
+                titles.last()
+            ));
+        }
+    }
     if !l.dom.contains("<nav class=\"toc\"") || !l.dom.contains("<h1") {
         bad.push("no title or contents".into());
     }
@@ -260,7 +326,7 @@ fn the_browser_checks_catch_a_network_request_and_a_missing_chart() {
     let work = tempfile::tempdir().unwrap();
     let copy = work.path().join("copy");
     std::fs::create_dir(&copy).unwrap();
-    for f in ["report.md", "report.html"] {
+    for f in ["report.md", "report.html", "study.toml"] {
         std::fs::copy(src.join(f), copy.join(f)).unwrap();
     }
     let html = std::fs::read_to_string(copy.join("report.html")).unwrap();
