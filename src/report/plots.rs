@@ -198,7 +198,9 @@ fn draw_heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, h: &Heatmap) 
         .label_style(("sans-serif", 12))
         .draw()
         .map_err(e)?;
-    // Cells first, then the lines, then the values, so no line hides a value.
+    // Cells first, then the lines, then the values, so no line hides a value. The cells are
+    // the SVG's first rectangles after the background, row by row: `report::html` gives each
+    // its numbers in that order (`tests/it/browser_checks.rs` checks it).
     for j in 0..ny {
         for i in 0..nx {
             let v = h.values[j as usize][i as usize];
