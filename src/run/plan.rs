@@ -289,6 +289,17 @@ pub fn resume_command(args: &RunArgs) -> String {
     if args.instances != Format::Csv {
         again.push_str(&format!(" --instances {}", args.instances.name()));
     }
+    // The same engine: the chunks still to run are integrated as the saved ones were (the
+    // checkpoint does not record the engine, so it cannot refuse another).
+    use clap::ValueEnum;
+    if args.backend != super::Backend::Cpu
+        && let Some(v) = args.backend.to_possible_value()
+    {
+        again.push_str(&format!(" --backend {}", v.get_name()));
+    }
+    if let Some(a) = args.adapter.as_ref() {
+        again.push_str(&format!(" --adapter '{a}'"));
+    }
     // The run was replacing an earlier results folder, which is still there.
     if args.force {
         again.push_str(" --force");

@@ -165,6 +165,22 @@ fn a_stop_request_ends_after_a_chunk_and_the_resume_completes_identically() {
     };
     assert_eq!(resume, resume_command(&b));
     assert!(resume.contains("--resume") && resume.contains("--set 'study.samples=6'"));
+    assert!(
+        !resume.contains("--backend"),
+        "the default engine: {resume}"
+    );
+    // On another engine and table, the command resumes with them.
+    let mut g = args(&study, &cut);
+    g.backend = Backend::Gpu;
+    g.adapter = Some("llvmpipe".into());
+    g.instances = mc_study::results::rows::Format::Parquet;
+    let again = resume_command(&g);
+    assert!(
+        again.contains(" --backend gpu")
+            && again.contains(" --adapter 'llvmpipe'")
+            && again.contains(" --instances parquet"),
+        "{again}"
+    );
     assert!(!cut.exists(), "no results folder before the run completes");
     let partial = dir.path().join("cut.partial");
     assert!(partial.join("chunk-000000.csv").is_file());
