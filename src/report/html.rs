@@ -12,6 +12,8 @@ use std::path::Path;
 use plotters::style::colors::colormaps::ViridisRGB;
 use pulldown_cmark::{CowStr, Event, HeadingLevel, Options, Parser, Tag, TagEnd};
 
+use super::page::{fail_text, g, quantile_text};
+use super::plots::Scale;
 use crate::analysis::aggregate::{CellSummary, find};
 use crate::results::read::Results;
 use crate::study::Study;
@@ -123,34 +125,6 @@ fn slug(text: &str) -> String {
     s.trim_end_matches('-').to_string()
 }
 
-/// A number as the report prints it.
-fn g(x: Option<f64>) -> String {
-    match x {
-        None => "–".into(),
-        Some(0.0) => "0".into(),
-        Some(v) if v.is_infinite() => "∞".into(),
-        Some(v) if (1e-3..1e4).contains(&v.abs()) => format!("{v:.4}"),
-        Some(v) => format!("{v:.3e}"),
-    }
-}
-
-/// A quantile of `ub` with its interval: `0.0230 [0.0211, 0.0263]`.
-fn quantile_text(c: &CellSummary, metric: &str, label: &str) -> String {
-    match c.metric(metric).quantile(label) {
-        Some(q) => format!("{} [{}, {}]", g(Some(q.value)), g(q.lo), g(q.hi)),
-        None => "–".into(),
-    }
-}
-
-fn fail_text(c: &CellSummary) -> String {
-    format!(
-        "{:.1} % [{:.1}, {:.1}]",
-        100.0 * c.diverged_frac,
-        100.0 * c.diverged_ci95.0,
-        100.0 * c.diverged_ci95.1
-    )
-}
-
 fn coords_text(c: &CellSummary) -> String {
     c.coords
         .iter()
@@ -167,8 +141,8 @@ fn cell_title(c: &CellSummary) -> String {
         coords_text(c),
         c.n,
         fail_text(c),
-        quantile_text(c, "ub", "p50"),
-        quantile_text(c, "ub", "p95")
+        quantile_text(c.metric("ub"), "p50"),
+        quantile_text(c.metric("ub"), "p95")
     )
 }
 
@@ -212,30 +186,9 @@ fn side_by_side(s: &Study, cells: &[CellSummary], st: &Stat) -> String {
     let ax = &s.sweep[0];
     let ay = s.sweep.get(1);
     let (nx, ny) = (ax.values.len(), ay.map_or(1, |a| a.values.len()));
-    let finite: Vec<f64> = cells
-        .iter()
-        .filter_map(|c| (st.get)(c))
-        .filter(|v| v.is_finite())
-        .collect();
-    let (mut lo, mut hi) = finite
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
-            (a.min(v), b.max(v))
-        });
-    if st.fraction || finite.is_empty() {
-        (lo, hi) = (0.0, 1.0);
-    }
-    let log = !st.fraction && lo > 0.0 && hi / lo > 100.0;
-    if hi <= lo {
-        hi = lo + if lo == 0.0 { 1.0 } else { lo.abs() * 0.1 };
-    }
-    let norm = |v: f64| {
-        if log {
-            (v.ln() - lo.ln()) / (hi.ln() - lo.ln())
-        } else {
-            (v - lo) / (hi - lo)
-        }
-    };
+    let scale = Scale::of(cells.iter().filter_map(|c| (st.get)(c)), st.fraction);
+    let Scale { lo, hi, log } = scale;
+    let norm = |v: f64| scale.norm(v);
     let cw = (360 / nx).clamp(14, 48);
     let ch = if ay.is_some() {
         (280 / ny).clamp(14, 40)
@@ -381,8 +334,8 @@ fn every_cell(s: &Study, cells: &[CellSummary]) -> String {
             esc(&c.controller),
             c.n,
             fail_text(c),
-            quantile_text(c, "ub", "p50"),
-            quantile_text(c, "ub", "p95"),
+            quantile_text(c.metric("ub"), "p50"),
+            quantile_text(c.metric("ub"), "p95"),
             g(c.metric("ub").max)
         );
     }
@@ -478,13 +431,8 @@ fn legible(svg: &str) -> String {
 }
 
 /// The events of `md` with each paragraph that is only a chart's PNG replaced by the chart
-/// inlined from its SVG in `dir` (`svgs` counts them), and each heading given an anchor.
-fn events<'a>(
-    res: &Results,
-    md: &'a str,
-    dir: &Path,
-    svgs: &mut usize,
-) -> Result<Vec<Event<'a>>, String> {
+/// inlined from its SVG in `dir`, and each heading given an anchor.
+fn events<'a>(res: &Results, md: &'a str, dir: &Path) -> Result<Vec<Event<'a>>, String> {
     let evs: Vec<Event> = Parser::new_ext(md, Options::ENABLE_TABLES).collect();
     let mut out = Vec::with_capacity(evs.len());
     let mut k = 0;
@@ -522,7 +470,6 @@ fn events<'a>(
                     "<figure class=\"chart\">{body}<figcaption>{}</figcaption></figure>\n",
                     esc(&alt)
                 ))));
-                *svgs += 1;
                 k = j + 2;
                 continue;
             }
@@ -565,11 +512,10 @@ fn events<'a>(
 }
 
 /// Writes `report.html` into `dir` from the report's markdown `md` (with its charts in
-/// `dir/charts/`); returns the number of charts it inlined.
-pub fn write(res: &Results, md: &str, dir: &Path) -> Result<usize, String> {
+/// `dir/charts/`).
+pub fn write(res: &Results, md: &str, dir: &Path) -> Result<(), String> {
     let s = &res.study;
-    let mut svgs = 0;
-    let evs = events(res, md, dir, &mut svgs)?;
+    let evs = events(res, md, dir)?;
     // The table of contents: every second-level heading.
     let mut toc = Vec::new();
     let mut in_h2 = None::<String>;
@@ -662,5 +608,5 @@ pub fn write(res: &Results, md: &str, dir: &Path) -> Result<usize, String> {
     );
     let path = dir.join("report.html");
     std::fs::write(&path, page).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
-    Ok(svgs)
+    Ok(())
 }

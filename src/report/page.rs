@@ -30,7 +30,9 @@ fn q(m: &MetricSummary, label: &str) -> Option<f64> {
     m.quantile(label).map(|q| q.value)
 }
 
-fn g(x: Option<f64>) -> String {
+/// A number as the report prints it: four decimals in 1e-3..1e4, else three digits in
+/// scientific notation; `∞`, `0` and `–` (none) as such.
+pub(crate) fn g(x: Option<f64>) -> String {
     match x {
         None => "–".into(),
         Some(0.0) => "0".into(),
@@ -38,6 +40,23 @@ fn g(x: Option<f64>) -> String {
         Some(v) if (1e-3..1e4).contains(&v.abs()) => format!("{v:.4}"),
         Some(v) => format!("{v:.3e}"),
     }
+}
+
+/// A quantile of `m` with its interval, `0.0230 [0.0211, 0.0263]`; `–` where there is none.
+pub(crate) fn quantile_text(m: &MetricSummary, label: &str) -> String {
+    m.quantile(label).map_or("–".into(), |x| {
+        format!("{} [{}, {}]", g(Some(x.value)), g(x.lo), g(x.hi))
+    })
+}
+
+/// The diverged fraction of `c` in per cent with its 95 % interval, `2.0 % [0.2, 7.0]`.
+pub(crate) fn fail_text(c: &CellSummary) -> String {
+    format!(
+        "{:.1} % [{:.1}, {:.1}]",
+        100.0 * c.diverged_frac,
+        100.0 * c.diverged_ci95.0,
+        100.0 * c.diverged_ci95.1
+    )
 }
 
 /// One heatmap statistic: file tag, what it shows, colour-bar label, how to read it from
@@ -463,23 +482,16 @@ fn generate_into(res: &Results, into: &Path) -> Result<(), String> {
         let ub = metric(c, "ub");
         // One run per cell: the pooled runs are a sweep, not a sample; no intervals.
         let qi = |label: &str| {
-            ub.quantile(label).map_or("–".into(), |x| {
-                if det {
-                    g(Some(x.value))
-                } else {
-                    format!("{} [{}, {}]", g(Some(x.value)), g(x.lo), g(x.hi))
-                }
-            })
+            if det {
+                ub.quantile(label).map_or("–".into(), |x| g(Some(x.value)))
+            } else {
+                quantile_text(ub, label)
+            }
         };
         let div = if det {
             format!("{} of {}", c.diverged, c.n)
         } else {
-            format!(
-                "{:.1} % [{:.1}, {:.1}]",
-                100.0 * c.diverged_frac,
-                100.0 * c.diverged_ci95.0,
-                100.0 * c.diverged_ci95.1
-            )
+            fail_text(c)
         };
         writeln!(
             md,
@@ -973,11 +985,7 @@ fn breakdown(s: &Study, cells: &[CellSummary]) -> String {
         }
         for x in mine {
             let ub = metric(x, "ub");
-            let qi = |label: &str| {
-                ub.quantile(label).map_or("–".into(), |x| {
-                    format!("{} [{}, {}]", g(Some(x.value)), g(x.lo), g(x.hi))
-                })
-            };
+            let qi = |label: &str| quantile_text(ub, label);
             let coords: Vec<String> = x.coords.iter().map(|(_, v)| g(Some(*v))).collect();
             if judge.deterministic {
                 writeln!(
@@ -990,14 +998,7 @@ fn breakdown(s: &Study, cells: &[CellSummary]) -> String {
                 .ok();
                 continue;
             }
-            let div = {
-                format!(
-                    "{:.1} % [{:.1}, {:.1}]",
-                    100.0 * x.diverged_frac,
-                    100.0 * x.diverged_ci95.0,
-                    100.0 * x.diverged_ci95.1
-                )
-            };
+            let div = fail_text(x);
             writeln!(
                 out,
                 "| {} | {} | {div} | {} | {} | {} |",

@@ -137,35 +137,47 @@ fn fmt_val(x: f64) -> String {
     }
 }
 
-fn draw_heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, h: &Heatmap) -> Res {
-    let (nx, ny) = (h.x_ticks.len() as i32, h.y_ticks.len() as i32);
-    let finite: Vec<f64> = h
-        .values
-        .iter()
-        .flatten()
-        .flatten()
-        .copied()
-        .filter(|v| v.is_finite())
-        .collect();
-    let (mut lo, mut hi) = finite
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
-            (a.min(v), b.max(v))
-        });
-    if h.unit_range || finite.is_empty() {
-        (lo, hi) = (0.0, 1.0);
+/// A heatmap's colour scale: over its finite values (0 to 1 for a fraction, or where there
+/// are none), logarithmic where they are positive and span more than two decades.
+#[derive(Clone, Copy, Debug)]
+pub struct Scale {
+    pub lo: f64,
+    pub hi: f64,
+    pub log: bool,
+}
+
+impl Scale {
+    pub fn of(values: impl IntoIterator<Item = f64>, unit_range: bool) -> Scale {
+        let (mut lo, mut hi, mut any) = (f64::INFINITY, f64::NEG_INFINITY, false);
+        for v in values.into_iter().filter(|v| v.is_finite()) {
+            (lo, hi, any) = (lo.min(v), hi.max(v), true);
+        }
+        if unit_range || !any {
+            (lo, hi) = (0.0, 1.0);
+        }
+        let log = !unit_range && lo > 0.0 && hi / lo > 100.0;
+        if hi <= lo {
+            hi = lo + if lo == 0.0 { 1.0 } else { lo.abs() * 0.1 };
+        }
+        Scale { lo, hi, log }
     }
-    let log = !h.unit_range && lo > 0.0 && hi / lo > 100.0;
-    if hi <= lo {
-        hi = lo + if lo == 0.0 { 1.0 } else { lo.abs() * 0.1 };
-    }
-    let norm = |v: f64| {
+
+    /// Where `v` lies on the scale, 0 at `lo` and 1 at `hi`.
+    pub fn norm(&self, v: f64) -> f64 {
+        let Scale { lo, hi, log } = *self;
         if log {
             (v.ln() - lo.ln()) / (hi.ln() - lo.ln())
         } else {
             (v - lo) / (hi - lo)
         }
-    };
+    }
+}
+
+fn draw_heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, h: &Heatmap) -> Res {
+    let (nx, ny) = (h.x_ticks.len() as i32, h.y_ticks.len() as i32);
+    let scale = Scale::of(h.values.iter().flatten().flatten().copied(), h.unit_range);
+    let Scale { lo, hi, log } = scale;
+    let norm = |v: f64| scale.norm(v);
     // The title across the whole width (chart and colour bar), smaller when long, so a
     // long controller name does not push it off the edge.
     let size = if h.title.chars().count() > 64 { 15 } else { 18 };

@@ -15,7 +15,6 @@
 use std::fmt::Write as _;
 use std::fs::File;
 use std::io::Write;
-use std::path::Path;
 use std::sync::Arc;
 
 use parquet::basic::{Compression, LogicalType, Repetition, Type as Physical};
@@ -264,9 +263,8 @@ pub struct ParquetRows {
 }
 
 impl ParquetRows {
-    /// Opens the table at `path`, which must have exactly `study`'s columns and types.
-    pub fn open(path: &Path, study: &Study) -> Result<Self, String> {
-        let f = File::open(path).map_err(|e| e.to_string())?;
+    /// Reads the table in `f`, which must have exactly `study`'s columns and types.
+    pub fn new(f: File, study: &Study) -> Result<Self, String> {
         let file = SerializedFileReader::new(f)
             .map_err(|e| format!("not a Parquet file that can be read ({e})"))?;
         let cols = columns(study);

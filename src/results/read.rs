@@ -59,12 +59,17 @@ struct Folder {
     table: Format,
 }
 
+/// The file that holds a folder's runs in `form`: its table, or `aggregates.json` without.
+fn kept_file(form: Format) -> &'static str {
+    form.file().unwrap_or(AGGREGATES)
+}
+
 /// The form of `dir`'s per-run table: which one of `instances.csv`, `instances.parquet`
 /// and (no table) `aggregates.json` it holds.
 fn table_of(dir: &Path) -> Result<Format, LoadError> {
     let present: Vec<Format> = Format::ALL
         .into_iter()
-        .filter(|f| dir.join(f.file().unwrap_or(AGGREGATES)).is_file())
+        .filter(|f| dir.join(kept_file(*f)).is_file())
         .collect();
     match present[..] {
         [f] => Ok(f),
@@ -78,7 +83,7 @@ fn table_of(dir: &Path) -> Result<Format, LoadError> {
                 "holds {}: a folder keeps one (the run wrote one; the others were copied in): remove the others",
                 present
                     .iter()
-                    .map(|f| f.file().unwrap_or(AGGREGATES))
+                    .map(|f| kept_file(*f))
                     .collect::<Vec<_>>()
                     .join(" and ")
             ),
@@ -109,7 +114,7 @@ fn folder(dir: &Path) -> Result<Folder, LoadError> {
             dir.join("manifest.json"),
             format!(
                 "names the per-run table {named}, but the folder holds {}: the folder was edited",
-                table.file().unwrap_or(AGGREGATES)
+                kept_file(table)
             ),
         ));
     }

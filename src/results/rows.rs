@@ -187,8 +187,7 @@ impl RowReader {
         let bad = |msg: String| LoadError::Bad(path.to_path_buf(), msg);
         let (src, head, line) = match Format::of_path(path) {
             Format::Parquet => {
-                drop(f);
-                let p = ParquetRows::open(path, study).map_err(bad)?;
+                let p = ParquetRows::new(f, study).map_err(bad)?;
                 let head = p.header();
                 (Source::Parquet(Box::new(p)), head, 0)
             }

@@ -308,12 +308,7 @@ fn h2_texts(dom: &str) -> Vec<String> {
 #[test]
 fn reference_reports_load_offline_in_a_browser_with_every_section_and_chart() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("reference");
-    for name in [
-        "paper_delay_sweep",
-        "gain_delay",
-        "linear_boundary",
-        "sensitivity",
-    ] {
+    for name in crate::common::REFERENCES {
         let work = tempfile::tempdir().unwrap();
         let bad = problems(&root.join(name), work.path());
         assert!(bad.is_empty(), "reference/{name}/report.html: {bad:#?}");

@@ -5,6 +5,14 @@ use std::process::{Command, Output};
 
 use mc_study::study::{self, Study};
 
+/// The studies whose results are committed under `reference/`.
+pub const REFERENCES: [&str; 4] = [
+    "paper_delay_sweep",
+    "gain_delay",
+    "linear_boundary",
+    "sensitivity",
+];
+
 pub fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_mc-study"))
 }

@@ -214,12 +214,7 @@ fn copy_dir(from: &Path, to: &Path) {
 #[test]
 fn committed_reference_reports_are_current_and_complete() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("reference");
-    for name in [
-        "paper_delay_sweep",
-        "gain_delay",
-        "linear_boundary",
-        "sensitivity",
-    ] {
+    for name in crate::common::REFERENCES {
         let committed = root.join(name);
         let dir = tempfile::tempdir().unwrap();
         let copy = dir.path().join(name);
@@ -456,12 +451,7 @@ fn shipped_studies_write_where_nothing_is_committed() {
         }
     }
     assert!(names.len() >= 5, "{names:?}");
-    for n in [
-        "paper_delay_sweep",
-        "gain_delay",
-        "linear_boundary",
-        "sensitivity",
-    ] {
+    for n in crate::common::REFERENCES {
         assert!(names.iter().any(|x| x == n) && root.join("reference").join(n).is_dir());
     }
 }
