@@ -7,10 +7,12 @@
 pub mod aggregate;
 pub mod filtering;
 pub mod margins;
+pub mod search;
 pub mod select;
 pub mod sensitivity;
 pub mod stability;
 pub mod stats;
 pub mod stream;
+pub mod subset;
 pub mod verdict;
 pub mod worst;

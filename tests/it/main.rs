@@ -16,6 +16,7 @@ mod report_checks;
 mod resume_checks;
 mod rng_checks;
 mod run_checks;
+mod search_checks;
 mod sensitivity_checks;
 mod shard_checks;
 mod stability_checks;

@@ -1,0 +1,362 @@
+//! Small failure probabilities by subset simulation (Au and Beck, Probabilistic Engineering
+//! Mechanics 16, 2001), in standard normal space, written as ask/tell so that the chains
+//! of every (controller, cell) of a study advance in one batch.
+//!
+//! A limit state `G(x)` (larger worse) fails where `G ≥ 1`. Level 0 is plain Monte Carlo
+//! with `n` runs. While fewer than `p0 · n` of a level's runs fail, its `p0 · n` worst runs
+//! seed as many Markov chains, which the modified Metropolis algorithm (one component at a
+//! time, uniform proposal of half-width 1 about the current value, accepted by the ratio of
+//! standard normal densities; the candidate then kept only where `G` stays at or above the
+//! level's threshold) grows to `1 / p0` states each: `n` runs conditional on exceeding the
+//! threshold, the `p0 · n`-th largest `G` of the level before. The probability is the
+//! product of the levels' fractions; its coefficient of variation is Au and Beck's, each
+//! level's `(1 − p_j) / (p_j n) · (1 + γ_j)` with `γ_j` from the correlation of the
+//! indicator along the chains, summed over levels as if they were independent (which, as
+//! they note, errs low: the levels share seeds).
+
+use serde::{Deserialize, Serialize};
+
+use super::search::normal;
+use crate::rng;
+
+/// The settings of a subset simulation.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SusConfig {
+    /// Runs per level.
+    pub n: usize,
+    /// Conditional probability of each intermediate level: `n · p0` chains of `1 / p0`.
+    pub p0: f64,
+    /// Levels at most after plain Monte Carlo (so probabilities down to about `p0^levels`).
+    pub max_levels: usize,
+}
+
+impl SusConfig {
+    /// Chains (seeds) per level.
+    pub fn seeds(&self) -> usize {
+        (self.n as f64 * self.p0).round() as usize
+    }
+    /// States per chain, the seed included.
+    pub fn chain_len(&self) -> usize {
+        self.n / self.seeds().max(1)
+    }
+    /// Why the settings cannot be used, if they cannot.
+    pub fn check(&self) -> Result<(), String> {
+        let s = self.seeds();
+        if !(self.p0 > 0.0 && self.p0 <= 0.5) {
+            return Err(format!(
+                "p0 = {} is out of range: expected (0, 0.5]",
+                self.p0
+            ));
+        }
+        if s < 2 || (s as f64 - self.n as f64 * self.p0).abs() > 1e-9 || self.n % s != 0 {
+            return Err(format!(
+                "{} runs per level at p0 = {}: n · p0 must be a whole number of chains, at least 2, that divides n (e.g. n = 1000, p0 = 0.1)",
+                self.n, self.p0
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// One level of a finished simulation: runs conditional on `G ≥ threshold`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Level {
+    pub level: usize,
+    /// The level's threshold (−∞ for level 0, plain Monte Carlo).
+    pub threshold: f64,
+    /// Fraction of the level's runs at or above the next threshold (1 for the last level:
+    /// that fail).
+    pub p: f64,
+    /// Au and Beck's chain correlation factor (0 for level 0).
+    pub gamma: f64,
+    /// The level's coefficient of variation.
+    pub cov: f64,
+    /// Runs integrated for this level.
+    pub runs: usize,
+    /// Fraction of the chains' candidates kept (NaN for level 0).
+    pub acceptance: f64,
+    /// The largest `G` among the level's runs.
+    pub max_g: f64,
+}
+
+/// The estimate.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SusResult {
+    pub p: f64,
+    pub cov: f64,
+    pub levels: Vec<Level>,
+    pub runs: usize,
+    /// Whether any run failed (`false`: `max_levels` ran out first with none, and `p` is 0:
+    /// the probability is then below about `p0^levels / n`).
+    pub reached: bool,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+struct Chain {
+    states: Vec<(Vec<f64>, f64)>,
+    /// The candidate asked for this chain's next state, if one was.
+    candidate: Option<Vec<f64>>,
+}
+
+/// A subset simulation in `R^k`, asked and told one batch of candidates at a time.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Subset {
+    pub config: SusConfig,
+    pub seed: u64,
+    pub stream: u32,
+    pub k: usize,
+    /// Random draws made so far (the counter of the next one).
+    draws: u64,
+    /// The current level's runs and their `G` (once complete).
+    samples: Vec<(Vec<f64>, f64)>,
+    chains: Vec<Chain>,
+    threshold: f64,
+    p_before: f64,
+    asked: usize,
+    accepted: usize,
+    level_runs: usize,
+    pub levels: Vec<Level>,
+    pub runs: usize,
+    pub result: Option<SusResult>,
+}
+
+impl Subset {
+    pub fn new(k: usize, config: SusConfig, seed: u64, stream: u32) -> Self {
+        Subset {
+            config,
+            seed,
+            stream,
+            k,
+            draws: 0,
+            samples: Vec::new(),
+            chains: Vec::new(),
+            threshold: f64::NEG_INFINITY,
+            p_before: 1.0,
+            asked: 0,
+            accepted: 0,
+            level_runs: 0,
+            levels: Vec::new(),
+            runs: 0,
+            result: None,
+        }
+    }
+    pub fn done(&self) -> bool {
+        self.result.is_some()
+    }
+    fn uniforms(&mut self, d: usize) -> [f64; 2] {
+        rng::uniform2(self.seed, self.draws, self.stream, d as u32)
+    }
+    /// The points to evaluate next (empty once done).
+    pub fn ask(&mut self) -> Vec<Vec<f64>> {
+        if self.done() {
+            return Vec::new();
+        }
+        if self.chains.is_empty() {
+            // Level 0: plain Monte Carlo.
+            let mut pts = Vec::with_capacity(self.config.n);
+            for _ in 0..self.config.n {
+                let x = (0..self.k).map(|d| normal(self.uniforms(d))).collect();
+                self.draws += 1;
+                pts.push(x);
+            }
+            return pts;
+        }
+        // One modified-Metropolis step of every chain still growing; a candidate that moved
+        // no component is the current state again and costs no run.
+        let len = self.config.chain_len();
+        loop {
+            let mut pts = Vec::new();
+            for c in 0..self.chains.len() {
+                if self.chains[c].states.len() >= len {
+                    continue;
+                }
+                let cur = self.chains[c].states.last().expect("seeded").clone();
+                let mut cand = cur.0.clone();
+                let mut moved = false;
+                for (d, x) in cand.iter_mut().enumerate() {
+                    let u = self.uniforms(d);
+                    let xi = *x + (2.0 * u[0] - 1.0);
+                    // φ(ξ)/φ(x) = exp((x² − ξ²)/2).
+                    if u[1] < ((*x * *x - xi * xi) / 2.0).exp() {
+                        *x = xi;
+                        moved = true;
+                    }
+                }
+                self.draws += 1;
+                self.asked += 1;
+                if moved {
+                    pts.push(cand.clone());
+                    self.chains[c].candidate = Some(cand);
+                } else {
+                    self.chains[c].states.push(cur);
+                }
+            }
+            if !pts.is_empty() {
+                return pts;
+            }
+            if self.chains.iter().all(|c| c.states.len() >= len) {
+                // Every chain stood still on its last step: the level is complete already.
+                self.close_level();
+                if self.done() {
+                    return Vec::new();
+                }
+            }
+        }
+    }
+    /// Takes `G` of the points [`Self::ask`] gave, in its order.
+    pub fn tell(&mut self, points: &[Vec<f64>], g: &[f64]) {
+        assert_eq!(points.len(), g.len());
+        self.runs += points.len();
+        self.level_runs += points.len();
+        if self.chains.is_empty() {
+            self.samples = points.iter().cloned().zip(g.iter().copied()).collect();
+            self.advance();
+            return;
+        }
+        let mut it = g.iter();
+        let threshold = self.threshold;
+        for c in &mut self.chains {
+            if let Some(cand) = c.candidate.take() {
+                let gc = *it.next().expect("one value per candidate");
+                if gc >= threshold {
+                    c.states.push((cand, gc));
+                    self.accepted += 1;
+                } else {
+                    let cur = c.states.last().expect("seeded").clone();
+                    c.states.push(cur);
+                }
+            }
+        }
+        if self
+            .chains
+            .iter()
+            .all(|c| c.states.len() >= self.config.chain_len())
+        {
+            self.close_level();
+        }
+    }
+    fn close_level(&mut self) {
+        self.samples = self
+            .chains
+            .iter()
+            .flat_map(|c| c.states.iter().cloned())
+            .collect();
+        self.advance();
+    }
+    /// With the current level's runs complete: finish, or seed the next level.
+    fn advance(&mut self) {
+        let n = self.samples.len();
+        let nc = self.config.seeds();
+        let mut order: Vec<usize> = (0..n).collect();
+        order.sort_by(|&a, &b| self.samples[b].1.total_cmp(&self.samples[a].1));
+        let failed = self.samples.iter().filter(|s| s.1 >= 1.0).count();
+        let level = self.levels.len();
+        let last = failed >= nc || level >= self.config.max_levels;
+        let next = if last {
+            1.0
+        } else {
+            self.samples[order[nc - 1]].1
+        };
+        let hits = self.samples.iter().filter(|s| s.1 >= next).count();
+        let p = hits as f64 / n as f64;
+        let gamma = if self.chains.is_empty() {
+            0.0
+        } else {
+            self.gamma(next, p)
+        };
+        let cov = if p > 0.0 {
+            ((1.0 - p) / (p * n as f64) * (1.0 + gamma)).sqrt()
+        } else {
+            f64::INFINITY
+        };
+        self.levels.push(Level {
+            level,
+            threshold: self.threshold,
+            p,
+            gamma,
+            cov,
+            runs: self.level_runs,
+            acceptance: if self.asked > 0 {
+                self.accepted as f64 / self.asked as f64
+            } else {
+                f64::NAN
+            },
+            max_g: self.samples[order[0]].1,
+        });
+        self.level_runs = 0;
+        self.asked = 0;
+        self.accepted = 0;
+        if last {
+            let cov2: f64 = self.levels.iter().map(|l| l.cov * l.cov).sum();
+            self.result = Some(SusResult {
+                p: self.p_before * p,
+                cov: cov2.sqrt(),
+                levels: self.levels.clone(),
+                runs: self.runs,
+                reached: failed > 0,
+            });
+            self.chains.clear();
+            self.samples.clear();
+            return;
+        }
+        self.p_before *= p;
+        self.threshold = next;
+        self.chains = order[..nc]
+            .iter()
+            .map(|&i| Chain {
+                states: vec![self.samples[i].clone()],
+                candidate: None,
+            })
+            .collect();
+        self.samples.clear();
+    }
+    /// Au and Beck's γ of the current chains for the indicator `G ≥ b`, whose mean is `p`.
+    fn gamma(&self, b: f64, p: f64) -> f64 {
+        let ns = self.config.chain_len();
+        let nc = self.chains.len();
+        let n = (ns * nc) as f64;
+        let r0 = p * (1.0 - p);
+        if r0 <= 0.0 {
+            return 0.0;
+        }
+        let ind: Vec<Vec<f64>> = self
+            .chains
+            .iter()
+            .map(|c| {
+                c.states
+                    .iter()
+                    .map(|s| if s.1 >= b { 1.0 } else { 0.0 })
+                    .collect()
+            })
+            .collect();
+        let mut g = 0.0;
+        for k in 1..ns {
+            let mut sum = 0.0;
+            for c in &ind {
+                for l in 0..ns - k {
+                    sum += c[l] * c[l + k];
+                }
+            }
+            let rk = sum / (n - (k * nc) as f64) - p * p;
+            g += 2.0 * (1.0 - k as f64 / ns as f64) * rk / r0;
+        }
+        g
+    }
+}
+
+/// Runs one subset simulation of `g` in `R^k` to the end, each batch at once (for analytic
+/// limit states and tests; the model's simulations batch many of these together).
+pub fn estimate(
+    k: usize,
+    config: SusConfig,
+    seed: u64,
+    mut g: impl FnMut(&[Vec<f64>]) -> Vec<f64>,
+) -> SusResult {
+    let mut s = Subset::new(k, config, seed, rng::stream_id("rare"));
+    while !s.done() {
+        let pts = s.ask();
+        let v = g(&pts);
+        s.tell(&pts, &v);
+    }
+    s.result.expect("done")
+}
