@@ -25,19 +25,39 @@ fn main() {
 /// Ctrl-C asks the run to stop after its chunk; a second Ctrl-C stops at once.
 static STOP: AtomicBool = AtomicBool::new(false);
 
+/// Ctrl-C sets [`STOP`] (the command stops after its running chunk or round); a second one
+/// stops at once.
+fn on_ctrl_c() {
+    let _ = ctrlc::set_handler(|| {
+        if STOP.swap(true, Ordering::SeqCst) {
+            eprintln!("\nstopped at once; what was saved is kept");
+            std::process::exit(130);
+        }
+        eprintln!("\nstopping after the running chunk or round (Ctrl-C again to stop at once)");
+    });
+}
+
 fn real_main(cli: Cli) -> Result<()> {
     match cli.cmd {
         Cmd::Run(args) => {
-            let _ = ctrlc::set_handler(|| {
-                if STOP.swap(true, Ordering::SeqCst) {
-                    eprintln!("\nstopped at once; finished chunks are kept");
-                    std::process::exit(130);
-                }
-                eprintln!("\nstopping after the running chunk (Ctrl-C again to stop at once)");
-            });
+            on_ctrl_c();
             match run::execute::execute(&args, &STOP)? {
                 Outcome::Done { out } => println!("{}", out.display()),
                 Outcome::Interrupted { .. } => std::process::exit(130),
+            }
+        }
+        Cmd::Search(args) => {
+            on_ctrl_c();
+            match run::search::search(&args, &STOP)? {
+                run::search::Finished::Done(md) => println!("{}", md.display()),
+                run::search::Finished::Interrupted => std::process::exit(130),
+            }
+        }
+        Cmd::Rare(args) => {
+            on_ctrl_c();
+            match run::search::rare(&args, &STOP)? {
+                run::search::Finished::Done(md) => println!("{}", md.display()),
+                run::search::Finished::Interrupted => std::process::exit(130),
             }
         }
         Cmd::Merge {
@@ -76,6 +96,7 @@ fn real_main(cli: Cli) -> Result<()> {
             sets,
             controller,
             instance,
+            at,
             trace,
             trace_every,
             backend,
@@ -85,7 +106,7 @@ fn real_main(cli: Cli) -> Result<()> {
             if let Some(t) = &trace {
                 run::sim::check_trace_path(&study, t)?;
             }
-            let spec = run::sim::spec(&s, controller.as_deref(), instance)?;
+            let spec = run::sim::spec(&s, controller.as_deref(), instance, &at)?;
             let kind = spec.controller.kind;
             let (m, rows) = run::sim::run(
                 &s,

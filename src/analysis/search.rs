@@ -15,6 +15,14 @@
 //! its covariance learns the correlated, ill-conditioned directions that coupled plant
 //! parameters give (delay against gain, say).
 //!
+//! Generation 0 is a space-filling design over the box rather than a first normal sample:
+//! its `2^k` vertices where they fit in the generation (the worst plant of a box of
+//! parameters often lies on one, as with interval plants in robust control, though nothing
+//! guarantees it for this nonlinear loop), the rest scrambled Sobol' points. The strategy
+//! then starts from the design's worst point with step 0.3. On the model a search that
+//! began at the box's centre walked to the nearest bad corner and stayed there, while the
+//! worst lay at the opposite one.
+//!
 //! The box: the strategy moves in `R^k` and each candidate `y` is evaluated at its mirror
 //! image in `[0, 1]^k` (the triangle wave `y mod 2`, folded), so the objective it sees is
 //! continuous with no flat region outside, and faces and corners, where the worst plant of
@@ -24,6 +32,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::model::Metrics;
 use crate::rng;
+use crate::study::settings::Objective;
 
 /// How bad a run is, larger worse: any diverged run is worse than every bounded one, and
 /// among diverged runs the earlier divergence is worse (`value` is then `T − t_div`).
@@ -41,7 +50,7 @@ impl Score {
         }
     }
     /// The total order searches rank by (NaN, which no run yields, below everything).
-    pub fn cmp(&self, o: &Score) -> std::cmp::Ordering {
+    pub fn rank(&self, o: &Score) -> std::cmp::Ordering {
         let v = |s: &Score| {
             if s.value.is_nan() {
                 f64::NEG_INFINITY
@@ -55,65 +64,22 @@ impl Score {
     }
 }
 
-/// What a worst-case search maximises (`search.objective`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Objective {
-    /// The ultimate bound `ub` [rad].
-    Ub,
-    /// The end-effector bound `ee_ub` [m].
-    EeUb,
-    /// `ise_1 + ise_2` [rad² s].
-    Ise,
-    /// Closeness to divergence: `ub / e_fail` for a bounded run (a run that diverges has
-    /// reached `‖e‖ = e_fail`); a diverged one ranks above by its earliness.
-    Divergence,
-}
-
-impl Objective {
-    pub const ALL: [Objective; 4] = [
-        Objective::Ub,
-        Objective::EeUb,
-        Objective::Ise,
-        Objective::Divergence,
-    ];
-    /// As the study file names it.
-    pub fn name(self) -> &'static str {
-        match self {
-            Objective::Ub => "ub",
-            Objective::EeUb => "ee_ub",
-            Objective::Ise => "ise",
-            Objective::Divergence => "divergence",
-        }
-    }
-    pub fn from_name(s: &str) -> Option<Objective> {
-        Self::ALL.into_iter().find(|o| o.name() == s)
-    }
-    /// Its unit, for tables and charts.
-    pub fn unit(self) -> &'static str {
-        match self {
-            Objective::Ub => "rad",
-            Objective::EeUb => "m",
-            Objective::Ise => "rad² s",
-            Objective::Divergence => "1",
-        }
-    }
-    /// The score of a run of `duration` seconds with divergence threshold `e_fail`.
-    pub fn score(self, m: &Metrics, duration: f64, e_fail: f64) -> Score {
-        if let Some(t) = m.diverged_at.filter(|_| m.diverged) {
-            return Score {
-                diverged: true,
-                value: duration - t,
-            };
-        }
-        let v = match self {
-            Objective::Ub => m.ub,
-            Objective::EeUb => m.ee_ub,
-            Objective::Ise => m.ise[0].zip(m.ise[1]).map(|(a, b)| a + b),
-            Objective::Divergence => m.ub.map(|u| u / e_fail),
+/// The score of a run of `duration` seconds with divergence threshold `e_fail` under
+/// `objective`: its value, or for a diverged run `T − t_div`, ranked above every bounded one.
+pub fn score(objective: Objective, m: &Metrics, duration: f64, e_fail: f64) -> Score {
+    if let Some(t) = m.diverged_at.filter(|_| m.diverged) {
+        return Score {
+            diverged: true,
+            value: duration - t,
         };
-        Score::bounded(v.unwrap_or(f64::NAN))
     }
+    let v = match objective {
+        Objective::Ub => m.ub,
+        Objective::EeUb => m.ee_ub,
+        Objective::Ise => m.ise[0].zip(m.ise[1]).map(|(a, b)| a + b),
+        Objective::Divergence => m.ub.map(|u| u / e_fail),
+    };
+    Score::bounded(v.unwrap_or(f64::NAN))
 }
 
 /// The settings of a search: `population` candidates (λ) in each of `generations`.
@@ -280,30 +246,86 @@ impl Cmaes {
             })
             .collect()
     }
+    /// Generation 0: a space-filling design over the box. Its first part is vertices: all
+    /// `2^k` where they fit in the generation, else half the generation, distinct vertices
+    /// that scrambled Sobol' points round to (a balanced two-level design); the rest are
+    /// scrambled Sobol' points (independent uniforms beyond the Sobol' dimensions).
+    fn design(&self) -> Vec<Vec<f64>> {
+        let k = self.mean.len();
+        let lambda = self.config.population;
+        let point = |n: u32| -> Vec<f64> {
+            (0..k)
+                .map(|d| {
+                    if k <= crate::study::sobol::MAX_DIMS {
+                        // Dimension d's scramble, the same for every point.
+                        let u = rng::uniform2(self.seed, 0, self.stream, d as u32)[0];
+                        crate::study::sobol::sobol_point(n, d, (u * 4_294_967_296.0) as u32)
+                    } else {
+                        rng::uniform2(self.seed, n as u64 + 1, self.stream, d as u32)[0]
+                    }
+                })
+                .collect()
+        };
+        let mut out: Vec<Vec<f64>> = Vec::with_capacity(lambda);
+        if k < 20 && (1usize << k) <= lambda {
+            out.extend((0..1usize << k).map(|c| (0..k).map(|d| ((c >> d) & 1) as f64).collect()));
+        } else {
+            // Rounded points of a second scramble (offset in the sequence), distinct.
+            let mut n = 1u32 << 20;
+            while out.len() < lambda / 2 && n < (1 << 20) + 64 * lambda as u32 {
+                let v: Vec<f64> = point(n).iter().map(|x| x.round()).collect();
+                if !out.contains(&v) {
+                    out.push(v);
+                }
+                n += 1;
+            }
+        }
+        let mut n = 0;
+        while out.len() < lambda {
+            out.push(point(n));
+            n += 1;
+        }
+        out
+    }
     /// The candidates of the next generation, in the box (empty once done).
     pub fn ask(&self) -> Vec<Vec<f64>> {
+        if self.generation == 0 && !self.done() {
+            return self.design();
+        }
         self.sample()
             .into_iter()
             .map(|y| y.into_iter().map(fold).collect())
             .collect()
     }
     /// Takes the scores of the candidates [`Self::ask`] gave, in its order.
+    // The strategy's vector and matrix updates read best with their indices.
+    #[allow(clippy::needless_range_loop)]
     pub fn tell(&mut self, scores: &[Score]) {
-        let ys = self.sample();
+        let ys = if self.generation == 0 {
+            self.design()
+        } else {
+            self.sample()
+        };
         assert_eq!(ys.len(), scores.len());
         let k = self.mean.len();
         let c = Consts::new(k, ys.len());
         let mut order: Vec<usize> = (0..ys.len()).collect();
         // Worst first; ties to the earlier candidate (a stable sort).
-        order.sort_by(|&a, &b| scores[b].cmp(&scores[a]));
+        order.sort_by(|&a, &b| scores[b].rank(&scores[a]));
         let top = order[0];
         if self
             .best
             .as_ref()
-            .is_none_or(|(_, s)| scores[top].cmp(s).is_gt())
+            .is_none_or(|(_, s)| scores[top].rank(s).is_gt())
         {
             self.best = Some((ys[top].iter().copied().map(fold).collect(), scores[top]));
             self.best_generation = self.generation;
+        }
+        if self.generation == 0 {
+            // The strategy starts at the design's worst point, with the initial step.
+            self.mean = ys[top].clone();
+            self.record(scores, top, self.config.sigma0);
+            return;
         }
         // Recombination.
         let old = self.mean.clone();
@@ -327,7 +349,8 @@ impl Cmaes {
             self.p_sigma[i] = (1.0 - c.c_sigma) * self.p_sigma[i] + a_s * white[i];
         }
         let ps_norm = self.p_sigma.iter().map(|x| x * x).sum::<f64>().sqrt();
-        let g1 = (self.generation + 1) as f64;
+        // The strategy's own iterations (generation 0 was the design).
+        let g1 = self.generation as f64;
         let h_sigma = ps_norm / (1.0 - (1.0 - c.c_sigma).powf(2.0 * g1)).sqrt()
             < (1.4 + 2.0 / (k as f64 + 1.0)) * c.chi_n;
         let h = if h_sigma { 1.0 } else { 0.0 };
@@ -376,13 +399,17 @@ impl Cmaes {
             .sigma
             .clamp(MIN_STD / max_axis.max(1e-300), 1.0 / max_axis.max(1e-300));
 
+        self.record(scores, top, self.sigma * max_axis);
+    }
+    /// Closes a generation: its account, and the counter.
+    fn record(&mut self, scores: &[Score], top: usize, spread: f64) {
         let mut bounded: Vec<f64> = scores
             .iter()
             .filter(|s| !s.diverged && !s.value.is_nan())
             .map(|s| s.value)
             .collect();
         bounded.sort_by(f64::total_cmp);
-        self.runs += ys.len();
+        self.runs += scores.len();
         self.history.push(Generation {
             generation: self.generation,
             best: scores[top],
@@ -394,7 +421,7 @@ impl Cmaes {
             },
             diverged: scores.iter().filter(|s| s.diverged).count(),
             runs: self.runs,
-            spread: self.sigma * max_axis,
+            spread,
         });
         self.generation += 1;
     }

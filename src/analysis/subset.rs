@@ -41,20 +41,7 @@ impl SusConfig {
     }
     /// Why the settings cannot be used, if they cannot.
     pub fn check(&self) -> Result<(), String> {
-        let s = self.seeds();
-        if !(self.p0 > 0.0 && self.p0 <= 0.5) {
-            return Err(format!(
-                "p0 = {} is out of range: expected (0, 0.5]",
-                self.p0
-            ));
-        }
-        if s < 2 || (s as f64 - self.n as f64 * self.p0).abs() > 1e-9 || self.n % s != 0 {
-            return Err(format!(
-                "{} runs per level at p0 = {}: n · p0 must be a whole number of chains, at least 2, that divides n (e.g. n = 1000, p0 = 0.1)",
-                self.n, self.p0
-            ));
-        }
-        Ok(())
+        crate::study::settings::chain_layout(self.n as u64, self.p0).map(|_| ())
     }
 }
 

@@ -6,4 +6,5 @@
 pub mod html;
 pub mod page;
 pub mod plots;
+pub mod search;
 pub mod stability;

@@ -1279,3 +1279,223 @@ pub fn sensitivity_bars(
         panels
     )
 }
+
+/// One search's progress: per generation, the runs so far and the worst so far of the
+/// search and of plain sampling at the same runs (`None`: a diverged run).
+pub struct Progress {
+    pub runs: Vec<f64>,
+    pub search: Vec<Option<f64>>,
+    pub plain: Vec<Option<f64>>,
+}
+
+fn draw_progress<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    title: &str,
+    y_label: &str,
+    panels: &[(String, Vec<Progress>)],
+) -> Res {
+    let (top, body) = root.split_vertically(36);
+    top.draw(&Text::new(
+        title.to_string(),
+        (12, 8),
+        ("sans-serif", 18).into_font(),
+    ))
+    .map_err(e)?;
+    let areas = body.split_evenly((1, panels.len().max(1)));
+    for (area, (name, series)) in areas.iter().zip(panels) {
+        let vals = series
+            .iter()
+            .flat_map(|p| p.search.iter().chain(&p.plain).flatten().copied());
+        let hi = vals.fold(0.0f64, f64::max).max(1e-12);
+        let any_div = series
+            .iter()
+            .any(|p| p.search.iter().chain(&p.plain).any(|v| v.is_none()));
+        // Diverged runs are drawn on a band above the axis's bounded values.
+        let band = hi * 1.12;
+        let y1 = if any_div { hi * 1.2 } else { hi * 1.08 };
+        let x1 = series
+            .iter()
+            .flat_map(|p| p.runs.iter().copied())
+            .fold(1.0f64, f64::max);
+        let mut chart = ChartBuilder::on(area)
+            .caption(name, ("sans-serif", 16))
+            .margin(12)
+            .x_label_area_size(45)
+            .y_label_area_size(70)
+            .build_cartesian_2d(0.0..x1 * 1.02, 0.0..y1)
+            .map_err(e)?;
+        chart
+            .configure_mesh()
+            .x_desc("runs per search")
+            .y_desc(y_label)
+            .x_label_formatter(&|v| fmt_tick(*v))
+            .y_label_formatter(&|v| {
+                if any_div && *v > hi * 1.001 {
+                    String::new()
+                } else {
+                    fmt_val(*v)
+                }
+            })
+            .label_style(("sans-serif", 12))
+            .draw()
+            .map_err(e)?;
+        if any_div {
+            chart
+                .draw_series(DashedLineSeries::new(
+                    vec![(0.0, band), (x1 * 1.02, band)],
+                    4,
+                    4,
+                    BLACK.mix(0.5).stroke_width(1),
+                ))
+                .map_err(e)?;
+            chart
+                .draw_series(std::iter::once(Text::new(
+                    "diverged",
+                    (x1 * 0.02, band),
+                    ("sans-serif", 12)
+                        .into_font()
+                        .color(&BLACK)
+                        .pos(Pos::new(HPos::Left, VPos::Top)),
+                )))
+                .map_err(e)?;
+        }
+        let col = controller_color(name);
+        let grey = RGBColor(120, 120, 120);
+        for (i, p) in series.iter().enumerate() {
+            let pts = |v: &[Option<f64>]| -> Vec<(f64, f64)> {
+                p.runs
+                    .iter()
+                    .zip(v)
+                    .map(|(&x, y)| (x, y.unwrap_or(band)))
+                    .collect()
+            };
+            let plain = chart
+                .draw_series(DashedLineSeries::new(
+                    pts(&p.plain),
+                    6,
+                    4,
+                    grey.stroke_width(2),
+                ))
+                .map_err(e)?;
+            if i == 0 {
+                plain.label("plain sampling").legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], grey.stroke_width(2))
+                });
+            }
+            let s = chart
+                .draw_series(LineSeries::new(pts(&p.search), col.stroke_width(2)))
+                .map_err(e)?;
+            if i == 0 {
+                s.label("search (CMA-ES)").legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2))
+                });
+            }
+            chart
+                .draw_series(
+                    p.runs
+                        .iter()
+                        .zip(&p.search)
+                        .filter(|(_, v)| v.is_none())
+                        .map(|(&x, _)| Cross::new((x, band), 5, col.stroke_width(2))),
+                )
+                .map_err(e)?;
+        }
+        legend(&mut chart, SeriesLabelPosition::LowerRight)?;
+    }
+    Ok(())
+}
+
+/// The worst found so far against the runs spent, a panel per controller: the search
+/// (solid) and plain sampling (dashed grey), one line each per cell.
+pub fn search_progress(
+    stem: &Path,
+    title: &str,
+    y_label: &str,
+    panels: &[(String, Vec<Progress>)],
+) -> Result<PathBuf, String> {
+    let w = (420 * panels.len().max(1) as u32).max(760);
+    chart!(stem, (w, 480), draw_progress, title, y_label, panels)
+}
+
+fn draw_exceedance<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    title: &str,
+    x_label: &str,
+    lines: &[(String, Vec<(f64, f64)>)],
+) -> Res {
+    let pts: Vec<(f64, f64)> = lines
+        .iter()
+        .flat_map(|l| l.1.iter().copied())
+        .filter(|p| p.0.is_finite() && p.1 > 0.0)
+        .collect();
+    let (mut x0, mut x1, mut lo) = (f64::INFINITY, f64::NEG_INFINITY, 1.0f64);
+    for &(x, p) in &pts {
+        x0 = x0.min(x);
+        x1 = x1.max(x);
+        lo = lo.min(p);
+    }
+    if !x0.is_finite() {
+        (x0, x1) = (0.0, 1.0);
+    }
+    let pad = ((x1 - x0) * 0.05).max(1e-3);
+    let (lo, hi) = log_span(lo / 3.0, 1.0);
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, ("sans-serif", 17))
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(70)
+        .build_cartesian_2d((x0 - pad)..(x1 + pad), (lo..hi).log_scale())
+        .map_err(e)?;
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .y_desc("P(G ≥ level)")
+        .x_label_formatter(&|v| fmt_tick(*v))
+        .y_label_formatter(&|v| fmt_log(*v))
+        .label_style(("sans-serif", 12))
+        .draw()
+        .map_err(e)?;
+    chart
+        .draw_series(DashedLineSeries::new(
+            vec![(1.0, lo), (1.0, hi)],
+            6,
+            4,
+            BLACK.stroke_width(1),
+        ))
+        .map_err(e)?
+        .label("failure, G = 1")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(1)));
+    let mut named = std::collections::BTreeSet::new();
+    for (name, p) in lines {
+        let col = controller_color(name);
+        let ok: Vec<(f64, f64)> = p
+            .iter()
+            .copied()
+            .filter(|q| q.0.is_finite() && q.1 > 0.0)
+            .collect();
+        let s = chart
+            .draw_series(LineSeries::new(ok.clone(), col.stroke_width(2)))
+            .map_err(e)?;
+        if named.insert(name.clone()) {
+            s.label(name.clone()).legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2))
+            });
+        }
+        chart
+            .draw_series(ok.iter().map(|q| Circle::new(*q, 3, col.filled())))
+            .map_err(e)?;
+    }
+    legend(&mut chart, SeriesLabelPosition::UpperRight)?;
+    Ok(())
+}
+
+/// Subset simulation's levels: the estimated probability of reaching each level of the
+/// limit state, a line per controller and cell, failure at `G = 1`.
+pub fn exceedance(
+    stem: &Path,
+    title: &str,
+    x_label: &str,
+    lines: &[(String, Vec<(f64, f64)>)],
+) -> Result<PathBuf, String> {
+    chart!(stem, (900, 520), draw_exceedance, title, x_label, lines)
+}

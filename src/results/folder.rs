@@ -18,6 +18,10 @@ pub enum Kind {
     Shard,
     Stability,
     Checkpoint,
+    /// `mc-study search`'s folder.
+    Search,
+    /// `mc-study rare`'s folder.
+    Rare,
 }
 
 impl Kind {
@@ -27,6 +31,8 @@ impl Kind {
             Kind::Shard => "mc-study shard",
             Kind::Stability => "mc-study stability",
             Kind::Checkpoint => "mc-study checkpoint",
+            Kind::Search => "mc-study search",
+            Kind::Rare => "mc-study rare",
         }
     }
 }
@@ -45,6 +51,8 @@ pub fn kind_of(dir: &Path) -> Option<Kind> {
         Kind::Shard,
         Kind::Stability,
         Kind::Checkpoint,
+        Kind::Search,
+        Kind::Rare,
     ]
     .into_iter()
     .find(|k| k.line() == first)
@@ -83,6 +91,8 @@ fn describe(k: Kind) -> &'static str {
         Kind::Shard => "a shard's results folder",
         Kind::Stability => "a stability folder",
         Kind::Checkpoint => "a run's checkpoint",
+        Kind::Search => "a worst-case search folder",
+        Kind::Rare => "a failure-probability folder",
     }
 }
 

@@ -8,6 +8,7 @@ pub mod folder;
 pub mod read;
 pub mod rows;
 pub mod saved;
+pub mod search;
 pub mod trace;
 pub mod write;
 

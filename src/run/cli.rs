@@ -30,6 +30,12 @@ pub struct Cli {
 pub enum Cmd {
     /// Run a study and write results/<name>/.
     Run(RunArgs),
+    /// The worst case in the study's uncertainty set, searched for (CMA-ES) per controller
+    /// and cell, against plain sampling at the same runs; writes results/<name>.search/.
+    Search(super::search::SearchArgs),
+    /// Failure probabilities per controller and cell by subset simulation, down to small
+    /// values plain sampling cannot reach; writes results/<name>.rare/.
+    Rare(super::search::SearchArgs),
     /// Merge shard folders into one results folder (identical to an unsharded run).
     Merge {
         /// The shard folders (results/<name>.shard-K-of-N), every shard of one study.
@@ -66,6 +72,10 @@ pub enum Cmd {
         /// nominal plant.
         #[arg(long)]
         instance: Option<u64>,
+        /// Set a swept or drawn key for this run, e.g. --at plant.delay=0.07 (repeatable;
+        /// keys not given stay nominal): how `mc-study search` replays a run it found.
+        #[arg(long = "at", value_name = "KEY=VALUE", conflicts_with = "instance")]
+        at: Vec<String>,
         /// Write the time series (one row per sample) to this CSV file, and draw it.
         #[arg(long)]
         trace: Option<PathBuf>,

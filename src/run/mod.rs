@@ -11,6 +11,7 @@ pub mod execute;
 pub mod merge;
 pub mod plan;
 pub mod progress;
+pub mod search;
 pub mod sim;
 pub mod stability;
 pub mod verify;

@@ -11,8 +11,14 @@ use crate::model::metrics::{Kind, METRICS};
 use crate::model::{ControllerKind, InstanceSpec, Metrics, TraceRow};
 use crate::study::{P, Study};
 
-/// The spec `sim` runs: instance `instance` of the study, or its nominal plant.
-pub fn spec(s: &Study, controller: Option<&str>, instance: Option<u64>) -> Result<InstanceSpec> {
+/// The spec `sim` runs: instance `instance` of the study, or its nominal plant with the
+/// swept and drawn keys of `at` (`KEY=VALUE`) set.
+pub fn spec(
+    s: &Study,
+    controller: Option<&str>,
+    instance: Option<u64>,
+    at: &[String],
+) -> Result<InstanceSpec> {
     let kind = match controller {
         Some(c) => ControllerKind::from_name(c).with_context(|| {
             format!(
@@ -29,8 +35,48 @@ pub fn spec(s: &Study, controller: Option<&str>, instance: Option<u64>) -> Resul
             s.n_instances()
         ),
         Some(i) => s.spec(i, kind),
-        None => s.spec_from(&s.nominal, 0, kind),
+        None => s.spec_from(&at_params(s, at)?, 0, kind),
     })
+}
+
+/// The nominal parameters with `--at KEY=VALUE` set: each key one of the study's `[sweep]`
+/// or `[random]` keys as written there, each value a number in its valid range.
+pub fn at_params(s: &Study, at: &[String]) -> Result<crate::study::Params> {
+    let mut p = s.nominal.clone();
+    let keys: Vec<(&str, &'static crate::study::ParamDef, Option<usize>)> = s
+        .sweep
+        .iter()
+        .map(|a| (a.key.as_str(), a.def, a.joint))
+        .chain(s.random.iter().map(|r| (r.key.as_str(), r.def, r.joint)))
+        .collect();
+    let mut seen = Vec::new();
+    for a in at {
+        let Some((k, v)) = a.split_once('=') else {
+            bail!("--at {a}: expected KEY=VALUE, for example --at plant.delay=0.07");
+        };
+        let Some(&(_, def, joint)) = keys.iter().find(|x| x.0 == k) else {
+            let valid: Vec<&str> = keys.iter().map(|x| x.0).collect();
+            bail!(
+                "--at {a}: `{k}` is not swept or drawn by this study (--at sets those; --set any other key); expected one of: {}",
+                if valid.is_empty() {
+                    "none (the study sweeps and draws nothing)".to_string()
+                } else {
+                    valid.join(", ")
+                }
+            );
+        };
+        let x: f64 = v
+            .trim()
+            .parse()
+            .map_err(|_| anyhow::anyhow!("--at {a}: `{v}` is not a number"))?;
+        def.check(x).map_err(|m| anyhow::anyhow!("--at {a}: {m}"))?;
+        if seen.contains(&k) {
+            bail!("--at {a}: `{k}` is given twice");
+        }
+        seen.push(k);
+        p.set_def(def, joint, x);
+    }
+    Ok(p)
 }
 
 /// Runs `spec` on the CPU engine, or on the GPU engine (at `adapter`) with

@@ -391,6 +391,24 @@ pub fn resolved_toml(s: &Study) -> String {
         t.insert("replicates".into(), Value::Integer(d.replicates as i64));
         doc.insert("sensitivity".into(), Value::Table(t));
     }
+    if let Some(v) = &s.search {
+        let mut t = Table::new();
+        t.insert("objective".into(), Value::String(v.objective.name().into()));
+        t.insert("population".into(), Value::Integer(v.population as i64));
+        t.insert("generations".into(), Value::Integer(v.generations as i64));
+        t.insert("sigmas".into(), f(v.sigmas));
+        doc.insert("search".into(), Value::Table(t));
+    }
+    if let Some(v) = &s.rare {
+        let mut t = Table::new();
+        t.insert("runs".into(), Value::Integer(v.runs as i64));
+        t.insert("p0".into(), f(v.p0));
+        t.insert("max_levels".into(), Value::Integer(v.max_levels as i64));
+        if let Some(x) = v.ub_fail {
+            t.insert("ub_fail".into(), f(x));
+        }
+        doc.insert("rare".into(), Value::Table(t));
+    }
     let mut sections: Vec<(&str, Table)> = vec![
         ("sim", Table::new()),
         ("reference", Table::new()),

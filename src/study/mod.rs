@@ -8,6 +8,7 @@ pub mod jobs;
 pub mod params;
 pub mod raw;
 pub mod saltelli;
+pub mod settings;
 pub mod sobol;
 pub mod validate;
 
@@ -141,6 +142,10 @@ pub struct Study {
     /// `[sensitivity]`: the samples of each cell are a Saltelli design over the `[random]`
     /// keys ([`saltelli`]; `sampling` is then `Sobol`).
     pub sensitivity: Option<saltelli::Saltelli>,
+    /// `[search]`: the settings of `mc-study search` (defaults where absent).
+    pub search: Option<settings::Search>,
+    /// `[rare]`: the settings of `mc-study rare` (defaults where absent).
+    pub rare: Option<settings::Rare>,
     /// The float64 reference table on this study's grid, built once on first use
     /// ([`Study::shared_reference_table`]) and shared by every batch of the run. It
     /// depends on `reference`, the nominal link lengths and `sim`: code that changes

@@ -54,6 +54,8 @@ pub struct RawDoc {
     pub sweep: Option<Entries>,
     pub random: Option<Entries>,
     pub sensitivity: Option<Entries>,
+    pub search: Option<Entries>,
+    pub rare: Option<Entries>,
 }
 
 /// The merged, flattened study document.
@@ -61,7 +63,7 @@ pub struct RawDoc {
 pub struct Doc {
     pub sources: Sources,
     /// Every key of `[study]`, `[sim]`, `[reference]`, `[plant]`, `[controller]`,
-    /// `[sensitivity]`, dotted.
+    /// `[sensitivity]`, `[search]`, `[rare]`, dotted.
     pub keys: Vec<(String, Item)>,
     /// `[sweep]` axes and `[random]` draws, in file order, keyed by parameter.
     pub sweep: Vec<(String, Item)>,
@@ -145,6 +147,8 @@ fn absorb(doc: &mut Doc, raw: RawDoc, origin: Origin) {
         ("plant", raw.plant),
         ("controller", raw.controller),
         ("sensitivity", raw.sensitivity),
+        ("search", raw.search),
+        ("rare", raw.rare),
     ] {
         if let Some(sec) = sec {
             flatten(name, sec, &origin, &mut keys);

@@ -9,6 +9,7 @@ use toml::Value;
 use super::error::StudyError;
 use super::params::{self, DEFS, P, ParamDef, Params};
 use super::raw::{self, Doc, Item};
+use super::settings::Objective;
 use super::{Axis, Dist, RandomParam, Study};
 use crate::model::{ControllerKind, Reference};
 
@@ -182,6 +183,9 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
     let mut base: Option<(u64, &Item)> = None;
     let mut replicates: Option<(u64, &Item)> = None;
     let mut samples_item: Option<&Item> = None;
+    let mut search: Option<super::settings::Search> = None;
+    let mut rare: Option<super::settings::Rare> = None;
+    let mut rare_items: (Option<&Item>, Option<&Item>) = (None, None);
 
     for (key, it) in &doc.keys {
         let (section, rest) = key.split_once('.').unwrap_or((key, ""));
@@ -300,6 +304,95 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
                 }
                 _ => return Err(unknown(doc, it, key, "sensitivity")),
             },
+            "search" => {
+                let v = search.get_or_insert_with(Default::default);
+                match rest {
+                    "objective" => {
+                        let names: Vec<&str> = Objective::ALL.iter().map(|o| o.name()).collect();
+                        v.objective = Objective::from_name(string(doc, it, key, &names)?)
+                            .expect("one of the names");
+                    }
+                    "population" => {
+                        let n = int(doc, it, key, 4)?;
+                        if n > 1 << 20 {
+                            return Err(doc.err(
+                                it,
+                                key,
+                                &format!(
+                                    "{n} candidates: expected 4 to 2^20 = 1048576 per generation"
+                                ),
+                            ));
+                        }
+                        v.population = n;
+                    }
+                    "generations" => {
+                        let n = int(doc, it, key, 1)?;
+                        if n > 10_000 {
+                            return Err(doc.err(
+                                it,
+                                key,
+                                &format!("{n} generations: expected 1 to 10000"),
+                            ));
+                        }
+                        v.generations = n;
+                    }
+                    "sigmas" => {
+                        let x = num(doc, it, key)?;
+                        if !(x > 0.0 && x <= 8.0) {
+                            return Err(doc.err(it, key, &format!("{} is out of range: expected (0, 8] standard deviations (validation keeps an untruncated side valid to 8)", params::num_text(x))));
+                        }
+                        v.sigmas = x;
+                    }
+                    _ => return Err(unknown(doc, it, key, "search")),
+                }
+            }
+            "rare" => {
+                let v = rare.get_or_insert_with(Default::default);
+                match rest {
+                    "runs" => {
+                        let n = int(doc, it, key, 20)?;
+                        if n > 1 << 24 {
+                            return Err(doc.err(
+                                it,
+                                key,
+                                &format!("{n} runs: expected 20 to 2^24 = 16777216 per level"),
+                            ));
+                        }
+                        v.runs = n;
+                        rare_items.0 = Some(it);
+                    }
+                    "p0" => {
+                        let x = num(doc, it, key)?;
+                        if !(x > 0.0 && x <= 0.5) {
+                            return Err(doc.err(it, key, &format!("{} is out of range: expected a conditional probability in (0, 0.5], usually 0.1", params::num_text(x))));
+                        }
+                        v.p0 = x;
+                        rare_items.1 = Some(it);
+                    }
+                    "max_levels" => {
+                        let n = int(doc, it, key, 1)?;
+                        if n > 60 {
+                            return Err(doc.err(it, key, &format!("{n} levels: expected 1 to 60")));
+                        }
+                        v.max_levels = n;
+                    }
+                    "ub_fail" => {
+                        let x = num(doc, it, key)?;
+                        if !(x > 0.0 && x.is_finite()) {
+                            return Err(doc.err(
+                                it,
+                                key,
+                                &format!(
+                                    "{} is out of range: expected a bound > 0 in rad",
+                                    params::num_text(x)
+                                ),
+                            ));
+                        }
+                        v.ub_fail = Some(x);
+                    }
+                    _ => return Err(unknown(doc, it, key, "rare")),
+                }
+            }
             "reference" => {
                 if !params::section_keys("reference").contains(&rest) {
                     return Err(unknown(doc, it, key, "reference"));
@@ -453,6 +546,16 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
             Some(d)
         }
     };
+    if let (Some(r), Some(it)) = (&rare, rare_items.0.or(rare_items.1))
+        && let Err(msg) = super::settings::chain_layout(r.runs, r.p0)
+    {
+        let key = if rare_items.0.is_some() {
+            "rare.runs"
+        } else {
+            "rare.p0"
+        };
+        return Err(doc.err(it, key, &msg));
+    }
     // A cell's runs are held together while it is summarised; the study's, never.
     let cell_runs = samples.checked_mul(controllers.len() as u64);
     if cell_runs.is_none_or(|n| n > MAX_CELL_RUNS) {
@@ -503,6 +606,8 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
         p_fail_max,
         sampling,
         sensitivity,
+        search,
+        rare,
         table_cache: Default::default(),
     };
     // The reference must be reachable by the nominal arm over the whole run and horizon.

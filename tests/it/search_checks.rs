@@ -49,25 +49,44 @@ fn cmaes_finds_the_maximiser_inside_a_box() {
         let h = &ce.history;
         assert!(
             h.windows(2)
-                .all(|w| w[1].best_so_far.cmp(&w[0].best_so_far).is_ge())
+                .all(|w| w[1].best_so_far.rank(&w[0].best_so_far).is_ge())
         );
         assert_eq!(h.last().unwrap().best_so_far, s);
     }
 }
 
-/// A linear objective increasing towards one corner: the maximiser is the corner itself,
-/// which clipping to the box reaches (to within the search's smallest spread).
+/// A linear objective increasing towards one corner: the maximiser is a vertex, which the
+/// first generation's design holds (all 32 vertices fit in a generation of 100), exactly.
 #[test]
 fn cmaes_finds_a_corner_maximiser_exactly() {
     let w = [1.0, -2.0, 0.5, -0.1, 3.0];
     let corner = [1.0, 0.0, 1.0, 0.0, 1.0];
-    let ce = search::maximise(5, SearchConfig::new(100, 30), 7, |pts| {
+    let es = search::maximise(5, SearchConfig::new(100, 3), 7, |pts| {
         pts.iter()
             .map(|p| Score::bounded(p.iter().zip(&w).map(|(x, a)| x * a).sum()))
             .collect()
     });
-    let (x, _) = ce.best.unwrap();
-    assert!(dist(&x, &corner) < 1e-3, "{x:?}");
+    assert_eq!(es.best.unwrap().0, corner);
+}
+
+/// A maximiser on a face of the box, neither a vertex nor inside: two coordinates at the
+/// faces (linear terms), three inside (a coupled quadratic). With 20 candidates a
+/// generation the first holds only some vertices, so the strategy must walk there: to
+/// within 1 % of the box from each of five seeds.
+#[test]
+fn cmaes_finds_a_maximiser_on_a_face() {
+    let want = [0.3, 0.7, 1.0, 0.0, 0.55];
+    let f = |x: &[f64]| {
+        let (a, b, c) = (x[0] - 0.3, x[1] - 0.7, x[4] - 0.55);
+        -(20.0 * a * a + 5.0 * b * b + 10.0 * c * c + 8.0 * a * b) + 0.5 * x[2] - 0.3 * x[3]
+    };
+    for seed in 0..5 {
+        let es = search::maximise(5, SearchConfig::new(20, 40), seed, |pts| {
+            pts.iter().map(|p| Score::bounded(f(p))).collect()
+        });
+        let (x, _) = es.best.unwrap();
+        assert!(dist(&x, &want) < 0.01, "seed {seed}: {x:?}");
+    }
 }
 
 /// A diverged candidate outranks every bounded one, and an earlier divergence a later one.
@@ -82,9 +101,9 @@ fn scores_rank_divergence_first_and_earlier_worse() {
         diverged: true,
         value: 6.0,
     };
-    assert!(late.cmp(&b).is_gt());
-    assert!(early.cmp(&late).is_gt());
-    assert!(b.cmp(&Score::bounded(f64::NAN)).is_gt());
+    assert!(late.rank(&b).is_gt());
+    assert!(early.rank(&late).is_gt());
+    assert!(b.rank(&Score::bounded(f64::NAN)).is_gt());
 }
 
 /// Subset simulation of `G(x) = (a·x / |a|) / β`, failing where `a·x/|a| ≥ β`, so that
@@ -162,4 +181,277 @@ fn subset_simulation_is_plain_monte_carlo_for_a_frequent_failure() {
     assert!((r.cov - ((1.0 - p) / (p * 1000.0)).sqrt()).abs() < 1e-12);
     // P(x > 0.5) = 0.3085.
     assert!((p - 0.3085).abs() < 4.0 * r.cov * p, "{p}");
+}
+
+// ---- On the model ----
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use crate::common;
+
+/// A study whose worst case is not at the centre: a true delay off the assumed one, light
+/// and heavy payloads, actuator gain, backlash and friction (six keys: more vertices than a
+/// generation holds); 2 s runs.
+const MODEL: &str = r#"
+[study]
+name = "worst"
+seed = 11
+controllers = ["adrc_predictor", "pid_predictor"]
+[sim]
+duration = 2.0
+window = 1.0
+[plant]
+delay = 0.05
+[controller]
+assumed_delay = 0.05
+observer = { omega_n = 20.0 }
+[random]
+"plant.delay" = { dist = "uniform", min = 0.042, max = 0.058 }
+"plant.alpha" = { dist = "uniform", min = 0.0, max = 0.003 }
+"plant.m2" = { dist = "normal", mean = 0.6, std = 0.05, min = 0.45, max = 0.75 }
+"plant.ka" = { dist = "uniform", min = 0.85, max = 1.15 }
+"plant.fc" = { dist = "uniform", min = 0.025, max = 0.075 }
+"plant.b" = { dist = "uniform", min = 0.025, max = 0.075 }
+[search]
+population = 20
+generations = 10
+"#;
+
+fn rows(path: &Path) -> Vec<HashMap<String, String>> {
+    let mut rd = csv::Reader::from_path(path).unwrap();
+    let h = rd.headers().unwrap().clone();
+    rd.records()
+        .map(|r| {
+            let r = r.unwrap();
+            h.iter()
+                .zip(r.iter())
+                .map(|(a, b)| (a.to_string(), b.to_string()))
+                .collect()
+        })
+        .collect()
+}
+
+/// A row's score for `ub`: divergence first (earlier worse), then `ub`.
+fn row_score(r: &HashMap<String, String>) -> Score {
+    if r["diverged"] == "true" {
+        Score {
+            diverged: true,
+            value: 2.0 - r["diverged_at"].parse::<f64>().unwrap(),
+        }
+    } else {
+        Score::bounded(r["ub"].parse().unwrap())
+    }
+}
+
+/// With 200 runs per controller, the search finds a run at least as bad as the worst of
+/// 2000 runs of plain sampling (`mc-study run` with ten times the samples), for both
+/// controllers and three seeds; its plain-sampling column is `run`'s first 200 samples, and
+/// its replay command gives the same metrics, value for value.
+#[test]
+fn search_beats_plain_sampling_with_a_tenth_of_the_runs_and_replays_exactly() {
+    let dir = tempfile::tempdir().unwrap();
+    let study = common::write(dir.path(), "worst.toml", MODEL);
+    for seed in [11, 12, 13] {
+        let seed_set = format!("study.seed={seed}");
+        let out = dir.path().join(format!("worst{seed}.search"));
+        let o = common::run(&[
+            "search",
+            study.to_str().unwrap(),
+            "--set",
+            &seed_set,
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", common::stderr(&o));
+        let found = rows(&out.join("worst.csv"));
+        assert_eq!(found.len(), 2);
+        let run_out = dir.path().join(format!("plain{seed}"));
+        let o = common::run(&[
+            "run",
+            study.to_str().unwrap(),
+            "--set",
+            &seed_set,
+            "--set",
+            "study.samples=2000",
+            "--out",
+            run_out.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", common::stderr(&o));
+        let plain = rows(&run_out.join("instances.csv"));
+        for f in &found {
+            let c = &f["controller"];
+            assert_eq!(f["runs"], "200");
+            let worst_plain = plain
+                .iter()
+                .filter(|r| &r["controller"] == c)
+                .map(row_score)
+                .max_by(|a, b| a.rank(b))
+                .unwrap();
+            let s = row_score(f);
+            eprintln!(
+                "seed {seed}, {c}: search {s:?} in 200 runs (generation {}), plain sampling {worst_plain:?} in 2000",
+                f["generation"]
+            );
+            assert!(
+                s.rank(&worst_plain).is_ge(),
+                "seed {seed}, {c}: the search's worst {s:?} is milder than plain sampling's {worst_plain:?}"
+            );
+            // The 200 runs of plain sampling the search compared itself with are the first
+            // 200 samples of `run`.
+            let first = plain
+                .iter()
+                .filter(|r| &r["controller"] == c && r["sample"].parse::<u64>().unwrap() < 200)
+                .map(row_score)
+                .max_by(|a, b| a.rank(b))
+                .unwrap();
+            let pv = &f["plain_value"];
+            if first.diverged {
+                assert_eq!(pv, "");
+            } else {
+                assert_eq!(pv.parse::<f64>().unwrap(), first.value);
+            }
+            if seed != 11 {
+                continue;
+            }
+            let cmd = &f["replay"];
+            let args: Vec<&str> = cmd.split_whitespace().skip(1).collect();
+            assert_eq!(args[0], "sim");
+            let args: Vec<String> = args
+                .iter()
+                .map(|a| a.trim_matches('\'').to_string())
+                .collect();
+            let args: Vec<&str> = args.iter().map(|a| a.as_str()).collect();
+            let o = common::run(&args);
+            assert!(o.status.success(), "{cmd}: {}", common::stderr(&o));
+            let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+            for d in mc_study::model::metrics::METRICS.iter() {
+                let want = &f[d.name];
+                let got = match &j[d.name] {
+                    serde_json::Value::Null => String::new(),
+                    serde_json::Value::Bool(b) => b.to_string(),
+                    v => v.as_f64().unwrap().to_string(),
+                };
+                assert_eq!(&got, want, "{c}: {} of the replay", d.name);
+            }
+        }
+    }
+}
+
+/// Interrupted after its first generations and resumed, a search writes the very tables
+/// an uninterrupted one does; a resume of a changed study is refused.
+#[test]
+fn search_resumes_to_identical_results() {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let dir = tempfile::tempdir().unwrap();
+    let study = common::write(dir.path(), "worst.toml", MODEL);
+    let args = |out: &str, resume: bool| mc_study::run::search::SearchArgs {
+        study: study.clone(),
+        out: Some(dir.path().join(out)),
+        backend: mc_study::run::Backend::Cpu,
+        adapter: None,
+        threads: 0,
+        sets: vec!["search.generations=5".into()],
+        force: false,
+        resume,
+    };
+    let whole = args("whole", false);
+    mc_study::run::search::search(&whole, &AtomicBool::new(false)).unwrap();
+    // Stop once the state of a generation is saved.
+    let cut = args("cut", false);
+    let stop = AtomicBool::new(false);
+    let state = dir.path().join("cut.partial").join("state.json");
+    std::thread::scope(|sc| {
+        sc.spawn(|| {
+            while !state.exists() {
+                std::thread::sleep(std::time::Duration::from_millis(5));
+            }
+            stop.store(true, Ordering::SeqCst);
+        });
+        let r = mc_study::run::search::search(&cut, &stop).unwrap();
+        assert!(matches!(r, mc_study::run::search::Finished::Interrupted));
+    });
+    assert!(!dir.path().join("cut").exists());
+    let mut changed = args("cut", true);
+    changed.sets.push("study.seed=12".into());
+    let e = mc_study::run::search::search(&changed, &AtomicBool::new(false))
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("the study differs"), "{e}");
+    mc_study::run::search::search(&args("cut", true), &AtomicBool::new(false)).unwrap();
+    assert!(!dir.path().join("cut.partial").exists());
+    for f in ["worst.csv", "generations.csv", "worst-adrc_predictor.csv"] {
+        let a = std::fs::read(dir.path().join("whole").join(f)).unwrap();
+        let b = std::fs::read(dir.path().join("cut").join(f)).unwrap();
+        assert!(a == b, "{f} differs after the resume");
+    }
+}
+
+/// On the model where divergence has a probability near 1e-2, subset simulation (500 runs
+/// per level) agrees with 8000 runs of plain Monte Carlo (`mc-study run`): its range
+/// P · exp(±2 CoV) overlaps plain Monte Carlo's 95 % Clopper–Pearson interval, for three
+/// seeds.
+#[test]
+fn subset_simulation_agrees_with_plain_monte_carlo_near_1e_2() {
+    let text = r#"
+[study]
+name = "p"
+seed = 5
+controllers = ["adrc_predictor"]
+[sim]
+duration = 2.0
+window = 1.0
+[plant]
+delay = 0.05
+[controller]
+assumed_delay = 0.05
+observer = { omega_n = 20.0 }
+[random]
+"plant.delay" = { dist = "normal", mean = 0.05, std = 0.0055 }
+"plant.m2" = { dist = "uniform", min = 0.45, max = 0.75 }
+"plant.ka" = { dist = "uniform", min = 0.85, max = 1.15 }
+[rare]
+runs = 500
+"#;
+    let dir = tempfile::tempdir().unwrap();
+    let study = common::write(dir.path(), "p.toml", text);
+    let out = dir.path().join("mc");
+    let o = common::run(&[
+        "run",
+        study.to_str().unwrap(),
+        "--set",
+        "study.samples=8000",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", common::stderr(&o));
+    let mc = rows(&out.join("instances.csv"));
+    let k = mc.iter().filter(|r| r["diverged"] == "true").count() as u64;
+    let (lo, hi) = mc_study::analysis::stats::clopper_pearson(k, mc.len() as u64, 0.95);
+    for seed in [1, 2, 3] {
+        let rare = dir.path().join(format!("rare{seed}"));
+        let o = common::run(&[
+            "rare",
+            study.to_str().unwrap(),
+            "--set",
+            &format!("study.seed={seed}"),
+            "--out",
+            rare.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", common::stderr(&o));
+        let r = &rows(&rare.join("rare.csv"))[0];
+        let p: f64 = r["p_fail"].parse().unwrap();
+        let cov: f64 = r["cov"].parse().unwrap();
+        let runs: u64 = r["runs"].parse().unwrap();
+        eprintln!(
+            "seed {seed}: subset simulation {p:.4} (CoV {cov:.2}, {runs} runs); plain MC {k}/{} = {:.4} [{lo:.4}, {hi:.4}]",
+            mc.len(),
+            k as f64 / mc.len() as f64
+        );
+        assert!(r["reached"] == "true" && runs < 1500);
+        assert!(
+            p * (-2.0 * cov).exp() <= hi && p * (2.0 * cov).exp() >= lo,
+            "seed {seed}: {p} ± CoV {cov} against [{lo}, {hi}]"
+        );
+    }
 }

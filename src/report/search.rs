@@ -1,0 +1,379 @@
+//! The folders of `mc-study search` (`search.md`, `worst.csv`, `generations.csv`, the
+//! progress chart and the worst runs' traces) and `mc-study rare` (`rare.md`, `rare.csv`,
+//! `levels.csv`, the levels chart), written whole into a temporary folder and moved into
+//! place.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use super::page::g;
+use super::plots;
+use crate::analysis::search::Score;
+use crate::model::TraceRow;
+use crate::results::folder::Kind;
+use crate::results::search::{self as tables, Found, RareOutcome, SearchOutcome};
+use crate::results::write::{WriteError, atomic_dir, io};
+use crate::study::{P, Study};
+
+/// A score as the report says it: its value with unit, or when it diverged.
+fn score_text(s: &Study, f: &Found) -> String {
+    let unit = s.search_settings().objective.unit();
+    match f.score {
+        Score { diverged: true, .. } => {
+            format!("diverged at {} s", g(f.run().diverged_at))
+        }
+        Score { value, .. } => format!("{} {unit}", g(Some(value))),
+    }
+}
+
+/// The ratio of the search's worst to plain sampling's, in words.
+fn versus(w: &Found, p: &Found) -> String {
+    match (w.score.diverged, p.score.diverged) {
+        (true, false) => "diverged; plain sampling did not".into(),
+        (false, true) => "plain sampling diverged; the search did not".into(),
+        (true, true) => {
+            if w.score.value > p.score.value {
+                "both diverged, the search's earlier".into()
+            } else if w.score.value == p.score.value {
+                "both diverged at the same time".into()
+            } else {
+                "both diverged, plain sampling's earlier".into()
+            }
+        }
+        (false, false) if p.score.value > 0.0 => {
+            format!("{:.2}× plain sampling's", w.score.value / p.score.value)
+        }
+        _ => "–".into(),
+    }
+}
+
+fn cell_text(s: &Study, cell: u64) -> String {
+    if s.sweep.is_empty() {
+        return "–".into();
+    }
+    s.sweep
+        .iter()
+        .zip(s.cell_values(cell))
+        .map(|(a, x)| format!("{} = {x}", a.key))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+fn header(md: &mut String, s: &Study, what: &str) {
+    let _ = writeln!(md, "# {what}: {}\n", s.name);
+    if !s.description.is_empty() {
+        let _ = writeln!(md, "{}\n", s.description);
+    }
+}
+
+fn write_err(e: impl std::fmt::Display) -> WriteError {
+    WriteError::Derive(anyhow::anyhow!("{e}"))
+}
+
+/// Writes the folder of a finished search to `dir`; `traces`: per controller (index), the
+/// cell of its worst run and that run's trace.
+pub fn write_search(
+    s: &Study,
+    o: &SearchOutcome,
+    traces: &[(usize, u64, Vec<TraceRow>)],
+    dir: &Path,
+    force: bool,
+) -> Result<(), WriteError> {
+    atomic_dir(dir, force, Kind::Search, |tmp| {
+        tables::write_worst(&tmp.join("worst.csv"), s, o).map_err(write_err)?;
+        tables::write_generations(&tmp.join("generations.csv"), s, o).map_err(write_err)?;
+        let charts = tmp.join("charts");
+        std::fs::create_dir(&charts).map_err(io(&charts))?;
+        let set = s.search_settings();
+        let mut md = String::new();
+        header(&mut md, s, "Worst-case search");
+        let n = o.problems.len();
+        let per = o.problems.first().map_or(0, |p| p.search.runs);
+        let steps = s.steps_per_job() as f64;
+        let _ = writeln!(
+            md,
+            "The worst run inside the study's uncertainty set, searched for rather than sampled: for each controller and sweep cell, CMA-ES maximised **{}** ({}) over the box the `[random]` keys span, {} generations of {} candidates ({per} runs per search, {n} searches). Beside each search, plain sampling ran as many runs: the study's own draws, samples 0 to {} of the cell, as `mc-study run --set study.samples={per}` makes them. A diverged run is worse than any bounded one, and an earlier divergence worse than a later.\n",
+            set.objective.name(),
+            set.objective.meaning(),
+            set.generations,
+            set.population,
+            per.saturating_sub(1),
+        );
+        let _ = writeln!(
+            md,
+            "{} runs on {} in {:.1} s: {:.3e} instance-steps/s, {:.0} runs/s.\n",
+            o.runs,
+            o.engine,
+            o.wall_s,
+            o.runs as f64 * steps / o.wall_s.max(1e-9),
+            o.runs as f64 / o.wall_s.max(1e-9)
+        );
+        md.push_str("## The searched box\n\n| key | searched from | to | distribution of plain sampling |\n|---|---|---|---|\n");
+        for (r, (lo, hi)) in s.random.iter().zip(s.search_box()) {
+            let _ = writeln!(
+                md,
+                "| `{}` | {} | {} | `{}` |",
+                r.key,
+                g(Some(lo)),
+                g(Some(hi)),
+                r.dist
+            );
+        }
+        let _ = writeln!(
+            md,
+            "\nAn untruncated side of a normal or lognormal draw is cut at {} standard deviations (`search.sigmas`). Encoder noise, where the study has it, is sample 0's in every candidate: it is not searched.\n",
+            set.sigmas
+        );
+        md.push_str("## Worst found, per controller\n\n| controller | search: worst | in cell | plain sampling: worst | search against plain |\n|---|---|---|---|---|\n");
+        let mut worst_of = Vec::new();
+        for (ci, c) in s.controllers.iter().enumerate() {
+            let mine: Vec<_> = o
+                .problems
+                .iter()
+                .enumerate()
+                .filter(|(_, p)| p.problem.controller == ci)
+                .collect();
+            let pick = |f: fn(&tables::SearchProblem) -> &Found| {
+                mine.iter()
+                    .max_by(|a, b| {
+                        f(a.1)
+                            .score
+                            .rank(&f(b.1).score)
+                            .then(b.1.problem.cell.cmp(&a.1.problem.cell))
+                    })
+                    .map(|x| x.0)
+            };
+            let (Some(w), Some(p)) = (pick(|p| &p.worst), pick(|p| &p.plain)) else {
+                continue;
+            };
+            let (wp, pp) = (&o.problems[w], &o.problems[p]);
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | {} (cell {}) | {} |",
+                c.name(),
+                score_text(s, &wp.worst),
+                wp.problem.cell,
+                score_text(s, &pp.plain),
+                pp.problem.cell,
+                versus(&wp.worst, &pp.plain)
+            );
+            worst_of.push(w);
+        }
+        let worse = o
+            .problems
+            .iter()
+            .filter(|p| p.worst.score.rank(&p.plain.score).is_gt())
+            .count();
+        let _ = writeln!(
+            md,
+            "\nIn {worse} of {n} searches the search found a run worse than every run of plain sampling at the same number of runs.\n"
+        );
+        md.push_str("## Replay\n\nEach controller's worst run, integrated again by `mc-study sim` (exactly: the values are written in full):\n\n");
+        for &w in &worst_of {
+            let p = &o.problems[w];
+            let _ = writeln!(
+                md,
+                "- {} (cell {}):\n\n  ```\n  {}\n  ```\n",
+                p.problem.name(s),
+                p.problem.cell,
+                o.replay[w]
+            );
+        }
+        md.push_str("`worst.csv` holds every search's worst run with its values, metrics and replay command.\n\n");
+        md.push_str("## Every search\n\n| controller | cell | swept | search: worst | found in generation | plain sampling: worst | search against plain |\n|---|---|---|---|---|---|---|\n");
+        for p in &o.problems {
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | {} | {} | {} | {} |",
+                p.problem.name(s),
+                p.problem.cell,
+                cell_text(s, p.problem.cell),
+                score_text(s, &p.worst),
+                p.worst.generation,
+                score_text(s, &p.plain),
+                versus(&p.worst, &p.plain)
+            );
+        }
+        // The chart.
+        let panels: Vec<(String, Vec<plots::Progress>)> = s
+            .controllers
+            .iter()
+            .enumerate()
+            .map(|(ci, c)| {
+                let series = o
+                    .problems
+                    .iter()
+                    .filter(|p| p.problem.controller == ci)
+                    .map(|p| {
+                        let v = |sc: &Score| (!sc.diverged).then_some(sc.value);
+                        plots::Progress {
+                            runs: p.search.history.iter().map(|h| h.runs as f64).collect(),
+                            search: p.search.history.iter().map(|h| v(&h.best_so_far)).collect(),
+                            plain: p.plain_history.iter().map(v).collect(),
+                        }
+                    })
+                    .collect();
+                (c.name().to_string(), series)
+            })
+            .collect();
+        let label = format!(
+            "worst {} so far [{}]",
+            set.objective.name(),
+            set.objective.unit()
+        );
+        plots::search_progress(
+            &charts.join("search"),
+            &format!(
+                "Worst {} found: search against plain sampling",
+                set.objective.name()
+            ),
+            &label,
+            &panels,
+        )
+        .map_err(write_err)?;
+        md.push_str("\n## How the search went\n\n![The worst found so far per generation](charts/search.png)\n\nOne line per cell: the search solid, plain sampling dashed grey, each at the runs it had spent; a diverged worst is drawn on the band at the top.\n\n");
+        for (ci, cell, rows) in traces {
+            let name = s.controllers[*ci].name();
+            let stem = format!("worst-{name}");
+            crate::results::trace::write(&tmp.join(format!("{stem}.csv")), rows)
+                .map_err(io(tmp))?;
+            let p = o
+                .problems
+                .iter()
+                .find(|p| p.problem.controller == *ci && p.problem.cell == *cell)
+                .expect("a problem");
+            let spec = s.spec_from(&s.params_at(*cell, &p.worst.values), 0, s.controllers[*ci]);
+            let circle = matches!(s.reference, crate::model::Reference::Circle { .. });
+            let title = format!(
+                "{name}: the worst run found, cell {cell}, true delay {:.4} s",
+                spec.delay_steps as f64 * s.nominal.get(P::H)
+            );
+            plots::trace(&charts.join(&stem), rows, circle, &title, spec.arm.umax)
+                .map_err(write_err)?;
+            let _ = writeln!(md, "![{name}'s worst run](charts/{stem}.png)\n");
+        }
+        let _ = writeln!(
+            md,
+            "*mc-study {} ({}).*",
+            env!("CARGO_PKG_VERSION"),
+            crate::GIT_COMMIT
+        );
+        std::fs::write(tmp.join("search.md"), md).map_err(io(tmp))?;
+        Ok(())
+    })
+}
+
+/// Writes the folder of a finished `rare` to `dir`.
+pub fn write_rare(s: &Study, o: &RareOutcome, dir: &Path, force: bool) -> Result<(), WriteError> {
+    atomic_dir(dir, force, Kind::Rare, |tmp| {
+        tables::write_rare(&tmp.join("rare.csv"), s, o).map_err(write_err)?;
+        tables::write_levels(&tmp.join("levels.csv"), s, o).map_err(write_err)?;
+        let charts = tmp.join("charts");
+        std::fs::create_dir(&charts).map_err(io(&charts))?;
+        let set = s.rare_settings();
+        let mut md = String::new();
+        header(&mut md, s, "Failure probabilities");
+        let failure = match set.ub_fail {
+            Some(c) => format!(
+                "the run diverges or its ultimate bound `ub` reaches {} rad",
+                g(Some(c))
+            ),
+            None => format!(
+                "the run diverges (‖e‖ exceeds e_fail = {} rad, or the state goes non-finite)",
+                g(Some(s.nominal.get(P::E_FAIL)))
+            ),
+        };
+        let steps = s.steps_per_job() as f64;
+        let _ = writeln!(
+            md,
+            "The probability, under the study's `[random]` distributions, that {failure}: estimated by subset simulation for each controller and sweep cell, with {} runs per level, conditional probability p0 = {} and at most {} levels after plain Monte Carlo. The limit state is G = ub / {} for a bounded run, and for a diverged one {} plus how early it diverged, (T − t_div) / T; a run fails where G ≥ 1. Encoder noise, where the study has it, is sample 0's in every run.\n",
+            set.runs,
+            set.p0,
+            set.max_levels,
+            set.ub_fail.map_or("e_fail".to_string(), |c| g(Some(c))),
+            set.ub_fail.map_or("1".to_string(), |c| format!(
+                "max(1, e_fail / {})",
+                g(Some(c))
+            )),
+        );
+        let _ = writeln!(
+            md,
+            "{} runs on {} in {:.1} s: {:.3e} instance-steps/s, {:.0} runs/s.\n",
+            o.runs,
+            o.engine,
+            o.wall_s,
+            o.runs as f64 * steps / o.wall_s.max(1e-9),
+            o.runs as f64 / o.wall_s.max(1e-9)
+        );
+        md.push_str("## Estimates\n\nThe coefficient of variation (CoV) is Au and Beck's, which counts the correlation along each level's Markov chains but not between levels, so it errs low (on linear limit states at P = 1.3e-3, 3.2e-5 and 2.9e-7 the spread seen over 40 seeds was 1.1, 1.3 and 1.5 times the CoV stated). The interval is P · exp(±2 CoV), a rough 95 % range. *Plain MC runs* is what plain Monte Carlo would need for the same CoV, (1 − P) / (P · CoV²).\n\n| controller | cell | swept | P(fail) | CoV | ≈ 95 % range | levels | runs | plain MC runs |\n|---|---|---|---|---|---|---|---|---|\n");
+        for (p, r) in &o.problems {
+            let (lo, hi) = if r.cov.is_finite() {
+                (r.p * (-2.0 * r.cov).exp(), r.p * (2.0 * r.cov).exp())
+            } else {
+                (0.0, f64::NAN)
+            };
+            let pt = if r.reached {
+                g(Some(r.p))
+            } else {
+                format!(
+                    "0 (none after {} levels: below about {})",
+                    r.levels.len() - 1,
+                    g(Some(
+                        set.p0.powi(r.levels.len() as i32 - 1) * 3.0 / set.runs as f64
+                    ))
+                )
+            };
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                p.name(s),
+                p.cell,
+                cell_text(s, p.cell),
+                pt,
+                if r.cov.is_finite() {
+                    format!("{:.2}", r.cov)
+                } else {
+                    "–".into()
+                },
+                if r.reached {
+                    format!("[{}, {}]", g(Some(lo)), g(Some(hi)))
+                } else {
+                    "–".into()
+                },
+                r.levels.len(),
+                r.runs,
+                tables::plain_runs(r.p, r.cov).map_or("–".into(), |n| format!("{n:.0}"))
+            );
+        }
+        let lines: Vec<(String, Vec<(f64, f64)>)> = o
+            .problems
+            .iter()
+            .map(|(p, r)| {
+                let mut pts = Vec::new();
+                let mut acc = 1.0;
+                for (i, l) in r.levels.iter().enumerate() {
+                    acc *= l.p;
+                    let b = r.levels.get(i + 1).map_or(1.0, |n| n.threshold);
+                    pts.push((b, acc));
+                }
+                (p.name(s).to_string(), pts)
+            })
+            .collect();
+        plots::exceedance(
+            &charts.join("levels"),
+            "Subset simulation: the probability of each level",
+            "limit state G (1: failure)",
+            &lines,
+        )
+        .map_err(write_err)?;
+        md.push_str("\n## Levels\n\n![The estimated probability of reaching each level](charts/levels.png)\n\nOne line per controller and cell: the probability of reaching each intermediate level of G, their product at G = 1 the failure probability. `levels.csv` holds each level's threshold, conditional probability, chain correlation factor γ, CoV, runs and acceptance rate.\n\n");
+        let _ = writeln!(
+            md,
+            "*mc-study {} ({}).*",
+            env!("CARGO_PKG_VERSION"),
+            crate::GIT_COMMIT
+        );
+        std::fs::write(tmp.join("rare.md"), md).map_err(io(tmp))?;
+        Ok(())
+    })
+}
