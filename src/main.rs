@@ -49,14 +49,14 @@ fn real_main(cli: Cli) -> Result<()> {
         Cmd::Search(args) => {
             on_ctrl_c();
             match run::search::search(&args, &STOP)? {
-                run::search::Finished::Done(md) => println!("{}", md.display()),
+                run::search::Finished::Done { report, .. } => println!("{}", report.display()),
                 run::search::Finished::Interrupted => std::process::exit(130),
             }
         }
         Cmd::Rare(args) => {
             on_ctrl_c();
             match run::search::rare(&args, &STOP)? {
-                run::search::Finished::Done(md) => println!("{}", md.display()),
+                run::search::Finished::Done { report, .. } => println!("{}", report.display()),
                 run::search::Finished::Interrupted => std::process::exit(130),
             }
         }
@@ -127,8 +127,14 @@ fn real_main(cli: Cli) -> Result<()> {
             instances,
             duration,
             gpu,
+            search,
             adapter,
-        } => run::bench::bench(instances, duration, &gpu, adapter.as_deref())?,
+        } => {
+            run::bench::bench(instances, duration, &gpu, adapter.as_deref())?;
+            if let Some(pop) = search {
+                run::bench::bench_search(pop, duration, !gpu.is_empty(), adapter.as_deref())?;
+            }
+        }
         Cmd::Stability {
             study,
             out,

@@ -1306,7 +1306,9 @@ fn draw_progress<DB: DrawingBackend>(
         let vals = series
             .iter()
             .flat_map(|p| p.search.iter().chain(&p.plain).flatten().copied());
-        let hi = vals.fold(0.0f64, f64::max).max(1e-12);
+        let hi = vals.fold(0.0f64, f64::max);
+        // With no bounded value at all (every worst diverged) the axis has nothing to show.
+        let hi = if hi > 0.0 { hi } else { 1.0 };
         let any_div = series
             .iter()
             .any(|p| p.search.iter().chain(&p.plain).any(|v| v.is_none()));
@@ -1349,15 +1351,10 @@ fn draw_progress<DB: DrawingBackend>(
                 ))
                 .map_err(e)?;
             chart
-                .draw_series(std::iter::once(Text::new(
-                    "diverged",
-                    (x1 * 0.02, band),
-                    ("sans-serif", 12)
-                        .into_font()
-                        .color(&BLACK)
-                        .pos(Pos::new(HPos::Left, VPos::Top)),
-                )))
-                .map_err(e)?;
+                .draw_series(std::iter::empty::<Cross<(f64, f64), i32>>())
+                .map_err(e)?
+                .label("diverged (on the dashed band)")
+                .legend(|(x, y)| Cross::new((x + 10, y), 5, BLACK.stroke_width(2)));
         }
         let col = controller_color(name);
         let grey = RGBColor(120, 120, 120);

@@ -26,6 +26,22 @@ fn score_text(s: &Study, f: &Found) -> String {
     }
 }
 
+/// Plain sampling's worst as the report says it: [`score_text`], marked where its draws
+/// lie outside the searched box (an untruncated normal or lognormal side beyond
+/// `search.sigmas`), which the search could not have reached.
+fn plain_text(s: &Study, f: &Found) -> String {
+    let outside = s
+        .search_box()
+        .iter()
+        .zip(&f.values)
+        .any(|(&(lo, hi), &x)| x < lo || x > hi);
+    if outside {
+        format!("{} (outside the searched box)", score_text(s, f))
+    } else {
+        score_text(s, f)
+    }
+}
+
 /// The ratio of the search's worst to plain sampling's, in words.
 fn versus(w: &Found, p: &Found) -> String {
     match (w.score.diverged, p.score.diverged) {
@@ -153,7 +169,7 @@ pub fn write_search(
                 c.name(),
                 score_text(s, &wp.worst),
                 wp.problem.cell,
-                score_text(s, &pp.plain),
+                plain_text(s, &pp.plain),
                 pp.problem.cell,
                 versus(&wp.worst, &pp.plain)
             );
@@ -190,7 +206,7 @@ pub fn write_search(
                 cell_text(s, p.problem.cell),
                 score_text(s, &p.worst),
                 p.worst.generation,
-                score_text(s, &p.plain),
+                plain_text(s, &p.plain),
                 versus(&p.worst, &p.plain)
             );
         }

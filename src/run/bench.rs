@@ -87,3 +87,74 @@ pub fn bench(
     }
     Ok(())
 }
+
+/// `bench --search`: `mc-study search` and `mc-study rare` end to end (every round's batch,
+/// the state saved after each, the folder written) on 4 cells of the scenario with random
+/// delay, payload, actuator gain and backlash; `population` candidates per generation
+/// (3 generations) and `5 · population` runs per level (at most 2 levels). Runs per second
+/// on the CPU engine and, with `gpu`, on the GPU engine, with their ratio.
+pub fn bench_search(
+    population: u64,
+    duration: f64,
+    gpu: bool,
+    adapter: Option<&str>,
+) -> Result<()> {
+    use std::sync::atomic::AtomicBool;
+    let dir = std::env::temp_dir().join(format!("mc-study-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let study = dir.join("bench_search.toml");
+    std::fs::write(
+        &study,
+        format!(
+            "[study]\nname = \"bench_search\"\ncontrollers = [\"adrc_predictor\"]\n[sim]\nduration = {duration:?}\n[controller]\nassumed_delay = 0.05\n[sweep]\n\"controller.observer.omega_n\" = [20.0, 25.0, 30.0, 35.0]\n[random]\n\"plant.delay\" = {{ dist = \"uniform\", min = 0.045, max = 0.055 }}\n\"plant.m2\" = {{ dist = \"uniform\", min = 0.5, max = 0.7 }}\n\"plant.ka\" = {{ dist = \"uniform\", min = 0.9, max = 1.1 }}\n\"plant.alpha\" = {{ dist = \"uniform\", min = 0.0, max = 0.002 }}\n[search]\npopulation = {population}\ngenerations = 3\n[rare]\nruns = {}\nmax_levels = 2\n",
+            5 * population
+        ),
+    )?;
+    let steps = crate::study::validate::load(&study, &[])?.steps_per_job() as f64;
+    let mut backends = vec![super::Backend::Cpu];
+    if gpu {
+        backends.push(super::Backend::Gpu);
+    }
+    println!(
+        "search and rare end to end, 4 cells, {duration} s runs: search {population} candidates × 3 generations and plain sampling as many; rare {} runs per level, at most 2 levels:",
+        5 * population
+    );
+    let mut first: Vec<f64> = Vec::new();
+    for (bi, backend) in backends.into_iter().enumerate() {
+        for (ci, cmd) in ["search", "rare"].into_iter().enumerate() {
+            let args = super::search::SearchArgs {
+                study: study.clone(),
+                out: Some(dir.join(format!("{cmd}-{bi}"))),
+                backend,
+                adapter: adapter.map(String::from),
+                threads: 0,
+                sets: Vec::new(),
+                force: true,
+                resume: false,
+            };
+            let stop = AtomicBool::new(false);
+            let done = if cmd == "search" {
+                super::search::search(&args, &stop)?
+            } else {
+                super::search::rare(&args, &stop)?
+            };
+            let super::search::Finished::Done { runs, wall_s, .. } = done else {
+                anyhow::bail!("the benchmark's {cmd} stopped early");
+            };
+            let rate = runs as f64 / wall_s.max(1e-9);
+            let ratio = if bi == 0 {
+                first.push(rate);
+                String::new()
+            } else {
+                format!(", {:.2}× the CPU engine", rate / first[ci])
+            };
+            println!(
+                "  {cmd} on the {} engine: {runs} runs in {wall_s:.2} s, {rate:.0} runs/s ({:.3e} instance-steps/s){ratio}",
+                if bi == 0 { "CPU" } else { "GPU" },
+                rate * steps
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(())
+}

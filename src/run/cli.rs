@@ -99,6 +99,11 @@ pub enum Cmd {
         /// Also run the GPU engine on these batch sizes (e.g. --gpu 1000,10000,100000).
         #[arg(long, value_delimiter = ',')]
         gpu: Vec<u64>,
+        /// Also time `search` and `rare` end to end on 4 cells of the scenario with these
+        /// candidates per generation (chains per level: a tenth of 5 times as many runs), on
+        /// the CPU engine and, with --gpu, on the GPU engine; prints runs per second.
+        #[arg(long)]
+        search: Option<u64>,
         #[arg(long, help = ADAPTER)]
         adapter: Option<String>,
     },

@@ -72,7 +72,13 @@ impl Command {
 
 /// How a command ended.
 pub enum Finished {
-    Done(PathBuf),
+    /// The report's path, the runs integrated and the seconds they took (all rounds,
+    /// resumed ones included; writing the folder not counted).
+    Done {
+        report: PathBuf,
+        runs: u64,
+        wall_s: f64,
+    },
     /// Stopped between rounds (Ctrl-C); the state is saved.
     Interrupted,
 }
@@ -127,10 +133,24 @@ fn integrate(s: &Study, engine: &Engine, specs: Vec<InstanceSpec>) -> Result<Vec
 /// The command that replays a run of controller `controller` on cell `cell` with the
 /// `[random]` keys at `values`: `mc-study sim` with `--at` for every swept and drawn key
 /// (encoder noise, where on, is sample 0's, as in the search).
-pub fn replay_command(args: &SearchArgs, s: &Study, p: Problem, values: &[f64]) -> String {
+pub fn replay_command(
+    args: &SearchArgs,
+    engine: &Engine,
+    s: &Study,
+    p: Problem,
+    values: &[f64],
+) -> String {
     let mut c = format!("mc-study sim {}", args.study.display());
     for x in &args.sets {
         c.push_str(&format!(" --set '{x}'"));
+    }
+    // The engine that found it: the GPU engine's float32 runs differ from the CPU's (and
+    // the adapter asked for, where one was: the default choice is the same each time).
+    if let Engine::Gpu(_) = engine {
+        c.push_str(" --backend gpu");
+        if let Some(a) = &args.adapter {
+            c.push_str(&format!(" --adapter '{a}'"));
+        }
     }
     c.push_str(&format!(" --controller {}", p.name(s)));
     for (a, x) in s.sweep.iter().zip(s.cell_values(p.cell)) {
@@ -439,7 +459,13 @@ pub fn search(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
             .iter()
             .enumerate()
             .map(|(i, &p)| {
-                replay_command(args, s, p, &st.body.worst[i].as_ref().expect("ran").values)
+                replay_command(
+                    args,
+                    &su.engine,
+                    s,
+                    p,
+                    &st.body.worst[i].as_ref().expect("ran").values,
+                )
             })
             .collect(),
     };
@@ -479,7 +505,11 @@ pub fn search(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
     crate::report::search::write_search(s, &out, &traces, &su.out, args.force)
         .map_err(anyhow::Error::msg)?;
     let _ = std::fs::remove_dir_all(&su.partial);
-    Ok(Finished::Done(su.out.join("search.md")))
+    Ok(Finished::Done {
+        report: su.out.join("search.md"),
+        runs: st.runs,
+        wall_s: st.wall_s,
+    })
 }
 
 /// The limit state of a run for `mc-study rare`: `ub / c` for a bounded run (`c` the
@@ -608,5 +638,9 @@ pub fn rare(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
     };
     crate::report::search::write_rare(s, &out, &su.out, args.force).map_err(anyhow::Error::msg)?;
     let _ = std::fs::remove_dir_all(&su.partial);
-    Ok(Finished::Done(su.out.join("rare.md")))
+    Ok(Finished::Done {
+        report: su.out.join("rare.md"),
+        runs: st.runs,
+        wall_s: st.wall_s,
+    })
 }

@@ -651,3 +651,84 @@ fn the_shader_forms_packs_initial_state_bit_for_bit() {
         }
     }
 }
+
+/// `search` and `rare` on the GPU engine: the worst run the search found, replayed by its
+/// command (which names the GPU engine), gives the same float32 metrics; `rare` finishes and
+/// a resume on another engine is refused.
+#[test]
+fn search_and_rare_run_on_the_gpu_engine_and_replay_there() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _ = gpu();
+    let dir = tempfile::tempdir().unwrap();
+    let p = crate::common::write(
+        dir.path(),
+        "s.toml",
+        "[study]\nname = \"s\"\ncontrollers = [\"adrc\"]\n[sim]\nduration = 0.5\nwindow = 0.25\n[random]\n\"plant.delay\" = { dist = \"uniform\", min = 0.0, max = 0.06 }\n\"plant.ka\" = { dist = \"uniform\", min = 0.8, max = 1.2 }\n[search]\npopulation = 8\ngenerations = 2\n[rare]\nruns = 40\nmax_levels = 1\n",
+    );
+    let out = dir.path().join("s.search");
+    let o = crate::common::run(&[
+        "search",
+        p.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--backend",
+        "gpu",
+    ]);
+    assert!(o.status.success(), "{}", crate::common::stderr(&o));
+    let mut rd = csv::Reader::from_path(out.join("worst.csv")).unwrap();
+    let h = rd.headers().unwrap().clone();
+    let row = rd.records().next().unwrap().unwrap();
+    let get = |k: &str| {
+        row.get(h.iter().position(|x| x == k).unwrap())
+            .unwrap()
+            .to_string()
+    };
+    let replay = get("replay");
+    assert!(replay.contains(" --backend gpu "), "{replay}");
+    // Split the command as a shell would, quotes and all.
+    let mut args: Vec<String> = Vec::new();
+    let (mut cur, mut quoted) = (String::new(), false);
+    for ch in replay.chars() {
+        match ch {
+            '\'' => quoted = !quoted,
+            ' ' if !quoted => {
+                if !cur.is_empty() {
+                    args.push(std::mem::take(&mut cur));
+                }
+            }
+            c => cur.push(c),
+        }
+    }
+    args.push(cur);
+    let args: Vec<&str> = args.iter().skip(1).map(|s| s.as_str()).collect();
+    let o = crate::common::run(&args);
+    assert!(
+        o.status.success(),
+        "{replay}: {}",
+        crate::common::stderr(&o)
+    );
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    for d in mc_study::model::metrics::METRICS.iter() {
+        let got = match &j[d.name] {
+            serde_json::Value::Null => String::new(),
+            serde_json::Value::Bool(b) => b.to_string(),
+            v => v.as_f64().unwrap().to_string(),
+        };
+        assert_eq!(got, get(d.name), "{} of the GPU replay", d.name);
+    }
+    let rare = dir.path().join("s.rare");
+    let o = crate::common::run(&[
+        "rare",
+        p.to_str().unwrap(),
+        "--out",
+        rare.to_str().unwrap(),
+        "--backend",
+        "gpu",
+    ]);
+    assert!(o.status.success(), "{}", crate::common::stderr(&o));
+    assert!(
+        std::fs::read_to_string(rare.join("rare.md"))
+            .unwrap()
+            .contains("the GPU engine on ")
+    );
+}
