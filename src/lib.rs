@@ -9,12 +9,13 @@
 //! - [`engine`]: a job list ([`engine::Batch`]) integrated on the CPU (rayon, float64) or
 //!   the GPU (wgpu, float32), and the comparison of the two;
 //! - [`analysis`]: what the runs mean: aggregates, statistics, the linear loop's
-//!   stability; computes, never draws;
+//!   stability, and the search and subset-simulation algorithms; computes, never draws;
 //! - [`results`]: the results folder written and read back (tables, manifest, the saved
 //!   stability);
 //! - [`report`]: `report.md`, charts and the stability folder, drawn from saved data;
 //! - [`run`]: the commands' work: planning and executing a run (progress, Ctrl-C,
-//!   checkpoints, shards), merging, verifying, one traced run, benchmarks.
+//!   checkpoints, shards), merging, verifying, one traced run, benchmarks, worst-case
+//!   search and failure probabilities.
 //!
 //! [`rng`] (Philox4x32-10) is shared by `model` and `study`. `tests/it/layering.rs`
 //! checks this order.

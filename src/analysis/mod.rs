@@ -2,7 +2,9 @@
 //! controller (`aggregate`), the order statistics and intervals behind them (`stats`), the
 //! verdicts on those intervals (`verdict`), and the exact stability of each cell's linear
 //! nominal loop (`stability`), and which drawn parameters distinguish the failing runs
-//! (`filtering`); `sensitivity` holds the variance-based indices' design and estimators.
+//! (`filtering`); `sensitivity` holds the variance-based indices' design and estimators;
+//! `search` (CMA-ES) and `subset` (subset simulation) choose the next runs of
+//! `mc-study search` and `mc-study rare` from the results of the last.
 
 pub mod aggregate;
 pub mod filtering;

@@ -1,7 +1,8 @@
 //! The commands' work, as a library: `execute` runs a study (plan, chunks, progress,
 //! Ctrl-C, checkpoints in `checkpoint`, shards from `plan`), `merge` assembles shards,
 //! `verify` runs both engines on the same jobs, `sim` one traced run, `bench` the engines'
-//! speed, `stability` the linear-loop analysis of a study. `cli` is the command line's grammar;
+//! speed, `stability` the linear-loop analysis of a study, `search` the worst-case search
+//! and the subset simulation of `mc-study search` and `mc-study rare`. `cli` is the command line's grammar;
 //! `main.rs` only parses it and calls these.
 
 pub mod bench;

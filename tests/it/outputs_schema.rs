@@ -187,3 +187,54 @@ fn every_output_field_is_documented_and_every_documented_field_is_written() {
     }
     assert!(checked > 200, "{checked}");
 }
+
+/// The folders of `mc-study search` and `mc-study rare` on a small study with a swept and
+/// two drawn keys: every column of their tables is documented, and every documented one
+/// written.
+#[test]
+fn search_and_rare_tables_match_docs_outputs() {
+    let doc = std::fs::read_to_string("docs/outputs.md").unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let text = "[study]\nname = \"o\"\ncontrollers = [\"adrc_predictor\"]\n[sim]\nduration = 0.2\n[sweep]\n\"controller.observer.omega_n\" = [20.0, 35.0]\n[random]\n\"plant.delay\" = { dist = \"uniform\", min = 0.045, max = 0.055 }\n\"plant.ka\" = { dist = \"uniform\", min = 0.9, max = 1.1 }\n[search]\npopulation = 4\ngenerations = 2\n[rare]\nruns = 20\nmax_levels = 1\n";
+    let p = crate::common::write(dir.path(), "o.toml", text);
+    let s = mc_study::study::validate::load(&p, &[]).unwrap();
+    let families = vec![
+        ("axis", s.sweep.iter().map(|a| a.key.clone()).collect()),
+        ("drawn", s.random.iter().map(|r| r.key.clone()).collect()),
+        (
+            "run metric",
+            mc_study::model::metrics::METRICS
+                .iter()
+                .map(|d| d.name.to_string())
+                .collect(),
+        ),
+    ];
+    let want = |heading: &str| -> BTreeSet<String> {
+        documented(&doc, heading)
+            .iter()
+            .flat_map(|p| expand(p, &families))
+            .collect()
+    };
+    for (cmd, files) in [
+        ("search", vec!["worst.csv", "generations.csv"]),
+        ("rare", vec!["rare.csv", "levels.csv"]),
+    ] {
+        let out = dir.path().join(cmd);
+        let o = run(&[cmd, p.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        for f in files {
+            let got = csv_header(&out.join(f));
+            assert_eq!(
+                got,
+                want(&format!("{cmd}/{f}")),
+                "{cmd}/{f} against docs/outputs.md"
+            );
+        }
+        if cmd == "search" {
+            assert_eq!(
+                csv_header(&out.join("worst-adrc_predictor.csv")),
+                csv_header(Path::new("reference/gain_delay/worst/adrc_predictor.csv"))
+            );
+        }
+    }
+}

@@ -455,3 +455,81 @@ runs = 500
         );
     }
 }
+
+/// The committed `reference/worst_case.search` and `.rare` are what the tool writes now:
+/// their tables byte for byte (the reports carry the wall time, so they are not compared).
+#[test]
+fn worst_case_references_are_what_the_tool_writes_now() {
+    let dir = tempfile::tempdir().unwrap();
+    for (cmd, files) in [
+        (
+            "search",
+            &[
+                "worst.csv",
+                "generations.csv",
+                "worst-adrc_predictor.csv",
+                "worst-adrc.csv",
+                "worst-pid_predictor.csv",
+            ][..],
+        ),
+        ("rare", &["rare.csv", "levels.csv"][..]),
+    ] {
+        let out = dir.path().join(cmd);
+        let o = common::run(&[
+            cmd,
+            "studies/worst_case.toml",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", common::stderr(&o));
+        for f in files {
+            let want =
+                std::fs::read(Path::new(&format!("reference/worst_case.{cmd}")).join(f)).unwrap();
+            let got = std::fs::read(out.join(f)).unwrap();
+            assert!(
+                want == got,
+                "reference/worst_case.{cmd}/{f} differs from what `mc-study {cmd}` writes now: refresh it with `mc-study {cmd} studies/worst_case.toml --out reference/worst_case.{cmd} --force`"
+            );
+        }
+    }
+}
+
+/// What the commands refuse: a study with nothing drawn, a resume with nothing saved.
+#[test]
+fn search_and_rare_refuse_what_they_cannot_do() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = common::write(
+        dir.path(),
+        "n.toml",
+        "[study]\nname = \"n\"\n[sim]\nduration = 0.1\n",
+    );
+    for cmd in ["search", "rare"] {
+        let o = common::run(&[cmd, p.to_str().unwrap()]);
+        assert_eq!(o.status.code(), Some(2));
+        assert!(
+            common::stderr(&o).contains("this study draws none: add a [random] table"),
+            "{}",
+            common::stderr(&o)
+        );
+    }
+    let q = common::write(
+        dir.path(),
+        "q.toml",
+        "[study]\nname = \"q\"\n[sim]\nduration = 0.1\n[random]\n\"plant.m2\" = { dist = \"uniform\", min = 0.5, max = 0.7 }\n",
+    );
+    let out = dir.path().join("q.search");
+    let o = common::run(&[
+        "search",
+        q.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--resume",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        common::stderr(&o).contains("there is no saved state"),
+        "{}",
+        common::stderr(&o)
+    );
+    assert!(!out.exists());
+}

@@ -469,3 +469,48 @@ fn sensitivity_design_larger_than_a_cell_holds() {
         "lower sensitivity.base or sensitivity.replicates",
     );
 }
+
+#[test]
+fn search_objective_not_a_choice() {
+    expect_error(
+        "[search]\nobjective = \"worst\"\n",
+        Some(5),
+        "search.objective",
+        "expected one of \"ub\", \"ee_ub\", \"ise\", \"divergence\"",
+    );
+}
+
+#[test]
+fn search_population_too_small() {
+    expect_error(
+        "[search]\npopulation = 2\n",
+        Some(5),
+        "search.population",
+        "at least 4",
+    );
+}
+
+#[test]
+fn search_unknown_key_suggests_the_valid_one() {
+    expect_error(
+        "[search]\ngenerashuns = 4\n",
+        Some(5),
+        "search.generashuns",
+        "generations",
+    );
+}
+
+#[test]
+fn rare_runs_that_do_not_make_whole_chains() {
+    expect_error(
+        "[rare]\nruns = 1005\n",
+        Some(5),
+        "rare.runs",
+        "a whole number of chains",
+    );
+}
+
+#[test]
+fn rare_p0_out_of_range() {
+    expect_error("[rare]\np0 = 0.7\n", Some(5), "rare.p0", "(0, 0.5]");
+}
