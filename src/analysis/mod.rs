@@ -12,6 +12,7 @@ pub mod margins;
 pub mod search;
 pub mod select;
 pub mod sensitivity;
+pub mod serde_num;
 pub mod stability;
 pub mod stats;
 pub mod stream;

@@ -39,6 +39,7 @@ use crate::study::settings::Objective;
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Score {
     pub diverged: bool,
+    #[serde(with = "super::serde_num")]
     pub value: f64,
 }
 
@@ -110,12 +111,14 @@ pub struct Generation {
     /// The best found so far (this generation included).
     pub best_so_far: Score,
     /// The median score of this generation's bounded candidates (NaN if none).
+    #[serde(with = "super::serde_num")]
     pub median: f64,
     /// Candidates of this generation that diverged.
     pub diverged: usize,
     /// Runs spent so far.
     pub runs: usize,
     /// The step size after this generation, times the largest axis of the covariance.
+    #[serde(with = "super::serde_num")]
     pub spread: f64,
 }
 

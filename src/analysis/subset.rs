@@ -50,26 +50,34 @@ impl SusConfig {
 pub struct Level {
     pub level: usize,
     /// The level's threshold (−∞ for level 0, plain Monte Carlo).
+    #[serde(with = "super::serde_num")]
     pub threshold: f64,
     /// Fraction of the level's runs at or above the next threshold (1 for the last level:
     /// that fail).
+    #[serde(with = "super::serde_num")]
     pub p: f64,
     /// Au and Beck's chain correlation factor (0 for level 0).
+    #[serde(with = "super::serde_num")]
     pub gamma: f64,
     /// The level's coefficient of variation.
+    #[serde(with = "super::serde_num")]
     pub cov: f64,
     /// Runs integrated for this level.
     pub runs: usize,
     /// Fraction of the chains' candidates kept (NaN for level 0).
+    #[serde(with = "super::serde_num")]
     pub acceptance: f64,
     /// The largest `G` among the level's runs.
+    #[serde(with = "super::serde_num")]
     pub max_g: f64,
 }
 
 /// The estimate.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SusResult {
+    #[serde(with = "super::serde_num")]
     pub p: f64,
+    #[serde(with = "super::serde_num")]
     pub cov: f64,
     pub levels: Vec<Level>,
     pub runs: usize,
@@ -78,9 +86,17 @@ pub struct SusResult {
     pub reached: bool,
 }
 
+/// A point of the space and its limit state.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+struct Pt {
+    x: Vec<f64>,
+    #[serde(with = "super::serde_num")]
+    g: f64,
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 struct Chain {
-    states: Vec<(Vec<f64>, f64)>,
+    states: Vec<Pt>,
     /// The candidate asked for this chain's next state, if one was.
     candidate: Option<Vec<f64>>,
 }
@@ -95,9 +111,11 @@ pub struct Subset {
     /// Random draws made so far (the counter of the next one).
     draws: u64,
     /// The current level's runs and their `G` (once complete).
-    samples: Vec<(Vec<f64>, f64)>,
+    samples: Vec<Pt>,
     chains: Vec<Chain>,
+    #[serde(with = "super::serde_num")]
     threshold: f64,
+    #[serde(with = "super::serde_num")]
     p_before: f64,
     asked: usize,
     accepted: usize,
@@ -158,7 +176,7 @@ impl Subset {
                     continue;
                 }
                 let cur = self.chains[c].states.last().expect("seeded").clone();
-                let mut cand = cur.0.clone();
+                let mut cand = cur.x.clone();
                 let mut moved = false;
                 for (d, x) in cand.iter_mut().enumerate() {
                     let u = self.uniforms(d);
@@ -196,7 +214,11 @@ impl Subset {
         self.runs += points.len();
         self.level_runs += points.len();
         if self.chains.is_empty() {
-            self.samples = points.iter().cloned().zip(g.iter().copied()).collect();
+            self.samples = points
+                .iter()
+                .zip(g)
+                .map(|(x, &g)| Pt { x: x.clone(), g })
+                .collect();
             self.advance();
             return;
         }
@@ -206,7 +228,7 @@ impl Subset {
             if let Some(cand) = c.candidate.take() {
                 let gc = *it.next().expect("one value per candidate");
                 if gc >= threshold {
-                    c.states.push((cand, gc));
+                    c.states.push(Pt { x: cand, g: gc });
                     self.accepted += 1;
                 } else {
                     let cur = c.states.last().expect("seeded").clone();
@@ -235,16 +257,16 @@ impl Subset {
         let n = self.samples.len();
         let nc = self.config.seeds();
         let mut order: Vec<usize> = (0..n).collect();
-        order.sort_by(|&a, &b| self.samples[b].1.total_cmp(&self.samples[a].1));
-        let failed = self.samples.iter().filter(|s| s.1 >= 1.0).count();
+        order.sort_by(|&a, &b| self.samples[b].g.total_cmp(&self.samples[a].g));
+        let failed = self.samples.iter().filter(|s| s.g >= 1.0).count();
         let level = self.levels.len();
         let last = failed >= nc || level >= self.config.max_levels;
         let next = if last {
             1.0
         } else {
-            self.samples[order[nc - 1]].1
+            self.samples[order[nc - 1]].g
         };
-        let hits = self.samples.iter().filter(|s| s.1 >= next).count();
+        let hits = self.samples.iter().filter(|s| s.g >= next).count();
         let p = hits as f64 / n as f64;
         let gamma = if self.chains.is_empty() {
             0.0
@@ -268,7 +290,7 @@ impl Subset {
             } else {
                 f64::NAN
             },
-            max_g: self.samples[order[0]].1,
+            max_g: self.samples[order[0]].g,
         });
         self.level_runs = 0;
         self.asked = 0;
@@ -312,7 +334,7 @@ impl Subset {
             .map(|c| {
                 c.states
                     .iter()
-                    .map(|s| if s.1 >= b { 1.0 } else { 0.0 })
+                    .map(|s| if s.g >= b { 1.0 } else { 0.0 })
                     .collect()
             })
             .collect();

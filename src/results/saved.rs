@@ -26,58 +26,7 @@ pub const AGGREGATES: &str = "aggregates.json";
 /// The version of the format below.
 const VERSION: u32 = 1;
 
-/// A number that may be non-finite.
-mod num {
-    use serde::{Deserialize, Deserializer, Serialize, Serializer};
-
-    #[derive(Serialize, Deserialize)]
-    #[serde(untagged)]
-    enum Num {
-        Finite(f64),
-        Text(String),
-    }
-
-    pub fn serialize<S: Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
-        match *x {
-            x if x.is_finite() => Num::Finite(x),
-            x if x.is_nan() => Num::Text("nan".into()),
-            x if x > 0.0 => Num::Text("inf".into()),
-            _ => Num::Text("-inf".into()),
-        }
-        .serialize(s)
-    }
-
-    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
-        match Num::deserialize(d)? {
-            Num::Finite(x) => Ok(x),
-            Num::Text(t) => match t.as_str() {
-                "inf" => Ok(f64::INFINITY),
-                "-inf" => Ok(f64::NEG_INFINITY),
-                "nan" => Ok(f64::NAN),
-                _ => Err(serde::de::Error::custom(format!(
-                    "`{t}` is not a number (expected a number, \"inf\", \"-inf\" or \"nan\")"
-                ))),
-            },
-        }
-    }
-
-    pub mod opt {
-        use serde::{Deserialize, Deserializer, Serializer};
-
-        pub fn serialize<S: Serializer>(x: &Option<f64>, s: S) -> Result<S::Ok, S::Error> {
-            match x {
-                Some(x) => super::serialize(x, s),
-                None => s.serialize_none(),
-            }
-        }
-
-        pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<f64>, D::Error> {
-            #[derive(Deserialize)]
-            struct W(#[serde(with = "super")] f64);
-            Ok(Option::<W>::deserialize(d)?.map(|w| w.0))
-        }
-    }
-}
+use crate::analysis::serde_num as num;
 
 #[derive(Serialize, Deserialize)]
 struct SQuantile {

@@ -38,6 +38,7 @@ impl Problem {
 pub struct Found {
     pub values: Vec<f64>,
     /// In [`METRICS`] order.
+    #[serde(with = "crate::analysis::serde_num::vec_opt")]
     pub metrics: Vec<Option<f64>>,
     pub score: Score,
     /// The generation (search) or round (plain sampling) it came from.

@@ -388,7 +388,7 @@ pub fn search(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
         let n_specs = specs.len() as u64;
         let m = integrate(s, &su.engine, specs)?;
         let (searched, plain) = m.split_at(pop * problems.len());
-        for (i, p) in problems.iter().enumerate() {
+        for i in 0..problems.len() {
             let ms = &searched[i * pop..(i + 1) * pop];
             let scores: Vec<Score> = ms
                 .iter()
@@ -414,7 +414,6 @@ pub fn search(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
             }
             let ps = st.body.plain[i].as_ref().expect("a round ran").score;
             st.body.plain_history[i].push(ps);
-            let _ = p;
         }
         let dt = t0.elapsed().as_secs_f64();
         st.wall_s += dt;

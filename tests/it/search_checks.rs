@@ -338,52 +338,72 @@ fn search_beats_plain_sampling_with_a_tenth_of_the_runs_and_replays_exactly() {
     }
 }
 
-/// Interrupted after its first generations and resumed, a search writes the very tables
-/// an uninterrupted one does; a resume of a changed study is refused.
+/// Interrupted after its first rounds and resumed, `search` and `rare` write the very
+/// tables an uninterrupted command does (the saved state holds NaN and infinities: a
+/// level 0's threshold, a generation with no bounded run); a resume of a changed study is
+/// refused.
 #[test]
-fn search_resumes_to_identical_results() {
+fn search_and_rare_resume_to_identical_results() {
+    use mc_study::run::search::{self as cmd, Finished, SearchArgs};
     use std::sync::atomic::{AtomicBool, Ordering};
     let dir = tempfile::tempdir().unwrap();
     let study = common::write(dir.path(), "worst.toml", MODEL);
-    let args = |out: &str, resume: bool| mc_study::run::search::SearchArgs {
-        study: study.clone(),
-        out: Some(dir.path().join(out)),
-        backend: mc_study::run::Backend::Cpu,
-        adapter: None,
-        threads: 0,
-        sets: vec!["search.generations=5".into()],
-        force: false,
-        resume,
-    };
-    let whole = args("whole", false);
-    mc_study::run::search::search(&whole, &AtomicBool::new(false)).unwrap();
-    // Stop once the state of a generation is saved.
-    let cut = args("cut", false);
-    let stop = AtomicBool::new(false);
-    let state = dir.path().join("cut.partial").join("state.json");
-    std::thread::scope(|sc| {
-        sc.spawn(|| {
-            while !state.exists() {
-                std::thread::sleep(std::time::Duration::from_millis(5));
-            }
-            stop.store(true, Ordering::SeqCst);
+    type Cmd = fn(&SearchArgs, &AtomicBool) -> anyhow::Result<Finished>;
+    let cases: [(&str, Cmd, &[&str]); 2] = [
+        (
+            "search",
+            cmd::search,
+            &["worst.csv", "generations.csv", "worst-adrc_predictor.csv"],
+        ),
+        ("rare", cmd::rare, &["rare.csv", "levels.csv"]),
+    ];
+    for (name, f, files) in cases {
+        let args = |out: &str, resume: bool| SearchArgs {
+            study: study.clone(),
+            out: Some(dir.path().join(format!("{name}-{out}"))),
+            backend: mc_study::run::Backend::Cpu,
+            adapter: None,
+            threads: 0,
+            sets: vec![
+                "search.generations=5".into(),
+                "rare.runs=100".into(),
+                "rare.max_levels=2".into(),
+            ],
+            force: false,
+            resume,
+        };
+        f(&args("whole", false), &AtomicBool::new(false)).unwrap();
+        // Stop once the state of a round is saved.
+        let stop = AtomicBool::new(false);
+        let state = dir
+            .path()
+            .join(format!("{name}-cut.partial"))
+            .join("state.json");
+        std::thread::scope(|sc| {
+            sc.spawn(|| {
+                while !state.exists() {
+                    std::thread::sleep(std::time::Duration::from_millis(2));
+                }
+                stop.store(true, Ordering::SeqCst);
+            });
+            let r = f(&args("cut", false), &stop).unwrap();
+            assert!(
+                matches!(r, Finished::Interrupted),
+                "{name} was not interrupted"
+            );
         });
-        let r = mc_study::run::search::search(&cut, &stop).unwrap();
-        assert!(matches!(r, mc_study::run::search::Finished::Interrupted));
-    });
-    assert!(!dir.path().join("cut").exists());
-    let mut changed = args("cut", true);
-    changed.sets.push("study.seed=12".into());
-    let e = mc_study::run::search::search(&changed, &AtomicBool::new(false))
-        .err()
-        .unwrap();
-    assert!(e.to_string().contains("the study differs"), "{e}");
-    mc_study::run::search::search(&args("cut", true), &AtomicBool::new(false)).unwrap();
-    assert!(!dir.path().join("cut.partial").exists());
-    for f in ["worst.csv", "generations.csv", "worst-adrc_predictor.csv"] {
-        let a = std::fs::read(dir.path().join("whole").join(f)).unwrap();
-        let b = std::fs::read(dir.path().join("cut").join(f)).unwrap();
-        assert!(a == b, "{f} differs after the resume");
+        assert!(!dir.path().join(format!("{name}-cut")).exists());
+        let mut changed = args("cut", true);
+        changed.sets.push("study.seed=12".into());
+        let e = f(&changed, &AtomicBool::new(false)).err().unwrap();
+        assert!(e.to_string().contains("the study differs"), "{e}");
+        f(&args("cut", true), &AtomicBool::new(false)).unwrap();
+        assert!(!dir.path().join(format!("{name}-cut.partial")).exists());
+        for file in files {
+            let a = std::fs::read(dir.path().join(format!("{name}-whole")).join(file)).unwrap();
+            let b = std::fs::read(dir.path().join(format!("{name}-cut")).join(file)).unwrap();
+            assert!(a == b, "{name}: {file} differs after the resume");
+        }
     }
 }
 
