@@ -128,9 +128,13 @@ fn real_main(cli: Cli) -> Result<()> {
             duration,
             gpu,
             search,
+            compare,
             adapter,
         } => {
             run::bench::bench(instances, duration, &gpu, adapter.as_deref())?;
+            if let Some(other) = compare {
+                run::bench::compare(&other, instances, duration)?;
+            }
             if let Some(pop) = search {
                 run::bench::bench_search(pop, duration, !gpu.is_empty(), adapter.as_deref())?;
             }

@@ -53,6 +53,13 @@ pub fn bench(
         rates.push(rate);
     }
     println!("  parallel speed-up: {:.2}×", rates[1] / rates[0]);
+    let peak = Peak::here(all);
+    println!(
+        "  {:.1} % of this machine's estimated float64 peak, {:.2e} instance-steps/s ({})",
+        100.0 * rates[1] / peak.steps_per_s(),
+        peak.steps_per_s(),
+        peak.describe()
+    );
     if gpu_sizes.is_empty() {
         return Ok(());
     }
@@ -156,5 +163,103 @@ pub fn bench_search(
         }
     }
     let _ = std::fs::remove_dir_all(&dir);
+    Ok(())
+}
+
+/// Floating-point operations in one RK4 step of the backlash arm, counted by hand: four
+/// derivatives of about 130 (two fast `tanh`, two dead-zone springs, one division), plus
+/// the stage points and the weighted sum (docs/engines.md).
+pub const FLOP_PER_STEP: f64 = 700.0;
+
+/// The estimated float64 peak of this machine: cores × float64 lanes of the widest vector
+/// unit the engine uses × 2 FMA pipes × 2 operations per FMA × clock.
+pub struct Peak {
+    pub cores: usize,
+    pub lanes: usize,
+    pub isa: &'static str,
+    pub ghz: f64,
+    /// Whether the clock was read (`/proc/cpuinfo`) or assumed (2.5 GHz).
+    pub clock_read: bool,
+}
+
+impl Peak {
+    pub fn here(cores: usize) -> Peak {
+        #[allow(unused_mut)]
+        let (mut lanes, mut isa) = (2, "SSE2");
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                (lanes, isa) = (8, "AVX-512");
+            } else if std::arch::is_x86_feature_detected!("avx2") {
+                (lanes, isa) = (4, "AVX2");
+            }
+        }
+        let mhz = std::fs::read_to_string("/proc/cpuinfo").ok().and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("cpu MHz"))
+                .and_then(|l| l.split(':').nth(1))
+                .and_then(|v| v.trim().parse::<f64>().ok())
+        });
+        Peak {
+            cores,
+            lanes,
+            isa,
+            ghz: mhz.map_or(2.5, |m| m / 1000.0),
+            clock_read: mhz.is_some(),
+        }
+    }
+    pub fn flops(&self) -> f64 {
+        self.cores as f64 * self.lanes as f64 * 2.0 * 2.0 * self.ghz * 1e9
+    }
+    pub fn steps_per_s(&self) -> f64 {
+        self.flops() / FLOP_PER_STEP
+    }
+    pub fn describe(&self) -> String {
+        format!(
+            "{} cores × {} float64 lanes ({}) × 2 FMA pipes × 2 flop × {:.2} GHz{} = {:.2e} flop/s, at {FLOP_PER_STEP} flop per step",
+            self.cores,
+            self.lanes,
+            self.isa,
+            self.ghz,
+            if self.clock_read { "" } else { " (assumed)" },
+            self.flops()
+        )
+    }
+}
+
+/// `bench --compare BINARY`: the other binary's CPU benchmark on the same scenario, run
+/// after this one's, and the ratio of this binary's all-thread figure to its.
+pub fn compare(other: &std::path::Path, instances: u64, duration: f64) -> Result<()> {
+    let all_threads = |text: &str| -> Option<f64> {
+        text.lines()
+            .filter(|l| l.contains("f64, ") && l.contains(" thread(s): "))
+            .last()
+            .and_then(|l| l.split(": ").nth(1))
+            .and_then(|v| v.split_whitespace().next())
+            .and_then(|v| v.parse::<f64>().ok())
+    };
+    let run = |bin: &std::path::Path| -> Result<f64> {
+        let o = std::process::Command::new(bin)
+            .args(["bench", "--instances", &instances.to_string(), "--duration", &duration.to_string()])
+            .output()
+            .map_err(|e| anyhow::anyhow!("--compare {}: cannot run it: {e}", bin.display()))?;
+        let text = String::from_utf8_lossy(&o.stdout).to_string();
+        all_threads(&text).ok_or_else(|| {
+            anyhow::anyhow!(
+                "--compare {}: its output has no CPU benchmark line (is it an mc-study binary?)",
+                bin.display()
+            )
+        })
+    };
+    let me = std::env::current_exe()?;
+    // Alternated, so a change in the machine's load hits both.
+    let (a1, b1) = (run(&me)?, run(other)?);
+    let (a2, b2) = (run(&me)?, run(other)?);
+    let (a, b) = (a1.max(a2), b1.max(b2));
+    println!(
+        "against {}: {b:.3e} instance-steps/s on all threads; this binary {a:.3e}: {:.2}× (the better of two alternated runs each)",
+        other.display(),
+        a / b
+    );
     Ok(())
 }

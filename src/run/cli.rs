@@ -99,6 +99,10 @@ pub enum Cmd {
         /// Also run the GPU engine on these batch sizes (e.g. --gpu 1000,10000,100000).
         #[arg(long, value_delimiter = ',')]
         gpu: Vec<u64>,
+        /// Also run this other mc-study binary's CPU benchmark in the same run (e.g. the
+        /// previous release) and print the ratio of the two.
+        #[arg(long, value_name = "BINARY")]
+        compare: Option<std::path::PathBuf>,
         /// Also time `search` and `rare` end to end on 4 cells of the scenario with these
         /// candidates per generation (chains per level: a tenth of 5 times as many runs), on
         /// the CPU engine and, with --gpu, on the GPU engine; prints runs per second.
