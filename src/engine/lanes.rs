@@ -9,8 +9,12 @@ use crate::model::arm::{Arm, Trig};
 use crate::model::sim::Instance;
 use crate::model::{InstanceSpec, Metrics, RefTable, SimConfig, State};
 
-/// Instances per lockstep group: eight f64 lanes fill an AVX-512 register (two AVX2 ones).
-pub const LANES: usize = 8;
+/// Instances per lockstep group: two AVX-512 registers of f64 (four AVX2 ones). The kernel
+/// is latency-bound (the derivative's divisions and `tanh` are long chains), so more
+/// independent lanes than one register holds keep the vector units busy: on a 2-core AVX2
+/// host, 16 lanes ran 1.20–1.30× as fast as 8 and 32 lanes 1.20× (docs/engines.md). The
+/// results do not depend on it: each lane runs its instance's own operations.
+pub const LANES: usize = 16;
 const L: usize = LANES;
 
 /// Per-lane arm parameters, transposed so each field is one contiguous vector; the field

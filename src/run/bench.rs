@@ -240,7 +240,13 @@ pub fn compare(other: &std::path::Path, instances: u64, duration: f64) -> Result
     };
     let run = |bin: &std::path::Path| -> Result<f64> {
         let o = std::process::Command::new(bin)
-            .args(["bench", "--instances", &instances.to_string(), "--duration", &duration.to_string()])
+            .args([
+                "bench",
+                "--instances",
+                &instances.to_string(),
+                "--duration",
+                &duration.to_string(),
+            ])
             .output()
             .map_err(|e| anyhow::anyhow!("--compare {}: cannot run it: {e}", bin.display()))?;
         let text = String::from_utf8_lossy(&o.stdout).to_string();
