@@ -232,8 +232,7 @@ impl Peak {
 pub fn compare(other: &std::path::Path, instances: u64, duration: f64) -> Result<()> {
     let all_threads = |text: &str| -> Option<f64> {
         text.lines()
-            .filter(|l| l.contains("f64, ") && l.contains(" thread(s): "))
-            .last()
+            .rfind(|l| l.contains("f64, ") && l.contains(" thread(s): "))
             .and_then(|l| l.split(": ").nth(1))
             .and_then(|v| v.split_whitespace().next())
             .and_then(|v| v.parse::<f64>().ok())
