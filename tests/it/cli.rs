@@ -446,3 +446,61 @@ fn keys_lists_every_key_with_a_description() {
         }
     }
 }
+
+/// `bench` prints the fraction of the estimated peak, with how the peak is made up, and
+/// `--compare` the ratio to another binary's figure (here this binary itself: about 1).
+#[test]
+fn bench_prints_its_fraction_of_peak_and_compares_with_another_binary() {
+    let me = env!("CARGO_BIN_EXE_mc-study");
+    let o = crate::common::run(&[
+        "bench",
+        "--instances",
+        "16",
+        "--duration",
+        "0.2",
+        "--compare",
+        me,
+    ]);
+    assert!(o.status.success(), "{}", crate::common::stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    let line = out
+        .lines()
+        .find(|l| l.contains("% of this machine's estimated float64 peak"))
+        .unwrap_or_else(|| panic!("no peak line in:\n{out}"));
+    let pct: f64 = line.split_whitespace().next().unwrap().parse().unwrap();
+    assert!(pct > 0.0 && pct < 100.0, "{line}");
+    assert!(
+        line.contains("float64 lanes") && line.contains("flop per step"),
+        "{line}"
+    );
+    let cmp = out
+        .lines()
+        .find(|l| l.starts_with("against "))
+        .unwrap_or_else(|| panic!("no comparison in:\n{out}"));
+    let ratio: f64 = cmp
+        .rsplit_once(": ")
+        .unwrap()
+        .1
+        .split('×')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    // The same binary against itself: only the machine's noise separates them.
+    assert!(ratio > 0.3 && ratio < 3.0, "{cmp}");
+    let o = crate::common::run(&[
+        "bench",
+        "--instances",
+        "8",
+        "--duration",
+        "0.1",
+        "--compare",
+        "/bin/true",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        crate::common::stderr(&o).contains("no CPU benchmark line"),
+        "{}",
+        crate::common::stderr(&o)
+    );
+}
