@@ -30,7 +30,13 @@ fn exp_neg(y: f64) -> f64 {
     const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76); // ln 2 − ln2_hi
     // Round to nearest by the 1.5·2^52 trick (no library call, no branch).
     const SHIFTER: f64 = 6_755_399_441_055_744.0;
-    let k = (y * std::f64::consts::LOG2_E + SHIFTER) - SHIFTER;
+    let v = y * std::f64::consts::LOG2_E + SHIFTER;
+    let k = v - SHIFTER;
+    // The same integer k, read from v's bits rather than converted from k: v = 2^52 +
+    // 2^51 + k holds k in its low mantissa bits, so bits(v) − bits(SHIFTER) is k. Integer
+    // vector instructions do this on every x86-64 vector unit, where `k as i64` has no
+    // packed form before AVX-512DQ and was done lane by lane.
+    let k_int = v.to_bits().wrapping_sub(SHIFTER.to_bits()) as i64;
     let r = (y - k * LN2_HI) - k * LN2_LO;
     // Plain multiply-adds: `mul_add` is a library call without the FMA target feature,
     // and would make results depend on the machine.
@@ -52,7 +58,7 @@ fn exp_neg(y: f64) -> f64 {
     let p813 = p811 + p1213 * r4;
     let p = p07 + p813 * r8;
     // k ∈ [−116, 0]: a normal power of two.
-    p * f64::from_bits(((k as i64 + 1023) as u64) << 52)
+    p * f64::from_bits(((k_int + 1023) as u64) << 52)
 }
 
 /// `tanh(x)` in float64 from `e = e^{−2|x|}`: `(1 − e)/(1 + e)`, branch-free. Within a few
