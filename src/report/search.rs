@@ -82,6 +82,16 @@ fn header(md: &mut String, s: &Study, what: &str) {
     }
 }
 
+/// The line that says how many runs took how long, on which engine, at what rate.
+fn speed(md: &mut String, runs: u64, engine: &str, wall_s: f64, steps_per_run: f64) {
+    let _ = writeln!(
+        md,
+        "{runs} runs on {engine} in {wall_s:.1} s: {:.3e} instance-steps/s, {:.0} runs/s.\n",
+        runs as f64 * steps_per_run / wall_s.max(1e-9),
+        runs as f64 / wall_s.max(1e-9)
+    );
+}
+
 fn write_err(e: impl std::fmt::Display) -> WriteError {
     WriteError::Derive(anyhow::anyhow!("{e}"))
 }
@@ -115,15 +125,7 @@ pub fn write_search(
             set.population,
             per.saturating_sub(1),
         );
-        let _ = writeln!(
-            md,
-            "{} runs on {} in {:.1} s: {:.3e} instance-steps/s, {:.0} runs/s.\n",
-            o.runs,
-            o.engine,
-            o.wall_s,
-            o.runs as f64 * steps / o.wall_s.max(1e-9),
-            o.runs as f64 / o.wall_s.max(1e-9)
-        );
+        speed(&mut md, o.runs, &o.engine, o.wall_s, steps);
         md.push_str("## The searched box\n\n| key | searched from | to | distribution of plain sampling |\n|---|---|---|---|\n");
         for (r, (lo, hi)) in s.random.iter().zip(s.search_box()) {
             let _ = writeln!(
@@ -312,15 +314,7 @@ pub fn write_rare(s: &Study, o: &RareOutcome, dir: &Path, force: bool) -> Result
                 g(Some(c))
             )),
         );
-        let _ = writeln!(
-            md,
-            "{} runs on {} in {:.1} s: {:.3e} instance-steps/s, {:.0} runs/s.\n",
-            o.runs,
-            o.engine,
-            o.wall_s,
-            o.runs as f64 * steps / o.wall_s.max(1e-9),
-            o.runs as f64 / o.wall_s.max(1e-9)
-        );
+        speed(&mut md, o.runs, &o.engine, o.wall_s, steps);
         md.push_str("## Estimates\n\nThe coefficient of variation (CoV) is Au and Beck's, which counts the correlation along each level's Markov chains but not between levels, so it errs low (on linear limit states at P = 1.3e-3, 3.2e-5 and 2.9e-7 the spread seen over 40 seeds was 1.1, 1.3 and 1.5 times the CoV stated). The interval is P · exp(±2 CoV), a rough 95 % range. *Plain MC runs* is what plain Monte Carlo would need for the same CoV, (1 − P) / (P · CoV²).\n\n| controller | cell | swept | P(fail) | CoV | ≈ 95 % range | levels | runs | plain MC runs |\n|---|---|---|---|---|---|---|---|---|\n");
         for (p, r) in &o.problems {
             let (lo, hi) = if r.cov.is_finite() {

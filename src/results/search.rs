@@ -111,12 +111,23 @@ pub struct RareOutcome {
 
 type Res = Result<(), csv::Error>;
 
-fn swept_header(s: &Study) -> Vec<String> {
-    s.sweep.iter().map(|a| a.key.clone()).collect()
+/// The columns every table of a problem starts with: `controller`, `cell`, `<axis>`.
+fn key_header(s: &Study) -> Vec<String> {
+    ["controller", "cell"]
+        .into_iter()
+        .map(String::from)
+        .chain(s.sweep.iter().map(|a| a.key.clone()))
+        .collect()
 }
 
-fn swept(s: &Study, cell: u64) -> Vec<String> {
-    s.cell_values(cell).iter().map(|x| x.to_string()).collect()
+impl Problem {
+    /// This problem's cells under [`key_header`].
+    fn key_row(&self, s: &Study) -> Vec<String> {
+        [self.name(s).to_string(), self.cell.to_string()]
+            .into_iter()
+            .chain(s.cell_values(self.cell).iter().map(|x| x.to_string()))
+            .collect()
+    }
 }
 
 fn opt(x: Option<f64>) -> String {
@@ -138,8 +149,7 @@ fn value(s: &Score) -> String {
 /// and the replay command.
 pub fn write_worst(path: &Path, s: &Study, o: &SearchOutcome) -> Res {
     let mut w = csv::Writer::from_path(path)?;
-    let mut h: Vec<String> = vec!["controller".into(), "cell".into()];
-    h.extend(swept_header(s));
+    let mut h = key_header(s);
     h.push("objective".into());
     h.push("value".into());
     h.extend(METRICS.iter().map(|d| d.name.to_string()));
@@ -159,8 +169,7 @@ pub fn write_worst(path: &Path, s: &Study, o: &SearchOutcome) -> Res {
     w.write_record(&h)?;
     let obj = s.search_settings().objective.name();
     for (p, replay) in o.problems.iter().zip(&o.replay) {
-        let mut r: Vec<String> = vec![p.problem.name(s).into(), p.problem.cell.to_string()];
-        r.extend(swept(s, p.problem.cell));
+        let mut r = p.problem.key_row(s);
         r.push(obj.into());
         r.push(value(&p.worst.score));
         let m = p.worst.run();
@@ -185,8 +194,7 @@ pub fn write_worst(path: &Path, s: &Study, o: &SearchOutcome) -> Res {
 /// and plain sampling's worst so far at the same runs.
 pub fn write_generations(path: &Path, s: &Study, o: &SearchOutcome) -> Res {
     let mut w = csv::Writer::from_path(path)?;
-    let mut h: Vec<String> = vec!["controller".into(), "cell".into()];
-    h.extend(swept_header(s));
+    let mut h = key_header(s);
     h.extend(
         [
             "generation",
@@ -206,8 +214,7 @@ pub fn write_generations(path: &Path, s: &Study, o: &SearchOutcome) -> Res {
     w.write_record(&h)?;
     for p in &o.problems {
         for (g, plain) in p.search.history.iter().zip(&p.plain_history) {
-            let mut r: Vec<String> = vec![p.problem.name(s).into(), p.problem.cell.to_string()];
-            r.extend(swept(s, p.problem.cell));
+            let mut r = p.problem.key_row(s);
             r.push(g.generation.to_string());
             r.push(g.runs.to_string());
             for sc in [&g.best, &g.best_so_far] {
@@ -231,8 +238,7 @@ pub fn write_generations(path: &Path, s: &Study, o: &SearchOutcome) -> Res {
 /// the same coefficient of variation.
 pub fn write_rare(path: &Path, s: &Study, o: &RareOutcome) -> Res {
     let mut w = csv::Writer::from_path(path)?;
-    let mut h: Vec<String> = vec!["controller".into(), "cell".into()];
-    h.extend(swept_header(s));
+    let mut h = key_header(s);
     h.extend(
         [
             "p_fail",
@@ -246,8 +252,7 @@ pub fn write_rare(path: &Path, s: &Study, o: &RareOutcome) -> Res {
     );
     w.write_record(&h)?;
     for (p, r) in &o.problems {
-        let mut row: Vec<String> = vec![p.name(s).into(), p.cell.to_string()];
-        row.extend(swept(s, p.cell));
+        let mut row = p.key_row(s);
         row.push(r.p.to_string());
         row.push(r.cov.to_string());
         row.push(r.reached.to_string());
@@ -269,8 +274,7 @@ pub fn plain_runs(p: f64, cov: f64) -> Option<f64> {
 /// `levels.csv`: every level of every subset simulation.
 pub fn write_levels(path: &Path, s: &Study, o: &RareOutcome) -> Res {
     let mut w = csv::Writer::from_path(path)?;
-    let mut h: Vec<String> = vec!["controller".into(), "cell".into()];
-    h.extend(swept_header(s));
+    let mut h = key_header(s);
     h.extend(
         [
             "level",
@@ -287,8 +291,7 @@ pub fn write_levels(path: &Path, s: &Study, o: &RareOutcome) -> Res {
     w.write_record(&h)?;
     for (p, r) in &o.problems {
         for l in &r.levels {
-            let mut row: Vec<String> = vec![p.name(s).into(), p.cell.to_string()];
-            row.extend(swept(s, p.cell));
+            let mut row = p.key_row(s);
             for x in [
                 l.level as f64,
                 l.threshold,

@@ -277,9 +277,7 @@ pub fn open_engine(
 /// checkpoint records it).
 pub fn resume_command(args: &RunArgs) -> String {
     let mut again = format!("mc-study run {} --resume", args.study.display());
-    for x in &args.sets {
-        again.push_str(&format!(" --set '{x}'"));
-    }
+    again.push_str(&set_flags(&args.sets));
     if let Some(o) = args.out.as_ref() {
         again.push_str(&format!(" --out {}", o.display()));
     }
@@ -291,20 +289,32 @@ pub fn resume_command(args: &RunArgs) -> String {
     }
     // The same engine: the chunks still to run are integrated as the saved ones were (the
     // checkpoint does not record the engine, so it cannot refuse another).
-    use clap::ValueEnum;
-    if args.backend != super::Backend::Cpu
-        && let Some(v) = args.backend.to_possible_value()
-    {
-        again.push_str(&format!(" --backend {}", v.get_name()));
-    }
-    if let Some(a) = args.adapter.as_ref() {
-        again.push_str(&format!(" --adapter '{a}'"));
-    }
+    again.push_str(&engine_flags(args.backend, args.adapter.as_deref()));
     // The run was replacing an earlier results folder, which is still there.
     if args.force {
         again.push_str(" --force");
     }
     again
+}
+
+/// The `--set` flags of a printed command, each quoted for the shell.
+pub fn set_flags(sets: &[String]) -> String {
+    sets.iter().map(|x| format!(" --set '{x}'")).collect()
+}
+
+/// The `--backend` (unless the default `cpu`) and `--adapter` flags of a printed command.
+pub fn engine_flags(backend: Backend, adapter: Option<&str>) -> String {
+    use clap::ValueEnum;
+    let mut c = String::new();
+    if backend != Backend::Cpu
+        && let Some(v) = backend.to_possible_value()
+    {
+        c.push_str(&format!(" --backend {}", v.get_name()));
+    }
+    if let Some(a) = adapter {
+        c.push_str(&format!(" --adapter '{a}'"));
+    }
+    c
 }
 
 /// `K/N`, `slurm`, `k8s/N` or `aws/N` → (K, N); `env` reads the environment.

@@ -141,9 +141,7 @@ pub fn replay_command(
     values: &[f64],
 ) -> String {
     let mut c = format!("mc-study sim {}", args.study.display());
-    for x in &args.sets {
-        c.push_str(&format!(" --set '{x}'"));
-    }
+    c.push_str(&super::plan::set_flags(&args.sets));
     // The engine that found it: the GPU engine's float32 runs differ from the CPU's (and
     // the adapter asked for, where one was: the default choice is the same each time).
     if let Engine::Gpu(_) = engine {
@@ -165,21 +163,14 @@ pub fn replay_command(
 /// The command that resumes `args`.
 fn resume_command(cmd: Command, args: &SearchArgs) -> String {
     let mut c = format!("mc-study {} {} --resume", cmd.name(), args.study.display());
-    for x in &args.sets {
-        c.push_str(&format!(" --set '{x}'"));
-    }
+    c.push_str(&super::plan::set_flags(&args.sets));
     if let Some(o) = &args.out {
         c.push_str(&format!(" --out {}", o.display()));
     }
-    if args.backend != Backend::Cpu {
-        use clap::ValueEnum;
-        if let Some(v) = args.backend.to_possible_value() {
-            c.push_str(&format!(" --backend {}", v.get_name()));
-        }
-    }
-    if let Some(a) = &args.adapter {
-        c.push_str(&format!(" --adapter '{a}'"));
-    }
+    c.push_str(&super::plan::engine_flags(
+        args.backend,
+        args.adapter.as_deref(),
+    ));
     if args.force {
         c.push_str(" --force");
     }
@@ -192,6 +183,7 @@ struct Setup {
     out: PathBuf,
     partial: PathBuf,
     engine: Engine,
+    resume: bool,
     _lock: crate::results::folder::Lock,
 }
 
@@ -231,6 +223,7 @@ fn setup(cmd: Command, args: &SearchArgs) -> Result<Setup> {
         out,
         partial,
         engine,
+        resume: args.resume,
         _lock: lock,
     })
 }
@@ -282,6 +275,63 @@ fn save_state<T: Serialize>(partial: &Path, st: &State<T>) -> Result<()> {
     Ok(())
 }
 
+/// The state `su` starts from: the saved one with `--resume` (checked against this
+/// study and engine), else a new one of `problems` around `body`.
+fn begin<T: for<'de> Deserialize<'de>>(
+    cmd: Command,
+    su: &Setup,
+    problems: &[Problem],
+    body: impl FnOnce() -> T,
+) -> Result<State<T>> {
+    if su.resume {
+        return load_state(cmd, su);
+    }
+    Ok(State {
+        version: STATE_VERSION,
+        command: cmd.name().into(),
+        resolved: su.study.resolved.clone(),
+        engine: engine_tag(&su.engine).into(),
+        round: 0,
+        runs: 0,
+        wall_s: 0.0,
+        problems: problems.to_vec(),
+        body: body(),
+    })
+}
+
+/// Stopped between rounds (Ctrl-C): saves the state and says how to resume.
+fn interrupt<T: Serialize>(
+    cmd: Command,
+    args: &SearchArgs,
+    su: &Setup,
+    st: &State<T>,
+    round: &str,
+) -> Result<Finished> {
+    save_state(&su.partial, st)?;
+    eprintln!(
+        "stopped after {round} {}; resume with:\n  {}",
+        st.round,
+        resume_command(cmd, args)
+    );
+    Ok(Finished::Interrupted)
+}
+
+impl<T> State<T> {
+    /// Counts a round begun at `t0` that integrated `runs` runs; returns its seconds.
+    fn close_round(&mut self, t0: Instant, runs: u64) -> f64 {
+        let dt = t0.elapsed().as_secs_f64();
+        self.wall_s += dt;
+        self.runs += runs;
+        self.round += 1;
+        dt
+    }
+}
+
+/// The random stream of problem `p` of command `cmd` (`search/<controller>/<cell>`).
+fn stream(cmd: Command, s: &Study, p: Problem) -> u32 {
+    crate::rng::stream_id(&format!("{}/{}/{}", cmd.name(), p.name(s), p.cell))
+}
+
 fn duration(s: &Study) -> (f64, f64) {
     (s.nominal.get(P::DURATION), s.nominal.get(P::E_FAIL))
 }
@@ -303,33 +353,15 @@ pub fn search(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
     let config = SearchConfig::new(set.population as usize, set.generations as usize);
     let problems = Problem::all(s);
     let k = s.random.len();
-    let mut st: State<SearchBody> = if args.resume {
-        load_state(cmd, &su)?
-    } else {
-        State {
-            version: STATE_VERSION,
-            command: cmd.name().into(),
-            resolved: s.resolved.clone(),
-            engine: engine_tag(&su.engine).into(),
-            round: 0,
-            runs: 0,
-            wall_s: 0.0,
-            problems: problems.clone(),
-            body: SearchBody {
-                searches: problems
-                    .iter()
-                    .map(|p| {
-                        let stream =
-                            crate::rng::stream_id(&format!("search/{}/{}", p.name(s), p.cell));
-                        Cmaes::new(k, config, s.seed, stream)
-                    })
-                    .collect(),
-                worst: vec![None; problems.len()],
-                plain: vec![None; problems.len()],
-                plain_history: vec![Vec::new(); problems.len()],
-            },
-        }
-    };
+    let mut st = begin(cmd, &su, &problems, || SearchBody {
+        searches: problems
+            .iter()
+            .map(|&p| Cmaes::new(k, config, s.seed, stream(cmd, s, p)))
+            .collect(),
+        worst: vec![None; problems.len()],
+        plain: vec![None; problems.len()],
+        plain_history: vec![Vec::new(); problems.len()],
+    })?;
     let bx = s.search_box();
     let (t_end, e_fail) = duration(s);
     // Plain sampling: the study's own draws, sample after sample, as `run` makes them.
@@ -353,13 +385,7 @@ pub fn search(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
     );
     while st.round < config.generations {
         if stop.load(Ordering::SeqCst) {
-            save_state(&su.partial, &st)?;
-            eprintln!(
-                "stopped after generation {}; resume with:\n  {}",
-                st.round,
-                resume_command(cmd, args)
-            );
-            return Ok(Finished::Interrupted);
+            return interrupt(cmd, args, &su, &st, "generation");
         }
         let t0 = Instant::now();
         let g = st.round;
@@ -374,15 +400,12 @@ pub fn search(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
             }
             values.push(vs);
         }
+        let samples = (g * pop) as u64..((g + 1) * pop) as u64;
+        let draws: Vec<Vec<f64>> = samples.clone().map(|j| plain_study.draws(j)).collect();
         for p in &problems {
             let kind = s.controllers[p.controller];
-            for j in 0..pop as u64 {
-                let sample = (g * pop) as u64 + j;
-                let mut pp = plain_study.cell_params(p.cell);
-                for (r, x) in plain_study.random.iter().zip(plain_study.draws(sample)) {
-                    pp.set_def(r.def, r.joint, x);
-                }
-                specs.push(plain_study.spec_from(&pp, sample, kind));
+            for (sample, d) in samples.clone().zip(&draws) {
+                specs.push(plain_study.spec_from(&plain_study.params_at(p.cell, d), sample, kind));
             }
         }
         let n_specs = specs.len() as u64;
@@ -404,7 +427,7 @@ pub fn search(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
             for (j, m) in plain[i * pop..(i + 1) * pop].iter().enumerate() {
                 let sample = (g * pop + j) as u64;
                 let mut f = Found::new(
-                    plain_study.draws(sample),
+                    draws[j].clone(),
                     m,
                     cma::score(set.objective, m, t_end, e_fail),
                     g,
@@ -415,10 +438,7 @@ pub fn search(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
             let ps = st.body.plain[i].as_ref().expect("a round ran").score;
             st.body.plain_history[i].push(ps);
         }
-        let dt = t0.elapsed().as_secs_f64();
-        st.wall_s += dt;
-        st.runs += n_specs;
-        st.round += 1;
+        let dt = st.close_round(t0, n_specs);
         let worse = (0..problems.len())
             .filter(|&i| {
                 let (w, p) = (&st.body.worst[i], &st.body.plain[i]);
@@ -536,30 +556,12 @@ pub fn rare(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
     config.check().map_err(anyhow::Error::msg)?;
     let problems = Problem::all(s);
     let k = s.random.len();
-    let mut st: State<RareBody> = if args.resume {
-        load_state(cmd, &su)?
-    } else {
-        State {
-            version: STATE_VERSION,
-            command: cmd.name().into(),
-            resolved: s.resolved.clone(),
-            engine: engine_tag(&su.engine).into(),
-            round: 0,
-            runs: 0,
-            wall_s: 0.0,
-            problems: problems.clone(),
-            body: RareBody {
-                sims: problems
-                    .iter()
-                    .map(|p| {
-                        let stream =
-                            crate::rng::stream_id(&format!("rare/{}/{}", p.name(s), p.cell));
-                        Subset::new(k, config, s.seed, stream)
-                    })
-                    .collect(),
-            },
-        }
-    };
+    let mut st = begin(cmd, &su, &problems, || RareBody {
+        sims: problems
+            .iter()
+            .map(|&p| Subset::new(k, config, s.seed, stream(cmd, s, p)))
+            .collect(),
+    })?;
     let (t_end, e_fail) = duration(s);
     let c = set.ub_fail.unwrap_or(e_fail);
     eprintln!(
@@ -575,13 +577,7 @@ pub fn rare(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
     );
     while st.body.sims.iter().any(|x| !x.done()) {
         if stop.load(Ordering::SeqCst) {
-            save_state(&su.partial, &st)?;
-            eprintln!(
-                "stopped after round {}; resume with:\n  {}",
-                st.round,
-                resume_command(cmd, args)
-            );
-            return Ok(Finished::Interrupted);
+            return interrupt(cmd, args, &su, &st, "round");
         }
         let t0 = Instant::now();
         let asks: Vec<Vec<Vec<f64>>> = st.body.sims.iter_mut().map(|x| x.ask()).collect();
@@ -611,10 +607,7 @@ pub fn rare(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
                 sim.tell(pts, &g);
             }
         }
-        let dt = t0.elapsed().as_secs_f64();
-        st.wall_s += dt;
-        st.runs += n_specs;
-        st.round += 1;
+        let dt = st.close_round(t0, n_specs);
         let done = st.body.sims.iter().filter(|x| x.done()).count();
         eprintln!(
             "round {}: {} runs in {dt:.2} s ({:.3e} instance-steps/s); {done} of {} simulations finished",

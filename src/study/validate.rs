@@ -138,6 +138,22 @@ fn int(doc: &Doc, it: &Item, key: &str, lo: i64) -> Result<u64, StudyError> {
     }
 }
 
+/// A bound on the tracking error: a finite number > 0 [rad].
+fn bound_rad(doc: &Doc, it: &Item, key: &str) -> Result<f64, StudyError> {
+    let x = num(doc, it, key)?;
+    if !(x > 0.0 && x.is_finite()) {
+        return Err(doc.err(
+            it,
+            key,
+            &format!(
+                "{} is out of range: expected a bound > 0 in rad",
+                params::num_text(x)
+            ),
+        ));
+    }
+    Ok(x)
+}
+
 fn check(doc: &Doc, it: &Item, key: &str, d: &ParamDef, x: f64) -> Result<f64, StudyError> {
     d.check(x).map_err(|m| doc.err(it, key, &m))?;
     Ok(x)
@@ -204,20 +220,7 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
                     name = Some(s.to_string());
                 }
                 "description" => description = string(doc, it, key, &[])?.to_string(),
-                "ub_threshold" => {
-                    let x = num(doc, it, key)?;
-                    if !(x > 0.0 && x.is_finite()) {
-                        return Err(doc.err(
-                            it,
-                            key,
-                            &format!(
-                                "{} is out of range: expected a bound > 0 in rad",
-                                params::num_text(x)
-                            ),
-                        ));
-                    }
-                    ub_threshold = x;
-                }
+                "ub_threshold" => ub_threshold = bound_rad(doc, it, key)?,
                 "p_fail_max" => {
                     let x = num(doc, it, key)?;
                     if !(x > 0.0 && x < 1.0) {
@@ -376,20 +379,7 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
                         }
                         v.max_levels = n;
                     }
-                    "ub_fail" => {
-                        let x = num(doc, it, key)?;
-                        if !(x > 0.0 && x.is_finite()) {
-                            return Err(doc.err(
-                                it,
-                                key,
-                                &format!(
-                                    "{} is out of range: expected a bound > 0 in rad",
-                                    params::num_text(x)
-                                ),
-                            ));
-                        }
-                        v.ub_fail = Some(x);
-                    }
+                    "ub_fail" => v.ub_fail = Some(bound_rad(doc, it, key)?),
                     _ => return Err(unknown(doc, it, key, "rare")),
                 }
             }

@@ -40,3 +40,36 @@ pub fn study(text: &str) -> Study {
 pub fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).to_string()
 }
+
+/// Runs a printed `mc-study sim …` replay command (split as a shell would, single quotes
+/// and all) and checks that it prints every metric as `want(name)` gives it, written as
+/// `instances.csv` writes it (empty where undefined).
+pub fn assert_replay(cmd: &str, want: impl Fn(&str) -> String) {
+    let mut words: Vec<String> = Vec::new();
+    let (mut cur, mut quoted) = (String::new(), false);
+    for ch in cmd.chars() {
+        match ch {
+            '\'' => quoted = !quoted,
+            ' ' if !quoted => {
+                if !cur.is_empty() {
+                    words.push(std::mem::take(&mut cur));
+                }
+            }
+            c => cur.push(c),
+        }
+    }
+    words.push(cur);
+    assert_eq!(words[..2], ["mc-study", "sim"], "{cmd}");
+    let args: Vec<&str> = words[1..].iter().map(|s| s.as_str()).collect();
+    let o = run(&args);
+    assert!(o.status.success(), "{cmd}: {}", stderr(&o));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    for d in mc_study::model::metrics::METRICS.iter() {
+        let got = match &j[d.name] {
+            serde_json::Value::Null => String::new(),
+            serde_json::Value::Bool(b) => b.to_string(),
+            v => v.as_f64().unwrap().to_string(),
+        };
+        assert_eq!(got, want(d.name), "{} of the replay of {cmd}", d.name);
+    }
+}

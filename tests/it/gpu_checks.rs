@@ -685,37 +685,7 @@ fn search_and_rare_run_on_the_gpu_engine_and_replay_there() {
     };
     let replay = get("replay");
     assert!(replay.contains(" --backend gpu "), "{replay}");
-    // Split the command as a shell would, quotes and all.
-    let mut args: Vec<String> = Vec::new();
-    let (mut cur, mut quoted) = (String::new(), false);
-    for ch in replay.chars() {
-        match ch {
-            '\'' => quoted = !quoted,
-            ' ' if !quoted => {
-                if !cur.is_empty() {
-                    args.push(std::mem::take(&mut cur));
-                }
-            }
-            c => cur.push(c),
-        }
-    }
-    args.push(cur);
-    let args: Vec<&str> = args.iter().skip(1).map(|s| s.as_str()).collect();
-    let o = crate::common::run(&args);
-    assert!(
-        o.status.success(),
-        "{replay}: {}",
-        crate::common::stderr(&o)
-    );
-    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    for d in mc_study::model::metrics::METRICS.iter() {
-        let got = match &j[d.name] {
-            serde_json::Value::Null => String::new(),
-            serde_json::Value::Bool(b) => b.to_string(),
-            v => v.as_f64().unwrap().to_string(),
-        };
-        assert_eq!(got, get(d.name), "{} of the GPU replay", d.name);
-    }
+    crate::common::assert_replay(&replay, get);
     let rare = dir.path().join("s.rare");
     let o = crate::common::run(&[
         "rare",

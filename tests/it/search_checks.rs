@@ -314,26 +314,7 @@ fn search_beats_plain_sampling_with_a_tenth_of_the_runs_and_replays_exactly() {
             if seed != 11 {
                 continue;
             }
-            let cmd = &f["replay"];
-            let args: Vec<&str> = cmd.split_whitespace().skip(1).collect();
-            assert_eq!(args[0], "sim");
-            let args: Vec<String> = args
-                .iter()
-                .map(|a| a.trim_matches('\'').to_string())
-                .collect();
-            let args: Vec<&str> = args.iter().map(|a| a.as_str()).collect();
-            let o = common::run(&args);
-            assert!(o.status.success(), "{cmd}: {}", common::stderr(&o));
-            let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-            for d in mc_study::model::metrics::METRICS.iter() {
-                let want = &f[d.name];
-                let got = match &j[d.name] {
-                    serde_json::Value::Null => String::new(),
-                    serde_json::Value::Bool(b) => b.to_string(),
-                    v => v.as_f64().unwrap().to_string(),
-                };
-                assert_eq!(&got, want, "{c}: {} of the replay", d.name);
-            }
+            common::assert_replay(&f["replay"], |name| f[name].clone());
         }
     }
 }
