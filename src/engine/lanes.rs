@@ -6,6 +6,7 @@
 //! controller, delay line) and the per-step metrics stay per instance (`sim::Instance`).
 
 use crate::model::arm::{Arm, Trig};
+use crate::model::metrics::ise_term;
 use crate::model::sim::Instance;
 use crate::model::{InstanceSpec, Metrics, RefTable, SimConfig, State};
 
@@ -52,29 +53,45 @@ type T4 = [[f64; L]; 4];
 /// `k = f(x, t)` for every lane.
 #[inline(always)]
 fn derivs<const BL: bool>(arms: &ArmSoa, x: &S8, t: &T4, ud: &[[f64; L]; 2], k: &mut S8) {
+    let mut tf = [[0.0; L]; 2];
+    for l in 0..L {
+        [tf[0][l], tf[1][l]] = arms.lane(l).friction_tanh(x[2][l], x[3][l]);
+    }
     for l in 0..L {
         let xl = [
             x[0][l], x[1][l], x[2][l], x[3][l], x[4][l], x[5][l], x[6][l], x[7][l],
         ];
         let tl = [t[0][l], t[1][l], t[2][l], t[3][l]];
-        let o = arms.lane(l).deriv8::<BL>(&xl, &tl, [ud[0][l], ud[1][l]]);
+        let o = arms
+            .lane(l)
+            .deriv8_f::<BL>(&xl, &tl, [ud[0][l], ud[1][l]], [tf[0][l], tf[1][l]]);
         for j in 0..8 {
             k[j][l] = o[j];
         }
     }
 }
 
-/// Stage point `xs = x + a·k` and its trigonometry by angle addition from `t`; returns
-/// whether every shift was small enough (else the caller recomputes those lanes).
+/// Stage point `xs = x + a·k` and its trigonometry; returns whether every shift was small
+/// enough (else the caller recomputes those lanes).
 #[inline(always)]
 fn stage(x: &S8, t: &T4, k: &S8, a: f64, xs: &mut S8, ts: &mut T4) -> bool {
-    let mut ok = true;
     for l in 0..L {
         for j in 0..8 {
             xs[j][l] = x[j][l] + k[j][l] * a;
         }
-        let d1 = xs[0][l] - x[0][l];
-        let d2 = xs[1][l] - x[1][l];
+    }
+    shift_trig(x, xs, t, ts)
+}
+
+/// The trigonometry of `to`'s angles from `t`, that of `from`'s, by angle addition
+/// (`Trig::at` across lanes); returns whether every shift was small enough (else the
+/// caller recomputes those lanes with [`fix_trig`]).
+#[inline(always)]
+fn shift_trig(from: &S8, to: &S8, t: &T4, ts: &mut T4) -> bool {
+    let mut ok = true;
+    for l in 0..L {
+        let d1 = to[0][l] - from[0][l];
+        let d2 = to[1][l] - from[1][l];
         let (s1, c1) = crate::model::fastmath::sin_cos_shift(t[0][l], t[1][l], d1);
         let (s2, c2) = crate::model::fastmath::sin_cos_shift(t[2][l], t[3][l], d2);
         ts[0][l] = s1;
@@ -86,15 +103,59 @@ fn stage(x: &S8, t: &T4, k: &S8, a: f64, xs: &mut S8, ts: &mut T4) -> bool {
     ok
 }
 
-fn fix_trig(x: &S8, xs: &S8, ts: &mut T4) {
+fn fix_trig(from: &S8, to: &S8, ts: &mut T4) {
     for l in 0..L {
-        let d = glam::DVec2::new(xs[0][l] - x[0][l], xs[1][l] - x[1][l]);
+        let d = glam::DVec2::new(to[0][l] - from[0][l], to[1][l] - from[1][l]);
         if !Trig::<f64>::shift_ok(d) {
-            let t = Trig::<f64>::of(glam::DVec2::new(xs[0][l], xs[1][l]));
+            let t = Trig::<f64>::of(glam::DVec2::new(to[0][l], to[1][l]));
             ts[0][l] = t.s1;
             ts[1][l] = t.c1;
             ts[2][l] = t.s2;
             ts[3][l] = t.c2;
+        }
+    }
+}
+
+/// The per-step metrics of the group (`metrics::Acc`'s, across lanes).
+#[derive(Default)]
+struct AccLanes {
+    ise: [[f64; L]; 2],
+    ise_c: [[f64; L]; 2],
+    e2_prev: [[f64; L]; 2],
+    ub_j: [[f64; L]; 2],
+    ub2: [f64; L],
+    ee2: [f64; L],
+}
+
+impl AccLanes {
+    fn load(inst: &[Instance<f64>]) -> Self {
+        let mut a = AccLanes::default();
+        for (l, it) in inst.iter().enumerate() {
+            let c = &it.acc;
+            for (j, g) in [|v: glam::DVec2| v.x, |v: glam::DVec2| v.y]
+                .iter()
+                .enumerate()
+            {
+                a.ise[j][l] = g(c.ise);
+                a.ise_c[j][l] = g(c.ise_c);
+                a.e2_prev[j][l] = g(c.e2_prev);
+                a.ub_j[j][l] = g(c.ub_j);
+            }
+            a.ub2[l] = c.ub2;
+            a.ee2[l] = c.ee2;
+        }
+        a
+    }
+    fn store(&self, inst: &mut [Instance<f64>]) {
+        for (l, it) in inst.iter_mut().enumerate() {
+            let c = &mut it.acc;
+            let v = |a: &[[f64; L]; 2]| glam::DVec2::new(a[0][l], a[1][l]);
+            c.ise = v(&self.ise);
+            c.ise_c = v(&self.ise_c);
+            c.e2_prev = v(&self.e2_prev);
+            c.ub_j = v(&self.ub_j);
+            c.ub2 = self.ub2[l];
+            c.ee2 = self.ee2[l];
         }
     }
 }
@@ -192,29 +253,39 @@ fn run_group<const BL: bool>(
     let arms = ArmSoa::new(&std::array::from_fn(|l| inst[l].arm));
     let (h, half, r) = (sim.h, 0.5 * sim.h, sim.r);
     let sixth = h / 6.0;
+    let (e_fail2, half_h) = (inst[0].e_fail2, inst[0].half_h);
+    // The group's state, its angles' trigonometry and its per-step metrics stay in lane
+    // arrays across the steps of a sample; they meet the per-instance structs only at
+    // samples (the controller, the delay line) and at the end.
     let (mut x, mut t, mut xs, mut ts): (S8, T4, S8, T4) = Default::default();
     let (mut k1, mut k2, mut k3, mut k4): (S8, S8, S8, S8) = Default::default();
-    let mut ud = [[0.0; L]; 2];
+    for (l, it) in inst.iter().enumerate() {
+        let xl = it.x.to8();
+        for j in 0..8 {
+            x[j][l] = xl[j];
+        }
+    }
+    let mut acc = AccLanes::load(&inst);
+    let (mut ua, mut ub, mut ud) = ([[0.0; L]; 2], [[0.0; L]; 2], [[0.0; L]; 2]);
+    let mut dr = [0usize; L];
     for k in 0..sim.n_steps / r {
         for (l, it) in inst.iter_mut().enumerate() {
             if live[l] {
+                it.x = State::from8(std::array::from_fn(|j| x[j][l]));
                 it.sample(k, None);
             }
-        }
-        for (l, it) in inst.iter().enumerate() {
-            let (xl, tr) = (it.x.to8(), it.tr);
-            for j in 0..8 {
-                x[j][l] = xl[j];
-            }
+            let tr = it.tr;
             for (j, v) in [tr.s1, tr.c1, tr.s2, tr.c2].into_iter().enumerate() {
                 t[j][l] = v;
             }
+            (ua[0][l], ua[1][l], ub[0][l], ub[1][l]) = (it.ua.x, it.ua.y, it.ub.x, it.ub.y);
+            dr[l] = it.dr;
         }
         for i in 0..r {
-            for (l, it) in inst.iter().enumerate() {
-                let u = it.ud(i);
-                ud[0][l] = u.x;
-                ud[1][l] = u.y;
+            for l in 0..L {
+                let a = i < dr[l];
+                ud[0][l] = if a { ua[0][l] } else { ub[0][l] };
+                ud[1][l] = if a { ua[1][l] } else { ub[1][l] };
             }
             derivs::<BL>(&arms, &x, &t, &ud, &mut k1);
             if !stage(&x, &t, &k1, half, &mut xs, &mut ts) {
@@ -236,21 +307,71 @@ fn run_group<const BL: bool>(
                         x[j][l] + (k1[j][l] + (k2[j][l] + k3[j][l]) * 2.0 + k4[j][l]) * sixth;
                 }
             }
+            // The step's end, `Instance::advance` across lanes: trigonometry, divergence,
+            // metrics. A lane that has diverged keeps its last state, unused.
+            if !shift_trig(&x, &xs, &t, &mut ts) {
+                fix_trig(&x, &xs, &mut ts);
+            }
             let n = k * r + i + 1;
-            for (l, it) in inst.iter_mut().enumerate() {
-                if live[l] {
-                    let q_old = it.x.q;
-                    let xn = State::from8(std::array::from_fn(|j| xs[j][l]));
-                    live[l] = it.advance(n, xn, q_old);
-                    let tr = it.tr;
-                    for (j, v) in [tr.s1, tr.c1, tr.s2, tr.c2].into_iter().enumerate() {
-                        t[j][l] = v;
+            let qr = table.q[n];
+            let mut gone = false;
+            for l in 0..L {
+                let e = glam::DVec2::new(xs[0][l], xs[1][l]) - qr;
+                let e2 = e * e;
+                let ok = e2.x + e2.y <= e_fail2;
+                gone |= live[l] & !ok;
+                let (s1, c1) = ise_term(
+                    acc.ise[0][l],
+                    acc.ise_c[0][l],
+                    acc.e2_prev[0][l],
+                    e2.x,
+                    half_h,
+                );
+                let (s2, c2) = ise_term(
+                    acc.ise[1][l],
+                    acc.ise_c[1][l],
+                    acc.e2_prev[1][l],
+                    e2.y,
+                    half_h,
+                );
+                (acc.ise[0][l], acc.ise_c[0][l], acc.e2_prev[0][l]) = (s1, c1, e2.x);
+                (acc.ise[1][l], acc.ise_c[1][l], acc.e2_prev[1][l]) = (s2, c2, e2.y);
+            }
+            if n >= sim.n_window {
+                let pr = table.p[n];
+                for l in 0..L {
+                    let e = glam::DVec2::new(xs[0][l], xs[1][l]) - qr;
+                    let e2 = e * e;
+                    let tr = Trig {
+                        s1: ts[0][l],
+                        c1: ts[1][l],
+                        s2: ts[2][l],
+                        c2: ts[3][l],
+                    };
+                    let d = arms.lane(l).fk_t(&tr) - pr;
+                    acc.ub_j[0][l] = acc.ub_j[0][l].max(e.x.abs());
+                    acc.ub_j[1][l] = acc.ub_j[1][l].max(e.y.abs());
+                    acc.ub2[l] = acc.ub2[l].max(e2.x + e2.y);
+                    acc.ee2[l] = acc.ee2[l].max(d.dot(d));
+                }
+            }
+            if gone {
+                for (l, it) in inst.iter_mut().enumerate() {
+                    let e = glam::DVec2::new(xs[0][l], xs[1][l]) - qr;
+                    let e2 = e * e;
+                    if live[l] && !(e2.x + e2.y <= e_fail2) {
+                        live[l] = false;
+                        it.diverged_at = Some(n as f64 * sim.h);
                     }
                 }
-                // A finished lane keeps integrating its last state, unused.
-                let xl = it.x.to8();
+            }
+            for l in 0..L {
+                let a = live[l];
                 for j in 0..8 {
-                    x[j][l] = xl[j];
+                    x[j][l] = if a { xs[j][l] } else { x[j][l] };
+                }
+                for j in 0..4 {
+                    t[j][l] = if a { ts[j][l] } else { t[j][l] };
                 }
             }
         }
@@ -258,6 +379,7 @@ fn run_group<const BL: bool>(
             break;
         }
     }
+    acc.store(&mut inst);
     inst.into_iter()
         .take(specs.len())
         .map(|i| i.finish())

@@ -298,6 +298,26 @@ impl<T: Real> Arm<T> {
     /// operations (docs/model.md §1).
     #[inline(always)]
     pub fn deriv8<const BACKLASH: bool>(&self, x: &[T; 8], t: &[T; 4], ud: [T; 2]) -> [T; 8] {
+        self.deriv8_f::<BACKLASH>(x, t, ud, self.friction_tanh(x[2], x[3]))
+    }
+
+    /// The friction's `tanh(q̇i / vs)` of both joints, the derivative's longest chain:
+    /// [`Arm::deriv8_f`] takes it computed, so the engine can form it for a whole group of
+    /// lanes first and overlap the chains.
+    #[inline(always)]
+    pub fn friction_tanh(&self, qd1: T, qd2: T) -> [T; 2] {
+        [(qd1 * self.inv_vs).tanh_m(), (qd2 * self.inv_vs).tanh_m()]
+    }
+
+    /// [`Arm::deriv8`] with [`Arm::friction_tanh`] of `x` given.
+    #[inline(always)]
+    pub fn deriv8_f<const BACKLASH: bool>(
+        &self,
+        x: &[T; 8],
+        t: &[T; 4],
+        ud: [T; 2],
+        tf: [T; 2],
+    ) -> [T; 8] {
         let two = T::c(2.0);
         let [q1, q2, qd1, qd2, th1, th2, thd1, thd2] = *x;
         let [s1, c1, s2, c2] = *t;
@@ -308,8 +328,8 @@ impl<T: Real> Arm<T> {
         let cor2 = h * qd1 * qd1;
         let g1 = self.g1 * c1 + self.g2 * c12;
         let g2 = self.g2 * c12;
-        let f1 = self.b1 * qd1 + self.fc1 * (qd1 * self.inv_vs).tanh_m();
-        let f2 = self.b2 * qd2 + self.fc2 * (qd2 * self.inv_vs).tanh_m();
+        let f1 = self.b1 * qd1 + self.fc1 * tf[0];
+        let f2 = self.b2 * qd2 + self.fc2 * tf[1];
         let bias1 = cor1 + g1 + f1;
         let bias2 = cor2 + g2 + f2;
         // M (rigid: M + Jm I), solved by Cramer's rule (WGSL has no matrix inverse).

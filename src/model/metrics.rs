@@ -17,6 +17,17 @@ pub struct Metrics {
     pub diverged_at: Option<f64>,
 }
 
+/// One joint's compensated trapezoid step: the sum `ise` and its Kahan compensation `c`
+/// after adding `(e2_prev + e2) · h/2`. On scalars, so the CPU engine's lockstep kernel
+/// runs it across lanes.
+#[inline(always)]
+pub fn ise_term<T: Real>(ise: T, c: T, e2_prev: T, e2: T, half_h: T) -> (T, T) {
+    let term = (e2_prev + e2) * half_h;
+    let y = term - c;
+    let t = ise + y;
+    (t, (t - ise) - y)
+}
+
 /// Running accumulators.
 pub struct Acc<T: Real> {
     pub ise: T::V2,
@@ -50,11 +61,22 @@ impl<T: Real> Acc<T> {
     /// Trapezoid of `e²` over one step of `h`, compensated (an 80 000-step sum).
     #[inline(always)]
     pub fn ise_step(&mut self, e2: T::V2, half_h: T) {
-        let term = (self.e2_prev + e2) * half_h;
-        let y = term - self.ise_c;
-        let t = self.ise + y;
-        self.ise_c = (t - self.ise) - y;
-        self.ise = t;
+        let (s1, c1) = ise_term(
+            T::x(self.ise),
+            T::x(self.ise_c),
+            T::x(self.e2_prev),
+            T::x(e2),
+            half_h,
+        );
+        let (s2, c2) = ise_term(
+            T::y(self.ise),
+            T::y(self.ise_c),
+            T::y(self.e2_prev),
+            T::y(e2),
+            half_h,
+        );
+        self.ise = T::v2(s1, s2);
+        self.ise_c = T::v2(c1, c2);
         self.e2_prev = e2;
     }
 

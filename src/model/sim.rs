@@ -105,7 +105,9 @@ pub struct Instance<'a, T: Real> {
     /// steps by angle addition (at most R chained shifts: a few ulp).
     pub tr: Trig<T>,
     ctrl: Controller<T>,
-    acc: Acc<T>,
+    /// The metrics so far (the CPU engine's lockstep kernel keeps the per-step ones in its
+    /// lane arrays and writes them back before `finish`).
+    pub acc: Acc<T>,
     umax: T::V2,
     ka: T::V2,
     ud_hold: T::V2,
@@ -120,8 +122,8 @@ pub struct Instance<'a, T: Real> {
     y_prev: T::V2,
     quantum: T,
     noise_stream: u32,
-    e_fail2: T,
-    half_h: T,
+    pub e_fail2: T,
+    pub half_h: T,
     pub diverged_at: Option<f64>,
     spec: &'a InstanceSpec,
     sim: &'a SimConfig,
