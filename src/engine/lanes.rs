@@ -5,7 +5,7 @@
 //! bit-identical to it whatever the grouping (tested); the per-sample work (measurement,
 //! controller, delay line) and the per-step metrics stay per instance (`sim::Instance`).
 
-use crate::model::arm::{Arm, Trig};
+use crate::model::arm::{Arm, Trig, axpy, rk4_comb};
 use crate::model::metrics::ise_term;
 use crate::model::sim::Instance;
 use crate::model::{InstanceSpec, Metrics, RefTable, SimConfig, State};
@@ -77,7 +77,7 @@ fn derivs<const BL: bool>(arms: &ArmSoa, x: &S8, t: &T4, ud: &[[f64; L]; 2], k: 
 fn stage(x: &S8, t: &T4, k: &S8, a: f64, xs: &mut S8, ts: &mut T4) -> bool {
     for l in 0..L {
         for j in 0..8 {
-            xs[j][l] = x[j][l] + k[j][l] * a;
+            xs[j][l] = axpy(x[j][l], k[j][l], a);
         }
     }
     shift_trig(x, xs, t, ts)
@@ -268,6 +268,8 @@ fn run_group<const BL: bool>(
     let mut acc = AccLanes::load(&inst);
     let (mut ua, mut ub, mut ud) = ([[0.0; L]; 2], [[0.0; L]; 2], [[0.0; L]; 2]);
     let mut dr = [0usize; L];
+    // Whether any lane has stopped (diverged, or pads a short group).
+    let mut dead = specs.len() < L;
     for k in 0..sim.n_steps / r {
         for (l, it) in inst.iter_mut().enumerate() {
             if live[l] {
@@ -303,8 +305,7 @@ fn run_group<const BL: bool>(
             // RK4's weighted sum, as `arm::rk4_sum` forms it.
             for j in 0..8 {
                 for l in 0..L {
-                    xs[j][l] =
-                        x[j][l] + (k1[j][l] + (k2[j][l] + k3[j][l]) * 2.0 + k4[j][l]) * sixth;
+                    xs[j][l] = rk4_comb(x[j][l], k1[j][l], k2[j][l], k3[j][l], k4[j][l], sixth);
                 }
             }
             // The step's end, `Instance::advance` across lanes: trigonometry, divergence,
@@ -356,6 +357,7 @@ fn run_group<const BL: bool>(
                 }
             }
             if gone {
+                dead = true;
                 for (l, it) in inst.iter_mut().enumerate() {
                     let e = glam::DVec2::new(xs[0][l], xs[1][l]) - qr;
                     let e2 = e * e;
@@ -365,13 +367,16 @@ fn run_group<const BL: bool>(
                     }
                 }
             }
-            for l in 0..L {
-                let a = live[l];
-                for j in 0..8 {
-                    x[j][l] = if a { xs[j][l] } else { x[j][l] };
-                }
-                for j in 0..4 {
-                    t[j][l] = if a { ts[j][l] } else { t[j][l] };
+            std::mem::swap(&mut x, &mut xs);
+            std::mem::swap(&mut t, &mut ts);
+            if dead {
+                for l in (0..L).filter(|&l| !live[l]) {
+                    for j in 0..8 {
+                        x[j][l] = xs[j][l];
+                    }
+                    for j in 0..4 {
+                        t[j][l] = ts[j][l];
+                    }
                 }
             }
         }

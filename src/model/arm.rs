@@ -167,12 +167,8 @@ impl<T: Real> State<T> {
     /// `self + a·k`, the RK4 stage update.
     #[inline(always)]
     pub fn axpy(&self, k: &State<T>, a: T) -> State<T> {
-        State {
-            q: self.q + k.q * a,
-            qd: self.qd + k.qd * a,
-            th: self.th + k.th * a,
-            thd: self.thd + k.thd * a,
-        }
+        let (x, k) = (self.to8(), k.to8());
+        State::from8(std::array::from_fn(|j| axpy(x[j], k[j], a)))
     }
 }
 
@@ -438,11 +434,20 @@ pub fn rk4_sum<T: Real>(
     h: T,
 ) -> State<T> {
     let sixth = h / T::c(6.0);
-    let two = T::c(2.0);
-    State {
-        q: x.q + (k1.q + (k2.q + k3.q) * two + k4.q) * sixth,
-        qd: x.qd + (k1.qd + (k2.qd + k3.qd) * two + k4.qd) * sixth,
-        th: x.th + (k1.th + (k2.th + k3.th) * two + k4.th) * sixth,
-        thd: x.thd + (k1.thd + (k2.thd + k3.thd) * two + k4.thd) * sixth,
-    }
+    let (x, k1, k2, k3, k4) = (x.to8(), k1.to8(), k2.to8(), k3.to8(), k4.to8());
+    State::from8(std::array::from_fn(|j| {
+        rk4_comb(x[j], k1[j], k2[j], k3[j], k4[j], sixth)
+    }))
+}
+
+/// One component of an RK4 stage point, `x + a·k`.
+#[inline(always)]
+pub fn axpy<T: Real>(x: T, k: T, a: T) -> T {
+    x + k * a
+}
+
+/// One component of RK4's weighted sum, `x + (k1 + 2 k2 + 2 k3 + k4)·h/6`.
+#[inline(always)]
+pub fn rk4_comb<T: Real>(x: T, k1: T, k2: T, k3: T, k4: T, sixth: T) -> T {
+    x + (k1 + (k2 + k3) * T::c(2.0) + k4) * sixth
 }
