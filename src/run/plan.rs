@@ -39,7 +39,8 @@ pub struct RunArgs {
     /// Continue an interrupted run from its checkpoint folder (<out>.partial).
     #[arg(long)]
     pub resume: bool,
-    /// Instances per checkpointed chunk (default: about 1/100 of the run, at least 64).
+    /// Instances per checkpointed chunk (default: about 1/100 of the run, at least 2^27
+    /// instance-steps and 64 instances).
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     pub chunk: Option<u64>,
     /// The per-run table: `csv` (instances.csv), `parquet` (instances.parquet: typed,
@@ -109,6 +110,7 @@ pub fn plan(args: &RunArgs, env: &dyn Fn(&str) -> Option<String>) -> Result<Plan
     let default_chunk = default_chunk(
         instances.len,
         s.controllers.len() as u64,
+        s.steps_per_job(),
         engine.hardware_gpu(),
     );
     Ok(Plan {
@@ -210,14 +212,17 @@ pub fn default_out(s: &Study, shard: Option<(u64, u64)>) -> PathBuf {
     }
 }
 
-/// Chunks of about 1/100 of the run, at least 64 instances and at most [`CHUNK_RUNS`] runs
-/// (what a chunk holds in memory while it runs), and at least 1/[`MAX_CHUNKS`] of the run
-/// (a finished run reads every chunk at once); on a hardware GPU at least 2^18 runs,
-/// enough to fill a data-centre GPU (progress is reported per dispatch there, so large
-/// chunks cost only the granularity of Ctrl-C).
-pub fn default_chunk(instances: u64, controllers: u64, hardware_gpu: bool) -> u64 {
+/// Chunks of about 1/100 of the run but at least [`CHUNK_STEPS`] instance-steps (a few
+/// seconds of the CPU engine), at least 64 instances and at most [`CHUNK_RUNS`] runs (what a
+/// chunk holds in memory while it runs), and at least 1/[`MAX_CHUNKS`] of the run (a
+/// finished run reads every chunk at once); on a hardware GPU at least 2^18 runs, enough to
+/// fill a data-centre GPU (progress is reported per dispatch there, so large chunks cost
+/// only the granularity of Ctrl-C). `steps` is the plant steps of one run.
+pub fn default_chunk(instances: u64, controllers: u64, steps: u64, hardware_gpu: bool) -> u64 {
     let per = controllers.max(1);
+    let work = CHUNK_STEPS.div_ceil(per * steps.max(1));
     let mut c = (instances / 100)
+        .max(work)
         .min(CHUNK_RUNS / per)
         .max(instances.div_ceil(MAX_CHUNKS))
         .max(64);
@@ -226,6 +231,12 @@ pub fn default_chunk(instances: u64, controllers: u64, hardware_gpu: bool) -> u6
     }
     c
 }
+
+/// Instance-steps at least in a default chunk: 2^27, about 4 s of the CPU engine on 2 cores.
+/// Each chunk ends in a barrier (the engine's threads wait for its last group) and a synced
+/// checkpoint file; chunks of 64 instances of 0.5 s took 30 % longer end to end than one
+/// chunk on a 2-core host (docs/engines.md).
+pub const CHUNK_STEPS: u64 = 1 << 27;
 
 /// Runs at most in a default chunk: what one holds in memory while it runs (about 270
 /// bytes each: its metrics, as integrated and as saved), so 2^16 take some 17 MiB.

@@ -66,15 +66,20 @@ fn shards_are_parsed_from_the_given_environment() {
 
 #[test]
 fn chunks_are_a_hundredth_of_the_run_and_fill_a_hardware_gpu() {
-    assert_eq!(default_chunk(10, 3, false), 64);
-    assert_eq!(default_chunk(100_000, 3, false), 1000);
+    // 8 s runs (80 000 steps): a chunk is at least 2^27 instance-steps, 560 instances of 3.
+    assert_eq!(default_chunk(10, 3, 80_000, false), 560);
+    assert_eq!(default_chunk(100_000, 3, 80_000, false), 1000);
+    // 0.5 s runs: 26 844 instances, so 4 000 of them are one chunk.
+    assert_eq!(default_chunk(4_000, 1, 5_000, false), 26_844);
     // 2^18 = 262 144 runs at least on a hardware GPU: 87 382 instances of 3 controllers
     // (262 146 runs; one fewer would be 262 143).
-    assert_eq!(default_chunk(100_000, 3, true), 87_382);
-    // At most 2^16 runs held by a chunk, unless that would make more than 4096 chunks.
-    assert_eq!(default_chunk(100_000_000, 1, false), 65_536);
-    assert_eq!(default_chunk(100_000_000, 4, false), 24_415);
-    assert_eq!(default_chunk(10_000_000_000, 1, false), 2_441_407);
+    assert_eq!(default_chunk(100_000, 3, 80_000, true), 87_382);
+    // At most 2^16 runs held by a chunk, unless that would make more than 4096 chunks,
+    // however short the runs.
+    assert_eq!(default_chunk(100_000_000, 1, 80_000, false), 65_536);
+    assert_eq!(default_chunk(10_000_000, 1, 100, false), 65_536);
+    assert_eq!(default_chunk(100_000_000, 4, 80_000, false), 24_415);
+    assert_eq!(default_chunk(10_000_000_000, 1, 80_000, false), 2_441_407);
 }
 
 /// A run's memory does not grow with its runs: the scale study at 20 000 and at 200 000
