@@ -2,8 +2,10 @@
 //! out structure-of-arrays, one RK4 stage at a time across all of them, so that the
 //! branch-free derivative (`Arm::deriv8`) vectorizes across instances. Each instance runs
 //! exactly the operations of `model::sim::simulate` in the same order, so results are
-//! bit-identical to it whatever the grouping (tested); the per-sample work (measurement,
-//! controller, delay line) and the per-step metrics stay per instance (`sim::Instance`).
+//! bit-identical to it whatever the grouping (tested). Between samples the group's state,
+//! trigonometry and per-step metrics stay in lane arrays (the step's end runs across lanes);
+//! the per-sample work (measurement, controller, delay line) stays per instance
+//! (`sim::Instance`), which the lanes meet at each sample and at the end.
 
 use crate::model::arm::{Arm, Trig, axpy, rk4_comb};
 use crate::model::metrics::ise_term;
