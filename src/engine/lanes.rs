@@ -8,7 +8,9 @@
 //! (`sim::Instance`), which the lanes meet at each sample and at the end.
 
 use crate::model::arm::{Arm, Trig, axpy, rk4_comb};
+use crate::model::fastmath::TANH_ONE;
 use crate::model::metrics::ise_term;
+use crate::model::real::Real;
 use crate::model::sim::Instance;
 use crate::model::{InstanceSpec, Metrics, RefTable, SimConfig, State};
 
@@ -56,8 +58,23 @@ type T4 = [[f64; L]; 4];
 #[inline(always)]
 fn derivs<const BL: bool>(arms: &ArmSoa, x: &S8, t: &T4, ud: &[[f64; L]; 2], k: &mut S8) {
     let mut tf = [[0.0; L]; 2];
-    for l in 0..L {
-        [tf[0][l], tf[1][l]] = arms.lane(l).friction_tanh(x[2][l], x[3][l]);
+    for (j, tf) in tf.iter_mut().enumerate() {
+        let mut arg = [0.0; L];
+        for l in 0..L {
+            arg[l] = arms.lane(l).friction_arg(x[2 + j][l]);
+        }
+        // Where every lane's joint slides fast, its tanh is exactly ±1 (`TANH_ONE`): the
+        // same bits without the evaluation. A comparison with NaN is false, so a
+        // non-finite state still goes through `tanh`.
+        if arg.iter().all(|a| a.abs() >= TANH_ONE) {
+            for l in 0..L {
+                tf[l] = 1.0f64.copysign(arg[l]);
+            }
+        } else {
+            for l in 0..L {
+                tf[l] = arg[l].tanh_m();
+            }
+        }
     }
     for l in 0..L {
         let xl = [

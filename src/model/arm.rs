@@ -302,7 +302,16 @@ impl<T: Real> Arm<T> {
     /// lanes first and overlap the chains.
     #[inline(always)]
     pub fn friction_tanh(&self, qd1: T, qd2: T) -> [T; 2] {
-        [(qd1 * self.inv_vs).tanh_m(), (qd2 * self.inv_vs).tanh_m()]
+        [
+            self.friction_arg(qd1).tanh_m(),
+            self.friction_arg(qd2).tanh_m(),
+        ]
+    }
+
+    /// The argument `q̇ / vs` of a joint's friction `tanh`.
+    #[inline(always)]
+    pub fn friction_arg(&self, qd: T) -> T {
+        qd * self.inv_vs
     }
 
     /// [`Arm::deriv8`] with [`Arm::friction_tanh`] of `x` given.

@@ -75,6 +75,11 @@ pub fn tanh(x: f64) -> f64 {
     ((1.0 - e) / (1.0 + e)).copysign(x)
 }
 
+/// From this |x| on, [`tanh`] is exactly ±1: `e = e^{−2|x|} ≤ e^{−38} ≈ 3.1e-17`, below
+/// 2^-54 ≈ 5.6e-17 even with `exp_neg`'s 2 ulp, so `1 − e` and `1 + e` both round to 1.
+/// The CPU engine skips the evaluation for a group of lanes that are all this far out.
+pub const TANH_ONE: f64 = 19.0;
+
 /// Largest shift for which [`sin_cos_shift`] is exact to rounding.
 pub const SHIFT_MAX: f64 = 1e-2;
 

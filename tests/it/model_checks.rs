@@ -409,7 +409,15 @@ fn f32_build_of_the_model_follows_the_f64_reference() {
 
 #[test]
 fn fast_tanh_and_angle_addition_agree_with_the_library() {
-    use mc_study::model::fastmath::{SHIFT_MAX, sin_cos_shift, tanh};
+    use mc_study::model::fastmath::{SHIFT_MAX, TANH_ONE, sin_cos_shift, tanh};
+    // From TANH_ONE on, tanh is exactly ±1, bit for bit (the engine then skips it), and just
+    // below it is not yet (the bound is not loose by orders of magnitude).
+    for i in 0..=200_000 {
+        let x = TANH_ONE + i as f64 * 1e-4; // [19, 39]
+        assert_eq!(tanh(x).to_bits(), 1.0f64.to_bits(), "tanh({x})");
+        assert_eq!(tanh(-x).to_bits(), (-1.0f64).to_bits(), "tanh(-{x})");
+    }
+    assert!(tanh(17.0) < 1.0);
     let mut worst_rel: f64 = 0.0;
     let mut worst_abs: f64 = 0.0;
     for i in -400_000..=400_000 {
