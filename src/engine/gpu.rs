@@ -540,7 +540,7 @@ pub fn metrics(
 
 /// The predictor's window sums are re-formed from the history every this many samples
 /// (and carried in between), bounding the running sums' drift.
-pub const RESUM_SAMPLES: u32 = 250;
+pub const RESUM_SAMPLES: u32 = crate::model::controller::RESUM_SAMPLES as u32;
 
 impl Gpu {
     /// Integrates every job of `batch` and returns their metrics in order.

@@ -180,9 +180,11 @@ impl AccLanes {
 }
 
 /// Integrates up to [`LANES`] instances that share a transmission, with the widest
-/// vector instructions this processor has (AVX-512, AVX2, else the SSE2 baseline). The
-/// arithmetic is IEEE add/sub/mul/div/min/max in the same order on every path (Rust never
-/// contracts to FMA), so every path gives the same bits.
+/// vector instructions this processor has (AVX-512, AVX2 with FMA, else the SSE2
+/// baseline). The arithmetic is IEEE add/sub/mul/div/min/max and explicit fused
+/// multiply-adds (`mul_add`), in the same order on every path: a fused multiply-add is
+/// correctly rounded whether the processor does it or the library (the baseline path), and
+/// Rust never contracts a multiply and an add on its own, so every path gives the same bits.
 pub fn run(
     backlash: bool,
     specs: &[InstanceSpec],
@@ -195,11 +197,12 @@ pub fn run(
             && std::arch::is_x86_feature_detected!("avx512dq")
             && std::arch::is_x86_feature_detected!("avx512vl")
         {
-            // SAFETY: the processor has AVX-512F/DQ/VL (checked above).
+            // SAFETY: the processor has AVX-512F/DQ/VL, which implies FMA (checked above).
             return unsafe { run_avx512(backlash, specs, sim, table) };
         }
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the processor has AVX2 (checked above).
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the processor has AVX2 and FMA (checked above).
             return unsafe { run_avx2(backlash, specs, sim, table) };
         }
     }
@@ -217,7 +220,7 @@ pub fn run_baseline(
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,fma")]
 fn run_avx2(
     backlash: bool,
     specs: &[InstanceSpec],
@@ -228,7 +231,7 @@ fn run_avx2(
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512dq,avx512vl")]
+#[target_feature(enable = "avx512f,avx512dq,avx512vl,fma")]
 fn run_avx512(
     backlash: bool,
     specs: &[InstanceSpec],

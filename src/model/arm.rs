@@ -268,7 +268,7 @@ impl<T: Real> Arm<T> {
         } else {
             T::zero()
         };
-        self.ks * dz + damp
+        self.ks.mul_add(dz, damp)
     }
 
     /// State derivative under applied torque `ud`. `BACKLASH` picks the transmission at
@@ -326,23 +326,23 @@ impl<T: Real> Arm<T> {
         let two = T::c(2.0);
         let [q1, q2, qd1, qd2, th1, th2, thd1, thd2] = *x;
         let [s1, c1, s2, c2] = *t;
-        let c12 = c1 * c2 - s1 * s2;
+        let c12 = c1.mul_add(c2, -(s1 * s2));
         // C q̇ = (−h q̇2 (2 q̇1 + q̇2), h q̇1²), h = m2 l1 lc2 sin q2.
         let h = self.a2 * s2;
         let cor1 = -h * qd2 * (two * qd1 + qd2);
         let cor2 = h * qd1 * qd1;
-        let g1 = self.g1 * c1 + self.g2 * c12;
+        let g1 = self.g1.mul_add(c1, self.g2 * c12);
         let g2 = self.g2 * c12;
-        let f1 = self.b1 * qd1 + self.fc1 * tf[0];
-        let f2 = self.b2 * qd2 + self.fc2 * tf[1];
+        let f1 = self.b1.mul_add(qd1, self.fc1 * tf[0]);
+        let f2 = self.b2.mul_add(qd2, self.fc2 * tf[1]);
         let bias1 = cor1 + g1 + f1;
         let bias2 = cor2 + g2 + f2;
         // M (rigid: M + Jm I), solved by Cramer's rule (WGSL has no matrix inverse).
         let extra = if BACKLASH { T::zero() } else { self.jm };
-        let m11 = self.a1 + two * self.a2 * c2 + extra;
-        let m12 = self.a3 + self.a2 * c2;
+        let m11 = (two * self.a2).mul_add(c2, self.a1) + extra;
+        let m12 = self.a2.mul_add(c2, self.a3);
         let m22 = self.a3 + extra;
-        let inv_det = T::one() / (m11 * m22 - m12 * m12);
+        let inv_det = T::one() / m11.mul_add(m22, -(m12 * m12));
         if BACKLASH {
             // Jm θ̈m + bm θ̇m = ud − τs ;  M q̈ + C q̇ + g + F = τs
             let ts1 = self.spring(th1 - q1, thd1 - qd1, self.alpha1);
@@ -352,23 +352,23 @@ impl<T: Real> Arm<T> {
             [
                 qd1,
                 qd2,
-                (m22 * r1 - m12 * r2) * inv_det,
-                (m11 * r2 - m12 * r1) * inv_det,
+                m22.mul_add(r1, -(m12 * r2)) * inv_det,
+                m11.mul_add(r2, -(m12 * r1)) * inv_det,
                 thd1,
                 thd2,
-                (ud[0] - ts1 - thd1 * self.bm) * self.inv_jm,
-                (ud[1] - ts2 - thd2 * self.bm) * self.inv_jm,
+                (-thd1).mul_add(self.bm, ud[0] - ts1) * self.inv_jm,
+                (-thd2).mul_add(self.bm, ud[1] - ts2) * self.inv_jm,
             ]
         } else {
             // (M + Jm I) q̈ + C q̇ + g + F + bm q̇ = ud
-            let r1 = ud[0] - bias1 - qd1 * self.bm;
-            let r2 = ud[1] - bias2 - qd2 * self.bm;
+            let r1 = (-qd1).mul_add(self.bm, ud[0] - bias1);
+            let r2 = (-qd2).mul_add(self.bm, ud[1] - bias2);
             let z = T::zero();
             [
                 qd1,
                 qd2,
-                (m22 * r1 - m12 * r2) * inv_det,
-                (m11 * r2 - m12 * r1) * inv_det,
+                m22.mul_add(r1, -(m12 * r2)) * inv_det,
+                m11.mul_add(r2, -(m12 * r1)) * inv_det,
                 z,
                 z,
                 z,
@@ -449,14 +449,14 @@ pub fn rk4_sum<T: Real>(
     }))
 }
 
-/// One component of an RK4 stage point, `x + a·k`.
+/// One component of an RK4 stage point, `x + a·k` (one fused multiply-add).
 #[inline(always)]
 pub fn axpy<T: Real>(x: T, k: T, a: T) -> T {
-    x + k * a
+    k.mul_add(a, x)
 }
 
 /// One component of RK4's weighted sum, `x + (k1 + 2 k2 + 2 k3 + k4)·h/6`.
 #[inline(always)]
 pub fn rk4_comb<T: Real>(x: T, k1: T, k2: T, k3: T, k4: T, sixth: T) -> T {
-    x + (k1 + (k2 + k3) * T::c(2.0) + k4) * sixth
+    (k1 + (k2 + k3) * T::c(2.0) + k4).mul_add(sixth, x)
 }

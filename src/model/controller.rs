@@ -214,6 +214,10 @@ impl Held {
     }
 }
 
+/// Samples between re-formings of the predictor's running window sums from the history
+/// (the GPU engine's interval too).
+pub const RESUM_SAMPLES: usize = 250;
+
 /// Running state of one controller.
 pub struct Controller<T: Real> {
     kind: ControllerKind,
@@ -235,6 +239,12 @@ pub struct Controller<T: Real> {
     /// `L = D + 1` values `v[k−1−D] … v[k−1]` are one contiguous slice.
     vbuf: Vec<T::V2>,
     pos: usize,
+    /// The predictor's window sums over `v[k−D] … v[k−1]`, as deviations from `v_hold`:
+    /// `(Σ a_j, Σ w_j a_j)` with `a_j = v_j − v_hold`, and their Kahan compensations.
+    /// Slid by one value per sample (O(1)), re-formed from the history every
+    /// [`RESUM_SAMPLES`] samples.
+    win: [T::V2; 4],
+    v_hold: T::V2,
     integ: T::V2,
     input_gain: InputGain,
     nominal: Arm<T>,
@@ -278,6 +288,8 @@ impl<T: Real> Controller<T> {
             z,
             vbuf: vec![v_hold; 2 * l],
             pos: l - 1,
+            win: [T::splat(T::zero()); 4],
+            v_hold,
             integ,
             input_gain: cfg.input_gain,
             nominal,
@@ -289,6 +301,33 @@ impl<T: Real> Controller<T> {
     fn window(&self) -> &[T::V2] {
         let l = self.d + 1;
         &self.vbuf[self.pos + 1..self.pos + 1 + l]
+    }
+
+    /// The predictor's window sums formed directly from `v[k−D] … v[k−1]`, compensations 0.
+    fn window_sums(&self) -> [T::V2; 4] {
+        let zero = T::splat(T::zero());
+        let (mut s1, mut sw) = (zero, zero);
+        for (vj, wj) in self.window()[1..].iter().zip(self.wpos.iter()) {
+            let a = *vj - self.v_hold;
+            s1 = s1 + a;
+            sw = sw + a * *wj;
+        }
+        [s1, sw, zero, zero]
+    }
+
+    /// Slides the window sums by one sample: `vout = v[k−D]` leaves, `v = v[k]` enters, and
+    /// every other value's weight grows by 1: `Σw ← Σw + Σ1 − (D + 1/2) a_out + a_in/2`,
+    /// `Σ1 ← Σ1 − a_out + a_in`, each with its Kahan compensation.
+    fn slide(&mut self, vout: T::V2, v: T::V2) {
+        let d = T::c(self.d as f64);
+        let half = T::c(0.5);
+        let (xo, xi) = (vout - self.v_hold, v - self.v_hold);
+        let [s1, sw, c1, cw] = self.win;
+        let yw = ((s1 - xo * (d + half)) + xi * half) - cw;
+        let tw = sw + yw;
+        let ys = (xi - xo) - c1;
+        let ts1 = s1 + ys;
+        self.win = [ts1, tw, (ts1 - s1) - ys, (tw - sw) - yw];
     }
 
     /// Advances one joint's observer over `[t_{k−1}, t_k]` with inputs held.
@@ -326,18 +365,19 @@ impl<T: Real> Controller<T> {
             T::v2(self.z[0][2], self.z[1][2])
         };
         // Predictor over τ̂ = D Ts with ÿ = v + ρ̂0 (ρ̂0 frozen): the sums over the D sent,
-        // not yet applied accelerations v[k−D+j]. Summed directly: O(D) per sample, that is
-        // D/R ≈ 5 multiply-adds per plant step at the defaults, against ~400 for RK4.
-        let mut s1 = zero;
-        let mut sw = zero;
-        let w = &self.window()[1..];
-        for (vj, wj) in w.iter().zip(self.wpos.iter()) {
-            s1 = s1 + *vj;
-            sw = sw + *vj * *wj;
+        // not yet applied accelerations v[k−D+j], weighted 1 and D − j − 1/2. They are
+        // carried as deviations from v_hold (exactly 0 while the arm is held), slid by
+        // one value per sample with Kahan compensation, and re-formed from the history
+        // every RESUM_SAMPLES samples, so rounding cannot build up over a long run.
+        if self.d > 0 && k.is_multiple_of(RESUM_SAMPLES) {
+            self.win = self.window_sums();
         }
         let d = T::c(self.d as f64);
-        let y1p = y1 + (s1 + rho * d) * self.ts;
-        let y0p = y0 + y1 * self.tau_hat + (sw + rho * (d * d * T::c(0.5))) * (self.ts * self.ts);
+        let net = rho + self.v_hold;
+        let y1p = y1 + (self.win[0] + net * d) * self.ts;
+        let y0p = y0
+            + y1 * self.tau_hat
+            + (self.win[1] + net * (d * d * T::c(0.5))) * (self.ts * self.ts);
         let [qr, qdr, qddr] = r.samp[k + self.d];
         let ep0 = y0p - qr;
         let ep1 = y1p - qdr;
@@ -349,6 +389,10 @@ impl<T: Real> Controller<T> {
             v = v - T::cmul(self.ki, self.integ);
         } else {
             v = v - rho;
+        }
+        if self.d > 0 {
+            let vout = self.window()[1];
+            self.slide(vout, v);
         }
         // Push v[k]: mirrored ring buffer.
         let l = self.d + 1;

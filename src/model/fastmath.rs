@@ -1,6 +1,7 @@
 //! The two transcendental functions the step loop spends its time in, evaluated with
-//! basic arithmetic only, branch-free (so loops over lanes of instances vectorize) and
-//! identical on every x86-64 machine (no FMA, no library): `tanh` of the Coulomb
+//! basic arithmetic and fused multiply-adds only, branch-free (so loops over lanes of
+//! instances vectorize) and identical on every machine (a fused multiply-add is correctly
+//! rounded wherever it runs, in hardware or by the library; no other library call): `tanh` of the Coulomb
 //! friction, and `sin`/`cos` at the RK4 stage points by angle addition from the step's
 //! start, since a stage moves an angle by at most `h·|q̇|` (a truncated series in that
 //! small shift is exact to rounding).
@@ -37,26 +38,26 @@ fn exp_neg(y: f64) -> f64 {
     // vector instructions do this on every x86-64 vector unit, where `k as i64` has no
     // packed form before AVX-512DQ and was done lane by lane.
     let k_int = v.to_bits().wrapping_sub(SHIFTER.to_bits()) as i64;
-    let r = (y - k * LN2_HI) - k * LN2_LO;
-    // Plain multiply-adds: `mul_add` is a library call without the FMA target feature,
-    // and would make results depend on the machine.
-    // Estrin's scheme: a short dependency chain (the step loop is latency-bound).
+    let r = (-k).mul_add(LN2_LO, (-k).mul_add(LN2_HI, y));
+    // Estrin's scheme (short dependency chains) in fused multiply-adds. A fused
+    // multiply-add is correctly rounded, in hardware or by the library, so the result does
+    // not depend on the machine.
     let r2 = r * r;
     let r4 = r2 * r2;
     let r8 = r4 * r4;
-    let p01 = C[0] + C[1] * r;
-    let p23 = C[2] + C[3] * r;
-    let p45 = C[4] + C[5] * r;
-    let p67 = C[6] + C[7] * r;
-    let p89 = C[8] + C[9] * r;
-    let p1011 = C[10] + C[11] * r;
-    let p1213 = C[12] + C[13] * r;
-    let p03 = p01 + p23 * r2;
-    let p47 = p45 + p67 * r2;
-    let p811 = p89 + p1011 * r2;
-    let p07 = p03 + p47 * r4;
-    let p813 = p811 + p1213 * r4;
-    let p = p07 + p813 * r8;
+    let p01 = C[1].mul_add(r, C[0]);
+    let p23 = C[3].mul_add(r, C[2]);
+    let p45 = C[5].mul_add(r, C[4]);
+    let p67 = C[7].mul_add(r, C[6]);
+    let p89 = C[9].mul_add(r, C[8]);
+    let p1011 = C[11].mul_add(r, C[10]);
+    let p1213 = C[13].mul_add(r, C[12]);
+    let p03 = p23.mul_add(r2, p01);
+    let p47 = p67.mul_add(r2, p45);
+    let p811 = p1011.mul_add(r2, p89);
+    let p07 = p47.mul_add(r4, p03);
+    let p813 = p1213.mul_add(r4, p811);
+    let p = p813.mul_add(r8, p07);
     // k ∈ [−116, 0]: a normal power of two.
     p * f64::from_bits(((k_int + 1023) as u64) << 52)
 }
@@ -88,13 +89,17 @@ pub const SHIFT_MAX: f64 = 1e-2;
 #[inline(always)]
 pub fn sin_cos_shift(s: f64, c: f64, d: f64) -> (f64, f64) {
     // sin d = d − d³/6 + d⁵/120 − d⁷/5040, cos d = 1 − d²/2 + d⁴/24 − d⁶/720 + d⁸/40320:
-    // the next terms are below 1e-20 for |d| ≤ 1e-2.
-    // (Plain multiply-adds: `mul_add` is a library call without the FMA target feature.)
+    // the next terms are below 1e-20 for |d| ≤ 1e-2. Horner in d², fused multiply-adds.
     let d2 = d * d;
-    let sd = d * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0) * (1.0 - d2 * (1.0 / 42.0))));
+    let ps = (-1.0 / 5040.0f64)
+        .mul_add(d2, 1.0 / 120.0)
+        .mul_add(d2, -1.0 / 6.0);
+    let sd = (d * d2).mul_add(ps, d);
     // cos d − 1, kept separate so adding it to c loses nothing.
-    let cdm1 = -d2
-        * 0.5
-        * (1.0 - d2 * (1.0 / 12.0) * (1.0 - d2 * (1.0 / 30.0) * (1.0 - d2 * (1.0 / 56.0))));
-    (s + (s * cdm1 + c * sd), c + (c * cdm1 - s * sd))
+    let pc = (1.0 / 40320.0f64)
+        .mul_add(d2, -1.0 / 720.0)
+        .mul_add(d2, 1.0 / 24.0)
+        .mul_add(d2, -0.5);
+    let cdm1 = d2 * pc;
+    (s + s.mul_add(cdm1, c * sd), c + c.mul_add(cdm1, -(s * sd)))
 }
