@@ -303,6 +303,13 @@ impl<T: Real> Controller<T> {
         &self.vbuf[self.pos + 1..self.pos + 1 + l]
     }
 
+    /// The predictor's window sums `(Σ a_j, Σ w_j a_j)` as carried (slid sample by sample)
+    /// and as formed directly from the history, for the tests.
+    pub fn predictor_sums(&self) -> ([T::V2; 2], [T::V2; 2]) {
+        let f = self.window_sums();
+        ([self.win[0], self.win[1]], [f[0], f[1]])
+    }
+
     /// The predictor's window sums formed directly from `v[k−D] … v[k−1]`, compensations 0.
     fn window_sums(&self) -> [T::V2; 4] {
         let zero = T::splat(T::zero());

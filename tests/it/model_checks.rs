@@ -343,6 +343,38 @@ fn sim_metrics(extra: &str, kind: ControllerKind) -> mc_study::model::Metrics {
     simulate::<f64>(&s.spec_from(&s.nominal, 0, kind), &s.sim_config(), &t, None)
 }
 
+/// The predictor's window sums, slid by one value per sample with Kahan compensation (and
+/// re-formed every `RESUM_SAMPLES`), stay equal to the sums formed directly from the
+/// history, sample after sample, for a horizon D = 70 and commands that swing by 100 rad/s².
+#[test]
+fn predictor_running_sums_equal_the_direct_sums() {
+    use mc_study::model::controller::{Controller, RESUM_SAMPLES};
+    let s = study(&format!("{NOMINAL}[plant]\ndelay = 0.07\n"));
+    let t = s.reference_table::<f64>().unwrap();
+    let spec = s.spec_from(&s.nominal, 0, ControllerKind::AdrcPredictor);
+    assert_eq!(spec.controller.d, 70);
+    let nominal = Arm::<f64>::new(&spec.nominal);
+    let q0 = t.q[0];
+    let mut c = Controller::<f64>::new(&spec.controller, nominal, q0, glam::DVec2::new(3.0, -2.0));
+    let mut worst: f64 = 0.0;
+    let mut scale: f64 = 0.0;
+    for k in 0..3 * RESUM_SAMPLES + 17 {
+        // A measurement that wanders 0.05 rad: the law's v swings widely.
+        let y = q0 + glam::DVec2::new((k as f64 * 0.37).sin(), (k as f64 * 0.11).cos()) * 0.05;
+        c.step(k, y, &t);
+        let (run, direct) = c.predictor_sums();
+        for (a, b) in run.iter().zip(direct.iter()) {
+            worst = worst.max((*a - *b).abs().max_element());
+            scale = scale.max(b.abs().max_element());
+        }
+    }
+    assert!(scale > 100.0, "the sums should be large: {scale}");
+    assert!(
+        worst <= 1e-14 * scale,
+        "running sums off by {worst:e} of {scale:e}"
+    );
+}
+
 #[test]
 fn zero_delay_exact_model_tracks_the_circle_tightly() {
     let m = sim_metrics(
