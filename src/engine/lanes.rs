@@ -191,22 +191,51 @@ pub fn run(
     sim: &SimConfig,
     table: &RefTable<f64>,
 ) -> Vec<Metrics> {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f")
-            && std::arch::is_x86_feature_detected!("avx512dq")
-            && std::arch::is_x86_feature_detected!("avx512vl")
+    match Isa::here() {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the processor has AVX-512F/DQ/VL, which implies FMA (`Isa::here`).
+        Isa::Avx512 => unsafe { run_avx512(backlash, specs, sim, table) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the processor has AVX2 and FMA (`Isa::here`).
+        Isa::Avx2Fma => unsafe { run_avx2(backlash, specs, sim, table) },
+        _ => run_baseline(backlash, specs, sim, table),
+    }
+}
+
+/// The instruction set the kernel runs on this processor.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Isa {
+    Avx512,
+    Avx2Fma,
+    Baseline,
+}
+
+impl Isa {
+    pub fn here() -> Isa {
+        #[cfg(target_arch = "x86_64")]
         {
-            // SAFETY: the processor has AVX-512F/DQ/VL, which implies FMA (checked above).
-            return unsafe { run_avx512(backlash, specs, sim, table) };
+            if std::arch::is_x86_feature_detected!("avx512f")
+                && std::arch::is_x86_feature_detected!("avx512dq")
+                && std::arch::is_x86_feature_detected!("avx512vl")
+            {
+                return Isa::Avx512;
+            }
+            if std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                return Isa::Avx2Fma;
+            }
         }
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
-            // SAFETY: the processor has AVX2 and FMA (checked above).
-            return unsafe { run_avx2(backlash, specs, sim, table) };
+        Isa::Baseline
+    }
+    /// Its name and how many float64 values one vector holds.
+    pub fn describe(self) -> (&'static str, usize) {
+        match self {
+            Isa::Avx512 => ("AVX-512", 8),
+            Isa::Avx2Fma => ("AVX2", 4),
+            Isa::Baseline => ("SSE2", 2),
         }
     }
-    run_baseline(backlash, specs, sim, table)
 }
 
 /// The portable path (SSE2 on x86-64), also used by the tests to check the wide paths.

@@ -184,16 +184,7 @@ pub struct Peak {
 
 impl Peak {
     pub fn here(cores: usize) -> Peak {
-        #[allow(unused_mut)]
-        let (mut lanes, mut isa) = (2, "SSE2");
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                (lanes, isa) = (8, "AVX-512");
-            } else if std::arch::is_x86_feature_detected!("avx2") {
-                (lanes, isa) = (4, "AVX2");
-            }
-        }
+        let (isa, lanes) = crate::engine::lanes::Isa::here().describe();
         let mhz = std::fs::read_to_string("/proc/cpuinfo").ok().and_then(|t| {
             t.lines()
                 .find(|l| l.starts_with("cpu MHz"))

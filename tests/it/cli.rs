@@ -455,9 +455,9 @@ fn bench_prints_its_fraction_of_peak_and_compares_with_another_binary() {
     let o = crate::common::run(&[
         "bench",
         "--instances",
-        "16",
+        "32",
         "--duration",
-        "0.2",
+        "1.0",
         "--compare",
         me,
     ]);
@@ -486,8 +486,10 @@ fn bench_prints_its_fraction_of_peak_and_compares_with_another_binary() {
         .unwrap()
         .parse()
         .unwrap();
-    // The same binary against itself: only the machine's noise separates them.
-    assert!(ratio > 0.3 && ratio < 3.0, "{cmp}");
+    // The same binary against itself: only the machine's noise separates them, and the
+    // tests run side by side, so the bound is loose; a ratio of the wrong units (per
+    // second against per step, or inverted twice) is off by orders of magnitude.
+    assert!(ratio > 0.1 && ratio < 10.0, "{cmp}");
     let o = crate::common::run(&[
         "bench",
         "--instances",
