@@ -82,6 +82,34 @@ pub fn simulate<T: Real>(
     table: &RefTable<T>,
     trace: Option<&mut Vec<TraceRow>>,
 ) -> Metrics {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("fma") {
+        // SAFETY: the processor has FMA (checked above).
+        return unsafe { simulate_fma(spec, sim, table, trace) };
+    }
+    simulate_any(spec, sim, table, trace)
+}
+
+/// [`simulate`] with the model's `mul_add`s as FMA instructions rather than calls to the
+/// library's `fma`: the same correctly rounded results, as fast as the CPU engine's kernel.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "fma")]
+fn simulate_fma<T: Real>(
+    spec: &InstanceSpec,
+    sim: &SimConfig,
+    table: &RefTable<T>,
+    trace: Option<&mut Vec<TraceRow>>,
+) -> Metrics {
+    simulate_any(spec, sim, table, trace)
+}
+
+#[inline(always)]
+fn simulate_any<T: Real>(
+    spec: &InstanceSpec,
+    sim: &SimConfig,
+    table: &RefTable<T>,
+    trace: Option<&mut Vec<TraceRow>>,
+) -> Metrics {
     if spec.backlash {
         run::<T, true>(spec, sim, table, trace)
     } else {
@@ -342,6 +370,7 @@ pub fn start_window(spec: &InstanceSpec, q_ref0: [f64; 2], p_ref0: [f64; 2]) -> 
     ([e.x, e.y], d.dot(d))
 }
 
+#[inline(always)]
 fn run<T: Real, const BL: bool>(
     spec: &InstanceSpec,
     sim: &SimConfig,
