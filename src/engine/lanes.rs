@@ -90,10 +90,9 @@ fn derivs<const BL: bool>(arms: &ArmSoa, x: &S8, t: &T4, ud: &[[f64; L]; 2], k: 
     }
 }
 
-/// Stage point `xs = x + a·k` and its trigonometry; returns whether every shift was small
-/// enough (else the caller recomputes those lanes).
+/// Stage point `xs = x + a·k` and its trigonometry.
 #[inline(always)]
-fn stage(x: &S8, t: &T4, k: &S8, a: f64, xs: &mut S8, ts: &mut T4) -> bool {
+fn stage(x: &S8, t: &T4, k: &S8, a: f64, xs: &mut S8, ts: &mut T4) {
     for l in 0..L {
         for j in 0..8 {
             xs[j][l] = axpy(x[j][l], k[j][l], a);
@@ -102,11 +101,10 @@ fn stage(x: &S8, t: &T4, k: &S8, a: f64, xs: &mut S8, ts: &mut T4) -> bool {
     shift_trig(x, xs, t, ts)
 }
 
-/// The trigonometry of `to`'s angles from `t`, that of `from`'s, by angle addition
-/// (`Trig::at` across lanes); returns whether every shift was small enough (else the
-/// caller recomputes those lanes with [`fix_trig`]).
+/// The trigonometry of `to`'s angles from `t`, that of `from`'s: `Trig::at` across lanes,
+/// by angle addition, and by the library ([`fix_trig`]) in a lane whose shift is too large.
 #[inline(always)]
-fn shift_trig(from: &S8, to: &S8, t: &T4, ts: &mut T4) -> bool {
+fn shift_trig(from: &S8, to: &S8, t: &T4, ts: &mut T4) {
     let mut ok = true;
     for l in 0..L {
         let d1 = to[0][l] - from[0][l];
@@ -119,7 +117,9 @@ fn shift_trig(from: &S8, to: &S8, t: &T4, ts: &mut T4) -> bool {
         ts[3][l] = c2;
         ok &= Trig::<f64>::shift_ok(glam::DVec2::new(d1, d2));
     }
-    ok
+    if !ok {
+        fix_trig(from, to, ts);
+    }
 }
 
 fn fix_trig(from: &S8, to: &S8, ts: &mut T4) {
@@ -151,14 +151,11 @@ impl AccLanes {
         let mut a = AccLanes::default();
         for (l, it) in inst.iter().enumerate() {
             let c = &it.acc;
-            for (j, g) in [|v: glam::DVec2| v.x, |v: glam::DVec2| v.y]
-                .iter()
-                .enumerate()
-            {
-                a.ise[j][l] = g(c.ise);
-                a.ise_c[j][l] = g(c.ise_c);
-                a.e2_prev[j][l] = g(c.e2_prev);
-                a.ub_j[j][l] = g(c.ub_j);
+            for j in 0..2 {
+                a.ise[j][l] = c.ise[j];
+                a.ise_c[j][l] = c.ise_c[j];
+                a.e2_prev[j][l] = c.e2_prev[j];
+                a.ub_j[j][l] = c.ub_j[j];
             }
             a.ub2[l] = c.ub2;
             a.ee2[l] = c.ee2;
@@ -341,17 +338,11 @@ fn run_group<const BL: bool>(
                 ud[1][l] = if a { ua[1][l] } else { ub[1][l] };
             }
             derivs::<BL>(&arms, &x, &t, &ud, &mut k1);
-            if !stage(&x, &t, &k1, half, &mut xs, &mut ts) {
-                fix_trig(&x, &xs, &mut ts);
-            }
+            stage(&x, &t, &k1, half, &mut xs, &mut ts);
             derivs::<BL>(&arms, &xs, &ts, &ud, &mut k2);
-            if !stage(&x, &t, &k2, half, &mut xs, &mut ts) {
-                fix_trig(&x, &xs, &mut ts);
-            }
+            stage(&x, &t, &k2, half, &mut xs, &mut ts);
             derivs::<BL>(&arms, &xs, &ts, &ud, &mut k3);
-            if !stage(&x, &t, &k3, h, &mut xs, &mut ts) {
-                fix_trig(&x, &xs, &mut ts);
-            }
+            stage(&x, &t, &k3, h, &mut xs, &mut ts);
             derivs::<BL>(&arms, &xs, &ts, &ud, &mut k4);
             // RK4's weighted sum, as `arm::rk4_sum` forms it.
             for j in 0..8 {
@@ -361,39 +352,29 @@ fn run_group<const BL: bool>(
             }
             // The step's end, `Instance::advance` across lanes: trigonometry, divergence,
             // metrics. A lane that has diverged keeps its last state, unused.
-            if !shift_trig(&x, &xs, &t, &mut ts) {
-                fix_trig(&x, &xs, &mut ts);
-            }
+            shift_trig(&x, &xs, &t, &mut ts);
             let n = k * r + i + 1;
             let qr = table.q[n];
-            let mut gone = false;
+            // Each lane's joint error, its squares and whether it is still within e_fail.
+            let (mut err, mut sq, mut ok) = ([[0.0; L]; 2], [[0.0; L]; 2], [false; L]);
             for l in 0..L {
-                let e = glam::DVec2::new(xs[0][l], xs[1][l]) - qr;
-                let e2 = e * e;
-                let ok = e2.x + e2.y <= e_fail2;
-                gone |= live[l] & !ok;
-                let (s1, c1) = ise_term(
-                    acc.ise[0][l],
-                    acc.ise_c[0][l],
-                    acc.e2_prev[0][l],
-                    e2.x,
-                    half_h,
-                );
-                let (s2, c2) = ise_term(
-                    acc.ise[1][l],
-                    acc.ise_c[1][l],
-                    acc.e2_prev[1][l],
-                    e2.y,
-                    half_h,
-                );
-                (acc.ise[0][l], acc.ise_c[0][l], acc.e2_prev[0][l]) = (s1, c1, e2.x);
-                (acc.ise[1][l], acc.ise_c[1][l], acc.e2_prev[1][l]) = (s2, c2, e2.y);
+                for j in 0..2 {
+                    err[j][l] = xs[j][l] - qr[j];
+                    sq[j][l] = err[j][l] * err[j][l];
+                    let (ise, c) = ise_term(
+                        acc.ise[j][l],
+                        acc.ise_c[j][l],
+                        acc.e2_prev[j][l],
+                        sq[j][l],
+                        half_h,
+                    );
+                    (acc.ise[j][l], acc.ise_c[j][l], acc.e2_prev[j][l]) = (ise, c, sq[j][l]);
+                }
+                ok[l] = sq[0][l] + sq[1][l] <= e_fail2;
             }
             if n >= sim.n_window {
                 let pr = table.p[n];
                 for l in 0..L {
-                    let e = glam::DVec2::new(xs[0][l], xs[1][l]) - qr;
-                    let e2 = e * e;
                     let tr = Trig {
                         s1: ts[0][l],
                         c1: ts[1][l],
@@ -401,18 +382,17 @@ fn run_group<const BL: bool>(
                         c2: ts[3][l],
                     };
                     let d = arms.lane(l).fk_t(&tr) - pr;
-                    acc.ub_j[0][l] = acc.ub_j[0][l].max(e.x.abs());
-                    acc.ub_j[1][l] = acc.ub_j[1][l].max(e.y.abs());
-                    acc.ub2[l] = acc.ub2[l].max(e2.x + e2.y);
+                    for (u, e) in acc.ub_j.iter_mut().zip(&err) {
+                        u[l] = u[l].max(e[l].abs());
+                    }
+                    acc.ub2[l] = acc.ub2[l].max(sq[0][l] + sq[1][l]);
                     acc.ee2[l] = acc.ee2[l].max(d.dot(d));
                 }
             }
-            if gone {
+            if (0..L).any(|l| live[l] && !ok[l]) {
                 dead = true;
                 for (l, it) in inst.iter_mut().enumerate() {
-                    let e = glam::DVec2::new(xs[0][l], xs[1][l]) - qr;
-                    let e2 = e * e;
-                    if live[l] && !(e2.x + e2.y <= e_fail2) {
+                    if live[l] && !ok[l] {
                         live[l] = false;
                         it.diverged_at = Some(n as f64 * sim.h);
                     }
