@@ -317,13 +317,14 @@ fn interrupt<T: Serialize>(
 }
 
 impl<T> State<T> {
-    /// Counts a round begun at `t0` that integrated `runs` runs; returns its seconds.
-    fn close_round(&mut self, t0: Instant, runs: u64) -> f64 {
+    /// Counts a round begun at `t0` that integrated `runs` runs of `steps_per_run` steps;
+    /// returns its seconds and its instance-steps per second.
+    fn close_round(&mut self, t0: Instant, runs: u64, steps_per_run: u64) -> (f64, f64) {
         let dt = t0.elapsed().as_secs_f64();
         self.wall_s += dt;
         self.runs += runs;
         self.round += 1;
-        dt
+        (dt, (runs * steps_per_run) as f64 / dt.max(1e-9))
     }
 }
 
@@ -438,7 +439,7 @@ pub fn search(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
             let ps = st.body.plain[i].as_ref().expect("a round ran").score;
             st.body.plain_history[i].push(ps);
         }
-        let dt = st.close_round(t0, n_specs);
+        let (dt, rate) = st.close_round(t0, n_specs, s.steps_per_job());
         let worse = (0..problems.len())
             .filter(|&i| {
                 let (w, p) = (&st.body.worst[i], &st.body.plain[i]);
@@ -454,7 +455,7 @@ pub fn search(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
             st.round,
             config.generations,
             n_specs,
-            (n_specs * s.steps_per_job()) as f64 / dt.max(1e-9),
+            rate,
             problems.len()
         );
         save_state(&su.partial, &st)?;
@@ -607,13 +608,13 @@ pub fn rare(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
                 sim.tell(pts, &g);
             }
         }
-        let dt = st.close_round(t0, n_specs);
+        let (dt, rate) = st.close_round(t0, n_specs, s.steps_per_job());
         let done = st.body.sims.iter().filter(|x| x.done()).count();
         eprintln!(
             "round {}: {} runs in {dt:.2} s ({:.3e} instance-steps/s); {done} of {} simulations finished",
             st.round,
             n_specs,
-            (n_specs * s.steps_per_job()) as f64 / dt.max(1e-9),
+            rate,
             problems.len()
         );
         save_state(&su.partial, &st)?;
