@@ -54,10 +54,9 @@ arm_soa!(
 type S8 = [[f64; L]; 8];
 type T4 = [[f64; L]; 4];
 
-/// `k = f(x, t)` for every lane.
+/// The friction `tanh` of both joints at state `x`, for every lane.
 #[inline(always)]
-fn derivs<const BL: bool>(arms: &ArmSoa, x: &S8, t: &T4, ud: &[[f64; L]; 2], k: &mut S8) {
-    let mut tf = [[0.0; L]; 2];
+fn friction(arms: &ArmSoa, x: &S8, tf: &mut [[f64; L]; 2]) {
     for (j, tf) in tf.iter_mut().enumerate() {
         let mut arg = [0.0; L];
         for l in 0..L {
@@ -66,7 +65,9 @@ fn derivs<const BL: bool>(arms: &ArmSoa, x: &S8, t: &T4, ud: &[[f64; L]; 2], k: 
         // Where every lane's joint slides fast, its tanh is exactly ±1 (`TANH_ONE`): the
         // same bits without the evaluation. A comparison with NaN is false, so a
         // non-finite state still goes through `tanh`.
-        if arg.iter().all(|a| a.abs() >= TANH_ONE) {
+        // Without an early exit, so the test itself runs across lanes.
+        let fast = arg.iter().fold(true, |f, a| f & (a.abs() >= TANH_ONE));
+        if fast {
             for l in 0..L {
                 tf[l] = 1.0f64.copysign(arg[l]);
             }
@@ -76,29 +77,47 @@ fn derivs<const BL: bool>(arms: &ArmSoa, x: &S8, t: &T4, ud: &[[f64; L]; 2], k: 
             }
         }
     }
+}
+
+/// `k = f(xs, ts)` for every lane (the friction's `tanh` taken from `tf`), and, with
+/// `NEXT`, the next stage point `xn = x + a·k` with its trigonometry from `t` by angle
+/// addition (as [`shift_trig`] forms it) in the same pass, so each lane's derivative stays
+/// in registers for its stage point.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn derivs<const BL: bool, const NEXT: bool>(
+    arms: &ArmSoa,
+    xs: &S8,
+    ts: &T4,
+    ud: &[[f64; L]; 2],
+    tf: &[[f64; L]; 2],
+    k: &mut S8,
+    (a, x, t): (f64, &S8, &T4),
+    xn: &mut S8,
+    tn: &mut T4,
+) {
+    let mut ok = true;
     for l in 0..L {
         let xl = [
-            x[0][l], x[1][l], x[2][l], x[3][l], x[4][l], x[5][l], x[6][l], x[7][l],
+            xs[0][l], xs[1][l], xs[2][l], xs[3][l], xs[4][l], xs[5][l], xs[6][l], xs[7][l],
         ];
-        let tl = [t[0][l], t[1][l], t[2][l], t[3][l]];
+        let tl = [ts[0][l], ts[1][l], ts[2][l], ts[3][l]];
         let o = arms
             .lane(l)
             .deriv8_f::<BL>(&xl, &tl, [ud[0][l], ud[1][l]], [tf[0][l], tf[1][l]]);
         for j in 0..8 {
             k[j][l] = o[j];
         }
-    }
-}
-
-/// Stage point `xs = x + a·k` and its trigonometry.
-#[inline(always)]
-fn stage(x: &S8, t: &T4, k: &S8, a: f64, xs: &mut S8, ts: &mut T4) {
-    for l in 0..L {
-        for j in 0..8 {
-            xs[j][l] = axpy(x[j][l], k[j][l], a);
+        if NEXT {
+            for j in 0..8 {
+                xn[j][l] = axpy(x[j][l], o[j], a);
+            }
+            ok &= shift_lane(x, xn, t, tn, l);
         }
     }
-    shift_trig(x, xs, t, ts)
+    if NEXT && !ok {
+        fix_trig(x, xn, tn);
+    }
 }
 
 /// The trigonometry of `to`'s angles from `t`, that of `from`'s: `Trig::at` across lanes,
@@ -107,19 +126,26 @@ fn stage(x: &S8, t: &T4, k: &S8, a: f64, xs: &mut S8, ts: &mut T4) {
 fn shift_trig(from: &S8, to: &S8, t: &T4, ts: &mut T4) {
     let mut ok = true;
     for l in 0..L {
-        let d1 = to[0][l] - from[0][l];
-        let d2 = to[1][l] - from[1][l];
-        let (s1, c1) = crate::model::fastmath::sin_cos_shift(t[0][l], t[1][l], d1);
-        let (s2, c2) = crate::model::fastmath::sin_cos_shift(t[2][l], t[3][l], d2);
-        ts[0][l] = s1;
-        ts[1][l] = c1;
-        ts[2][l] = s2;
-        ts[3][l] = c2;
-        ok &= Trig::<f64>::shift_ok(glam::DVec2::new(d1, d2));
+        ok &= shift_lane(from, to, t, ts, l);
     }
     if !ok {
         fix_trig(from, to, ts);
     }
+}
+
+/// Lane `l` of [`shift_trig`] by angle addition; false where its shift is too large for
+/// that (then [`fix_trig`] must mend the lane).
+#[inline(always)]
+fn shift_lane(from: &S8, to: &S8, t: &T4, ts: &mut T4, l: usize) -> bool {
+    let d1 = to[0][l] - from[0][l];
+    let d2 = to[1][l] - from[1][l];
+    let (s1, c1) = crate::model::fastmath::sin_cos_shift(t[0][l], t[1][l], d1);
+    let (s2, c2) = crate::model::fastmath::sin_cos_shift(t[2][l], t[3][l], d2);
+    ts[0][l] = s1;
+    ts[1][l] = c1;
+    ts[2][l] = s2;
+    ts[3][l] = c2;
+    Trig::<f64>::shift_ok(glam::DVec2::new(d1, d2))
 }
 
 fn fix_trig(from: &S8, to: &S8, ts: &mut T4) {
@@ -306,6 +332,7 @@ fn run_group<const BL: bool>(
     // arrays across the steps of a sample; they meet the per-instance structs only at
     // samples (the controller, the delay line) and at the end.
     let (mut x, mut t, mut xs, mut ts): (S8, T4, S8, T4) = Default::default();
+    let (mut xs2, mut ts2, mut tf): (S8, T4, [[f64; L]; 2]) = Default::default();
     let (mut k1, mut k2, mut k3, mut k4): (S8, S8, S8, S8) = Default::default();
     for (l, it) in inst.iter().enumerate() {
         let xl = it.x.to8();
@@ -337,13 +364,56 @@ fn run_group<const BL: bool>(
                 ud[0][l] = if a { ua[0][l] } else { ub[0][l] };
                 ud[1][l] = if a { ua[1][l] } else { ub[1][l] };
             }
-            derivs::<BL>(&arms, &x, &t, &ud, &mut k1);
-            stage(&x, &t, &k1, half, &mut xs, &mut ts);
-            derivs::<BL>(&arms, &xs, &ts, &ud, &mut k2);
-            stage(&x, &t, &k2, half, &mut xs, &mut ts);
-            derivs::<BL>(&arms, &xs, &ts, &ud, &mut k3);
-            stage(&x, &t, &k3, h, &mut xs, &mut ts);
-            derivs::<BL>(&arms, &xs, &ts, &ud, &mut k4);
+            // Stage i's derivative and stage i+1's point in one pass; the points alternate
+            // between `xs` and `xs2`, since a pass reads one and writes the other.
+            friction(&arms, &x, &mut tf);
+            derivs::<BL, true>(
+                &arms,
+                &x,
+                &t,
+                &ud,
+                &tf,
+                &mut k1,
+                (half, &x, &t),
+                &mut xs,
+                &mut ts,
+            );
+            friction(&arms, &xs, &mut tf);
+            derivs::<BL, true>(
+                &arms,
+                &xs,
+                &ts,
+                &ud,
+                &tf,
+                &mut k2,
+                (half, &x, &t),
+                &mut xs2,
+                &mut ts2,
+            );
+            friction(&arms, &xs2, &mut tf);
+            derivs::<BL, true>(
+                &arms,
+                &xs2,
+                &ts2,
+                &ud,
+                &tf,
+                &mut k3,
+                (h, &x, &t),
+                &mut xs,
+                &mut ts,
+            );
+            friction(&arms, &xs, &mut tf);
+            derivs::<BL, false>(
+                &arms,
+                &xs,
+                &ts,
+                &ud,
+                &tf,
+                &mut k4,
+                (h, &x, &t),
+                &mut xs2,
+                &mut ts2,
+            );
             // RK4's weighted sum, as `arm::rk4_sum` forms it.
             for j in 0..8 {
                 for l in 0..L {

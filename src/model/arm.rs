@@ -262,7 +262,11 @@ impl<T: Real> Arm<T> {
     /// `ks dz(Δ, α) + cs Δ̇ [|Δ| > α]`, written branch-free (`dz = Δ − clamp(Δ, −α, α)`).
     #[inline(always)]
     pub fn spring(&self, delta: T, ddelta: T, alpha: T) -> T {
-        let dz = delta - delta.max(-alpha).min(alpha);
+        // The clamp as two selects, each one `maxpd`/`minpd` (`f64::max`/`min` also test
+        // for NaN): a NaN Δ clamps to −α here and is ignored by `max` there, so both give
+        // dz = NaN, and every other Δ the same bits.
+        let lo = if delta > -alpha { delta } else { -alpha };
+        let dz = delta - if lo < alpha { lo } else { alpha };
         let damp = if delta.abs() > alpha {
             self.cs * ddelta
         } else {
@@ -338,10 +342,13 @@ impl<T: Real> Arm<T> {
         let bias1 = cor1 + g1 + f1;
         let bias2 = cor2 + g2 + f2;
         // M (rigid: M + Jm I), solved by Cramer's rule (WGSL has no matrix inverse).
-        let extra = if BACKLASH { T::zero() } else { self.jm };
-        let m11 = (two * self.a2).mul_add(c2, self.a1) + extra;
+        let m11 = (two * self.a2).mul_add(c2, self.a1);
         let m12 = self.a2.mul_add(c2, self.a3);
-        let m22 = self.a3 + extra;
+        let (m11, m22) = if BACKLASH {
+            (m11, self.a3)
+        } else {
+            (m11 + self.jm, self.a3 + self.jm)
+        };
         let inv_det = T::one() / m11.mul_add(m22, -(m12 * m12));
         if BACKLASH {
             // Jm θ̈m + bm θ̇m = ud − τs ;  M q̈ + C q̇ + g + F = τs

@@ -325,6 +325,7 @@ impl<T: Real> Controller<T> {
     /// Slides the window sums by one sample: `vout = v[k−D]` leaves, `v = v[k]` enters, and
     /// every other value's weight grows by 1: `Σw ← Σw + Σ1 − (D + 1/2) a_out + a_in/2`,
     /// `Σ1 ← Σ1 − a_out + a_in`, each with its Kahan compensation.
+    #[inline(always)]
     fn slide(&mut self, vout: T::V2, v: T::V2) {
         let d = T::c(self.d as f64);
         let half = T::c(0.5);
@@ -355,7 +356,7 @@ impl<T: Real> Controller<T> {
 
     /// Sample `k` at `t = k Ts`: advance the observer with `y[k−1]` (k ≥ 1) and the
     /// `v` it believes was applied, then compute `v[k]`. Returns `(v[k], u[k])`.
-    #[inline]
+    #[inline(always)]
     pub fn step(&mut self, k: usize, y_prev: T::V2, r: &RefTable<T>) -> (T::V2, T::V2) {
         if k > 0 {
             let va = self.window()[0];

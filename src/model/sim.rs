@@ -202,6 +202,7 @@ impl<'a, T: Real> Instance<'a, T> {
     }
 
     /// Encoder model: noise, then quantization.
+    #[inline(always)]
     fn measure(&self, q: T::V2, k: usize) -> T::V2 {
         let enc = &self.spec.encoder;
         let mut y = q;
@@ -217,6 +218,7 @@ impl<'a, T: Real> Instance<'a, T> {
         y
     }
 
+    #[inline(always)]
     fn applied(&self, j: isize) -> T::V2 {
         if j < 0 {
             self.ud_hold
@@ -227,6 +229,7 @@ impl<'a, T: Real> Instance<'a, T> {
 
     /// Sample `k`: measure, run the controller, push its command into the delay line and
     /// set the two torques of this sample interval.
+    #[inline(always)]
     pub fn sample(&mut self, k: usize, trace: Option<&mut Vec<TraceRow>>) {
         let y = if k == 0 {
             self.y_prev
