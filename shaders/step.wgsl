@@ -4,8 +4,8 @@
 // Compiled as engine::layout::shader_source() makes it: WORKGROUP_SIZE, TRACE_COLS, the
 // binding numbers B_* and the laws LAW_* are WGSL consts defined there from the host's.
 //
-// Rust twins, function by function in the same order: src/model/fastmath.rs (sin_cos,
-// exp_neg, fast_tanh), src/model/arm.rs (spring, deriv8, rk4), src/model/controller.rs
+// Rust twins, function by function in the same order: src/model/fastmath.rs (exp_neg,
+// fast_tanh; sin_cos is float32's own, twinned in step.rs), src/model/arm.rs (spring, deriv8, rk4), src/model/controller.rs
 // (observe_joint, predict, control, command), src/model/metrics.rs (acc_command,
 // acc_ise_step, acc_window), src/model/sim.rs (measure, applied, the sample loop). Its
 // exact float32 twin, this algorithm line by line, is src/engine/step.rs.

@@ -121,7 +121,7 @@ fn derivs<const BL: bool, const NEXT: bool>(
 }
 
 /// The trigonometry of `to`'s angles from `t`, that of `from`'s: `Trig::at` across lanes,
-/// by angle addition, and by the library ([`fix_trig`]) in a lane whose shift is too large.
+/// by angle addition, and directly ([`fix_trig`]) in a lane whose shift is too large.
 #[inline(always)]
 fn shift_trig(from: &S8, to: &S8, t: &T4, ts: &mut T4) {
     let mut ok = true;

@@ -107,11 +107,11 @@ pub struct Trig<T: Real> {
 }
 
 impl<T: Real> Trig<T> {
-    /// By the library.
+    /// Directly ([`Real::sin_cos_m`]).
     #[inline(always)]
     pub fn of(q: T::V2) -> Self {
-        let (s1, c1) = T::x(q).sin_cos();
-        let (s2, c2) = T::y(q).sin_cos();
+        let (s1, c1) = T::x(q).sin_cos_m();
+        let (s2, c2) = T::y(q).sin_cos_m();
         Trig { s1, c1, s2, c2 }
     }
     /// At `base + d` by angle addition, for `|d| ≤ 1e-2` (unchecked; branch-free).
@@ -128,7 +128,7 @@ impl<T: Real> Trig<T> {
         T::x(d).abs() <= m && T::y(d).abs() <= m
     }
     /// At `q`, from this (at `base`) by angle addition when `q` is close (exact to
-    /// rounding: `q − base` is computed exactly, Sterbenz), else by the library.
+    /// rounding: `q − base` is computed exactly, Sterbenz), else directly ([`Trig::of`]).
     #[inline(always)]
     pub fn at(&self, base: T::V2, q: T::V2) -> Self {
         let d = q - base;
@@ -236,8 +236,8 @@ impl<T: Real> Arm<T> {
     /// Gravity torque g(q).
     #[inline(always)]
     pub fn gravity(&self, q: T::V2) -> T::V2 {
-        let c1 = T::x(q).cos();
-        let c12 = (T::x(q) + T::y(q)).cos();
+        let c1 = T::x(q).sin_cos_m().1;
+        let c12 = (T::x(q) + T::y(q)).sin_cos_m().1;
         T::v2(self.g1 * c1 + self.g2 * c12, self.g2 * c12)
     }
 

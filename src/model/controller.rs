@@ -338,20 +338,36 @@ impl<T: Real> Controller<T> {
         self.win = [ts1, tw, (ts1 - s1) - ys, (tw - sw) - yw];
     }
 
-    /// Advances one joint's observer over `[t_{k−1}, t_k]` with inputs held.
+    /// Advances both joints' observers over `[t_{k−1}, t_k]` with inputs held: the GPI
+    /// observer (n = 5) and the PID's state observer (n = 2) as fixed-size loops, which the
+    /// compiler unrolls and runs for the two joints side by side.
     #[inline(always)]
-    fn observe_joint(&mut self, j: usize, y: T, va: T) {
-        let n = self.n_obs;
-        let z = self.z[j];
-        let mut out = [T::zero(); 5];
-        for (i, o) in out.iter_mut().enumerate().take(n) {
-            let mut acc = self.gv[i] * va + self.gy[i] * y;
-            for (p, zz) in self.phi[i].iter().zip(z.iter()).take(n) {
-                acc += *p * *zz;
-            }
-            *o = acc;
+    fn observe(&mut self, y: T::V2, va: T::V2) {
+        // The order as a constant in each arm, so each gets its own unrolled copy.
+        match self.n_obs {
+            5 => self.observe_n(5, y, va),
+            2 => self.observe_n(2, y, va),
+            n => self.observe_n(n, y, va),
         }
-        self.z[j] = out;
+    }
+
+    /// Each joint: `z ← Φ z + Γv va + Γy y`, summed in the order `Γv va + Γy y + Σ_m Φ_im z_m`.
+    #[inline(always)]
+    #[allow(clippy::needless_range_loop)] // i, j and m index several arrays at once
+    fn observe_n(&mut self, n: usize, y: T::V2, va: T::V2) {
+        let (y, va) = ([T::x(y), T::y(y)], [T::x(va), T::y(va)]);
+        let z = self.z;
+        let mut out = [[T::zero(); 5]; 2];
+        for i in 0..n {
+            for j in 0..2 {
+                let mut acc = self.gv[i] * va[j] + self.gy[i] * y[j];
+                for m in 0..n {
+                    acc += self.phi[i][m] * z[j][m];
+                }
+                out[j][i] = acc;
+            }
+        }
+        self.z = out;
     }
 
     /// Sample `k` at `t = k Ts`: advance the observer with `y[k−1]` (k ≥ 1) and the
@@ -360,8 +376,7 @@ impl<T: Real> Controller<T> {
     pub fn step(&mut self, k: usize, y_prev: T::V2, r: &RefTable<T>) -> (T::V2, T::V2) {
         if k > 0 {
             let va = self.window()[0];
-            self.observe_joint(0, T::x(y_prev), T::x(va));
-            self.observe_joint(1, T::y(y_prev), T::y(va));
+            self.observe(y_prev, va);
         }
         let pid = self.kind.is_pid();
         let zero = T::splat(T::zero());
@@ -414,7 +429,7 @@ impl<T: Real> Controller<T> {
     #[inline(always)]
     pub fn command(&self, qhat: T::V2, v: T::V2) -> T::V2 {
         match self.input_gain {
-            InputGain::Model => self.nominal.mass(T::y(qhat).cos(), self.nominal.jm) * v,
+            InputGain::Model => self.nominal.mass(T::y(qhat).sin_cos_m().1, self.nominal.jm) * v,
             InputGain::Constant(m) => T::cmul(T::from2(m), v),
         }
     }

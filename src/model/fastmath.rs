@@ -1,10 +1,10 @@
-//! The two transcendental functions the step loop spends its time in, evaluated with
+//! The transcendental functions the step loop spends its time in, evaluated with
 //! basic arithmetic and fused multiply-adds only, branch-free (so loops over lanes of
 //! instances vectorize) and identical on every machine (a fused multiply-add is correctly
 //! rounded wherever it runs, in hardware or by the library; no other library call): `tanh` of the Coulomb
-//! friction, and `sin`/`cos` at the RK4 stage points by angle addition from the step's
+//! friction, `sin`/`cos` at the RK4 stage points by angle addition from the step's
 //! start, since a stage moves an angle by at most `h·|q̇|` (a truncated series in that
-//! small shift is exact to rounding).
+//! small shift is exact to rounding), and `sin`/`cos` of the joint angles at each sample.
 
 /// `e^y` for `y ∈ [−80, 0]`, branch-free (so it vectorizes across lanes), within 2 ulp.
 #[inline(always)]
@@ -102,4 +102,90 @@ pub fn sin_cos_shift(s: f64, c: f64, d: f64) -> (f64, f64) {
         .mul_add(d2, -0.5);
     let cdm1 = d2 * pc;
     (s + s.mul_add(cdm1, c * sd), c + c.mul_add(cdm1, -(s * sd)))
+}
+
+/// Up to this |x|, [`sin_cos`] reduces by its own arithmetic (k·π/2 with |k| < 2^20, so
+/// each product with a 33-bit part of π/2 is exact); beyond, and for NaN and ±∞, it calls
+/// the library. Joint angles are far inside: a run diverges at |e| ≥ e_fail ≤ 100 rad.
+pub const SIN_COS_MAX: f64 = 1.0e6;
+
+/// `(sin x, cos x)` within 1 ulp: Cody–Waite reduction by π/2 into a double-double
+/// `r + r_lo`, |r| ≤ π/4, fdlibm's minimax kernels on it (Sun Microsystems' published
+/// coefficients, accurate to 2^-58 on [−π/4, π/4]), and the quadrant's swap and signs.
+/// Branch-free below [`SIN_COS_MAX`]. It replaces the library's `sin_cos` in the model (the
+/// angles' trigonometry at each sample, the input gain's cos q̂2), because that is a
+/// call the step loop cannot vectorize, and its last bit may differ between C libraries:
+/// this gives the same bits on every machine.
+#[inline(always)]
+pub fn sin_cos(x: f64) -> (f64, f64) {
+    // A comparison with NaN is false: NaN and ±∞ go to the library, which returns NaN.
+    if !(x.abs() <= SIN_COS_MAX) {
+        return x.sin_cos();
+    }
+    // π/2 in three 33-bit parts and tails (fdlibm's pio2_1, pio2_1t, pio2_2, pio2_2t).
+    const P1: f64 = f64::from_bits(0x3ff9_21fb_5440_0000);
+    const P2: f64 = f64::from_bits(0x3dd0_b461_1a60_0000);
+    const P2T: f64 = f64::from_bits(0x3ba3_198a_2e03_7073);
+    const SHIFTER: f64 = 6_755_399_441_055_744.0;
+    let v = x.mul_add(std::f64::consts::FRAC_2_PI, SHIFTER);
+    let k = v - SHIFTER;
+    let quadrant = v.to_bits().wrapping_sub(SHIFTER.to_bits());
+    // x − k·π/2: k·P1 and k·P2 are exact (33 + 20 bits); t is exact (Sterbenz); the tail
+    // w carries the rounding of t − k·P2 and k·P2t, good to about 118 bits in all.
+    let t = (-k).mul_add(P1, x);
+    let w = k * P2;
+    let r0 = t - w;
+    let w = k.mul_add(P2T, -((t - r0) - w));
+    let r = r0 - w;
+    let r_lo = (r0 - r) - w;
+    let (s, c) = kernels(r, r_lo);
+    // sin x, cos x by quadrant: (s, c), (c, −s), (−s, −c), (−c, s).
+    let odd = quadrant & 1 == 1;
+    let (sx, cx) = if odd { (c, s) } else { (s, c) };
+    let sx = if quadrant & 2 == 2 { -sx } else { sx };
+    let cx = if (quadrant + 1) & 2 == 2 { -cx } else { cx };
+    (sx, cx)
+}
+
+/// fdlibm's `__kernel_sin` and `__kernel_cos` of `r + r_lo`, |r| ≤ π/4, in fused
+/// multiply-adds (Horner in r²).
+#[inline(always)]
+fn kernels(r: f64, r_lo: f64) -> (f64, f64) {
+    // fdlibm's S1..S6 and C1..C6, as the bit patterns its sources give beside the decimals.
+    const S: [f64; 6] = [
+        f64::from_bits(0xbfc5_5555_5555_5549), // −1.66666666666666324348e-01
+        f64::from_bits(0x3f81_1111_1110_f8a6), // 8.33333333332248946124e-03
+        f64::from_bits(0xbf2a_01a0_19c1_61d5), // −1.98412698298579493134e-04
+        f64::from_bits(0x3ec7_1de3_57b1_fe7d), // 2.75573137070700676789e-06
+        f64::from_bits(0xbe5a_e5e6_8a2b_9ceb), // −2.50507602534068634195e-08
+        f64::from_bits(0x3de5_d93a_5acf_d57c), // 1.58969099521155010221e-10
+    ];
+    const C: [f64; 6] = [
+        f64::from_bits(0x3fa5_5555_5555_554c), // 4.16666666666666019037e-02
+        f64::from_bits(0xbf56_c16c_16c1_5177), // −1.38888888888741095749e-03
+        f64::from_bits(0x3efa_01a0_19cb_1590), // 2.48015872894767294178e-05
+        f64::from_bits(0xbe92_7e4f_809c_52ad), // −2.75573143513906633035e-07
+        f64::from_bits(0x3e21_ee9e_bdb4_b1c4), // 2.08757232129817482790e-09
+        f64::from_bits(0xbda8_fae9_be88_38d4), // −1.13596475577881948265e-11
+    ];
+    let z = r * r;
+    let ps = S[5]
+        .mul_add(z, S[4])
+        .mul_add(z, S[3])
+        .mul_add(z, S[2])
+        .mul_add(z, S[1]);
+    let v = z * r;
+    // sin(r + r_lo) ≈ r + (S1 r³ + r⁵ P(r²)) + r_lo (1 − r²/2).
+    let s = r - ((z * (0.5 * r_lo - v * ps) - r_lo) - v * S[0]);
+    let pc = C[5]
+        .mul_add(z, C[4])
+        .mul_add(z, C[3])
+        .mul_add(z, C[2])
+        .mul_add(z, C[1])
+        .mul_add(z, C[0]);
+    // cos(r + r_lo) ≈ 1 − r²/2 + r⁴ Q(r²) − r r_lo, with 1 − r²/2 split so as to lose nothing.
+    let hz = 0.5 * z;
+    let w = 1.0 - hz;
+    let c = w + (((1.0 - w) - hz) + (z * (z * pc) - r * r_lo));
+    (s, c)
 }

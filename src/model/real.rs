@@ -30,6 +30,9 @@ pub trait Real: Float + Default + Debug + Send + Sync + AddAssign + 'static {
 
     /// `tanh` as the step loop evaluates it (f64: `fastmath::tanh`; f32: the library's).
     fn tanh_m(self) -> Self;
+    /// `(sin, cos)` as the model evaluates them (f64: `fastmath::sin_cos`; f32: the
+    /// library's).
+    fn sin_cos_m(self) -> (Self, Self);
     /// `(sin(a + d), cos(a + d))` from `(sin a, cos a)` for `|d| ≤ 1e-2` (see `fastmath`).
     fn sin_cos_shift(s: Self, c: Self, d: Self) -> (Self, Self) {
         let one = Self::one();
@@ -71,6 +74,10 @@ impl Real for f64 {
         super::fastmath::tanh(self)
     }
     #[inline(always)]
+    fn sin_cos_m(self) -> (Self, Self) {
+        super::fastmath::sin_cos(self)
+    }
+    #[inline(always)]
     fn sin_cos_shift(s: Self, c: Self, d: Self) -> (Self, Self) {
         super::fastmath::sin_cos_shift(s, c, d)
     }
@@ -110,6 +117,10 @@ impl Real for f32 {
     #[inline(always)]
     fn tanh_m(self) -> Self {
         self.tanh()
+    }
+    #[inline(always)]
+    fn sin_cos_m(self) -> (Self, Self) {
+        self.sin_cos()
     }
     #[inline(always)]
     fn f64(self) -> f64 {

@@ -67,7 +67,7 @@ pub struct TraceRow {
 pub fn hold<T: Real>(nominal: &Arm<T>, gain: InputGain, q0: T::V2) -> (T::V2, T::V2) {
     let g = nominal.gravity(q0);
     let v = match gain {
-        InputGain::Model => T::inverse(nominal.mass(T::y(q0).cos(), nominal.jm)) * g,
+        InputGain::Model => T::inverse(nominal.mass(T::y(q0).sin_cos_m().1, nominal.jm)) * g,
         InputGain::Constant(m) => T::v2(T::x(g) / T::c(m[0]), T::y(g) / T::c(m[1])),
     };
     (g, v)

@@ -280,7 +280,7 @@ impl Study {
                 .eval([nominal.l1, nominal.l2], 0.0)
                 .map(|r| r.q)
                 .unwrap_or([0.0; 2]);
-            let m = arm.mass(q0[1].cos(), arm.jm);
+            let m = arm.mass(crate::model::fastmath::sin_cos(q0[1]).1, arm.jm);
             InputGain::Constant([m.x_axis.x, m.y_axis.y])
         } else {
             InputGain::Model

@@ -484,6 +484,69 @@ fn fast_tanh_and_angle_addition_agree_with_the_library() {
 }
 
 #[test]
+fn fast_sin_cos_is_within_one_ulp_of_the_library() {
+    use mc_study::model::fastmath::{SIN_COS_MAX, sin_cos};
+    // Distance in units in the last place of the library's (nearly correctly rounded) value.
+    let ulps = |a: f64, b: f64| {
+        let ulp = f64::from_bits(b.abs().to_bits() + 1) - b.abs();
+        (a - b).abs() / ulp
+    };
+    let (mut worst, mut differ, mut n) = (0.0f64, 0usize, 0usize);
+    let mut check = |x: f64| {
+        let (s, c) = sin_cos(x);
+        let (s0, c0) = x.sin_cos();
+        for (a, b) in [(s, s0), (c, c0)] {
+            worst = worst.max(ulps(a, b));
+            differ += (a != b) as usize;
+            n += 1;
+        }
+    };
+    // Joint angles (dense), a wide range, and the points where a reduction cancels most:
+    // the doubles nearest k·π/2, and tiny arguments.
+    for i in -400_000..=400_000 {
+        check(i as f64 * 5e-5 + 1e-9);
+    }
+    let mut u = 0x9e37_79b9_7f4a_7c15u64;
+    for _ in 0..200_000 {
+        u ^= u << 13;
+        u ^= u >> 7;
+        u ^= u << 17;
+        check(((u >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 2.0 * SIN_COS_MAX);
+    }
+    for k in -2000i32..=2000 {
+        let x = k as f64 * std::f64::consts::FRAC_PI_2;
+        for x in [
+            x,
+            f64::from_bits(x.to_bits() + 1),
+            f64::from_bits(x.to_bits() - 1),
+        ] {
+            check(x);
+        }
+    }
+    for e in -60..0 {
+        check(2f64.powi(e));
+        check(-3.0 * 2f64.powi(e));
+    }
+    eprintln!("fast sin_cos: worst {worst:.3} ulp, {differ} of {n} values differ from the library");
+    assert!(worst <= 1.0, "off by {worst} ulp");
+    // It is the library's function to the last bit in nearly every case, not a looser one.
+    assert!((differ as f64) < 0.05 * n as f64, "{differ} of {n} differ");
+    // Outside its range, for ±∞ and for NaN it is the library's.
+    for x in [SIN_COS_MAX * 1.5, -1e300, f64::INFINITY, f64::NAN] {
+        let ((s, c), (s0, c0)) = (sin_cos(x), x.sin_cos());
+        assert!(
+            s.to_bits() == s0.to_bits() || (s.is_nan() && s0.is_nan()),
+            "sin {x}"
+        );
+        assert!(
+            c.to_bits() == c0.to_bits() || (c.is_nan() && c0.is_nan()),
+            "cos {x}"
+        );
+    }
+    assert_eq!(sin_cos(0.0), (0.0, 1.0));
+}
+
+#[test]
 fn encoder_noise_and_quantization_reach_the_controller() {
     let clean = sim_metrics("[plant]\ndelay = 0.03\n", ControllerKind::AdrcPredictor);
     let noisy = sim_metrics(
