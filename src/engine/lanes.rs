@@ -358,11 +358,16 @@ fn run_group<const BL: bool>(
             (ua[0][l], ua[1][l], ub[0][l], ub[1][l]) = (it.ua.x, it.ua.y, it.ub.x, it.ub.y);
             dr[l] = it.dr;
         }
+        // Lane l applies ua on the sample interval's first dr[l] steps and ub after, so the
+        // torques change only on steps between the group's smallest and largest dr.
+        let (dr_min, dr_max) = (*dr.iter().min().unwrap(), *dr.iter().max().unwrap());
         for i in 0..r {
-            for l in 0..L {
-                let a = i < dr[l];
-                ud[0][l] = if a { ua[0][l] } else { ub[0][l] };
-                ud[1][l] = if a { ua[1][l] } else { ub[1][l] };
+            if i == 0 || (dr_min..=dr_max).contains(&i) {
+                for l in 0..L {
+                    let a = i < dr[l];
+                    ud[0][l] = if a { ua[0][l] } else { ub[0][l] };
+                    ud[1][l] = if a { ua[1][l] } else { ub[1][l] };
+                }
             }
             // Stage i's derivative and stage i+1's point in one pass; the points alternate
             // between `xs` and `xs2`, since a pass reads one and writes the other.
@@ -459,7 +464,8 @@ fn run_group<const BL: bool>(
                     acc.ee2[l] = acc.ee2[l].max(d.dot(d));
                 }
             }
-            if (0..L).any(|l| live[l] && !ok[l]) {
+            // Without an early exit, so the test runs across lanes.
+            if (0..L).fold(false, |d, l| d | (live[l] & !ok[l])) {
                 dead = true;
                 for (l, it) in inst.iter_mut().enumerate() {
                     if live[l] && !ok[l] {
