@@ -53,6 +53,68 @@ arm_soa!(
 
 type S8 = [[f64; L]; 8];
 type T4 = [[f64; L]; 4];
+/// The rows (q̈1, q̈2, θ̈m1, θ̈m2) of a derivative.
+type A4 = [[f64; L]; 4];
+
+/// The velocity rows of the state `(q1, q2, q̇1, q̇2, θm1, θm2, θ̇m1, θ̇m2)`, which are
+/// the derivative's rows of the position rows `POS`.
+const VEL: [usize; 4] = [2, 3, 6, 7];
+const POS: [usize; 4] = [0, 1, 4, 5];
+
+/// One RK4 step's scratch across lanes: the stage points 2–4 and their trigonometry, the
+/// friction `tanh` and each stage's accelerations.
+#[derive(Default)]
+struct Work {
+    xs: [S8; 3],
+    ts: [T4; 3],
+    tf: [[f64; L]; 2],
+    acc: [A4; 4],
+}
+
+/// One RK4 step of every lane from `(x, t)` to `(xn, tn)` with `ud` held: the stages (each
+/// derivative with the next stage point in one pass), the weighted sum as `arm::rk4_sum`
+/// forms it, and the new point's trigonometry by angle addition.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn rk4_step<const BL: bool>(
+    arms: &ArmSoa,
+    x: &S8,
+    t: &T4,
+    ud: &[[f64; L]; 2],
+    (h, half, sixth): (f64, f64, f64),
+    w: &mut Work,
+    xn: &mut S8,
+    tn: &mut T4,
+) {
+    let Work {
+        xs: [x2, x3, x4],
+        ts: [t2, t3, t4],
+        tf,
+        acc: [a1, a2, a3, a4],
+    } = w;
+    friction(arms, x, tf);
+    derivs::<BL, true>(arms, x, t, ud, tf, a1, (half, x, t), x2, t2);
+    friction(arms, x2, tf);
+    derivs::<BL, true>(arms, x2, t2, ud, tf, a2, (half, x, t), x3, t3);
+    friction(arms, x3, tf);
+    derivs::<BL, true>(arms, x3, t3, ud, tf, a3, (h, x, t), x4, t4);
+    friction(arms, x4, tf);
+    // The last stage has no next point: `xn` and `tn` are not written here.
+    derivs::<BL, false>(arms, x4, t4, ud, tf, a4, (h, x, t), xn, tn);
+    // A position row's k is its stage point's velocity (the derivative returns it as it
+    // is), a velocity row's the stage's acceleration.
+    for (p, v) in POS.into_iter().zip(VEL) {
+        for l in 0..L {
+            xn[p][l] = rk4_comb(x[p][l], x[v][l], x2[v][l], x3[v][l], x4[v][l], sixth);
+        }
+    }
+    for (i, v) in VEL.into_iter().enumerate() {
+        for l in 0..L {
+            xn[v][l] = rk4_comb(x[v][l], a1[i][l], a2[i][l], a3[i][l], a4[i][l], sixth);
+        }
+    }
+    shift_trig(x, xn, t, tn);
+}
 
 /// The friction `tanh` of both joints at state `x`, for every lane.
 #[inline(always)]
@@ -79,7 +141,8 @@ fn friction(arms: &ArmSoa, x: &S8, tf: &mut [[f64; L]; 2]) {
     }
 }
 
-/// `k = f(xs, ts)` for every lane (the friction's `tanh` taken from `tf`), and, with
+/// `k = f(xs, ts)` for every lane (the friction's `tanh` taken from `tf`), of which it
+/// stores the accelerations (`k`'s other rows are `xs`'s own velocities), and, with
 /// `NEXT`, the next stage point `xn = x + a·k` with its trigonometry from `t` by angle
 /// addition (as [`shift_trig`] forms it) in the same pass, so each lane's derivative stays
 /// in registers for its stage point.
@@ -91,7 +154,7 @@ fn derivs<const BL: bool, const NEXT: bool>(
     ts: &T4,
     ud: &[[f64; L]; 2],
     tf: &[[f64; L]; 2],
-    k: &mut S8,
+    acc: &mut A4,
     (a, x, t): (f64, &S8, &T4),
     xn: &mut S8,
     tn: &mut T4,
@@ -105,8 +168,8 @@ fn derivs<const BL: bool, const NEXT: bool>(
         let o = arms
             .lane(l)
             .deriv8_f::<BL>(&xl, &tl, [ud[0][l], ud[1][l]], [tf[0][l], tf[1][l]]);
-        for j in 0..8 {
-            k[j][l] = o[j];
+        for (r, v) in acc.iter_mut().zip(VEL) {
+            r[l] = o[v];
         }
         if NEXT {
             for j in 0..8 {
@@ -331,13 +394,15 @@ fn run_group<const BL: bool>(
     // The group's state, its angles' trigonometry and its per-step metrics stay in lane
     // arrays across the steps of a sample; they meet the per-instance structs only at
     // samples (the controller, the delay line) and at the end.
-    let (mut x, mut t, mut xs, mut ts): (S8, T4, S8, T4) = Default::default();
-    let (mut xs2, mut ts2, mut tf): (S8, T4, [[f64; L]; 2]) = Default::default();
-    let (mut k1, mut k2, mut k3, mut k4): (S8, S8, S8, S8) = Default::default();
+    // The state and its trigonometry alternate between two buffers (`flip`: the current
+    // step's are in b), so that a step reads one and writes the other without a copy.
+    let (mut xa, mut ta, mut xb, mut tb): (S8, T4, S8, T4) = Default::default();
+    let mut flip = false;
+    let mut w = Work::default();
     for (l, it) in inst.iter().enumerate() {
         let xl = it.x.to8();
         for j in 0..8 {
-            x[j][l] = xl[j];
+            xa[j][l] = xl[j];
         }
     }
     let mut acc = AccLanes::load(&inst);
@@ -346,6 +411,7 @@ fn run_group<const BL: bool>(
     // Whether any lane has stopped (diverged, or pads a short group).
     let mut dead = specs.len() < L;
     for k in 0..sim.n_steps / r {
+        let (x, t) = if flip { (&xb, &mut tb) } else { (&xa, &mut ta) };
         for (l, it) in inst.iter_mut().enumerate() {
             if live[l] {
                 it.x = State::from8(std::array::from_fn(|j| x[j][l]));
@@ -369,65 +435,14 @@ fn run_group<const BL: bool>(
                     ud[1][l] = if a { ua[1][l] } else { ub[1][l] };
                 }
             }
-            // Stage i's derivative and stage i+1's point in one pass; the points alternate
-            // between `xs` and `xs2`, since a pass reads one and writes the other.
-            friction(&arms, &x, &mut tf);
-            derivs::<BL, true>(
-                &arms,
-                &x,
-                &t,
-                &ud,
-                &tf,
-                &mut k1,
-                (half, &x, &t),
-                &mut xs,
-                &mut ts,
-            );
-            friction(&arms, &xs, &mut tf);
-            derivs::<BL, true>(
-                &arms,
-                &xs,
-                &ts,
-                &ud,
-                &tf,
-                &mut k2,
-                (half, &x, &t),
-                &mut xs2,
-                &mut ts2,
-            );
-            friction(&arms, &xs2, &mut tf);
-            derivs::<BL, true>(
-                &arms,
-                &xs2,
-                &ts2,
-                &ud,
-                &tf,
-                &mut k3,
-                (h, &x, &t),
-                &mut xs,
-                &mut ts,
-            );
-            friction(&arms, &xs, &mut tf);
-            derivs::<BL, false>(
-                &arms,
-                &xs,
-                &ts,
-                &ud,
-                &tf,
-                &mut k4,
-                (h, &x, &t),
-                &mut xs2,
-                &mut ts2,
-            );
-            // RK4's weighted sum, as `arm::rk4_sum` forms it.
-            for j in 0..8 {
-                for l in 0..L {
-                    xs[j][l] = rk4_comb(x[j][l], k1[j][l], k2[j][l], k3[j][l], k4[j][l], sixth);
-                }
-            }
-            // The step's end, `Instance::advance` across lanes: trigonometry, divergence,
-            // metrics. A lane that has diverged keeps its last state, unused.
-            shift_trig(&x, &xs, &t, &mut ts);
+            let (x, t, xs, ts) = if flip {
+                (&xb, &tb, &mut xa, &mut ta)
+            } else {
+                (&xa, &ta, &mut xb, &mut tb)
+            };
+            rk4_step::<BL>(&arms, x, t, &ud, (h, half, sixth), &mut w, xs, ts);
+            // The step's end, `Instance::advance` across lanes: divergence, metrics. A lane
+            // that has diverged keeps its last state, unused.
             let n = k * r + i + 1;
             let qr = table.q[n];
             // Each lane's joint error, its squares and whether it is still within e_fail.
@@ -474,18 +489,17 @@ fn run_group<const BL: bool>(
                     }
                 }
             }
-            std::mem::swap(&mut x, &mut xs);
-            std::mem::swap(&mut t, &mut ts);
             if dead {
                 for l in (0..L).filter(|&l| !live[l]) {
                     for j in 0..8 {
-                        x[j][l] = xs[j][l];
+                        xs[j][l] = x[j][l];
                     }
                     for j in 0..4 {
-                        t[j][l] = ts[j][l];
+                        ts[j][l] = t[j][l];
                     }
                 }
             }
+            flip = !flip;
         }
         if !live.iter().any(|a| *a) {
             break;
