@@ -3,12 +3,14 @@
 //! branch-free derivative (`Arm::deriv8`) vectorizes across instances. Each instance runs
 //! exactly the operations of `model::sim::simulate` in the same order, so results are
 //! bit-identical to it whatever the grouping (tested). Between samples the group's state,
-//! trigonometry and per-step metrics stay in lane arrays (the step's end runs across lanes);
-//! the per-sample work (measurement, controller, delay line) stays per instance
-//! (`sim::Instance`), which the lanes meet at each sample and at the end.
+//! trigonometry and per-step metrics stay in lane arrays: each stage's derivative and the
+//! next stage point are one pass over the lanes, the step's end runs across lanes, and so
+//! does the angles' trigonometry at each sample. The rest of the per-sample work
+//! (measurement, controller, delay line) stays per instance (`sim::Instance::control`),
+//! which the lanes meet at each sample and at the end.
 
 use crate::model::arm::{Arm, Trig, axpy, rk4_comb};
-use crate::model::fastmath::TANH_ONE;
+use crate::model::fastmath::{SIN_COS_MAX, TANH_ONE, sin_cos, sin_cos_in_range};
 use crate::model::metrics::ise_term;
 use crate::model::real::Real;
 use crate::model::sim::Instance;
@@ -180,6 +182,26 @@ fn derivs<const BL: bool, const NEXT: bool>(
     }
     if NEXT && !ok {
         fix_trig(x, xn, tn);
+    }
+}
+
+/// The angles' trigonometry at a sample, `Trig::of` (`fastmath::sin_cos`) across lanes.
+#[inline(always)]
+fn sample_trig(x: &S8, t: &mut T4) {
+    let mut outside = false;
+    for l in 0..L {
+        for j in 0..2 {
+            let (s, c) = sin_cos_in_range(x[j][l]);
+            (t[2 * j][l], t[2 * j + 1][l]) = (s, c);
+            outside |= !(x[j][l].abs() <= SIN_COS_MAX);
+        }
+    }
+    if outside {
+        for l in 0..L {
+            for j in 0..2 {
+                (t[2 * j][l], t[2 * j + 1][l]) = sin_cos(x[j][l]);
+            }
+        }
     }
 }
 
@@ -415,15 +437,12 @@ fn run_group<const BL: bool>(
         for (l, it) in inst.iter_mut().enumerate() {
             if live[l] {
                 it.x = State::from8(std::array::from_fn(|j| x[j][l]));
-                it.sample(k, None);
-            }
-            let tr = it.tr;
-            for (j, v) in [tr.s1, tr.c1, tr.s2, tr.c2].into_iter().enumerate() {
-                t[j][l] = v;
+                it.control(k);
             }
             (ua[0][l], ua[1][l], ub[0][l], ub[1][l]) = (it.ua.x, it.ua.y, it.ub.x, it.ub.y);
             dr[l] = it.dr;
         }
+        sample_trig(x, t);
         // Lane l applies ua on the sample interval's first dr[l] steps and ub after, so the
         // torques change only on steps between the group's smallest and largest dr.
         let (dr_min, dr_max) = (*dr.iter().min().unwrap(), *dr.iter().max().unwrap());

@@ -122,6 +122,13 @@ pub fn sin_cos(x: f64) -> (f64, f64) {
     if !(x.abs() <= SIN_COS_MAX) {
         return x.sin_cos();
     }
+    sin_cos_in_range(x)
+}
+
+/// [`sin_cos`] for |x| ≤ [`SIN_COS_MAX`] (unchecked; beyond it the result is wrong), so
+/// that a loop over lanes of instances vectorizes it and mends the rare lane outside.
+#[inline(always)]
+pub fn sin_cos_in_range(x: f64) -> (f64, f64) {
     // π/2 in three 33-bit parts and tails (fdlibm's pio2_1, pio2_1t, pio2_2, pio2_2t).
     const P1: f64 = f64::from_bits(0x3ff9_21fb_5440_0000);
     const P2: f64 = f64::from_bits(0x3dd0_b461_1a60_0000);

@@ -227,10 +227,33 @@ impl<'a, T: Real> Instance<'a, T> {
         }
     }
 
-    /// Sample `k`: measure, run the controller, push its command into the delay line and
-    /// set the two torques of this sample interval.
+    /// Sample `k`: measure, run the controller, push its command into the delay line, set
+    /// the two torques of this sample interval and the angles' trigonometry.
     #[inline(always)]
     pub fn sample(&mut self, k: usize, trace: Option<&mut Vec<TraceRow>>) {
+        let v = self.control(k);
+        self.tr = Trig::of(self.x.q);
+        if let Some(tr) = trace {
+            let r = self.sim.r;
+            tr.push(TraceRow {
+                t: (k * r) as f64 * self.sim.h,
+                q: T::to2(self.x.q),
+                q_ref: T::to2(self.table.q[k * r]),
+                y_hat0: [self.ctrl.z[0][0].f64(), self.ctrl.z[1][0].f64()],
+                rho0: [self.ctrl.z[0][2].f64(), self.ctrl.z[1][2].f64()],
+                v: T::to2(v.0),
+                u: T::to2(v.1),
+                ud: T::to2(if self.dr > 0 { self.ua } else { self.ub }),
+                p: T::to2(self.arm.fk(self.x.q)),
+                p_ref: T::to2(self.table.p[k * r]),
+            });
+        }
+    }
+
+    /// [`Instance::sample`] but for the trigonometry (`tr`), which the CPU engine's
+    /// kernel forms across its lanes: returns the controller's `(v, u)`.
+    #[inline(always)]
+    pub fn control(&mut self, k: usize) -> (T::V2, T::V2) {
         let y = if k == 0 {
             self.y_prev
         } else {
@@ -243,22 +266,7 @@ impl<'a, T: Real> Instance<'a, T> {
         self.ubuf[k % lu] = sat::<T>(u, self.umax, self.ka);
         self.ua = self.applied(k as isize - self.dq as isize - 1);
         self.ub = self.applied(k as isize - self.dq as isize);
-        self.tr = Trig::of(self.x.q);
-        if let Some(tr) = trace {
-            let r = self.sim.r;
-            tr.push(TraceRow {
-                t: (k * r) as f64 * self.sim.h,
-                q: T::to2(self.x.q),
-                q_ref: T::to2(self.table.q[k * r]),
-                y_hat0: [self.ctrl.z[0][0].f64(), self.ctrl.z[1][0].f64()],
-                rho0: [self.ctrl.z[0][2].f64(), self.ctrl.z[1][2].f64()],
-                v: T::to2(v),
-                u: T::to2(u),
-                ud: T::to2(if self.dr > 0 { self.ua } else { self.ub }),
-                p: T::to2(self.arm.fk(self.x.q)),
-                p_ref: T::to2(self.table.p[k * r]),
-            });
-        }
+        (v, u)
     }
 
     /// The torque on step `i` of the current sample interval.
