@@ -114,7 +114,8 @@ impl<T: Real> Trig<T> {
         let (s2, c2) = T::y(q).sin_cos_m();
         Trig { s1, c1, s2, c2 }
     }
-    /// At `base + d` by angle addition, for `|d| ≤ 1e-2` (unchecked; branch-free).
+    /// At `base + d` by angle addition, for `|d| ≤ fastmath::SHIFT_MAX` (unchecked;
+    /// branch-free).
     #[inline(always)]
     pub fn shifted(&self, d: T::V2) -> Self {
         let (s1, c1) = T::sin_cos_shift(self.s1, self.c1, T::x(d));
@@ -333,7 +334,7 @@ impl<T: Real> Arm<T> {
         let c12 = c1.mul_add(c2, -(s1 * s2));
         // C q̇ = (−h q̇2 (2 q̇1 + q̇2), h q̇1²), h = m2 l1 lc2 sin q2.
         let h = self.a2 * s2;
-        let cor1 = -h * qd2 * (two * qd1 + qd2);
+        let cor1 = -h * qd2 * two.mul_add(qd1, qd2);
         let cor2 = h * qd1 * qd1;
         let g1 = self.g1.mul_add(c1, self.g2 * c12);
         let g2 = self.g2 * c12;

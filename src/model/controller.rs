@@ -351,7 +351,8 @@ impl<T: Real> Controller<T> {
         }
     }
 
-    /// Each joint: `z ← Φ z + Γv va + Γy y`, summed in the order `Γv va + Γy y + Σ_m Φ_im z_m`.
+    /// Each joint: `z ← Φ z + Γv va + Γy y`, as `Γv va + Γy y` and then `Σ_m Φ_im z_m` added
+    /// term by term in fused multiply-adds.
     #[inline(always)]
     #[allow(clippy::needless_range_loop)] // i, j and m index several arrays at once
     fn observe_n(&mut self, n: usize, y: T::V2, va: T::V2) {
@@ -360,9 +361,9 @@ impl<T: Real> Controller<T> {
         let mut out = [[T::zero(); 5]; 2];
         for i in 0..n {
             for j in 0..2 {
-                let mut acc = self.gv[i] * va[j] + self.gy[i] * y[j];
+                let mut acc = self.gv[i].mul_add(va[j], self.gy[i] * y[j]);
                 for m in 0..n {
-                    acc += self.phi[i][m] * z[j][m];
+                    acc = self.phi[i][m].mul_add(z[j][m], acc);
                 }
                 out[j][i] = acc;
             }

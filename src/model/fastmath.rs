@@ -81,26 +81,23 @@ pub fn tanh(x: f64) -> f64 {
 /// The CPU engine skips the evaluation for a group of lanes that are all this far out.
 pub const TANH_ONE: f64 = 19.0;
 
-/// Largest shift for which [`sin_cos_shift`] is exact to rounding.
-pub const SHIFT_MAX: f64 = 1e-2;
+/// Largest shift for which [`sin_cos_shift`] is exact to rounding. A stage moves an angle
+/// by at most `h·|q̇|`, 1e-4 × 10 rad/s at the defaults; a larger shift goes to
+/// [`sin_cos`] instead (the caller checks).
+pub const SHIFT_MAX: f64 = 1e-3;
 
 /// `(sin(a + d), cos(a + d))` from `(sin a, cos a)` for a shift `|d| ≤ SHIFT_MAX` (the
 /// caller checks), branch-free.
 #[inline(always)]
 pub fn sin_cos_shift(s: f64, c: f64, d: f64) -> (f64, f64) {
-    // sin d = d − d³/6 + d⁵/120 − d⁷/5040, cos d = 1 − d²/2 + d⁴/24 − d⁶/720 + d⁸/40320:
-    // the next terms are below 1e-20 for |d| ≤ 1e-2. Horner in d², fused multiply-adds.
+    // sin d = d − d³/6 + d⁵/120, cos d = 1 − d²/2 + d⁴/24: for |d| ≤ 1e-3 the next terms,
+    // d⁷/5040 and d⁶/720, are below 2e-25 and 1.4e-21 (1e-5 of an ulp of 1). Horner in d²,
+    // fused multiply-adds.
     let d2 = d * d;
-    let ps = (-1.0 / 5040.0f64)
-        .mul_add(d2, 1.0 / 120.0)
-        .mul_add(d2, -1.0 / 6.0);
+    let ps = (1.0 / 120.0f64).mul_add(d2, -1.0 / 6.0);
     let sd = (d * d2).mul_add(ps, d);
     // cos d − 1, kept separate so adding it to c loses nothing.
-    let pc = (1.0 / 40320.0f64)
-        .mul_add(d2, -1.0 / 720.0)
-        .mul_add(d2, 1.0 / 24.0)
-        .mul_add(d2, -0.5);
-    let cdm1 = d2 * pc;
+    let cdm1 = d2 * (1.0 / 24.0f64).mul_add(d2, -0.5);
     (s + s.mul_add(cdm1, c * sd), c + c.mul_add(cdm1, -(s * sd)))
 }
 

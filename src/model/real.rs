@@ -33,7 +33,7 @@ pub trait Real: Float + Default + Debug + Send + Sync + AddAssign + 'static {
     /// `(sin, cos)` as the model evaluates them (f64: `fastmath::sin_cos`; f32: the
     /// library's).
     fn sin_cos_m(self) -> (Self, Self);
-    /// `(sin(a + d), cos(a + d))` from `(sin a, cos a)` for `|d| ≤ 1e-2` (see `fastmath`).
+    /// `(sin(a + d), cos(a + d))` from `(sin a, cos a)` for `|d| ≤ fastmath::SHIFT_MAX`.
     fn sin_cos_shift(s: Self, c: Self, d: Self) -> (Self, Self) {
         let one = Self::one();
         let d2 = d * d;

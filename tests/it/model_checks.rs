@@ -474,7 +474,7 @@ fn fast_tanh_and_angle_addition_agree_with_the_library() {
     let mut worst: f64 = 0.0;
     for i in 0..2000 {
         let a = -3.0 + i as f64 * 3e-3;
-        for d in [SHIFT_MAX, -SHIFT_MAX, 3.7e-3, -1e-5, 1e-9] {
+        for d in [SHIFT_MAX, -SHIFT_MAX, 3.7e-4, -1e-5, 1e-9] {
             let (s, c) = sin_cos_shift(a.sin(), a.cos(), d);
             let (s0, c0) = (a + d).sin_cos();
             worst = worst.max((s - s0).abs()).max((c - c0).abs());
