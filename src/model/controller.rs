@@ -340,7 +340,7 @@ impl<T: Real> Controller<T> {
 
     /// Advances both joints' observers over `[t_{k−1}, t_k]` with inputs held: the GPI
     /// observer (n = 5) and the PID's state observer (n = 2) as fixed-size loops, which the
-    /// compiler unrolls and runs for the two joints side by side.
+    /// compiler unrolls.
     #[inline(always)]
     fn observe(&mut self, y: T::V2, va: T::V2) {
         // The order as a constant in each arm, so each gets its own unrolled copy.

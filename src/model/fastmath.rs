@@ -1,7 +1,8 @@
 //! The transcendental functions the step loop spends its time in, evaluated with
 //! basic arithmetic and fused multiply-adds only, branch-free (so loops over lanes of
 //! instances vectorize) and identical on every machine (a fused multiply-add is correctly
-//! rounded wherever it runs, in hardware or by the library; no other library call): `tanh` of the Coulomb
+//! rounded wherever it runs, in hardware or by the library; no other library call, except
+//! `sin_cos` beyond 1e6 rad): `tanh` of the Coulomb
 //! friction, `sin`/`cos` at the RK4 stage points by angle addition from the step's
 //! start, since a stage moves an angle by at most `h·|q̇|` (a truncated series in that
 //! small shift is exact to rounding), and `sin`/`cos` of the joint angles at each sample.
@@ -133,6 +134,8 @@ pub fn sin_cos_in_range(x: f64) -> (f64, f64) {
     const SHIFTER: f64 = 6_755_399_441_055_744.0;
     let v = x.mul_add(std::f64::consts::FRAC_2_PI, SHIFTER);
     let k = v - SHIFTER;
+    // k's low bits (two's complement for k < 0, so `& 3` is k mod 4 either way); every
+    // operation on it wraps.
     let quadrant = v.to_bits().wrapping_sub(SHIFTER.to_bits());
     // x − k·π/2: k·P1 and k·P2 are exact (33 + 20 bits); t is exact (Sterbenz); the tail
     // w carries the rounding of t − k·P2 and k·P2t, good to about 118 bits in all.
@@ -147,7 +150,11 @@ pub fn sin_cos_in_range(x: f64) -> (f64, f64) {
     let odd = quadrant & 1 == 1;
     let (sx, cx) = if odd { (c, s) } else { (s, c) };
     let sx = if quadrant & 2 == 2 { -sx } else { sx };
-    let cx = if (quadrant + 1) & 2 == 2 { -cx } else { cx };
+    let cx = if quadrant.wrapping_add(1) & 2 == 2 {
+        -cx
+    } else {
+        cx
+    };
     (sx, cx)
 }
 

@@ -515,11 +515,7 @@ fn fast_sin_cos_is_within_one_ulp_of_the_library() {
     }
     for k in -2000i32..=2000 {
         let x = k as f64 * std::f64::consts::FRAC_PI_2;
-        for x in [
-            x,
-            f64::from_bits(x.to_bits() + 1),
-            f64::from_bits(x.to_bits() - 1),
-        ] {
+        for x in [x, x.next_up(), x.next_down()] {
             check(x);
         }
     }
