@@ -218,32 +218,38 @@ fn shift_trig(from: &S8, to: &S8, t: &T4, ts: &mut T4) {
     }
 }
 
-/// Lane `l` of [`shift_trig`] by angle addition; false where its shift is too large for
+/// Lane `l` of [`shift_trig`], `Trig::shifted`; false where its shift is too large for
 /// that (then [`fix_trig`] must mend the lane).
 #[inline(always)]
 fn shift_lane(from: &S8, to: &S8, t: &T4, ts: &mut T4, l: usize) -> bool {
-    let d1 = to[0][l] - from[0][l];
-    let d2 = to[1][l] - from[1][l];
-    let (s1, c1) = crate::model::fastmath::sin_cos_shift(t[0][l], t[1][l], d1);
-    let (s2, c2) = crate::model::fastmath::sin_cos_shift(t[2][l], t[3][l], d2);
-    ts[0][l] = s1;
-    ts[1][l] = c1;
-    ts[2][l] = s2;
-    ts[3][l] = c2;
-    Trig::<f64>::shift_ok(glam::DVec2::new(d1, d2))
+    let d = glam::DVec2::new(to[0][l] - from[0][l], to[1][l] - from[1][l]);
+    set_trig(ts, l, trig_at(t, l).shifted(d));
+    Trig::<f64>::shift_ok(d)
 }
 
 fn fix_trig(from: &S8, to: &S8, ts: &mut T4) {
     for l in 0..L {
         let d = glam::DVec2::new(to[0][l] - from[0][l], to[1][l] - from[1][l]);
         if !Trig::<f64>::shift_ok(d) {
-            let t = Trig::<f64>::of(glam::DVec2::new(to[0][l], to[1][l]));
-            ts[0][l] = t.s1;
-            ts[1][l] = t.c1;
-            ts[2][l] = t.s2;
-            ts[3][l] = t.c2;
+            set_trig(ts, l, Trig::of(glam::DVec2::new(to[0][l], to[1][l])));
         }
     }
+}
+
+/// Lane `l` of a group's trigonometry.
+#[inline(always)]
+fn trig_at(t: &T4, l: usize) -> Trig<f64> {
+    Trig {
+        s1: t[0][l],
+        c1: t[1][l],
+        s2: t[2][l],
+        c2: t[3][l],
+    }
+}
+
+#[inline(always)]
+fn set_trig(t: &mut T4, l: usize, tr: Trig<f64>) {
+    (t[0][l], t[1][l], t[2][l], t[3][l]) = (tr.s1, tr.c1, tr.s2, tr.c2);
 }
 
 /// The per-step metrics of the group (`metrics::Acc`'s, across lanes).
@@ -484,13 +490,7 @@ fn run_group<const BL: bool>(
             if n >= sim.n_window {
                 let pr = table.p[n];
                 for l in 0..L {
-                    let tr = Trig {
-                        s1: ts[0][l],
-                        c1: ts[1][l],
-                        s2: ts[2][l],
-                        c2: ts[3][l],
-                    };
-                    let d = arms.lane(l).fk_t(&tr) - pr;
+                    let d = arms.lane(l).fk_t(&trig_at(ts, l)) - pr;
                     for (u, e) in acc.ub_j.iter_mut().zip(&err) {
                         u[l] = u[l].max(e[l].abs());
                     }
