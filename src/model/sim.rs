@@ -231,7 +231,7 @@ impl<'a, T: Real> Instance<'a, T> {
     /// the two torques of this sample interval and the angles' trigonometry.
     #[inline(always)]
     pub fn sample(&mut self, k: usize, trace: Option<&mut Vec<TraceRow>>) {
-        let v = self.control(k);
+        let (v, u) = self.control(k);
         self.tr = Trig::of(self.x.q);
         if let Some(tr) = trace {
             let r = self.sim.r;
@@ -241,8 +241,8 @@ impl<'a, T: Real> Instance<'a, T> {
                 q_ref: T::to2(self.table.q[k * r]),
                 y_hat0: [self.ctrl.z[0][0].f64(), self.ctrl.z[1][0].f64()],
                 rho0: [self.ctrl.z[0][2].f64(), self.ctrl.z[1][2].f64()],
-                v: T::to2(v.0),
-                u: T::to2(v.1),
+                v: T::to2(v),
+                u: T::to2(u),
                 ud: T::to2(if self.dr > 0 { self.ua } else { self.ub }),
                 p: T::to2(self.arm.fk(self.x.q)),
                 p_ref: T::to2(self.table.p[k * r]),
