@@ -1,14 +1,15 @@
 //! The CPU reference engine: a [`Batch`] integrated in float64 on a rayon pool, in groups
-//! of [`LANES`] runs in lockstep (`lanes`). Runs are independent and deterministic, and
-//! results are collected in batch order, so the output is identical for any number of
-//! threads.
+//! of [`lanes::LANES`] runs of one controller kind in lockstep. Runs are independent and
+//! deterministic, and results are collected in batch order, so the output is identical for
+//! any number of threads.
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use rayon::prelude::*;
 
-use super::lanes::{self, LANES};
+use super::lanes;
 use super::{Batch, EngineError};
+use crate::model::InstanceSpec;
 use crate::model::Metrics;
 
 /// Runs every job of `batch` on `threads` threads (0: all cores). `progress(done)` is
@@ -27,16 +28,26 @@ pub fn run(
         })?;
     let done = AtomicU64::new(0);
     Ok(pool.install(|| {
-        let per_group: Vec<Vec<Metrics>> = batch
-            .specs
-            .par_chunks(LANES)
+        let groups = lanes::groups(&batch.specs);
+        let per_group: Vec<Vec<Metrics>> = groups
+            .par_iter()
             .map(|g| {
-                let m = lanes::run(batch.backlash, g, &batch.sim, &batch.table);
+                let specs: Vec<&InstanceSpec> = g.iter().map(|&i| &batch.specs[i]).collect();
+                let m = lanes::run_group(batch.backlash, &specs, &batch.sim, &batch.table);
                 let k = g.len() as u64;
                 progress(done.fetch_add(k, Ordering::Relaxed) + k);
                 m
             })
             .collect();
-        per_group.into_iter().flatten().collect()
+        // Back into batch order.
+        let mut out: Vec<Option<Metrics>> = (0..batch.specs.len()).map(|_| None).collect();
+        for (g, m) in groups.iter().zip(per_group) {
+            for (&i, m) in g.iter().zip(m) {
+                out[i] = Some(m);
+            }
+        }
+        out.into_iter()
+            .map(|m| m.expect("every run is in a group"))
+            .collect()
     }))
 }

@@ -5,16 +5,18 @@
 //! bit-identical to it whatever the grouping (tested). Between samples the group's state,
 //! trigonometry and per-step metrics stay in lane arrays: each stage's derivative and the
 //! next stage point are one pass over the lanes, the step's end runs across lanes, and so
-//! does the angles' trigonometry at each sample. The rest of the per-sample work
-//! (measurement, controller, delay line) stays per instance (`sim::Instance::control`),
-//! which the lanes meet at each sample and at the end.
+//! does the angles' trigonometry at each sample. A group runs one controller kind, whose
+//! controller (`Controller<f64, LANES>`: observer, predictor, law, input gain) runs in
+//! lockstep too; the measurement, the delay line and the command's metrics stay per
+//! instance (`sim::Instance`), which the lanes meet at each sample and at the end.
 
 use crate::model::arm::{Arm, Trig, axpy, rk4_comb};
-use crate::model::fastmath::{SIN_COS_MAX, TANH_ONE, sin_cos, sin_cos_in_range};
+use crate::model::controller::Controller;
+use crate::model::fastmath::TANH_ONE;
 use crate::model::metrics::ise_term;
 use crate::model::real::Real;
 use crate::model::sim::Instance;
-use crate::model::{InstanceSpec, Metrics, RefTable, SimConfig, State};
+use crate::model::{ControllerKind, InstanceSpec, Metrics, RefTable, SimConfig};
 
 /// Instances per lockstep group: two AVX-512 registers of f64 (four AVX2 ones). The kernel
 /// is latency-bound (the derivative's divisions and `tanh` are long chains), so more
@@ -188,20 +190,8 @@ fn derivs<const BL: bool, const NEXT: bool>(
 /// The angles' trigonometry at a sample, `Trig::of` (`fastmath::sin_cos`) across lanes.
 #[inline(always)]
 fn sample_trig(x: &S8, t: &mut T4) {
-    let mut outside = false;
-    for l in 0..L {
-        for j in 0..2 {
-            let (s, c) = sin_cos_in_range(x[j][l]);
-            (t[2 * j][l], t[2 * j + 1][l]) = (s, c);
-            outside |= !(x[j][l].abs() <= SIN_COS_MAX);
-        }
-    }
-    if outside {
-        for l in 0..L {
-            for j in 0..2 {
-                (t[2 * j][l], t[2 * j + 1][l]) = sin_cos(x[j][l]);
-            }
-        }
+    for j in 0..2 {
+        (t[2 * j], t[2 * j + 1]) = f64::sin_cos_lanes(&x[j]);
     }
 }
 
@@ -293,15 +283,67 @@ impl AccLanes {
     }
 }
 
-/// Integrates up to [`LANES`] instances that share a transmission, with the widest
-/// vector instructions this processor has (AVX-512, AVX2 with FMA, else the SSE2
-/// baseline). The arithmetic is IEEE add/sub/mul/div/min/max and explicit fused
-/// multiply-adds (`mul_add`), in the same order on every path: a fused multiply-add is
-/// correctly rounded whether the processor does it or the library (the baseline path), and
-/// Rust never contracts a multiply and an add on its own, so every path gives the same bits.
+/// `specs` (indices into it) in lockstep groups: each of at most [`LANES`] runs with one
+/// controller kind (its controller runs in lockstep too), in order within a kind.
+pub fn groups(specs: &[InstanceSpec]) -> Vec<Vec<usize>> {
+    ControllerKind::ALL
+        .iter()
+        .flat_map(|&kind| {
+            let of_kind: Vec<usize> = (0..specs.len())
+                .filter(|&i| specs[i].controller.kind == kind)
+                .collect();
+            of_kind.chunks(L).map(<[usize]>::to_vec).collect::<Vec<_>>()
+        })
+        .collect()
+}
+
+/// Integrates `specs`, which share a transmission, in [`groups`] with the widest vector
+/// instructions this processor has ([`run_group`]); results in `specs`' order.
 pub fn run(
     backlash: bool,
     specs: &[InstanceSpec],
+    sim: &SimConfig,
+    table: &RefTable<f64>,
+) -> Vec<Metrics> {
+    run_with(specs, |g| run_group(backlash, g, sim, table))
+}
+
+/// [`run`] on the portable path (SSE2 on x86-64), which the tests check the wide paths by.
+pub fn run_baseline(
+    backlash: bool,
+    specs: &[InstanceSpec],
+    sim: &SimConfig,
+    table: &RefTable<f64>,
+) -> Vec<Metrics> {
+    run_with(specs, |g| run_either(backlash, g, sim, table))
+}
+
+fn run_with(
+    specs: &[InstanceSpec],
+    group: impl Fn(&[&InstanceSpec]) -> Vec<Metrics>,
+) -> Vec<Metrics> {
+    let mut out: Vec<Option<Metrics>> = (0..specs.len()).map(|_| None).collect();
+    for g in groups(specs) {
+        let refs: Vec<&InstanceSpec> = g.iter().map(|&i| &specs[i]).collect();
+        for (&i, m) in g.iter().zip(group(&refs)) {
+            out[i] = Some(m);
+        }
+    }
+    out.into_iter()
+        .map(|m| m.expect("every run is in a group"))
+        .collect()
+}
+
+/// Integrates up to [`LANES`] instances that share a transmission and a controller kind
+/// (one of [`groups`]), with the widest vector instructions this processor has (AVX-512,
+/// AVX2 with FMA, else the SSE2 baseline). The arithmetic is IEEE add/sub/mul/div/min/max
+/// and explicit fused multiply-adds (`mul_add`), in the same order on every path: a fused
+/// multiply-add is correctly rounded whether the processor does it or the library (the
+/// baseline path), and Rust never contracts a multiply and an add on its own, so every
+/// path gives the same bits.
+pub fn run_group(
+    backlash: bool,
+    specs: &[&InstanceSpec],
     sim: &SimConfig,
     table: &RefTable<f64>,
 ) -> Vec<Metrics> {
@@ -312,7 +354,7 @@ pub fn run(
         #[cfg(target_arch = "x86_64")]
         // SAFETY: the processor has AVX2 and FMA (`Isa::here`).
         Isa::Avx2Fma => unsafe { run_avx2(backlash, specs, sim, table) },
-        _ => run_baseline(backlash, specs, sim, table),
+        _ => run_either(backlash, specs, sim, table),
     }
 }
 
@@ -352,21 +394,11 @@ impl Isa {
     }
 }
 
-/// The portable path (SSE2 on x86-64), also used by the tests to check the wide paths.
-pub fn run_baseline(
-    backlash: bool,
-    specs: &[InstanceSpec],
-    sim: &SimConfig,
-    table: &RefTable<f64>,
-) -> Vec<Metrics> {
-    run_either(backlash, specs, sim, table)
-}
-
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 fn run_avx2(
     backlash: bool,
-    specs: &[InstanceSpec],
+    specs: &[&InstanceSpec],
     sim: &SimConfig,
     table: &RefTable<f64>,
 ) -> Vec<Metrics> {
@@ -377,7 +409,7 @@ fn run_avx2(
 #[target_feature(enable = "avx512f,avx512dq,avx512vl,fma")]
 fn run_avx512(
     backlash: bool,
-    specs: &[InstanceSpec],
+    specs: &[&InstanceSpec],
     sim: &SimConfig,
     table: &RefTable<f64>,
 ) -> Vec<Metrics> {
@@ -389,33 +421,34 @@ fn run_avx512(
 #[inline(always)]
 fn run_either(
     backlash: bool,
-    specs: &[InstanceSpec],
+    specs: &[&InstanceSpec],
     sim: &SimConfig,
     table: &RefTable<f64>,
 ) -> Vec<Metrics> {
     if backlash {
-        run_group::<true>(specs, sim, table)
+        run_lanes::<true>(specs, sim, table)
     } else {
-        run_group::<false>(specs, sim, table)
+        run_lanes::<false>(specs, sim, table)
     }
 }
 
 #[inline(always)]
-fn run_group<const BL: bool>(
-    specs: &[InstanceSpec],
+fn run_lanes<const BL: bool>(
+    specs: &[&InstanceSpec],
     sim: &SimConfig,
     table: &RefTable<f64>,
 ) -> Vec<Metrics> {
     assert!(!specs.is_empty() && specs.len() <= L);
     // A short group is padded with copies of its first instance, whose results are dropped.
     let mut inst: Vec<Instance<f64>> = (0..L)
-        .map(|l| Instance::new(&specs[if l < specs.len() { l } else { 0 }], sim, table))
+        .map(|l| Instance::new(specs[if l < specs.len() { l } else { 0 }], sim, table))
         .collect();
     let mut live = [false; L];
     for (l, a) in live.iter_mut().enumerate() {
         *a = l < specs.len();
     }
     let arms = ArmSoa::new(&std::array::from_fn(|l| inst[l].arm));
+    let mut ctrl = Controller::<f64, L>::lanes(std::array::from_fn(|l| inst[l].controller_start()));
     let (h, half, r) = (sim.h, 0.5 * sim.h, sim.r);
     let sixth = h / 6.0;
     let (e_fail2, half_h) = (inst[0].e_fail2, inst[0].half_h);
@@ -440,10 +473,20 @@ fn run_group<const BL: bool>(
     let mut dead = specs.len() < L;
     for k in 0..sim.n_steps / r {
         let (x, t) = if flip { (&xb, &mut tb) } else { (&xa, &mut ta) };
+        // Sample k, `Instance::sample` with the controller in lockstep across the lanes (a
+        // stopped lane's runs on, unused).
+        let mut y = [glam::DVec2::ZERO; L];
+        let mut y_prev = [[0.0; L]; 2];
+        for (l, it) in inst.iter().enumerate() {
+            if live[l] {
+                y[l] = it.measurement(k, glam::DVec2::new(x[0][l], x[1][l]));
+            }
+            (y_prev[0][l], y_prev[1][l]) = (it.y_prev().x, it.y_prev().y);
+        }
+        let (_, u) = ctrl.step_lanes(k, &y_prev, table);
         for (l, it) in inst.iter_mut().enumerate() {
             if live[l] {
-                it.x = State::from8(std::array::from_fn(|j| x[j][l]));
-                it.control(k);
+                it.commanded(k, y[l], glam::DVec2::new(u[0][l], u[1][l]));
             }
             (ua[0][l], ua[1][l], ub[0][l], ub[1][l]) = (it.ua.x, it.ua.y, it.ub.x, it.ub.y);
             dr[l] = it.dr;

@@ -218,131 +218,192 @@ impl Held {
 /// (the GPU engine's interval too).
 pub const RESUM_SAMPLES: usize = 250;
 
-/// Running state of one controller.
-pub struct Controller<T: Real> {
-    kind: ControllerKind,
-    kp: T::V2,
-    kd: T::V2,
-    ki: T::V2,
-    d: usize,
-    ts: T,
-    tau_hat: T,
-    /// Weights `D − j − 1/2` of the predictor's position sum.
-    wpos: Vec<T>,
-    n_obs: usize,
-    phi: [[T; 5]; 5],
-    gv: [T; 5],
-    gy: [T; 5],
-    /// Observer state per joint: `(ŷ0, ŷ1, ρ̂0, ρ̂1, ρ̂2)` or `(ŷ0, ŷ1)`.
-    pub z: [[T; 5]; 2],
-    /// `v` history, mirrored (each value stored at `i` and `i + L`) so the last
-    /// `L = D + 1` values `v[k−1−D] … v[k−1]` are one contiguous slice.
-    vbuf: Vec<T::V2>,
+/// One lane's history of `v`, mirrored (each value stored at `i` and `i + L`) so that the
+/// last `L = D + 1` values `v[k−1−D] … v[k−1]` are one contiguous slice.
+struct History<T: Real> {
+    buf: Vec<[T; 2]>,
+    /// `L`, and where `v[k−1]` is (so `v[k−1−D]` is at `pos + 1`).
+    l: usize,
     pos: usize,
-    /// The predictor's window sums over `v[k−D] … v[k−1]`, as deviations from `v_hold`:
-    /// `(Σ a_j, Σ w_j a_j)` with `a_j = v_j − v_hold`, and their Kahan compensations.
-    /// Slid by one value per sample (O(1)), re-formed from the history every
-    /// [`RESUM_SAMPLES`] samples.
-    win: [T::V2; 4],
-    v_hold: T::V2,
-    integ: T::V2,
-    input_gain: InputGain,
-    nominal: Arm<T>,
 }
 
-impl<T: Real> Controller<T> {
-    /// Starts held at `q0` (docs/model.md §3): `ŷ0 = y0`, `ρ̂0 = −v_hold`, every past `v` is
-    /// `v_hold`, and the PID integrator starts bumpless at `−v_hold/ki`.
-    pub fn new(cfg: &ControllerConfig, nominal: Arm<T>, y0: T::V2, v_hold: T::V2) -> Self {
-        let c = T::c;
-        let l = cfg.d + 1;
-        let d = cfg.d as f64;
-        let mut phi = [[T::zero(); 5]; 5];
-        let (mut gv, mut gy) = ([T::zero(); 5], [T::zero(); 5]);
-        for i in 0..5 {
-            phi[i] = cfg.observer.phi[i].map(c);
-            gv[i] = c(cfg.observer.gv[i]);
-            gy[i] = c(cfg.observer.gy[i]);
-        }
-        let mut z = [[T::zero(); 5]; 2];
-        z[0][0] = T::x(y0);
-        z[1][0] = T::y(y0);
-        let held = Held::of(cfg, T::to2(v_hold));
-        z[0][2] = c(held.rho0[0]);
-        z[1][2] = c(held.rho0[1]);
-        let ki = T::from2(cfg.ki);
-        let integ = T::from2(held.integ);
-        Controller {
-            kind: cfg.kind,
-            kp: T::from2(cfg.kp),
-            kd: T::from2(cfg.kd),
-            ki,
-            d: cfg.d,
-            ts: c(cfg.ts),
-            tau_hat: c(cfg.ts * d),
-            wpos: (0..cfg.d).map(|j| c(d - j as f64 - 0.5)).collect(),
-            n_obs: cfg.observer.n,
-            phi,
-            gv,
-            gy,
-            z,
-            vbuf: vec![v_hold; 2 * l],
+impl<T: Real> History<T> {
+    fn new(d: usize, v_hold: [T; 2]) -> Self {
+        let l = d + 1;
+        History {
+            buf: vec![v_hold; 2 * l],
+            l,
             pos: l - 1,
-            win: [T::splat(T::zero()); 4],
-            v_hold,
-            integ,
-            input_gain: cfg.input_gain,
-            nominal,
         }
     }
-
     /// `v[k−1−D] … v[k−1]`.
     #[inline(always)]
-    fn window(&self) -> &[T::V2] {
-        let l = self.d + 1;
-        &self.vbuf[self.pos + 1..self.pos + 1 + l]
+    fn window(&self) -> &[[T; 2]] {
+        &self.buf[self.pos + 1..self.pos + 1 + self.l]
+    }
+    /// `v[k−1−D+i]`.
+    #[inline(always)]
+    fn at(&self, i: usize) -> [T; 2] {
+        self.buf[self.pos + 1 + i]
+    }
+    /// Pushes `v[k]`.
+    #[inline(always)]
+    fn push(&mut self, v: [T; 2]) {
+        let l = self.l;
+        self.pos = if self.pos + 1 == l { 0 } else { self.pos + 1 };
+        self.buf[self.pos] = v;
+        self.buf[self.pos + l] = v;
+    }
+}
+
+/// What a controller starts from: its configuration, the nominal arm it models, the first
+/// measurement and the held arm's `v_hold` (docs/model.md §3).
+pub struct ControllerStart<'a, T: Real> {
+    pub cfg: &'a ControllerConfig,
+    pub nominal: Arm<T>,
+    pub y0: T::V2,
+    pub v_hold: T::V2,
+}
+
+/// Running state of `N` controllers of one kind in lockstep, laid out
+/// structure-of-arrays (`[joint][..][lane]`) so that each step is a loop over lanes that
+/// vectorizes: `N = 1` is one instance (`model::sim`), the CPU engine runs a group of
+/// lanes. Each lane does exactly the one-instance operations in the same order, so a lane's
+/// results are bit-identical to its instance's alone. The lanes may differ in everything
+/// but the kind: gains, horizon `D`, observer matrices, input gain.
+pub struct Controller<T: Real, const N: usize = 1> {
+    pid: bool,
+    n_obs: usize,
+    kp: [[T; N]; 2],
+    kd: [[T; N]; 2],
+    ki: [[T; N]; 2],
+    d: [usize; N],
+    ts: [T; N],
+    tau_hat: [T; N],
+    phi: [[[T; N]; 5]; 5],
+    gv: [[T; N]; 5],
+    gy: [[T; N]; 5],
+    /// Observer state per joint: `(ŷ0, ŷ1, ρ̂0, ρ̂1, ρ̂2)` or `(ŷ0, ŷ1)`, as `z[joint][i][lane]`.
+    pub z: [[[T; N]; 5]; 2],
+    hist: [History<T>; N],
+    /// The predictor's window sums over `v[k−D] … v[k−1]`, as deviations from `v_hold`:
+    /// `(Σ a_j, Σ w_j a_j)` with `a_j = v_j − v_hold`, and their Kahan compensations, as
+    /// `win[sum][joint][lane]`. Slid by one value per sample (O(1)), re-formed from the
+    /// history every [`RESUM_SAMPLES`] samples.
+    win: [[[T; N]; 2]; 4],
+    v_hold: [[T; N]; 2],
+    integ: [[T; N]; 2],
+    input_gain: [InputGain; N],
+    nominal: [Arm<T>; N],
+}
+
+/// `[x, y]` of a 2-vector.
+#[inline(always)]
+fn xy<T: Real>(v: T::V2) -> [T; 2] {
+    [T::x(v), T::y(v)]
+}
+
+impl<T: Real> Controller<T, 1> {
+    /// One controller, started held at `q0` (docs/model.md §3): `ŷ0 = y0`, `ρ̂0 = −v_hold`,
+    /// every past `v` is `v_hold`, and the PID integrator starts bumpless at `−v_hold/ki`.
+    pub fn new(cfg: &ControllerConfig, nominal: Arm<T>, y0: T::V2, v_hold: T::V2) -> Self {
+        Self::lanes([ControllerStart {
+            cfg,
+            nominal,
+            y0,
+            v_hold,
+        }])
+    }
+
+    /// [`Controller::step_lanes`] of the one instance: `(v[k], u[k])`.
+    #[inline(always)]
+    pub fn step(&mut self, k: usize, y_prev: T::V2, r: &RefTable<T>) -> (T::V2, T::V2) {
+        let (v, u) = self.step_lanes(k, &xy::<T>(y_prev).map(|a| [a]), r);
+        (T::v2(v[0][0], v[1][0]), T::v2(u[0][0], u[1][0]))
     }
 
     /// The predictor's window sums `(Σ a_j, Σ w_j a_j)` as carried (slid sample by sample)
     /// and as formed directly from the history, for the tests.
     pub fn predictor_sums(&self) -> ([T::V2; 2], [T::V2; 2]) {
-        let f = self.window_sums();
-        ([self.win[0], self.win[1]], [f[0], f[1]])
+        let f = self.window_sums(0);
+        let w = |s: usize| T::v2(self.win[s][0][0], self.win[s][1][0]);
+        (
+            [w(0), w(1)],
+            [T::v2(f[0][0], f[0][1]), T::v2(f[1][0], f[1][1])],
+        )
     }
+}
 
-    /// The predictor's window sums formed directly from `v[k−D] … v[k−1]`, compensations 0.
-    fn window_sums(&self) -> [T::V2; 4] {
-        let zero = T::splat(T::zero());
-        let (mut s1, mut sw) = (zero, zero);
-        for (vj, wj) in self.window()[1..].iter().zip(self.wpos.iter()) {
-            let a = *vj - self.v_hold;
-            s1 = s1 + a;
-            sw = sw + a * *wj;
+impl<T: Real, const N: usize> Controller<T, N> {
+    /// `N` controllers of one kind (panics otherwise: the engine groups lanes by kind),
+    /// each started as [`Controller::new`] starts one.
+    pub fn lanes(st: [ControllerStart<'_, T>; N]) -> Self {
+        let kind = st[0].cfg.kind;
+        assert!(
+            st.iter().all(|s| s.cfg.kind == kind),
+            "a lockstep group runs one controller kind"
+        );
+        let c = T::c;
+        let n_obs = st[0].cfg.observer.n;
+        let lane = |f: &dyn Fn(&ControllerStart<'_, T>) -> T| -> [T; N] {
+            std::array::from_fn(|l| f(&st[l]))
+        };
+        let joint = |f: &dyn Fn(&ControllerStart<'_, T>, usize) -> T| -> [[T; N]; 2] {
+            [lane(&|s| f(s, 0)), lane(&|s| f(s, 1))]
+        };
+        let held: [Held; N] = std::array::from_fn(|l| Held::of(st[l].cfg, T::to2(st[l].v_hold)));
+        let mut z = [[[T::zero(); N]; 5]; 2];
+        for (j, zj) in z.iter_mut().enumerate() {
+            for l in 0..N {
+                zj[0][l] = xy::<T>(st[l].y0)[j];
+                zj[2][l] = c(held[l].rho0[j]);
+            }
         }
-        [s1, sw, zero, zero]
+        Controller {
+            pid: kind.is_pid(),
+            n_obs,
+            kp: joint(&|s, j| c(s.cfg.kp[j])),
+            kd: joint(&|s, j| c(s.cfg.kd[j])),
+            ki: joint(&|s, j| c(s.cfg.ki[j])),
+            d: std::array::from_fn(|l| st[l].cfg.d),
+            ts: lane(&|s| c(s.cfg.ts)),
+            tau_hat: lane(&|s| c(s.cfg.ts * s.cfg.d as f64)),
+            phi: std::array::from_fn(|i| {
+                std::array::from_fn(|m| lane(&|s| c(s.cfg.observer.phi[i][m])))
+            }),
+            gv: std::array::from_fn(|i| lane(&|s| c(s.cfg.observer.gv[i]))),
+            gy: std::array::from_fn(|i| lane(&|s| c(s.cfg.observer.gy[i]))),
+            z,
+            hist: std::array::from_fn(|l| History::new(st[l].cfg.d, xy::<T>(st[l].v_hold))),
+            win: [[[T::zero(); N]; 2]; 4],
+            v_hold: joint(&|s, j| xy::<T>(s.v_hold)[j]),
+            integ: std::array::from_fn(|j| std::array::from_fn(|l| c(held[l].integ[j]))),
+            input_gain: std::array::from_fn(|l| st[l].cfg.input_gain),
+            nominal: std::array::from_fn(|l| st[l].nominal),
+        }
     }
 
-    /// Slides the window sums by one sample: `vout = v[k−D]` leaves, `v = v[k]` enters, and
-    /// every other value's weight grows by 1: `Σw ← Σw + Σ1 − (D + 1/2) a_out + a_in/2`,
-    /// `Σ1 ← Σ1 − a_out + a_in`, each with its Kahan compensation.
-    #[inline(always)]
-    fn slide(&mut self, vout: T::V2, v: T::V2) {
-        let d = T::c(self.d as f64);
-        let half = T::c(0.5);
-        let (xo, xi) = (vout - self.v_hold, v - self.v_hold);
-        let [s1, sw, c1, cw] = self.win;
-        let yw = ((s1 - xo * (d + half)) + xi * half) - cw;
-        let tw = sw + yw;
-        let ys = (xi - xo) - c1;
-        let ts1 = s1 + ys;
-        self.win = [ts1, tw, (ts1 - s1) - ys, (tw - sw) - yw];
+    /// Lane `l`'s window sums formed directly from `v[k−D] … v[k−1]` (weights
+    /// `D − j − 1/2`), as `[sum][joint]`, compensations 0.
+    fn window_sums(&self, l: usize) -> [[T; 2]; 4] {
+        let d = self.d[l] as f64;
+        let mut s = [[T::zero(); 2]; 4];
+        for (j, vj) in self.hist[l].window()[1..].iter().enumerate() {
+            let wj = T::c(d - j as f64 - 0.5);
+            for i in 0..2 {
+                let a = vj[i] - self.v_hold[i][l];
+                s[0][i] += a;
+                s[1][i] += a * wj;
+            }
+        }
+        s
     }
 
     /// Advances both joints' observers over `[t_{k−1}, t_k]` with inputs held: the GPI
     /// observer (n = 5) and the PID's state observer (n = 2) as fixed-size loops, which the
     /// compiler unrolls.
     #[inline(always)]
-    fn observe(&mut self, y: T::V2, va: T::V2) {
+    fn observe(&mut self, y: &[[T; N]; 2], va: &[[T; N]; 2]) {
         // The order as a constant in each arm, so each gets its own unrolled copy.
         match self.n_obs {
             5 => self.observe_n(5, y, va),
@@ -354,84 +415,140 @@ impl<T: Real> Controller<T> {
     /// Each joint: `z ← Φ z + Γv va + Γy y`, as `Γv va + Γy y` and then `Σ_m Φ_im z_m` added
     /// term by term in fused multiply-adds.
     #[inline(always)]
-    #[allow(clippy::needless_range_loop)] // i, j and m index several arrays at once
-    fn observe_n(&mut self, n: usize, y: T::V2, va: T::V2) {
-        let (y, va) = ([T::x(y), T::y(y)], [T::x(va), T::y(va)]);
-        let z = self.z;
-        let mut out = [[T::zero(); 5]; 2];
+    #[allow(clippy::needless_range_loop)] // i, j, m and l index several arrays at once
+    fn observe_n(&mut self, n: usize, y: &[[T; N]; 2], va: &[[T; N]; 2]) {
+        let z = &self.z;
+        let mut out = [[[T::zero(); N]; 5]; 2];
         for i in 0..n {
             for j in 0..2 {
-                let mut acc = self.gv[i].mul_add(va[j], self.gy[i] * y[j]);
-                for m in 0..n {
-                    acc = self.phi[i][m].mul_add(z[j][m], acc);
+                for l in 0..N {
+                    let mut acc = self.gv[i][l].mul_add(va[j][l], self.gy[i][l] * y[j][l]);
+                    for m in 0..n {
+                        acc = self.phi[i][m][l].mul_add(z[j][m][l], acc);
+                    }
+                    out[j][i][l] = acc;
                 }
-                out[j][i] = acc;
             }
         }
         self.z = out;
     }
 
-    /// Sample `k` at `t = k Ts`: advance the observer with `y[k−1]` (k ≥ 1) and the
-    /// `v` it believes was applied, then compute `v[k]`. Returns `(v[k], u[k])`.
+    /// Sample `k` at `t = k Ts` in every lane: advance the observer with `y[k−1]` (k ≥ 1)
+    /// and the `v` it believes was applied, then compute `v[k]`. Returns `(v[k], u[k])` as
+    /// `[joint][lane]`.
     #[inline(always)]
-    pub fn step(&mut self, k: usize, y_prev: T::V2, r: &RefTable<T>) -> (T::V2, T::V2) {
+    #[allow(clippy::needless_range_loop)] // j and l index several arrays at once
+    pub fn step_lanes(
+        &mut self,
+        k: usize,
+        y_prev: &[[T; N]; 2],
+        r: &RefTable<T>,
+    ) -> ([[T; N]; 2], [[T; N]; 2]) {
+        let zero = T::zero();
         if k > 0 {
-            let va = self.window()[0];
-            self.observe(y_prev, va);
+            let mut va = [[zero; N]; 2];
+            for l in 0..N {
+                let w = self.hist[l].at(0);
+                (va[0][l], va[1][l]) = (w[0], w[1]);
+            }
+            self.observe(y_prev, &va);
         }
-        let pid = self.kind.is_pid();
-        let zero = T::splat(T::zero());
-        let y0 = T::v2(self.z[0][0], self.z[1][0]);
-        let y1 = T::v2(self.z[0][1], self.z[1][1]);
-        let rho = if pid {
-            zero
-        } else {
-            T::v2(self.z[0][2], self.z[1][2])
-        };
         // Predictor over τ̂ = D Ts with ÿ = v + ρ̂0 (ρ̂0 frozen): the sums over the D sent,
         // not yet applied accelerations v[k−D+j], weighted 1 and D − j − 1/2. They are
         // carried as deviations from v_hold (exactly 0 while the arm is held), slid by
         // one value per sample with Kahan compensation, and re-formed from the history
         // every RESUM_SAMPLES samples, so rounding cannot build up over a long run.
-        if self.d > 0 && k.is_multiple_of(RESUM_SAMPLES) {
-            self.win = self.window_sums();
-        }
-        let d = T::c(self.d as f64);
-        let net = rho + self.v_hold;
-        let y1p = y1 + (self.win[0] + net * d) * self.ts;
-        let y0p = y0
-            + y1 * self.tau_hat
-            + (self.win[1] + net * (d * d * T::c(0.5))) * (self.ts * self.ts);
-        let [qr, qdr, qddr] = r.samp[k + self.d];
-        let ep0 = y0p - qr;
-        let ep1 = y1p - qdr;
-        let mut v = qddr - T::cmul(self.kp, ep0) - T::cmul(self.kd, ep1);
-        if pid {
-            if k > 0 {
-                self.integ = self.integ + ep0 * self.ts;
+        if k.is_multiple_of(RESUM_SAMPLES) {
+            for l in (0..N).filter(|&l| self.d[l] > 0) {
+                let f = self.window_sums(l);
+                for (w, f) in self.win.iter_mut().zip(f) {
+                    (w[0][l], w[1][l]) = (f[0], f[1]);
+                }
             }
-            v = v - T::cmul(self.ki, self.integ);
-        } else {
-            v = v - rho;
         }
-        if self.d > 0 {
-            let vout = self.window()[1];
-            self.slide(vout, v);
+        // Each lane's reference at t + τ̂ and the value leaving its window, v[k−D] (v_hold,
+        // unused, where D = 0).
+        let (mut rf, mut vout) = ([[[zero; N]; 2]; 3], self.v_hold);
+        for l in 0..N {
+            let s = r.samp[k + self.d[l]];
+            for (rf, s) in rf.iter_mut().zip(s) {
+                (rf[0][l], rf[1][l]) = (T::x(s), T::y(s));
+            }
+            if self.d[l] > 0 {
+                let w = self.hist[l].at(1);
+                (vout[0][l], vout[1][l]) = (w[0], w[1]);
+            }
         }
-        // Push v[k]: mirrored ring buffer.
-        let l = self.d + 1;
-        self.pos = if self.pos + 1 == l { 0 } else { self.pos + 1 };
-        self.vbuf[self.pos] = v;
-        self.vbuf[self.pos + l] = v;
-        (v, self.command(y0, v))
+        let (half, ts_k) = (T::c(0.5), k > 0);
+        let mut v = [[zero; N]; 2];
+        for j in 0..2 {
+            for l in 0..N {
+                let z = |i: usize| self.z[j][i][l];
+                let (y0, y1) = (z(0), z(1));
+                let rho = if self.pid { zero } else { z(2) };
+                let (ts, vh) = (self.ts[l], self.v_hold[j][l]);
+                let d = T::c(self.d[l] as f64);
+                let [s1, sw, c1, cw]: [T; 4] = std::array::from_fn(|s| self.win[s][j][l]);
+                let net = rho + vh;
+                let y1p = y1 + (s1 + net * d) * ts;
+                let y0p = y0 + y1 * self.tau_hat[l] + (sw + net * (d * d * half)) * (ts * ts);
+                let ep0 = y0p - rf[0][j][l];
+                let ep1 = y1p - rf[1][j][l];
+                let mut vj = rf[2][j][l] - self.kp[j][l] * ep0 - self.kd[j][l] * ep1;
+                if self.pid {
+                    let integ = if ts_k {
+                        self.integ[j][l] + ep0 * ts
+                    } else {
+                        self.integ[j][l]
+                    };
+                    self.integ[j][l] = integ;
+                    vj = vj - self.ki[j][l] * integ;
+                } else {
+                    vj = vj - rho;
+                }
+                v[j][l] = vj;
+                // Slide the window sums by one sample: a_out = v[k−D] − v_hold leaves,
+                // a_in = v[k] − v_hold enters, and every other value's weight grows by 1:
+                // Σw ← Σw + Σ1 − (D + 1/2) a_out + a_in/2, Σ1 ← Σ1 − a_out + a_in, each with
+                // its Kahan compensation. Only where D > 0 (else the sums stay 0).
+                let (xo, xi) = (vout[j][l] - vh, vj - vh);
+                let yw = ((s1 - xo * (d + half)) + xi * half) - cw;
+                let tw = sw + yw;
+                let ys = (xi - xo) - c1;
+                let ts1 = s1 + ys;
+                if self.d[l] > 0 {
+                    let slid = [ts1, tw, (ts1 - s1) - ys, (tw - sw) - yw];
+                    for (w, s) in self.win.iter_mut().zip(slid) {
+                        w[j][l] = s;
+                    }
+                }
+            }
+        }
+        for l in 0..N {
+            self.hist[l].push([v[0][l], v[1][l]]);
+        }
+        (v, self.command(&[self.z[0][0], self.z[1][0]], &v))
     }
 
-    /// `u = Ĝ(q̂)⁻¹ v`.
+    /// `u = Ĝ(q̂)⁻¹ v` in every lane.
     #[inline(always)]
-    pub fn command(&self, qhat: T::V2, v: T::V2) -> T::V2 {
-        match self.input_gain {
-            InputGain::Model => self.nominal.mass(T::y(qhat).sin_cos_m().1, self.nominal.jm) * v,
-            InputGain::Constant(m) => T::cmul(T::from2(m), v),
+    #[allow(clippy::needless_range_loop)] // l indexes several arrays at once
+    fn command(&self, qhat: &[[T; N]; 2], v: &[[T; N]; 2]) -> [[T; N]; 2] {
+        let model = self.input_gain.contains(&InputGain::Model);
+        let c2 = if model {
+            T::sin_cos_lanes(&qhat[1]).1
+        } else {
+            [T::zero(); N]
+        };
+        let mut u = [[T::zero(); N]; 2];
+        for l in 0..N {
+            let vl = T::v2(v[0][l], v[1][l]);
+            let ul = match self.input_gain[l] {
+                InputGain::Model => self.nominal[l].mass(c2[l], self.nominal[l].jm) * vl,
+                InputGain::Constant(m) => T::cmul(T::from2(m), vl),
+            };
+            (u[0][l], u[1][l]) = (T::x(ul), T::y(ul));
         }
+        u
     }
 }

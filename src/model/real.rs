@@ -33,6 +33,16 @@ pub trait Real: Float + Default + Debug + Send + Sync + AddAssign + 'static {
     /// `(sin, cos)` as the model evaluates them (f64: `fastmath::sin_cos`; f32: the
     /// library's).
     fn sin_cos_m(self) -> (Self, Self);
+    /// [`Real::sin_cos_m`] of each of `N` lanes (f64: branch-free across the lanes, so the
+    /// loop vectorizes, with a lane beyond `fastmath::SIN_COS_MAX` mended after).
+    #[inline(always)]
+    fn sin_cos_lanes<const N: usize>(x: &[Self; N]) -> ([Self; N], [Self; N]) {
+        let (mut s, mut c) = ([Self::zero(); N], [Self::zero(); N]);
+        for l in 0..N {
+            (s[l], c[l]) = x[l].sin_cos_m();
+        }
+        (s, c)
+    }
     /// `(sin(a + d), cos(a + d))` from `(sin a, cos a)` for `|d| ≤ fastmath::SHIFT_MAX`.
     fn sin_cos_shift(s: Self, c: Self, d: Self) -> (Self, Self) {
         let one = Self::one();
@@ -76,6 +86,22 @@ impl Real for f64 {
     #[inline(always)]
     fn sin_cos_m(self) -> (Self, Self) {
         super::fastmath::sin_cos(self)
+    }
+    #[inline(always)]
+    fn sin_cos_lanes<const N: usize>(x: &[Self; N]) -> ([Self; N], [Self; N]) {
+        use super::fastmath::{SIN_COS_MAX, sin_cos, sin_cos_in_range};
+        let (mut s, mut c) = ([0.0; N], [0.0; N]);
+        let mut outside = false;
+        for l in 0..N {
+            (s[l], c[l]) = sin_cos_in_range(x[l]);
+            outside |= !(x[l].abs() <= SIN_COS_MAX);
+        }
+        if outside {
+            for l in 0..N {
+                (s[l], c[l]) = sin_cos(x[l]);
+            }
+        }
+        (s, c)
     }
     #[inline(always)]
     fn sin_cos_shift(s: Self, c: Self, d: Self) -> (Self, Self) {

@@ -4,7 +4,7 @@
 //! the transmission, so the step loop does not branch on configuration.
 
 use super::arm::{Arm, ArmParams, State, Trig};
-use super::controller::{Controller, ControllerConfig, InputGain};
+use super::controller::{Controller, ControllerConfig, ControllerStart, InputGain};
 use super::metrics::{Acc, Metrics};
 use super::real::Real;
 use super::reference::RefTable;
@@ -123,28 +123,33 @@ fn sat<T: Real>(u: T::V2, umax: T::V2, ka: T::V2) -> T::V2 {
     T::cmul(ka, T::v2(c(T::x(u), T::x(umax)), c(T::y(u), T::y(umax))))
 }
 
-/// One running instance: everything but the RK4 step itself, which the caller does (one
-/// instance at a time here, several in lockstep in `engine::cpu`), so both paths run the
-/// same code in the same order and give bit-identical results.
+/// One running instance: everything but the RK4 step itself and the controller, which the
+/// caller runs (one instance at a time here, several in lockstep in `engine::lanes`), so
+/// both paths run the same code in the same order and give bit-identical results.
 pub struct Instance<'a, T: Real> {
     pub arm: Arm<T>,
     pub x: State<T>,
     /// The trigonometry of `x.q`: from the library at each sample, carried across the
     /// steps by angle addition (at most R chained shifts: a few ulp).
     pub tr: Trig<T>,
-    ctrl: Controller<T>,
+    /// What the controller starts from: the first measurement and `v_hold`.
+    y0: T::V2,
+    v_hold: T::V2,
     /// The metrics so far (the CPU engine's lockstep kernel keeps the per-step ones in its
     /// lane arrays and writes them back before `finish`).
     pub acc: Acc<T>,
     umax: T::V2,
     ka: T::V2,
-    ud_hold: T::V2,
     /// Plant delay line at sample resolution: the torque applied on step n is the one
     /// commanded at sample floor((n − Nd)/R), so within sample k it switches once, at
-    /// step `dr = Nd mod R`, from sample k − dq − 1 to k − dq (dq = Nd div R).
-    dq: usize,
+    /// step `dr = Nd mod R`, from sample k − dq − 1 to k − dq (dq = Nd div R). A ring of
+    /// `dq + 2` torques, filled with the held one (what reaches the joints before t = 0):
+    /// sample k writes slot `k mod (dq + 2)`, and samples k − dq − 1 and k − dq are in the
+    /// next two slots, the held torque until they are first written.
     pub dr: usize,
     ubuf: Vec<T::V2>,
+    /// `k mod (dq + 2)` of the next sample k, carried (no division per sample).
+    uslot: usize,
     pub ua: T::V2,
     pub ub: T::V2,
     y_prev: T::V2,
@@ -162,7 +167,6 @@ impl<'a, T: Real> Instance<'a, T> {
     pub fn new(spec: &'a InstanceSpec, sim: &'a SimConfig, table: &'a RefTable<T>) -> Self {
         let st = Start::of(spec, sim, T::to2(table.q[0]));
         let arm = Arm::<T>::new(&spec.arm);
-        let nominal = Arm::<T>::new(&spec.nominal);
         let umax = T::from2(spec.arm.umax);
         let ka = T::from2(spec.arm.ka);
         let q0 = table.q[0] + T::from2(spec.q_offset);
@@ -179,14 +183,14 @@ impl<'a, T: Real> Instance<'a, T> {
             arm,
             x,
             tr: Trig::of(q0),
-            ctrl: Controller::<T>::new(&spec.controller, nominal, y0, T::from2(st.v_hold)),
+            y0,
+            v_hold: T::from2(st.v_hold),
             acc: Acc::<T>::new(q0 - table.q[0]),
             umax,
             ka,
-            ud_hold,
-            dq: st.dq,
             dr: st.dr,
             ubuf: vec![ud_hold; st.dq + 2],
+            uslot: 0,
             ua: ud_hold,
             ub: ud_hold,
             y_prev: y0,
@@ -218,20 +222,34 @@ impl<'a, T: Real> Instance<'a, T> {
         y
     }
 
-    #[inline(always)]
-    fn applied(&self, j: isize) -> T::V2 {
-        if j < 0 {
-            self.ud_hold
-        } else {
-            self.ubuf[j as usize % self.ubuf.len()]
+    /// What this instance's controller starts from (before the first sample).
+    pub fn controller_start(&self) -> ControllerStart<'a, T> {
+        ControllerStart {
+            cfg: &self.spec.controller,
+            nominal: Arm::<T>::new(&self.spec.nominal),
+            y0: self.y0,
+            v_hold: self.v_hold,
         }
     }
 
-    /// Sample `k`: measure, run the controller, push its command into the delay line, set
-    /// the two torques of this sample interval and the angles' trigonometry.
+    /// Its controller, started held ([`Controller::new`]).
+    pub fn controller(&self) -> Controller<T> {
+        Controller::lanes([self.controller_start()])
+    }
+
+    /// Sample `k`: measure, run the controller `ctrl` (this instance's), push its command
+    /// into the delay line, set the two torques of this sample interval and the angles'
+    /// trigonometry.
     #[inline(always)]
-    pub fn sample(&mut self, k: usize, trace: Option<&mut Vec<TraceRow>>) {
-        let (v, u) = self.control(k);
+    pub fn sample(
+        &mut self,
+        ctrl: &mut Controller<T>,
+        k: usize,
+        trace: Option<&mut Vec<TraceRow>>,
+    ) {
+        let y = self.measurement(k, self.x.q);
+        let (v, u) = ctrl.step(k, self.y_prev, self.table);
+        self.commanded(k, y, u);
         self.tr = Trig::of(self.x.q);
         if let Some(tr) = trace {
             let r = self.sim.r;
@@ -239,8 +257,8 @@ impl<'a, T: Real> Instance<'a, T> {
                 t: (k * r) as f64 * self.sim.h,
                 q: T::to2(self.x.q),
                 q_ref: T::to2(self.table.q[k * r]),
-                y_hat0: [self.ctrl.z[0][0].f64(), self.ctrl.z[1][0].f64()],
-                rho0: [self.ctrl.z[0][2].f64(), self.ctrl.z[1][2].f64()],
+                y_hat0: [ctrl.z[0][0][0].f64(), ctrl.z[1][0][0].f64()],
+                rho0: [ctrl.z[0][2][0].f64(), ctrl.z[1][2][0].f64()],
                 v: T::to2(v),
                 u: T::to2(u),
                 ud: T::to2(if self.dr > 0 { self.ua } else { self.ub }),
@@ -250,23 +268,38 @@ impl<'a, T: Real> Instance<'a, T> {
         }
     }
 
-    /// [`Instance::sample`] but for the trigonometry (`tr`), which the CPU engine's
-    /// kernel forms across its lanes: returns the controller's `(v, u)`.
+    /// The measurement taken at sample `k` of the angles `q` (at `k = 0`, the one taken at
+    /// the start), which the controller uses at sample `k + 1`.
     #[inline(always)]
-    pub fn control(&mut self, k: usize) -> (T::V2, T::V2) {
-        let y = if k == 0 {
+    pub fn measurement(&self, k: usize, q: T::V2) -> T::V2 {
+        if k == 0 {
             self.y_prev
         } else {
-            self.measure(self.x.q, k)
-        };
-        let (v, u) = self.ctrl.step(k, self.y_prev, self.table);
+            self.measure(q, k)
+        }
+    }
+
+    /// The measurement sample `k`'s controller uses, `y[k−1]`.
+    #[inline(always)]
+    pub fn y_prev(&self) -> T::V2 {
+        self.y_prev
+    }
+
+    /// After sample `k`'s controller commanded `u` (`y`: this sample's measurement): the
+    /// command's metrics, the delay line, and the two torques of this sample interval.
+    #[inline(always)]
+    pub fn commanded(&mut self, k: usize, y: T::V2, u: T::V2) {
         self.y_prev = y;
         self.acc.command(u, self.umax);
         let lu = self.ubuf.len();
-        self.ubuf[k % lu] = sat::<T>(u, self.umax, self.ka);
-        self.ua = self.applied(k as isize - self.dq as isize - 1);
-        self.ub = self.applied(k as isize - self.dq as isize);
-        (v, u)
+        let next = |i: usize| if i + 1 == lu { 0 } else { i + 1 };
+        let p = self.uslot;
+        debug_assert_eq!(p, k % lu, "samples come in order");
+        self.ubuf[p] = sat::<T>(u, self.umax, self.ka);
+        // Slots (k − dq − 1) mod lu and (k − dq) mod lu.
+        let (pa, pb) = (next(p), next(next(p)));
+        (self.ua, self.ub) = (self.ubuf[pa], self.ubuf[pb]);
+        self.uslot = pa;
     }
 
     /// The torque on step `i` of the current sample interval.
@@ -389,10 +422,11 @@ fn run<T: Real, const BL: bool>(
     mut trace: Option<&mut Vec<TraceRow>>,
 ) -> Metrics {
     let mut inst = Instance::new(spec, sim, table);
+    let mut ctrl = inst.controller();
     let h = T::c(sim.h);
     let r = sim.r;
     'samples: for k in 0..sim.n_steps / r {
-        inst.sample(k, trace.as_deref_mut());
+        inst.sample(&mut ctrl, k, trace.as_deref_mut());
         for i in 0..r {
             let q_old = inst.x.q;
             let x = inst.arm.rk4_t::<BL>(&inst.x, &inst.tr, inst.ud(i), h);

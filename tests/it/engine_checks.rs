@@ -64,6 +64,26 @@ fn lanes_match_the_reference_on_the_rigid_arm_with_constant_input_gain() {
     ));
 }
 
+/// Lanes of one controller kind that differ in everything else the controller holds: the
+/// horizon D (0 to 4 samples, so a predictor group has lanes without a window), the
+/// observer's matrices and the gains, over four re-formings of the window sums.
+#[test]
+fn lanes_match_the_reference_where_each_lane_has_its_own_horizon_and_observer() {
+    let s = format!(
+        "{BASE}[random]\n\"controller.assumed_delay\" = {{ dist = \"uniform\", min = 0.0, max = 0.0045 }}\n\"controller.observer.omega_n\" = {{ dist = \"uniform\", min = 25.0, max = 45.0 }}\n\"controller.pid.omega_f\" = {{ dist = \"uniform\", min = 60.0, max = 140.0 }}\n\"controller.kp\" = {{ dist = \"uniform\", min = 200.0, max = 400.0 }}\n"
+    )
+    .replace("samples = 4", "samples = 12");
+    let st = study(&s);
+    let ds: std::collections::BTreeSet<usize> = (0..st.n_instances())
+        .map(|i| st.spec(i, ControllerKind::AdrcPredictor).controller.d)
+        .collect();
+    assert!(
+        ds.contains(&0) && ds.len() >= 4,
+        "the horizons should include 0 and vary: {ds:?}"
+    );
+    check(&s);
+}
+
 #[test]
 fn engine_results_do_not_depend_on_the_path() {
     // The engine (lanes) and the f64 reference path agree through the public entry point.
