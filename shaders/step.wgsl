@@ -4,8 +4,9 @@
 // Compiled as engine::layout::shader_source() makes it: WORKGROUP_SIZE, TRACE_COLS, the
 // binding numbers B_* and the laws LAW_* are WGSL consts defined there from the host's.
 //
-// Rust twins, function by function in the same order: src/model/fastmath.rs (exp_neg,
-// fast_tanh; sin_cos is float32's own, twinned in step.rs), src/model/arm.rs (spring, deriv8, rk4), src/model/controller.rs
+// Rust twins, function by function in the same order: src/model/fastmath.rs (tanh, here
+// exp_neg and fast_tanh, a float32 polynomial of its own; sin_cos is float32's own too,
+// both twinned in step.rs), src/model/arm.rs (spring, deriv8, rk4), src/model/controller.rs
 // (observe_joint, predict, control, command), src/model/metrics.rs (acc_command,
 // acc_ise_step, acc_window), src/model/sim.rs (measure, applied, the sample loop). Its
 // exact float32 twin, this algorithm line by line, is src/engine/step.rs.
@@ -176,7 +177,8 @@ fn exp_neg(y: f32) -> f32 {
     return p * bitcast<f32>(u32(i32(k) + 127) << 23u);
 }
 
-// tanh as the CPU twin forms it (fastmath::tanh): (1 - e)/(1 + e), e = e^{-2|x|}.
+// tanh as (1 - e)/(1 + e), e = e^{-2|x|} (fastmath::tanh reaches the same function in
+// float64 by fdlibm's rational form of e^r, with one division).
 fn fast_tanh(x: f32) -> f32 {
     let e = exp_neg(-2.0 * min(abs(x), 40.0));
     let t = (1.0 - e) / (1.0 + e);

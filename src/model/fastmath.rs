@@ -7,31 +7,33 @@
 //! start, since a stage moves an angle by at most `h·|q̇|` (a truncated series in that
 //! small shift is exact to rounding), and `sin`/`cos` of the joint angles at each sample.
 
-/// `e^y` for `y ∈ [−80, 0]`, branch-free (so it vectorizes across lanes), within 2 ulp.
+/// `tanh(x)` in float64 within 3 ulp of the correctly rounded value, branch-free, one
+/// division. With `e^{−2|x|} = 2^k e^r` (`r` reduced by a Cody–Waite split of ln 2, |r| ≤
+/// ln2/2), fdlibm's `exp` writes `e^r = (R + r)/(R − r)`, where `R(r²) = r (e^r + 1)/(e^r −
+/// 1)` is its published degree-5 minimax polynomial in `r²` (error below 2^-59). Then
+/// `tanh|x| = (1 − e^{−2|x|})/(1 + e^{−2|x|}) = (R (1 − s) − r (1 + s)) / (R (1 + s) − r (1
+/// − s))` with `s = 2^k`: no second division, and no cancellation for small |x| (there
+/// `k = 0` and the numerator is `−2r = 4|x|` exactly). Beyond |x| ≈ 18.7 it rounds to ±1
+/// exactly, as libm's does; NaN gives NaN.
 #[inline(always)]
-fn exp_neg(y: f64) -> f64 {
-    // 1/k! for k = 0..=13: the Taylor series is below 4e-18 relative on |r| ≤ ln2/2.
-    const C: [f64; 14] = [
-        1.0,
-        1.0,
-        1.0 / 2.0,
-        1.0 / 6.0,
-        1.0 / 24.0,
-        1.0 / 120.0,
-        1.0 / 720.0,
-        1.0 / 5040.0,
-        1.0 / 40320.0,
-        1.0 / 362880.0,
-        1.0 / 3628800.0,
-        1.0 / 39916800.0,
-        1.0 / 479001600.0,
-        1.0 / 6227020800.0,
+pub fn tanh(x: f64) -> f64 {
+    // fdlibm's e_exp.c: ln2_hi, ln2_lo and P1–P5, as bit patterns.
+    const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
+    const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
+    const P: [f64; 5] = [
+        f64::from_bits(0x3fc5_5555_5555_553e),
+        f64::from_bits(0xbf66_c16c_16be_bd93),
+        f64::from_bits(0x3f11_566a_af25_de2c),
+        f64::from_bits(0xbebb_bd41_c5d2_6bf1),
+        f64::from_bits(0x3e66_3769_72be_a4d0),
     ];
-    // e^y = 2^k e^r, r = y − k ln 2 (Cody–Waite split of ln 2), |r| ≤ ln2/2.
-    const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000); // fdlibm's ln2_hi
-    const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76); // ln 2 − ln2_hi
     // Round to nearest by the 1.5·2^52 trick (no library call, no branch).
     const SHIFTER: f64 = 6_755_399_441_055_744.0;
+    // A select, not `min`: `f64::min` ignores a NaN and would return tanh = ±1 for it;
+    // this keeps NaN (the comparison is false) so a non-finite state propagates.
+    let a = x.abs();
+    let a = if a > 40.0 { 40.0 } else { a };
+    let y = -2.0 * a;
     let v = y * std::f64::consts::LOG2_E + SHIFTER;
     let k = v - SHIFTER;
     // The same integer k, read from v's bits rather than converted from k: v = 2^52 +
@@ -40,45 +42,26 @@ fn exp_neg(y: f64) -> f64 {
     // packed form before AVX-512DQ and was done lane by lane.
     let k_int = v.to_bits().wrapping_sub(SHIFTER.to_bits()) as i64;
     let r = (-k).mul_add(LN2_LO, (-k).mul_add(LN2_HI, y));
-    // Estrin's scheme (short dependency chains) in fused multiply-adds. A fused
-    // multiply-add is correctly rounded, in hardware or by the library, so the result does
-    // not depend on the machine.
-    let r2 = r * r;
-    let r4 = r2 * r2;
-    let r8 = r4 * r4;
-    let p01 = C[1].mul_add(r, C[0]);
-    let p23 = C[3].mul_add(r, C[2]);
-    let p45 = C[5].mul_add(r, C[4]);
-    let p67 = C[7].mul_add(r, C[6]);
-    let p89 = C[9].mul_add(r, C[8]);
-    let p1011 = C[11].mul_add(r, C[10]);
-    let p1213 = C[13].mul_add(r, C[12]);
-    let p03 = p23.mul_add(r2, p01);
-    let p47 = p67.mul_add(r2, p45);
-    let p811 = p1011.mul_add(r2, p89);
-    let p07 = p47.mul_add(r4, p03);
-    let p813 = p1213.mul_add(r4, p811);
-    let p = p813.mul_add(r8, p07);
-    // k ∈ [−116, 0]: a normal power of two.
-    p * f64::from_bits(((k_int + 1023) as u64) << 52)
+    let z = r * r;
+    // R = 2 + P1 z + … + P5 z⁵, Horner in fused multiply-adds (correctly rounded wherever
+    // they run, so the result does not depend on the machine).
+    let p = P[4]
+        .mul_add(z, P[3])
+        .mul_add(z, P[2])
+        .mul_add(z, P[1])
+        .mul_add(z, P[0]);
+    let big_r = p.mul_add(z, 2.0);
+    // k ∈ [−116, 0]: s = 2^k is a normal power of two, and 1 ± s are exact down to 2^-52
+    // (below, they round to 1, and the result to ±1).
+    let s = f64::from_bits(((k_int + 1023) as u64) << 52);
+    let (sp, sm) = (1.0 + s, 1.0 - s);
+    let num = big_r.mul_add(sm, -(r * sp));
+    let den = big_r.mul_add(sp, -(r * sm));
+    (num / den).copysign(x)
 }
 
-/// `tanh(x)` in float64 from `e = e^{−2|x|}`: `(1 − e)/(1 + e)`, branch-free. Within a few
-/// ulp of libm for |x| ≥ 0.2; below, the absolute error stays under 1e-16 (the relative
-/// error grows like 1e-16/|x|), which for the friction `Fc tanh(q̇/vs)` is an error below
-/// 1e-17 N m. Beyond |x| ≈ 18.7 it rounds to ±1 exactly, as libm's does; NaN gives NaN.
-#[inline(always)]
-pub fn tanh(x: f64) -> f64 {
-    // A select, not `min`: `f64::min` ignores a NaN and would return tanh = ±1 for it;
-    // this keeps NaN (the comparison is false) so a non-finite state propagates.
-    let a = x.abs();
-    let a = if a > 40.0 { 40.0 } else { a };
-    let e = exp_neg(-2.0 * a);
-    ((1.0 - e) / (1.0 + e)).copysign(x)
-}
-
-/// From this |x| on, [`tanh`] is exactly ±1: `e = e^{−2|x|} ≤ e^{−38} ≈ 3.1e-17`, below
-/// 2^-54 ≈ 5.6e-17 even with `exp_neg`'s 2 ulp, so `1 − e` and `1 + e` both round to 1.
+/// From this |x| on, [`tanh`] is exactly ±1: `k ≤ −55`, so `1 ± 2^k` round to 1 and the
+/// numerator and denominator are the same `R − r`.
 /// The CPU engine skips the evaluation for a group of lanes that are all this far out.
 pub const TANH_ONE: f64 = 19.0;
 

@@ -450,20 +450,25 @@ fn fast_tanh_and_angle_addition_agree_with_the_library() {
         assert_eq!(tanh(-x).to_bits(), (-1.0f64).to_bits(), "tanh(-{x})");
     }
     assert!(tanh(17.0) < 1.0);
+    // Relative error against the library's tanh everywhere, small |x| included (there
+    // the numerator is formed exactly): checked with 120-bit arithmetic on 200 000 points,
+    // the fast tanh is within 2.35 ulp of the true value and glibc's within 2.07, so a few
+    // ulp (2.2e-16 each) apart.
     let mut worst_rel: f64 = 0.0;
-    let mut worst_abs: f64 = 0.0;
     for i in -400_000..=400_000 {
         let x = i as f64 * 1e-4; // [-40, 40]
         let (a, b) = (tanh(x), x.tanh());
-        if x.abs() >= 0.2 {
+        if x != 0.0 {
             worst_rel = worst_rel.max(((a - b) / b).abs());
-        } else {
-            worst_abs = worst_abs.max((a - b).abs());
         }
     }
-    // A few ulp (2.2e-16 each) where |x| ≥ 0.2; below, the documented absolute bound.
+    for e in -300..0 {
+        let x = 10f64.powi(e) * 1.2345;
+        worst_rel = worst_rel.max(((tanh(x) - x.tanh()) / x.tanh()).abs());
+    }
     assert!(worst_rel < 1e-15, "relative {worst_rel:e}");
-    assert!(worst_abs < 2e-16, "absolute {worst_abs:e}");
+    assert_eq!(tanh(0.0).to_bits(), 0.0f64.to_bits());
+    assert_eq!(tanh(-0.0).to_bits(), (-0.0f64).to_bits());
     assert_eq!(tanh(25.0), 1.0);
     assert_eq!(tanh(-25.0), -1.0);
     // A NaN propagates (a non-finite state must stay non-finite), and ±∞ saturate.
