@@ -13,7 +13,7 @@
 use crate::model::arm::{Arm, Trig, axpy, rk4_comb};
 use crate::model::controller::Controller;
 use crate::model::fastmath::TANH_ONE;
-use crate::model::metrics::ise_term;
+use crate::model::metrics::{ise_term, running_max};
 use crate::model::real::Real;
 use crate::model::sim::Instance;
 use crate::model::{ControllerKind, InstanceSpec, Metrics, RefTable, SimConfig};
@@ -535,10 +535,10 @@ fn run_lanes<const BL: bool>(
                 for l in 0..L {
                     let d = arms.lane(l).fk_t(&trig_at(ts, l)) - pr;
                     for (u, e) in acc.ub_j.iter_mut().zip(&err) {
-                        u[l] = u[l].max(e[l].abs());
+                        u[l] = running_max(u[l], e[l].abs());
                     }
-                    acc.ub2[l] = acc.ub2[l].max(sq[0][l] + sq[1][l]);
-                    acc.ee2[l] = acc.ee2[l].max(d.dot(d));
+                    acc.ub2[l] = running_max(acc.ub2[l], sq[0][l] + sq[1][l]);
+                    acc.ee2[l] = running_max(acc.ee2[l], d.dot(d));
                 }
             }
             // Without an early exit, so the test runs across lanes.

@@ -17,6 +17,14 @@ pub struct Metrics {
     pub diverged_at: Option<f64>,
 }
 
+/// A running maximum `max(m, x)` that ignores a NaN `x`, as `f64::max` does, for `m` never
+/// NaN: a select, which is one `maxpd` across lanes (`f64::max` adds a NaN test and a
+/// blend). The window's maxima are of non-negative values, so signed zeros do not arise.
+#[inline(always)]
+pub fn running_max<T: Real>(m: T, x: T) -> T {
+    if x > m { x } else { m }
+}
+
 /// One joint's compensated trapezoid step: the sum `ise` and its Kahan compensation `c`
 /// after adding `(e2_prev + e2) · h/2`. On scalars, so the CPU engine's lockstep kernel
 /// runs it across lanes.
@@ -83,10 +91,13 @@ impl<T: Real> Acc<T> {
     /// Window maxima at one grid point: `|e_i|`, `‖e‖²`, end-effector error².
     #[inline(always)]
     pub fn window(&mut self, e: T::V2, e2: T::V2, ee2: T) {
-        let ab = T::v2(T::x(e).abs(), T::y(e).abs());
-        self.ub_j = T::v2(T::x(self.ub_j).max(T::x(ab)), T::y(self.ub_j).max(T::y(ab)));
-        self.ub2 = self.ub2.max(T::x(e2) + T::y(e2));
-        self.ee2 = self.ee2.max(ee2);
+        let m = running_max::<T>;
+        self.ub_j = T::v2(
+            m(T::x(self.ub_j), T::x(e).abs()),
+            m(T::y(self.ub_j), T::y(e).abs()),
+        );
+        self.ub2 = m(self.ub2, T::x(e2) + T::y(e2));
+        self.ee2 = m(self.ee2, ee2);
     }
 
     /// Commanded torque of one sample (before saturation).
