@@ -464,8 +464,8 @@ pub fn axpy<T: Real>(x: T, k: T, a: T) -> T {
 }
 
 /// One component of RK4's weighted sum, `x + (k1 + 2 k2 + 2 k3 + k4)·h/6`. `k1 + 2 (k2 +
-/// k3)` is one fused multiply-add: the doubling is exact, so it rounds as the product and
-/// the sum did.
+/// k3)` is one fused multiply-add: the doubling is exact (short of overflow, far beyond a
+/// diverged run's state), so it rounds as the product and the sum did.
 #[inline(always)]
 pub fn rk4_comb<T: Real>(x: T, k1: T, k2: T, k3: T, k4: T, sixth: T) -> T {
     ((k2 + k3).mul_add(T::c(2.0), k1) + k4).mul_add(sixth, x)
