@@ -39,15 +39,6 @@ pub fn run(
                 m
             })
             .collect();
-        // Back into batch order.
-        let mut out: Vec<Option<Metrics>> = (0..batch.specs.len()).map(|_| None).collect();
-        for (g, m) in groups.iter().zip(per_group) {
-            for (&i, m) in g.iter().zip(m) {
-                out[i] = Some(m);
-            }
-        }
-        out.into_iter()
-            .map(|m| m.expect("every run is in a group"))
-            .collect()
+        lanes::in_order(batch.specs.len(), &groups, per_group)
     }))
 }

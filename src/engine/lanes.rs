@@ -322,15 +322,25 @@ fn run_with(
     specs: &[InstanceSpec],
     group: impl Fn(&[&InstanceSpec]) -> Vec<Metrics>,
 ) -> Vec<Metrics> {
-    let mut out: Vec<Option<Metrics>> = (0..specs.len()).map(|_| None).collect();
-    for g in groups(specs) {
-        let refs: Vec<&InstanceSpec> = g.iter().map(|&i| &specs[i]).collect();
-        for (&i, m) in g.iter().zip(group(&refs)) {
+    let groups = groups(specs);
+    let per_group = groups
+        .iter()
+        .map(|g| group(&g.iter().map(|&i| &specs[i]).collect::<Vec<_>>()))
+        .collect();
+    in_order(specs.len(), &groups, per_group)
+}
+
+/// The results of [`groups`] of `n` runs (`per_group`, in the groups' order) back in the
+/// runs' order.
+pub fn in_order(n: usize, groups: &[Vec<usize>], per_group: Vec<Vec<Metrics>>) -> Vec<Metrics> {
+    let mut out: Vec<Option<Metrics>> = (0..n).map(|_| None).collect();
+    for (g, m) in groups.iter().zip(per_group) {
+        for (&i, m) in g.iter().zip(m) {
             out[i] = Some(m);
         }
     }
     out.into_iter()
-        .map(|m| m.expect("every run is in a group"))
+        .map(|m| m.expect("every run is in one group"))
         .collect()
 }
 
@@ -474,7 +484,7 @@ fn run_lanes<const BL: bool>(
     for k in 0..sim.n_steps / r {
         let (x, t) = if flip { (&xb, &mut tb) } else { (&xa, &mut ta) };
         // Sample k, `Instance::sample` with the controller in lockstep across the lanes (a
-        // stopped lane's runs on, unused).
+        // stopped lane's controller runs on, unused).
         let mut y = [glam::DVec2::ZERO; L];
         let mut y_prev = [[0.0; L]; 2];
         for (l, it) in inst.iter().enumerate() {

@@ -128,6 +128,8 @@ fn sat<T: Real>(u: T::V2, umax: T::V2, ka: T::V2) -> T::V2 {
 /// both paths run the same code in the same order and give bit-identical results.
 pub struct Instance<'a, T: Real> {
     pub arm: Arm<T>,
+    /// The state, on the one-instance path (the CPU engine's lanes keep theirs in lane
+    /// arrays and pass the angles to [`Instance::measurement`]).
     pub x: State<T>,
     /// The trigonometry of `x.q`: from the library at each sample, carried across the
     /// steps by angle addition (at most R chained shifts: a few ulp).
