@@ -45,12 +45,7 @@ pub fn tanh(x: f64) -> f64 {
     let z = r * r;
     // R = 2 + P1 z + … + P5 z⁵, Horner in fused multiply-adds (correctly rounded wherever
     // they run, so the result does not depend on the machine).
-    let p = P[4]
-        .mul_add(z, P[3])
-        .mul_add(z, P[2])
-        .mul_add(z, P[1])
-        .mul_add(z, P[0]);
-    let big_r = p.mul_add(z, 2.0);
+    let big_r = horner(z, &[2.0, P[0], P[1], P[2], P[3], P[4]]);
     // k ∈ [−116, 0]: s = 2^k is a normal power of two, and 1 ± s are exact down to 2^-52
     // (below, they round to 1, and the result to ±1).
     let s = f64::from_bits(((k_int + 1023) as u64) << 52);
@@ -58,6 +53,15 @@ pub fn tanh(x: f64) -> f64 {
     let num = big_r.mul_add(sm, -(r * sp));
     let den = big_r.mul_add(sp, -(r * sm));
     (num / den).copysign(x)
+}
+
+/// `c[0] + z (c[1] + z (… + z c[n−1]))`, Horner's scheme in fused multiply-adds from the
+/// highest coefficient (each correctly rounded wherever it runs). Inlined with a constant
+/// `c`, the loop unrolls into the chain written out.
+#[inline(always)]
+fn horner(z: f64, c: &[f64]) -> f64 {
+    let (last, rest) = c.split_last().expect("at least one coefficient");
+    rest.iter().rev().fold(*last, |p, &ci| p.mul_add(z, ci))
 }
 
 /// From this |x| on, [`tanh`] is exactly ±1: `k ≤ −55`, so `1 ± 2^k` round to 1 and the
@@ -163,20 +167,11 @@ fn kernels(r: f64, r_lo: f64) -> (f64, f64) {
         f64::from_bits(0xbda8_fae9_be88_38d4), // −1.13596475577881948265e-11
     ];
     let z = r * r;
-    let ps = S[5]
-        .mul_add(z, S[4])
-        .mul_add(z, S[3])
-        .mul_add(z, S[2])
-        .mul_add(z, S[1]);
+    let ps = horner(z, &S[1..]);
     let v = z * r;
     // sin(r + r_lo) ≈ r + (S1 r³ + r⁵ P(r²)) + r_lo (1 − r²/2).
     let s = r - ((z * (0.5 * r_lo - v * ps) - r_lo) - v * S[0]);
-    let pc = C[5]
-        .mul_add(z, C[4])
-        .mul_add(z, C[3])
-        .mul_add(z, C[2])
-        .mul_add(z, C[1])
-        .mul_add(z, C[0]);
+    let pc = horner(z, &C);
     // cos(r + r_lo) ≈ 1 − r²/2 + r⁴ Q(r²) − r r_lo, with 1 − r²/2 split so as to lose nothing.
     let hz = 0.5 * z;
     let w = 1.0 - hz;
