@@ -217,6 +217,66 @@ impl Cmaes {
     pub fn done(&self) -> bool {
         self.generation >= self.config.generations
     }
+    /// Why this strategy, read back from saved state, is not one that [`Self::new`]`(k,
+    /// config, seed, stream)` and its generations could have made (sizes, finite values, a
+    /// positive step, a symmetric covariance), if it is not.
+    pub fn check(
+        &self,
+        k: usize,
+        config: SearchConfig,
+        seed: u64,
+        stream: u32,
+    ) -> Result<(), String> {
+        if self.config != config || self.seed != seed || self.stream != stream {
+            return Err("its settings or seed differ from the study's [search]".into());
+        }
+        if self.generation > config.generations || self.history.len() != self.generation {
+            return Err(format!(
+                "generation {} with {} generations of history, of at most {}",
+                self.generation,
+                self.history.len(),
+                config.generations
+            ));
+        }
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        if self.mean.len() != k
+            || self.p_sigma.len() != k
+            || self.p_c.len() != k
+            || self.cov.len() != k * k
+        {
+            return Err(format!("its vectors are not of the search's dimension {k}"));
+        }
+        let values_ok = finite(&self.mean)
+            && finite(&self.p_sigma)
+            && finite(&self.p_c)
+            && finite(&self.cov)
+            && self.sigma.is_finite()
+            && self.sigma > 0.0;
+        if !values_ok {
+            return Err("a value that is not finite, or a step that is not positive".into());
+        }
+        // Symmetric as the update keeps it, to its rounding.
+        let sym = (0..k).all(|i| {
+            self.cov[i * k + i] >= 0.0
+                && (0..i).all(|j| {
+                    let (a, b) = (self.cov[i * k + j], self.cov[j * k + i]);
+                    (a - b).abs() <= 1e-9 * (a.abs() + b.abs()) + 1e-300
+                })
+        });
+        if !sym {
+            return Err("its covariance is not symmetric with a non-negative diagonal".into());
+        }
+        match &self.best {
+            Some((x, _)) if x.len() != k || !x.iter().all(|u| (0.0..=1.0).contains(u)) => {
+                Err("its best point is not a point of the box".into())
+            }
+            None if self.generation > 0 => Err("no best point after a generation".into()),
+            _ if self.best_generation > self.generation => {
+                Err("its best point is from a later generation".into())
+            }
+            _ => Ok(()),
+        }
+    }
     /// `B` (eigenvectors, row-major, column `j` the `j`-th) and `D` (square roots of the
     /// eigenvalues) of the covariance.
     fn eigen(&self) -> (Vec<f64>, Vec<f64>) {

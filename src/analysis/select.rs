@@ -66,6 +66,10 @@ enum How {
     Histogram { shift: u32, bins: Vec<Bin> },
 }
 
+/// A later pass offered other values than the first.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Changed;
+
 /// The order statistics of one group of values.
 pub struct Select {
     n: u64,
@@ -196,12 +200,20 @@ impl Select {
         }
     }
 
-    /// Ends a later pass.
-    pub fn end_pass(&mut self) {
-        for r in std::mem::take(&mut self.ranges) {
+    /// Ends a later pass; an error (and nothing more to pass) where it offered other
+    /// values than the first (the data changed between passes).
+    pub fn end_pass(&mut self) -> Result<(), Changed> {
+        let ranges = std::mem::take(&mut self.ranges);
+        let offered = |r: &Range| match &r.how {
+            How::Collect(v) => v.len() as u64,
+            How::Histogram { bins, .. } => bins.iter().map(|b| b.count).sum(),
+        };
+        if ranges.iter().any(|r| offered(r) != r.count) {
+            return Err(Changed);
+        }
+        for r in ranges {
             match r.how {
                 How::Collect(mut v) => {
-                    assert_eq!(v.len() as u64, r.count, "a pass offered other values");
                     v.sort_unstable();
                     for &w in &self.ranks {
                         if w >= r.below && w < r.below + r.count {
@@ -209,13 +221,10 @@ impl Select {
                         }
                     }
                 }
-                How::Histogram { bins, .. } => {
-                    let got: u64 = bins.iter().map(|b| b.count).sum();
-                    assert_eq!(got, r.count, "a pass offered other values");
-                    self.narrow(r.below, &bins);
-                }
+                How::Histogram { bins, .. } => self.narrow(r.below, &bins),
             }
         }
+        Ok(())
     }
 
     /// The value of rank `r` (0-based), once no pass is needed.

@@ -28,6 +28,9 @@ pub trait RunSource {
     /// controller of the study in the study's order. `first` marks the first pass: a
     /// source checks what it reads then, and may skip the checks in later passes.
     fn pass(&self, first: bool, f: &mut dyn FnMut(u64, &[Metrics])) -> Result<(), Self::Error>;
+    /// The error of a later pass that gave other values than the first (the source changed
+    /// while it was read).
+    fn changed(&self) -> Self::Error;
 }
 
 /// Runs held in memory: every run of a study, in job order.
@@ -44,6 +47,9 @@ impl RunSource for Held<'_> {
             f(i as u64, runs);
         }
         Ok(())
+    }
+    fn changed(&self) -> Self::Error {
+        unreachable!("runs held in memory do not change between passes")
     }
 }
 
@@ -208,12 +214,15 @@ impl ControllerAcc {
         }
     }
 
-    fn end_pass(&mut self) {
+    /// Ends a later pass; `false` where it read other values than the first.
+    fn end_pass(&mut self) -> bool {
+        let mut same = true;
         for a in &mut self.metrics {
             if a.select.needs_pass() {
-                a.select.end_pass();
+                same &= a.select.end_pass().is_ok();
             }
         }
+        same
     }
 
     fn summary(&self, controller: &str) -> CellSummary {
@@ -360,7 +369,13 @@ fn over_study<S: RunSource>(
                 a.offer(m);
             }
         })?;
-        ctrl.iter_mut().for_each(ControllerAcc::end_pass);
+        let mut same = true;
+        for a in &mut ctrl {
+            same &= a.end_pass();
+        }
+        if !same {
+            return Err(src.changed());
+        }
     }
     Ok(study
         .controllers

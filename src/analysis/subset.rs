@@ -148,6 +148,55 @@ impl Subset {
     pub fn done(&self) -> bool {
         self.result.is_some()
     }
+    /// Why this simulation, read back from saved state, is not one that [`Self::new`]`(k,
+    /// config, seed, stream)` and its rounds could have made (its settings, the sizes of its
+    /// levels and chains, its counters), if it is not.
+    pub fn check(&self, k: usize, config: SusConfig, seed: u64, stream: u32) -> Result<(), String> {
+        if self.config != config || self.seed != seed || self.stream != stream || self.k != k {
+            return Err("its settings, seed or dimension differ from the study's [rare]".into());
+        }
+        let len = config.chain_len();
+        let point = |x: &[f64]| x.len() == k && x.iter().all(|v| v.is_finite());
+        if self.levels.len() > config.max_levels + 1
+            || self.levels.iter().enumerate().any(|(i, l)| l.level != i)
+        {
+            return Err(format!(
+                "{} levels, of at most {} (rare.max_levels + 1)",
+                self.levels.len(),
+                config.max_levels + 1
+            ));
+        }
+        if self.chains.len() > config.seeds()
+            || self.samples.len() > config.n
+            || self.chains.iter().any(|c| {
+                c.states.is_empty()
+                    || c.states.len() > len
+                    || c.states.iter().any(|p| !point(&p.x))
+                    || c.candidate.as_ref().is_some_and(|x| !point(x))
+            })
+            || self.samples.iter().any(|p| !point(&p.x))
+        {
+            return Err(format!(
+                "its chains or runs are not those of {} runs per level in {} chains of {len}",
+                config.n,
+                config.seeds()
+            ));
+        }
+        if self.accepted > self.asked
+            || self.threshold.is_nan()
+            || !(self.p_before > 0.0 && self.p_before <= 1.0)
+        {
+            return Err("its counters, threshold or level probability are not possible".into());
+        }
+        if let Some(r) = &self.result
+            && !(r.p.is_finite()
+                && (0.0..=1.0).contains(&r.p)
+                && r.levels.len() <= config.max_levels + 1)
+        {
+            return Err("its result is not a probability".into());
+        }
+        Ok(())
+    }
     fn uniforms(&mut self, d: usize) -> [f64; 2] {
         rng::uniform2(self.seed, self.draws, self.stream, d as u32)
     }

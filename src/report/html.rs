@@ -430,10 +430,49 @@ fn legible(svg: &str) -> String {
     format!("{new_head}{}", &svg[head_end..])
 }
 
+/// The stem of the tool's own chart that an image's destination names: `charts/<stem>.png`
+/// with a stem of letters, digits, `_`, `-` and `.` (no folder, no `..`); `None` for any
+/// other image.
+fn chart_stem(dest: &str) -> Option<&str> {
+    let stem = dest.strip_prefix("charts/")?.strip_suffix(".png")?;
+    let ok = !stem.is_empty()
+        && !stem.starts_with('.')
+        && stem
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || "_-.".contains(c));
+    ok.then_some(stem)
+}
+
+/// The SVG of chart `stem` in `dir/charts/`: a regular file (not a link) inside that
+/// folder, or why not.
+fn chart_svg(dir: &Path, stem: &str) -> Result<String, String> {
+    let rel = format!("charts/{stem}.svg");
+    let path = dir.join(&rel);
+    match std::fs::symlink_metadata(&path) {
+        Ok(m) if m.is_file() => {}
+        Ok(_) => return Err(format!("{rel} is not a regular file")),
+        Err(e) => return Err(format!("{rel} cannot be read: {e}")),
+    }
+    std::fs::read_to_string(&path).map_err(|e| format!("{rel} cannot be read: {e}"))
+}
+
+/// Whether a link's destination stays inside the results folder: relative, no scheme, no
+/// parent folder, not absolute (`#anchor` included).
+fn local_link(dest: &str) -> bool {
+    !dest.contains(':') && !dest.starts_with('/') && !dest.split('/').any(|p| p == "..")
+}
+
 /// The events of `md` with each paragraph that is only a chart's PNG replaced by the chart
-/// inlined from its SVG in `dir`, and each heading given an anchor.
+/// inlined from its SVG in `dir`, and each heading given an anchor. What the markdown holds
+/// beyond the tool's own constructs is shown as text: raw HTML as its characters, any other
+/// image as its alternative text, a link that leaves the folder as its text.
 fn events<'a>(res: &Results, md: &'a str, dir: &Path) -> Result<Vec<Event<'a>>, String> {
-    let evs: Vec<Event> = Parser::new_ext(md, Options::ENABLE_TABLES).collect();
+    let evs: Vec<Event> = Parser::new_ext(md, Options::ENABLE_TABLES)
+        .map(|e| match e {
+            Event::Html(t) | Event::InlineHtml(t) => Event::Text(t),
+            e => e,
+        })
+        .collect();
     let mut out = Vec::with_capacity(evs.len());
     let mut k = 0;
     while k < evs.len() {
@@ -447,17 +486,27 @@ fn events<'a>(res: &Results, md: &'a str, dir: &Path) -> Result<Vec<Event<'a>>, 
                 alt.push_str(t);
                 j += 1;
             }
-            if matches!(evs.get(j), Some(Event::End(TagEnd::Image)))
-                && matches!(evs.get(j + 1), Some(Event::End(TagEnd::Paragraph)))
-                && dest_url.ends_with(".png")
+            if let (
+                Some(Event::End(TagEnd::Image)),
+                Some(Event::End(TagEnd::Paragraph)),
+                Some(stem),
+            ) = (evs.get(j), evs.get(j + 1), chart_stem(dest_url.as_ref()))
             {
-                let svg = dir.join(Path::new(dest_url.as_ref()).with_extension("svg"));
-                let text = std::fs::read_to_string(&svg)
-                    .map_err(|e| format!("cannot read {}: {e}", svg.display()))?;
-                let stem = svg.file_stem().map(|x| x.to_string_lossy().to_string());
-                let text = match stem.as_deref().and_then(|st| heatmap_of(res, st)) {
+                let text = match chart_svg(dir, stem) {
+                    Ok(t) => t,
+                    Err(why) => {
+                        out.push(Event::Html(CowStr::from(format!(
+                            "<p class=\"note\">(The chart {} is missing: {}. Run <code>mc-study report</code> on this folder to draw it again.)</p>\n",
+                            esc(&alt),
+                            esc(&why)
+                        ))));
+                        k = j + 2;
+                        continue;
+                    }
+                };
+                let text = match heatmap_of(res, stem) {
                     Some(controller) => with_titles(res, &text, controller).ok_or_else(|| {
-                        format!("{}: not the heatmap layout the page expects", svg.display())
+                        format!("charts/{stem}.svg: not the heatmap layout the page expects")
                     })?,
                     None => text,
                 };
@@ -495,6 +544,25 @@ fn events<'a>(res: &Results, md: &'a str, dir: &Path) -> Result<Vec<Event<'a>>, 
                     classes: classes.clone(),
                     attrs: attrs.clone(),
                 }));
+            }
+            // Any other image: its alternative text (the page loads nothing).
+            Event::Start(Tag::Image { .. }) | Event::End(TagEnd::Image) => {}
+            Event::Start(Tag::Link { dest_url, .. }) if !local_link(dest_url) => {
+                let mut depth = 1;
+                k += 1;
+                while k < evs.len() {
+                    match &evs[k] {
+                        Event::Start(Tag::Link { .. }) => depth += 1,
+                        Event::End(TagEnd::Link) => {
+                            depth -= 1;
+                            if depth == 0 {
+                                break;
+                            }
+                        }
+                        e => out.push(e.clone()),
+                    }
+                    k += 1;
+                }
             }
             Event::Start(Tag::Table(_)) => {
                 out.push(Event::Html(CowStr::from("<div class=\"table-wrap\">")));

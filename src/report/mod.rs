@@ -8,3 +8,4 @@ pub mod page;
 pub mod plots;
 pub mod search;
 pub mod stability;
+pub mod text;

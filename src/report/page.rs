@@ -354,14 +354,18 @@ fn generate_into(res: &Results, into: &Path) -> Result<(), String> {
 
     // --- the page
     let m = &res.manifest;
+    // The manifest's words as text (a study file's name is the user's).
     let gm = |k: &str| {
         m.get(k)
-            .map(|v| v.to_string().trim_matches('"').to_string())
+            .map(|v| match v {
+                serde_json::Value::String(t) => super::text::md_line(t),
+                v => super::text::md_line(&v.to_string()),
+            })
             .unwrap_or_else(|| "?".into())
     };
     writeln!(md, "# mc-study report: {}\n", s.name).ok();
     if !s.description.is_empty() {
-        writeln!(md, "{}\n", s.description).ok();
+        writeln!(md, "{}\n", super::text::md_text(&s.description)).ok();
     }
     writeln!(md, "## What was run\n").ok();
     writeln!(md, "| item | value |\n|---|---|").ok();
@@ -1197,7 +1201,7 @@ fn machines(m: &serde_json::Value) -> String {
             if let Some(a) = x["adapter"].as_str() {
                 p.push_str(&format!(", GPU {a}"));
             }
-            p
+            super::text::md_line(&p)
         })
         .collect();
     if list.is_empty() {

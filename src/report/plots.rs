@@ -34,6 +34,44 @@ fn e<E: std::fmt::Display>(x: E) -> String {
     x.to_string()
 }
 
+/// Why a chart could not be saved to `path`, in words (plotters' own text of an I/O error
+/// is a debug string).
+fn save_err<B: std::error::Error + Send + Sync>(
+    path: &Path,
+    x: plotters::drawing::DrawingAreaErrorKind<B>,
+    io: impl Fn(&B) -> Option<String>,
+) -> String {
+    use plotters::drawing::DrawingAreaErrorKind as A;
+    use plotters_backend::DrawingErrorKind as D;
+    let why = match &x {
+        A::BackendError(D::DrawingError(b)) => io(b).unwrap_or_else(|| x.to_string()),
+        _ => x.to_string(),
+    };
+    let name = path
+        .file_name()
+        .map_or(String::new(), |n| n.to_string_lossy().to_string());
+    format!("cannot save the chart {name}: {why}")
+}
+
+fn png_err(
+    path: &Path,
+) -> impl Fn(plotters::drawing::DrawingAreaErrorKind<plotters_bitmap::BitMapBackendError>) -> String + '_
+{
+    move |x| {
+        save_err(path, x, |b| match b {
+            plotters_bitmap::BitMapBackendError::IOError(io) => Some(io.to_string()),
+            plotters_bitmap::BitMapBackendError::ImageError(img) => Some(img.to_string()),
+            _ => None,
+        })
+    }
+}
+
+fn svg_err(
+    path: &Path,
+) -> impl Fn(plotters::drawing::DrawingAreaErrorKind<std::io::Error>) -> String + '_ {
+    move |x| save_err(path, x, |io| Some(io.to_string()))
+}
+
 /// Draws `f` into `stem.png` and `stem.svg`; returns the PNG's path.
 fn both(
     stem: &Path,
@@ -45,16 +83,16 @@ fn both(
     let png = stem.with_extension("png");
     {
         let root = BitMapBackend::new(&png, size).into_drawing_area();
-        root.fill(&WHITE).map_err(e)?;
+        root.fill(&WHITE).map_err(png_err(&png))?;
         f(&root)?;
-        root.present().map_err(e)?;
+        root.present().map_err(png_err(&png))?;
     }
     let svg = stem.with_extension("svg");
     {
         let root = SVGBackend::new(&svg, size).into_drawing_area();
-        root.fill(&WHITE).map_err(e)?;
+        root.fill(&WHITE).map_err(svg_err(&svg))?;
         g(&root)?;
-        root.present().map_err(e)?;
+        root.present().map_err(svg_err(&svg))?;
     }
     Ok(png)
 }

@@ -78,7 +78,7 @@ fn cell_text(s: &Study, cell: u64) -> String {
 fn header(md: &mut String, s: &Study, what: &str) {
     let _ = writeln!(md, "# {what}: {}\n", s.name);
     if !s.description.is_empty() {
-        let _ = writeln!(md, "{}\n", s.description);
+        let _ = writeln!(md, "{}\n", super::text::md_text(&s.description));
     }
 }
 

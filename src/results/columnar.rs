@@ -262,9 +262,46 @@ pub struct ParquetRows {
     pub row: u64,
 }
 
+thread_local! {
+    /// Whether this thread is inside [`guarded`] (its panics are errors, not printed).
+    static GUARDED: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Runs `f`, which reads a Parquet file, so that a panic inside the parquet crate (57.x
+/// panics on some corrupt files: an RLE decoder's index, a thrift `unwrap` in the footer)
+/// is an error that says the file is damaged, and prints nothing.
+fn guarded<T>(f: impl FnOnce() -> Result<T, String>) -> Result<T, String> {
+    static HOOK: std::sync::Once = std::sync::Once::new();
+    HOOK.call_once(|| {
+        let prev = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            if !GUARDED.with(|g| g.get()) {
+                prev(info);
+            }
+        }));
+    });
+    let was = GUARDED.with(|g| g.replace(true));
+    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f));
+    GUARDED.with(|g| g.set(was));
+    r.unwrap_or_else(|p| {
+        let why = p
+            .downcast_ref::<String>()
+            .cloned()
+            .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+            .unwrap_or_default();
+        Err(format!(
+            "damaged: not a Parquet table mc-study can read (its decoder failed: {why}); run the study again"
+        ))
+    })
+}
+
 impl ParquetRows {
     /// Reads the table in `f`, which must have exactly `study`'s columns and types.
     pub fn new(f: File, study: &Study) -> Result<Self, String> {
+        guarded(|| Self::open(f, study))
+    }
+
+    fn open(f: File, study: &Study) -> Result<Self, String> {
         let file = SerializedFileReader::new(f)
             .map_err(|e| format!("not a Parquet file that can be read ({e})"))?;
         let cols = columns(study);
@@ -312,6 +349,10 @@ impl ParquetRows {
 
     /// Reads the next row group's columns.
     fn load(&mut self) -> Result<(), String> {
+        guarded(|| self.load_group())
+    }
+
+    fn load_group(&mut self) -> Result<(), String> {
         let g = self.group;
         let rg = self.file.get_row_group(g).map_err(|e| e.to_string())?;
         let n = rg.metadata().num_rows() as usize;

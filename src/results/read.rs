@@ -118,6 +118,20 @@ fn folder(dir: &Path) -> Result<Folder, LoadError> {
             ),
         ));
     }
+    // A Parquet table's checksum, where the manifest records one (every table written
+    // since it does): a flipped bit in a data page would read back as another number.
+    if let (Format::Parquet, Some(file)) = (table, table.file())
+        && let Some(want) = manifest.get(crate::results::write::INSTANCES_CRC)
+    {
+        let p = dir.join(file);
+        let got = crate::results::write::file_crc32(&p).map_err(|e| LoadError::Io(p.clone(), e))?;
+        if want.as_u64() != Some(u64::from(got)) {
+            return Err(LoadError::Bad(
+                p,
+                "its CRC-32 is not the one manifest.json records: the file was damaged or changed after mc-study wrote it; run the study (or this shard) again".into(),
+            ));
+        }
+    }
     Ok(Folder {
         toml,
         study,

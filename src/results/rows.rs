@@ -503,10 +503,28 @@ impl Tables<'_> {
     }
 }
 
+impl Tables<'_> {
+    /// The error of a later pass that read other values than the first.
+    fn changed_error(&self) -> LoadError {
+        let path = self
+            .parts
+            .first()
+            .map(|(p, _)| p.clone())
+            .unwrap_or_default();
+        LoadError::Bad(
+            path,
+            "a later pass over the runs read other values than the first: the table changed while mc-study read it (did another process write it?); run the command again".into(),
+        )
+    }
+}
+
 impl RunSource for Tables<'_> {
     type Error = LoadError;
     fn pass(&self, first: bool, f: &mut dyn FnMut(u64, &[Metrics])) -> Result<(), LoadError> {
         self.read(first, f, None)
+    }
+    fn changed(&self) -> LoadError {
+        self.changed_error()
     }
 }
 
@@ -526,6 +544,9 @@ impl RunSource for Copying<'_, '_> {
         } else {
             self.tables.read(false, f, None)
         }
+    }
+    fn changed(&self) -> LoadError {
+        self.tables.changed_error()
     }
 }
 

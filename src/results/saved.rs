@@ -13,7 +13,7 @@ use super::read::LoadError;
 use crate::analysis::aggregate::CellSummary;
 use crate::analysis::filtering::{Filter, Split};
 use crate::analysis::sensitivity::{Interval, OUTPUTS, Row, Status};
-use crate::analysis::stats::{MetricSummary, Quantile};
+use crate::analysis::stats::{MetricSummary, QUANTILES, Quantile};
 use crate::analysis::stream::{Aggregates, Distribution};
 use crate::analysis::worst::WorstRun;
 use crate::model::Metrics;
@@ -416,5 +416,145 @@ pub fn read(path: &Path, study: &Study) -> Result<Aggregates, LoadError> {
             buckets: d.buckets,
         });
     }
+    check(&agg, study).map_err(bad)?;
     Ok(agg)
+}
+
+/// Why `agg`, read back, cannot be the aggregates of `study`'s runs, if it cannot: every
+/// cell and controller once, in order, with the study's coordinates; counts within the
+/// runs; fractions and their intervals in [0, 1]; every aggregated metric, its quantiles
+/// non-negative, ordered and inside their intervals; the worst runs, distributions,
+/// filtering and sensitivity rows naming a controller and cell of the study.
+fn check(agg: &Aggregates, study: &Study) -> Result<(), String> {
+    let names: Vec<&str> = study.controllers.iter().map(|c| c.name()).collect();
+    let per_cell = study.samples;
+    let unit = |x: f64| (0.0..=1.0).contains(&x);
+    let summary = |c: &CellSummary, n: u64, what: &str| -> Result<(), String> {
+        let at = || format!("{what} ({} on cell {})", c.controller, c.cell);
+        if c.n != n || c.diverged > c.n {
+            return Err(format!(
+                "{}: {} runs, {} diverged, where the study has {n} runs",
+                at(),
+                c.n,
+                c.diverged
+            ));
+        }
+        let frac = if n > 0 {
+            c.diverged as f64 / n as f64
+        } else {
+            0.0
+        };
+        let (lo, hi) = c.diverged_ci95;
+        if (c.diverged_frac - frac).abs() > 1e-12
+            || !(unit(lo) && unit(hi) && lo <= frac && frac <= hi)
+        {
+            return Err(format!(
+                "{}: a failure fraction {} [{lo}, {hi}] that is not {} of {n} runs",
+                at(),
+                c.diverged_frac,
+                c.diverged
+            ));
+        }
+        let want = crate::model::metrics::aggregated();
+        if c.metrics.len() != want.len()
+            || c.metrics.iter().zip(&want).any(|((k, _), d)| k != d.name)
+        {
+            return Err(format!(
+                "{}: not the aggregated metrics of this version",
+                at()
+            ));
+        }
+        for (k, m) in &c.metrics {
+            let bad = |why: &str| format!("{}: metric {k}: {why}", at());
+            let nonneg = |x: Option<f64>| x.is_none_or(|x| x >= 0.0);
+            if m.n != c.n || m.n_finite > m.n || !nonneg(m.max) || !nonneg(m.mean) {
+                return Err(bad("counts or values that are not possible"));
+            }
+            if m.quantiles.len() > QUANTILES.len() {
+                return Err(bad("more quantiles than this version computes"));
+            }
+            let mut last = 0.0;
+            for (q, (p, _)) in m.quantiles.iter().zip(QUANTILES) {
+                let inside = q.lo.is_none_or(|lo| lo >= 0.0 && lo <= q.value)
+                    && q.hi.is_none_or(|hi| hi >= q.value);
+                if q.p != p || !(q.value >= last) || !inside {
+                    return Err(bad(
+                        "quantiles that are negative, out of order or outside their intervals",
+                    ));
+                }
+                last = q.value;
+            }
+        }
+        Ok(())
+    };
+    let nc = names.len();
+    for (i, c) in agg.cells.iter().enumerate() {
+        let (cell, k) = ((i / nc) as u64, i % nc);
+        if c.cell != cell || c.controller != names[k] {
+            return Err(format!(
+                "cell entry {i} is {} on cell {}, where cell {cell} of {} comes with {}",
+                c.controller,
+                c.cell,
+                names[k],
+                study.n_cells()
+            ));
+        }
+        let coords = study.cell_values(cell);
+        if c.coords.len() != study.sweep.len()
+            || c.coords
+                .iter()
+                .zip(study.sweep.iter().zip(&coords))
+                .any(|((k, v), (a, x))| *k != a.key || v != x)
+        {
+            return Err(format!("cell {cell}: its coordinates are not the study's"));
+        }
+        summary(c, per_cell, "cell")?;
+    }
+    for c in &agg.controllers {
+        summary(c, per_cell * study.n_cells(), "controller summary")?;
+    }
+    let known = |controller: &str, cell: u64, what: &str| {
+        if names.contains(&controller) && cell < study.n_cells() {
+            Ok(())
+        } else {
+            Err(format!(
+                "{what} of `{controller}` on cell {cell}: not a controller and cell of this study"
+            ))
+        }
+    };
+    for w in &agg.worst {
+        known(&w.controller, w.cell, "a worst run")?;
+        let ok = w.sample < study.samples
+            && w.instance < study.n_instances()
+            && w.diverged_at
+                .is_none_or(|t| (0.0..=study.nominal.get(crate::study::P::DURATION)).contains(&t))
+            && w.ub.is_none_or(|u| u >= 0.0);
+        if !ok {
+            return Err(format!(
+                "worst run {} of {}: values that are not possible",
+                w.rank, w.controller
+            ));
+        }
+    }
+    for d in &agg.dists {
+        if !names.contains(&d.controller.as_str()) || d.n_values > d.n {
+            return Err(format!(
+                "the distribution of {} for `{}`: not possible",
+                d.metric, d.controller
+            ));
+        }
+    }
+    for f in &agg.filtering {
+        known(&f.controller, f.cell, "a filtering row")?;
+        if f.d.is_some_and(|x| !unit(x)) || f.p.is_some_and(|x| !unit(x)) {
+            return Err(format!(
+                "a filtering row of `{}`: a statistic outside [0, 1]",
+                f.controller
+            ));
+        }
+    }
+    for r in &agg.sensitivity {
+        known(&r.controller, r.cell, "a sensitivity row")?;
+    }
+    Ok(())
 }

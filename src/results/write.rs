@@ -344,6 +344,13 @@ pub fn atomic_dir<T>(
         .map(|s| s.to_string_lossy().to_string())
         .unwrap_or_else(|| "results".into());
     let tmp = parent.join(format!(".{base}.tmp-{}", std::process::id()));
+    // What a killed writer of this output left (the caller holds its lock): its staging
+    // folder, and the folder it was replacing once the output is in place again.
+    let mut stale = vec![format!(".{base}.tmp-")];
+    if out.exists() {
+        stale.push(format!(".{base}.old-"));
+    }
+    super::folder::remove_stale(parent, &stale);
     let result = (|| {
         if tmp.exists() {
             std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
@@ -390,6 +397,11 @@ pub fn replace_report(
     }
     let tmp = dir.join(format!(".report.tmp-{}", std::process::id()));
     let old = dir.join(format!(".charts.old-{}", std::process::id()));
+    let mut stale = vec![".report.tmp-".to_string()];
+    if dir.join("charts").is_dir() {
+        stale.push(".charts.old-".into());
+    }
+    super::folder::remove_stale(dir, &stale);
     let ctx = |p: &Path| format!("cannot write the report in {}", p.display());
     let staged = (|| -> anyhow::Result<()> {
         if tmp.exists() {
@@ -433,6 +445,41 @@ fn write_json(dir: &Path, name: &str, v: &impl Serialize) -> Result<(), WriteErr
     let mut f = create(dir, name)?;
     serde_json::to_writer_pretty(&mut f, v).map_err(|e| io(dir)(e.into()))?;
     f.flush().map_err(io(dir))
+}
+
+/// The manifest `m` of a folder staged in `tmp` with, for a Parquet table, the CRC-32 of
+/// `instances.parquet` (`instances_crc32`): the parquet crate writes no page checksums, so a
+/// damaged data page would otherwise read back as other numbers.
+fn with_checksum(
+    mut m: serde_json::Value,
+    tmp: &Path,
+    run: &RunInfo,
+) -> Result<serde_json::Value, WriteError> {
+    if run.table == Format::Parquet
+        && let Some(name) = run.table.file()
+    {
+        let p = tmp.join(name);
+        m[INSTANCES_CRC] = file_crc32(&p).map_err(io(&p))?.into();
+    }
+    Ok(m)
+}
+
+/// The manifest's key for the CRC-32 of a Parquet table.
+pub const INSTANCES_CRC: &str = "instances_crc32";
+
+/// The CRC-32 of the file at `path`, read in pieces.
+pub fn file_crc32(path: &Path) -> std::io::Result<u32> {
+    use std::io::Read;
+    let mut f = std::fs::File::open(path)?;
+    let mut h = crc32fast::Hasher::new();
+    let mut buf = vec![0u8; 1 << 16];
+    loop {
+        let n = f.read(&mut buf)?;
+        if n == 0 {
+            return Ok(h.finalize());
+        }
+        h.update(&buf[..n]);
+    }
 }
 
 fn manifest(study: &Study, run: &RunInfo) -> serde_json::Value {
@@ -625,7 +672,11 @@ pub fn write_all(
             write_sensitivity(study, &agg.sensitivity, create(tmp, SENSITIVITY)?)
                 .map_err(io(&tmp.join(SENSITIVITY)))?;
         }
-        write_json(tmp, "manifest.json", &manifest(study, run))?;
+        write_json(
+            tmp,
+            "manifest.json",
+            &with_checksum(manifest(study, run), tmp, run)?,
+        )?;
         let mut f = create(tmp, "study.toml")?;
         f.write_all(study.resolved.as_bytes()).map_err(io(tmp))?;
         f.flush().map_err(io(tmp))?;
@@ -652,7 +703,7 @@ pub fn write_shard(
         let mut m = manifest(study, run);
         m["shard"] =
             serde_json::json!({ "index": shard.0, "count": shard.1, "instances": inst.len });
-        write_json(tmp, "manifest.json", &m)?;
+        write_json(tmp, "manifest.json", &with_checksum(m, tmp, run)?)?;
         let mut f = create(tmp, "study.toml")?;
         f.write_all(study.resolved.as_bytes()).map_err(io(tmp))?;
         f.flush().map_err(io(tmp))

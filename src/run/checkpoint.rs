@@ -63,6 +63,33 @@ pub enum ChunkError {
         "{0} is where this run's checkpoint goes, but it is not a checkpoint mc-study wrote (no .mc-study marker): refusing to use or delete it; move it away or choose another --out"
     )]
     NotOurs(PathBuf),
+    #[error(
+        "{dir} is {what}, not a run's checkpoint: refusing to use or delete it, with --force or not; resume that command with its --resume, or give this run another --out"
+    )]
+    OtherKind { dir: PathBuf, what: &'static str },
+    #[error(
+        "--resume: {dir} was integrated on {recorded}, and this command opened {given}: one results folder never mixes engines (their precision differs); resume it with:\n  {command}"
+    )]
+    EngineDiffers {
+        dir: PathBuf,
+        recorded: String,
+        given: String,
+        command: String,
+    },
+    #[error(
+        "--resume: {0} does not record the engine that wrote it (an older mc-study did not); pass --force to start over"
+    )]
+    NoEngine(PathBuf),
+}
+
+/// The engine a checkpoint's `engine.txt` names, in words.
+pub fn engine_words(record: &str) -> String {
+    let mut it = record.splitn(3, ' ');
+    match (it.next(), it.next(), it.next()) {
+        (Some("cpu"), _, _) => "the CPU engine (float64)".into(),
+        (Some("gpu"), _, Some(a)) => format!("the GPU engine (float32) on {a}"),
+        _ => format!("`{record}`"),
+    }
 }
 
 /// Where the checkpoint of the run writing `out` lives: `<out>.partial`.
@@ -118,7 +145,10 @@ fn write_atomic_with(
 
 impl Partial {
     /// Opens (or, with `force` or on a fresh start, creates) the checkpoint of `out`;
-    /// `chunk` is `--chunk` if given, `default_chunk` the size to use otherwise.
+    /// `chunk` is `--chunk` if given, `default_chunk` the size to use otherwise; `engine` is
+    /// [`super::Engine::record`] of the engine this run opened, and `resume_with(record)`
+    /// the command that resumes on the engine a checkpoint records.
+    #[allow(clippy::too_many_arguments)]
     pub fn open(
         out: &Path,
         study: &Study,
@@ -126,15 +156,25 @@ impl Partial {
         force: bool,
         chunk: Option<u64>,
         default_chunk: u64,
+        engine: &str,
+        resume_with: &dyn Fn(&str) -> String,
     ) -> Result<Partial, ChunkError> {
+        use crate::results::folder::{Kind, describe, kind_of};
         let dir = partial_dir(out);
-        if dir.exists() {
+        if std::fs::symlink_metadata(&dir).is_ok() {
             // Only a checkpoint the tool wrote is resumed or replaced (`results/foo.partial`
-            // could be another study's results folder, or a user's).
-            if crate::results::folder::kind_of(&dir)
-                != Some(crate::results::folder::Kind::Checkpoint)
-            {
-                return Err(ChunkError::NotOurs(dir));
+            // could be another study's results folder, a search's saved state, or a user's).
+            match kind_of(&dir) {
+                Some(Kind::Checkpoint)
+                    if !std::fs::symlink_metadata(&dir)
+                        .is_ok_and(|m| m.file_type().is_symlink()) => {}
+                Some(k @ (Kind::SearchCheckpoint | Kind::RareCheckpoint)) => {
+                    return Err(ChunkError::OtherKind {
+                        dir,
+                        what: describe(k),
+                    });
+                }
+                _ => return Err(ChunkError::NotOurs(dir)),
             }
             if force && !resume {
                 std::fs::remove_dir_all(&dir).map_err(io(&dir))?;
@@ -158,6 +198,19 @@ impl Partial {
                         given,
                     });
                 }
+                let rec = dir.join("engine.txt");
+                let Ok(text) = std::fs::read_to_string(&rec) else {
+                    return Err(ChunkError::NoEngine(dir));
+                };
+                let was = text.trim();
+                if was != engine {
+                    return Err(ChunkError::EngineDiffers {
+                        recorded: engine_words(was),
+                        given: engine_words(engine),
+                        command: resume_with(was),
+                        dir,
+                    });
+                }
                 return Ok(Partial {
                     dir,
                     chunk: recorded,
@@ -174,6 +227,7 @@ impl Partial {
             .map_err(io(&dir))?;
         write_atomic(&dir.join("study.toml"), study.resolved.as_bytes())?;
         write_atomic(&dir.join("chunk.txt"), format!("{chunk}\n").as_bytes())?;
+        write_atomic(&dir.join("engine.txt"), format!("{engine}\n").as_bytes())?;
         Ok(Partial { dir, chunk })
     }
 

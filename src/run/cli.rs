@@ -97,7 +97,7 @@ pub enum Cmd {
         #[arg(long, default_value_t = 8.0)]
         duration: f64,
         /// Also run the GPU engine on these batch sizes (e.g. --gpu 1000,10000,100000).
-        #[arg(long, value_delimiter = ',')]
+        #[arg(long, value_delimiter = ',', value_parser = clap::value_parser!(u64).range(1..))]
         gpu: Vec<u64>,
         /// Also run this other mc-study binary's CPU benchmark in the same run (e.g. the
         /// previous release) and print the ratio of the two.
@@ -106,7 +106,7 @@ pub enum Cmd {
         /// Also time `search` and `rare` end to end on 4 cells of the scenario with these
         /// candidates per generation (chains per level: a tenth of 5 times as many runs), on
         /// the CPU engine and, with --gpu, on the GPU engine; prints runs per second.
-        #[arg(long)]
+        #[arg(long, value_parser = clap::value_parser!(u64).range(4..=1 << 20))]
         search: Option<u64>,
         #[arg(long, help = ADAPTER)]
         adapter: Option<String>,

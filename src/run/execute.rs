@@ -52,6 +52,8 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
         args.force,
         args.chunk,
         p.default_chunk,
+        &p.engine.record(),
+        &|rec| super::plan::resume_command_on(args, rec),
     )?;
     let chunks = super::checkpoint::deal(p.instances, partial.chunk);
     eprintln!(
@@ -79,6 +81,17 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
         .sum();
     let left = p.instances.len - saved_instances;
     if args.resume {
+        // Every saved chunk is read and checked now, before the rest is integrated: an
+        // edited chunk or chunk size is found before hours of work, not after.
+        use crate::analysis::stream::RunSource;
+        partial
+            .saved_runs(s, &chunks)
+            .pass(true, &mut |_, _| {})
+            .map_err(|e| {
+                anyhow::anyhow!(
+                    "--resume: the checkpoint's saved runs are not this run's ({e}); pass --force to start over"
+                )
+            })?;
         let n_saved = saved.iter().filter(|d| **d).count();
         eprintln!(
             "resuming from {}: {n_saved} of {} chunks ({} of {} runs) are saved; integrating the other {}",

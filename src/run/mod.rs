@@ -66,6 +66,15 @@ impl Engine {
             Engine::Gpu(g) => format!("the GPU engine on {}", g.adapter),
         }
     }
+    /// What a checkpoint records of the engine, since its precision is part of the results:
+    /// `cpu float64`, or `gpu float32 <adapter>` (another adapter's float32 arithmetic may
+    /// round differently).
+    pub fn record(&self) -> String {
+        match self {
+            Engine::Cpu { .. } => "cpu float64".into(),
+            Engine::Gpu(g) => format!("gpu float32 {}", g.adapter),
+        }
+    }
     /// A hardware GPU (not a software rasterizer).
     pub fn hardware_gpu(&self) -> bool {
         matches!(self, Engine::Gpu(g) if !g.software)
@@ -128,10 +137,22 @@ pub fn peak_memory_note() -> String {
     peak_memory_mib().map_or_else(String::new, |m| format!("; peak memory {m:.0} MiB"))
 }
 
-/// Cores to use for `threads` (0: all).
+/// Worker threads at most per logical CPU: beyond it a thread only waits its turn (the
+/// CPU engine is compute-bound), and rayon would start every one asked for.
+pub const THREADS_PER_CPU: usize = 4;
+
+/// Cores to use for `threads` (0: all), at most [`THREADS_PER_CPU`] per logical CPU (with a
+/// note where `--threads` asked for more).
 pub fn threads(threads: usize) -> usize {
+    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let cap = THREADS_PER_CPU * cpus;
     if threads == 0 {
-        std::thread::available_parallelism().map_or(1, |n| n.get())
+        cpus
+    } else if threads > cap {
+        eprintln!(
+            "note: --threads {threads} is more than {THREADS_PER_CPU} per logical CPU ({cpus} here): using {cap}"
+        );
+        cap
     } else {
         threads
     }

@@ -7,6 +7,7 @@ use anyhow::{Context, Result, bail};
 
 use super::{Backend, Engine};
 use crate::engine::gpu;
+use crate::report::text::shell_word;
 use crate::results::rows::Format;
 use crate::study::{self, Study};
 
@@ -287,19 +288,22 @@ pub fn open_engine(
 /// The command that resumes an interrupted run of `args` (without `--chunk`: the
 /// checkpoint records it).
 pub fn resume_command(args: &RunArgs) -> String {
-    let mut again = format!("mc-study run {} --resume", args.study.display());
+    let mut again = format!(
+        "mc-study run {} --resume",
+        shell_word(&args.study.to_string_lossy())
+    );
     again.push_str(&set_flags(&args.sets));
     if let Some(o) = args.out.as_ref() {
-        again.push_str(&format!(" --out {}", o.display()));
+        again.push_str(&format!(" --out {}", shell_word(&o.to_string_lossy())));
     }
     if let Some(sh) = args.shard.as_ref() {
-        again.push_str(&format!(" --shard {sh}"));
+        again.push_str(&format!(" --shard {}", shell_word(sh)));
     }
     if args.instances != Format::Csv {
         again.push_str(&format!(" --instances {}", args.instances.name()));
     }
     // The same engine: the chunks still to run are integrated as the saved ones were (the
-    // checkpoint does not record the engine, so it cannot refuse another).
+    // checkpoint records it and refuses another).
     again.push_str(&engine_flags(args.backend, args.adapter.as_deref()));
     // The run was replacing an earlier results folder, which is still there.
     if args.force {
@@ -308,9 +312,26 @@ pub fn resume_command(args: &RunArgs) -> String {
     again
 }
 
+/// The command that resumes `args` on the engine a checkpoint records
+/// ([`super::Engine::record`]: `cpu float64`, `gpu float32 <adapter>`).
+pub fn resume_command_on(args: &RunArgs, record: &str) -> String {
+    let mut a = args.clone();
+    let mut it = record.splitn(3, ' ');
+    if it.next() == Some("gpu") {
+        a.backend = Backend::Gpu;
+        a.adapter = it.nth(1).map(String::from);
+    } else {
+        a.backend = Backend::Cpu;
+        a.adapter = None;
+    }
+    resume_command(&a)
+}
+
 /// The `--set` flags of a printed command, each quoted for the shell.
 pub fn set_flags(sets: &[String]) -> String {
-    sets.iter().map(|x| format!(" --set '{x}'")).collect()
+    sets.iter()
+        .map(|x| format!(" --set {}", shell_word(x)))
+        .collect()
 }
 
 /// The `--backend` (unless the default `cpu`) and `--adapter` flags of a printed command.
@@ -323,7 +344,7 @@ pub fn engine_flags(backend: Backend, adapter: Option<&str>) -> String {
         c.push_str(&format!(" --backend {}", v.get_name()));
     }
     if let Some(a) = adapter {
-        c.push_str(&format!(" --adapter '{a}'"));
+        c.push_str(&format!(" --adapter {}", shell_word(a)));
     }
     c
 }

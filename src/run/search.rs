@@ -18,6 +18,7 @@ use crate::analysis::search::{self as cma, Cmaes, Score, SearchConfig};
 use crate::analysis::subset::{Subset, SusConfig};
 use crate::engine::Batch;
 use crate::model::{InstanceSpec, Metrics};
+use crate::report::text::shell_word;
 use crate::results::folder::Kind;
 use crate::results::search::{Found, Problem, RareOutcome, SearchOutcome, SearchProblem};
 use crate::study::{P, Study};
@@ -68,6 +69,13 @@ impl Command {
             Command::Rare => Kind::Rare,
         }
     }
+    /// The kind of its saved state's folder, `<out>.partial`.
+    fn checkpoint_kind(self) -> Kind {
+        match self {
+            Command::Search => Kind::SearchCheckpoint,
+            Command::Rare => Kind::RareCheckpoint,
+        }
+    }
 }
 
 /// How a command ended.
@@ -83,12 +91,15 @@ pub enum Finished {
     Interrupted,
 }
 
-/// The version of `state.json`.
-const STATE_VERSION: u32 = 1;
+/// The version of `state.json` (2: with its checksum).
+const STATE_VERSION: u32 = 2;
 
 #[derive(Serialize, Deserialize)]
 struct State<T> {
     version: u32,
+    /// CRC-32 of the state's other fields as JSON ([`State::sum`]): an edited state is
+    /// refused rather than resumed to results no run gave.
+    checksum: u32,
     command: String,
     /// The study as resolved: a resumed command must run the same one.
     resolved: String,
@@ -99,6 +110,122 @@ struct State<T> {
     wall_s: f64,
     problems: Vec<Problem>,
     body: T,
+}
+
+/// What a command keeps between rounds, checked when read back.
+trait Body: Serialize {
+    /// Why this body is not one that `cmd` on study `s` after `round` rounds could have
+    /// saved for `problems`, if it is not.
+    fn check(
+        &self,
+        cmd: Command,
+        s: &Study,
+        problems: &[Problem],
+        round: usize,
+    ) -> Result<(), String>;
+}
+
+impl<T: Serialize> State<T> {
+    /// The checksum of everything but the checksum.
+    fn sum(&self) -> Result<u32> {
+        let bytes = serde_json::to_vec(&(
+            self.version,
+            &self.command,
+            &self.resolved,
+            &self.engine,
+            self.round,
+            self.runs,
+            self.wall_s,
+            &self.problems,
+            &self.body,
+        ))?;
+        Ok(crc32fast::hash(&bytes))
+    }
+}
+
+/// `f` for each problem, with its index; the first error names the problem.
+fn each_problem(
+    s: &Study,
+    problems: &[Problem],
+    mut f: impl FnMut(usize, Problem) -> Result<(), String>,
+) -> Result<(), String> {
+    for (i, &p) in problems.iter().enumerate() {
+        f(i, p).map_err(|e| format!("the problem of {} on cell {}: {e}", p.name(s), p.cell))?;
+    }
+    Ok(())
+}
+
+impl Body for SearchBody {
+    fn check(
+        &self,
+        cmd: Command,
+        s: &Study,
+        problems: &[Problem],
+        round: usize,
+    ) -> Result<(), String> {
+        let n = problems.len();
+        if [
+            self.searches.len(),
+            self.worst.len(),
+            self.plain.len(),
+            self.plain_history.len(),
+        ]
+        .iter()
+        .any(|&l| l != n)
+        {
+            return Err(format!("it does not hold one search per problem ({n})"));
+        }
+        let set = s.search_settings();
+        let config = SearchConfig::new(set.population as usize, set.generations as usize);
+        let k = s.random.len();
+        let found_ok = |f: &Option<Found>| match f {
+            None => round == 0,
+            Some(f) => {
+                round > 0
+                    && f.values.len() == k
+                    && f.values.iter().all(|x| x.is_finite())
+                    && f.metrics.len() == crate::model::metrics::METRICS.len()
+                    && f.generation < round
+            }
+        };
+        each_problem(s, problems, |i, p| {
+            let c = &self.searches[i];
+            c.check(k, config, s.seed, stream(cmd, s, p))?;
+            if c.generation != round || self.plain_history[i].len() != round {
+                return Err(format!("generation {} in round {round}", c.generation));
+            }
+            if !found_ok(&self.worst[i]) || !found_ok(&self.plain[i]) {
+                return Err("its worst run is not one of the rounds run".into());
+            }
+            Ok(())
+        })
+    }
+}
+
+impl Body for RareBody {
+    fn check(
+        &self,
+        cmd: Command,
+        s: &Study,
+        problems: &[Problem],
+        _round: usize,
+    ) -> Result<(), String> {
+        if self.sims.len() != problems.len() {
+            return Err(format!(
+                "it does not hold one subset simulation per problem ({})",
+                problems.len()
+            ));
+        }
+        let set = s.rare_settings();
+        let config = SusConfig {
+            n: set.runs as usize,
+            p0: set.p0,
+            max_levels: set.max_levels as usize,
+        };
+        each_problem(s, problems, |i, p| {
+            self.sims[i].check(s.random.len(), config, s.seed, stream(cmd, s, p))
+        })
+    }
 }
 
 #[derive(Serialize, Deserialize)]
@@ -121,13 +248,55 @@ fn engine_tag(e: &Engine) -> &'static str {
     }
 }
 
-/// Integrates `specs` on `engine`, in batches of the size it takes.
-fn integrate(s: &Study, engine: &Engine, specs: Vec<InstanceSpec>) -> Result<Vec<Metrics>> {
+/// Integrates `specs` on `engine`, in batches of the size it takes, saying how far a round
+/// of more than one batch has come; `None` where Ctrl-C (`stop`) came between two batches.
+fn integrate(
+    s: &Study,
+    engine: &Engine,
+    specs: Vec<InstanceSpec>,
+    stop: &AtomicBool,
+) -> Result<Option<Vec<Metrics>>> {
     let mut out = Vec::with_capacity(specs.len());
+    let batches = specs.len().div_ceil(engine.batch_jobs().max(1));
     for chunk in specs.chunks(engine.batch_jobs()) {
+        if stop.load(Ordering::SeqCst) {
+            return Ok(None);
+        }
         out.extend(engine.run(&Batch::with_specs(s, chunk.to_vec())?, &|_| {})?);
+        if batches > 1 {
+            eprintln!(
+                "  {}/{} runs of the round ({:.0} %)",
+                out.len(),
+                specs.len(),
+                (100 * out.len() / specs.len().max(1)) as f64
+            );
+        }
     }
-    Ok(out)
+    Ok(Some(out))
+}
+
+/// The most memory one round of `search` or `rare` may hold: its runs' specifications,
+/// metrics and points [bytes].
+pub const ROUND_MEMORY_MAX: u64 = 2 << 30;
+
+/// Refuses a round of `runs` runs of `k` drawn keys, asked for by `key = value`, whose
+/// memory would pass [`ROUND_MEMORY_MAX`], saying what would fit.
+fn check_round_memory(path: &Path, key: &str, value: u64, runs: u64, k: usize) -> Result<()> {
+    let per_run = (std::mem::size_of::<InstanceSpec>()
+        + std::mem::size_of::<Metrics>()
+        + 4 * 8 * k.max(1)
+        + 64) as u64;
+    let bytes = runs.saturating_mul(per_run);
+    if bytes > ROUND_MEMORY_MAX {
+        let fits = (value as f64 * ROUND_MEMORY_MAX as f64 / bytes as f64).floor() as u64;
+        bail!(
+            "{}: {key} = {value} makes rounds of {runs} runs, which would hold about {:.1} GB, above the {:.0} GB one round may hold: use at most {key} = {fits} (or fewer controllers or cells)",
+            path.display(),
+            bytes as f64 / 1e9,
+            ROUND_MEMORY_MAX as f64 / 1e9,
+        );
+    }
+    Ok(())
 }
 
 /// The command that replays a run of controller `controller` on cell `cell` with the
@@ -140,14 +309,14 @@ pub fn replay_command(
     p: Problem,
     values: &[f64],
 ) -> String {
-    let mut c = format!("mc-study sim {}", args.study.display());
+    let mut c = format!("mc-study sim {}", shell_word(&args.study.to_string_lossy()));
     c.push_str(&super::plan::set_flags(&args.sets));
     // The engine that found it: the GPU engine's float32 runs differ from the CPU's (and
     // the adapter asked for, where one was: the default choice is the same each time).
     if let Engine::Gpu(_) = engine {
         c.push_str(" --backend gpu");
         if let Some(a) = &args.adapter {
-            c.push_str(&format!(" --adapter '{a}'"));
+            c.push_str(&format!(" --adapter {}", shell_word(a)));
         }
     }
     c.push_str(&format!(" --controller {}", p.name(s)));
@@ -162,10 +331,14 @@ pub fn replay_command(
 
 /// The command that resumes `args`.
 fn resume_command(cmd: Command, args: &SearchArgs) -> String {
-    let mut c = format!("mc-study {} {} --resume", cmd.name(), args.study.display());
+    let mut c = format!(
+        "mc-study {} {} --resume",
+        cmd.name(),
+        shell_word(&args.study.to_string_lossy())
+    );
     c.push_str(&super::plan::set_flags(&args.sets));
     if let Some(o) = &args.out {
-        c.push_str(&format!(" --out {}", o.display()));
+        c.push_str(&format!(" --out {}", shell_word(&o.to_string_lossy())));
     }
     c.push_str(&super::plan::engine_flags(
         args.backend,
@@ -203,9 +376,23 @@ fn setup(cmd: Command, args: &SearchArgs) -> Result<Setup> {
     crate::results::folder::check_replace(&out, args.force, &[cmd.kind()])?;
     let lock = crate::results::folder::Lock::take(&out)?;
     let partial = super::checkpoint::partial_dir(&out);
-    if !args.resume && partial.exists() {
-        crate::results::folder::check_replace(&partial, true, &[Kind::Checkpoint])?;
-        if !args.force {
+    if let Ok(meta) = std::fs::symlink_metadata(&partial) {
+        use crate::results::folder::{describe, kind_of};
+        match kind_of(&partial) {
+            Some(k) if k == cmd.checkpoint_kind() && meta.is_dir() => {}
+            Some(k) => bail!(
+                "{} is {}, not the saved state of an interrupted `mc-study {}`: refusing to use or delete it, with --force or not; resume that command with its --resume, or give this one another --out",
+                partial.display(),
+                describe(k),
+                cmd.name()
+            ),
+            None => bail!(
+                "{} is where this {}'s saved state goes, but it is not a folder mc-study wrote (no .mc-study marker): refusing to use or delete it; move it away or choose another --out",
+                partial.display(),
+                cmd.name()
+            ),
+        }
+        if !args.resume && !args.force {
             bail!(
                 "{} holds the saved state of an interrupted {}: resume it with --resume, or pass --force to start again",
                 partial.display(),
@@ -228,7 +415,11 @@ fn setup(cmd: Command, args: &SearchArgs) -> Result<Setup> {
     })
 }
 
-fn load_state<T: for<'de> Deserialize<'de>>(cmd: Command, su: &Setup) -> Result<State<T>> {
+fn load_state<T: for<'de> Deserialize<'de> + Body>(
+    cmd: Command,
+    su: &Setup,
+    problems: &[Problem],
+) -> Result<State<T>> {
     let path = su.partial.join("state.json");
     let text = std::fs::read_to_string(&path).with_context(|| {
         format!(
@@ -236,14 +427,49 @@ fn load_state<T: for<'de> Deserialize<'de>>(cmd: Command, su: &Setup) -> Result<
             path.display()
         )
     })?;
-    let st: State<T> = serde_json::from_str(&text).with_context(|| {
-        format!(
-            "{}: not a state this version of mc-study saved",
+    let restart = format!(
+        "start the {} again with --force (without --resume)",
+        cmd.name()
+    );
+    // The version and command first, so that another command's or version's state is
+    // named as such rather than by the field it lacks.
+    #[derive(Deserialize)]
+    struct Head {
+        version: Option<u32>,
+        command: Option<String>,
+    }
+    let head: Head = serde_json::from_str(&text).map_err(|e| {
+        anyhow::anyhow!(
+            "{}: not a saved state mc-study can read ({e}); {restart}",
             path.display()
         )
     })?;
-    if st.version != STATE_VERSION || st.command != cmd.name() {
-        bail!("{}: saved by another version or command", path.display());
+    if let Some(c) = head.command.as_deref().filter(|&c| c != cmd.name()) {
+        bail!(
+            "--resume: {} is the saved state of an interrupted `mc-study {c}`, not of `mc-study {}`: resume it with `mc-study {c} … --resume`, or give this command another --out",
+            path.display(),
+            cmd.name()
+        );
+    }
+    if head.version != Some(STATE_VERSION) {
+        bail!(
+            "--resume: {} was saved by another version of mc-study (state format {}, this one reads {STATE_VERSION}); {restart}",
+            path.display(),
+            head.version
+                .map_or("unknown".to_string(), |v| v.to_string())
+        );
+    }
+    let st: State<T> = serde_json::from_str(&text).map_err(|e| {
+        anyhow::anyhow!(
+            "{}: not a state this version of mc-study saved ({e}); {restart}",
+            path.display()
+        )
+    })?;
+    if st.checksum != st.sum()? {
+        bail!(
+            "--resume: {} was changed after mc-study saved it (its checksum does not match its contents); {restart}",
+            path.display()
+        );
     }
     if st.resolved != su.study.resolved {
         bail!(
@@ -258,16 +484,31 @@ fn load_state<T: for<'de> Deserialize<'de>>(cmd: Command, su: &Setup) -> Result<
             st.engine
         );
     }
+    let why = if st.problems != problems {
+        Some("its problems are not this study's controllers × cells".to_string())
+    } else {
+        st.body.check(cmd, &su.study, problems, st.round).err()
+    };
+    if let Some(why) = why {
+        bail!(
+            "--resume: {} is not a state of this study: {why}; {restart}",
+            path.display()
+        );
+    }
     Ok(st)
 }
 
-fn save_state<T: Serialize>(partial: &Path, st: &State<T>) -> Result<()> {
+fn save_state<T: Serialize>(cmd: Command, partial: &Path, st: &mut State<T>) -> Result<()> {
     if !partial.exists() {
         std::fs::create_dir_all(partial)
             .with_context(|| format!("cannot create {}", partial.display()))?;
-        crate::results::folder::mark(partial, Kind::Checkpoint)?;
     }
+    // Marked as this command's (again: a state saved by an older mc-study was marked as a
+    // run's checkpoint).
+    crate::results::folder::mark(partial, cmd.checkpoint_kind())
+        .with_context(|| format!("cannot write {}", partial.display()))?;
     let tmp = partial.join("state.json.tmp");
+    st.checksum = st.sum()?;
     std::fs::write(&tmp, serde_json::to_vec(st)?)
         .with_context(|| format!("cannot write {}", tmp.display()))?;
     std::fs::rename(&tmp, partial.join("state.json"))
@@ -275,19 +516,38 @@ fn save_state<T: Serialize>(partial: &Path, st: &State<T>) -> Result<()> {
     Ok(())
 }
 
+/// Recomputes the checksum of the saved state at `path` in place: for tests of the checks
+/// behind it (an edit that keeps the format and matches the checksum must still be found).
+pub fn reseal_state(path: &Path) -> Result<()> {
+    fn reseal<T: Serialize + for<'de> Deserialize<'de>>(text: &str) -> Result<Vec<u8>> {
+        let mut st: State<T> = serde_json::from_str(text)?;
+        st.checksum = st.sum()?;
+        Ok(serde_json::to_vec(&st)?)
+    }
+    let text = std::fs::read_to_string(path)?;
+    let bytes = if text.contains("\"command\":\"rare\"") {
+        reseal::<RareBody>(&text)?
+    } else {
+        reseal::<SearchBody>(&text)?
+    };
+    std::fs::write(path, bytes)?;
+    Ok(())
+}
+
 /// The state `su` starts from: the saved one with `--resume` (checked against this
 /// study and engine), else a new one of `problems` around `body`.
-fn begin<T: for<'de> Deserialize<'de>>(
+fn begin<T: for<'de> Deserialize<'de> + Body>(
     cmd: Command,
     su: &Setup,
     problems: &[Problem],
     body: impl FnOnce() -> T,
 ) -> Result<State<T>> {
     if su.resume {
-        return load_state(cmd, su);
+        return load_state(cmd, su, problems);
     }
     Ok(State {
         version: STATE_VERSION,
+        checksum: 0,
         command: cmd.name().into(),
         resolved: su.study.resolved.clone(),
         engine: engine_tag(&su.engine).into(),
@@ -300,14 +560,14 @@ fn begin<T: for<'de> Deserialize<'de>>(
 }
 
 /// Stopped between rounds (Ctrl-C): saves the state and says how to resume.
-fn interrupt<T: Serialize>(
+fn interrupt<T: Serialize + Body>(
     cmd: Command,
     args: &SearchArgs,
     su: &Setup,
-    st: &State<T>,
+    st: &mut State<T>,
     round: &str,
 ) -> Result<Finished> {
-    save_state(&su.partial, st)?;
+    save_state(cmd, &su.partial, st)?;
     eprintln!(
         "stopped after {round} {}; resume with:\n  {}",
         st.round,
@@ -372,6 +632,13 @@ pub fn search(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
     };
     let pop = config.population;
     let runs_per_round = 2 * pop * problems.len();
+    check_round_memory(
+        &args.study,
+        "search.population",
+        pop as u64,
+        runs_per_round as u64,
+        k,
+    )?;
     eprintln!(
         "searching {}: {} controllers × {} cells = {} searches, {} generations of {} candidates, and plain sampling as many runs: {} runs of {} steps on {}",
         s.name,
@@ -386,7 +653,7 @@ pub fn search(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
     );
     while st.round < config.generations {
         if stop.load(Ordering::SeqCst) {
-            return interrupt(cmd, args, &su, &st, "generation");
+            return interrupt(cmd, args, &su, &mut st, "generation");
         }
         let t0 = Instant::now();
         let g = st.round;
@@ -410,7 +677,11 @@ pub fn search(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
             }
         }
         let n_specs = specs.len() as u64;
-        let m = integrate(s, &su.engine, specs)?;
+        // Stopped within the round: the state is still the last round's (asking changes
+        // nothing).
+        let Some(m) = integrate(s, &su.engine, specs, stop)? else {
+            return interrupt(cmd, args, &su, &mut st, "generation");
+        };
         let (searched, plain) = m.split_at(pop * problems.len());
         for i in 0..problems.len() {
             let ms = &searched[i * pop..(i + 1) * pop];
@@ -458,7 +729,7 @@ pub fn search(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
             rate,
             problems.len()
         );
-        save_state(&su.partial, &st)?;
+        save_state(cmd, &su.partial, &mut st)?;
     }
     let out = SearchOutcome {
         problems: problems
@@ -557,6 +828,13 @@ pub fn rare(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
     config.check().map_err(anyhow::Error::msg)?;
     let problems = Problem::all(s);
     let k = s.random.len();
+    check_round_memory(
+        &args.study,
+        "rare.runs",
+        set.runs,
+        set.runs.saturating_mul(problems.len() as u64),
+        k,
+    )?;
     let mut st = begin(cmd, &su, &problems, || RareBody {
         sims: problems
             .iter()
@@ -578,9 +856,11 @@ pub fn rare(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
     );
     while st.body.sims.iter().any(|x| !x.done()) {
         if stop.load(Ordering::SeqCst) {
-            return interrupt(cmd, args, &su, &st, "round");
+            return interrupt(cmd, args, &su, &mut st, "round");
         }
         let t0 = Instant::now();
+        // Asking moves the simulations on: kept to go back to if stopped within the round.
+        let before = st.body.sims.clone();
         let asks: Vec<Vec<Vec<f64>>> = st.body.sims.iter_mut().map(|x| x.ask()).collect();
         let mut specs = Vec::new();
         for (p, pts) in problems.iter().zip(&asks) {
@@ -596,7 +876,10 @@ pub fn rare(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
             }
         }
         let n_specs = specs.len() as u64;
-        let m = integrate(s, &su.engine, specs)?;
+        let Some(m) = integrate(s, &su.engine, specs, stop)? else {
+            st.body.sims = before;
+            return interrupt(cmd, args, &su, &mut st, "round");
+        };
         let mut at = 0;
         for (sim, pts) in st.body.sims.iter_mut().zip(&asks) {
             let g: Vec<f64> = m[at..at + pts.len()]
@@ -617,7 +900,7 @@ pub fn rare(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
             rate,
             problems.len()
         );
-        save_state(&su.partial, &st)?;
+        save_state(cmd, &su.partial, &mut st)?;
     }
     let out = RareOutcome {
         problems: problems

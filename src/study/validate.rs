@@ -502,6 +502,13 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
 
     let reference = reference(doc)?;
     let (sweep, random) = sweep_random(doc)?;
+    // The key that sets a [sensitivity] study's samples (its design's), for the errors
+    // about them below.
+    let design_key = match (base, replicates) {
+        (Some(_), _) => Some("sensitivity.base"),
+        (None, Some(_)) => Some("sensitivity.replicates"),
+        (None, None) => None,
+    };
     let sensitivity = match (base, replicates) {
         (None, None) => None,
         (b, r) => {
@@ -555,7 +562,7 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
             "lower samples (for more runs, sweep more cells)"
         };
         return Err(item_or_file(
-            "study.samples",
+            design_key.unwrap_or("study.samples"),
             &format!(
                 "each cell has {} runs (samples × controllers); at most {MAX_CELL_RUNS} fit in one cell, which is held in memory while it is summarised: {hint}",
                 cell_runs.map_or("more than 2^64".to_string(), |n| n.to_string())
@@ -570,7 +577,7 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
         .and_then(|n| n.checked_mul(controllers.len() as u64));
     if runs.is_none_or(|n| n > MAX_RUNS) {
         return Err(item_or_file(
-            "study.samples",
+            design_key.unwrap_or("study.samples"),
             &format!(
                 "the study has {} runs (cells × samples × controllers); at most {MAX_RUNS} (2^40) fit in one run: lower samples or the sweep",
                 runs.map_or("more than 2^64".to_string(), |n| n.to_string())

@@ -85,17 +85,17 @@ fn browser(profile: &Path) -> Command {
 }
 
 /// What loading a page showed.
-struct Loaded {
-    dom: String,
-    console: Vec<String>,
-    requests: Vec<String>,
+pub(crate) struct Loaded {
+    pub(crate) dom: String,
+    pub(crate) console: Vec<String>,
+    pub(crate) requests: Vec<String>,
 }
 
 fn url(page: &Path) -> String {
     format!("file://{}", page.canonicalize().unwrap().display())
 }
 
-fn load(page: &Path, work: &Path) -> Loaded {
+pub(crate) fn load(page: &Path, work: &Path) -> Loaded {
     let net = work.join("net.json");
     let (dom, err) = run_browser(
         || {

@@ -7,6 +7,7 @@ mod determinism;
 mod engine_checks;
 mod fuzz_checks;
 mod gpu_checks;
+mod hardening_checks;
 mod hostile_checks;
 mod inert_checks;
 mod layering;

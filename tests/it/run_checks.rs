@@ -169,7 +169,7 @@ fn a_stop_request_ends_after_a_chunk_and_the_resume_completes_identically() {
         o => panic!("{o:?}"),
     };
     assert_eq!(resume, resume_command(&b));
-    assert!(resume.contains("--resume") && resume.contains("--set 'study.samples=6'"));
+    assert!(resume.contains("--resume") && resume.contains("--set study.samples=6"));
     assert!(
         !resume.contains("--backend"),
         "the default engine: {resume}"
@@ -182,7 +182,7 @@ fn a_stop_request_ends_after_a_chunk_and_the_resume_completes_identically() {
     let again = resume_command(&g);
     assert!(
         again.contains(" --backend gpu")
-            && again.contains(" --adapter 'llvmpipe'")
+            && again.contains(" --adapter llvmpipe")
             && again.contains(" --instances parquet"),
         "{again}"
     );

@@ -235,7 +235,7 @@ fn streamed_order_statistics_equal_a_full_sort() {
         while s.needs_pass() {
             // Later passes may come in any order.
             xs.iter().rev().for_each(|&x| s.offer(x));
-            s.end_pass();
+            s.end_pass().expect("the same values");
             passes += 1;
             assert!(passes <= 8, "{name}: too many passes");
         }

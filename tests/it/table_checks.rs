@@ -402,6 +402,12 @@ fn shards_merge_identically_into_any_form_and_bad_tables_are_refused() {
         w.push(&csv::StringRecord::from(r.clone())).unwrap();
     }
     w.finish().unwrap();
+    // Its manifest's checksum is the old table's (that alone refuses it); without one, as
+    // an older mc-study wrote it, the reader's own count of rows does.
+    let mpath = t.join("manifest.json");
+    let mut m: serde_json::Value = serde_json::from_slice(&std::fs::read(&mpath).unwrap()).unwrap();
+    m.as_object_mut().unwrap().remove("instances_crc32");
+    std::fs::write(&mpath, serde_json::to_vec(&m).unwrap()).unwrap();
     let out = dir.path().join("m_bad");
     let e = fails(&[
         "merge",
@@ -425,6 +431,14 @@ fn shards_merge_identically_into_any_form_and_bad_tables_are_refused() {
     let mixed = dir.path().join("mixed");
     copy_dir(&full[1], &mixed);
     std::fs::copy(o.join("instances.parquet"), mixed.join("instances.parquet")).unwrap();
+    // Its checksum (the other run's) is not this manifest's: carried over with the table,
+    // the columns refuse it all the same.
+    let mpath = mixed.join("manifest.json");
+    let mut m: serde_json::Value = serde_json::from_slice(&std::fs::read(&mpath).unwrap()).unwrap();
+    let om: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(o.join("manifest.json")).unwrap()).unwrap();
+    m["instances_crc32"] = om["instances_crc32"].clone();
+    std::fs::write(&mpath, serde_json::to_vec(&m).unwrap()).unwrap();
     let e = fails(&["report", mixed.to_str().unwrap()]);
     assert!(
         e.contains("instances.parquet") && e.contains("does not match study.toml"),

@@ -262,6 +262,7 @@ fn tampered_results_folders_shards_and_checkpoints_never_panic_hang_or_change_in
                 std::fs::write(partial.join(".mc-study"), "mc-study checkpoint\n").unwrap();
                 std::fs::copy(base.join("study.toml"), partial.join("study.toml")).unwrap();
                 std::fs::write(partial.join("chunk.txt"), "2\n").unwrap();
+                std::fs::write(partial.join("engine.txt"), "cpu float64\n").unwrap();
                 // Chunk 0 of 4 instances in chunks of 2 holds instances 0 and 2.
                 let lines: Vec<&str> = full.lines().collect();
                 let mut chunk = format!("{}\n", lines[0]);

@@ -1,0 +1,788 @@
+//! What a hostile or careless user can do to the newer commands (search, rare, Parquet
+//! tables, `--instances none`, report.html) and the folders they share: a study's text and
+//! file name are text in the report (checked in a real browser), locks and checkpoints are
+//! never another's, and every saved file read back (state.json, aggregates.json,
+//! instances.parquet, a checkpoint) is refused with a clear error when it is not what the
+//! tool wrote: never a panic, never a hang, never other numbers.
+
+use std::path::Path;
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use crate::common::{bin, stderr, write};
+
+/// A tiny study with a drawn key (search and rare need one).
+const TINY: &str = "[study]\nname = \"tiny\"\nsamples = 3\nseed = 4\ncontrollers = [\"adrc_predictor\"]\n[sim]\nduration = 0.2\nwindow = 0.1\n[random]\n\"plant.m2\" = { dist = \"uniform\", min = 0.5, max = 0.7 }\n[search]\npopulation = 6\ngenerations = 3\n[rare]\nruns = 40\nmax_levels = 2\n";
+
+/// Runs `cmd` for at most `secs` seconds (killed after, and the test fails: a hang).
+fn within(mut cmd: Command, secs: u64) -> Output {
+    let mut child = cmd
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the binary runs");
+    let t0 = Instant::now();
+    loop {
+        if child.try_wait().unwrap().is_some() {
+            return child.wait_with_output().unwrap();
+        }
+        if t0.elapsed() > Duration::from_secs(secs) {
+            let _ = child.kill();
+            let o = child.wait_with_output().unwrap();
+            panic!(
+                "{cmd:?} hung (killed after {secs} s): {}",
+                String::from_utf8_lossy(&o.stderr)
+            );
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+fn mc(args: &[&str]) -> Command {
+    let mut c = bin();
+    c.args(args);
+    c
+}
+
+/// A clear error: exit 2, `error:` first, no panic or backtrace.
+fn assert_clear_error(o: &Output, what: &str) -> String {
+    let e = stderr(o);
+    assert_eq!(o.status.code(), Some(2), "{what}: not a clear error: {e}");
+    assert!(
+        e.contains("error: ") && !e.contains("panicked") && !e.contains("RUST_BACKTRACE"),
+        "{what}: {e}"
+    );
+    e
+}
+
+/// Never a panic (exit 101) or a signal: success or a clear error.
+fn assert_no_panic(o: &Output, what: &str) {
+    let e = stderr(o);
+    assert!(
+        o.status.success() || o.status.code() == Some(2),
+        "{what}: exit {:?}: {e}",
+        o.status.code()
+    );
+    assert!(!e.contains("panicked"), "{what}: {e}");
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// Copies the files of folder `from` into a new folder `to`.
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let dest = to.join(e.file_name());
+        if e.file_type().unwrap().is_dir() {
+            copy_dir(&e.path(), &dest);
+        } else {
+            std::fs::copy(e.path(), dest).unwrap();
+        }
+    }
+}
+
+/// A small deterministic generator for the mutations.
+struct Rand(u64);
+impl Rand {
+    fn below(&mut self, n: usize) -> usize {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((self.0 >> 33) as usize) % n.max(1)
+    }
+}
+
+/// A random mutation of a text file's bytes: a byte changed, a digit changed, a span
+/// deleted, the file cut short, or a span repeated.
+fn mutate(text: &[u8], r: &mut Rand) -> Vec<u8> {
+    let mut t = text.to_vec();
+    let at = r.below(t.len());
+    match r.below(5) {
+        0 => t[at] = t[at].wrapping_add(1 + r.below(200) as u8),
+        1 => {
+            let digits: Vec<usize> = (0..t.len()).filter(|&i| t[i].is_ascii_digit()).collect();
+            if !digits.is_empty() {
+                let i = digits[r.below(digits.len())];
+                t[i] = b'0' + ((t[i] - b'0' + 1 + r.below(8) as u8) % 10);
+            }
+        }
+        2 => {
+            let end = (at + 1 + r.below(40)).min(t.len());
+            t.drain(at..end);
+        }
+        3 => t.truncate(at),
+        _ => {
+            let end = (at + 1 + r.below(40)).min(t.len());
+            let span = t[at..end].to_vec();
+            t.splice(at..at, span);
+        }
+    }
+    t
+}
+
+/// A study's description and file name that would be markup and script if they were not
+/// escaped: the report and its page show them as text, the page runs none of it and
+/// requests nothing (checked in Chromium), and inlines no file but the tool's charts.
+#[test]
+fn hostile_descriptions_and_file_names_are_text_in_the_report_and_the_page() {
+    let dir = tempfile::tempdir().unwrap();
+    // A readable SVG outside the folder, which the page must not inline.
+    std::fs::write(
+        dir.path().join("outside.svg"),
+        "<svg xmlns=\"http://www.w3.org/2000/svg\"><script>document.title='FROM-OUTSIDE'</script><text>OUTSIDE-SVG</text></svg>",
+    )
+    .unwrap();
+    let outside = dir.path().join("outside.png");
+    let description = format!(
+        "<script>document.title='INJECTED'</script>\n<img src=x onerror=\"document.title='INJECTED'\">\n<img src=\"http://127.0.0.1:9/leak.png\">\n![only an image]({})\n\n![missing](missing.png)\n\n[click](javascript:alert(1)) <http://127.0.0.1:9/autolink>\n\n# not a heading | not | a table\n    not code\n<iframe src=\"http://127.0.0.1:9/\"></iframe>",
+        outside.display()
+    );
+    let text = TINY.replace(
+        "name = \"tiny\"",
+        &format!("name = \"tiny\"\ndescription = '''{description}'''"),
+    );
+    let name = "<img src=x onerror=document.title='INJ2'> $(touch pwned) |x|.toml";
+    let study = write(dir.path(), name, &text);
+    let out = dir.path().join("r");
+    let o = within(mc(&["run", s(&study), "--out", s(&out)]), 120);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    for raw in [
+        "<script>",
+        "<img",
+        "<iframe",
+        "](javascript:",
+        "\n# not a heading",
+    ] {
+        // Only escaped: its first punctuation character after a backslash.
+        let unescaped = md.match_indices(raw).any(|(i, _)| {
+            let at = if raw.starts_with('\n') { i + 1 } else { i };
+            !md[..at].ends_with('\\')
+        });
+        assert!(!unescaped, "report.md holds `{raw}` as markup:\n{md}");
+    }
+    assert!(md.contains("\\<script\\>"), "{md}");
+    let work = tempfile::tempdir().unwrap();
+    let l = crate::browser_checks::load(&out.join("report.html"), work.path());
+    assert!(l.requests.is_empty(), "requests: {:?}", l.requests);
+    assert!(l.console.is_empty(), "console: {:?}", l.console);
+    let dom = &l.dom;
+    assert!(
+        dom.contains("<title>mc-study report: tiny</title>"),
+        "a script changed the title"
+    );
+    assert_eq!(
+        dom.matches("<script").count(),
+        1,
+        "only the page's own script"
+    );
+    for bad in [
+        "<img",
+        "<iframe",
+        "href=\"javascript:",
+        "href=\"http",
+        "OUTSIDE-SVG",
+        "FROM-OUTSIDE",
+    ] {
+        assert!(!dom.contains(bad), "the page holds `{bad}`");
+    }
+    // The words are there, as text.
+    for shown in [
+        "&lt;script&gt;document.title='INJECTED'&lt;/script&gt;",
+        "&lt;img src=x onerror=document.title='INJ2'&gt; $(touch pwned) |x|.toml",
+        "# not a heading | not | a table",
+    ] {
+        assert!(
+            dom.contains(shown),
+            "the page does not show `{shown}` as text"
+        );
+    }
+    // The report can be drawn again, and says so where a chart of its own is missing.
+    std::fs::remove_file(out.join("charts/ub_ecdf.svg")).ok();
+    let o = within(mc(&["report", s(&out)]), 120);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(!dir.path().join("pwned").exists());
+}
+
+/// A printed command (`mc-study sim …`, a resume) quotes every word a user wrote, so that a
+/// shell given it runs that command with those words and nothing else.
+#[test]
+fn printed_commands_quote_what_a_user_wrote_for_the_shell() {
+    use mc_study::report::text::shell_word;
+    let dir = tempfile::tempdir().unwrap();
+    for word in [
+        "plain/path.toml",
+        "with space.toml",
+        "it's.toml",
+        "$(touch pwned)",
+        "`touch pwned`",
+        "a;touch pwned",
+        "x'\"'\"'y",
+        "--set=plant.m2=0.6",
+        "",
+        "*",
+        "~",
+        "new\nline",
+    ] {
+        let o = Command::new("sh")
+            .current_dir(dir.path())
+            .arg("-c")
+            .arg(format!("printf '%s' {}", shell_word(word)))
+            .output()
+            .unwrap();
+        assert_eq!(String::from_utf8_lossy(&o.stdout), word, "{word:?}");
+    }
+    assert!(!dir.path().join("pwned").exists());
+}
+
+/// The lock file is never followed or truncated: a link there, a user's file or a FIFO is
+/// refused and left as it was; a dead process's lock (a PID) is taken over.
+#[test]
+fn a_lock_path_that_is_not_a_lock_file_is_refused_and_left_alone() {
+    let dir = tempfile::tempdir().unwrap();
+    let study = write(dir.path(), "t.toml", TINY);
+    let out = dir.path().join("r");
+    let lock = dir.path().join(".r.lock");
+    let victim = write(dir.path(), "victim.txt", "precious\n");
+    std::os::unix::fs::symlink(&victim, &lock).unwrap();
+    let e = assert_clear_error(
+        &within(mc(&["run", s(&study), "--out", s(&out)]), 60),
+        "a lock that is a link",
+    );
+    assert!(e.contains("not a lock file"), "{e}");
+    assert_eq!(std::fs::read_to_string(&victim).unwrap(), "precious\n");
+    assert!(
+        std::fs::symlink_metadata(&lock)
+            .unwrap()
+            .file_type()
+            .is_symlink()
+    );
+    std::fs::remove_file(&lock).unwrap();
+    // A user's own file of that name.
+    std::fs::write(&lock, "my notes\n").unwrap();
+    for cmd in ["run", "search", "rare"] {
+        let e = assert_clear_error(
+            &within(mc(&[cmd, s(&study), "--out", s(&out)]), 60),
+            "a lock that is a user's file",
+        );
+        assert!(e.contains("not a lock file"), "{cmd}: {e}");
+        assert_eq!(std::fs::read_to_string(&lock).unwrap(), "my notes\n");
+    }
+    std::fs::remove_file(&lock).unwrap();
+    // A FIFO: refused at once, not waited on.
+    let c = std::ffi::CString::new(lock.to_str().unwrap()).unwrap();
+    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o644) }, 0);
+    let e = assert_clear_error(
+        &within(mc(&["run", s(&study), "--out", s(&out)]), 60),
+        "a lock that is a FIFO",
+    );
+    assert!(e.contains("not a lock file"), "{e}");
+    std::fs::remove_file(&lock).unwrap();
+    // A dead process's lock.
+    std::fs::write(&lock, "4194999").unwrap();
+    let o = within(mc(&["run", s(&study), "--out", s(&out)]), 60);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(!lock.exists());
+}
+
+/// `<out>.partial` of one command is never used or deleted by another, `--force` or not,
+/// and the message names what it is.
+#[test]
+fn run_search_and_rare_refuse_each_others_saved_state() {
+    use mc_study::results::folder::{Kind, mark};
+    let dir = tempfile::tempdir().unwrap();
+    let study = write(dir.path(), "t.toml", TINY);
+    let out = dir.path().join("x");
+    let partial = dir.path().join("x.partial");
+    let listing = |p: &Path| {
+        let mut v: Vec<(String, Vec<u8>)> = std::fs::read_dir(p)
+            .unwrap()
+            .map(|e| {
+                let e = e.unwrap();
+                (
+                    e.file_name().to_string_lossy().to_string(),
+                    std::fs::read(e.path()).unwrap(),
+                )
+            })
+            .collect();
+        v.sort();
+        v
+    };
+    // A search's saved state (as an interrupted search leaves it).
+    std::fs::create_dir(&partial).unwrap();
+    mark(&partial, Kind::SearchCheckpoint).unwrap();
+    std::fs::write(
+        partial.join("state.json"),
+        "{\"version\":2,\"command\":\"search\"}",
+    )
+    .unwrap();
+    let before = listing(&partial);
+    for args in [
+        vec!["run", s(&study), "--out", s(&out), "--force"],
+        vec!["run", s(&study), "--out", s(&out), "--resume"],
+        vec!["rare", s(&study), "--out", s(&out), "--force"],
+        vec!["rare", s(&study), "--out", s(&out), "--resume"],
+    ] {
+        let e = assert_clear_error(&within(mc(&args), 60), &args.join(" "));
+        assert!(
+            e.contains("interrupted `mc-study search`") && e.contains("refusing"),
+            "{args:?}: {e}"
+        );
+        assert_eq!(
+            listing(&partial),
+            before,
+            "{args:?} changed the search's state"
+        );
+    }
+    // An older mc-study's search state, marked as a run's checkpoint.
+    mark(&partial, Kind::Checkpoint).unwrap();
+    let e = assert_clear_error(
+        &within(mc(&["run", s(&study), "--out", s(&out), "--force"]), 60),
+        "a legacy search state",
+    );
+    assert!(e.contains("interrupted `mc-study search`"), "{e}");
+    std::fs::remove_dir_all(&partial).unwrap();
+    // A run's checkpoint, which search and rare must leave alone.
+    let st = mc_study::study::validate::load(&study, &[]).unwrap();
+    mc_study::run::checkpoint::Partial::open(
+        &out,
+        &st,
+        false,
+        false,
+        Some(1),
+        1,
+        "cpu float64",
+        &|_| String::new(),
+    )
+    .unwrap();
+    let before = listing(&partial);
+    for args in [
+        vec!["search", s(&study), "--out", s(&out), "--force"],
+        vec!["search", s(&study), "--out", s(&out), "--resume"],
+        vec!["rare", s(&study), "--out", s(&out), "--force"],
+    ] {
+        let e = assert_clear_error(&within(mc(&args), 60), &args.join(" "));
+        assert!(
+            e.contains("a run's checkpoint") && e.contains("refusing"),
+            "{args:?}: {e}"
+        );
+        assert_eq!(
+            listing(&partial),
+            before,
+            "{args:?} changed the run's checkpoint"
+        );
+    }
+}
+
+/// A run's checkpoint records its engine: resuming it on another is refused with the
+/// command that resumes it on its own, and one that records none is refused too.
+#[test]
+fn a_run_checkpoint_is_resumed_only_on_its_own_engine() {
+    let dir = tempfile::tempdir().unwrap();
+    let study = write(dir.path(), "t.toml", TINY);
+    let out = dir.path().join("x");
+    let st = mc_study::study::validate::load(&study, &[]).unwrap();
+    let gpu = "gpu float32 llvmpipe (LLVM 15.0.7, 256 bits)";
+    let p =
+        mc_study::run::checkpoint::Partial::open(&out, &st, false, false, Some(1), 1, gpu, &|_| {
+            String::new()
+        })
+        .unwrap();
+    let e = assert_clear_error(
+        &within(mc(&["run", s(&study), "--out", s(&out), "--resume"]), 60),
+        "a GPU checkpoint resumed on the CPU",
+    );
+    assert!(
+        e.contains("never mixes engines")
+            && e.contains("--backend gpu --adapter 'llvmpipe (LLVM 15.0.7, 256 bits)'"),
+        "{e}"
+    );
+    std::fs::remove_file(p.dir.join("engine.txt")).unwrap();
+    let e = assert_clear_error(
+        &within(mc(&["run", s(&study), "--out", s(&out), "--resume"]), 60),
+        "a checkpoint without its engine",
+    );
+    assert!(e.contains("does not record the engine"), "{e}");
+    // On its own engine it resumes.
+    std::fs::write(p.dir.join("engine.txt"), "cpu float64\n").unwrap();
+    let o = within(mc(&["run", s(&study), "--out", s(&out), "--resume"]), 60);
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+/// Interrupts `search` or `rare` (library call) once its first state is saved, leaving
+/// `<out>.partial`; and runs it whole to `<whole>`.
+fn interrupted(cmd: &str, study: &Path, out: &Path, whole: &Path) {
+    use mc_study::run::search::{self as c, Finished, SearchArgs};
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let f: fn(&SearchArgs, &AtomicBool) -> anyhow::Result<Finished> =
+        if cmd == "search" { c::search } else { c::rare };
+    let args = |o: &Path| SearchArgs {
+        study: study.to_path_buf(),
+        out: Some(o.to_path_buf()),
+        backend: mc_study::run::Backend::Cpu,
+        adapter: None,
+        threads: 1,
+        sets: Vec::new(),
+        force: false,
+        resume: false,
+    };
+    f(&args(whole), &AtomicBool::new(false)).unwrap();
+    let stop = AtomicBool::new(false);
+    let state = mc_study::run::checkpoint::partial_dir(out).join("state.json");
+    std::thread::scope(|sc| {
+        sc.spawn(|| {
+            while !state.exists() {
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            stop.store(true, Ordering::SeqCst);
+        });
+        assert!(matches!(
+            f(&args(out), &stop).unwrap(),
+            Finished::Interrupted
+        ));
+    });
+}
+
+fn same_files(a: &Path, b: &Path, files: &[&str]) -> bool {
+    files
+        .iter()
+        .all(|f| std::fs::read(a.join(f)).ok() == std::fs::read(b.join(f)).ok())
+}
+
+/// Edits of a saved search or rare state, by hand (each known to have panicked or run
+/// without end before) with the checksum made to match, and at random: each resume gives
+/// a clear error within a deadline, or (an edit that changes nothing the state means) the
+/// results of the uninterrupted command.
+#[test]
+fn tampered_search_and_rare_state_is_refused_never_panics_or_hangs() {
+    let dir = tempfile::tempdir().unwrap();
+    let study = write(dir.path(), "t.toml", TINY);
+    type Edit = (&'static str, fn(&mut serde_json::Value));
+    let search_edits: [Edit; 8] = [
+        ("fewer searches", |v| {
+            v["body"]["searches"].as_array_mut().unwrap().pop();
+        }),
+        ("a population of 3", |v| {
+            v["body"]["searches"][0]["config"]["population"] = 3.into()
+        }),
+        ("a short mean", |v| {
+            v["body"]["searches"][0]["mean"]
+                .as_array_mut()
+                .unwrap()
+                .pop();
+        }),
+        ("a long covariance", |v| {
+            v["body"]["searches"][0]["cov"]
+                .as_array_mut()
+                .unwrap()
+                .push(0.5.into());
+        }),
+        ("a negative step", |v| {
+            v["body"]["searches"][0]["sigma"] = (-1.0).into()
+        }),
+        ("a later generation", |v| {
+            v["body"]["searches"][0]["generation"] = 99.into()
+        }),
+        ("fewer problems", |v| {
+            v["problems"].as_array_mut().unwrap().pop();
+        }),
+        ("a later round", |v| {
+            v["round"] = (v["round"].as_u64().unwrap() + 1).into()
+        }),
+    ];
+    let rare_edits: [Edit; 6] = [
+        ("fewer simulations", |v| {
+            v["body"]["sims"].as_array_mut().unwrap().clear();
+        }),
+        ("p0 = 1", |v| {
+            v["body"]["sims"][0]["config"]["p0"] = 1.0.into()
+        }),
+        ("p0 = 0", |v| {
+            v["body"]["sims"][0]["config"]["p0"] = 0.0.into()
+        }),
+        ("a million levels", |v| {
+            v["body"]["sims"][0]["config"]["max_levels"] = 1_000_000.into()
+        }),
+        ("another dimension", |v| {
+            v["body"]["sims"][0]["k"] = 7.into()
+        }),
+        ("more runs per level", |v| {
+            v["body"]["sims"][0]["config"]["n"] = 999_999.into()
+        }),
+    ];
+    let mut r = Rand(31);
+    for (cmd, edits, files) in [
+        (
+            "search",
+            &search_edits[..],
+            &["worst.csv", "generations.csv"][..],
+        ),
+        ("rare", &rare_edits[..], &["rare.csv", "levels.csv"][..]),
+    ] {
+        let out = dir.path().join(format!("{cmd}-cut"));
+        let whole = dir.path().join(format!("{cmd}-whole"));
+        interrupted(cmd, &study, &out, &whole);
+        let partial = mc_study::run::checkpoint::partial_dir(&out);
+        let text = std::fs::read(partial.join("state.json")).unwrap();
+        let resume = |state: &[u8], k: usize, what: &str| -> Output {
+            let o = dir.path().join(format!("{cmd}-m{k}"));
+            let p = mc_study::run::checkpoint::partial_dir(&o);
+            copy_dir(&partial, &p);
+            std::fs::write(p.join("state.json"), state).unwrap();
+            let res = within(
+                mc(&[cmd, s(&study), "--out", s(&o), "--resume", "--threads", "1"]),
+                60,
+            );
+            if res.status.success() {
+                assert!(
+                    same_files(&o, &whole, files),
+                    "{cmd}, {what}: other results"
+                );
+            }
+            res
+        };
+        // By hand, sealed with a matching checksum.
+        for (k, (what, edit)) in edits.iter().enumerate() {
+            let mut v: serde_json::Value = serde_json::from_slice(&text).unwrap();
+            edit(&mut v);
+            let path = dir.path().join("edited.json");
+            std::fs::write(&path, serde_json::to_vec(&v).unwrap()).unwrap();
+            mc_study::run::search::reseal_state(&path).unwrap();
+            let o = resume(&std::fs::read(&path).unwrap(), k, what);
+            let e = assert_clear_error(&o, &format!("{cmd}, {what}"));
+            assert!(e.contains("state.json"), "{cmd}, {what}: {e}");
+        }
+        // The same edits without the checksum made to match are refused by it.
+        let mut v: serde_json::Value = serde_json::from_slice(&text).unwrap();
+        (edits[0].1)(&mut v);
+        let e = assert_clear_error(
+            &resume(&serde_json::to_vec(&v).unwrap(), 100, "unsealed"),
+            cmd,
+        );
+        assert!(e.contains("changed after mc-study saved it"), "{e}");
+        // Laid out again (the same state): resumes to the same results.
+        let v: serde_json::Value = serde_json::from_slice(&text).unwrap();
+        let o = resume(
+            &serde_json::to_vec_pretty(&v).unwrap(),
+            101,
+            "pretty-printed",
+        );
+        assert!(o.status.success(), "{cmd}: {}", stderr(&o));
+        // At random.
+        for k in 0..12 {
+            let m = mutate(&text, &mut r);
+            let o = resume(&m, 200 + k, "a random mutation");
+            assert_no_panic(&o, &format!("{cmd}, mutation {k}"));
+        }
+    }
+}
+
+/// `aggregates.json` (a folder written with `--instances none`) edited to what no run
+/// gives: each is refused by `report` with the file and what is wrong; random edits never
+/// panic or hang.
+#[test]
+fn tampered_aggregates_are_refused_with_what_is_wrong() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = TINY
+        .replace(
+            "[random]",
+            "[sweep]\n\"plant.delay\" = [0.02, 0.04]\n[random]",
+        )
+        .replace(
+            "controllers = [\"adrc_predictor\"]",
+            "controllers = [\"adrc_predictor\", \"adrc\"]",
+        );
+    let study = write(dir.path(), "t.toml", &text);
+    let out = dir.path().join("r");
+    let o = within(
+        mc(&["run", s(&study), "--out", s(&out), "--instances", "none"]),
+        120,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let agg = std::fs::read(out.join("aggregates.json")).unwrap();
+    type Edit = (&'static str, fn(&mut serde_json::Value));
+    let edits: [Edit; 9] = [
+        ("a cell out of range", |v| v["cells"][1]["cell"] = 99.into()),
+        ("an unknown controller", |v| {
+            v["cells"][0]["controller"] = "nope".into()
+        }),
+        ("no metrics", |v| {
+            v["cells"][0]["metrics"] = serde_json::json!([])
+        }),
+        ("more diverged than runs", |v| {
+            v["cells"][0]["diverged"] = 15.into()
+        }),
+        ("a fraction above 1", |v| {
+            v["cells"][0]["diverged_frac"] = 5.0.into()
+        }),
+        ("a negative quantile", |v| {
+            v["cells"][0]["metrics"][0][1]["quantiles"][0]["value"] = (-1.0).into()
+        }),
+        ("a controller summary of other runs", |v| {
+            v["controllers"][0]["n"] = 1.into()
+        }),
+        ("a worst run of another cell", |v| {
+            v["worst"][0]["cell"] = 99.into()
+        }),
+        ("a distribution of an unknown controller", |v| {
+            v["dists"][0]["controller"] = "nope".into()
+        }),
+    ];
+    for (k, (what, edit)) in edits.iter().enumerate() {
+        let copy = dir.path().join(format!("e{k}"));
+        copy_dir(&out, &copy);
+        let mut v: serde_json::Value = serde_json::from_slice(&agg).unwrap();
+        edit(&mut v);
+        std::fs::write(
+            copy.join("aggregates.json"),
+            serde_json::to_vec(&v).unwrap(),
+        )
+        .unwrap();
+        let e = assert_clear_error(&within(mc(&["report", s(&copy)]), 60), what);
+        assert!(e.contains("aggregates.json"), "{what}: {e}");
+    }
+    let mut r = Rand(7);
+    for k in 0..15 {
+        let copy = dir.path().join(format!("m{k}"));
+        copy_dir(&out, &copy);
+        std::fs::write(copy.join("aggregates.json"), mutate(&agg, &mut r)).unwrap();
+        assert_no_panic(&within(mc(&["report", s(&copy)]), 60), "a random edit");
+    }
+}
+
+/// Bytes of `instances.parquet` changed one at a time: every change is found (its
+/// checksum in manifest.json), and with that checksum removed, none panics.
+#[test]
+fn a_damaged_parquet_table_is_an_error_never_other_numbers_or_a_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    let study = write(dir.path(), "t.toml", TINY);
+    let out = dir.path().join("r");
+    let o = within(
+        mc(&["run", s(&study), "--out", s(&out), "--instances", "parquet"]),
+        120,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let table = std::fs::read(out.join("instances.parquet")).unwrap();
+    let manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("manifest.json")).unwrap()).unwrap();
+    assert!(manifest["instances_crc32"].is_u64());
+    let mut bare = manifest.clone();
+    bare.as_object_mut().unwrap().remove("instances_crc32");
+    let mut r = Rand(99);
+    let mut flagged = 0;
+    for k in 0..24 {
+        let copy = dir.path().join(format!("p{k}"));
+        copy_dir(&out, &copy);
+        let mut t = table.clone();
+        let at = r.below(t.len());
+        t[at] ^= 1 << r.below(8);
+        std::fs::write(copy.join("instances.parquet"), &t).unwrap();
+        let e = assert_clear_error(&within(mc(&["report", s(&copy)]), 60), "a flipped bit");
+        assert!(e.contains("CRC-32"), "{e}");
+        // Without the checksum, the reader itself: an error or a report, never a panic.
+        std::fs::write(
+            copy.join("manifest.json"),
+            serde_json::to_vec(&bare).unwrap(),
+        )
+        .unwrap();
+        let o = within(mc(&["report", s(&copy)]), 60);
+        assert_no_panic(&o, &format!("flip at byte {at}"));
+        flagged += usize::from(!o.status.success());
+    }
+    eprintln!("without the checksum, {flagged} of 24 flips were found by the reader");
+}
+
+/// Rounds too large for memory, thread counts in the thousands, and stale temporary
+/// folders: each bounded, with what was done said.
+#[test]
+fn work_is_bounded_and_stale_temporary_folders_are_removed() {
+    let dir = tempfile::tempdir().unwrap();
+    let study = write(dir.path(), "t.toml", TINY);
+    let out = dir.path().join("b");
+    for (cmd, set, key) in [
+        ("search", "search.population=1048576", "search.population"),
+        ("rare", "rare.runs=16000000", "rare.runs"),
+    ] {
+        let e = assert_clear_error(
+            &within(mc(&[cmd, s(&study), "--out", s(&out), "--set", set]), 30),
+            set,
+        );
+        assert!(e.contains(key) && e.contains("at most"), "{e}");
+        assert!(!out.exists());
+    }
+    // Threads: capped, with a note.
+    let o = within(
+        mc(&["run", s(&study), "--out", s(&out), "--threads", "10000"]),
+        60,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("more than 4 per logical CPU"),
+        "{}",
+        stderr(&o)
+    );
+    // A dead process's staging folders go; a live one's stay.
+    let dead = dir.path().join(".b.tmp-4194999");
+    let live = dir.path().join(format!(".b.tmp-{}", std::process::id()));
+    let dead_report = out.join(".report.tmp-4194999");
+    for d in [&dead, &live, &dead_report] {
+        std::fs::create_dir_all(d).unwrap();
+        std::fs::write(d.join("x"), "x").unwrap();
+    }
+    let o = within(mc(&["report", s(&out)]), 60);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(!dead_report.exists());
+    let o = within(mc(&["run", s(&study), "--out", s(&out), "--force"]), 60);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(!dead.exists() && live.exists());
+}
+
+/// Errors that used to name the wrong thing.
+#[test]
+fn errors_say_what_is_wrong_in_the_users_terms() {
+    let dir = tempfile::tempdir().unwrap();
+    // The design's size is the key that set it, not study.samples at 1:1.
+    let text = TINY.replace("samples = 3\n", "") + "[sensitivity]\nbase = 16777216\n";
+    let p = write(dir.path(), "sens.toml", &text);
+    let e = assert_clear_error(&within(mc(&["validate", s(&p)]), 30), "a huge design");
+    assert!(e.contains("sensitivity.base") && !e.contains("1:1"), "{e}");
+    // bench's flags by their own names.
+    for (flag, v) in [("--gpu", "0"), ("--search", "0")] {
+        let o = within(mc(&["bench", flag, v]), 30);
+        assert_eq!(o.status.code(), Some(2));
+        assert!(stderr(&o).contains(flag), "{}", stderr(&o));
+    }
+    // An edited chunk size is found before the rest is integrated.
+    let study = write(
+        dir.path(),
+        "t.toml",
+        &TINY.replace("samples = 3", "samples = 12"),
+    );
+    let out = dir.path().join("c");
+    let st = mc_study::study::validate::load(&study, &[]).unwrap();
+    let part = mc_study::run::checkpoint::Partial::open(
+        &out,
+        &st,
+        false,
+        false,
+        Some(2),
+        2,
+        "cpu float64",
+        &|_| String::new(),
+    )
+    .unwrap();
+    let rows: Vec<u64> = vec![0, 6];
+    let m = vec![mc_study::model::Metrics::default(); 2];
+    part.write(0, &st, &rows, &m).unwrap();
+    std::fs::write(part.dir.join("chunk.txt"), "3\n").unwrap();
+    let e = assert_clear_error(
+        &within(mc(&["run", s(&study), "--out", s(&out), "--resume"]), 30),
+        "an edited chunk size",
+    );
+    assert!(e.contains("saved runs are not this run's"), "{e}");
+}
