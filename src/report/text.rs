@@ -1,10 +1,19 @@
 //! What a user wrote, made safe to put into the tool's markdown: a study's description,
-//! the study file's name. Each is text, never markup: every ASCII punctuation character is
-//! backslash-escaped (CommonMark lets any of them be), so `<script>`, `![x](/etc/a.png)`,
-//! `# heading`, a table's `|` or a link come out as the characters typed, in the markdown
-//! file as in the HTML page rendered from it. Leading spaces of a line are dropped (four
-//! of them would start a code block). A shell word for the commands the reports print
+//! the study file's name. Each is text, never markup: every character that CommonMark (with
+//! tables) reads as markup is backslash-escaped, so `<script>`, `![x](/etc/a.png)`, a link,
+//! `*emphasis*`, a table's `|` or an entity come out as the characters typed, in the
+//! markdown file as in the HTML page rendered from it; so does what opens a block at the
+//! start of a line (`#`, `>`, `-`, `+`, `=`, `1.`). Leading spaces of a line are dropped (four
+//! of them would start a code block). Other punctuation stays as it is, so the markdown
+//! still reads as the sentence written. A shell word for the commands the reports print
 //! (`mc-study sim …`) is quoted so that pasting it runs that command and nothing else.
+
+/// Characters that are markup anywhere in a line (`_` only where it is not inside a word:
+/// `omega_n` cannot open or close emphasis).
+const INLINE: &str = "\\`*_[]<>&|~!";
+
+/// Characters that open a block at the start of a line.
+const LINE_START: &str = "#>-+=";
 
 /// `s` as markdown text that renders as exactly its characters (line breaks kept).
 pub fn md_text(s: &str) -> String {
@@ -13,8 +22,18 @@ pub fn md_text(s: &str) -> String {
         if i > 0 {
             out.push('\n');
         }
-        for ch in line.trim_start().chars() {
-            if ch.is_ascii_punctuation() {
+        let chars: Vec<char> = line.trim_start().chars().collect();
+        // An ordered list's `1.` or `1)`.
+        let digits = chars.iter().take_while(|c| c.is_ascii_digit()).count();
+        let word = |k: Option<usize>| {
+            k.and_then(|k| chars.get(k))
+                .is_some_and(|c| c.is_alphanumeric())
+        };
+        for (k, &ch) in chars.iter().enumerate() {
+            let opens_block = k == 0 && LINE_START.contains(ch)
+                || k == digits && digits > 0 && (ch == '.' || ch == ')');
+            let in_word = ch == '_' && word(k.checked_sub(1)) && word(Some(k + 1));
+            if (INLINE.contains(ch) && !in_word) || opens_block {
                 out.push('\\');
             }
             out.push(ch);

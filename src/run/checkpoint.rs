@@ -179,6 +179,14 @@ impl Partial {
             if force && !resume {
                 std::fs::remove_dir_all(&dir).map_err(io(&dir))?;
             } else if resume {
+                // A chunk half-written when its process was killed (this one holds the lock).
+                if let Ok(entries) = std::fs::read_dir(&dir) {
+                    for e in entries.flatten() {
+                        if e.file_name().to_string_lossy().ends_with(".tmp") {
+                            let _ = std::fs::remove_file(e.path());
+                        }
+                    }
+                }
                 let recorded = std::fs::read_to_string(dir.join("study.toml")).map_err(io(&dir))?;
                 if recorded != study.resolved {
                     return Err(ChunkError::Differs(dir));
@@ -238,8 +246,10 @@ impl Partial {
     /// Whether any chunk is saved.
     pub fn any_saved(&self) -> bool {
         std::fs::read_dir(&self.dir).is_ok_and(|d| {
-            d.flatten()
-                .any(|e| e.file_name().to_string_lossy().starts_with("chunk-0"))
+            d.flatten().any(|e| {
+                let n = e.file_name().to_string_lossy().to_string();
+                n.starts_with("chunk-0") && n.ends_with(".csv")
+            })
         })
     }
 

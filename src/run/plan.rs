@@ -164,7 +164,6 @@ fn check_disk(
         return Ok(());
     };
     if need > free {
-        let gb = |b: u64| b as f64 / 1e9;
         let table = match format.file() {
             Some(f) => format!(
                 "its {} runs' rows in {f}, and the checkpoint's while it runs",
@@ -176,13 +175,30 @@ fn check_disk(
             ),
         };
         bail!(
-            "the run needs about {:.1} GB on the disk of {} ({table}), but {:.1} GB are free: free space, choose another --out, or run fewer samples (or shards on other machines: --shard K/N)",
-            gb(need),
+            "the run needs about {} on the disk of {} ({table}), but {} are free: free space, choose another --out, or run fewer samples (or shards on other machines: --shard K/N)",
+            bytes_text(need),
             out.display(),
-            gb(free)
+            bytes_text(free)
         );
     }
     Ok(())
+}
+
+/// A size in the unit that shows it with two or three digits (`340 kB`, `12 MB`, `1.5 GB`).
+pub fn bytes_text(b: u64) -> String {
+    let x = b as f64;
+    let (v, unit) = match x {
+        x if x >= 1e12 => (x / 1e12, "TB"),
+        x if x >= 1e9 => (x / 1e9, "GB"),
+        x if x >= 1e6 => (x / 1e6, "MB"),
+        x if x >= 1e3 => (x / 1e3, "kB"),
+        _ => return format!("{b} bytes"),
+    };
+    if v < 10.0 {
+        format!("{v:.1} {unit}")
+    } else {
+        format!("{v:.0} {unit}")
+    }
 }
 
 /// Bytes free to this user on the filesystem that holds `p` (its nearest existing

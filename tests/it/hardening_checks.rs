@@ -209,6 +209,57 @@ fn hostile_descriptions_and_file_names_are_text_in_the_report_and_the_page() {
     assert!(!dir.path().join("pwned").exists());
 }
 
+/// Random strings of markdown's own characters, escaped as the reports escape a user's
+/// words, render (pulldown-cmark, with tables, as the page) as paragraphs of exactly those
+/// characters: no tag, link, image, list, heading, table, code or entity.
+#[test]
+fn escaped_text_renders_as_exactly_its_characters() {
+    use mc_study::report::text::{md_line, md_text};
+    use pulldown_cmark::{Event, Options, Parser, Tag, TagEnd};
+    let alphabet: Vec<char> = "ab 1.)\\`*_[]()<>&|~!#-+=:/\"'{}$%^;,?@\n\t    &amp;x9é€"
+        .chars()
+        .collect();
+    let mut r = Rand(5);
+    for case in 0..3000 {
+        let len = 1 + r.below(40);
+        let s: String = (0..len)
+            .map(|_| alphabet[r.below(alphabet.len())])
+            .collect();
+        for (esc, text) in [
+            (md_text(&s), s.clone()),
+            (md_line(&s), s.replace('\n', " ")),
+        ] {
+            let mut got = String::new();
+            for e in Parser::new_ext(&esc, Options::ENABLE_TABLES) {
+                match e {
+                    Event::Text(t) => got.push_str(&t),
+                    Event::SoftBreak | Event::HardBreak => got.push('\n'),
+                    Event::Start(Tag::Paragraph) | Event::End(TagEnd::Paragraph) => {
+                        if !got.is_empty() && !got.ends_with('\n') {
+                            got.push('\n');
+                        }
+                    }
+                    e => panic!("case {case}: {s:?} escaped as {esc:?} gives {e:?}"),
+                }
+            }
+            // The characters, line by line, leading and trailing blanks aside (markdown
+            // drops them), blank lines as paragraph breaks.
+            let norm = |t: &str| {
+                t.lines()
+                    .map(str::trim)
+                    .filter(|l| !l.is_empty())
+                    .collect::<Vec<_>>()
+                    .join("\n")
+            };
+            assert_eq!(
+                norm(&got),
+                norm(&text),
+                "case {case}: {s:?} escaped as {esc:?}"
+            );
+        }
+    }
+}
+
 /// A printed command (`mc-study sim …`, a resume) quotes every word a user wrote, so that a
 /// shell given it runs that command with those words and nothing else.
 #[test]
@@ -751,6 +802,12 @@ fn errors_say_what_is_wrong_in_the_users_terms() {
     let p = write(dir.path(), "sens.toml", &text);
     let e = assert_clear_error(&within(mc(&["validate", s(&p)]), 30), "a huge design");
     assert!(e.contains("sensitivity.base") && !e.contains("1:1"), "{e}");
+    // Sizes in a unit that shows them (the disk check said "0.0 GB" for small runs).
+    use mc_study::run::plan::bytes_text;
+    assert_eq!(bytes_text(512), "512 bytes");
+    assert_eq!(bytes_text(12_345), "12 kB");
+    assert_eq!(bytes_text(4_300_000), "4.3 MB");
+    assert_eq!(bytes_text(25_000_000_000), "25 GB");
     // bench's flags by their own names.
     for (flag, v) in [("--gpu", "0"), ("--search", "0")] {
         let o = within(mc(&["bench", flag, v]), 30);

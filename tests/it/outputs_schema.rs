@@ -112,6 +112,25 @@ fn every_output_field_is_documented_and_every_documented_field_is_written() {
     assert!(o.status.success(), "{}", stderr(&o));
     let sim = String::from_utf8_lossy(&o.stdout).to_string();
     let mut checked = 0;
+    // A Parquet folder's manifest has one field more (the table's checksum).
+    let pq = tempfile::tempdir().unwrap();
+    let pq_study = crate::common::write(
+        pq.path(),
+        "p.toml",
+        "[study]\nname = \"p\"\nsamples = 2\ncontrollers = [\"adrc_predictor\"]\n[sim]\nduration = 0.2\nwindow = 0.1\n",
+    );
+    let pq_out = pq.path().join("r");
+    let o = run(&[
+        "run",
+        pq_study.to_str().unwrap(),
+        "--out",
+        pq_out.to_str().unwrap(),
+        "--instances",
+        "parquet",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mut manifest = json_leaves(&read(&r.join("manifest.json")));
+    manifest.extend(json_leaves(&read(&pq_out.join("manifest.json"))));
     let cases: Vec<(&str, BTreeSet<String>)> = vec![
         ("instances.csv", csv_header(&r.join("instances.csv"))),
         ("cells.csv", csv_header(&r.join("cells.csv"))),
@@ -122,10 +141,7 @@ fn every_output_field_is_documented_and_every_documented_field_is_written() {
             csv_header(&r.join("worst/adrc_predictor.csv")),
         ),
         ("summary.json", json_leaves(&read(&r.join("summary.json")))),
-        (
-            "manifest.json",
-            json_leaves(&read(&r.join("manifest.json"))),
-        ),
+        ("manifest.json", manifest),
         (
             "linear_stability.json",
             json_leaves(&read(&r.join("linear_stability.json"))),

@@ -253,6 +253,30 @@ fn streamed_order_statistics_equal_a_full_sort() {
     }
 }
 
+/// A later pass that offers other values than the first (the data changed between passes:
+/// a value dropped, or one added) is an error, not an assertion or a wrong order statistic.
+#[test]
+fn a_later_pass_of_other_values_is_an_error() {
+    use mc_study::analysis::select::{COLLECT, Select};
+    use mc_study::analysis::stats::quantile_ranks;
+    let n = 3 * COLLECT;
+    let xs: Vec<f64> = (0..n).map(|i| ((i * 7919) % n) as f64 * 1e-3).collect();
+    for change in ["one dropped", "one added"] {
+        let mut s = Select::new();
+        xs.iter().for_each(|&x| s.push(x));
+        s.want(&quantile_ranks(n as u64));
+        assert!(s.needs_pass(), "more than one pass holds");
+        let mut later = xs.clone();
+        if change == "one dropped" {
+            later.pop();
+        } else {
+            later.push(later[n / 2]);
+        }
+        later.iter().for_each(|&x| s.offer(x));
+        assert!(s.end_pass().is_err(), "{change}: not found");
+    }
+}
+
 /// The per-controller summaries made in passes (`analysis::stream`) equal those of
 /// sorting every run, on more runs than one pass holds.
 #[test]
