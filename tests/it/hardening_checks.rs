@@ -843,3 +843,63 @@ fn errors_say_what_is_wrong_in_the_users_terms() {
     );
     assert!(e.contains("saved runs are not this run's"), "{e}");
 }
+
+/// A run's checkpoint whose `chunk.txt` or `engine.txt` was edited at random: each resume
+/// gives a clear error, or the very table of an uninterrupted run; never a panic or hang.
+#[test]
+fn edited_checkpoint_records_are_refused_or_resume_to_the_same_table() {
+    let dir = tempfile::tempdir().unwrap();
+    let study = write(dir.path(), "t.toml", TINY);
+    let full = dir.path().join("full");
+    let o = within(mc(&["run", s(&study), "--out", s(&full)]), 60);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let table = std::fs::read_to_string(full.join("instances.csv")).unwrap();
+    // Chunk 0 of 3 instances in chunks of 2 holds instances 0 and 2.
+    let lines: Vec<&str> = table.lines().collect();
+    let mut chunk = format!("{}\n", lines[0]);
+    for l in &lines[1..] {
+        let i: u64 = l.split(',').next().unwrap().parse().unwrap();
+        if i % 2 == 0 {
+            chunk.push_str(l);
+            chunk.push('\n');
+        }
+    }
+    let st = mc_study::study::validate::load(&study, &[]).unwrap();
+    let mut r = Rand(17);
+    let mut refused = 0;
+    for k in 0..16 {
+        let out = dir.path().join(format!("c{k}"));
+        let p = mc_study::run::checkpoint::Partial::open(
+            &out,
+            &st,
+            false,
+            false,
+            Some(2),
+            2,
+            "cpu float64",
+            &|_| String::new(),
+        )
+        .unwrap();
+        std::fs::write(p.dir.join("chunk-000000.csv"), &chunk).unwrap();
+        let file = if k % 2 == 0 {
+            "chunk.txt"
+        } else {
+            "engine.txt"
+        };
+        let text = std::fs::read(p.dir.join(file)).unwrap();
+        std::fs::write(p.dir.join(file), mutate(&text, &mut r)).unwrap();
+        let o = within(mc(&["run", s(&study), "--out", s(&out), "--resume"]), 60);
+        if o.status.success() {
+            assert_eq!(
+                std::fs::read_to_string(out.join("instances.csv")).unwrap(),
+                table,
+                "{file} edited, accepted, and the table differs"
+            );
+        } else {
+            let e = assert_clear_error(&o, file);
+            assert!(e.contains(".partial"), "{file}: {e}");
+            refused += 1;
+        }
+    }
+    assert!(refused > 0, "no edit was refused");
+}
