@@ -425,68 +425,70 @@ pub fn read(path: &Path, study: &Study) -> Result<Aggregates, LoadError> {
 /// runs; fractions and their intervals in [0, 1]; every aggregated metric, its quantiles
 /// non-negative, ordered and inside their intervals; the worst runs, distributions,
 /// filtering and sensitivity rows naming a controller and cell of the study.
+/// Why `c`, one summary of `n` runs read back, is not possible, if it is not.
+fn check_summary(c: &CellSummary, n: u64, what: &str) -> Result<(), String> {
+    let unit = |x: f64| (0.0..=1.0).contains(&x);
+    let at = || format!("{what} ({} on cell {})", c.controller, c.cell);
+    if c.n != n || c.diverged > c.n {
+        return Err(format!(
+            "{}: {} runs, {} diverged, where the study has {n} runs",
+            at(),
+            c.n,
+            c.diverged
+        ));
+    }
+    let frac = if n > 0 {
+        c.diverged as f64 / n as f64
+    } else {
+        0.0
+    };
+    let (lo, hi) = c.diverged_ci95;
+    if (c.diverged_frac - frac).abs() > 1e-12 || !(unit(lo) && unit(hi) && lo <= frac && frac <= hi)
+    {
+        return Err(format!(
+            "{}: a failure fraction {} [{lo}, {hi}] that is not {} of {n} runs",
+            at(),
+            c.diverged_frac,
+            c.diverged
+        ));
+    }
+    let want = crate::model::metrics::aggregated();
+    if c.metrics.len() != want.len() || c.metrics.iter().zip(&want).any(|((k, _), d)| k != d.name) {
+        return Err(format!(
+            "{}: not the aggregated metrics of this version",
+            at()
+        ));
+    }
+    for (k, m) in &c.metrics {
+        let bad = |why: &str| format!("{}: metric {k}: {why}", at());
+        let nonneg = |x: Option<f64>| x.is_none_or(|x| x >= 0.0);
+        if m.n != c.n || m.n_finite > m.n || !nonneg(m.max) || !nonneg(m.mean) {
+            return Err(bad("counts or values that are not possible"));
+        }
+        if m.quantiles.len() > QUANTILES.len() {
+            return Err(bad("more quantiles than this version computes"));
+        }
+        let mut last = 0.0;
+        for (q, (p, _)) in m.quantiles.iter().zip(QUANTILES) {
+            let inside = q.lo.is_none_or(|lo| lo >= 0.0 && lo <= q.value)
+                && q.hi.is_none_or(|hi| hi >= q.value);
+            if q.p != p || !(q.value >= last) || !inside {
+                return Err(bad(
+                    "quantiles that are negative, out of order or outside their intervals",
+                ));
+            }
+            last = q.value;
+        }
+    }
+    Ok(())
+}
+
 fn check(agg: &Aggregates, study: &Study) -> Result<(), String> {
     let names: Vec<&str> = study.controllers.iter().map(|c| c.name()).collect();
     let per_cell = study.samples;
     let unit = |x: f64| (0.0..=1.0).contains(&x);
-    let summary = |c: &CellSummary, n: u64, what: &str| -> Result<(), String> {
-        let at = || format!("{what} ({} on cell {})", c.controller, c.cell);
-        if c.n != n || c.diverged > c.n {
-            return Err(format!(
-                "{}: {} runs, {} diverged, where the study has {n} runs",
-                at(),
-                c.n,
-                c.diverged
-            ));
-        }
-        let frac = if n > 0 {
-            c.diverged as f64 / n as f64
-        } else {
-            0.0
-        };
-        let (lo, hi) = c.diverged_ci95;
-        if (c.diverged_frac - frac).abs() > 1e-12
-            || !(unit(lo) && unit(hi) && lo <= frac && frac <= hi)
-        {
-            return Err(format!(
-                "{}: a failure fraction {} [{lo}, {hi}] that is not {} of {n} runs",
-                at(),
-                c.diverged_frac,
-                c.diverged
-            ));
-        }
-        let want = crate::model::metrics::aggregated();
-        if c.metrics.len() != want.len()
-            || c.metrics.iter().zip(&want).any(|((k, _), d)| k != d.name)
-        {
-            return Err(format!(
-                "{}: not the aggregated metrics of this version",
-                at()
-            ));
-        }
-        for (k, m) in &c.metrics {
-            let bad = |why: &str| format!("{}: metric {k}: {why}", at());
-            let nonneg = |x: Option<f64>| x.is_none_or(|x| x >= 0.0);
-            if m.n != c.n || m.n_finite > m.n || !nonneg(m.max) || !nonneg(m.mean) {
-                return Err(bad("counts or values that are not possible"));
-            }
-            if m.quantiles.len() > QUANTILES.len() {
-                return Err(bad("more quantiles than this version computes"));
-            }
-            let mut last = 0.0;
-            for (q, (p, _)) in m.quantiles.iter().zip(QUANTILES) {
-                let inside = q.lo.is_none_or(|lo| lo >= 0.0 && lo <= q.value)
-                    && q.hi.is_none_or(|hi| hi >= q.value);
-                if q.p != p || !(q.value >= last) || !inside {
-                    return Err(bad(
-                        "quantiles that are negative, out of order or outside their intervals",
-                    ));
-                }
-                last = q.value;
-            }
-        }
-        Ok(())
-    };
+    let summary = check_summary;
+
     let nc = names.len();
     for (i, c) in agg.cells.iter().enumerate() {
         let (cell, k) = ((i / nc) as u64, i % nc);
