@@ -7,7 +7,7 @@ use clap::Parser;
 
 use mc_study::run::{
     self,
-    cli::{Cli, Cmd},
+    cli::{Cli, Cmd, check_path},
     execute::Outcome,
 };
 use mc_study::study;
@@ -15,11 +15,37 @@ use mc_study::study;
 fn main() {
     // SAFETY: first thing in main, before any thread starts.
     unsafe { mc_study::engine::gpu::quiet_device_select() };
+    // A closed pipe (`mc-study keys | head`) ends the process quietly, as it does any
+    // other Unix tool, rather than failing a print.
+    #[cfg(unix)]
+    // SAFETY: restores the default action of one signal, before any thread starts.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = Cli::parse();
     if let Err(e) = real_main(cli) {
         eprintln!("error: {e:#}");
         std::process::exit(2);
     }
+}
+
+/// Prints to standard output, an error (not a panic) where it cannot be written (a full
+/// disk behind `> file`).
+macro_rules! say {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        writeln!(std::io::stdout(), $($t)*)
+            .map_err(|e| anyhow::anyhow!("cannot write to standard output: {e}"))?;
+    }};
+}
+
+/// [`say`] without the line break.
+macro_rules! say_raw {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        write!(std::io::stdout(), $($t)*)
+            .map_err(|e| anyhow::anyhow!("cannot write to standard output: {e}"))?;
+    }};
 }
 
 /// Ctrl-C asks the run to stop after its chunk; a second Ctrl-C stops at once.
@@ -37,26 +63,41 @@ fn on_ctrl_c() {
     });
 }
 
+/// The paths of `search` and `rare` ([`check_path`]).
+fn check_search_paths(args: &run::search::SearchArgs) -> Result<()> {
+    check_path("study file", &args.study)?;
+    if let Some(o) = &args.out {
+        check_path("--out", o)?;
+    }
+    Ok(())
+}
+
 fn real_main(cli: Cli) -> Result<()> {
     match cli.cmd {
         Cmd::Run(args) => {
+            check_path("study file", &args.study)?;
+            if let Some(o) = &args.out {
+                check_path("--out", o)?;
+            }
             on_ctrl_c();
             match run::execute::execute(&args, &STOP)? {
-                Outcome::Done { out } => println!("{}", out.display()),
+                Outcome::Done { out } => say!("{}", out.display()),
                 Outcome::Interrupted { .. } => std::process::exit(130),
             }
         }
         Cmd::Search(args) => {
+            check_search_paths(&args)?;
             on_ctrl_c();
             match run::search::search(&args, &STOP)? {
-                run::search::Finished::Done { report, .. } => println!("{}", report.display()),
+                run::search::Finished::Done { report, .. } => say!("{}", report.display()),
                 run::search::Finished::Interrupted => std::process::exit(130),
             }
         }
         Cmd::Rare(args) => {
+            check_search_paths(&args)?;
             on_ctrl_c();
             match run::search::rare(&args, &STOP)? {
-                run::search::Finished::Done { report, .. } => println!("{}", report.display()),
+                run::search::Finished::Done { report, .. } => say!("{}", report.display()),
                 run::search::Finished::Interrupted => std::process::exit(130),
             }
         }
@@ -66,10 +107,17 @@ fn real_main(cli: Cli) -> Result<()> {
             instances,
             force,
         } => {
+            for d in &dirs {
+                check_path("shard folder", d)?;
+            }
+            check_path("--out", &out)?;
             run::merge::merge(&dirs, &out, instances, force)?;
-            println!("{}", out.display());
+            say!("{}", out.display());
         }
-        Cmd::Report { dir } => println!("{}", run::report(&dir)?.display()),
+        Cmd::Report { dir } => {
+            check_path("results folder", &dir)?;
+            say!("{}", run::report(&dir)?.display())
+        }
         Cmd::Verify {
             study,
             mut sets,
@@ -81,15 +129,15 @@ fn real_main(cli: Cli) -> Result<()> {
             }
             let s = study::validate::load(&study, &sets)?;
             let v = run::verify::verify(&s, adapter.as_deref())?;
-            print!("{}", v.report);
-            println!("GPU {:.2} s, CPU {:.2} s", v.gpu_s, v.cpu_s);
+            say_raw!("{}", v.report);
+            say!("GPU {:.2} s, CPU {:.2} s", v.gpu_s, v.cpu_s);
             if !v.report.pass {
                 bail!("the GPU engine differs from the CPU engine beyond the tolerances above");
             }
         }
         Cmd::Validate { study, sets } => {
             let s = study::validate::load(&study, &sets)?;
-            print!("{}", s.describe());
+            say_raw!("{}", s.describe());
         }
         Cmd::Sim {
             study,
@@ -102,8 +150,10 @@ fn real_main(cli: Cli) -> Result<()> {
             backend,
             adapter,
         } => {
+            check_path("study file", &study)?;
             let s = study::validate::load(&study, &sets)?;
             if let Some(t) = &trace {
+                check_path("--trace", t)?;
                 run::sim::check_trace_path(&study, t)?;
             }
             let spec = run::sim::spec(&s, controller.as_deref(), instance, &at)?;
@@ -121,7 +171,7 @@ fn real_main(cli: Cli) -> Result<()> {
                 eprintln!("trace: {} and {} (+ .svg)", t.display(), png.display());
             }
             let json = run::sim::metrics_json(&s, instance, &m, kind);
-            println!("{}", serde_json::to_string_pretty(&json)?);
+            say!("{}", serde_json::to_string_pretty(&json)?);
         }
         Cmd::Bench {
             instances,
@@ -146,18 +196,26 @@ fn real_main(cli: Cli) -> Result<()> {
             max_delay,
             force,
         } => {
+            check_path("study file", &study)?;
+            if let Some(o) = &out {
+                check_path("--out", o)?;
+            }
             let s = study::validate::load(&study, &sets)?;
             let out = out.unwrap_or_else(|| run::stability::default_out(&s));
             let (md, secs) = run::stability::stability(&s, &out, force, max_delay)?;
-            println!(
+            say!(
                 "stability of {} cells × {} controllers in {secs:.2} s: {}",
                 s.n_cells(),
                 s.controllers.len(),
                 md.display()
             );
         }
-        Cmd::Keys => print!("{}", study::params::markdown_reference()),
-        Cmd::Shader => print!("{}", mc_study::engine::layout::STEP_WGSL),
+        Cmd::Keys => say_raw!("{}", study::params::markdown_reference()),
+        Cmd::Shader => say_raw!("{}", mc_study::engine::layout::STEP_WGSL),
     }
+    use std::io::Write as _;
+    std::io::stdout()
+        .flush()
+        .map_err(|e| anyhow::anyhow!("cannot write to standard output: {e}"))?;
     Ok(())
 }

@@ -812,11 +812,21 @@ fn draw_trace<DB: DrawingBackend>(
     }
     let root = root.titled(title, ("sans-serif", 18)).map_err(e)?;
     let panels = root.split_evenly((2, 2));
-    let t1 = rows.last().map_or(1.0, |r| r.t).max(1e-3);
+    // Finite and within 1e100 (a trace read back may hold anything; plotters' ticks loop
+    // without end over a range whose width overflows).
+    let drawable = |x: &f64| x.is_finite() && x.abs() <= 1e100;
+    let t1 = rows
+        .iter()
+        .rev()
+        .map(|r| r.t)
+        .find(drawable)
+        .map_or(1.0, |t| t.max(1e-3));
     let range = |v: &mut dyn Iterator<Item = f64>| {
-        let (a, b) = v.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
-            (a.min(x), b.max(x))
-        });
+        let (a, b) = v
+            .filter(drawable)
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+                (a.min(x), b.max(x))
+            });
         if !a.is_finite() {
             (-1.0, 1.0)
         } else {
@@ -867,7 +877,12 @@ fn draw_trace<DB: DrawingBackend>(
         for (name, col, f) in &series {
             let col = *col;
             // References (q*) dashed, so the measured curve shows where they coincide.
-            let pts = rows.iter().map(|r| (r.t, f(r)));
+            // Points the axes can hold (a trace read back may hold anything).
+            let pts = rows
+                .iter()
+                .map(|r| (r.t, f(r)))
+                .filter(|(t, y)| drawable(t) && drawable(y))
+                .map(|(t, y)| (t, y.clamp(y0, y1)));
             let drawn = if name.ends_with('*') {
                 chart
                     .draw_series(DashedLineSeries::new(pts, 8, 5, col.stroke_width(2)))
@@ -961,7 +976,9 @@ fn draw_trace<DB: DrawingBackend>(
             .map_err(e)?;
         chart
             .draw_series(LineSeries::new(
-                rows.iter().map(|r| (r.p_ref[0], r.p_ref[1])),
+                rows.iter()
+                    .map(|r| (r.p_ref[0], r.p_ref[1]))
+                    .filter(|(x, y)| drawable(x) && drawable(y)),
                 o.stroke_width(2),
             ))
             .map_err(e)?
@@ -969,7 +986,9 @@ fn draw_trace<DB: DrawingBackend>(
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], o.stroke_width(2)));
         chart
             .draw_series(LineSeries::new(
-                rows.iter().map(|r| (r.p[0], r.p[1])),
+                rows.iter()
+                    .map(|r| (r.p[0], r.p[1]))
+                    .filter(|(x, y)| drawable(x) && drawable(y)),
                 b.stroke_width(1),
             ))
             .map_err(e)?

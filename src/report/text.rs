@@ -60,3 +60,14 @@ pub fn shell_word(s: &str) -> String {
         format!("'{}'", s.replace('\'', "'\\''"))
     }
 }
+
+/// A path as one word of a shell command ([`shell_word`]), `./` before a relative one that
+/// starts with `-` (else the command would take it for a flag).
+pub fn shell_path(p: &std::path::Path) -> String {
+    let s = p.to_string_lossy();
+    if s.starts_with('-') {
+        shell_word(&format!("./{s}"))
+    } else {
+        shell_word(&s)
+    }
+}

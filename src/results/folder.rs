@@ -64,12 +64,17 @@ pub fn mark(dir: &Path, kind: Kind) -> std::io::Result<()> {
 /// saved state with kinds of their own, it was marked as a run's checkpoint: such a folder
 /// holds a `state.json` that names its command, and is taken as that command's.)
 pub fn kind_of(dir: &Path) -> Option<Kind> {
-    let text = std::fs::read_to_string(dir.join(MARKER)).ok()?;
+    let text = read_regular(&dir.join(MARKER), 4096).ok()?;
     let first = text.lines().next()?;
     let kind = KINDS.into_iter().find(|k| k.line() == first)?;
     if kind == Kind::Checkpoint && dir.join("state.json").is_file() {
-        let head = std::fs::read(dir.join("state.json")).ok()?;
-        let head = String::from_utf8_lossy(&head[..head.len().min(4096)]).to_string();
+        let mut head = Vec::new();
+        open_regular(&dir.join("state.json"))
+            .ok()?
+            .take(4096)
+            .read_to_end(&mut head)
+            .ok()?;
+        let head = String::from_utf8_lossy(&head).to_string();
         if head.contains("\"command\":\"rare\"") {
             return Some(Kind::RareCheckpoint);
         }
@@ -243,13 +248,23 @@ fn open_lock_file(path: &Path) -> Result<File, FolderError> {
     }
     let f = match o.open(path) {
         Ok(f) => f,
-        Err(e) if e.raw_os_error() == Some(libc::ELOOP) => {
+        Err(e)
+            if matches!(
+                e.raw_os_error(),
+                Some(libc::ELOOP | libc::EISDIR | libc::ENXIO)
+            ) =>
+        {
             return Err(FolderError::NotALock(path.to_path_buf()));
         }
         Err(e) => return Err(FolderError::Io(path.to_path_buf(), e)),
     };
+    #[cfg(unix)]
+    let single = |m: &std::fs::Metadata| std::os::unix::fs::MetadataExt::nlink(m) == 1;
+    #[cfg(not(unix))]
+    let single = |_: &std::fs::Metadata| true;
     match f.metadata() {
-        Ok(m) if m.is_file() => Ok(f),
+        // A hard link to a file elsewhere would be written through.
+        Ok(m) if m.is_file() && single(&m) => Ok(f),
         Ok(_) => Err(FolderError::NotALock(path.to_path_buf())),
         Err(e) => Err(FolderError::Io(path.to_path_buf(), e)),
     }
@@ -270,8 +285,10 @@ fn same_file(_: &File, path: &Path) -> bool {
 }
 
 /// Removes the temporary folders a killed mc-study process left in `parent`: each entry
-/// named `<prefix><pid>` for one of `prefixes` that is a folder (not a link) and whose
-/// process is no longer running. The caller holds the lock of the output they belong to.
+/// named `<prefix><pid>` for one of `prefixes` that is a folder (not a link) the tool
+/// marked ([`MARKER`]), or that holds only charts (`.png`, `.svg`: a report's old charts),
+/// and whose process is no longer running. The caller holds the lock of the output they
+/// belong to.
 pub fn remove_stale(parent: &Path, prefixes: &[String]) {
     let Ok(entries) = std::fs::read_dir(parent) else {
         return;
@@ -286,7 +303,17 @@ pub fn remove_stale(parent: &Path, prefixes: &[String]) {
             continue;
         };
         let is_dir = std::fs::symlink_metadata(e.path()).is_ok_and(|m| m.is_dir());
-        if is_dir && pid != std::process::id() && !alive(pid) {
+        let ours = || {
+            kind_of(&e.path()).is_some()
+                || std::fs::read_dir(e.path()).is_ok_and(|d| {
+                    d.flatten().all(|f| {
+                        let n = f.file_name().to_string_lossy().to_string();
+                        f.file_type().is_ok_and(|t| t.is_file())
+                            && (n.ends_with(".png") || n.ends_with(".svg"))
+                    })
+                })
+        };
+        if is_dir && pid != std::process::id() && !alive(pid) && ours() {
             let _ = std::fs::remove_dir_all(e.path());
         }
     }
@@ -307,5 +334,57 @@ fn alive(pid: u32) -> bool {
     {
         let _ = pid;
         true
+    }
+}
+
+/// Opens a file the tool saved, to read it back: only a regular file (a FIFO would block
+/// the read for ever, a device such as `/dev/zero` never end), following a link only to a
+/// regular file.
+pub fn open_regular(path: &Path) -> std::io::Result<File> {
+    let mut o = std::fs::OpenOptions::new();
+    o.read(true);
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::OpenOptionsExt;
+        o.custom_flags(libc::O_NONBLOCK | libc::O_CLOEXEC);
+    }
+    let f = o.open(path)?;
+    if !f.metadata()?.is_file() {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            "not a regular file (a folder, FIFO or device): not a file mc-study wrote",
+        ));
+    }
+    Ok(f)
+}
+
+/// The text of a file the tool saved ([`open_regular`]), at most `max` bytes.
+pub fn read_regular(path: &Path, max: u64) -> std::io::Result<String> {
+    let f = open_regular(path)?;
+    let len = f.metadata()?.len();
+    if len > max {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("{len} bytes, more than the {max} mc-study writes there"),
+        ));
+    }
+    let mut text = String::new();
+    f.take(max + 1).read_to_string(&mut text)?;
+    Ok(text)
+}
+
+/// `out` as the folder it names: `.` components dropped (`foo/.` is `foo`), refused where
+/// it names no folder to write (`.`, `..`, `foo/..`, `/`).
+pub fn normalize_out(out: &Path) -> Result<PathBuf, FolderError> {
+    use std::path::Component;
+    let mut p = PathBuf::new();
+    for c in out.components() {
+        if c != Component::CurDir {
+            p.push(c);
+        }
+    }
+    match p.components().next_back() {
+        Some(Component::Normal(_)) => Ok(p),
+        _ => Err(FolderError::NoName(out.to_path_buf())),
     }
 }

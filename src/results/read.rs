@@ -27,6 +27,19 @@ pub enum LoadError {
     Study(#[from] study::StudyError),
 }
 
+/// What is wrong with a JSON file the tool wrote, in words (serde's own text names Rust
+/// types): what kind of fault, and where.
+pub fn json_error(e: &serde_json::Error) -> String {
+    use serde_json::error::Category;
+    let what = match e.classify() {
+        Category::Io => "it cannot be read",
+        Category::Syntax => "it is not valid JSON",
+        Category::Data => "a field is missing or of the wrong kind",
+        Category::Eof => "it is cut short",
+    };
+    format!("{what} (line {}, column {})", e.line(), e.column())
+}
+
 /// What a finished run left behind.
 pub struct Results {
     pub dir: PathBuf,
@@ -47,7 +60,7 @@ fn read(dir: &Path, name: &'static str) -> Result<String, LoadError> {
     if !p.exists() {
         return Err(LoadError::NotResults(dir.to_path_buf(), name));
     }
-    std::fs::read_to_string(&p).map_err(|e| LoadError::Io(p, e))
+    crate::results::folder::read_regular(&p, 1 << 30).map_err(|e| LoadError::Io(p, e))
 }
 
 /// What every results or shard folder holds beside its runs: the study as written,
@@ -104,7 +117,7 @@ fn folder(dir: &Path) -> Result<Folder, LoadError> {
     let study =
         study::validate::from_str(&dir.join("study.toml").display().to_string(), &toml, &[])?;
     let manifest: serde_json::Value = serde_json::from_str(&manifest_text)
-        .map_err(|e| LoadError::Bad(dir.join("manifest.json"), e.to_string()))?;
+        .map_err(|e| LoadError::Bad(dir.join("manifest.json"), json_error(&e)))?;
     check_manifest(dir, &manifest, &toml, &study)?;
     // Written since the table's form became a choice: it names the table the run wrote.
     if let Some(named) = manifest.get("instances_table")
@@ -118,19 +131,24 @@ fn folder(dir: &Path) -> Result<Folder, LoadError> {
             ),
         ));
     }
-    // A Parquet table's checksum, where the manifest records one (every table written
-    // since it does): a flipped bit in a data page would read back as another number.
-    if let (Format::Parquet, Some(file)) = (table, table.file())
-        && let Some(want) = manifest.get(crate::results::write::INSTANCES_CRC)
-    {
-        let p = dir.join(file);
-        let got = crate::results::write::file_crc32(&p).map_err(|e| LoadError::Io(p.clone(), e))?;
-        if want.as_u64() != Some(u64::from(got)) {
-            return Err(LoadError::Bad(
-                p,
-                "its CRC-32 is not the one manifest.json records: the file was damaged or changed after mc-study wrote it; run the study (or this shard) again".into(),
-            ));
-        }
+    // The checksum of the file that keeps the runs (every folder written since it is
+    // recorded: a flipped bit or an edited value would otherwise read back as other numbers).
+    let (key, file) = crate::results::write::kept_checksum(table);
+    let p = dir.join(file);
+    let Some(want) = manifest.get(key).and_then(|v| v.as_u64()) else {
+        return Err(LoadError::Bad(
+            dir.join("manifest.json"),
+            format!(
+                "records no CRC-32 of {file} (`{key}`): it was edited, or written by an mc-study from before checksums; run the study again"
+            ),
+        ));
+    };
+    let got = crate::results::write::file_crc32(&p).map_err(|e| LoadError::Io(p.clone(), e))?;
+    if want != u64::from(got) {
+        return Err(LoadError::Bad(
+            p,
+            "its CRC-32 is not the one manifest.json records: the file was damaged or changed after mc-study wrote it; run the study (or this shard) again".into(),
+        ));
     }
     Ok(Folder {
         toml,
@@ -218,7 +236,7 @@ pub fn load_with(dir: &Path, agg: Option<Aggregates>) -> Result<Results, LoadErr
     } = folder(dir)?;
     let lpath = dir.join(LINEAR_STABILITY);
     let linear: LinearStability = serde_json::from_str(&read(dir, LINEAR_STABILITY)?)
-        .map_err(|e| LoadError::Bad(lpath.clone(), e.to_string()))?;
+        .map_err(|e| LoadError::Bad(lpath.clone(), json_error(&e)))?;
     let names: Vec<&str> = study.controllers.iter().map(|c| c.name()).collect();
     // Each controller's ρ of every cell, or none where the run skipped the analysis.
     let rho_len = if linear.skipped.is_some() {

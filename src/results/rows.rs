@@ -183,7 +183,8 @@ enum Source {
 impl RowReader {
     /// Opens the table at `path`.
     pub fn open(path: &Path, study: &Study, instances: Instances) -> Result<Self, LoadError> {
-        let f = std::fs::File::open(path).map_err(|e| LoadError::Io(path.to_path_buf(), e))?;
+        let f =
+            super::folder::open_regular(path).map_err(|e| LoadError::Io(path.to_path_buf(), e))?;
         let bad = |msg: String| LoadError::Bad(path.to_path_buf(), msg);
         let (src, head, line) = match Format::of_path(path) {
             Format::Parquet => {
@@ -198,6 +199,14 @@ impl RowReader {
                     .headers()
                     .map_err(|e| bad(format!("line 1: {e}")))?
                     .clone();
+                // The columns in the order the tool writes them: the rows are copied as read.
+                let want = header(study);
+                if head.iter().ne(want.iter().map(String::as_str)) {
+                    return Err(bad(format!(
+                        "line 1: its columns are not those mc-study writes for study.toml, in its order ([{}]): the table was edited or is from another study",
+                        want.join(", ")
+                    )));
+                }
                 (Source::Csv(rd), head, 1)
             }
         };

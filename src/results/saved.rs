@@ -306,9 +306,13 @@ pub fn write(study: &Study, agg: &Aggregates, w: impl std::io::Write) -> serde_j
 /// Reads the aggregates saved at `path` for `study`, checked to be its own.
 pub fn read(path: &Path, study: &Study) -> Result<Aggregates, LoadError> {
     let bad = |msg: String| LoadError::Bad(path.to_path_buf(), msg);
-    let f = std::fs::File::open(path).map_err(|e| LoadError::Io(path.to_path_buf(), e))?;
-    let s: Saved = serde_json::from_reader(std::io::BufReader::new(f))
-        .map_err(|e| bad(format!("not aggregates mc-study wrote ({e})")))?;
+    let f = super::folder::open_regular(path).map_err(|e| LoadError::Io(path.to_path_buf(), e))?;
+    let s: Saved = serde_json::from_reader(std::io::BufReader::new(f)).map_err(|e| {
+        bad(format!(
+            "not aggregates mc-study wrote: {}",
+            super::read::json_error(&e)
+        ))
+    })?;
     if s.version != VERSION {
         return Err(bad(format!(
             "saved in format version {}, but this mc-study reads version {VERSION}: rerun the study with this version",

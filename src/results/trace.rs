@@ -54,7 +54,8 @@ pub fn write(path: &Path, rows: &[TraceRow]) -> std::io::Result<()> {
 /// Reads a trace written by [`write`]; an error names the line.
 pub fn read(path: &Path) -> Result<Vec<TraceRow>, String> {
     let bad = |line: usize, e: &dyn std::fmt::Display| format!("{}:{line}: {e}", path.display());
-    let mut rd = csv::Reader::from_path(path).map_err(|e| bad(1, &e))?;
+    let f = super::folder::open_regular(path).map_err(|e| bad(1, &e))?;
+    let mut rd = csv::Reader::from_reader(std::io::BufReader::new(f));
     let head: Vec<String> = rd
         .headers()
         .map_err(|e| bad(1, &e))?

@@ -408,6 +408,8 @@ pub fn replace_report(
             std::fs::remove_dir_all(&tmp).with_context(|| ctx(&tmp))?;
         }
         std::fs::create_dir(&tmp).with_context(|| ctx(&tmp))?;
+        // Marked, so that the next report removes it if this process is killed.
+        super::folder::mark(&tmp, Kind::Results).with_context(|| ctx(&tmp))?;
         fill(&tmp).map_err(anyhow::Error::msg)
     })();
     if let Err(e) = staged {
@@ -447,30 +449,34 @@ fn write_json(dir: &Path, name: &str, v: &impl Serialize) -> Result<(), WriteErr
     f.flush().map_err(io(dir))
 }
 
-/// The manifest `m` of a folder staged in `tmp` with, for a Parquet table, the CRC-32 of
-/// `instances.parquet` (`instances_crc32`): the parquet crate writes no page checksums, so a
-/// damaged data page would otherwise read back as other numbers.
+/// The manifest `m` of a folder staged in `tmp` with the CRC-32 of the file that keeps its
+/// runs ([`kept_checksum`]): its per-run table, or `aggregates.json` without one. A value
+/// edited or a bit flipped in it is then found when the folder is read (the Parquet writer
+/// stores no page checksums, and a plausible number in a CSV row passes every check).
 fn with_checksum(
     mut m: serde_json::Value,
     tmp: &Path,
     run: &RunInfo,
 ) -> Result<serde_json::Value, WriteError> {
-    if run.table == Format::Parquet
-        && let Some(name) = run.table.file()
-    {
-        let p = tmp.join(name);
-        m[INSTANCES_CRC] = file_crc32(&p).map_err(io(&p))?.into();
-    }
+    let (key, file) = kept_checksum(run.table);
+    let p = tmp.join(file);
+    m[key] = file_crc32(&p).map_err(io(&p))?.into();
     Ok(m)
 }
 
-/// The manifest's key for the CRC-32 of a Parquet table.
-pub const INSTANCES_CRC: &str = "instances_crc32";
+/// The manifest's key for the CRC-32 of the file that keeps a folder's runs in `form`, and
+/// that file: `instances_crc32` of its table, or `aggregates_crc32` of `aggregates.json`.
+pub fn kept_checksum(form: Format) -> (&'static str, &'static str) {
+    match form.file() {
+        Some(f) => ("instances_crc32", f),
+        None => ("aggregates_crc32", AGGREGATES),
+    }
+}
 
 /// The CRC-32 of the file at `path`, read in pieces.
 pub fn file_crc32(path: &Path) -> std::io::Result<u32> {
     use std::io::Read;
-    let mut f = std::fs::File::open(path)?;
+    let mut f = super::folder::open_regular(path)?;
     let mut h = crc32fast::Hasher::new();
     let mut buf = vec![0u8; 1 << 16];
     loop {

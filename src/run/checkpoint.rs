@@ -52,6 +52,15 @@ pub enum ChunkError {
         "--resume: {0} is not a valid chunk size record (a positive integer); pass --force to start over"
     )]
     BadChunk(PathBuf),
+    #[error("--resume: cannot read the checkpoint's {path} ({source}); pass --force to start over")]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error(
+        "--resume: {0} was changed after mc-study saved it (its CRC-32 is not the one saved beside it); pass --force to start over"
+    )]
+    Changed(PathBuf),
     #[error("cannot write the checkpoint {path}")]
     Io {
         path: PathBuf,
@@ -60,7 +69,7 @@ pub enum ChunkError {
     #[error(transparent)]
     Load(#[from] LoadError),
     #[error(
-        "{0} is where this run's checkpoint goes, but it is not a checkpoint mc-study wrote (no .mc-study marker): refusing to use or delete it; move it away or choose another --out"
+        "{0} is where this run's checkpoint goes, but it is not a checkpoint mc-study wrote (a link, or a folder without a run checkpoint's .mc-study marker): refusing to use or delete it; move it away or choose another --out"
     )]
     NotOurs(PathBuf),
     #[error(
@@ -80,16 +89,21 @@ pub enum ChunkError {
         "--resume: {0} does not record the engine that wrote it (an older mc-study did not); pass --force to start over"
     )]
     NoEngine(PathBuf),
+    #[error(
+        "--resume: {0} is not an engine record mc-study writes (`cpu float64`, or `gpu float32 <adapter>`): it was edited; pass --force to start over"
+    )]
+    BadEngine(PathBuf),
 }
 
-/// The engine a checkpoint's `engine.txt` names, in words.
-pub fn engine_words(record: &str) -> String {
-    let mut it = record.splitn(3, ' ');
-    match (it.next(), it.next(), it.next()) {
-        (Some("cpu"), _, _) => "the CPU engine (float64)".into(),
-        (Some("gpu"), _, Some(a)) => format!("the GPU engine (float32) on {a}"),
-        _ => format!("`{record}`"),
+/// The engine an engine record ([`super::Engine::record`]) names, in words; `None` for text
+/// that is not a record mc-study writes.
+pub fn engine_words(record: &str) -> Option<String> {
+    if record == "cpu float64" {
+        return Some("the CPU engine (float64)".into());
     }
+    let adapter = record.strip_prefix("gpu float32 ")?;
+    (!adapter.is_empty() && !adapter.contains(['\n', '\r']))
+        .then(|| format!("the GPU engine (float32) on {adapter}"))
 }
 
 /// Where the checkpoint of the run writing `out` lives: `<out>.partial`.
@@ -187,12 +201,20 @@ impl Partial {
                         }
                     }
                 }
-                let recorded = std::fs::read_to_string(dir.join("study.toml")).map_err(io(&dir))?;
+                let read = |p: &Path| {
+                    crate::results::folder::read_regular(p, 1 << 26).map_err(|source| {
+                        ChunkError::Read {
+                            path: p.to_path_buf(),
+                            source,
+                        }
+                    })
+                };
+                let recorded = read(&dir.join("study.toml"))?;
                 if recorded != study.resolved {
                     return Err(ChunkError::Differs(dir));
                 }
                 let rec = dir.join("chunk.txt");
-                let text = std::fs::read_to_string(&rec).map_err(io(&rec))?;
+                let text = read(&rec)?;
                 let recorded = text
                     .trim()
                     .parse::<u64>()
@@ -207,14 +229,18 @@ impl Partial {
                     });
                 }
                 let rec = dir.join("engine.txt");
-                let Ok(text) = std::fs::read_to_string(&rec) else {
+                if std::fs::symlink_metadata(&rec).is_err() {
                     return Err(ChunkError::NoEngine(dir));
+                }
+                let text = read(&rec)?;
+                let was = text.strip_suffix('\n').unwrap_or(&text);
+                let Some(was_words) = engine_words(was) else {
+                    return Err(ChunkError::BadEngine(rec));
                 };
-                let was = text.trim();
                 if was != engine {
                     return Err(ChunkError::EngineDiffers {
-                        recorded: engine_words(was),
-                        given: engine_words(engine),
+                        recorded: was_words,
+                        given: engine_words(engine).unwrap_or_else(|| engine.to_string()),
                         command: resume_with(was),
                         dir,
                     });
@@ -243,6 +269,37 @@ impl Partial {
         self.dir.join(format!("chunk-{c:06}.csv"))
     }
 
+    /// The CRC-32 of chunk `c`, written (as 8 hex digits) before the chunk itself is
+    /// renamed into place, so a saved chunk always has one.
+    fn chunk_crc(&self, c: usize) -> PathBuf {
+        self.dir.join(format!("chunk-{c:06}.crc"))
+    }
+
+    /// Why the saved chunks `saved` are not as this checkpoint wrote them (a value edited,
+    /// a bit flipped), if they are not: each one's CRC-32 against the one saved beside it.
+    pub fn check_sums(&self, saved: &[bool]) -> Result<(), ChunkError> {
+        for (c, _) in saved.iter().enumerate().filter(|(_, s)| **s) {
+            let (path, rec) = (self.chunk(c), self.chunk_crc(c));
+            let read = |p: &Path| ChunkError::Read {
+                path: p.to_path_buf(),
+                source: std::io::Error::other("missing or not a regular file"),
+            };
+            let want = crate::results::folder::read_regular(&rec, 64)
+                .ok()
+                .and_then(|t| u32::from_str_radix(t.trim(), 16).ok())
+                .ok_or_else(|| read(&rec))?;
+            let got =
+                crate::results::write::file_crc32(&path).map_err(|source| ChunkError::Read {
+                    path: path.clone(),
+                    source,
+                })?;
+            if got != want {
+                return Err(ChunkError::Changed(path));
+            }
+        }
+        Ok(())
+    }
+
     /// Whether any chunk is saved.
     pub fn any_saved(&self) -> bool {
         std::fs::read_dir(&self.dir).is_ok_and(|d| {
@@ -265,9 +322,13 @@ impl Partial {
         instances: &[u64],
         metrics: &[Metrics],
     ) -> Result<(), ChunkError> {
-        write_atomic_with(&self.chunk(c), |w| {
-            write_instances(study, instances, metrics, w)
-        })
+        let mut bytes = Vec::new();
+        write_instances(study, instances, metrics, &mut bytes).map_err(io(&self.chunk(c)))?;
+        write_atomic(
+            &self.chunk_crc(c),
+            format!("{:08x}\n", crc32fast::hash(&bytes)).as_bytes(),
+        )?;
+        write_atomic(&self.chunk(c), &bytes)
     }
 
     /// Every chunk's runs, read back in the order of `instances`, which the chunks were

@@ -151,3 +151,21 @@ pub enum Cmd {
         adapter: Option<String>,
     },
 }
+
+/// Refuses a file or folder name that the commands and reports mc-study prints could not
+/// show as it is: not valid UTF-8 (printed, it would name another file), or holding a line
+/// break or another control character (it would break the line of a report or command).
+pub fn check_path(what: &str, p: &std::path::Path) -> anyhow::Result<()> {
+    let Some(s) = p.to_str() else {
+        anyhow::bail!(
+            "{what} {}: the name is not valid UTF-8; mc-study prints the names of its files in the commands and reports it writes, and could not print this one as it is: rename it",
+            p.to_string_lossy()
+        );
+    };
+    if s.chars().any(char::is_control) {
+        anyhow::bail!(
+            "{what} {s:?}: the name holds a line break or another control character, which would break the lines of the commands and reports that print it: rename it"
+        );
+    }
+    Ok(())
+}

@@ -84,6 +84,7 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
         // Every saved chunk is read and checked now, before the rest is integrated: an
         // edited chunk or chunk size is found before hours of work, not after.
         use crate::analysis::stream::RunSource;
+        partial.check_sums(&saved)?;
         partial
             .saved_runs(s, &chunks)
             .pass(true, &mut |_, _| {})

@@ -15,7 +15,24 @@ use crate::study::jobs::Instances;
 /// Merges `dirs` into `out`, its per-run table in `table` (default: the shards' form, CSV
 /// where they differ), and draws its report.
 pub fn merge(dirs: &[PathBuf], out: &Path, table: Option<Format>, force: bool) -> Result<()> {
+    let out = &crate::results::folder::normalize_out(out)?;
     let (s, paths, manifests) = assemble(dirs)?;
+    // One folder never mixes float32 and float64 runs.
+    let precision = |m: &serde_json::Value| m["precision"].as_str().unwrap_or("?").to_string();
+    if let Some(k) = manifests
+        .iter()
+        .position(|m| precision(m) != precision(&manifests[0]))
+    {
+        anyhow::bail!(
+            "{} was integrated in {} ({}), but {} in {} ({}): one results folder never mixes the engines' precisions; run the shards of one precision again on the other engine (mc-study run … --shard K/N --backend …)",
+            dirs[k].display(),
+            precision(&manifests[k]),
+            manifests[k]["backend"].as_str().unwrap_or("?"),
+            dirs[0].display(),
+            precision(&manifests[0]),
+            manifests[0]["backend"].as_str().unwrap_or("?"),
+        );
+    }
     let table = table.unwrap_or_else(|| {
         let of = |p: &PathBuf| Format::of_path(p);
         if paths.iter().all(|p| of(p) == of(&paths[0])) {

@@ -7,7 +7,7 @@ use anyhow::{Context, Result, bail};
 
 use super::{Backend, Engine};
 use crate::engine::gpu;
-use crate::report::text::shell_word;
+use crate::report::text::{shell_path, shell_word};
 use crate::results::rows::Format;
 use crate::study::{self, Study};
 
@@ -79,7 +79,9 @@ pub fn plan(args: &RunArgs, env: &dyn Fn(&str) -> Option<String>) -> Result<Plan
             "--instances none with --shard: a shard's runs are only kept in its per-run table, which `mc-study merge` reads; use --instances csv or parquet (the merge can then drop the table: mc-study merge ... --instances none)"
         );
     }
-    let out = args.out.clone().unwrap_or_else(|| default_out(&s, shard));
+    let out = crate::results::folder::normalize_out(
+        &args.out.clone().unwrap_or_else(|| default_out(&s, shard)),
+    )?;
     if let Some((_, n)) = shard
         && n > s.n_instances()
     {
@@ -304,13 +306,10 @@ pub fn open_engine(
 /// The command that resumes an interrupted run of `args` (without `--chunk`: the
 /// checkpoint records it).
 pub fn resume_command(args: &RunArgs) -> String {
-    let mut again = format!(
-        "mc-study run {} --resume",
-        shell_word(&args.study.to_string_lossy())
-    );
+    let mut again = format!("mc-study run {} --resume", shell_path(&args.study));
     again.push_str(&set_flags(&args.sets));
     if let Some(o) = args.out.as_ref() {
-        again.push_str(&format!(" --out {}", shell_word(&o.to_string_lossy())));
+        again.push_str(&format!(" --out {}", shell_path(o)));
     }
     if let Some(sh) = args.shard.as_ref() {
         again.push_str(&format!(" --shard {}", shell_word(sh)));

@@ -18,7 +18,7 @@ use crate::analysis::search::{self as cma, Cmaes, Score, SearchConfig};
 use crate::analysis::subset::{Subset, SusConfig};
 use crate::engine::Batch;
 use crate::model::{InstanceSpec, Metrics};
-use crate::report::text::shell_word;
+use crate::report::text::{shell_path, shell_word};
 use crate::results::folder::Kind;
 use crate::results::search::{Found, Problem, RareOutcome, SearchOutcome, SearchProblem};
 use crate::study::{P, Study};
@@ -309,7 +309,7 @@ pub fn replay_command(
     p: Problem,
     values: &[f64],
 ) -> String {
-    let mut c = format!("mc-study sim {}", shell_word(&args.study.to_string_lossy()));
+    let mut c = format!("mc-study sim {}", shell_path(&args.study));
     c.push_str(&super::plan::set_flags(&args.sets));
     // The engine that found it: the GPU engine's float32 runs differ from the CPU's (and
     // the adapter asked for, where one was: the default choice is the same each time).
@@ -334,11 +334,11 @@ fn resume_command(cmd: Command, args: &SearchArgs) -> String {
     let mut c = format!(
         "mc-study {} {} --resume",
         cmd.name(),
-        shell_word(&args.study.to_string_lossy())
+        shell_path(&args.study)
     );
     c.push_str(&super::plan::set_flags(&args.sets));
     if let Some(o) = &args.out {
-        c.push_str(&format!(" --out {}", shell_word(&o.to_string_lossy())));
+        c.push_str(&format!(" --out {}", shell_path(o)));
     }
     c.push_str(&super::plan::engine_flags(
         args.backend,
@@ -369,10 +369,9 @@ fn setup(cmd: Command, args: &SearchArgs) -> Result<Setup> {
             cmd.name()
         );
     }
-    let out = args
-        .out
-        .clone()
-        .unwrap_or_else(|| PathBuf::from("results").join(format!("{}.{}", study.name, cmd.name())));
+    let out = crate::results::folder::normalize_out(&args.out.clone().unwrap_or_else(|| {
+        PathBuf::from("results").join(format!("{}.{}", study.name, cmd.name()))
+    }))?;
     crate::results::folder::check_replace(&out, args.force, &[cmd.kind()])?;
     let lock = crate::results::folder::Lock::take(&out)?;
     let partial = super::checkpoint::partial_dir(&out);
@@ -421,14 +420,21 @@ fn load_state<T: for<'de> Deserialize<'de> + Body>(
     problems: &[Problem],
 ) -> Result<State<T>> {
     let path = su.partial.join("state.json");
-    let text = std::fs::read_to_string(&path).with_context(|| {
-        format!(
+    if std::fs::symlink_metadata(&path).is_err() {
+        bail!(
             "--resume: there is no saved state at {} (nothing to resume; run without --resume)",
             path.display()
+        );
+    }
+    let text = crate::results::folder::read_regular(&path, 1 << 30).map_err(|e| {
+        anyhow::anyhow!(
+            "--resume: cannot read the saved state {} ({e}); start `mc-study {}` again with --force (without --resume)",
+            path.display(),
+            cmd.name()
         )
     })?;
     let restart = format!(
-        "start the {} again with --force (without --resume)",
+        "start `mc-study {}` again with --force (without --resume)",
         cmd.name()
     );
     // The version and command first, so that another command's or version's state is
@@ -440,8 +446,9 @@ fn load_state<T: for<'de> Deserialize<'de> + Body>(
     }
     let head: Head = serde_json::from_str(&text).map_err(|e| {
         anyhow::anyhow!(
-            "{}: not a saved state mc-study can read ({e}); {restart}",
-            path.display()
+            "{}: not a saved state mc-study can read: {}; {restart}",
+            path.display(),
+            crate::results::read::json_error(&e)
         )
     })?;
     if let Some(c) = head.command.as_deref().filter(|&c| c != cmd.name()) {
@@ -461,8 +468,9 @@ fn load_state<T: for<'de> Deserialize<'de> + Body>(
     }
     let st: State<T> = serde_json::from_str(&text).map_err(|e| {
         anyhow::anyhow!(
-            "{}: not a state this version of mc-study saved ({e}); {restart}",
-            path.display()
+            "{}: not a state this version of mc-study saved: {}; {restart}",
+            path.display(),
+            crate::results::read::json_error(&e)
         )
     })?;
     if st.checksum != st.sum()? {

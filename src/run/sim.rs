@@ -124,19 +124,28 @@ pub fn check_trace_path(study: &Path, path: &Path) -> Result<()> {
             path.display()
         );
     }
+    // The charts beside it: written only where nothing is, or beside a trace of ours (the
+    // three were written together), and never through a link.
+    let ours = std::fs::symlink_metadata(path).is_ok();
+    for ext in ["png", "svg"] {
+        let chart = path.with_extension(ext);
+        if let Ok(meta) = std::fs::symlink_metadata(&chart)
+            && (!meta.is_file() || !ours)
+        {
+            bail!(
+                "--trace {}: {} exists and is not a chart of a trace mc-study wrote there (the trace's charts are written beside it); refusing to overwrite it (choose another name, or remove it)",
+                path.display(),
+                chart.display()
+            );
+        }
+    }
     if let Ok(meta) = std::fs::symlink_metadata(path) {
         let header = crate::results::trace::TRACE_COLUMNS.join(",");
         let first = meta
             .is_file()
-            .then(|| std::fs::read(path).ok())
+            .then(|| crate::results::folder::read_regular(path, 1 << 30).ok())
             .flatten()
-            .map(|b| {
-                String::from_utf8_lossy(&b)
-                    .lines()
-                    .next()
-                    .unwrap_or("")
-                    .to_string()
-            });
+            .map(|b| b.lines().next().unwrap_or("").to_string());
         if first.as_deref() != Some(header.as_str()) {
             bail!(
                 "--trace {}: the file exists and is not a trace mc-study wrote; refusing to overwrite it (choose another name, or remove it)",

@@ -17,6 +17,7 @@ pub fn default_out(s: &Study) -> PathBuf {
 /// Analyses `s` with delay-margin scans up to `max_delay` [s] and writes `out`; returns
 /// the path of `stability.md` and the seconds it took.
 pub fn stability(s: &Study, out: &Path, force: bool, max_delay: f64) -> Result<(PathBuf, f64)> {
+    let out = &crate::results::folder::normalize_out(out)?;
     if !(max_delay > 0.0 && max_delay <= 2.0) {
         bail!("--max-delay {max_delay} is out of range: expected a delay in (0, 2] s");
     }

@@ -87,15 +87,45 @@ impl Doc {
 fn parse_toml(text: &str) -> Result<RawDoc, (Range<usize>, String)> {
     toml::from_str::<RawDoc>(text).map_err(|e| {
         let msg = e.message().trim().to_string();
+        let span = e.span().unwrap_or(0..0);
+        // The key of the line the error is on (the toml crate's words name none).
+        let line = text[..span.start.min(text.len())]
+            .rsplit('\n')
+            .next()
+            .unwrap_or("")
+            .to_string()
+            + text[span.start.min(text.len())..]
+                .split('\n')
+                .next()
+                .unwrap_or("");
+        let key = line
+            .split_once('=')
+            .map(|(k, _)| k.trim().trim_matches('"').to_string())
+            .filter(|k| !k.is_empty() && !k.starts_with('['));
         let msg = if msg.starts_with("unknown field") {
             format!(
                 "unknown section: {}",
                 msg.trim_start_matches("unknown field ")
             )
+        } else if msg.contains("value was too large")
+            || msg.contains("number too large")
+            || msg.contains("as i128")
+        {
+            format!(
+                "{}: the integer is too large (at most {})",
+                key.as_deref()
+                    .map_or("a value".to_string(), |k| format!("`{k}`")),
+                i64::MAX
+            )
+        } else if msg.starts_with("duplicate key") {
+            match &key {
+                Some(k) => format!("duplicate key `{k}`: it is given twice in its table; keep one"),
+                None => msg,
+            }
         } else {
             msg
         };
-        (e.span().unwrap_or(0..0), msg)
+        (span, msg)
     })
 }
 
@@ -208,8 +238,14 @@ pub fn parse(path: &str, text: &str, sets: &[String]) -> Result<Doc, StudyError>
         }
         let as_value = format!("{k} = {v}");
         let as_string = format!("{k} = {}", toml::Value::String(v.to_string()));
+        // A number that does not parse (too large) is that error, not a string.
+        let numeric = !v.is_empty()
+            && v.trim_start_matches(['-', '+'])
+                .chars()
+                .all(|c| c.is_ascii_digit() || c == '_');
         let (toml_text, parsed) = match parse_toml(&as_value) {
             Ok(r) => (as_value, Ok(r)),
+            Err(e1) if numeric => (as_value, Err(e1)),
             Err(e1) => match parse_toml(&as_string) {
                 Ok(r) => (as_string, Ok(r)),
                 Err(_) => (as_value, Err(e1)),
@@ -218,7 +254,11 @@ pub fn parse(path: &str, text: &str, sets: &[String]) -> Result<Doc, StudyError>
         sources.sets.push((s.clone(), toml_text));
         match parsed {
             Ok(r) => raws.push(r),
-            Err((_, msg)) => return Err(sources.error(&Origin::Set(i), 0..0, k, &msg)),
+            Err((_, msg)) => {
+                // The error names the key already.
+                let msg = msg.strip_prefix(&format!("`{k}`: ")).unwrap_or(&msg);
+                return Err(sources.error(&Origin::Set(i), 0..0, k, msg));
+            }
         }
     }
     let mut doc = Doc {

@@ -103,6 +103,11 @@ fn describe(v: &Value) -> String {
 fn string<'a>(doc: &Doc, it: &'a Item, key: &str, valid: &[&str]) -> Result<&'a str, StudyError> {
     match &it.value {
         Value::String(s) if valid.is_empty() || valid.contains(&s.as_str()) => Ok(s),
+        v if valid.is_empty() => Err(doc.err(
+            it,
+            key,
+            &format!("expected a string, found {}", type_name(v)),
+        )),
         v => Err(doc.err(
             it,
             key,

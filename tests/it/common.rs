@@ -73,3 +73,24 @@ pub fn assert_replay(cmd: &str, want: impl Fn(&str) -> String) {
         assert_eq!(got, want(d.name), "{} of the replay of {cmd}", d.name);
     }
 }
+
+/// Recomputes the CRC-32 that the manifest of results or shard folder `dir` records for the
+/// file that keeps its runs, after a test edited that file: the checks behind the checksum
+/// (a forged edit) are then what the test reaches.
+pub fn forge_checksum(dir: &Path) {
+    let mpath = dir.join("manifest.json");
+    let mut m: serde_json::Value = serde_json::from_slice(&std::fs::read(&mpath).unwrap()).unwrap();
+    let (key, file) = match m["instances_table"].as_str() {
+        Some(f) => ("instances_crc32", f.to_string()),
+        None => ("aggregates_crc32", "aggregates.json".to_string()),
+    };
+    m[key] = crc32fast::hash(&std::fs::read(dir.join(file)).unwrap()).into();
+    std::fs::write(&mpath, serde_json::to_vec_pretty(&m).unwrap()).unwrap();
+}
+
+/// Writes the CRC-32 sidecar (`chunk-NNNNNN.crc`) of a run checkpoint's chunk file that a
+/// test wrote or edited.
+pub fn forge_chunk_crc(chunk: &Path) {
+    let crc = crc32fast::hash(&std::fs::read(chunk).unwrap());
+    std::fs::write(chunk.with_extension("crc"), format!("{crc:08x}\n")).unwrap();
+}

@@ -9,7 +9,7 @@ use std::path::Path;
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use crate::common::{bin, stderr, write};
+use crate::common::{bin, forge_checksum, forge_chunk_crc, stderr, write};
 
 /// A tiny study with a drawn key (search and rare need one).
 const TINY: &str = "[study]\nname = \"tiny\"\nsamples = 3\nseed = 4\ncontrollers = [\"adrc_predictor\"]\n[sim]\nduration = 0.2\nwindow = 0.1\n[random]\n\"plant.m2\" = { dist = \"uniform\", min = 0.5, max = 0.7 }\n[search]\npopulation = 6\ngenerations = 3\n[rare]\nruns = 40\nmax_levels = 2\n";
@@ -784,6 +784,8 @@ fn work_is_bounded_and_stale_temporary_folders_are_removed() {
     for d in [&dead, &live, &dead_report] {
         std::fs::create_dir_all(d).unwrap();
         std::fs::write(d.join("x"), "x").unwrap();
+        // As the tool marks its staging folders.
+        mc_study::results::folder::mark(d, mc_study::results::folder::Kind::Results).unwrap();
     }
     let o = within(mc(&["report", s(&out)]), 60);
     assert!(o.status.success(), "{}", stderr(&o));
@@ -859,7 +861,7 @@ fn edited_checkpoint_records_are_refused_or_resume_to_the_same_table() {
     let mut chunk = format!("{}\n", lines[0]);
     for l in &lines[1..] {
         let i: u64 = l.split(',').next().unwrap().parse().unwrap();
-        if i % 2 == 0 {
+        if i.is_multiple_of(2) {
             chunk.push_str(l);
             chunk.push('\n');
         }
@@ -881,6 +883,7 @@ fn edited_checkpoint_records_are_refused_or_resume_to_the_same_table() {
         )
         .unwrap();
         std::fs::write(p.dir.join("chunk-000000.csv"), &chunk).unwrap();
+        forge_chunk_crc(&p.dir.join("chunk-000000.csv"));
         let file = if k % 2 == 0 {
             "chunk.txt"
         } else {
@@ -902,4 +905,314 @@ fn edited_checkpoint_records_are_refused_or_resume_to_the_same_table() {
         }
     }
     assert!(refused > 0, "no edit was refused");
+}
+
+/// Makes `path` a FIFO (after removing what is there).
+fn fifo(path: &Path) {
+    let _ = std::fs::remove_file(path);
+    let c = std::ffi::CString::new(path.to_str().unwrap()).unwrap();
+    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o644) }, 0);
+}
+
+/// Saved files that are FIFOs or devices, a trace holding `inf`, a table whose columns were
+/// moved (its checksum forged), values edited in a table or aggregates.json, a checksum
+/// removed: each a clear error within a deadline, never a hang or other numbers.
+#[test]
+fn saved_files_that_are_not_what_the_tool_wrote_are_refused_in_bounded_time() {
+    let dir = tempfile::tempdir().unwrap();
+    let study = write(dir.path(), "t.toml", TINY);
+    let cases = |name: &str| dir.path().join(name);
+    // search: state.json a FIFO, or a link to /dev/zero.
+    let (out, whole) = (cases("sc"), cases("sw"));
+    interrupted("search", &study, &out, &whole);
+    let partial = mc_study::run::checkpoint::partial_dir(&out);
+    let state = partial.join("state.json");
+    let saved = std::fs::read(&state).unwrap();
+    fifo(&state);
+    let e = assert_clear_error(
+        &within(mc(&["search", s(&study), "--out", s(&out), "--resume"]), 30),
+        "state.json a FIFO",
+    );
+    assert!(e.contains("not a regular file"), "{e}");
+    std::fs::remove_file(&state).unwrap();
+    std::os::unix::fs::symlink("/dev/zero", &state).unwrap();
+    assert_clear_error(
+        &within(mc(&["search", s(&study), "--out", s(&out), "--resume"]), 30),
+        "state.json a link to /dev/zero",
+    );
+    std::fs::remove_file(&state).unwrap();
+    std::fs::write(&state, saved).unwrap();
+    // A run's checkpoint records, and a results folder's files, as FIFOs.
+    let r = cases("r");
+    let o = within(mc(&["run", s(&study), "--out", s(&r)]), 60);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for f in ["manifest.json", "study.toml", "instances.csv", ".mc-study"] {
+        let copy = cases(&format!("f-{}", f.trim_start_matches('.')));
+        copy_dir(&r, &copy);
+        fifo(&copy.join(f));
+        assert_clear_error(&within(mc(&["report", s(&copy)]), 30), f);
+    }
+    let st = mc_study::study::validate::load(&study, &[]).unwrap();
+    for f in ["chunk.txt", "engine.txt", "study.toml", ".mc-study"] {
+        let out = cases(&format!("k-{}", f.trim_start_matches('.')));
+        mc_study::run::checkpoint::Partial::open(
+            &out,
+            &st,
+            false,
+            false,
+            Some(2),
+            2,
+            "cpu float64",
+            &|_| String::new(),
+        )
+        .unwrap();
+        fifo(&mc_study::run::checkpoint::partial_dir(&out).join(f));
+        assert_clear_error(
+            &within(mc(&["run", s(&study), "--out", s(&out), "--resume"]), 30),
+            f,
+        );
+    }
+    // A worst run's trace holding inf, or values whose range overflows: drawn, in time.
+    for (k, v) in ["inf", "1e308"].iter().enumerate() {
+        let copy = cases(&format!("w{k}"));
+        copy_dir(&r, &copy);
+        let tp = copy.join("worst/adrc_predictor.csv");
+        let text = std::fs::read_to_string(&tp).unwrap();
+        let mut lines: Vec<String> = text.lines().map(String::from).collect();
+        let mut f: Vec<String> = lines[3].split(',').map(String::from).collect();
+        f[3] = v.to_string();
+        lines[3] = f.join(",");
+        let mut g: Vec<String> = lines[4].split(',').map(String::from).collect();
+        g[3] = format!("-{v}");
+        lines[4] = g.join(",");
+        std::fs::write(&tp, lines.join("\n") + "\n").unwrap();
+        assert_no_panic(&within(mc(&["report", s(&copy)]), 60), v);
+    }
+    // A table with a column moved (header and rows), its checksum forged to match.
+    let copy = cases("moved");
+    copy_dir(&r, &copy);
+    let t = std::fs::read_to_string(copy.join("instances.csv")).unwrap();
+    let moved: String = t
+        .lines()
+        .map(|l| {
+            let mut f: Vec<&str> = l.split(',').collect();
+            let x = f.remove(1);
+            f.push(x);
+            f.join(",") + "\n"
+        })
+        .collect();
+    std::fs::write(copy.join("instances.csv"), moved).unwrap();
+    forge_checksum(&copy);
+    let e = assert_clear_error(&within(mc(&["report", s(&copy)]), 30), "a moved column");
+    assert!(e.contains("its columns"), "{e}");
+    // A plausible value edited in the table, or in aggregates.json: the checksum.
+    let copy = cases("edited");
+    copy_dir(&r, &copy);
+    let mut t = std::fs::read(copy.join("instances.csv")).unwrap();
+    let i = t.iter().rposition(|c| c.is_ascii_digit()).unwrap();
+    t[i] = if t[i] == b'1' { b'2' } else { b'1' };
+    std::fs::write(copy.join("instances.csv"), t).unwrap();
+    let e = assert_clear_error(&within(mc(&["report", s(&copy)]), 30), "an edited value");
+    assert!(e.contains("CRC-32"), "{e}");
+    let none = cases("none");
+    let o = within(
+        mc(&["run", s(&study), "--out", s(&none), "--instances", "none"]),
+        60,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mut v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(none.join("aggregates.json")).unwrap()).unwrap();
+    v["worst"] = serde_json::json!([]);
+    std::fs::write(
+        none.join("aggregates.json"),
+        serde_json::to_vec(&v).unwrap(),
+    )
+    .unwrap();
+    let e = assert_clear_error(&within(mc(&["report", s(&none)]), 30), "aggregates edited");
+    assert!(e.contains("CRC-32") && e.contains("aggregates.json"), "{e}");
+    // The checksum removed from the manifest.
+    let mpath = r.join("manifest.json");
+    let mut m: serde_json::Value = serde_json::from_slice(&std::fs::read(&mpath).unwrap()).unwrap();
+    m.as_object_mut().unwrap().remove("instances_crc32");
+    std::fs::write(&mpath, serde_json::to_vec_pretty(&m).unwrap()).unwrap();
+    let e = assert_clear_error(&within(mc(&["report", s(&r)]), 30), "no checksum");
+    assert!(e.contains("records no CRC-32"), "{e}");
+}
+
+/// Names a printed command or report could not show as they are, names that start with
+/// `-`, a folder given as `foo/.`, a closed or full standard output, an engine record that
+/// is not one, shards of two precisions, a hard-linked lock, charts of a trace that are
+/// not the tool's, and a stale folder without the tool's marker.
+#[test]
+fn names_outputs_records_and_links_of_every_kind_are_handled() {
+    use std::os::unix::ffi::OsStrExt;
+    let dir = tempfile::tempdir().unwrap();
+    let study = write(dir.path(), "t.toml", TINY);
+    // A line break, or bytes that are not UTF-8, in a name.
+    let nl = write(dir.path(), "x\n<img src=x>\ny.toml", TINY);
+    let e = assert_clear_error(
+        &within(
+            mc(&["search", s(&nl), "--out", s(&dir.path().join("n"))]),
+            30,
+        ),
+        "a line break",
+    );
+    assert!(e.contains("control character"), "{e}");
+    let raw = dir.path().join(std::ffi::OsStr::from_bytes(b"st\xff.toml"));
+    std::fs::write(&raw, TINY).unwrap();
+    let o = within(
+        {
+            let mut c = bin();
+            c.arg("run").arg(&raw);
+            c
+        },
+        30,
+    );
+    let e = assert_clear_error(&o, "not UTF-8");
+    assert!(e.contains("not valid UTF-8"), "{e}");
+    // A relative name that starts with `-` is printed as ./-…
+    assert_eq!(
+        mc_study::report::text::shell_path(Path::new("-x.toml")),
+        "./-x.toml"
+    );
+    // `--out foo/.` is foo.
+    let foo = dir.path().join("foo");
+    let o = within(
+        mc(&["run", s(&study), "--out", &format!("{}/.", s(&foo))]),
+        60,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(foo.join("instances.csv").is_file());
+    let o = within(
+        mc(&[
+            "run",
+            s(&study),
+            "--out",
+            &format!("{}/.", s(&foo)),
+            "--force",
+        ]),
+        60,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    // Standard output closed early, or full.
+    let mut child = mc(&["keys"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let o = child.wait_with_output().unwrap();
+    assert!(!stderr(&o).contains("panicked"), "{}", stderr(&o));
+    let full = std::fs::File::create("/dev/full").unwrap();
+    let o = mc(&["keys"])
+        .stdout(full)
+        .stderr(Stdio::piped())
+        .output()
+        .unwrap();
+    let e = assert_clear_error(&o, "a full standard output");
+    assert!(e.contains("cannot write to standard output"), "{e}");
+    // An engine record that is not one.
+    let st = mc_study::study::validate::load(&study, &[]).unwrap();
+    for bad in [
+        "cpu float32",
+        "cpu",
+        "cpu float64 extra",
+        "",
+        "gpu float32 ",
+    ] {
+        let out = dir.path().join("eng");
+        let _ = std::fs::remove_dir_all(mc_study::run::checkpoint::partial_dir(&out));
+        let p = mc_study::run::checkpoint::Partial::open(
+            &out,
+            &st,
+            false,
+            false,
+            Some(2),
+            2,
+            "cpu float64",
+            &|_| String::new(),
+        )
+        .unwrap();
+        std::fs::write(p.dir.join("engine.txt"), format!("{bad}\n")).unwrap();
+        let e = assert_clear_error(
+            &within(mc(&["run", s(&study), "--out", s(&out), "--resume"]), 30),
+            bad,
+        );
+        assert!(e.contains("not an engine record"), "{bad:?}: {e}");
+    }
+    // Shards of two precisions.
+    let sh: Vec<std::path::PathBuf> = (0..2).map(|k| dir.path().join(format!("sh{k}"))).collect();
+    for (k, d) in sh.iter().enumerate() {
+        let o = within(
+            mc(&[
+                "run",
+                s(&study),
+                "--out",
+                s(d),
+                "--shard",
+                &format!("{k}/2"),
+            ]),
+            60,
+        );
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    let mpath = sh[1].join("manifest.json");
+    let mut m: serde_json::Value = serde_json::from_slice(&std::fs::read(&mpath).unwrap()).unwrap();
+    m["backend"] = "gpu: llvmpipe".into();
+    m["precision"] = "f32".into();
+    std::fs::write(&mpath, serde_json::to_vec_pretty(&m).unwrap()).unwrap();
+    let e = assert_clear_error(
+        &within(
+            mc(&[
+                "merge",
+                s(&sh[0]),
+                s(&sh[1]),
+                "--out",
+                s(&dir.path().join("mg")),
+            ]),
+            60,
+        ),
+        "two precisions",
+    );
+    assert!(e.contains("never mixes"), "{e}");
+    // A lock that is a hard link to a user's file.
+    let pid = write(dir.path(), "app.pid", "999999\n");
+    std::fs::hard_link(&pid, dir.path().join(".hl.lock")).unwrap();
+    let e = assert_clear_error(
+        &within(
+            mc(&["run", s(&study), "--out", s(&dir.path().join("hl"))]),
+            30,
+        ),
+        "a hard-linked lock",
+    );
+    assert!(e.contains("not a lock file"), "{e}");
+    assert_eq!(std::fs::read_to_string(&pid).unwrap(), "999999\n");
+    // A trace's charts that are a user's file or a link.
+    let photo = write(dir.path(), "tr.png", "my photo");
+    let e = assert_clear_error(
+        &within(
+            mc(&["sim", s(&study), "--trace", s(&dir.path().join("tr.csv"))]),
+            30,
+        ),
+        "a user's tr.png",
+    );
+    assert!(e.contains("refusing"), "{e}");
+    assert_eq!(std::fs::read_to_string(&photo).unwrap(), "my photo");
+    let victim = write(dir.path(), "victim.txt", "keep");
+    std::os::unix::fs::symlink(&victim, dir.path().join("tv.svg")).unwrap();
+    assert_clear_error(
+        &within(
+            mc(&["sim", s(&study), "--trace", s(&dir.path().join("tv.csv"))]),
+            30,
+        ),
+        "a linked tv.svg",
+    );
+    assert_eq!(std::fs::read_to_string(&victim).unwrap(), "keep");
+    // A stale-looking folder without the tool's marker is a user's: kept.
+    let thesis = dir.path().join(".foo.tmp-4194999");
+    std::fs::create_dir(&thesis).unwrap();
+    std::fs::write(thesis.join("thesis.tex"), "data").unwrap();
+    let o = within(mc(&["run", s(&study), "--out", s(&foo), "--force"]), 60);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(thesis.join("thesis.tex").is_file());
 }

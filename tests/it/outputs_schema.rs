@@ -112,7 +112,7 @@ fn every_output_field_is_documented_and_every_documented_field_is_written() {
     assert!(o.status.success(), "{}", stderr(&o));
     let sim = String::from_utf8_lossy(&o.stdout).to_string();
     let mut checked = 0;
-    // A Parquet folder's manifest has one field more (the table's checksum).
+    // The manifests of a Parquet folder and of one without a table.
     let pq = tempfile::tempdir().unwrap();
     let pq_study = crate::common::write(
         pq.path(),
@@ -131,6 +131,18 @@ fn every_output_field_is_documented_and_every_documented_field_is_written() {
     assert!(o.status.success(), "{}", stderr(&o));
     let mut manifest = json_leaves(&read(&r.join("manifest.json")));
     manifest.extend(json_leaves(&read(&pq_out.join("manifest.json"))));
+    // And a folder without a table, the checksum of its aggregates.
+    let none_out = pq.path().join("n");
+    let o = run(&[
+        "run",
+        pq_study.to_str().unwrap(),
+        "--out",
+        none_out.to_str().unwrap(),
+        "--instances",
+        "none",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    manifest.extend(json_leaves(&read(&none_out.join("manifest.json"))));
     let cases: Vec<(&str, BTreeSet<String>)> = vec![
         ("instances.csv", csv_header(&r.join("instances.csv"))),
         ("cells.csv", csv_header(&r.join("cells.csv"))),

@@ -179,6 +179,7 @@ fn report_refuses_a_folder_that_is_not_results_or_a_truncated_table() {
     let csv = std::fs::read_to_string(out.join("instances.csv")).unwrap();
     let cut: Vec<&str> = csv.lines().take(10).collect();
     std::fs::write(out.join("instances.csv"), cut.join("\n") + "\n").unwrap();
+    crate::common::forge_checksum(&out);
     let o = run(&["report", out.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));
     assert!(
@@ -188,6 +189,7 @@ fn report_refuses_a_folder_that_is_not_results_or_a_truncated_table() {
     );
     let edited = csv.replacen(",false,", ",maybe,", 1);
     std::fs::write(out.join("instances.csv"), edited).unwrap();
+    crate::common::forge_checksum(&out);
     let o = run(&["report", out.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));
     assert!(

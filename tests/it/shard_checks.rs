@@ -96,6 +96,7 @@ fn missing_duplicated_foreign_and_truncated_shards_are_refused() {
         text.lines().take(4).collect::<Vec<_>>().join("\n") + "\n",
     )
     .unwrap();
+    crate::common::forge_checksum(Path::new(&s[2]));
     let e = merge(&[&s[0], &s[1], &s[2]]);
     assert!(e.contains("s2") && e.contains("truncated"), "{e}");
     let e = merge(&[dir.path().to_str().unwrap()]);

@@ -291,12 +291,14 @@ fn without_a_table_the_folder_is_complete_and_its_report_rebuilds() {
     let agg = none.join("aggregates.json");
     let text = std::fs::read_to_string(&agg).unwrap();
     std::fs::write(&agg, text.replacen("\"version\":1", "\"version\":9", 1)).unwrap();
+    crate::common::forge_checksum(none);
     let e = fails(&["report", none.to_str().unwrap()]);
     assert!(
         e.contains("aggregates.json") && e.contains("version 9"),
         "{e}"
     );
     std::fs::write(&agg, &text[..text.len() / 2]).unwrap();
+    crate::common::forge_checksum(none);
     let e = fails(&["report", none.to_str().unwrap()]);
     assert!(
         e.contains("aggregates.json") && e.contains("not aggregates mc-study wrote"),
@@ -402,12 +404,9 @@ fn shards_merge_identically_into_any_form_and_bad_tables_are_refused() {
         w.push(&csv::StringRecord::from(r.clone())).unwrap();
     }
     w.finish().unwrap();
-    // Its manifest's checksum is the old table's (that alone refuses it); without one, as
-    // an older mc-study wrote it, the reader's own count of rows does.
-    let mpath = t.join("manifest.json");
-    let mut m: serde_json::Value = serde_json::from_slice(&std::fs::read(&mpath).unwrap()).unwrap();
-    m.as_object_mut().unwrap().remove("instances_crc32");
-    std::fs::write(&mpath, serde_json::to_vec(&m).unwrap()).unwrap();
+    // Its manifest's checksum is the old table's (that alone refuses it); made to match,
+    // the reader's own count of rows refuses it.
+    crate::common::forge_checksum(&t);
     let out = dir.path().join("m_bad");
     let e = fails(&[
         "merge",

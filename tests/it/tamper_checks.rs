@@ -210,6 +210,10 @@ fn tampered_results_folders_shards_and_checkpoints_never_panic_hang_or_change_in
                     ),
                 };
                 std::fs::write(dir.join(file), &text).unwrap();
+                // The table's checksum made to match: the row checks behind it are tested.
+                if file == "instances.csv" {
+                    crate::common::forge_checksum(&dir);
+                }
                 let before = snapshot(&dir, &["instances.csv", "manifest.json", "study.toml"]);
                 let o = run_within(&["report", dir.to_str().unwrap()], 60);
                 errors += usize::from(o.status.code() == Some(2));
@@ -230,6 +234,7 @@ fn tampered_results_folders_shards_and_checkpoints_never_panic_hang_or_change_in
                 let text = std::fs::read_to_string(ds[k].join("instances.csv")).unwrap();
                 let (text, what) = mutate_csv(&text, &mut r);
                 std::fs::write(ds[k].join("instances.csv"), &text).unwrap();
+                crate::common::forge_checksum(&ds[k]);
                 let before = snapshot(&ds[k], &["instances.csv", "manifest.json", "study.toml"]);
                 let out = work.join("merged");
                 let o = run_within(
@@ -275,6 +280,7 @@ fn tampered_results_folders_shards_and_checkpoints_never_panic_hang_or_change_in
                 }
                 let (text, what) = mutate_csv(&chunk, &mut r);
                 std::fs::write(partial.join("chunk-000000.csv"), &text).unwrap();
+                crate::common::forge_chunk_crc(&partial.join("chunk-000000.csv"));
                 let before = snapshot(&partial, &["chunk-000000.csv", "study.toml", "chunk.txt"]);
                 let o = run_within(&["run", sp, "--out", out.to_str().unwrap(), "--resume"], 60);
                 errors += usize::from(o.status.code() == Some(2));
@@ -359,6 +365,7 @@ fn tampered_values_are_refused_with_file_line_and_column() {
         let dir = tmp.path().join(format!("c{c}{v}"));
         copy_dir(&base, &dir);
         std::fs::write(dir.join("instances.csv"), edit(c, v)).unwrap();
+        crate::common::forge_checksum(&dir);
         let o = run_within(&["report", dir.to_str().unwrap()], 60);
         assert_eq!(o.status.code(), Some(2), "{v}: {}", stderr(&o));
         assert!(
@@ -384,6 +391,7 @@ fn tampered_values_are_refused_with_file_line_and_column() {
         let dir = tmp.path().join(format!("x{v}"));
         copy_dir(&base, &dir);
         std::fs::write(dir.join("instances.csv"), edit(col("ub"), v)).unwrap();
+        crate::common::forge_checksum(&dir);
         let o = run_within(&["report", dir.to_str().unwrap()], 60);
         assert!(o.status.success(), "{v}: {}", stderr(&o));
     }
