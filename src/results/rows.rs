@@ -168,6 +168,8 @@ pub struct RowReader {
     /// `cell`, `sample`, then the value columns.
     checked_cols: Vec<usize>,
     duration: f64,
+    /// The divergence threshold: a bounded run's errors stay within it.
+    e_fail: f64,
     instances: Instances,
     /// Instances read so far.
     k: u64,
@@ -234,6 +236,7 @@ impl RowReader {
             rec: csv::StringRecord::new(),
             rows: Vec::new(),
             duration: study.nominal.get(crate::study::P::DURATION),
+            e_fail: study.nominal.get(crate::study::P::E_FAIL),
             instances,
             k: 0,
             line,
@@ -323,7 +326,7 @@ impl RowReader {
                     }
                 }
             }
-            let m = parse_metrics(&self.rec, &self.metric_cols, self.duration)
+            let m = parse_metrics(&self.rec, &self.metric_cols, self.duration, self.e_fail)
                 .map_err(|msg| self.bad(msg))?;
             out.push(m);
             if self.rows.len() <= ci {
@@ -355,13 +358,17 @@ impl RowReader {
     }
 }
 
-/// One run's metrics from its row, checked: flags `true`/`false`, numbers in range, and
+/// One run's metrics from its row, checked: flags `true`/`false`, numbers in range (a
+/// bounded run's joint errors within the divergence threshold `e_fail`, so its `ub_*` at
+/// most `e_fail` and its ISE at most `duration · e_fail²`, to float32 rounding), and
 /// complete, or those of a diverged run.
 fn parse_metrics(
     rec: &csv::StringRecord,
     cols: &[usize],
     duration: f64,
+    e_fail: f64,
 ) -> Result<Metrics, String> {
+    let slack = 1.0 + 1e-5;
     let mut m = Metrics::default();
     for (d, &k) in METRICS.iter().zip(cols) {
         let s = rec.get(k).unwrap_or("");
@@ -403,6 +410,22 @@ fn parse_metrics(
             }
         };
         d.set(&mut m, x);
+    }
+    // A bounded run never left the threshold.
+    if !m.diverged {
+        for d in METRICS {
+            let hi = match d.name {
+                "ub" | "ub_1" | "ub_2" => e_fail * slack,
+                "ise_1" | "ise_2" => duration * e_fail * e_fail * slack,
+                _ => continue,
+            };
+            if let Some(x) = d.get(&m).filter(|&x| x > hi) {
+                return Err(format!(
+                    "column {}: {x:e} for a run that did not diverge, beyond what a run within the divergence threshold sim.e_fail = {e_fail} rad can reach ({hi:e}): the table was edited",
+                    d.name
+                ));
+            }
+        }
     }
     for (d, &k) in METRICS.iter().zip(cols) {
         let empty = rec.get(k).unwrap_or("").is_empty();

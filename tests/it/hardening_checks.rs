@@ -1005,6 +1005,21 @@ fn saved_files_that_are_not_what_the_tool_wrote_are_refused_in_bounded_time() {
     forge_checksum(&copy);
     let e = assert_clear_error(&within(mc(&["report", s(&copy)]), 30), "a moved column");
     assert!(e.contains("its columns"), "{e}");
+    // A bound no bounded run can reach (beyond sim.e_fail), its checksum forged.
+    let copy = cases("beyond");
+    copy_dir(&r, &copy);
+    let t = std::fs::read_to_string(copy.join("instances.csv")).unwrap();
+    let head: Vec<&str> = t.lines().next().unwrap().split(',').collect();
+    let ub = head.iter().position(|h| *h == "ub").unwrap();
+    let mut lines: Vec<String> = t.lines().map(String::from).collect();
+    let mut f: Vec<String> = lines[1].split(',').map(String::from).collect();
+    assert!(!f[ub].is_empty(), "the first run is bounded");
+    f[ub] = "1e308".into();
+    lines[1] = f.join(",");
+    std::fs::write(copy.join("instances.csv"), lines.join("\n") + "\n").unwrap();
+    forge_checksum(&copy);
+    let e = assert_clear_error(&within(mc(&["report", s(&copy)]), 30), "ub beyond e_fail");
+    assert!(e.contains("did not diverge") && e.contains("line 2"), "{e}");
     // A plausible value edited in the table, or in aggregates.json: the checksum.
     let copy = cases("edited");
     copy_dir(&r, &copy);

@@ -386,8 +386,17 @@ fn tampered_values_are_refused_with_file_line_and_column() {
         "{}",
         stderr(&o)
     );
-    // Extreme but valid values are drawn, in bounded time.
-    for v in ["1e308", "5e-324"] {
+    // A bound no bounded run reaches (beyond sim.e_fail) is refused.
+    let dir = tmp.path().join("x1e308");
+    copy_dir(&base, &dir);
+    std::fs::write(dir.join("instances.csv"), edit(col("ub"), "1e308")).unwrap();
+    crate::common::forge_checksum(&dir);
+    let o = run_within(&["report", dir.to_str().unwrap()], 60);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("did not diverge"), "{}", stderr(&o));
+    // Extreme but valid values (the threshold itself, the smallest double) are drawn, in
+    // bounded time.
+    for v in ["1", "5e-324"] {
         let dir = tmp.path().join(format!("x{v}"));
         copy_dir(&base, &dir);
         std::fs::write(dir.join("instances.csv"), edit(col("ub"), v)).unwrap();
