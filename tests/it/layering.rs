@@ -101,3 +101,41 @@ fn the_layering_check_detects_a_backward_import() {
             .any(|(f, t, _)| f == "report" && t == "model" && rank(t) < rank(f))
     );
 }
+
+/// The float32 twin (`src/engine/step.rs`) keeps the shader's (`shaders/step.wgsl`) function
+/// names in the shader's order, so the two can be read side by side; the differences are
+/// named here: the twin's stand-ins for WGSL built-ins and buffer reads, its entry point,
+/// and the shader's trace writer (the twin keeps no trace).
+#[test]
+fn the_float32_twin_keeps_the_shaders_functions_in_order() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let names = |path: &str, indented: bool| -> Vec<String> {
+        std::fs::read_to_string(root.join(path))
+            .unwrap()
+            .lines()
+            .filter_map(|l| {
+                let l = if indented { l.trim_start() } else { l };
+                let l = l.strip_prefix("pub ").unwrap_or(l);
+                let rest = l.strip_prefix("fn ")?;
+                Some(rest.split(['(', '<']).next()?.trim().to_string())
+            })
+            .collect()
+    };
+    // Rust for WGSL's round, clamp and vec2 constructor; the reference tables' reads; the
+    // batch entry point.
+    let twin_only = ["round", "clamp", "v2", "ref_s", "ref_q", "ref_dq", "run"];
+    let shader_only = ["write_trace"];
+    let twin: Vec<String> = names("src/engine/step.rs", true)
+        .into_iter()
+        .filter(|n| !twin_only.contains(&n.as_str()))
+        .collect();
+    let shader: Vec<String> = names("shaders/step.wgsl", false)
+        .into_iter()
+        .filter(|n| !shader_only.contains(&n.as_str()))
+        .collect();
+    assert!(shader.len() >= 20, "the shader's functions: {shader:?}");
+    assert_eq!(
+        twin, shader,
+        "src/engine/step.rs and shaders/step.wgsl no longer name and order their functions alike"
+    );
+}
