@@ -23,6 +23,16 @@
 // `!(x <= limit)` is deliberate throughout: it is also true for NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+/// `eprintln!` that never panics: a message that cannot be written (standard error closed,
+/// or a full disk behind `2> file`) is dropped rather than ending the command.
+#[macro_export]
+macro_rules! note {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), $($t)*);
+    }};
+}
+
 pub mod analysis;
 pub mod engine;
 pub mod model;

@@ -24,7 +24,7 @@ fn main() {
     }
     let cli = Cli::parse();
     if let Err(e) = real_main(cli) {
-        eprintln!("error: {e:#}");
+        mc_study::note!("error: {e:#}");
         std::process::exit(2);
     }
 }
@@ -56,10 +56,12 @@ static STOP: AtomicBool = AtomicBool::new(false);
 fn on_ctrl_c() {
     let _ = ctrlc::set_handler(|| {
         if STOP.swap(true, Ordering::SeqCst) {
-            eprintln!("\nstopped at once; what was saved is kept");
+            mc_study::note!("\nstopped at once; what was saved is kept");
             std::process::exit(130);
         }
-        eprintln!("\nstopping after the running chunk or round (Ctrl-C again to stop at once)");
+        mc_study::note!(
+            "\nstopping after the running chunk or round (Ctrl-C again to stop at once)"
+        );
     });
 }
 
@@ -168,7 +170,7 @@ fn real_main(cli: Cli) -> Result<()> {
             )?;
             if let Some(t) = trace {
                 let png = run::sim::save_trace(&s, &spec, instance, &t, &rows)?;
-                eprintln!("trace: {} and {} (+ .svg)", t.display(), png.display());
+                mc_study::note!("trace: {} and {} (+ .svg)", t.display(), png.display());
             }
             let json = run::sim::metrics_json(&s, instance, &m, kind);
             say!("{}", serde_json::to_string_pretty(&json)?);

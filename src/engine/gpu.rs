@@ -276,7 +276,9 @@ impl Gpu {
         }
         // A later device error (lost device, out of memory) is reported, not panicked on;
         // the readback then fails with an error.
-        device.on_uncaptured_error(std::sync::Arc::new(|e| eprintln!("error: GPU device: {e}")));
+        device.on_uncaptured_error(std::sync::Arc::new(|e| {
+            crate::note!("error: GPU device: {e}")
+        }));
         Ok(Gpu {
             device,
             queue,

@@ -18,6 +18,17 @@ const LINE_START: &str = "#>-+=";
 /// `s` as markdown text that renders as exactly its characters (line breaks kept).
 pub fn md_text(s: &str) -> String {
     let mut out = String::with_capacity(s.len() + s.len() / 4);
+    // CommonMark ends a line at a bare CR too; other control characters are shown as `�`.
+    let s: String = s
+        .replace("\r\n", "\n")
+        .chars()
+        .map(|c| match c {
+            '\r' => '\n',
+            '\n' | '\t' => c,
+            c if c.is_control() => '\u{fffd}',
+            c => c,
+        })
+        .collect();
     for (i, line) in s.lines().enumerate() {
         if i > 0 {
             out.push('\n');

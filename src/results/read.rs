@@ -60,7 +60,14 @@ fn read(dir: &Path, name: &'static str) -> Result<String, LoadError> {
     if !p.exists() {
         return Err(LoadError::NotResults(dir.to_path_buf(), name));
     }
-    crate::results::folder::read_regular(&p, 1 << 30).map_err(|e| LoadError::Io(p, e))
+    // At most what the tool writes there for the largest study it runs (a file of gigabytes
+    // in its place would otherwise be read whole).
+    let max = if name == LINEAR_STABILITY {
+        1 << 29
+    } else {
+        1 << 26
+    };
+    crate::results::folder::read_regular(&p, max).map_err(|e| LoadError::Io(p, e))
 }
 
 /// What every results or shard folder holds beside its runs: the study as written,

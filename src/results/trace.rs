@@ -45,16 +45,31 @@ pub fn to_csv(rows: &[TraceRow]) -> Result<Vec<u8>, csv::Error> {
     w.into_inner().map_err(|e| e.into_error().into())
 }
 
-/// Writes the trace to `path`.
+/// Writes the trace to `path`, through a temporary file and a rename (so a file of that
+/// name is replaced, never written through: a hard link to it keeps its content).
 pub fn write(path: &Path, rows: &[TraceRow]) -> std::io::Result<()> {
     let bytes = to_csv(rows).map_err(std::io::Error::other)?;
-    std::fs::write(path, bytes)
+    let tmp = path.with_file_name(format!(
+        ".{}.tmp-{}",
+        path.file_name()
+            .map_or("trace".into(), |n| n.to_string_lossy()),
+        std::process::id()
+    ));
+    let written = std::fs::write(&tmp, bytes).and_then(|_| std::fs::rename(&tmp, path));
+    if written.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    written
 }
 
 /// Reads a trace written by [`write`]; an error names the line.
 pub fn read(path: &Path) -> Result<Vec<TraceRow>, String> {
     let bad = |line: usize, e: &dyn std::fmt::Display| format!("{}:{line}: {e}", path.display());
     let f = super::folder::open_regular(path).map_err(|e| bad(1, &e))?;
+    // A trace holds a few hundred rows (at most one per sample of a run).
+    if f.metadata().map_err(|e| bad(1, &e))?.len() > 1 << 30 {
+        return Err(bad(1, &"more than 1 GiB: not a trace mc-study wrote"));
+    }
     let mut rd = csv::Reader::from_reader(std::io::BufReader::new(f));
     let head: Vec<String> = rd
         .headers()

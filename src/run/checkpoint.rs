@@ -52,10 +52,10 @@ pub enum ChunkError {
         "--resume: {0} is not a valid chunk size record (a positive integer); pass --force to start over"
     )]
     BadChunk(PathBuf),
-    #[error("--resume: cannot read the checkpoint's {path} ({source}); pass --force to start over")]
+    #[error("--resume: cannot read the checkpoint's {path} ({cause}); pass --force to start over")]
     Read {
         path: PathBuf,
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     #[error(
         "--resume: {0} was changed after mc-study saved it (its CRC-32 is not the one saved beside it); pass --force to start over"
@@ -205,7 +205,7 @@ impl Partial {
                     crate::results::folder::read_regular(p, 1 << 26).map_err(|source| {
                         ChunkError::Read {
                             path: p.to_path_buf(),
-                            source,
+                            cause: source,
                         }
                     })
                 };
@@ -282,16 +282,16 @@ impl Partial {
             let (path, rec) = (self.chunk(c), self.chunk_crc(c));
             let read = |p: &Path| ChunkError::Read {
                 path: p.to_path_buf(),
-                source: std::io::Error::other("missing or not a regular file"),
+                cause: std::io::Error::other("missing, not a regular file, or not 8 hex digits"),
             };
             let want = crate::results::folder::read_regular(&rec, 64)
                 .ok()
                 .and_then(|t| u32::from_str_radix(t.trim(), 16).ok())
                 .ok_or_else(|| read(&rec))?;
             let got =
-                crate::results::write::file_crc32(&path).map_err(|source| ChunkError::Read {
+                crate::results::write::file_crc32(&path).map_err(|cause| ChunkError::Read {
                     path: path.clone(),
-                    source,
+                    cause,
                 })?;
             if got != want {
                 return Err(ChunkError::Changed(path));

@@ -56,7 +56,7 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
         &|rec| super::plan::resume_command_on(args, rec),
     )?;
     let chunks = super::checkpoint::deal(p.instances, partial.chunk);
-    eprintln!(
+    crate::note!(
         "running {}: {} instances × {} controllers = {} runs of {} steps on {}",
         s.name,
         s.n_instances(),
@@ -66,10 +66,10 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
         p.engine.describe()
     );
     if let Some(n) = s.sampling_note() {
-        eprintln!("note: {n}");
+        crate::note!("note: {n}");
     }
     for n in s.inert_notes() {
-        eprintln!("note: {n}");
+        crate::note!("note: {n}");
     }
     // Which chunks the checkpoint holds, looked up once (this process holds the lock).
     let saved: Vec<bool> = (0..chunks.len()).map(|c| partial.done(c)).collect();
@@ -94,7 +94,7 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
                 )
             })?;
         let n_saved = saved.iter().filter(|d| **d).count();
-        eprintln!(
+        crate::note!(
             "resuming from {}: {n_saved} of {} chunks ({} of {} runs) are saved; integrating the other {}",
             partial.dir.display(),
             chunks.len(),
@@ -194,7 +194,7 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
         write::write_shard(&p.out, s, (k, n), &runs, &info, args.force)
             .map_err(|e| resume_hint(e.into(), ALL_SAVED, "finish"))?;
         partial.remove();
-        eprintln!(
+        crate::note!(
             "shard {k} of {n}: {} runs in {wall:.2} s ({rate:.3e} instance-steps/s){}; merge the shards with `mc-study merge DIR... --out DIR`",
             p.instances.len * nc,
             super::peak_memory_note()
@@ -217,8 +217,8 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
             p.out.display()
         )
     })?;
-    eprintln!("report: {}", report.display());
-    eprintln!(
+    crate::note!("report: {}", report.display());
+    crate::note!(
         "done in {wall:.2} s ({rate:.3e} instance-steps/s); {div} of {n_runs} runs diverged{}",
         super::peak_memory_note()
     );
@@ -249,7 +249,7 @@ fn interrupted(
             .metric("ub")
             .quantile("p95")
             .map_or_else(|| "–".into(), |q| format!("{:.4}", q.value));
-        eprintln!(
+        crate::note!(
             "  so far, {}: {} runs, {:.1} % diverged, ub p95 {p95} rad",
             c.controller,
             c.n,
@@ -257,7 +257,7 @@ fn interrupted(
         );
     }
     let again = resume_command(args);
-    eprintln!(
+    crate::note!(
         "interrupted: {} of {} chunks are saved in {}; continue with\n  {again}",
         c + 1,
         chunks.len(),

@@ -61,7 +61,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path, table: Option<Format>, force: bool) -
     let agg = write::write_all(out, &s, &runs, derive, &info, force)?;
     let (n, _) = agg.runs();
     super::report_held(out, Some(agg))?;
-    eprintln!(
+    crate::note!(
         "merged {} shards: {n} runs{}",
         dirs.len(),
         super::peak_memory_note()

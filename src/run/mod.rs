@@ -149,7 +149,7 @@ pub fn threads(threads: usize) -> usize {
     if threads == 0 {
         cpus
     } else if threads > cap {
-        eprintln!(
+        crate::note!(
             "note: --threads {threads} is more than {THREADS_PER_CPU} per logical CPU ({cpus} here): using {cap}"
         );
         cap
@@ -235,9 +235,10 @@ pub fn derive(
         let ts = s.nominal.get(crate::study::P::TS);
         rows.retain(|r| ((r.t / ts).round() as usize).is_multiple_of(every));
         if m != w.run {
-            eprintln!(
+            crate::note!(
                 "warning: the replay of instance {} with {} differs from its row",
-                w.instance, w.controller
+                w.instance,
+                w.controller
             );
         }
         worst_traces.push((w.controller.clone(), rows));

@@ -282,7 +282,7 @@ pub fn open_engine(
         }
         Backend::Auto => match gpu::Gpu::open(adapter) {
             Ok(g) if g.software => {
-                eprintln!(
+                crate::note!(
                     "auto: only a software adapter ({}) was found; using the CPU engine",
                     g.adapter
                 );
@@ -291,12 +291,12 @@ pub fn open_engine(
             Ok(g) => match gpu::check_supported(s) {
                 Ok(()) => Engine::Gpu(Box::new(g)),
                 Err(e) => {
-                    eprintln!("auto: {e}; using the CPU engine");
+                    crate::note!("auto: {e}; using the CPU engine");
                     cpu
                 }
             },
             Err(e) => {
-                eprintln!("auto: {e}; using the CPU engine");
+                crate::note!("auto: {e}; using the CPU engine");
                 cpu
             }
         },

@@ -78,7 +78,7 @@ impl Progress {
         let mut last = self.last_decile.lock().expect("progress lock");
         if decile > *last {
             *last = decile;
-            eprintln!(
+            crate::note!(
                 "progress: {done}/{} runs ({}%), {:.2e} instance-steps/s, {}",
                 self.total,
                 decile * 10,

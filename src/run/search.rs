@@ -264,7 +264,7 @@ fn integrate(
         }
         out.extend(engine.run(&Batch::with_specs(s, chunk.to_vec())?, &|_| {})?);
         if batches > 1 {
-            eprintln!(
+            crate::note!(
                 "  {}/{} runs of the round ({:.0} %)",
                 out.len(),
                 specs.len(),
@@ -576,7 +576,7 @@ fn interrupt<T: Serialize + Body>(
     round: &str,
 ) -> Result<Finished> {
     save_state(cmd, &su.partial, st)?;
-    eprintln!(
+    crate::note!(
         "stopped after {round} {}; resume with:\n  {}",
         st.round,
         resume_command(cmd, args)
@@ -647,7 +647,7 @@ pub fn search(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
         runs_per_round as u64,
         k,
     )?;
-    eprintln!(
+    crate::note!(
         "searching {}: {} controllers × {} cells = {} searches, {} generations of {} candidates, and plain sampling as many runs: {} runs of {} steps on {}",
         s.name,
         s.controllers.len(),
@@ -729,7 +729,7 @@ pub fn search(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
                     .is_gt()
             })
             .count();
-        eprintln!(
+        crate::note!(
             "generation {}/{}: {} runs in {dt:.2} s ({:.3e} instance-steps/s); the search is worse than plain sampling in {worse} of {} problems",
             st.round,
             config.generations,
@@ -791,7 +791,7 @@ pub fn search(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
         );
         let (m, mut rows) = su.engine.run_one(s, spec, true, 1)?;
         if m != w.worst.run() {
-            eprintln!(
+            crate::note!(
                 "warning: the replay of the worst {} run differs from the search's",
                 s.controllers[ci].name()
             );
@@ -851,7 +851,7 @@ pub fn rare(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
     })?;
     let (t_end, e_fail) = duration(s);
     let c = set.ub_fail.unwrap_or(e_fail);
-    eprintln!(
+    crate::note!(
         "estimating failure probabilities of {}: {} controllers × {} cells = {} subset simulations of {} runs per level (p0 = {}, at most {} levels) on {}",
         s.name,
         s.controllers.len(),
@@ -901,7 +901,7 @@ pub fn rare(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
         }
         let (dt, rate) = st.close_round(t0, n_specs, s.steps_per_job());
         let done = st.body.sims.iter().filter(|x| x.done()).count();
-        eprintln!(
+        crate::note!(
             "round {}: {} runs in {dt:.2} s ({:.3e} instance-steps/s); {done} of {} simulations finished",
             st.round,
             n_specs,

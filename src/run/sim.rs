@@ -96,7 +96,7 @@ pub fn run(
     };
     let engine = super::plan::open_engine(s, backend, adapter, 0)?;
     if let Engine::Gpu(g) = &engine {
-        eprintln!("on {}", g.adapter);
+        crate::note!("on {}", g.adapter);
     }
     engine.run_one(s, spec, traced, every)
 }
@@ -174,14 +174,31 @@ pub fn save_trace(
         instance.map_or("the nominal plant".into(), |i| format!("instance {i}")),
         spec.delay_steps as f64 * s.nominal.get(P::H)
     );
-    crate::report::plots::trace(
-        &path.with_extension(""),
-        rows,
-        circle,
-        &title,
-        spec.arm.umax,
-    )
-    .map_err(anyhow::Error::msg)
+    // Drawn beside the trace under a temporary name, then renamed into place (an existing
+    // chart is replaced, never written through).
+    let stem = path.with_extension("");
+    let tmp = stem.with_file_name(format!(
+        ".{}.tmp-{}",
+        stem.file_name()
+            .map_or("trace".into(), |n| n.to_string_lossy()),
+        std::process::id()
+    ));
+    let drawn = crate::report::plots::trace(&tmp, rows, circle, &title, spec.arm.umax)
+        .map_err(anyhow::Error::msg)
+        .and_then(|_| {
+            for ext in ["png", "svg"] {
+                std::fs::rename(tmp.with_extension(ext), stem.with_extension(ext)).with_context(
+                    || format!("cannot write {}", stem.with_extension(ext).display()),
+                )?;
+            }
+            Ok(stem.with_extension("png"))
+        });
+    if drawn.is_err() {
+        for ext in ["png", "svg"] {
+            let _ = std::fs::remove_file(tmp.with_extension(ext));
+        }
+    }
+    drawn
 }
 
 /// One run as JSON: which run it is (`instance`, `cell`, `sample`, and the values of the

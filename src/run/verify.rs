@@ -24,7 +24,7 @@ pub struct Verified {
 pub fn verify(s: &Study, adapter: Option<&str>) -> Result<Verified> {
     gpu::check_supported(s)?;
     let g = gpu::Gpu::open(adapter)?;
-    eprintln!(
+    crate::note!(
         "verifying {}: {} runs on {} against the CPU engine (f64)",
         s.name,
         s.n_jobs(),

@@ -40,8 +40,35 @@ impl Sources {
         match origin {
             Origin::File => {
                 let (line, col, text) = line_col(&self.text, span.start);
+                // A long line (a file that is not a study: one line of megabytes) is shown
+                // as the 160 characters around the error; control characters as `�`.
+                let chars: Vec<char> = text
+                    .chars()
+                    .map(|c| {
+                        if c.is_control() && c != '\t' {
+                            '\u{fffd}'
+                        } else {
+                            c
+                        }
+                    })
+                    .collect();
+                let (text, col) = if chars.len() > 160 {
+                    let from = (col - 1).saturating_sub(60).min(chars.len());
+                    let to = (from + 160).min(chars.len());
+                    let shown: String = chars[from..to].iter().collect();
+                    let lead = if from > 0 { "…" } else { "" };
+                    let tail = if to < chars.len() { "…" } else { "" };
+                    (
+                        format!("{lead}{shown}{tail}"),
+                        col - from + lead.chars().count(),
+                    )
+                } else {
+                    (chars.iter().collect::<String>(), col)
+                };
+                let text = text.as_str();
                 let width = (span.end.saturating_sub(span.start))
-                    .clamp(1, text.len().saturating_sub(col - 1).max(1));
+                    .clamp(1, text.chars().count().saturating_sub(col - 1).max(1))
+                    .min(160);
                 let gutter = " ".repeat(line.to_string().len());
                 StudyError {
                     location: format!("{}:{}:{}", self.path, line, col),

@@ -216,7 +216,7 @@ fn hostile_descriptions_and_file_names_are_text_in_the_report_and_the_page() {
 fn escaped_text_renders_as_exactly_its_characters() {
     use mc_study::report::text::{md_line, md_text};
     use pulldown_cmark::{Event, Options, Parser, Tag, TagEnd};
-    let alphabet: Vec<char> = "ab 1.)\\`*_[]()<>&|~!#-+=:/\"'{}$%^;,?@\n\t    &amp;x9é€"
+    let alphabet: Vec<char> = "ab 1.)\\`*_[]()<>&|~!#-+=:/\"'{}$%^;,?@\n\t\r\u{1b}    &amp;x9é€"
         .chars()
         .collect();
     let mut r = Rand(5);
@@ -225,10 +225,20 @@ fn escaped_text_renders_as_exactly_its_characters() {
         let s: String = (0..len)
             .map(|_| alphabet[r.below(alphabet.len())])
             .collect();
-        for (esc, text) in [
-            (md_text(&s), s.clone()),
-            (md_line(&s), s.replace('\n', " ")),
-        ] {
+        // As shown: a bare CR is a line break, other control characters `�`.
+        let shown = |t: &str| -> String {
+            t.replace("\r\n", "\n")
+                .chars()
+                .map(|c| match c {
+                    '\r' => '\n',
+                    '\n' | '\t' => c,
+                    c if c.is_control() => '\u{fffd}',
+                    c => c,
+                })
+                .collect()
+        };
+        let one_line = shown(&s.replace(['\n', '\r'], " "));
+        for (esc, text) in [(md_text(&s), shown(&s)), (md_line(&s), one_line)] {
             let mut got = String::new();
             for e in Parser::new_ext(&esc, Options::ENABLE_TABLES) {
                 match e {
@@ -1230,4 +1240,54 @@ fn names_outputs_records_and_links_of_every_kind_are_handled() {
     let o = within(mc(&["run", s(&study), "--out", s(&foo), "--force"]), 60);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(thesis.join("thesis.tex").is_file());
+}
+
+/// A full standard error, a trace replaced while a hard link to it is kept, and a results
+/// folder whose study.toml is a huge file: no panic, the link's content kept, and a short
+/// error at once.
+#[test]
+fn full_stderr_hard_linked_traces_and_huge_saved_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let study = write(dir.path(), "t.toml", TINY);
+    let full = std::fs::File::create("/dev/full").unwrap();
+    let r = dir.path().join("r");
+    let o = mc(&["run", s(&study), "--out", s(&r)])
+        .stderr(full)
+        .stdout(Stdio::null())
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "a full stderr ended the run: {:?}",
+        o.status
+    );
+    // sim --trace replaces its files: a hard link to the old trace keeps the old content.
+    let tr = dir.path().join("tr.csv");
+    let o = within(mc(&["sim", s(&study), "--trace", s(&tr)]), 60);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mine = dir.path().join("mine.csv");
+    std::fs::hard_link(&tr, &mine).unwrap();
+    let before = std::fs::read(&mine).unwrap();
+    let o = within(
+        mc(&["sim", s(&study), "--instance", "2", "--trace", s(&tr)]),
+        60,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        std::fs::read(&mine).unwrap(),
+        before,
+        "written through a hard link"
+    );
+    assert_ne!(
+        std::fs::read(&tr).unwrap(),
+        before,
+        "the trace was not replaced"
+    );
+    // A study.toml of 100 MB of one line: refused at once, in a few lines.
+    let f = std::fs::File::create(r.join("study.toml")).unwrap();
+    f.set_len(100 << 20).unwrap();
+    let t0 = Instant::now();
+    let e = assert_clear_error(&within(mc(&["report", s(&r)]), 30), "a huge study.toml");
+    assert!(e.len() < 2000, "{} bytes of error", e.len());
+    assert!(t0.elapsed() < Duration::from_secs(10));
 }
