@@ -466,7 +466,12 @@ fn check_summary(c: &CellSummary, n: u64, what: &str) -> Result<(), String> {
     for (k, m) in &c.metrics {
         let bad = |why: &str| format!("{}: metric {k}: {why}", at());
         let nonneg = |x: Option<f64>| x.is_none_or(|x| x >= 0.0);
-        if m.n != c.n || m.n_finite > m.n || !nonneg(m.max) || !nonneg(m.mean) {
+        // The mean of the bounded runs is at most their maximum.
+        let mean_le_max = match (m.mean, m.max) {
+            (Some(mean), Some(max)) => mean <= max * (1.0 + 1e-12),
+            _ => true,
+        };
+        if m.n != c.n || m.n_finite > m.n || !nonneg(m.max) || !nonneg(m.mean) || !mean_le_max {
             return Err(bad("counts or values that are not possible"));
         }
         if m.quantiles.len() > QUANTILES.len() {

@@ -667,7 +667,11 @@ fn tampered_aggregates_are_refused_with_what_is_wrong() {
     assert!(o.status.success(), "{}", stderr(&o));
     let agg = std::fs::read(out.join("aggregates.json")).unwrap();
     type Edit = (&'static str, fn(&mut serde_json::Value));
-    let edits: [Edit; 9] = [
+    let edits: [Edit; 10] = [
+        ("a mean above the maximum", |v| {
+            let m = &mut v["cells"][0]["metrics"][0][1];
+            m["mean"] = (m["max"].as_f64().unwrap() * 2.0 + 1.0).into();
+        }),
         ("a cell out of range", |v| v["cells"][1]["cell"] = 99.into()),
         ("an unknown controller", |v| {
             v["cells"][0]["controller"] = "nope".into()
@@ -704,6 +708,8 @@ fn tampered_aggregates_are_refused_with_what_is_wrong() {
             serde_json::to_vec(&v).unwrap(),
         )
         .unwrap();
+        // Its checksum made to match: the checks behind it are what refuses it.
+        forge_checksum(&copy);
         let e = assert_clear_error(&within(mc(&["report", s(&copy)]), 60), what);
         assert!(e.contains("aggregates.json"), "{what}: {e}");
     }
@@ -712,6 +718,10 @@ fn tampered_aggregates_are_refused_with_what_is_wrong() {
         let copy = dir.path().join(format!("m{k}"));
         copy_dir(&out, &copy);
         std::fs::write(copy.join("aggregates.json"), mutate(&agg, &mut r)).unwrap();
+        // Half with the checksum made to match (the parser and checks behind it).
+        if k % 2 == 0 {
+            forge_checksum(&copy);
+        }
         assert_no_panic(&within(mc(&["report", s(&copy)]), 60), "a random edit");
     }
 }
@@ -1030,6 +1040,22 @@ fn saved_files_that_are_not_what_the_tool_wrote_are_refused_in_bounded_time() {
     forge_checksum(&copy);
     let e = assert_clear_error(&within(mc(&["report", s(&copy)]), 30), "ub beyond e_fail");
     assert!(e.contains("did not diverge") && e.contains("line 2"), "{e}");
+    // The bound of ||e|| below a joint's, its checksum forged.
+    let ub1 = head.iter().position(|h| *h == "ub_1").unwrap();
+    let mut f: Vec<String> = t
+        .lines()
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .map(String::from)
+        .collect();
+    f[ub] = format!("{:e}", f[ub1].parse::<f64>().unwrap() / 2.0);
+    let mut lines: Vec<String> = t.lines().map(String::from).collect();
+    lines[1] = f.join(",");
+    std::fs::write(copy.join("instances.csv"), lines.join("\n") + "\n").unwrap();
+    forge_checksum(&copy);
+    let e = assert_clear_error(&within(mc(&["report", s(&copy)]), 30), "ub below ub_1");
+    assert!(e.contains("below ub_1"), "{e}");
     // A plausible value edited in the table, or in aggregates.json: the checksum.
     let copy = cases("edited");
     copy_dir(&r, &copy);

@@ -394,12 +394,12 @@ fn tampered_values_are_refused_with_file_line_and_column() {
     let o = run_within(&["report", dir.to_str().unwrap()], 60);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("did not diverge"), "{}", stderr(&o));
-    // Extreme but valid values (the threshold itself, the smallest double) are drawn, in
-    // bounded time.
-    for v in ["1", "5e-324"] {
+    // Extreme but valid values (ub at the threshold itself, a joint's bound the smallest
+    // double) are drawn, in bounded time.
+    for (c, v) in [("ub", "1"), ("ub_1", "5e-324")] {
         let dir = tmp.path().join(format!("x{v}"));
         copy_dir(&base, &dir);
-        std::fs::write(dir.join("instances.csv"), edit(col("ub"), v)).unwrap();
+        std::fs::write(dir.join("instances.csv"), edit(col(c), v)).unwrap();
         crate::common::forge_checksum(&dir);
         let o = run_within(&["report", dir.to_str().unwrap()], 60);
         assert!(o.status.success(), "{v}: {}", stderr(&o));
