@@ -412,12 +412,12 @@ fn parse_metrics(
         d.set(&mut m, x);
     }
     // The norm's bound is at least each joint's (to float32 rounding).
-    if let (Some(ub), [Some(a), Some(b)]) = (m.ub, m.ub_j) {
-        if ub * slack < a.max(b) {
-            return Err(format!(
-                "column ub: {ub:e} is below ub_1 = {a:e} or ub_2 = {b:e}, where the bound of ||e|| is at least each joint's: the table was edited"
-            ));
-        }
+    if let (Some(ub), [Some(a), Some(b)]) = (m.ub, m.ub_j)
+        && ub * slack < a.max(b)
+    {
+        return Err(format!(
+            "column ub: {ub:e} is below ub_1 = {a:e} or ub_2 = {b:e}, where the bound of ||e|| is at least each joint's: the table was edited"
+        ));
     }
     // A bounded run never left the threshold.
     if !m.diverged {
