@@ -143,6 +143,22 @@ impl<T: Serialize> State<T> {
     }
 }
 
+/// The strategy settings of the study's `[search]` (a new search's and a saved one's).
+fn search_config(s: &Study) -> SearchConfig {
+    let set = s.search_settings();
+    SearchConfig::new(set.population as usize, set.generations as usize)
+}
+
+/// The subset-simulation settings of the study's `[rare]` (a new one's and a saved one's).
+fn sus_config(s: &Study) -> SusConfig {
+    let set = s.rare_settings();
+    SusConfig {
+        n: set.runs as usize,
+        p0: set.p0,
+        max_levels: set.max_levels as usize,
+    }
+}
+
 /// `f` for each problem, with its index; the first error names the problem.
 fn each_problem(
     s: &Study,
@@ -175,8 +191,7 @@ impl Body for SearchBody {
         {
             return Err(format!("it does not hold one search per problem ({n})"));
         }
-        let set = s.search_settings();
-        let config = SearchConfig::new(set.population as usize, set.generations as usize);
+        let config = search_config(s);
         let k = s.random.len();
         let found_ok = |f: &Option<Found>| match f {
             None => round == 0,
@@ -216,12 +231,7 @@ impl Body for RareBody {
                 problems.len()
             ));
         }
-        let set = s.rare_settings();
-        let config = SusConfig {
-            n: set.runs as usize,
-            p0: set.p0,
-            max_levels: set.max_levels as usize,
-        };
+        let config = sus_config(s);
         each_problem(s, problems, |i, p| {
             self.sims[i].check(s.random.len(), config, s.seed, stream(cmd, s, p))
         })
@@ -619,7 +629,7 @@ pub fn search(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
     let su = setup(cmd, args)?;
     let s = &su.study;
     let set = s.search_settings();
-    let config = SearchConfig::new(set.population as usize, set.generations as usize);
+    let config = search_config(s);
     let problems = Problem::all(s);
     let k = s.random.len();
     let mut st = begin(cmd, &su, &problems, || SearchBody {
@@ -828,11 +838,7 @@ pub fn rare(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
     let su = setup(cmd, args)?;
     let s = &su.study;
     let set = s.rare_settings();
-    let config = SusConfig {
-        n: set.runs as usize,
-        p0: set.p0,
-        max_levels: set.max_levels as usize,
-    };
+    let config = sus_config(s);
     config.check().map_err(anyhow::Error::msg)?;
     let problems = Problem::all(s);
     let k = s.random.len();

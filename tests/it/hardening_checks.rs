@@ -85,6 +85,26 @@ fn copy_dir(from: &Path, to: &Path) {
     }
 }
 
+/// A new run checkpoint of `out` for study `st`, in chunks of `chunk`, recording `engine`.
+fn checkpoint(
+    out: &Path,
+    st: &mc_study::study::Study,
+    chunk: u64,
+    engine: &str,
+) -> mc_study::run::checkpoint::Partial {
+    mc_study::run::checkpoint::Partial::open(
+        out,
+        st,
+        false,
+        false,
+        Some(chunk),
+        chunk,
+        engine,
+        &|_| String::new(),
+    )
+    .unwrap()
+}
+
 /// A small deterministic generator for the mutations.
 struct Rand(u64);
 impl Rand {
@@ -410,17 +430,7 @@ fn run_search_and_rare_refuse_each_others_saved_state() {
     std::fs::remove_dir_all(&partial).unwrap();
     // A run's checkpoint, which search and rare must leave alone.
     let st = mc_study::study::validate::load(&study, &[]).unwrap();
-    mc_study::run::checkpoint::Partial::open(
-        &out,
-        &st,
-        false,
-        false,
-        Some(1),
-        1,
-        "cpu float64",
-        &|_| String::new(),
-    )
-    .unwrap();
+    checkpoint(&out, &st, 1, "cpu float64");
     let before = listing(&partial);
     for args in [
         vec!["search", s(&study), "--out", s(&out), "--force"],
@@ -449,11 +459,7 @@ fn a_run_checkpoint_is_resumed_only_on_its_own_engine() {
     let out = dir.path().join("x");
     let st = mc_study::study::validate::load(&study, &[]).unwrap();
     let gpu = "gpu float32 llvmpipe (LLVM 15.0.7, 256 bits)";
-    let p =
-        mc_study::run::checkpoint::Partial::open(&out, &st, false, false, Some(1), 1, gpu, &|_| {
-            String::new()
-        })
-        .unwrap();
+    let p = checkpoint(&out, &st, 1, gpu);
     let e = assert_clear_error(
         &within(mc(&["run", s(&study), "--out", s(&out), "--resume"]), 60),
         "a GPU checkpoint resumed on the CPU",
@@ -844,17 +850,7 @@ fn errors_say_what_is_wrong_in_the_users_terms() {
     );
     let out = dir.path().join("c");
     let st = mc_study::study::validate::load(&study, &[]).unwrap();
-    let part = mc_study::run::checkpoint::Partial::open(
-        &out,
-        &st,
-        false,
-        false,
-        Some(2),
-        2,
-        "cpu float64",
-        &|_| String::new(),
-    )
-    .unwrap();
+    let part = checkpoint(&out, &st, 2, "cpu float64");
     let rows: Vec<u64> = vec![0, 6];
     let m = vec![mc_study::model::Metrics::default(); 2];
     part.write(0, &st, &rows, &m).unwrap();
@@ -891,17 +887,7 @@ fn edited_checkpoint_records_are_refused_or_resume_to_the_same_table() {
     let mut refused = 0;
     for k in 0..16 {
         let out = dir.path().join(format!("c{k}"));
-        let p = mc_study::run::checkpoint::Partial::open(
-            &out,
-            &st,
-            false,
-            false,
-            Some(2),
-            2,
-            "cpu float64",
-            &|_| String::new(),
-        )
-        .unwrap();
+        let p = checkpoint(&out, &st, 2, "cpu float64");
         std::fs::write(p.dir.join("chunk-000000.csv"), &chunk).unwrap();
         forge_chunk_crc(&p.dir.join("chunk-000000.csv"));
         let file = if k % 2 == 0 {
@@ -975,17 +961,7 @@ fn saved_files_that_are_not_what_the_tool_wrote_are_refused_in_bounded_time() {
     let st = mc_study::study::validate::load(&study, &[]).unwrap();
     for f in ["chunk.txt", "engine.txt", "study.toml", ".mc-study"] {
         let out = cases(&format!("k-{}", f.trim_start_matches('.')));
-        mc_study::run::checkpoint::Partial::open(
-            &out,
-            &st,
-            false,
-            false,
-            Some(2),
-            2,
-            "cpu float64",
-            &|_| String::new(),
-        )
-        .unwrap();
+        checkpoint(&out, &st, 2, "cpu float64");
         fifo(&mc_study::run::checkpoint::partial_dir(&out).join(f));
         assert_clear_error(
             &within(mc(&["run", s(&study), "--out", s(&out), "--resume"]), 30),
@@ -1173,17 +1149,7 @@ fn names_outputs_records_and_links_of_every_kind_are_handled() {
     ] {
         let out = dir.path().join("eng");
         let _ = std::fs::remove_dir_all(mc_study::run::checkpoint::partial_dir(&out));
-        let p = mc_study::run::checkpoint::Partial::open(
-            &out,
-            &st,
-            false,
-            false,
-            Some(2),
-            2,
-            "cpu float64",
-            &|_| String::new(),
-        )
-        .unwrap();
+        let p = checkpoint(&out, &st, 2, "cpu float64");
         std::fs::write(p.dir.join("engine.txt"), format!("{bad}\n")).unwrap();
         let e = assert_clear_error(
             &within(mc(&["run", s(&study), "--out", s(&out), "--resume"]), 30),
