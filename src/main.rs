@@ -66,9 +66,9 @@ fn on_ctrl_c() {
 }
 
 /// The paths of `search` and `rare` ([`check_path`]).
-fn check_search_paths(args: &run::search::SearchArgs) -> Result<()> {
-    check_path("study file", &args.study)?;
-    if let Some(o) = &args.out {
+fn check_search_paths(args: &run::cli::SearchArgs) -> Result<()> {
+    check_path("study file", &args.common.study)?;
+    if let Some(o) = &args.common.out {
         check_path("--out", o)?;
     }
     Ok(())
@@ -77,8 +77,8 @@ fn check_search_paths(args: &run::search::SearchArgs) -> Result<()> {
 fn real_main(cli: Cli) -> Result<()> {
     match cli.cmd {
         Cmd::Run(args) => {
-            check_path("study file", &args.study)?;
-            if let Some(o) = &args.out {
+            check_path("study file", &args.common.study)?;
+            if let Some(o) = &args.common.out {
                 check_path("--out", o)?;
             }
             on_ctrl_c();

@@ -6,7 +6,6 @@ use serde::Serialize;
 use super::stats::{self, MetricSummary};
 use crate::model::Metrics;
 use crate::model::metrics::aggregated;
-use crate::study::Study;
 
 /// Aggregates of one cell × controller.
 #[derive(Clone, Debug, Serialize)]
@@ -63,7 +62,7 @@ impl CellSummary {
 }
 
 /// The summary of `cell` for `controller` among `cells`: a binary search where `cells`
-/// are in cell order, as [`cell_summaries`] makes them (a linear search made the report of
+/// are in cell order, as `analysis::stream` makes them (a linear search made the report of
 /// a 100 000-cell study quadratic: minutes), and a plain search otherwise.
 pub fn find<'a>(cells: &'a [CellSummary], cell: u64, controller: &str) -> Option<&'a CellSummary> {
     let at = cells.partition_point(|x| x.cell < cell);
@@ -96,19 +95,4 @@ pub(crate) fn aggregate<'a>(
         })
         .collect();
     CellSummary::new(cell, coords, controller, n, k, metrics)
-}
-
-/// Per cell and controller, in cell order then the study's controller order; `metrics`
-/// holds every run of the study in job order (`analysis::stream` makes them cell by cell).
-pub fn cell_summaries(study: &Study, metrics: &[Metrics]) -> Vec<CellSummary> {
-    super::stream::in_memory(study, metrics).cells
-}
-
-/// Per controller over the given runs (whole instances, in job order).
-pub fn controller_summaries(study: &Study, metrics: &[Metrics]) -> Vec<CellSummary> {
-    let src = super::stream::Held { study, metrics };
-    match super::stream::controller_summaries(study, &src) {
-        Ok(a) => a,
-        Err(e) => match e {},
-    }
 }

@@ -62,12 +62,6 @@ pub fn independent_samples(study: &Study) -> Vec<u64> {
         .collect()
 }
 
-/// Every comparison of the study, per controller, cell, split and drawn key; `metrics`
-/// holds every run of the study in job order (`analysis::stream` makes them cell by cell).
-pub fn filtering(study: &Study, metrics: &[Metrics]) -> Vec<Filter> {
-    super::stream::in_memory(study, metrics).filtering
-}
-
 /// The comparisons of `cell`, per controller of the study: `block` holds the cell's runs
 /// (instance-major), `samples` the cell's [`independent_samples`] and `draws` their draws.
 pub fn cell_filters(

@@ -1,6 +1,6 @@
 //! Variance-based global sensitivity: the Saltelli design and the first-order (Saltelli
 //! 2010) and total (Jansen 1999) Sobol' indices, with confidence intervals from independent
-//! scramblings of the design, checked on the Ishigami function; and [`study_indices`], the
+//! scramblings of the design, checked on the Ishigami function; and [`cell_indices`], the
 //! indices of a `[sensitivity]` study's runs (its design: `study::saltelli`).
 //!
 //! For `k` inputs, matrices `A` and `B` of `N` rows each are the dimensions `0..k` and
@@ -197,13 +197,6 @@ pub struct Row {
     /// The output's mean over the cell's runs, diverged ones at [`failed_value`] (`None`
     /// where missing for some).
     pub mean: Option<f64>,
-}
-
-/// Every index of a `[sensitivity]` study (none for another study), per controller, cell,
-/// output and drawn key, from its runs' metrics (job order; `analysis::stream` makes them
-/// cell by cell).
-pub fn study_indices(study: &Study, metrics: &[Metrics]) -> Vec<Row> {
-    super::stream::in_memory(study, metrics).sensitivity
 }
 
 /// The indices of `cell` of a `[sensitivity]` study, per controller of the study (none

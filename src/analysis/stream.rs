@@ -411,3 +411,11 @@ pub fn in_memory(study: &Study, metrics: &[Metrics]) -> Aggregates {
         Err(e) => match e {},
     }
 }
+
+/// Per controller over the given runs (whole instances, in job order), held in memory.
+pub fn held_controller_summaries(study: &Study, metrics: &[Metrics]) -> Vec<CellSummary> {
+    match controller_summaries(study, &Held { study, metrics }) {
+        Ok(a) => a,
+        Err(e) => match e {},
+    }
+}

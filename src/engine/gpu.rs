@@ -18,20 +18,7 @@ use crate::model::sim::{Start, start_window};
 use crate::model::{Arm, InputGain, InstanceSpec, Metrics, Real, RefTable, SimConfig, TraceRow};
 use crate::study::{P, Study};
 
-/// Why the GPU engine cannot run.
-#[derive(Debug, thiserror::Error)]
-pub enum GpuError {
-    #[error("no GPU adapter found{}; run with --backend cpu", if .0.is_empty() { String::new() } else { format!(" matching `{}` (available: {})", .0, .1) })]
-    NoAdapter(String, String),
-    #[error("cannot open the GPU device `{0}`: {1}")]
-    Device(String, String),
-    #[error("the GPU engine does not model {0} yet; run with --backend cpu")]
-    Unsupported(String),
-    #[error("{0}; run with --backend cpu")]
-    Limit(String),
-    #[error("reading results back from the GPU failed: {0}")]
-    Readback(String),
-}
+pub use super::GpuError;
 
 /// An opened device with the compiled pipeline.
 pub struct Gpu {

@@ -21,9 +21,24 @@ pub enum EngineError {
     #[error("cannot start a pool of {threads} threads: {msg}")]
     Threads { threads: usize, msg: String },
     #[error(transparent)]
-    Gpu(#[from] gpu::GpuError),
+    Gpu(#[from] GpuError),
     #[error("the reference trajectory cannot be built: {0}")]
     Reference(#[from] crate::model::reference::RefError),
+}
+
+/// Why the GPU engine cannot run.
+#[derive(Debug, thiserror::Error)]
+pub enum GpuError {
+    #[error("no GPU adapter found{}; run with --backend cpu", if .0.is_empty() { String::new() } else { format!(" matching `{}` (available: {})", .0, .1) })]
+    NoAdapter(String, String),
+    #[error("cannot open the GPU device `{0}`: {1}")]
+    Device(String, String),
+    #[error("the GPU engine does not model {0} yet; run with --backend cpu")]
+    Unsupported(String),
+    #[error("{0}; run with --backend cpu")]
+    Limit(String),
+    #[error("reading results back from the GPU failed: {0}")]
+    Readback(String),
 }
 
 /// The runs to integrate, each fully specified, with what they share: the integration

@@ -69,7 +69,7 @@ impl Col {
 
 /// The columns of `study`'s per-run tables with their Parquet types, in table order.
 pub fn columns(study: &Study) -> Vec<(String, Col)> {
-    super::rows::header(study)
+    super::columns::header(study)
         .into_iter()
         .map(|name| {
             let col = match name.as_str() {

@@ -4,6 +4,8 @@
 //! read by name.
 
 pub mod columnar;
+pub mod columns;
+pub mod error;
 pub mod folder;
 pub mod read;
 pub mod rows;

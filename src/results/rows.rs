@@ -8,8 +8,8 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use super::columnar::{ParquetRows, ParquetWriter};
-use super::read::LoadError;
-use super::write::{value_cells, value_columns};
+use super::columns::{header, value_cells, value_columns};
+use super::error::LoadError;
 use crate::analysis::stream::RunSource;
 use crate::model::Metrics;
 use crate::model::metrics::{Kind, METRICS};
@@ -57,17 +57,6 @@ impl Format {
             _ => Format::Csv,
         }
     }
-}
-
-/// The columns of a per-run table.
-pub fn header(study: &Study) -> Vec<String> {
-    let mut head: Vec<String> = ["instance", "cell", "sample", "controller"]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
-    head.extend(value_columns(study));
-    head.extend(METRICS.iter().map(|d| d.name.to_string()));
-    head
 }
 
 /// Writes a per-run table, instance after instance.

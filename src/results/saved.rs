@@ -9,7 +9,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use super::read::LoadError;
+use super::error::LoadError;
 use crate::analysis::aggregate::CellSummary;
 use crate::analysis::filtering::{Filter, Split};
 use crate::analysis::sensitivity::{Interval, OUTPUTS, Row, Status};
@@ -310,7 +310,7 @@ pub fn read(path: &Path, study: &Study) -> Result<Aggregates, LoadError> {
     let s: Saved = serde_json::from_reader(std::io::BufReader::new(f)).map_err(|e| {
         bad(format!(
             "not aggregates mc-study wrote: {}",
-            super::read::json_error(&e)
+            super::error::json_error(&e)
         ))
     })?;
     if s.version != VERSION {

@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use serde::Serialize;
 
+use super::columns::{value_cells, value_columns};
 pub use super::folder::Kind;
 use super::rows::{Copying, Format, RowWriter, Tables};
 use super::saved::AGGREGATES;
@@ -83,53 +84,6 @@ pub fn rfc3339(unix_s: u64) -> String {
         std::time::UNIX_EPOCH + std::time::Duration::from_secs(unix_s),
     )
     .to_string()
-}
-
-/// The value columns of every per-instance table (`instances.csv`, a checkpoint's chunks,
-/// `worst_runs.csv`): each swept key, then each drawn key, by its dotted name; in a
-/// `[sensitivity]` study then the run's role in the design ([`DESIGN_COLUMNS`]).
-pub(crate) fn value_columns(study: &Study) -> Vec<String> {
-    let design = study.sensitivity.map_or(&[][..], |_| &DESIGN_COLUMNS[..]);
-    study
-        .sweep
-        .iter()
-        .map(|a| a.key.clone())
-        .chain(study.random.iter().map(|r| r.key.clone()))
-        .chain(design.iter().map(|c| c.to_string()))
-        .collect()
-}
-
-/// A `[sensitivity]` run's role: its replicate (0-based), matrix (`A`, `B`, `AB`), the
-/// drawn key an `AB` row takes from `B` (empty otherwise), and its row in the matrix.
-pub const DESIGN_COLUMNS: [&str; 4] = [
-    "design_replicate",
-    "design_matrix",
-    "design_swapped",
-    "design_row",
-];
-
-/// Those columns' cells for `cell` and `sample`, as the tables write them (the shortest
-/// form that reads back to the same double); `read` checks a table against them.
-pub(crate) fn value_cells(study: &Study, cell: u64, sample: u64) -> Vec<String> {
-    let mut v: Vec<String> = study
-        .cell_values(cell)
-        .iter()
-        .chain(study.draws(sample).iter())
-        .map(|x| x.to_string())
-        .collect();
-    if let Some(r) = study.design_role(sample) {
-        let swapped = match r.matrix {
-            crate::study::saltelli::Matrix::AB(i) => study.random[i].key.clone(),
-            _ => String::new(),
-        };
-        v.extend([
-            r.replicate.to_string(),
-            r.matrix.name().to_string(),
-            swapped,
-            r.row.to_string(),
-        ]);
-    }
-    v
 }
 
 /// Writes the rows of `instances` (in order; `metrics` holds their runs, instance-major).
@@ -301,7 +255,7 @@ pub enum WriteError {
     Folder(#[from] super::folder::FolderError),
     /// Reading the runs back (a checkpoint's chunks, the shards).
     #[error(transparent)]
-    Load(#[from] super::read::LoadError),
+    Load(#[from] super::error::LoadError),
     /// Tracing the worst runs again.
     #[error(transparent)]
     Derive(anyhow::Error),

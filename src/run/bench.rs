@@ -129,15 +129,17 @@ pub fn bench_search(
     let mut first: Vec<f64> = Vec::new();
     for (bi, backend) in backends.into_iter().enumerate() {
         for (ci, cmd) in ["search", "rare"].into_iter().enumerate() {
-            let args = super::search::SearchArgs {
-                study: study.clone(),
-                out: Some(dir.join(format!("{cmd}-{bi}"))),
-                backend,
-                adapter: adapter.map(String::from),
-                threads: 0,
-                sets: Vec::new(),
-                force: true,
-                resume: false,
+            let args = super::cli::SearchArgs {
+                common: super::cli::Integrate {
+                    study: study.clone(),
+                    out: Some(dir.join(format!("{cmd}-{bi}"))),
+                    backend,
+                    adapter: adapter.map(String::from),
+                    threads: 0,
+                    sets: Vec::new(),
+                    force: true,
+                    resume: false,
+                },
             };
             let stop = AtomicBool::new(false);
             let done = if cmd == "search" {

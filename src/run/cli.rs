@@ -6,7 +6,8 @@ use std::path::PathBuf;
 
 use clap::{Parser, Subcommand};
 
-use super::{Backend, plan::RunArgs};
+use super::Backend;
+use crate::results::rows::Format;
 
 /// Help of every `<STUDY>` argument.
 pub const STUDY: &str = "The study file (TOML), e.g. studies/quickstart.toml";
@@ -32,10 +33,10 @@ pub enum Cmd {
     Run(RunArgs),
     /// The worst case in the study's uncertainty set, searched for (CMA-ES) per controller
     /// and cell, against plain sampling at the same runs; writes results/<name>.search/.
-    Search(super::search::SearchArgs),
+    Search(SearchArgs),
     /// Failure probabilities per controller and cell by subset simulation, down to small
     /// values plain sampling cannot reach; writes results/<name>.rare/.
-    Rare(super::search::SearchArgs),
+    Rare(SearchArgs),
     /// Merge shard folders into one results folder (identical to an unsharded run).
     Merge {
         /// The shard folders (results/<name>.shard-K-of-N), every shard of one study.
@@ -168,4 +169,61 @@ pub fn check_path(what: &str, p: &std::path::Path) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// The flags of every command that integrates a study's runs (`run`, `search`, `rare`),
+/// declared once.
+#[derive(Clone, Debug, clap::Args)]
+pub struct Integrate {
+    #[arg(help = STUDY)]
+    pub study: PathBuf,
+    /// Output folder (default: results/<study name>; results/<study name>.search or .rare
+    /// for those commands).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// The engine that integrates the runs.
+    #[arg(long, value_enum, default_value = "cpu")]
+    pub backend: Backend,
+    #[arg(long, help = ADAPTER)]
+    pub adapter: Option<String>,
+    /// Worker threads of the CPU engine (default: all cores).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    #[arg(long = "set", value_name = "KEY=VALUE", help = SET)]
+    pub sets: Vec<String>,
+    /// Replace an existing output folder.
+    #[arg(long)]
+    pub force: bool,
+    /// Continue an interrupted command from its checkpoint or saved state (<out>.partial).
+    #[arg(long)]
+    pub resume: bool,
+}
+
+/// What `mc-study run` was asked to do.
+#[derive(Clone, Debug, clap::Args)]
+pub struct RunArgs {
+    #[command(flatten)]
+    pub common: Integrate,
+    /// Run only shard K of N (`K/N`, K from 0), or take the shard from the cluster
+    /// engine: `slurm` (SLURM_ARRAY_TASK_ID/_MIN/_STEP/_COUNT), `k8s/N`
+    /// (JOB_COMPLETION_INDEX) or `aws/N` (AWS Batch: AWS_BATCH_JOB_ARRAY_INDEX). Results go to results/<name>.shard-K-of-N.
+    #[arg(long)]
+    pub shard: Option<String>,
+    /// Instances per checkpointed chunk (default: about 1/100 of the run, at least 2^27
+    /// instance-steps and 64 instances).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    pub chunk: Option<u64>,
+    /// The per-run table: `csv` (instances.csv), `parquet` (instances.parquet: typed,
+    /// compressed, about a third the size), or `none` (no per-run table; the cells,
+    /// summary and report are complete, and aggregates.json keeps what `mc-study report`
+    /// needs). A shard needs a table: csv or parquet.
+    #[arg(long, value_enum, default_value = "csv")]
+    pub instances: Format,
+}
+
+/// The flags of `search` and `rare`.
+#[derive(Clone, Debug, clap::Args)]
+pub struct SearchArgs {
+    #[command(flatten)]
+    pub common: Integrate,
 }

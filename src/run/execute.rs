@@ -10,7 +10,8 @@ use std::time::{Instant, SystemTime, UNIX_EPOCH};
 use anyhow::Result;
 
 use super::checkpoint::Partial;
-use super::plan::{Plan, RunArgs, plan, resume_command};
+use super::cli::RunArgs;
+use super::plan::{Plan, plan, resume_command};
 use super::progress::Progress;
 use crate::analysis::stream::controller_summaries;
 use crate::engine::Batch;
@@ -48,8 +49,8 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
     let partial = Partial::open(
         &p.out,
         s,
-        args.resume,
-        args.force,
+        args.common.resume,
+        args.common.force,
         args.chunk,
         p.default_chunk,
         &p.engine.record(),
@@ -80,7 +81,7 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
         .map(|(inst, _)| inst.len)
         .sum();
     let left = p.instances.len - saved_instances;
-    if args.resume {
+    if args.common.resume {
         // Every saved chunk is read and checked now, before the rest is integrated: an
         // edited chunk or chunk size is found before hours of work, not after.
         use crate::analysis::stream::RunSource;
@@ -191,7 +192,7 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
     // The chunks, read back in instance order as the folder is written (never held whole).
     let runs = partial.runs(s, p.instances, chunks.len());
     if let Some((k, n)) = p.shard {
-        write::write_shard(&p.out, s, (k, n), &runs, &info, args.force)
+        write::write_shard(&p.out, s, (k, n), &runs, &info, args.common.force)
             .map_err(|e| resume_hint(e.into(), ALL_SAVED, "finish"))?;
         partial.remove();
         crate::note!(
@@ -205,7 +206,7 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
     // loses nothing, and says how to finish.
     let derive =
         |agg: &crate::analysis::stream::Aggregates| super::derive(s, &p.engine, &agg.worst);
-    let agg = write::write_all(&p.out, s, &runs, derive, &info, args.force)
+    let agg = write::write_all(&p.out, s, &runs, derive, &info, args.common.force)
         .map_err(|e| resume_hint(e.into(), ALL_SAVED, "finish"))?;
     partial.remove();
     let (n_runs, div) = agg.runs();

@@ -5,52 +5,12 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 
+use super::cli::RunArgs;
 use super::{Backend, Engine};
 use crate::engine::gpu;
 use crate::report::text::{shell_path, shell_word};
 use crate::results::rows::Format;
 use crate::study::{self, Study};
-
-/// What `mc-study run` was asked to do: its command-line flags, declared here once.
-#[derive(Clone, Debug, clap::Args)]
-pub struct RunArgs {
-    #[arg(help = super::cli::STUDY)]
-    pub study: PathBuf,
-    /// Results folder (default: results/<study name>).
-    #[arg(long)]
-    pub out: Option<PathBuf>,
-    /// The engine that integrates the runs.
-    #[arg(long, value_enum, default_value = "cpu")]
-    pub backend: Backend,
-    #[arg(long, help = super::cli::ADAPTER)]
-    pub adapter: Option<String>,
-    /// Worker threads (default: all cores).
-    #[arg(long, default_value_t = 0)]
-    pub threads: usize,
-    #[arg(long = "set", value_name = "KEY=VALUE", help = super::cli::SET)]
-    pub sets: Vec<String>,
-    /// Replace an existing results folder.
-    #[arg(long)]
-    pub force: bool,
-    /// Run only shard K of N (`K/N`, K from 0), or take the shard from the cluster
-    /// engine: `slurm` (SLURM_ARRAY_TASK_ID/_MIN/_STEP/_COUNT), `k8s/N`
-    /// (JOB_COMPLETION_INDEX) or `aws/N` (AWS Batch: AWS_BATCH_JOB_ARRAY_INDEX). Results go to results/<name>.shard-K-of-N.
-    #[arg(long)]
-    pub shard: Option<String>,
-    /// Continue an interrupted run from its checkpoint folder (<out>.partial).
-    #[arg(long)]
-    pub resume: bool,
-    /// Instances per checkpointed chunk (default: about 1/100 of the run, at least 2^27
-    /// instance-steps and 64 instances).
-    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
-    pub chunk: Option<u64>,
-    /// The per-run table: `csv` (instances.csv), `parquet` (instances.parquet: typed,
-    /// compressed, about a third the size), or `none` (no per-run table; the cells,
-    /// summary and report are complete, and aggregates.json keeps what `mc-study report`
-    /// needs). A shard needs a table: csv or parquet.
-    #[arg(long, value_enum, default_value = "csv")]
-    pub instances: Format,
-}
 
 /// A run, planned.
 pub struct Plan {
@@ -68,7 +28,7 @@ pub struct Plan {
 
 /// Plans `args`; `env` reads the environment (the cluster's shard variables).
 pub fn plan(args: &RunArgs, env: &dyn Fn(&str) -> Option<String>) -> Result<Plan> {
-    let s = study::validate::load(&args.study, &args.sets)?;
+    let s = study::validate::load(&args.common.study, &args.common.sets)?;
     let shard = args
         .shard
         .as_deref()
@@ -80,7 +40,11 @@ pub fn plan(args: &RunArgs, env: &dyn Fn(&str) -> Option<String>) -> Result<Plan
         );
     }
     let out = crate::results::folder::normalize_out(
-        &args.out.clone().unwrap_or_else(|| default_out(&s, shard)),
+        &args
+            .common
+            .out
+            .clone()
+            .unwrap_or_else(|| default_out(&s, shard)),
     )?;
     if let Some((_, n)) = shard
         && n > s.n_instances()
@@ -95,7 +59,7 @@ pub fn plan(args: &RunArgs, env: &dyn Fn(&str) -> Option<String>) -> Result<Plan
         Some((k, n)) => s.shard_instances(k, n),
         None => crate::study::jobs::Instances::all(s.n_instances()),
     };
-    if args.resume && out.is_dir() && !super::checkpoint::partial_dir(&out).exists() {
+    if args.common.resume && out.is_dir() && !super::checkpoint::partial_dir(&out).exists() {
         bail!(
             "--resume: the run is complete, its results are in {}; nothing to resume (run again with --force to start over)",
             out.display()
@@ -106,10 +70,15 @@ pub fn plan(args: &RunArgs, env: &dyn Fn(&str) -> Option<String>) -> Result<Plan
     } else {
         crate::results::write::Kind::Results
     };
-    crate::results::write::check_out(&out, args.force, kind)?;
-    check_disk(&out, &s, instances.len, args.instances, args.resume)?;
+    crate::results::write::check_out(&out, args.common.force, kind)?;
+    check_disk(&out, &s, instances.len, args.instances, args.common.resume)?;
     let lock = crate::results::folder::Lock::take(&out)?;
-    let engine = open_engine(&s, args.backend, args.adapter.as_deref(), args.threads)?;
+    let engine = open_engine(
+        &s,
+        args.common.backend,
+        args.common.adapter.as_deref(),
+        args.common.threads,
+    )?;
     let default_chunk = default_chunk(
         instances.len,
         s.controllers.len() as u64,
@@ -131,7 +100,7 @@ pub fn plan(args: &RunArgs, env: &dyn Fn(&str) -> Option<String>) -> Result<Plan
 /// takes: the instance's swept values and draws as the first instance has them, its
 /// metrics at the length they print, ~20 characters each.
 pub fn row_bytes(s: &Study) -> u64 {
-    let values: usize = crate::results::write::value_cells(s, 0, 0)
+    let values: usize = crate::results::columns::value_cells(s, 0, 0)
         .iter()
         .map(|v| v.len() + 1)
         .sum();
@@ -306,9 +275,9 @@ pub fn open_engine(
 /// The command that resumes an interrupted run of `args` (without `--chunk`: the
 /// checkpoint records it).
 pub fn resume_command(args: &RunArgs) -> String {
-    let mut again = format!("mc-study run {} --resume", shell_path(&args.study));
-    again.push_str(&set_flags(&args.sets));
-    if let Some(o) = args.out.as_ref() {
+    let mut again = format!("mc-study run {} --resume", shell_path(&args.common.study));
+    again.push_str(&set_flags(&args.common.sets));
+    if let Some(o) = args.common.out.as_ref() {
         again.push_str(&format!(" --out {}", shell_path(o)));
     }
     if let Some(sh) = args.shard.as_ref() {
@@ -319,9 +288,12 @@ pub fn resume_command(args: &RunArgs) -> String {
     }
     // The same engine: the chunks still to run are integrated as the saved ones were (the
     // checkpoint records it and refuses another).
-    again.push_str(&engine_flags(args.backend, args.adapter.as_deref()));
+    again.push_str(&engine_flags(
+        args.common.backend,
+        args.common.adapter.as_deref(),
+    ));
     // The run was replacing an earlier results folder, which is still there.
-    if args.force {
+    if args.common.force {
         again.push_str(" --force");
     }
     again
@@ -333,11 +305,11 @@ pub fn resume_command_on(args: &RunArgs, record: &str) -> String {
     let mut a = args.clone();
     let mut it = record.splitn(3, ' ');
     if it.next() == Some("gpu") {
-        a.backend = Backend::Gpu;
-        a.adapter = it.nth(1).map(String::from);
+        a.common.backend = Backend::Gpu;
+        a.common.adapter = it.nth(1).map(String::from);
     } else {
-        a.backend = Backend::Cpu;
-        a.adapter = None;
+        a.common.backend = Backend::Cpu;
+        a.common.adapter = None;
     }
     resume_command(&a)
 }

@@ -13,6 +13,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 
+use super::cli::SearchArgs;
 use super::{Backend, Engine};
 use crate::analysis::search::{self as cma, Cmaes, Score, SearchConfig};
 use crate::analysis::subset::{Subset, SusConfig};
@@ -22,32 +23,6 @@ use crate::report::text::{shell_path, shell_word};
 use crate::results::folder::Kind;
 use crate::results::search::{Found, Problem, RareOutcome, SearchOutcome, SearchProblem};
 use crate::study::{P, Study};
-
-/// The flags of `search` and `rare`.
-#[derive(Clone, Debug, clap::Args)]
-pub struct SearchArgs {
-    #[arg(help = super::cli::STUDY)]
-    pub study: PathBuf,
-    /// Output folder (default: results/<study name>.search, or .rare).
-    #[arg(long)]
-    pub out: Option<PathBuf>,
-    /// The engine that integrates the runs.
-    #[arg(long, value_enum, default_value = "cpu")]
-    pub backend: Backend,
-    #[arg(long, help = super::cli::ADAPTER)]
-    pub adapter: Option<String>,
-    /// Worker threads of the CPU engine (default: all cores).
-    #[arg(long, default_value_t = 0)]
-    pub threads: usize,
-    #[arg(long = "set", value_name = "KEY=VALUE", help = super::cli::SET)]
-    pub sets: Vec<String>,
-    /// Replace an existing output folder.
-    #[arg(long)]
-    pub force: bool,
-    /// Continue an interrupted search from its saved state (<out>.partial).
-    #[arg(long)]
-    pub resume: bool,
-}
 
 /// Which of the two commands.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -319,13 +294,13 @@ pub fn replay_command(
     p: Problem,
     values: &[f64],
 ) -> String {
-    let mut c = format!("mc-study sim {}", shell_path(&args.study));
-    c.push_str(&super::plan::set_flags(&args.sets));
+    let mut c = format!("mc-study sim {}", shell_path(&args.common.study));
+    c.push_str(&super::plan::set_flags(&args.common.sets));
     // The engine that found it: the GPU engine's float32 runs differ from the CPU's (and
     // the adapter asked for, where one was: the default choice is the same each time).
     if let Engine::Gpu(_) = engine {
         c.push_str(" --backend gpu");
-        if let Some(a) = &args.adapter {
+        if let Some(a) = &args.common.adapter {
             c.push_str(&format!(" --adapter {}", shell_word(a)));
         }
     }
@@ -344,17 +319,17 @@ fn resume_command(cmd: Command, args: &SearchArgs) -> String {
     let mut c = format!(
         "mc-study {} {} --resume",
         cmd.name(),
-        shell_path(&args.study)
+        shell_path(&args.common.study)
     );
-    c.push_str(&super::plan::set_flags(&args.sets));
-    if let Some(o) = &args.out {
+    c.push_str(&super::plan::set_flags(&args.common.sets));
+    if let Some(o) = &args.common.out {
         c.push_str(&format!(" --out {}", shell_path(o)));
     }
     c.push_str(&super::plan::engine_flags(
-        args.backend,
-        args.adapter.as_deref(),
+        args.common.backend,
+        args.common.adapter.as_deref(),
     ));
-    if args.force {
+    if args.common.force {
         c.push_str(" --force");
     }
     c
@@ -371,18 +346,19 @@ struct Setup {
 }
 
 fn setup(cmd: Command, args: &SearchArgs) -> Result<Setup> {
-    let study = crate::study::validate::load(&args.study, &args.sets)?;
+    let study = crate::study::validate::load(&args.common.study, &args.common.sets)?;
     if study.random.is_empty() {
         bail!(
             "{}: `mc-study {}` explores the uncertainty set of the [random] keys, and this study draws none: add a [random] table",
-            args.study.display(),
+            args.common.study.display(),
             cmd.name()
         );
     }
-    let out = crate::results::folder::normalize_out(&args.out.clone().unwrap_or_else(|| {
-        PathBuf::from("results").join(format!("{}.{}", study.name, cmd.name()))
-    }))?;
-    crate::results::folder::check_replace(&out, args.force, &[cmd.kind()])?;
+    let out =
+        crate::results::folder::normalize_out(&args.common.out.clone().unwrap_or_else(|| {
+            PathBuf::from("results").join(format!("{}.{}", study.name, cmd.name()))
+        }))?;
+    crate::results::folder::check_replace(&out, args.common.force, &[cmd.kind()])?;
     let lock = crate::results::folder::Lock::take(&out)?;
     let partial = super::checkpoint::partial_dir(&out);
     if let Ok(meta) = std::fs::symlink_metadata(&partial) {
@@ -401,7 +377,7 @@ fn setup(cmd: Command, args: &SearchArgs) -> Result<Setup> {
                 cmd.name()
             ),
         }
-        if !args.resume && !args.force {
+        if !args.common.resume && !args.common.force {
             bail!(
                 "{} holds the saved state of an interrupted {}: resume it with --resume, or pass --force to start again",
                 partial.display(),
@@ -409,17 +385,21 @@ fn setup(cmd: Command, args: &SearchArgs) -> Result<Setup> {
             );
         }
     }
-    if args.backend == Backend::Gpu {
+    if args.common.backend == Backend::Gpu {
         crate::engine::gpu::check_supported(&study)?;
     }
-    let engine =
-        super::plan::open_engine(&study, args.backend, args.adapter.as_deref(), args.threads)?;
+    let engine = super::plan::open_engine(
+        &study,
+        args.common.backend,
+        args.common.adapter.as_deref(),
+        args.common.threads,
+    )?;
     Ok(Setup {
         study,
         out,
         partial,
         engine,
-        resume: args.resume,
+        resume: args.common.resume,
         _lock: lock,
     })
 }
@@ -651,7 +631,7 @@ pub fn search(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
     let pop = config.population;
     let runs_per_round = 2 * pop * problems.len();
     check_round_memory(
-        &args.study,
+        &args.common.study,
         "search.population",
         pop as u64,
         runs_per_round as u64,
@@ -811,7 +791,7 @@ pub fn search(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
         rows.retain(|r| ((r.t / ts).round() as usize).is_multiple_of(every));
         traces.push((ci, w.problem.cell, rows));
     }
-    crate::report::search::write_search(s, &out, &traces, &su.out, args.force)
+    crate::report::search::write_search(s, &out, &traces, &su.out, args.common.force)
         .map_err(anyhow::Error::msg)?;
     let _ = std::fs::remove_dir_all(&su.partial);
     Ok(Finished::Done {
@@ -843,7 +823,7 @@ pub fn rare(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
     let problems = Problem::all(s);
     let k = s.random.len();
     check_round_memory(
-        &args.study,
+        &args.common.study,
         "rare.runs",
         set.runs,
         set.runs.saturating_mul(problems.len() as u64),
@@ -926,7 +906,8 @@ pub fn rare(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
         wall_s: st.wall_s,
         runs: st.runs,
     };
-    crate::report::search::write_rare(s, &out, &su.out, args.force).map_err(anyhow::Error::msg)?;
+    crate::report::search::write_rare(s, &out, &su.out, args.common.force)
+        .map_err(anyhow::Error::msg)?;
     let _ = std::fs::remove_dir_all(&su.partial);
     Ok(Finished::Done {
         report: su.out.join("rare.md"),

@@ -520,3 +520,65 @@ pub fn resolved_toml(s: &Study) -> String {
     doc.insert("random".into(), Value::Table(random));
     toml::to_string(&doc).expect("a TOML table serializes")
 }
+
+// What the searches (`mc-study search` and `rare`) span and where they put a point.
+
+impl Dist {
+    /// The interval a worst-case search spans for this draw: its support, an untruncated
+    /// side of a normal (lognormal) cut at `sigmas` standard deviations of it (of its log).
+    pub fn search_box(&self, sigmas: f64) -> (f64, f64) {
+        match *self {
+            Dist::Uniform { min, max } => (min, max),
+            Dist::Normal {
+                mean,
+                std,
+                min,
+                max,
+            } => (min.max(mean - sigmas * std), max.min(mean + sigmas * std)),
+            Dist::LogNormal {
+                mu,
+                sigma,
+                min,
+                max,
+            } => (
+                min.max((mu - sigmas * sigma).exp()),
+                max.min((mu + sigmas * sigma).exp()),
+            ),
+        }
+    }
+    /// The draw at the point `x` of standard normal space: the law's own inverse CDF at
+    /// `Φ(x)`, `x` held within ±8 (validation keeps an untruncated side valid that far).
+    pub fn at_normal(&self, x: f64) -> f64 {
+        let n = Normal::standard();
+        let x = x.clamp(-8.0, 8.0);
+        let u = if x < 0.0 { n.cdf(x) } else { 1.0 - n.cdf(-x) };
+        self.sample(u.clamp(f64::MIN_POSITIVE, 1.0 - f64::EPSILON / 2.0))
+    }
+}
+
+impl Study {
+    /// `[search]` as given, or its defaults.
+    pub fn search_settings(&self) -> super::settings::Search {
+        self.search.unwrap_or_default()
+    }
+    /// `[rare]` as given, or its defaults.
+    pub fn rare_settings(&self) -> super::settings::Rare {
+        self.rare.unwrap_or_default()
+    }
+    /// The box a worst-case search spans, one interval per `[random]` key in file order.
+    pub fn search_box(&self) -> Vec<(f64, f64)> {
+        let sigmas = self.search_settings().sigmas;
+        self.random
+            .iter()
+            .map(|r| r.dist.search_box(sigmas))
+            .collect()
+    }
+    /// The parameters of cell `cell` with the `[random]` keys at `values` (file order).
+    pub fn params_at(&self, cell: u64, values: &[f64]) -> Params {
+        let mut p = self.cell_params(cell);
+        for (r, &x) in self.random.iter().zip(values) {
+            p.set_def(r.def, r.joint, x);
+        }
+        p
+    }
+}

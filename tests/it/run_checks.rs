@@ -6,8 +6,9 @@ use std::path::Path;
 use std::sync::atomic::AtomicBool;
 
 use mc_study::run::Backend;
+use mc_study::run::cli::{Integrate, RunArgs};
 use mc_study::run::execute::{Outcome, execute};
-use mc_study::run::plan::{RunArgs, default_chunk, parse_shard, resume_command};
+use mc_study::run::plan::{default_chunk, parse_shard, resume_command};
 
 use crate::common::write;
 
@@ -101,6 +102,11 @@ fn peak_memory_does_not_grow_with_the_runs() {
             "cpu",
             "--out",
             out.to_str().unwrap(),
+            // What a run holds is bounded by its chunk (and a cell's runs), not its size:
+            // the same chunk for both. The default chunk of these 100-step runs (2^27
+            // instance-steps) would hold the whole of either run.
+            "--chunk",
+            "2000",
         ]);
         let err = crate::common::stderr(&o);
         assert!(o.status.success(), "{err}");
@@ -134,15 +140,17 @@ fn peak_memory_does_not_grow_with_the_runs() {
 
 fn args(study: &Path, out: &Path) -> RunArgs {
     RunArgs {
-        study: study.to_path_buf(),
-        out: Some(out.to_path_buf()),
-        backend: Backend::Cpu,
-        adapter: None,
-        threads: 2,
-        sets: vec!["study.samples=6".into()],
-        force: false,
+        common: Integrate {
+            study: study.to_path_buf(),
+            out: Some(out.to_path_buf()),
+            backend: Backend::Cpu,
+            adapter: None,
+            threads: 2,
+            sets: vec!["study.samples=6".into()],
+            force: false,
+            resume: false,
+        },
         shard: None,
-        resume: false,
         chunk: Some(4),
         instances: mc_study::results::rows::Format::Csv,
     }
@@ -176,8 +184,8 @@ fn a_stop_request_ends_after_a_chunk_and_the_resume_completes_identically() {
     );
     // On another engine and table, the command resumes with them.
     let mut g = args(&study, &cut);
-    g.backend = Backend::Gpu;
-    g.adapter = Some("llvmpipe".into());
+    g.common.backend = Backend::Gpu;
+    g.common.adapter = Some("llvmpipe".into());
     g.instances = mc_study::results::rows::Format::Parquet;
     let again = resume_command(&g);
     assert!(
@@ -196,11 +204,8 @@ fn a_stop_request_ends_after_a_chunk_and_the_resume_completes_identically() {
     assert_eq!(summary["finished_instances"], 4);
     assert_eq!(summary["of_instances"], 12);
     // Resumed (without --chunk: the checkpoint records it) to the same bytes.
-    let c = RunArgs {
-        resume: true,
-        chunk: None,
-        ..b
-    };
+    let mut c = RunArgs { chunk: None, ..b };
+    c.common.resume = true;
     match execute(&c, &AtomicBool::new(false)).unwrap() {
         Outcome::Done { out } => assert_eq!(out, cut),
         o => panic!("{o:?}"),

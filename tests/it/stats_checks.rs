@@ -112,7 +112,7 @@ fn kolmogorov_tail_matches_its_tabulated_quantiles() {
 /// nothing with a rigid transmission.
 #[test]
 fn filtering_names_the_driver_of_failure_and_not_an_inert_key() {
-    use mc_study::analysis::filtering::{Split, filtering};
+    use mc_study::analysis::filtering::Split;
     let s = crate::common::study(
         "[study]\nname = \"f\"\nsamples = 60\nseed = 5\ncontrollers = [\"adrc\"]\n[sim]\nduration = 1.5\nwindow = 0.5\n[plant]\ntransmission = \"rigid\"\n[random]\n\"plant.delay\" = { dist = \"uniform\", min = 0.0, max = 0.03 }\n\"plant.alpha\" = { dist = \"uniform\", min = 0.0, max = 0.005 }\n",
     );
@@ -120,7 +120,7 @@ fn filtering_names_the_driver_of_failure_and_not_an_inert_key() {
         mc_study::engine::cpu::run(&mc_study::engine::Batch::all(&s).unwrap(), 2, &|_| {}).unwrap();
     let div = m.iter().filter(|x| x.diverged).count();
     assert!(div > 10 && div < 50, "{div} of 60 diverged");
-    let rows = filtering(&s, &m);
+    let rows = mc_study::analysis::stream::in_memory(&s, &m).filtering;
     let get = |key: &str| {
         rows.iter()
             .find(|r| r.split == Split::Diverged && r.key == key)
@@ -304,7 +304,7 @@ fn study_summaries_over_many_runs_equal_sorting_them() {
             }
         })
         .collect();
-    let got = mc_study::analysis::aggregate::controller_summaries(&s, &metrics);
+    let got = mc_study::analysis::stream::held_controller_summaries(&s, &metrics);
     for (ci, c) in got.iter().enumerate() {
         let runs: Vec<&Metrics> = metrics.iter().skip(ci).step_by(2).collect();
         let want = summarize_runs(runs.iter().map(|m| m.ub));

@@ -1,8 +1,9 @@
 //! Aggregates that count divergence and verdicts on intervals (docs/model.md §6), on
 //! constructed sets of runs whose right answers are worked out by hand.
 
-use mc_study::analysis::aggregate::{CellSummary, controller_summaries};
+use mc_study::analysis::aggregate::CellSummary;
 use mc_study::analysis::stats::{quantile_sorted, summarize_runs};
+use mc_study::analysis::stream::held_controller_summaries;
 use mc_study::analysis::verdict::{
     Rule, Verdict, runs_to_bound_failures, runs_to_bound_quantile, verdict,
 };
@@ -30,7 +31,7 @@ fn summary(runs: &[Option<f64>]) -> CellSummary {
         runs.len()
     ));
     let ms: Vec<Metrics> = runs.iter().map(|&u| run(u)).collect();
-    controller_summaries(&s, &ms).remove(0)
+    held_controller_summaries(&s, &ms).remove(0)
 }
 
 const RULE: Rule = Rule {
