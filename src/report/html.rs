@@ -12,7 +12,7 @@ use std::path::Path;
 use plotters::style::colors::colormaps::ViridisRGB;
 use pulldown_cmark::{CowStr, Event, HeadingLevel, Options, Parser, Tag, TagEnd};
 
-use super::page::{fail_text, g, quantile_text};
+use super::format::{fail_text, g, quantile_text};
 use super::plots::Scale;
 use crate::analysis::aggregate::{CellSummary, find};
 use crate::results::read::Results;

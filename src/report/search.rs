@@ -6,7 +6,7 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use super::page::g;
+use super::format::g;
 use super::plots;
 use crate::analysis::search::Score;
 use crate::model::TraceRow;

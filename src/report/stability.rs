@@ -5,7 +5,7 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use super::page::{axis_label, chart_links, inert_list};
+use super::format::{axis_label, chart_links, inert_list};
 use super::plots::{self, Heatmap};
 use crate::analysis::stability::StudyStability;
 use crate::analysis::stability::cells::{DelayInterval, rho_summary};

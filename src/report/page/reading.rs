@@ -1,0 +1,404 @@
+//! The written reading of the headline result, and the per-cell breakdown it summarises.
+
+use std::fmt::Write as _;
+
+use crate::analysis::aggregate::{CellSummary, find};
+use crate::analysis::verdict::{
+    Rule, Single, Verdict, holds, runs_to_bound_failures, single, verdict,
+};
+use crate::report::format::{fail_text, g, metric, q, quantile_text};
+use crate::study::Study;
+
+/// Orders cells from the least bad: fewest runs diverged, then the smallest p95 of ub.
+fn least_bad(a: &CellSummary, b: &CellSummary) -> std::cmp::Ordering {
+    let p95 = |c: &CellSummary| q(metric(c, "ub"), "p95").unwrap_or(f64::INFINITY);
+    a.diverged_frac
+        .total_cmp(&b.diverged_frac)
+        .then(p95(a).total_cmp(&p95(b)))
+}
+
+/// How the reading judges a cell: by the verdict on its intervals, or, with one sample
+/// per cell, by its one run.
+struct Judge {
+    rule: Rule,
+    deterministic: bool,
+}
+
+impl Judge {
+    fn of(s: &Study) -> Judge {
+        Judge {
+            rule: Rule::of(s),
+            deterministic: s.samples == 1,
+        }
+    }
+    fn ok(&self, c: &CellSummary) -> bool {
+        holds(c, self.rule)
+    }
+    /// Runs per cell that could show what this cell does not, if it is "not shown".
+    fn need(&self, c: &CellSummary) -> Option<u64> {
+        match (self.deterministic, verdict(c, self.rule)) {
+            (false, Verdict::NotShown { need }) => Some(need),
+            _ => None,
+        }
+    }
+    /// "is robust" or, for a deterministic sweep, "stays within the threshold".
+    fn word(&self) -> &'static str {
+        if self.deterministic {
+            "stays bounded within the threshold"
+        } else {
+            "is robust"
+        }
+    }
+    /// The verdict as a table cell.
+    fn label(&self, c: &CellSummary) -> String {
+        if self.deterministic {
+            return match single(c, self.rule) {
+                Single::Diverged => "diverged".into(),
+                Single::Bounded { within: true } => "bounded, within".into(),
+                Single::Bounded { within: false } => "bounded, above threshold".into(),
+            };
+        }
+        match verdict(c, self.rule) {
+            Verdict::Robust => "robust".into(),
+            Verdict::NotRobust { fails: true, .. } => "not robust (fails)".into(),
+            Verdict::NotRobust { .. } => "not robust (ub)".into(),
+            Verdict::NotShown { need } => format!("not shown (needs ≥ {need} runs)"),
+        }
+    }
+}
+
+/// The reading of one controller's cells along the delay axis: (true delay, cell), in
+/// the axis's order.
+fn delay_reading(name: &str, mine: &[(f64, &CellSummary)], judge: &Judge) -> String {
+    let robust: Vec<usize> = (0..mine.len()).filter(|&i| judge.ok(mine[i].1)).collect();
+    let word = judge.word();
+    let mut line = match (robust.first(), robust.last()) {
+        (Some(&i0), Some(&i1)) => {
+            let mut l = if i0 == 0 {
+                format!(
+                    "- **{name}** {word} up to a true delay of {} s",
+                    g(Some(mine[i1].0))
+                )
+            } else {
+                format!(
+                    "- **{name}** {word} for true delays of {}–{} s",
+                    g(Some(mine[i0].0)),
+                    g(Some(mine[i1].0))
+                )
+            };
+            if i1 - i0 + 1 > robust.len() {
+                l.push_str(&format!(
+                    " (at {} of the {} delays in that range)",
+                    robust.len(),
+                    i1 - i0 + 1
+                ));
+            }
+            l
+        }
+        _ if judge.deterministic => {
+            format!("- **{name}** stays within the threshold at no swept delay")
+        }
+        _ => format!("- **{name}** is shown robust at no swept delay"),
+    };
+    // Where runs diverge, as runs of neighbouring delays: a mismatched predictor fails
+    // on both sides of its assumed delay, so "from d on" would not do.
+    let mut spans: Vec<(f64, f64, f64)> = Vec::new();
+    let mut prev_div = false;
+    for (v, x) in mine {
+        let div = x.diverged > 0;
+        match spans.last_mut() {
+            Some(sp) if div && prev_div => {
+                sp.1 = *v;
+                sp.2 = sp.2.max(x.diverged_frac);
+            }
+            _ if div => spans.push((*v, *v, x.diverged_frac)),
+            _ => {}
+        }
+        prev_div = div;
+    }
+    if !spans.is_empty() {
+        let parts: Vec<String> = spans
+            .iter()
+            .map(|&(lo, hi, f)| {
+                let at = if lo == hi {
+                    format!("{} s", g(Some(lo)))
+                } else {
+                    format!("{}–{} s", g(Some(lo)), g(Some(hi)))
+                };
+                if judge.deterministic {
+                    at
+                } else if lo == hi {
+                    format!("{at} ({:.0} %)", 100.0 * f)
+                } else {
+                    format!("{at} (up to {:.0} %)", 100.0 * f)
+                }
+            })
+            .collect();
+        line.push_str(&format!("; runs diverge at {}", parts.join(" and ")));
+    }
+    let unshown: Vec<(f64, u64)> = mine
+        .iter()
+        .filter_map(|(v, x)| judge.need(x).map(|n| (*v, n)))
+        .collect();
+    if let Some(need) = unshown.iter().map(|x| x.1).max() {
+        let at: Vec<String> = unshown.iter().map(|(v, _)| g(Some(*v))).collect();
+        line.push_str(&format!(
+            "; at {} s the sample cannot tell (not shown: that would need at least {need} runs per cell)",
+            at.join(", ")
+        ));
+    }
+    if robust.is_empty() {
+        if mine.iter().all(|(_, x)| x.diverged == x.n) {
+            line.push_str("; every run diverged at every delay");
+        } else if let Some((v, b)) = mine.iter().min_by(|a, b| least_bad(a.1, b.1)) {
+            line.push_str(&format!(
+                ". Its best delay is {} s: {}",
+                g(Some(*v)),
+                cell_outcome(b)
+            ));
+        }
+    }
+    line.push_str(".\n");
+    line
+}
+
+/// The most cells per controller the breakdown lists; beyond, the best and worst halves.
+const BREAKDOWN_CELLS: usize = 60;
+
+/// Per controller, a table over the cells: failure probability and p50/p95 of ub with
+/// their intervals, and the verdict.
+pub(super) fn breakdown(s: &Study, cells: &[CellSummary]) -> String {
+    let judge = Judge::of(s);
+    let mut out = String::new();
+    let keys: Vec<&str> = s.sweep.iter().map(|a| a.key.as_str()).collect();
+    for c in &s.controllers {
+        let mut mine: Vec<&CellSummary> =
+            cells.iter().filter(|x| x.controller == c.name()).collect();
+        let total = mine.len();
+        let note = if total > BREAKDOWN_CELLS {
+            mine.sort_by(|a, b| least_bad(a, b));
+            let k = BREAKDOWN_CELLS / 2;
+            let worst = mine.split_off(total - k);
+            mine.truncate(k);
+            mine.extend(worst);
+            format!(
+                " (the {k} best and {k} worst of {total} cells, by diverged fraction then p95 of ub; all in [cells.csv](cells.csv))"
+            )
+        } else {
+            String::new()
+        };
+        writeln!(out, "**{}**{note}\n", c.name()).ok();
+        let head: Vec<String> = keys.iter().map(|k| format!("`{k}`")).collect();
+        if judge.deterministic {
+            writeln!(
+                out,
+                "| {} | ub [rad] | outcome |\n|{}---|---|",
+                head.join(" | "),
+                "---|".repeat(keys.len())
+            )
+            .ok();
+        } else {
+            writeln!(
+                out,
+                "| {} | runs | diverged | ub p50 [rad] | ub p95 [rad] | verdict |\n|{}---|---|---|---|---|",
+                head.join(" | "),
+                "---|".repeat(keys.len())
+            )
+            .ok();
+        }
+        for x in mine {
+            let ub = metric(x, "ub");
+            let qi = |label: &str| quantile_text(ub, label);
+            let coords: Vec<String> = x.coords.iter().map(|(_, v)| g(Some(*v))).collect();
+            if judge.deterministic {
+                writeln!(
+                    out,
+                    "| {} | {} | {} |",
+                    coords.join(" | "),
+                    g(q(ub, "p50")),
+                    judge.label(x)
+                )
+                .ok();
+                continue;
+            }
+            let div = fail_text(x);
+            writeln!(
+                out,
+                "| {} | {} | {div} | {} | {} | {} |",
+                coords.join(" | "),
+                x.n,
+                qi("p50"),
+                qi("p95"),
+                judge.label(x)
+            )
+            .ok();
+        }
+        out.push('\n');
+    }
+    out
+}
+
+/// A cell in words: how many runs diverged, and ub's median and p95 where they exist.
+fn cell_outcome(b: &CellSummary) -> String {
+    if b.n == 1 {
+        return match q(metric(b, "ub"), "p50").filter(|x| x.is_finite()) {
+            Some(ub) => format!("its run stayed bounded, ub = {} rad", g(Some(ub))),
+            None => "its run diverged".into(),
+        };
+    }
+    let mut o = format!(
+        "{} of {} runs diverged ({:.1} % [{:.1}, {:.1}])",
+        b.diverged,
+        b.n,
+        100.0 * b.diverged_frac,
+        100.0 * b.diverged_ci95.0,
+        100.0 * b.diverged_ci95.1
+    );
+    let ub = metric(b, "ub");
+    for label in ["p50", "p95"] {
+        if let Some(x) = ub.quantile(label) {
+            if x.value.is_finite() {
+                o.push_str(&format!(
+                    ", ub {label} {} rad [{}, {}]",
+                    g(Some(x.value)),
+                    g(x.lo),
+                    g(x.hi)
+                ));
+            } else {
+                o.push_str(&format!(", ub {label} ∞ (too many runs diverged)"));
+                break;
+            }
+        }
+    }
+    o
+}
+
+/// The plain-language reading: where each controller is robust by the verdict on its
+/// intervals (`analysis::verdict`), or, with one sample per cell, where its run stays
+/// within the threshold.
+pub(super) fn reading(s: &Study, cells: &[CellSummary]) -> String {
+    let judge = Judge::of(s);
+    let x = s.ub_threshold;
+    let mut out = if judge.deterministic {
+        format!(
+            "One sample per cell: this is a deterministic sweep, each cell one run, so it says what happened to that run, not how probable anything is. A run *stays within the threshold* when it did not diverge and its ultimate bound `ub` is at most {x} rad (`study.ub_threshold`).\n\n"
+        )
+    } else {
+        format!(
+            "Robust here means, at 95 % confidence: the failure probability is at most {} (the upper Clopper–Pearson bound of the diverged fraction, `study.p_fail_max`) and p95 of the ultimate bound `ub`, over all runs with a diverged one counting as ∞, is at most {x} rad (its upper distribution-free bound, `study.ub_threshold`). Where the intervals straddle either, the cell is *not shown* either way; with no failure, {} runs per cell are the fewest that can show a failure probability of at most {}.\n\n",
+            s.p_fail_max,
+            runs_to_bound_failures(s.p_fail_max),
+            s.p_fail_max
+        )
+    };
+    let ok = |c: &CellSummary| judge.ok(c);
+    let delay_axis = s.sweep.iter().position(|a| a.key == "plant.delay");
+    match (delay_axis, s.sweep.len()) {
+        (Some(0), 1) => {
+            let vals = &s.sweep[0].values;
+            for c in &s.controllers {
+                let mine: Vec<(f64, &CellSummary)> = cells
+                    .iter()
+                    .filter(|x| x.controller == c.name())
+                    .map(|x| (vals[x.cell as usize], x))
+                    .collect();
+                out.push_str(&delay_reading(c.name(), &mine, &judge));
+            }
+        }
+        (Some(di), 2) => {
+            let (da, oa) = (&s.sweep[di], &s.sweep[1 - di]);
+            let nx = s.sweep[0].values.len();
+            for c in &s.controllers {
+                if s.inert(oa.def, *c).is_some() {
+                    // The rows along the other axis repeat the same runs: read the delay
+                    // axis alone, on the first row.
+                    let mine: Vec<(f64, &CellSummary)> = da
+                        .values
+                        .iter()
+                        .enumerate()
+                        .filter_map(|(dj, v)| {
+                            let cell = if di == 0 { dj } else { dj * nx };
+                            find(cells, cell as u64, c.name()).map(|x| (*v, x))
+                        })
+                        .collect();
+                    let line = delay_reading(c.name(), &mine, &judge);
+                    out.push_str(&format!(
+                        "{} {} does not act on it, so this reads {} alone.\n",
+                        line.trim_end(),
+                        oa.key,
+                        da.key
+                    ));
+                    continue;
+                }
+                let mut best: Option<(f64, usize, f64, f64)> = None;
+                let mut lines = Vec::new();
+                for (oj, ov) in oa.values.iter().enumerate() {
+                    let passing: Vec<f64> = da
+                        .values
+                        .iter()
+                        .enumerate()
+                        .filter(|(dj, _)| {
+                            let cell = if di == 0 { dj + oj * nx } else { oj + dj * nx };
+                            find(cells, cell as u64, c.name()).is_some_and(ok)
+                        })
+                        .map(|(_, v)| *v)
+                        .collect();
+                    if let (Some(lo), Some(hi)) = (passing.first(), passing.last()) {
+                        lines.push(format!(
+                            "{} = {}: {} of {} delays, {}–{} s",
+                            oa.key,
+                            g(Some(*ov)),
+                            passing.len(),
+                            da.values.len(),
+                            g(Some(*lo)),
+                            g(Some(*hi))
+                        ));
+                        if best.is_none_or(|b| passing.len() > b.1) {
+                            best = Some((*ov, passing.len(), *lo, *hi));
+                        }
+                    }
+                }
+                match best {
+                    Some((ov, n, lo, hi)) => out.push_str(&format!(
+                        "- **{}**: widest delay band where it {} at {} = {} ({} of {} swept delays, {}–{} s). By {}: {}.",
+                        c.name(), if judge.deterministic { "stays within the threshold" } else { "is robust" }, oa.key, g(Some(ov)), n, da.values.len(), g(Some(lo)), g(Some(hi)), oa.key, lines.join("; ")
+                    )),
+                    None => out.push_str(&format!("- **{}** {} nowhere on this grid.", c.name(), if judge.deterministic { "stays within the threshold" } else { "is shown robust" })),
+                }
+                // The best cell by diverged fraction, then p95: what the grid does offer.
+                let best_cell = cells
+                    .iter()
+                    .filter(|x| x.controller == c.name())
+                    .min_by(|a, b| least_bad(a, b));
+                if let Some(b) = best_cell {
+                    let at: Vec<String> = b
+                        .coords
+                        .iter()
+                        .map(|(k, v)| format!("{k} = {}", g(Some(*v))))
+                        .collect();
+                    out.push_str(&format!(
+                        " Its best cell is {}: {}.\n",
+                        at.join(", "),
+                        cell_outcome(b)
+                    ));
+                } else {
+                    out.push('\n');
+                }
+            }
+        }
+        _ => {
+            for c in cells.iter().filter(|c| c.cell == 0) {
+                out.push_str(&format!(
+                    "- **{}**: {}: {}.\n",
+                    c.controller,
+                    cell_outcome(c),
+                    judge.label(c)
+                ));
+            }
+            if s.n_cells() > 1 {
+                out.push_str("\n(The reading covers the first cell; sweep `plant.delay` to get delay margins.)\n");
+            }
+        }
+    }
+    out
+}
