@@ -8,6 +8,7 @@ pub mod cpu;
 pub mod gpu;
 pub mod lanes;
 pub mod layout;
+pub mod pack;
 pub mod repeats;
 pub mod step;
 pub mod verify;

@@ -16,8 +16,8 @@
 use glam::{Vec2, Vec4};
 
 use super::Batch;
-use super::gpu::{RESUM_SAMPLES, RefTables, metrics, pack};
 use super::layout::{GpuArm, GpuInstance, GpuState};
+use super::pack::{RESUM_SAMPLES, RefTables, metrics, pack};
 use crate::model::Metrics;
 use crate::model::controller::Law;
 
