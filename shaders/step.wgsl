@@ -2,7 +2,8 @@
 // (both transmissions), delay line, RK4, the three controllers, and the metrics.
 //
 // Compiled as engine::layout::shader_source() makes it: WORKGROUP_SIZE, TRACE_COLS, the
-// binding numbers B_* and the laws LAW_* are WGSL consts defined there from the host's.
+// binding numbers B_* and the laws LAW_* are WGSL consts defined there from the host's, and
+// the structs the host shares are declared there.
 //
 // Rust twins, function by function in the same order: src/model/fastmath.rs (tanh, here
 // exp_neg and fast_tanh, a float32 polynomial of its own; sin_cos is float32's own too,
@@ -31,100 +32,9 @@
 // - sin/cos from our own polynomial once per step, the stages' by angle addition in float32.
 // - no encoder noise (the host refuses studies that need it).
 
-// Keep in sync with `GpuParams` in src/engine/layout.rs (64 bytes; fields checked by test).
-struct GpuParams {
-    n_inst: u32,
-    k0: u32,            // first sample of this dispatch
-    k1: u32,            // one past its last sample
-    r: u32,             // plant steps per sample
-    n_window: u32,
-    hist: u32,          // v-history slots per instance (Dmax + 1)
-    uhist: u32,         // command-history slots per instance (dqmax + 2)
-    backlash: u32,      // as the pipeline's BACKLASH override (not read here)
-    h: f32,
-    e_fail2: f32,
-    trace_n: u32,       // the first trace_n instances write a trace
-    trace_every: u32,   // one trace row every this many samples
-    trace_rows: u32,    // rows per traced instance
-    resum: u32,         // the window sums are re-formed at every sample k ≡ 0 (mod resum)
-    _p1: u32,
-    _p2: u32,
-}
-
-// Keep in sync with `GpuArm` (80 bytes): model::Arm's coefficients.
-struct GpuArm {
-    a1: f32, a2: f32, a3: f32,
-    g1: f32, g2: f32,
-    b1: f32, b2: f32,
-    fc1: f32, fc2: f32,
-    inv_vs: f32,
-    jm: f32, inv_jm: f32, bm: f32,
-    ks: f32, cs: f32,
-    alpha1: f32, alpha2: f32,
-    l1: f32, l2: f32,
-    _pad: f32,
-}
-
-// Keep in sync with `GpuNominal` (24 bytes): the controller's model of the arm.
-struct GpuNominal {
-    a1: f32, a2: f32, a3: f32, jm: f32,
-    diag: vec2<f32>,         // constant-gain diagonal (m11, m22)
-}
-
-// Keep in sync with `GpuInstance` (400 bytes).
-struct GpuInstance {
-    arm: GpuArm,
-    nom: GpuNominal,
-    umax: vec2<f32>,
-    ka: vec2<f32>,
-    kp: vec2<f32>,
-    kd: vec2<f32>,
-    ki: vec2<f32>,
-    q0: vec2<f32>,
-    ud_hold: vec2<f32>,
-    v_hold: vec2<f32>,
-    ts: f32,
-    tau_hat: f32,
-    quantum: f32,            // 0: no quantization
-    dq: u32,
-    dr: u32,
-    d: u32,
-    law: u32,                // the control law: LAW_ADRC or LAW_PID
-    n_obs: u32,
-    const_gain: u32,
-    _pad0: u32,
-    phi: array<f32, 25>,     // Φ − I + Γy e1ᵀ, row-major
-    gv: array<f32, 5>,
-    gy: array<f32, 5>,
-    _pad1: f32,
-    dl: vec2<f32>,           // true minus nominal link lengths
-    off: vec2<f32>,          // the initial state (set at sample 0, not uploaded): δ = φ
-    y0d: vec2<f32>,          // y − q* and ŷ0 − q* at t = 0
-    integ0: vec2<f32>,       // PID integrator
-    rho00: vec2<f32>,        // ρ̂0
-    e2_0: vec2<f32>,         // e² at t = 0
-}
-
-// Keep in sync with `GpuState` (192 bytes).
-struct GpuState {
-    x: array<f32, 8>,
-    z0: array<f32, 5>,
-    z1: array<f32, 5>,
-    y_prev: vec2<f32>,
-    integ: vec2<f32>,
-    ise: vec2<f32>,
-    ise_c: vec2<f32>,
-    e2_prev: vec2<f32>,
-    ub_j: vec2<f32>,
-    u_peak: vec2<f32>,
-    ub2: f32,
-    ee2: f32,
-    sat: u32,
-    samples: u32,
-    diverged_at: u32,        // plant step of divergence, 0: none
-    win: array<f32, 8>,      // the predictor's window sums s1, sw and compensations c1, cw
-    _pad: array<u32, 3>,
-}
+// The structs the host shares (GpuParams, GpuArm, GpuNominal, GpuInstance, GpuState) are
+// declared in src/engine/layout.rs and prepended with the consts (`mc-study shader` prints
+// the shader as compiled, with them).
 
 // The transmission, fixed per pipeline (the host compiles one for each): with the rigid
 // one the motor states do not exist and a step integrates NS = 4 states, not 8.

@@ -26,11 +26,10 @@ use crate::model::{ControllerKind, InstanceSpec, Metrics, RefTable, SimConfig};
 pub const LANES: usize = 16;
 const L: usize = LANES;
 
-/// Per-lane arm parameters, transposed so each field is one contiguous vector; the field
-/// list is written once, and `lane` builds a whole `Arm`, so a field `Arm` gains and this
-/// list lacks does not compile.
+/// Per-lane arm parameters, transposed so each field is one contiguous vector; made from
+/// the arm's field list (`model::arm::arm_fields`), and `lane` builds a whole `Arm`.
 macro_rules! arm_soa {
-    ($($f:ident),* $(,)?) => {
+    ($($(#[doc = $d:literal])* $f:ident,)*) => {
         struct ArmSoa {
             $($f: [f64; L],)*
         }
@@ -51,9 +50,7 @@ macro_rules! arm_soa {
     };
 }
 
-arm_soa!(
-    a1, a2, a3, g1, g2, b1, b2, fc1, fc2, inv_vs, jm, inv_jm, bm, ks, cs, alpha1, alpha2, l1, l2,
-);
+crate::model::arm::arm_fields!(arm_soa);
 
 type S8 = [[f64; L]; 8];
 type T4 = [[f64; L]; 4];

@@ -1,29 +1,116 @@
 //! Everything the host and `shaders/step.wgsl` share, defined once here: the structs that
-//! cross (flat `#[repr(C)]` Pod types, u32/f32 only, explicit padding, each with its field
-//! offsets in `FIELDS` for the test against naga's layout of the WGSL twin, which has the
-//! same name and field names), and the constants the shader is compiled with (workgroup
-//! size, trace row width, binding numbers, the control laws), prepended to it as WGSL
-//! `const`s by
-//! [`shader_source`].
+//! cross (flat `#[repr(C)]` Pod types, u32/f32 only, explicit padding; `GpuArm` made from
+//! the arm's field list), each with its WGSL text and its field offsets (`fields`, for the
+//! test against naga's layout of that text), and the constants the shader is compiled with
+//! (workgroup size, trace row width, binding numbers, the control laws). [`shader_source`]
+//! prepends both to the shader file, which declares neither.
 
 use bytemuck::{Pod, Zeroable};
 
-/// Declares a struct shared with WGSL, checks its size, and lists its fields' offsets.
+/// A Rust type as WGSL names it, for the struct text [`shader_source`] prepends.
+pub trait Wgsl {
+    fn wgsl() -> String;
+}
+
+impl Wgsl for f32 {
+    fn wgsl() -> String {
+        "f32".into()
+    }
+}
+
+impl Wgsl for u32 {
+    fn wgsl() -> String {
+        "u32".into()
+    }
+}
+
+/// `[f32; 2]` is a `vec2<f32>` (8-aligned in WGSL, which the layout test checks the Rust
+/// offsets against); other lengths an array.
+impl<const N: usize> Wgsl for [f32; N] {
+    fn wgsl() -> String {
+        if N == 2 {
+            "vec2<f32>".into()
+        } else {
+            format!("array<f32, {N}>")
+        }
+    }
+}
+
+impl<const N: usize> Wgsl for [u32; N] {
+    fn wgsl() -> String {
+        format!("array<u32, {N}>")
+    }
+}
+
+/// Declares a struct shared with WGSL (its size checked where one is given), lists its
+/// fields' offsets, and writes its WGSL twin's text: the same name and fields, the doc
+/// lines as comments.
 macro_rules! gpu_struct {
-    ($(#[$m:meta])* pub struct $name:ident = $size:literal {
-        $($(#[$fm:meta])* pub $f:ident : $t:ty,)*
+    ($(#[doc = $sd:literal])* pub struct $name:ident $(= $size:literal)? {
+        $($(#[doc = $d:literal])* pub $f:ident : $t:ty,)*
     }) => {
-        $(#[$m])*
+        $(#[doc = $sd])*
         #[repr(C)]
         #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
         pub struct $name {
-            $($(#[$fm])* pub $f: $t,)*
+            $($(#[doc = $d])* pub $f: $t,)*
         }
-        const _: () = assert!(size_of::<$name>() == $size);
+        $(const _: () = assert!(size_of::<$name>() == $size);)?
         impl $name {
-            /// `(field, byte offset)` in declaration order, as the WGSL twin must lay them out.
-            pub const FIELDS: &'static [(&'static str, usize)] =
-                &[$((stringify!($f), std::mem::offset_of!($name, $f)),)*];
+            /// `(field, byte offset)` in declaration order, as the WGSL twin must lay them
+            /// out; a field of no size (padding not needed) has no twin.
+            pub fn fields() -> Vec<(&'static str, usize)> {
+                [$((stringify!($f), std::mem::offset_of!($name, $f), size_of::<$t>()),)*]
+                    .into_iter()
+                    .filter(|f| f.2 > 0)
+                    .map(|f| (f.0, f.1))
+                    .collect()
+            }
+            /// The WGSL struct, as [`shader_source`] prepends it to the shader.
+            pub fn wgsl_struct() -> String {
+                let mut s = String::new();
+                $(s.push_str(&format!("//{}\n", $sd));)*
+                s.push_str(concat!("struct ", stringify!($name), " {\n"));
+                $(if size_of::<$t>() > 0 {
+                    $(s.push_str(&format!("    //{}\n", $d));)*
+                    s.push_str(&format!("    {}: {},\n", stringify!($f), <$t as Wgsl>::wgsl()));
+                })*
+                s.push_str("}\n");
+                s
+            }
+        }
+        impl Wgsl for $name {
+            fn wgsl() -> String {
+                stringify!($name).into()
+            }
+        }
+    };
+}
+
+/// `GpuArm` from the arm's field list (`model::arm::arm_fields`): every coefficient as
+/// `f32`, padded to an even count (so the `vec2` after it in `GpuInstance` falls where
+/// WGSL aligns it), and its packer from `Arm<f64>`.
+macro_rules! gpu_arm {
+    ($($(#[doc = $d:literal])* $f:ident,)*) => {
+        /// Padding of `GpuArm`: one `f32` where the coefficients are odd in number.
+        pub const ARM_PAD: usize = [$(stringify!($f),)*].len() % 2;
+
+        gpu_struct! {
+            /// The true arm's coefficients (`model::Arm`'s fields, in its order).
+            pub struct GpuArm {
+                $($(#[doc = $d])* pub $f: f32,)*
+                pub _pad: [f32; ARM_PAD],
+            }
+        }
+
+        impl GpuArm {
+            /// The arm's coefficients, each rounded once to float32.
+            pub fn of(arm: &crate::model::Arm<f64>) -> GpuArm {
+                GpuArm {
+                    $($f: arm.$f as f32,)*
+                    _pad: [0.0; ARM_PAD],
+                }
+            }
         }
     };
 }
@@ -57,31 +144,7 @@ gpu_struct! {
     }
 }
 
-gpu_struct! {
-    /// The true arm's coefficients (`model::Arm`'s fields, in its order).
-    pub struct GpuArm = 80 {
-        pub a1: f32,
-        pub a2: f32,
-        pub a3: f32,
-        pub g1: f32,
-        pub g2: f32,
-        pub b1: f32,
-        pub b2: f32,
-        pub fc1: f32,
-        pub fc2: f32,
-        pub inv_vs: f32,
-        pub jm: f32,
-        pub inv_jm: f32,
-        pub bm: f32,
-        pub ks: f32,
-        pub cs: f32,
-        pub alpha1: f32,
-        pub alpha2: f32,
-        pub l1: f32,
-        pub l2: f32,
-        pub _pad: f32,
-    }
-}
+crate::model::arm::arm_fields!(gpu_arm);
 
 gpu_struct! {
     /// What the controller knows of the arm: the nominal inertia for `u = M̂(ŷ0) v`, or
@@ -98,7 +161,7 @@ gpu_struct! {
 
 gpu_struct! {
     /// One instance's constants.
-    pub struct GpuInstance = 400 {
+    pub struct GpuInstance {
         pub arm: GpuArm,
         pub nom: GpuNominal,
         pub umax: [f32; 2],
@@ -220,7 +283,8 @@ pub enum Binding {
 /// The shader file as written (without the constants of [`shader_source`]).
 pub const STEP_WGSL: &str = include_str!("../../shaders/step.wgsl");
 
-/// The shader as compiled: the shared constants as WGSL `const`s, then `step.wgsl`.
+/// The shader as compiled: the shared constants as WGSL `const`s, the shared structs, then
+/// `step.wgsl`.
 pub fn shader_source() -> String {
     let mut s =
         String::from("// Generated by engine::layout::shader_source from the host's constants.\n");
@@ -236,6 +300,17 @@ pub fn shader_source() -> String {
             law as u32
         ));
     }
+    s.push_str("\n// The structs the host shares (engine::layout), with its doc lines.\n");
+    for text in [
+        GpuParams::wgsl_struct(),
+        GpuArm::wgsl_struct(),
+        GpuNominal::wgsl_struct(),
+        GpuInstance::wgsl_struct(),
+        GpuState::wgsl_struct(),
+    ] {
+        s.push_str(&text);
+    }
+    s.push('\n');
     s.push_str(STEP_WGSL);
     s
 }

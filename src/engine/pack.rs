@@ -111,28 +111,7 @@ pub fn pack(
         }
     }
     let g = GpuInstance {
-        arm: GpuArm {
-            a1: arm.a1 as f32,
-            a2: arm.a2 as f32,
-            a3: arm.a3 as f32,
-            g1: arm.g1 as f32,
-            g2: arm.g2 as f32,
-            b1: arm.b1 as f32,
-            b2: arm.b2 as f32,
-            fc1: arm.fc1 as f32,
-            fc2: arm.fc2 as f32,
-            inv_vs: arm.inv_vs as f32,
-            jm: arm.jm as f32,
-            inv_jm: arm.inv_jm as f32,
-            bm: arm.bm as f32,
-            ks: arm.ks as f32,
-            cs: arm.cs as f32,
-            alpha1: arm.alpha1 as f32,
-            alpha2: arm.alpha2 as f32,
-            l1: arm.l1 as f32,
-            l2: arm.l2 as f32,
-            _pad: 0.0,
-        },
+        arm: GpuArm::of(&arm),
         nom: GpuNominal {
             a1: nom.a1 as f32,
             a2: nom.a2 as f32,

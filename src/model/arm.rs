@@ -61,31 +61,57 @@ impl Default for ArmParams {
     }
 }
 
-/// The arm with its constants folded into the lumped coefficients the equations use.
-#[derive(Clone, Copy, Debug, Default)]
-pub struct Arm<T: Real> {
-    /// M11 = a1 + 2 a2 cos q2, M12 = a3 + a2 cos q2, M22 = a3; h = a2 sin q2.
-    pub a1: T,
-    pub a2: T,
-    pub a3: T,
-    /// g = (g1 cos q1 + g2 cos(q1+q2), g2 cos(q1+q2)).
-    pub g1: T,
-    pub g2: T,
-    pub b1: T,
-    pub b2: T,
-    pub fc1: T,
-    pub fc2: T,
-    pub inv_vs: T,
-    pub jm: T,
-    pub inv_jm: T,
-    pub bm: T,
-    pub ks: T,
-    pub cs: T,
-    pub alpha1: T,
-    pub alpha2: T,
-    pub l1: T,
-    pub l2: T,
+/// The arm's coefficients, listed once: the callback `$then` gets the list (each name with
+/// its doc lines). From it come [`Arm`] itself, the CPU lanes' transposed copy
+/// (`engine::lanes`), the GPU's `GpuArm` in Rust and in WGSL, and its packer
+/// (`engine::layout`). A new coefficient is a line here, its value in [`Arm::new`], and
+/// its use in the equations (here, in `engine::step` and in `shaders/step.wgsl`).
+macro_rules! arm_fields {
+    ($then:ident) => {
+        $then! {
+            /// M11 = a1 + 2 a2 cos q2, M12 = a3 + a2 cos q2, M22 = a3; h = a2 sin q2.
+            a1,
+            a2,
+            a3,
+            /// g = (g1 cos q1 + g2 cos(q1+q2), g2 cos(q1+q2)).
+            g1,
+            g2,
+            /// Viscous friction per joint.
+            b1,
+            b2,
+            /// Coulomb friction per joint, smoothed as `tanh(q̇ / vs)`; `inv_vs = 1 / vs`.
+            fc1,
+            fc2,
+            inv_vs,
+            /// Motor inertia and its inverse, motor damping.
+            jm,
+            inv_jm,
+            bm,
+            /// Stiffness and damping of the backlash's dead-zone spring.
+            ks,
+            cs,
+            /// Backlash half-gap per joint.
+            alpha1,
+            alpha2,
+            /// Link lengths.
+            l1,
+            l2,
+        }
+    };
 }
+pub(crate) use arm_fields;
+
+/// Declares [`Arm`] from the list of [`arm_fields`].
+macro_rules! declare_arm {
+    ($($(#[doc = $d:literal])* $f:ident,)*) => {
+        /// The arm with its constants folded into the lumped coefficients the equations use.
+        #[derive(Clone, Copy, Debug, Default)]
+        pub struct Arm<T: Real> {
+            $($(#[doc = $d])* pub $f: T,)*
+        }
+    };
+}
+arm_fields!(declare_arm);
 
 /// Plant state `(q, q̇, θm, θ̇m)`; the rigid transmission keeps `θm ≡ q` and ignores the
 /// motor half.

@@ -45,11 +45,15 @@ fn shader_validates_and_its_structs_match_the_rust_layout() {
             .collect();
         assert_eq!(wgsl, fields, "fields and offsets of {name}");
     };
-    check("GpuParams", size_of::<GpuParams>(), GpuParams::FIELDS);
-    check("GpuArm", size_of::<GpuArm>(), GpuArm::FIELDS);
-    check("GpuNominal", size_of::<GpuNominal>(), GpuNominal::FIELDS);
-    check("GpuInstance", size_of::<GpuInstance>(), GpuInstance::FIELDS);
-    check("GpuState", size_of::<GpuState>(), GpuState::FIELDS);
+    check("GpuParams", size_of::<GpuParams>(), &GpuParams::fields());
+    check("GpuArm", size_of::<GpuArm>(), &GpuArm::fields());
+    check("GpuNominal", size_of::<GpuNominal>(), &GpuNominal::fields());
+    check(
+        "GpuInstance",
+        size_of::<GpuInstance>(),
+        &GpuInstance::fields(),
+    );
+    check("GpuState", size_of::<GpuState>(), &GpuState::fields());
     // The constants come from the host: the workgroup size the host divides by, and one
     // binding per buffer, numbered as the host binds them.
     let ep = &module.entry_points[0];
