@@ -1,5 +1,6 @@
 //! The import graph of `src/`: every top-level module imports only modules before it in
-//! the data flow (so no two import each other), as `src/lib.rs` documents.
+//! the data flow (so no two import each other), as `src/lib.rs` documents; inside each
+//! folder no two files import each other, even through others (`import_graph`).
 
 use std::collections::BTreeSet;
 use std::path::Path;
@@ -137,5 +138,98 @@ fn the_float32_twin_keeps_the_shaders_functions_in_order() {
     assert_eq!(
         twin, shader,
         "src/engine/step.rs and shaders/step.wgsl no longer name and order their functions alike"
+    );
+}
+
+/// No folder of `src/` has an import circle among its files ([`crate::import_graph`]): each
+/// folder's files can be read in an order where each names only those before it.
+#[test]
+fn no_folder_has_an_import_circle() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let all = crate::import_graph::folder_edges(&src);
+    // The scan sees the folders and the edges it should.
+    for (folder, edge) in [
+        ("report/page", ("mod", "charts")),
+        ("report/page", ("charts", "context")),
+        ("engine/gpu", ("run", "mod")),
+        ("study/validate", ("keys", "value")),
+        ("results", ("write", "rows")),
+    ] {
+        let e = all
+            .get(folder)
+            .unwrap_or_else(|| panic!("no folder {folder}: {:?}", all.keys()));
+        assert!(
+            e.contains_key(&(edge.0.to_string(), edge.1.to_string())),
+            "{folder}: no edge {edge:?} in {e:?}"
+        );
+    }
+    let mut bad = Vec::new();
+    for (folder, edges) in &all {
+        for c in crate::import_graph::circles(edges) {
+            let inside: Vec<String> = edges
+                .iter()
+                .filter(|((a, b), _)| c.contains(a) && c.contains(b))
+                .map(|((a, b), at)| format!("  {a} → {b}: {at}"))
+                .collect();
+            bad.push(format!("src/{folder}/: {c:?}\n{}", inside.join("\n")));
+        }
+    }
+    assert!(
+        bad.is_empty(),
+        "import circles inside folders:\n{}",
+        bad.join("\n")
+    );
+}
+
+#[test]
+fn the_circle_check_detects_circles_between_siblings_and_through_mod_rs() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = dir.path();
+    let put = |p: &str, text: &str| {
+        let p = src.join(p);
+        std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+        std::fs::write(p, text).unwrap();
+    };
+    put("lib.rs", "pub mod a;\npub mod b;\npub mod c;\n");
+    // Siblings naming each other (one through a grouped use, one through a path).
+    put("a/mod.rs", "mod x;\nmod y;\n");
+    put(
+        "a/x.rs",
+        "use super::{y::{f, g}};\n// use super::nothing;\n",
+    );
+    put(
+        "a/y.rs",
+        "fn h() { crate::a::x::k(); let s = \"super::x\"; }\n",
+    );
+    // A child using mod.rs's own item while mod.rs's code uses the child.
+    put("b/mod.rs", "mod z;\npub struct S;\nfn k() { z::f() }\n");
+    put("b/z.rs", "use super::S;\n");
+    // A re-export resolved to its child: p → q directly, q → p through `pub use p::T`.
+    put(
+        "c/mod.rs",
+        "mod p;\nmod q;\npub use p::T;\npub use self::q::U;\n",
+    );
+    put("c/p.rs", "use super::q::U;\n");
+    put("c/q.rs", "use super::T;\n");
+    let all = crate::import_graph::folder_edges(src);
+    let set = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<BTreeSet<_>>();
+    assert_eq!(
+        crate::import_graph::circles(&all["a"]),
+        vec![set(&["x", "y"])]
+    );
+    assert_eq!(
+        crate::import_graph::circles(&all["b"]),
+        vec![set(&["mod", "z"])]
+    );
+    assert_eq!(
+        crate::import_graph::circles(&all["c"]),
+        vec![set(&["p", "q"])]
+    );
+    // Re-exports alone are not edges of mod.rs, and comments and strings are not read.
+    assert!(!all["c"].keys().any(|(a, _)| a == "mod"), "{:?}", all["c"]);
+    assert!(
+        !all["a"].keys().any(|(_, b)| b == "nothing" || b == "mod"),
+        "{:?}",
+        all["a"]
     );
 }

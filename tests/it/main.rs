@@ -9,6 +9,7 @@ mod fuzz_checks;
 mod gpu_checks;
 mod hardening_checks;
 mod hostile_checks;
+mod import_graph;
 mod inert_checks;
 mod layering;
 mod model_checks;
