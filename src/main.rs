@@ -65,22 +65,23 @@ fn on_ctrl_c() {
     });
 }
 
-/// The paths of `search` and `rare` ([`check_path`]).
-fn check_search_paths(args: &run::cli::SearchArgs) -> Result<()> {
-    check_path("study file", &args.common.study)?;
-    if let Some(o) = &args.common.out {
-        check_path("--out", o)?;
+/// How `search` and `rare` end: the report's path printed, or exit 130 when stopped.
+fn searched(f: run::search::Finished) -> Result<()> {
+    match f {
+        run::search::Finished::Done { report, .. } => say!("{}", report.display()),
+        run::search::Finished::Interrupted => std::process::exit(130),
     }
     Ok(())
 }
 
+/// Runs the command: its paths checked ([`check_path`]), then the library's function,
+/// what it prints written to standard output.
 fn real_main(cli: Cli) -> Result<()> {
+    for (what, p) in cli.cmd.paths() {
+        check_path(what, p)?;
+    }
     match cli.cmd {
         Cmd::Run(args) => {
-            check_path("study file", &args.common.study)?;
-            if let Some(o) = &args.common.out {
-                check_path("--out", o)?;
-            }
             on_ctrl_c();
             match run::execute::execute(&args, &STOP)? {
                 Outcome::Done { out } => say!("{}", out.display()),
@@ -88,130 +89,29 @@ fn real_main(cli: Cli) -> Result<()> {
             }
         }
         Cmd::Search(args) => {
-            check_search_paths(&args)?;
             on_ctrl_c();
-            match run::search::search(&args, &STOP)? {
-                run::search::Finished::Done { report, .. } => say!("{}", report.display()),
-                run::search::Finished::Interrupted => std::process::exit(130),
-            }
+            searched(run::search::search(&args, &STOP)?)?
         }
         Cmd::Rare(args) => {
-            check_search_paths(&args)?;
             on_ctrl_c();
-            match run::search::rare(&args, &STOP)? {
-                run::search::Finished::Done { report, .. } => say!("{}", report.display()),
-                run::search::Finished::Interrupted => std::process::exit(130),
-            }
+            searched(run::search::rare(&args, &STOP)?)?
         }
-        Cmd::Merge {
-            dirs,
-            out,
-            instances,
-            force,
-        } => {
-            for d in &dirs {
-                check_path("shard folder", d)?;
-            }
-            check_path("--out", &out)?;
-            run::merge::merge(&dirs, &out, instances, force)?;
-            say!("{}", out.display());
+        Cmd::Merge(a) => {
+            run::merge::merge(&a.dirs, &a.out, a.instances, a.force)?;
+            say!("{}", a.out.display());
         }
-        Cmd::Report { dir } => {
-            check_path("results folder", &dir)?;
-            say!("{}", run::report(&dir)?.display())
-        }
-        Cmd::Verify {
-            study,
-            mut sets,
-            samples,
-            adapter,
-        } => {
-            if let Some(n) = samples {
-                sets.push(format!("study.samples={n}"));
-            }
-            let s = study::validate::load(&study, &sets)?;
-            let v = run::verify::verify(&s, adapter.as_deref())?;
-            say_raw!("{}", v.report);
-            say!("GPU {:.2} s, CPU {:.2} s", v.gpu_s, v.cpu_s);
-            if !v.report.pass {
+        Cmd::Report(a) => say!("{}", run::report(&a.dir)?.display()),
+        Cmd::Verify(a) => {
+            let (text, pass) = run::verify::command(&a)?;
+            say_raw!("{text}");
+            if !pass {
                 bail!("the GPU engine differs from the CPU engine beyond the tolerances above");
             }
         }
-        Cmd::Validate { study, sets } => {
-            let s = study::validate::load(&study, &sets)?;
-            say_raw!("{}", s.describe());
-        }
-        Cmd::Sim {
-            study,
-            sets,
-            controller,
-            instance,
-            at,
-            trace,
-            trace_every,
-            backend,
-            adapter,
-        } => {
-            check_path("study file", &study)?;
-            let s = study::validate::load(&study, &sets)?;
-            if let Some(t) = &trace {
-                check_path("--trace", t)?;
-                run::sim::check_trace_path(&study, t)?;
-            }
-            let spec = run::sim::spec(&s, controller.as_deref(), instance, &at)?;
-            let kind = spec.controller.kind;
-            let (m, rows) = run::sim::run(
-                &s,
-                spec.clone(),
-                trace.is_some(),
-                trace_every,
-                backend,
-                adapter.as_deref(),
-            )?;
-            if let Some(t) = trace {
-                let png = run::sim::save_trace(&s, &spec, instance, &t, &rows)?;
-                mc_study::note!("trace: {} and {} (+ .svg)", t.display(), png.display());
-            }
-            let json = run::sim::metrics_json(&s, instance, &m, kind);
-            say!("{}", serde_json::to_string_pretty(&json)?);
-        }
-        Cmd::Bench {
-            instances,
-            duration,
-            gpu,
-            search,
-            compare,
-            adapter,
-        } => {
-            run::bench::bench(instances, duration, &gpu, adapter.as_deref())?;
-            if let Some(other) = compare {
-                run::bench::compare(&other, instances, duration)?;
-            }
-            if let Some(pop) = search {
-                run::bench::bench_search(pop, duration, !gpu.is_empty(), adapter.as_deref())?;
-            }
-        }
-        Cmd::Stability {
-            study,
-            out,
-            sets,
-            max_delay,
-            force,
-        } => {
-            check_path("study file", &study)?;
-            if let Some(o) = &out {
-                check_path("--out", o)?;
-            }
-            let s = study::validate::load(&study, &sets)?;
-            let out = out.unwrap_or_else(|| run::stability::default_out(&s));
-            let (md, secs) = run::stability::stability(&s, &out, force, max_delay)?;
-            say!(
-                "stability of {} cells × {} controllers in {secs:.2} s: {}",
-                s.n_cells(),
-                s.controllers.len(),
-                md.display()
-            );
-        }
+        Cmd::Validate(a) => say_raw!("{}", study::validate::load(&a.study, &a.sets)?.describe()),
+        Cmd::Sim(a) => say_raw!("{}", run::sim::command(&a)?),
+        Cmd::Bench(a) => run::bench::command(&a)?,
+        Cmd::Stability(a) => say_raw!("{}", run::stability::command(&a)?),
         Cmd::Keys => say_raw!("{}", study::params::markdown_reference()),
         Cmd::Shader => say_raw!("{}", mc_study::engine::layout::STEP_WGSL),
     }

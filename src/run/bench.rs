@@ -261,3 +261,16 @@ pub fn compare(other: &std::path::Path, instances: u64, duration: f64) -> Result
     );
     Ok(())
 }
+
+/// `mc-study bench`: the CPU benchmark, then what the flags add (the GPU engine, another
+/// binary, the searches).
+pub fn command(a: &super::cli::BenchArgs) -> Result<()> {
+    bench(a.instances, a.duration, &a.gpu, a.adapter.as_deref())?;
+    if let Some(other) = &a.compare {
+        compare(other, a.instances, a.duration)?;
+    }
+    if let Some(pop) = a.search {
+        bench_search(pop, a.duration, !a.gpu.is_empty(), a.adapter.as_deref())?;
+    }
+    Ok(())
+}

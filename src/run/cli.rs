@@ -38,119 +38,186 @@ pub enum Cmd {
     /// values plain sampling cannot reach; writes results/<name>.rare/.
     Rare(SearchArgs),
     /// Merge shard folders into one results folder (identical to an unsharded run).
-    Merge {
-        /// The shard folders (results/<name>.shard-K-of-N), every shard of one study.
-        #[arg(required = true)]
-        dirs: Vec<PathBuf>,
-        /// The merged results folder to write.
-        #[arg(long)]
-        out: PathBuf,
-        /// The merged folder's per-run table: csv, parquet or none (as `run --instances`;
-        /// default: the form the shards have, csv where they differ).
-        #[arg(long, value_enum)]
-        instances: Option<crate::results::rows::Format>,
-        /// Replace an existing output folder.
-        #[arg(long)]
-        force: bool,
-    },
+    Merge(MergeArgs),
     /// Parse, validate and expand a study; print its size.
-    Validate {
-        #[arg(help = STUDY)]
-        study: PathBuf,
-        #[arg(long = "set", value_name = "KEY=VALUE", help = SET)]
-        sets: Vec<String>,
-    },
+    Validate(ValidateArgs),
     /// Simulate one instance and print its metrics as JSON.
-    Sim {
-        #[arg(help = STUDY)]
-        study: PathBuf,
-        #[arg(long = "set", value_name = "KEY=VALUE", help = SET)]
-        sets: Vec<String>,
-        /// Controller (default: the study's first).
-        #[arg(long)]
-        controller: Option<String>,
-        /// Run instance N of the study (its sweep cell and random draws) instead of the
-        /// nominal plant.
-        #[arg(long)]
-        instance: Option<u64>,
-        /// Set a swept or drawn key for this run, e.g. --at plant.delay=0.07 (repeatable;
-        /// keys not given stay nominal): how `mc-study search` replays a run it found.
-        #[arg(long = "at", value_name = "KEY=VALUE", conflicts_with = "instance")]
-        at: Vec<String>,
-        /// Write the time series (one row per sample) to this CSV file, and draw it.
-        #[arg(long)]
-        trace: Option<PathBuf>,
-        /// Keep one trace row every N samples.
-        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
-        trace_every: u64,
-        /// The engine that runs the instance (and its trace).
-        #[arg(long, value_enum, default_value = "cpu")]
-        backend: Backend,
-        #[arg(long, help = ADAPTER)]
-        adapter: Option<String>,
-    },
+    Sim(SimArgs),
     /// Benchmark the CPU engine on the default backlash circle scenario (adrc_predictor).
-    Bench {
-        /// Instances per measurement.
-        #[arg(long, default_value_t = 128)]
-        instances: u64,
-        /// Simulated time per instance [s] (the default scenario's 8 s).
-        #[arg(long, default_value_t = 8.0)]
-        duration: f64,
-        /// Also run the GPU engine on these batch sizes (e.g. --gpu 1000,10000,100000).
-        #[arg(long, value_delimiter = ',', value_parser = clap::value_parser!(u64).range(1..))]
-        gpu: Vec<u64>,
-        /// Also run this other mc-study binary's CPU benchmark in the same run (e.g. the
-        /// previous release) and print the ratio of the two.
-        #[arg(long, value_name = "BINARY")]
-        compare: Option<std::path::PathBuf>,
-        /// Also time `search` and `rare` end to end on 4 cells of the scenario with these
-        /// candidates per generation (chains per level: a tenth of 5 times as many runs), on
-        /// the CPU engine and, with --gpu, on the GPU engine; prints runs per second.
-        #[arg(long, value_parser = clap::value_parser!(u64).range(4..=1 << 20))]
-        search: Option<u64>,
-        #[arg(long, help = ADAPTER)]
-        adapter: Option<String>,
-    },
+    Bench(BenchArgs),
     /// Exact stability of each cell's linear nominal loop: spectral radius, dominant
     /// eigenvalue, delay margin. Writes stability.csv, stability.md and ρ charts.
-    Stability {
-        #[arg(help = STUDY)]
-        study: PathBuf,
-        /// Output folder (default: results/<study name>.stability).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        #[arg(long = "set", value_name = "KEY=VALUE", help = SET)]
-        sets: Vec<String>,
-        /// Largest true delay the delay-margin scan looks at [s].
-        #[arg(long, default_value_t = 0.2)]
-        max_delay: f64,
-        /// Replace an existing output folder.
-        #[arg(long)]
-        force: bool,
-    },
+    Stability(StabilityArgs),
     /// Print the reference of every study key (markdown tables).
     Keys,
     /// Print the WGSL shader compiled into this binary (shaders/step.wgsl as it was
     /// built), e.g. to check that a copied binary matches the source tree.
     Shader,
     /// Rebuild report.md and its charts from a results folder, without simulating.
-    Report {
-        /// A results folder written by `mc-study run` (or `merge`).
-        dir: PathBuf,
-    },
+    Report(ReportArgs),
     /// Run the same instances on the GPU and CPU engines and compare them.
-    Verify {
-        #[arg(help = STUDY)]
-        study: PathBuf,
-        #[arg(long = "set", value_name = "KEY=VALUE", help = SET)]
-        sets: Vec<String>,
-        /// Random instances per cell (overrides study.samples).
-        #[arg(long)]
-        samples: Option<u64>,
-        #[arg(long, help = ADAPTER)]
-        adapter: Option<String>,
-    },
+    Verify(VerifyArgs),
+}
+
+/// The arguments of `mc-study merge`.
+#[derive(Clone, Debug, clap::Args)]
+pub struct MergeArgs {
+    /// The shard folders (results/<name>.shard-K-of-N), every shard of one study.
+    #[arg(required = true)]
+    pub dirs: Vec<PathBuf>,
+    /// The merged results folder to write.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// The merged folder's per-run table: csv, parquet or none (as `run --instances`;
+    /// default: the form the shards have, csv where they differ).
+    #[arg(long, value_enum)]
+    pub instances: Option<crate::results::rows::Format>,
+    /// Replace an existing output folder.
+    #[arg(long)]
+    pub force: bool,
+}
+
+/// The arguments of `mc-study validate`.
+#[derive(Clone, Debug, clap::Args)]
+pub struct ValidateArgs {
+    #[arg(help = STUDY)]
+    pub study: PathBuf,
+    #[arg(long = "set", value_name = "KEY=VALUE", help = SET)]
+    pub sets: Vec<String>,
+}
+
+/// The arguments of `mc-study sim`.
+#[derive(Clone, Debug, clap::Args)]
+pub struct SimArgs {
+    #[arg(help = STUDY)]
+    pub study: PathBuf,
+    #[arg(long = "set", value_name = "KEY=VALUE", help = SET)]
+    pub sets: Vec<String>,
+    /// Controller (default: the study's first).
+    #[arg(long)]
+    pub controller: Option<String>,
+    /// Run instance N of the study (its sweep cell and random draws) instead of the
+    /// nominal plant.
+    #[arg(long)]
+    pub instance: Option<u64>,
+    /// Set a swept or drawn key for this run, e.g. --at plant.delay=0.07 (repeatable;
+    /// keys not given stay nominal): how `mc-study search` replays a run it found.
+    #[arg(long = "at", value_name = "KEY=VALUE", conflicts_with = "instance")]
+    pub at: Vec<String>,
+    /// Write the time series (one row per sample) to this CSV file, and draw it.
+    #[arg(long)]
+    pub trace: Option<PathBuf>,
+    /// Keep one trace row every N samples.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    pub trace_every: u64,
+    /// The engine that runs the instance (and its trace).
+    #[arg(long, value_enum, default_value = "cpu")]
+    pub backend: Backend,
+    #[arg(long, help = ADAPTER)]
+    pub adapter: Option<String>,
+}
+
+/// The arguments of `mc-study bench`.
+#[derive(Clone, Debug, clap::Args)]
+pub struct BenchArgs {
+    /// Instances per measurement.
+    #[arg(long, default_value_t = 128)]
+    pub instances: u64,
+    /// Simulated time per instance [s] (the default scenario's 8 s).
+    #[arg(long, default_value_t = 8.0)]
+    pub duration: f64,
+    /// Also run the GPU engine on these batch sizes (e.g. --gpu 1000,10000,100000).
+    #[arg(long, value_delimiter = ',', value_parser = clap::value_parser!(u64).range(1..))]
+    pub gpu: Vec<u64>,
+    /// Also run this other mc-study binary's CPU benchmark in the same run (e.g. the
+    /// previous release) and print the ratio of the two.
+    #[arg(long, value_name = "BINARY")]
+    pub compare: Option<std::path::PathBuf>,
+    /// Also time `search` and `rare` end to end on 4 cells of the scenario with these
+    /// candidates per generation (chains per level: a tenth of 5 times as many runs), on
+    /// the CPU engine and, with --gpu, on the GPU engine; prints runs per second.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(4..=1 << 20))]
+    pub search: Option<u64>,
+    #[arg(long, help = ADAPTER)]
+    pub adapter: Option<String>,
+}
+
+/// The arguments of `mc-study stability`.
+#[derive(Clone, Debug, clap::Args)]
+pub struct StabilityArgs {
+    #[arg(help = STUDY)]
+    pub study: PathBuf,
+    /// Output folder (default: results/<study name>.stability).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    #[arg(long = "set", value_name = "KEY=VALUE", help = SET)]
+    pub sets: Vec<String>,
+    /// Largest true delay the delay-margin scan looks at [s].
+    #[arg(long, default_value_t = 0.2)]
+    pub max_delay: f64,
+    /// Replace an existing output folder.
+    #[arg(long)]
+    pub force: bool,
+}
+
+/// The arguments of `mc-study report`.
+#[derive(Clone, Debug, clap::Args)]
+pub struct ReportArgs {
+    /// A results folder written by `mc-study run` (or `merge`).
+    pub dir: PathBuf,
+}
+
+/// The arguments of `mc-study verify`.
+#[derive(Clone, Debug, clap::Args)]
+pub struct VerifyArgs {
+    #[arg(help = STUDY)]
+    pub study: PathBuf,
+    #[arg(long = "set", value_name = "KEY=VALUE", help = SET)]
+    pub sets: Vec<String>,
+    /// Random instances per cell (overrides study.samples).
+    #[arg(long)]
+    pub samples: Option<u64>,
+    #[arg(long, help = ADAPTER)]
+    pub adapter: Option<String>,
+}
+
+impl Cmd {
+    /// The file and folder names the command was given, each with what it is for the
+    /// error [`check_path`] gives.
+    pub fn paths(&self) -> Vec<(&'static str, &std::path::Path)> {
+        fn study(c: &Integrate) -> Vec<(&'static str, &std::path::Path)> {
+            let mut v = vec![("study file", c.study.as_path())];
+            v.extend(c.out.as_deref().map(|o| ("--out", o)));
+            v
+        }
+        match self {
+            Cmd::Run(a) => study(&a.common),
+            Cmd::Search(a) | Cmd::Rare(a) => study(&a.common),
+            Cmd::Merge(a) => {
+                let mut v: Vec<_> = a
+                    .dirs
+                    .iter()
+                    .map(|d| ("shard folder", d.as_path()))
+                    .collect();
+                v.push(("--out", a.out.as_path()));
+                v
+            }
+            Cmd::Report(a) => vec![("results folder", a.dir.as_path())],
+            Cmd::Sim(a) => {
+                let mut v = vec![("study file", a.study.as_path())];
+                v.extend(a.trace.as_deref().map(|t| ("--trace", t)));
+                v
+            }
+            Cmd::Stability(a) => {
+                let mut v = vec![("study file", a.study.as_path())];
+                v.extend(a.out.as_deref().map(|o| ("--out", o)));
+                v
+            }
+            Cmd::Validate(_) | Cmd::Verify(_) | Cmd::Bench(_) | Cmd::Keys | Cmd::Shader => {
+                Vec::new()
+            }
+        }
+    }
 }
 
 /// Refuses a file or folder name that the commands and reports mc-study prints could not

@@ -6,6 +6,7 @@ use std::path::Path;
 
 use anyhow::{Context, Result, bail};
 
+use super::cli::SimArgs;
 use super::{Backend, Engine};
 use crate::model::metrics::{Kind, METRICS};
 use crate::model::{ControllerKind, InstanceSpec, Metrics, TraceRow};
@@ -244,4 +245,28 @@ pub fn metrics_json(
 /// Writes the trace as CSV (`results::trace`).
 pub fn write_trace(path: &Path, rows: &[TraceRow]) -> Result<()> {
     Ok(crate::results::trace::write(path, rows)?)
+}
+
+/// `mc-study sim`: the run, its trace written where asked; returns the metrics as JSON.
+pub fn command(a: &SimArgs) -> Result<String> {
+    let s = crate::study::validate::load(&a.study, &a.sets)?;
+    if let Some(t) = &a.trace {
+        check_trace_path(&a.study, t)?;
+    }
+    let spec = spec(&s, a.controller.as_deref(), a.instance, &a.at)?;
+    let kind = spec.controller.kind;
+    let (m, rows) = run(
+        &s,
+        spec.clone(),
+        a.trace.is_some(),
+        a.trace_every,
+        a.backend,
+        a.adapter.as_deref(),
+    )?;
+    if let Some(t) = &a.trace {
+        let png = save_trace(&s, &spec, a.instance, t, &rows)?;
+        crate::note!("trace: {} and {} (+ .svg)", t.display(), png.display());
+    }
+    let json = metrics_json(&s, a.instance, &m, kind);
+    Ok(serde_json::to_string_pretty(&json)? + "\n")
 }

@@ -29,3 +29,16 @@ pub fn stability(s: &Study, out: &Path, force: bool, max_delay: f64) -> Result<(
         .map_err(anyhow::Error::msg)?;
     Ok((md, t0.elapsed().as_secs_f64()))
 }
+
+/// `mc-study stability`: the analysis written to its folder; returns the line to print.
+pub fn command(a: &super::cli::StabilityArgs) -> Result<String> {
+    let s = crate::study::validate::load(&a.study, &a.sets)?;
+    let out = a.out.clone().unwrap_or_else(|| default_out(&s));
+    let (md, secs) = stability(&s, &out, a.force, a.max_delay)?;
+    Ok(format!(
+        "stability of {} cells × {} controllers in {secs:.2} s: {}\n",
+        s.n_cells(),
+        s.controllers.len(),
+        md.display()
+    ))
+}
