@@ -621,12 +621,20 @@ pub fn search(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
         plain: vec![None; problems.len()],
         plain_history: vec![Vec::new(); problems.len()],
     })?;
-    let bx = s.search_box();
     let (t_end, e_fail) = duration(s);
-    // Plain sampling: the study's own draws, sample after sample, as `run` makes them.
-    let plain_study = Study {
-        sensitivity: None,
-        ..s.clone()
+    let round = SearchRound {
+        s,
+        // Plain sampling: the study's own draws, sample after sample, as `run` makes them.
+        plain_study: Study {
+            sensitivity: None,
+            ..s.clone()
+        },
+        problems: &problems,
+        bx: s.search_box(),
+        pop: config.population,
+        objective: set.objective,
+        t_end,
+        e_fail,
     };
     let pop = config.population;
     let runs_per_round = 2 * pop * problems.len();
@@ -654,60 +662,11 @@ pub fn search(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
             return interrupt(cmd, args, &su, &mut st, "generation");
         }
         let t0 = Instant::now();
-        let g = st.round;
-        let asks: Vec<Vec<Vec<f64>>> = st.body.searches.iter().map(|c| c.ask()).collect();
-        let mut specs = Vec::with_capacity(runs_per_round);
-        let mut values = Vec::with_capacity(problems.len());
-        for (p, pts) in problems.iter().zip(&asks) {
-            let kind = s.controllers[p.controller];
-            let vs: Vec<Vec<f64>> = pts.iter().map(|x| box_values(&bx, x)).collect();
-            for v in &vs {
-                specs.push(s.spec_from(&s.params_at(p.cell, v), 0, kind));
-            }
-            values.push(vs);
-        }
-        let samples = (g * pop) as u64..((g + 1) * pop) as u64;
-        let draws: Vec<Vec<f64>> = samples.clone().map(|j| plain_study.draws(j)).collect();
-        for p in &problems {
-            let kind = s.controllers[p.controller];
-            for (sample, d) in samples.clone().zip(&draws) {
-                specs.push(plain_study.spec_from(&plain_study.params_at(p.cell, d), sample, kind));
-            }
-        }
-        let n_specs = specs.len() as u64;
         // Stopped within the round: the state is still the last round's (asking changes
         // nothing).
-        let Some(m) = integrate(s, &su.engine, specs, stop)? else {
+        let Some(n_specs) = round.run(&su, &mut st.body, st.round, stop)? else {
             return interrupt(cmd, args, &su, &mut st, "generation");
         };
-        let (searched, plain) = m.split_at(pop * problems.len());
-        for i in 0..problems.len() {
-            let ms = &searched[i * pop..(i + 1) * pop];
-            let scores: Vec<Score> = ms
-                .iter()
-                .map(|m| cma::score(set.objective, m, t_end, e_fail))
-                .collect();
-            for (j, (m, sc)) in ms.iter().zip(&scores).enumerate() {
-                Found::keep_worse(
-                    &mut st.body.worst[i],
-                    Found::new(values[i][j].clone(), m, *sc, g),
-                );
-            }
-            st.body.searches[i].tell(&scores);
-            for (j, m) in plain[i * pop..(i + 1) * pop].iter().enumerate() {
-                let sample = (g * pop + j) as u64;
-                let mut f = Found::new(
-                    draws[j].clone(),
-                    m,
-                    cma::score(set.objective, m, t_end, e_fail),
-                    g,
-                );
-                f.sample = Some(sample);
-                Found::keep_worse(&mut st.body.plain[i], f);
-            }
-            let ps = st.body.plain[i].as_ref().expect("a round ran").score;
-            st.body.plain_history[i].push(ps);
-        }
         let (dt, rate) = st.close_round(t0, n_specs, s.steps_per_job());
         let worse = (0..problems.len())
             .filter(|&i| {
@@ -729,7 +688,118 @@ pub fn search(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
         );
         save_state(cmd, &su.partial, &mut st)?;
     }
-    let out = SearchOutcome {
+    let out = search_outcome(args, &su, &problems, &st);
+    let traces = worst_traces(s, &su, &out)?;
+    crate::report::search::write_search(s, &out, &traces, &su.out, args.common.force)
+        .map_err(anyhow::Error::msg)?;
+    let _ = std::fs::remove_dir_all(&su.partial);
+    Ok(Finished::Done {
+        report: su.out.join("search.md"),
+        runs: st.runs,
+        wall_s: st.wall_s,
+    })
+}
+
+/// What a generation of `search` needs besides the searches' state.
+struct SearchRound<'a> {
+    s: &'a Study,
+    /// The study whose draws plain sampling takes (its `[sensitivity]` design dropped).
+    plain_study: Study,
+    problems: &'a [Problem],
+    bx: Vec<(f64, f64)>,
+    pop: usize,
+    objective: crate::study::settings::Objective,
+    t_end: f64,
+    e_fail: f64,
+}
+
+impl SearchRound<'_> {
+    /// Generation `g`: every search's candidates and as many plain draws per problem, in
+    /// one batch, told to the searches; the runs it integrated, or `None` where stopped
+    /// within it.
+    fn run(
+        &self,
+        su: &Setup,
+        body: &mut SearchBody,
+        g: usize,
+        stop: &AtomicBool,
+    ) -> Result<Option<u64>> {
+        let SearchRound {
+            s,
+            plain_study,
+            problems,
+            bx,
+            pop,
+            objective,
+            t_end,
+            e_fail,
+        } = self;
+        let (pop, t_end, e_fail) = (*pop, *t_end, *e_fail);
+        let runs_per_round = 2 * pop * problems.len();
+        let asks: Vec<Vec<Vec<f64>>> = body.searches.iter().map(|c| c.ask()).collect();
+        let mut specs = Vec::with_capacity(runs_per_round);
+        let mut values = Vec::with_capacity(problems.len());
+        for (p, pts) in problems.iter().zip(&asks) {
+            let kind = s.controllers[p.controller];
+            let vs: Vec<Vec<f64>> = pts.iter().map(|x| box_values(bx, x)).collect();
+            for v in &vs {
+                specs.push(s.spec_from(&s.params_at(p.cell, v), 0, kind));
+            }
+            values.push(vs);
+        }
+        let samples = (g * pop) as u64..((g + 1) * pop) as u64;
+        let draws: Vec<Vec<f64>> = samples.clone().map(|j| plain_study.draws(j)).collect();
+        for p in problems.iter() {
+            let kind = s.controllers[p.controller];
+            for (sample, d) in samples.clone().zip(&draws) {
+                specs.push(plain_study.spec_from(&plain_study.params_at(p.cell, d), sample, kind));
+            }
+        }
+        let n_specs = specs.len() as u64;
+        let Some(m) = integrate(s, &su.engine, specs, stop)? else {
+            return Ok(None);
+        };
+        let (searched, plain) = m.split_at(pop * problems.len());
+        for i in 0..problems.len() {
+            let ms = &searched[i * pop..(i + 1) * pop];
+            let scores: Vec<Score> = ms
+                .iter()
+                .map(|m| cma::score(*objective, m, t_end, e_fail))
+                .collect();
+            for (j, (m, sc)) in ms.iter().zip(&scores).enumerate() {
+                Found::keep_worse(
+                    &mut body.worst[i],
+                    Found::new(values[i][j].clone(), m, *sc, g),
+                );
+            }
+            body.searches[i].tell(&scores);
+            for (j, m) in plain[i * pop..(i + 1) * pop].iter().enumerate() {
+                let sample = (g * pop + j) as u64;
+                let mut f = Found::new(
+                    draws[j].clone(),
+                    m,
+                    cma::score(*objective, m, t_end, e_fail),
+                    g,
+                );
+                f.sample = Some(sample);
+                Found::keep_worse(&mut body.plain[i], f);
+            }
+            let ps = body.plain[i].as_ref().expect("a round ran").score;
+            body.plain_history[i].push(ps);
+        }
+        Ok(Some(n_specs))
+    }
+}
+
+/// The searches' results, each with the command that replays its worst run.
+fn search_outcome(
+    args: &SearchArgs,
+    su: &Setup,
+    problems: &[Problem],
+    st: &State<SearchBody>,
+) -> SearchOutcome {
+    let s = &su.study;
+    SearchOutcome {
         problems: problems
             .iter()
             .enumerate()
@@ -757,8 +827,15 @@ pub fn search(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
                 )
             })
             .collect(),
-    };
-    // The trace of each controller's worst run over the cells, integrated again.
+    }
+}
+
+/// The trace of each controller's worst run over the cells, integrated again.
+fn worst_traces(
+    s: &Study,
+    su: &Setup,
+    out: &SearchOutcome,
+) -> Result<Vec<(usize, u64, Vec<crate::model::TraceRow>)>> {
     let mut traces = Vec::new();
     for ci in 0..s.controllers.len() {
         let Some(w) = out
@@ -791,14 +868,7 @@ pub fn search(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
         rows.retain(|r| ((r.t / ts).round() as usize).is_multiple_of(every));
         traces.push((ci, w.problem.cell, rows));
     }
-    crate::report::search::write_search(s, &out, &traces, &su.out, args.common.force)
-        .map_err(anyhow::Error::msg)?;
-    let _ = std::fs::remove_dir_all(&su.partial);
-    Ok(Finished::Done {
-        report: su.out.join("search.md"),
-        runs: st.runs,
-        wall_s: st.wall_s,
-    })
+    Ok(traces)
 }
 
 /// The limit state of a run for `mc-study rare`: `ub / c` for a bounded run (`c` the

@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 
 use super::context::cell_label;
 use crate::analysis::aggregate::CellSummary;
+use crate::analysis::sensitivity::{OUTPUTS, Row, Status};
 use crate::report::format::{g, metric, q};
 use crate::report::plots;
 use crate::results::read::Results;
@@ -136,10 +137,49 @@ pub(super) fn sensitivity_section(
     charts: &Path,
     figs: &mut Vec<(String, PathBuf)>,
 ) -> Result<String, String> {
-    use crate::analysis::sensitivity::{OUTPUTS, Row, Status};
+    let mut out = design_text(s, res);
+    for c in &s.controllers {
+        let (cell, failing) = worst_cell(cells, c.name());
+        let mine: Vec<&Row> = res
+            .agg
+            .sensitivity
+            .iter()
+            .filter(|r| r.controller == c.name() && r.cell == cell)
+            .collect();
+        let at = if s.sweep.is_empty() {
+            String::new()
+        } else {
+            format!(
+                " (in cell {cell}, {}, {})",
+                cell_label(s, cell),
+                if failing {
+                    "where it fails most"
+                } else {
+                    "where its p95 of ub is largest; no run of it diverged"
+                }
+            )
+        };
+        // The keys that matter for ub and for failure, ranked; those that matter for none.
+        let said: Vec<String> = ["ub", "diverged"]
+            .map(|o| what_matters(&of(&mine, o), o))
+            .into();
+        let none = inert_text(s, &mine);
+        writeln!(out, "- **{}**{at}: {}{none}.\n", c.name(), said.join("; ")).ok();
+        out.push_str(&indices_table(s, &mine));
+        figs.push(index_chart(s, c.name(), cell, &mine, charts)?);
+    }
+    Ok(out)
+}
+
+/// The rows of one output.
+fn of<'a>(mine: &[&'a Row], o: &str) -> Vec<&'a Row> {
+    mine.iter().copied().filter(|r| r.output == o).collect()
+}
+
+/// What the design is and how to read its indices.
+fn design_text(s: &Study, res: &Results) -> String {
     let d = s.sensitivity.expect("a [sensitivity] study");
     let k = s.random.len();
-    let rows = &res.agg.sensitivity;
     let mut out = String::new();
     writeln!(
         out,
@@ -157,190 +197,200 @@ pub(super) fn sensitivity_section(
     )
     .ok();
     writeln!(out, "The statistics above pool every run of the design: each is drawn from the study's distributions, so the estimates are unbiased, but a row of A_B^i shares all but one parameter with the same row of A, so their intervals are narrower than the runs justify; the filtering section uses only the rows of A and B.\n").ok();
-    for c in &s.controllers {
-        // The cell where it fails most; where it fails nowhere, where its p95 of ub is
-        // largest (ties: the first cell).
-        let p95 = |x: &CellSummary| q(metric(x, "ub"), "p95").unwrap_or(f64::INFINITY);
-        let worst = cells
-            .iter()
-            .filter(|x| x.controller == c.name())
-            .max_by(|a, b| {
-                a.diverged_frac
-                    .total_cmp(&b.diverged_frac)
-                    .then(p95(a).total_cmp(&p95(b)))
-                    .then(b.cell.cmp(&a.cell))
-            });
-        let cell = worst.map_or(0, |x| x.cell);
-        let mine: Vec<&Row> = rows
-            .iter()
-            .filter(|r| r.controller == c.name() && r.cell == cell)
-            .collect();
-        let of =
-            |o: &str| -> Vec<&Row> { mine.iter().copied().filter(|r| r.output == o).collect() };
-        let at = if s.sweep.is_empty() {
-            String::new()
-        } else {
-            format!(
-                " (in cell {cell}, {}, {})",
-                cell_label(s, cell),
-                if worst.is_some_and(|x| x.diverged > 0) {
-                    "where it fails most"
-                } else {
-                    "where its p95 of ub is largest; no run of it diverged"
-                }
-            )
-        };
-        // The keys that matter for ub and for failure, ranked; those that matter for none.
-        let mut said = Vec::new();
-        for o in ["ub", "diverged"] {
-            let mut m: Vec<&Row> = of(o)
-                .into_iter()
-                .filter(|r| r.total.is_some_and(|t| t.lo > 0.0))
-                .collect();
-            m.sort_by(|a, b| b.total.unwrap().value.total_cmp(&a.total.unwrap().value));
-            let st = of(o).first().map(|r| r.status);
-            said.push(match st {
-                Some(Status::Ok) if m.is_empty() => {
-                    format!("no key's total index on {} is clearly above 0", output_label(o))
-                }
-                Some(Status::Ok) => {
-                    // Those that explain a tenth of the variance or more, then the others.
-                    let (big, small): (Vec<&Row>, Vec<&Row>) =
-                        m.iter().partition(|r| r.total.unwrap().value >= MATTERS);
-                    let big = big
-                        .iter()
-                        .map(|r| format!("`{}` (S_T {})", r.key, index_text(&r.total.unwrap())))
-                        .collect::<Vec<_>>()
-                        .join(", ");
-                    let small = small
-                        .iter()
-                        .map(|r| format!("`{}`", r.key))
-                        .collect::<Vec<_>>()
-                        .join(", ");
-                    match (big.is_empty(), small.is_empty()) {
-                        (false, true) => format!("{} depends on {big}", output_label(o)),
-                        (false, false) => format!(
-                            "{} depends mostly on {big}, and slightly (S_T < {MATTERS}, interval above 0) on {small}",
-                            output_label(o)
-                        ),
-                        _ => format!(
-                            "{} depends only slightly (S_T < {MATTERS}, interval above 0) on {small}",
-                            output_label(o)
-                        ),
-                    }
-                }
-                Some(Status::Constant) => format!("{} does not vary", output_label(o)),
-                _ => format!("{} has no indices", output_label(o)),
-            });
-        }
-        let ok: Vec<&&Row> = mine.iter().filter(|r| r.status == Status::Ok).collect();
-        let inert: Vec<String> = s
-            .random
-            .iter()
-            .filter(|r| {
-                ok.iter()
-                    .filter(|x| x.key == r.key)
-                    .all(|x| x.total.is_some_and(|t| t.lo <= 0.0 && t.hi >= 0.0))
-            })
-            .map(|r| format!("`{}`", r.key))
-            .collect();
-        let none = if ok.is_empty() {
-            String::new()
-        } else if inert.is_empty() {
-            "; every key matters for some output (a total index whose interval excludes 0)".into()
-        } else {
-            format!(
-                "; {} {} not matter for any output (every total index's interval contains 0)",
-                inert.join(", "),
-                if inert.len() == 1 { "does" } else { "do" }
-            )
-        };
-        writeln!(out, "- **{}**{at}: {}{none}.\n", c.name(), said.join("; ")).ok();
-        // Total indices, keys ranked by their total index on ub.
-        let mut keys: Vec<&str> = s.random.iter().map(|r| r.key.as_str()).collect();
-        let st = |o: &str, key: &str| {
-            of(o)
-                .into_iter()
-                .find(|r| r.key == key)
-                .and_then(|r| r.total)
-        };
-        keys.sort_by(|a, b| {
-            let v = |k: &str| st("ub", k).map_or(f64::NEG_INFINITY, |t| t.value);
-            v(b).total_cmp(&v(a))
+    out
+}
+
+/// The cell where `controller` fails most; where it fails nowhere, where its p95 of ub is
+/// largest (ties: the first cell). Whether any of its runs there diverged.
+fn worst_cell(cells: &[CellSummary], controller: &str) -> (u64, bool) {
+    let p95 = |x: &CellSummary| q(metric(x, "ub"), "p95").unwrap_or(f64::INFINITY);
+    let worst = cells
+        .iter()
+        .filter(|x| x.controller == controller)
+        .max_by(|a, b| {
+            a.diverged_frac
+                .total_cmp(&b.diverged_frac)
+                .then(p95(a).total_cmp(&p95(b)))
+                .then(b.cell.cmp(&a.cell))
         });
-        writeln!(
-            out,
-            "| key | {} |\n|---|{}",
-            OUTPUTS.map(|o| format!("S_T {o}")).join(" | "),
-            "---|".repeat(OUTPUTS.len())
-        )
-        .ok();
-        for key in &keys {
-            let cols: Vec<String> = OUTPUTS
-                .iter()
-                .map(|o| st(o, key).map_or("–".into(), |t| index_text(&t)))
-                .collect();
-            writeln!(out, "| `{key}` | {} |", cols.join(" | ")).ok();
+    (
+        worst.map_or(0, |x| x.cell),
+        worst.is_some_and(|x| x.diverged > 0),
+    )
+}
+
+/// The keys whose total index on output `o` is clearly above 0, the larger first.
+fn what_matters(rows: &[&Row], o: &str) -> String {
+    let mut m: Vec<&Row> = rows
+        .iter()
+        .copied()
+        .into_iter()
+        .filter(|r| r.total.is_some_and(|t| t.lo > 0.0))
+        .collect();
+    m.sort_by(|a, b| b.total.unwrap().value.total_cmp(&a.total.unwrap().value));
+    let st = rows.first().map(|r| r.status);
+    match st {
+        Some(Status::Ok) if m.is_empty() => {
+            format!(
+                "no key's total index on {} is clearly above 0",
+                output_label(o)
+            )
         }
-        let why: Vec<String> = OUTPUTS
+        Some(Status::Ok) => {
+            // Those that explain a tenth of the variance or more, then the others.
+            let (big, small): (Vec<&Row>, Vec<&Row>) =
+                m.iter().partition(|r| r.total.unwrap().value >= MATTERS);
+            let big = big
+                .iter()
+                .map(|r| format!("`{}` (S_T {})", r.key, index_text(&r.total.unwrap())))
+                .collect::<Vec<_>>()
+                .join(", ");
+            let small = small
+                .iter()
+                .map(|r| format!("`{}`", r.key))
+                .collect::<Vec<_>>()
+                .join(", ");
+            match (big.is_empty(), small.is_empty()) {
+                (false, true) => format!("{} depends on {big}", output_label(o)),
+                (false, false) => format!(
+                    "{} depends mostly on {big}, and slightly (S_T < {MATTERS}, interval above 0) on {small}",
+                    output_label(o)
+                ),
+                _ => format!(
+                    "{} depends only slightly (S_T < {MATTERS}, interval above 0) on {small}",
+                    output_label(o)
+                ),
+            }
+        }
+        Some(Status::Constant) => format!("{} does not vary", output_label(o)),
+        _ => format!("{} has no indices", output_label(o)),
+    }
+}
+
+/// "; `k` does not matter for any output", or that every key matters for some.
+fn inert_text(s: &Study, mine: &[&Row]) -> String {
+    let ok: Vec<&&Row> = mine.iter().filter(|r| r.status == Status::Ok).collect();
+    let inert: Vec<String> = s
+        .random
+        .iter()
+        .filter(|r| {
+            ok.iter()
+                .filter(|x| x.key == r.key)
+                .all(|x| x.total.is_some_and(|t| t.lo <= 0.0 && t.hi >= 0.0))
+        })
+        .map(|r| format!("`{}`", r.key))
+        .collect();
+    if ok.is_empty() {
+        String::new()
+    } else if inert.is_empty() {
+        "; every key matters for some output (a total index whose interval excludes 0)".into()
+    } else {
+        format!(
+            "; {} {} not matter for any output (every total index's interval contains 0)",
+            inert.join(", "),
+            if inert.len() == 1 { "does" } else { "do" }
+        )
+    }
+}
+
+/// The total indices, keys ranked by their total index on ub.
+fn indices_table(s: &Study, mine: &[&Row]) -> String {
+    let mut out = String::new();
+    // Total indices, keys ranked by their total index on ub.
+    let mut keys: Vec<&str> = s.random.iter().map(|r| r.key.as_str()).collect();
+    let st = |o: &str, key: &str| {
+        of(mine, o)
+            .into_iter()
+            .find(|r| r.key == key)
+            .and_then(|r| r.total)
+    };
+    keys.sort_by(|a, b| {
+        let v = |k: &str| st("ub", k).map_or(f64::NEG_INFINITY, |t| t.value);
+        v(b).total_cmp(&v(a))
+    });
+    writeln!(
+        out,
+        "| key | {} |\n|---|{}",
+        OUTPUTS.map(|o| format!("S_T {o}")).join(" | "),
+        "---|".repeat(OUTPUTS.len())
+    )
+    .ok();
+    for key in &keys {
+        let cols: Vec<String> = OUTPUTS
             .iter()
-            .filter_map(|o| match of(o).first().map(|r| r.status) {
+            .map(|o| st(o, key).map_or("–".into(), |t| index_text(&t)))
+            .collect();
+        writeln!(out, "| `{key}` | {} |", cols.join(" | ")).ok();
+    }
+    let why: Vec<String> = OUTPUTS
+            .iter()
+            .filter_map(|o| match of(mine, o).first().map(|r| r.status) {
                 Some(Status::Constant) => Some(format!("{o} takes one value in (almost) every replicate, so there is no variance to apportion")),
                 Some(Status::Undefined(n)) => Some(format!("{o} is missing for {n} runs")),
                 _ => None,
             })
             .collect();
-        if !why.is_empty() {
-            writeln!(out, "\n–: {}.", why.join("; ")).ok();
-        }
-        out.push('\n');
-        // The chart: a panel per output.
-        let panels: Vec<plots::IndexPanel> = OUTPUTS
-            .iter()
-            .map(|o| {
-                let mut r = of(o);
-                r.sort_by(|a, b| {
-                    let v = |x: &Row| x.total.map_or(f64::NEG_INFINITY, |t| t.value);
-                    v(b).total_cmp(&v(a))
-                });
-                let status = r.first().map(|x| x.status);
-                plots::IndexPanel {
-                    title: output_label(o).to_string(),
-                    keys: r
-                        .iter()
-                        .filter_map(|x| {
-                            let (f, t) = (x.first?, x.total?);
-                            Some((x.key.clone(), [f.value, f.lo, f.hi], [t.value, t.lo, t.hi]))
-                        })
-                        .collect(),
-                    empty: match status {
-                        Some(Status::Ok) => None,
-                        Some(Status::Constant) => Some("does not vary: no indices".into()),
-                        _ => Some("missing for some runs: no indices".into()),
-                    },
-                }
-            })
-            .collect();
-        let title = format!(
-            "{}: Sobol' indices{} (95 % intervals over {} replicates)",
-            c.name(),
-            if s.sweep.is_empty() {
-                String::new()
-            } else {
-                format!(", {}", cell_label(s, cell))
-            },
-            d.replicates
-        );
-        let png = plots::sensitivity_bars(
-            &charts.join(format!("sensitivity_{}", c.name())),
-            &title,
-            c.name(),
-            &panels,
-        )?;
-        figs.push((
-            format!("{}: which drawn keys matter (Sobol' indices)", c.name()),
-            png,
-        ));
+    if !why.is_empty() {
+        writeln!(out, "\n–: {}.", why.join("; ")).ok();
     }
-    Ok(out)
+    out.push('\n');
+    out
+}
+
+/// The chart of one controller's indices: a panel per output.
+fn index_chart(
+    s: &Study,
+    controller: &str,
+    cell: u64,
+    mine: &[&Row],
+    charts: &Path,
+) -> Result<(String, PathBuf), String> {
+    let d = s.sensitivity.expect("a [sensitivity] study");
+    // The chart: a panel per output.
+    let panels: Vec<plots::IndexPanel> = OUTPUTS
+        .iter()
+        .map(|o| {
+            let mut r = of(mine, o);
+            r.sort_by(|a, b| {
+                let v = |x: &Row| x.total.map_or(f64::NEG_INFINITY, |t| t.value);
+                v(b).total_cmp(&v(a))
+            });
+            let status = r.first().map(|x| x.status);
+            plots::IndexPanel {
+                title: output_label(o).to_string(),
+                keys: r
+                    .iter()
+                    .filter_map(|x| {
+                        let (f, t) = (x.first?, x.total?);
+                        Some((x.key.clone(), [f.value, f.lo, f.hi], [t.value, t.lo, t.hi]))
+                    })
+                    .collect(),
+                empty: match status {
+                    Some(Status::Ok) => None,
+                    Some(Status::Constant) => Some("does not vary: no indices".into()),
+                    _ => Some("missing for some runs: no indices".into()),
+                },
+            }
+        })
+        .collect();
+    let title = format!(
+        "{}: Sobol' indices{} (95 % intervals over {} replicates)",
+        controller,
+        if s.sweep.is_empty() {
+            String::new()
+        } else {
+            format!(", {}", cell_label(s, cell))
+        },
+        d.replicates
+    );
+    let png = plots::sensitivity_bars(
+        &charts.join(format!("sensitivity_{}", controller)),
+        &title,
+        controller,
+        &panels,
+    )?;
+    Ok((
+        format!("{}: which drawn keys matter (Sobol' indices)", controller),
+        png,
+    ))
 }
