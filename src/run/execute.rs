@@ -57,6 +57,78 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
         &|rec| super::plan::resume_command_on(args, rec),
     )?;
     let chunks = super::checkpoint::deal(p.instances, partial.chunk);
+    announce(&p);
+    // Which chunks the checkpoint holds, looked up once (this process holds the lock).
+    let saved: Vec<bool> = (0..chunks.len()).map(|c| partial.done(c)).collect();
+    let saved_instances: u64 = chunks
+        .iter()
+        .zip(&saved)
+        .filter(|(_, d)| **d)
+        .map(|(inst, _)| inst.len)
+        .sum();
+    let left = p.instances.len - saved_instances;
+    if args.common.resume {
+        check_saved(&p, &partial, &chunks, &saved)?;
+    }
+    let started = now_unix_s();
+    let progress = Progress::new(
+        p.instances.len * nc,
+        s.steps_per_job(),
+        (left * nc) as f64 * crate::engine::repeats::integrated_share(s),
+    );
+    let t0 = Instant::now();
+    let mut done_jobs = 0u64;
+    // Integrated by this process (the rest were resumed or copied by engine::repeats).
+    let mut ran_jobs = 0u64;
+    let mut repeats = Repeats::dealt(s, p.instances, chunks.len() as u64);
+    for (c, inst) in chunks.iter().enumerate() {
+        if !saved[c] {
+            let list: Vec<u64> = inst.iter().collect();
+            match run_chunk(
+                args,
+                &p,
+                &partial,
+                &mut repeats,
+                c,
+                &list,
+                done_jobs,
+                &progress,
+            ) {
+                Ok(n) => ran_jobs += n,
+                Err(e) => {
+                    // Nothing half-written: a checkpoint with no finished chunk goes too.
+                    if !partial.any_saved() {
+                        partial.remove();
+                    }
+                    return Err(e);
+                }
+            }
+            repeats.chunk_done(c);
+        }
+        done_jobs += inst.len * nc;
+        progress
+            .skipped
+            .store(done_jobs - ran_jobs, Ordering::Relaxed);
+        progress.tick(done_jobs);
+        if !saved[c] && stop.load(Ordering::SeqCst) && c + 1 < chunks.len() {
+            progress.finish();
+            let resume = interrupted(args, &p, &partial, &chunks, c)?;
+            return Ok(Outcome::Interrupted { resume });
+        }
+    }
+    let wall = t0.elapsed().as_secs_f64();
+    progress.finish();
+    let rate = (ran_jobs.max(1) * s.steps_per_job()) as f64 / wall.max(1e-9);
+    let info = p
+        .engine
+        .run_info(started, wall, rate, repeats.copied, args.instances);
+    finish(args, &p, partial, chunks.len(), info, wall, rate)?;
+    Ok(Outcome::Done { out: p.out })
+}
+
+/// What the run is, on the console.
+fn announce(p: &Plan) {
+    let s = &p.study;
     crate::note!(
         "running {}: {} instances × {} controllers = {} runs of {} steps on {}",
         s.name,
@@ -72,142 +144,137 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
     for n in s.inert_notes() {
         crate::note!("note: {n}");
     }
-    // Which chunks the checkpoint holds, looked up once (this process holds the lock).
-    let saved: Vec<bool> = (0..chunks.len()).map(|c| partial.done(c)).collect();
+}
+
+/// `--resume`: every saved chunk is read and checked now, before the rest is integrated,
+/// so an edited chunk or chunk size is found before hours of work, not after.
+fn check_saved(
+    p: &Plan,
+    partial: &Partial,
+    chunks: &[crate::study::jobs::Instances],
+    saved: &[bool],
+) -> Result<()> {
+    use crate::analysis::stream::RunSource;
+    let s = &p.study;
+    let nc = s.controllers.len() as u64;
     let saved_instances: u64 = chunks
         .iter()
-        .zip(&saved)
+        .zip(saved)
         .filter(|(_, d)| **d)
         .map(|(inst, _)| inst.len)
         .sum();
-    let left = p.instances.len - saved_instances;
-    if args.common.resume {
-        // Every saved chunk is read and checked now, before the rest is integrated: an
-        // edited chunk or chunk size is found before hours of work, not after.
-        use crate::analysis::stream::RunSource;
-        partial.check_sums(&saved)?;
-        partial
-            .saved_runs(s, &chunks)
-            .pass(true, &mut |_, _| {})
-            .map_err(|e| {
-                anyhow::anyhow!(
-                    "--resume: the checkpoint's saved runs are not this run's ({e}); pass --force to start over"
-                )
-            })?;
-        let n_saved = saved.iter().filter(|d| **d).count();
-        crate::note!(
-            "resuming from {}: {n_saved} of {} chunks ({} of {} runs) are saved; integrating the other {}",
-            partial.dir.display(),
-            chunks.len(),
-            saved_instances * nc,
-            p.instances.len * nc,
-            chunks.len() - n_saved
-        );
-    }
-    // What an error after some chunks are saved adds: where they are and how to go on.
-    let resume_hint = |e: anyhow::Error, kept: &str, verb: &str| {
-        anyhow::anyhow!(
-            "{e:#}\n{kept} {}; once the cause is fixed, {verb} with\n  {}",
-            partial.dir.display(),
-            resume_command(args)
-        )
-    };
-    let started = now_unix_s();
-    let progress = Progress::new(
+    partial.check_sums(saved)?;
+    partial
+        .saved_runs(s, chunks)
+        .pass(true, &mut |_, _| {})
+        .map_err(|e| {
+            anyhow::anyhow!(
+                "--resume: the checkpoint's saved runs are not this run's ({e}); pass --force to start over"
+            )
+        })?;
+    let n_saved = saved.iter().filter(|d| **d).count();
+    crate::note!(
+        "resuming from {}: {n_saved} of {} chunks ({} of {} runs) are saved; integrating the other {}",
+        partial.dir.display(),
+        chunks.len(),
+        saved_instances * nc,
         p.instances.len * nc,
-        s.steps_per_job(),
-        (left * nc) as f64 * crate::engine::repeats::integrated_share(s),
+        chunks.len() - n_saved
     );
-    let t0 = Instant::now();
-    let mut done_jobs = 0u64;
-    // Integrated by this process (the rest were resumed or copied by engine::repeats).
-    let mut ran_jobs = 0u64;
-    let mut repeats = Repeats::dealt(s, p.instances, chunks.len() as u64);
-    for (c, inst) in chunks.iter().enumerate() {
-        let chunk_jobs = inst.len * nc;
-        if saved[c] {
-            done_jobs += chunk_jobs;
-            progress
-                .skipped
-                .store(done_jobs - ran_jobs, Ordering::Relaxed);
-            progress.tick(done_jobs);
-            continue;
+    Ok(())
+}
+
+/// What an error after some chunks are saved adds: where they are and how to go on.
+fn resume_hint(
+    args: &RunArgs,
+    partial: &Partial,
+    e: anyhow::Error,
+    kept: &str,
+    verb: &str,
+) -> anyhow::Error {
+    anyhow::anyhow!(
+        "{e:#}\n{kept} {}; once the cause is fixed, {verb} with\n  {}",
+        partial.dir.display(),
+        resume_command(args)
+    )
+}
+
+/// Integrates chunk `c` (its instances `list`; `base` runs done before it) and saves it
+/// in the checkpoint; returns the runs integrated (not copied by `engine::repeats`).
+#[allow(clippy::too_many_arguments)]
+fn run_chunk(
+    args: &RunArgs,
+    p: &Plan,
+    partial: &Partial,
+    repeats: &mut Repeats,
+    c: usize,
+    list: &[u64],
+    base: u64,
+    progress: &Progress,
+) -> Result<u64> {
+    let s = &p.study;
+    let mut ran_jobs = 0;
+    let cj = s.jobs_of(list);
+    let m: Result<Vec<crate::model::Metrics>> = repeats.run(s, &cj, |todo| {
+        ran_jobs += todo.len() as u64;
+        // In batches of a bounded size, so a chunk's memory is its runs' metrics
+        // and one batch's specifications, whatever the chunk's size.
+        let mut got = Vec::with_capacity(todo.len());
+        for part in todo.chunks(p.engine.batch_jobs()) {
+            let batch = Batch::of(s, part)?;
+            let at = base + got.len() as u64;
+            got.extend(p.engine.run(&batch, &|d| progress.tick(at + d))?);
         }
-        {
-            let list: Vec<u64> = inst.iter().collect();
-            let cj = s.jobs_of(&list);
-            let base = done_jobs;
-            let m = repeats.run(s, &cj, |todo| {
-                ran_jobs += todo.len() as u64;
-                // In batches of a bounded size, so a chunk's memory is its runs' metrics
-                // and one batch's specifications, whatever the chunk's size.
-                let mut got = Vec::with_capacity(todo.len());
-                for part in todo.chunks(p.engine.batch_jobs()) {
-                    let batch = Batch::of(s, part)?;
-                    let at = base + got.len() as u64;
-                    got.extend(p.engine.run(&batch, &|d| progress.tick(at + d))?);
-                }
-                Ok(got)
-            });
-            let m = match m {
-                Ok(m) => m,
-                Err(e) => {
-                    // Nothing half-written: a checkpoint with no finished chunk goes too.
-                    if !partial.any_saved() {
-                        partial.remove();
-                    }
-                    return Err(e);
-                }
-            };
-            if let Err(e) = partial.write(c, s, &list, &m) {
-                if !partial.any_saved() {
-                    partial.remove();
-                    return Err(e.into());
-                }
-                return Err(resume_hint(
-                    e.into(),
-                    "the chunks finished before are saved in",
-                    "continue",
-                ));
-            }
+        Ok(got)
+    });
+    let m = m?;
+    if let Err(e) = partial.write(c, s, list, &m) {
+        if !partial.any_saved() {
+            return Err(e.into());
         }
-        repeats.chunk_done(c);
-        done_jobs += chunk_jobs;
-        progress
-            .skipped
-            .store(done_jobs - ran_jobs, Ordering::Relaxed);
-        progress.tick(done_jobs);
-        if stop.load(Ordering::SeqCst) && c + 1 < chunks.len() {
-            progress.finish();
-            let resume = interrupted(args, &p, &partial, &chunks, c)?;
-            return Ok(Outcome::Interrupted { resume });
-        }
+        return Err(resume_hint(
+            args,
+            partial,
+            e.into(),
+            "the chunks finished before are saved in",
+            "continue",
+        ));
     }
-    let wall = t0.elapsed().as_secs_f64();
-    progress.finish();
-    let rate = (ran_jobs.max(1) * s.steps_per_job()) as f64 / wall.max(1e-9);
-    let info = p
-        .engine
-        .run_info(started, wall, rate, repeats.copied, args.instances);
+    Ok(ran_jobs)
+}
+
+/// Writes the results folder (or the shard's) from the checkpoint's chunks, and the
+/// report; the checkpoint goes once they are written.
+fn finish(
+    args: &RunArgs,
+    p: &Plan,
+    partial: Partial,
+    n_chunks: usize,
+    info: write::RunInfo,
+    wall: f64,
+    rate: f64,
+) -> Result<()> {
+    let s = &p.study;
+    let nc = s.controllers.len() as u64;
     // The chunks, read back in instance order as the folder is written (never held whole).
-    let runs = partial.runs(s, p.instances, chunks.len());
+    let runs = partial.runs(s, p.instances, n_chunks);
     if let Some((k, n)) = p.shard {
         write::write_shard(&p.out, s, (k, n), &runs, &info, args.common.force)
-            .map_err(|e| resume_hint(e.into(), ALL_SAVED, "finish"))?;
+            .map_err(|e| resume_hint(args, &partial, e.into(), ALL_SAVED, "finish"))?;
         partial.remove();
         crate::note!(
             "shard {k} of {n}: {} runs in {wall:.2} s ({rate:.3e} instance-steps/s){}; merge the shards with `mc-study merge DIR... --out DIR`",
             p.instances.len * nc,
             super::peak_memory_note()
         );
-        return Ok(Outcome::Done { out: p.out });
+        return Ok(());
     }
     // Every run is integrated and checkpointed: a failure to write the folder (a full disk)
     // loses nothing, and says how to finish.
     let derive =
         |agg: &crate::analysis::stream::Aggregates| super::derive(s, &p.engine, &agg.worst);
     let agg = write::write_all(&p.out, s, &runs, derive, &info, args.common.force)
-        .map_err(|e| resume_hint(e.into(), ALL_SAVED, "finish"))?;
+        .map_err(|e| resume_hint(args, &partial, e.into(), ALL_SAVED, "finish"))?;
     partial.remove();
     let (n_runs, div) = agg.runs();
     // The report is built from the saved folder and these aggregates of its runs, exactly
@@ -223,7 +290,7 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
         "done in {wall:.2} s ({rate:.3e} instance-steps/s); {div} of {n_runs} runs diverged{}",
         super::peak_memory_note()
     );
-    Ok(Outcome::Done { out: p.out })
+    Ok(())
 }
 
 /// After chunk `c`: saves and prints the per-controller aggregates of the finished chunks

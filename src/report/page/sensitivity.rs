@@ -224,7 +224,6 @@ fn what_matters(rows: &[&Row], o: &str) -> String {
     let mut m: Vec<&Row> = rows
         .iter()
         .copied()
-        .into_iter()
         .filter(|r| r.total.is_some_and(|t| t.lo > 0.0))
         .collect();
     m.sort_by(|a, b| b.total.unwrap().value.total_cmp(&a.total.unwrap().value));
