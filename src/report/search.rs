@@ -110,166 +110,14 @@ pub fn write_search(
         tables::write_generations(&tmp.join("generations.csv"), s, o).map_err(write_err)?;
         let charts = tmp.join("charts");
         std::fs::create_dir(&charts).map_err(io(&charts))?;
-        let set = s.search_settings();
         let mut md = String::new();
         header(&mut md, s, "Worst-case search");
-        let n = o.problems.len();
-        let per = o.problems.first().map_or(0, |p| p.search.runs);
-        let steps = s.steps_per_job() as f64;
-        let _ = writeln!(
-            md,
-            "The worst run inside the study's uncertainty set, searched for rather than sampled: for each controller and sweep cell, CMA-ES maximised **{}** ({}) over the box the `[random]` keys span, {} generations of {} candidates ({per} runs per search, {n} searches). Beside each search, plain sampling ran as many runs: the study's own draws, samples 0 to {} of the cell, as `mc-study run --set study.samples={per}` makes them. A diverged run is worse than any bounded one, and an earlier divergence worse than a later.\n",
-            set.objective.name(),
-            set.objective.meaning(),
-            set.generations,
-            set.population,
-            per.saturating_sub(1),
-        );
-        speed(&mut md, o.runs, &o.engine, o.wall_s, steps);
-        md.push_str("## The searched box\n\n| key | searched from | to | distribution of plain sampling |\n|---|---|---|---|\n");
-        for (r, (lo, hi)) in s.random.iter().zip(s.search_box()) {
-            let _ = writeln!(
-                md,
-                "| `{}` | {} | {} | `{}` |",
-                r.key,
-                g(Some(lo)),
-                g(Some(hi)),
-                r.dist
-            );
-        }
-        let _ = writeln!(
-            md,
-            "\nAn untruncated side of a normal or lognormal draw is cut at {} standard deviations (`search.sigmas`). Encoder noise, where the study has it, is sample 0's in every candidate: it is not searched.\n",
-            set.sigmas
-        );
-        md.push_str("## Worst found, per controller\n\n| controller | search: worst | in cell | plain sampling: worst | search against plain |\n|---|---|---|---|---|\n");
-        let mut worst_of = Vec::new();
-        for (ci, c) in s.controllers.iter().enumerate() {
-            let mine: Vec<_> = o
-                .problems
-                .iter()
-                .enumerate()
-                .filter(|(_, p)| p.problem.controller == ci)
-                .collect();
-            let pick = |f: fn(&tables::SearchProblem) -> &Found| {
-                mine.iter()
-                    .max_by(|a, b| {
-                        f(a.1)
-                            .score
-                            .rank(&f(b.1).score)
-                            .then(b.1.problem.cell.cmp(&a.1.problem.cell))
-                    })
-                    .map(|x| x.0)
-            };
-            let (Some(w), Some(p)) = (pick(|p| &p.worst), pick(|p| &p.plain)) else {
-                continue;
-            };
-            let (wp, pp) = (&o.problems[w], &o.problems[p]);
-            let _ = writeln!(
-                md,
-                "| {} | {} | {} | {} (cell {}) | {} |",
-                c.name(),
-                score_text(s, &wp.worst),
-                wp.problem.cell,
-                plain_text(s, &pp.plain),
-                pp.problem.cell,
-                versus(&wp.worst, &pp.plain)
-            );
-            worst_of.push(w);
-        }
-        let worse = o
-            .problems
-            .iter()
-            .filter(|p| p.worst.score.rank(&p.plain.score).is_gt())
-            .count();
-        let _ = writeln!(
-            md,
-            "\nIn {worse} of {n} searches the search found a run worse than every run of plain sampling at the same number of runs.\n"
-        );
-        md.push_str("## Replay\n\nEach controller's worst run, integrated again by `mc-study sim` (exactly: the values are written in full):\n\n");
-        for &w in &worst_of {
-            let p = &o.problems[w];
-            let _ = writeln!(
-                md,
-                "- {} (cell {}):\n\n  ```\n  {}\n  ```\n",
-                p.problem.name(s),
-                p.problem.cell,
-                o.replay[w]
-            );
-        }
-        md.push_str("`worst.csv` holds every search's worst run with its values, metrics and replay command.\n\n");
-        md.push_str("## Every search\n\n| controller | cell | swept | search: worst | found in generation | plain sampling: worst | search against plain |\n|---|---|---|---|---|---|---|\n");
-        for p in &o.problems {
-            let _ = writeln!(
-                md,
-                "| {} | {} | {} | {} | {} | {} | {} |",
-                p.problem.name(s),
-                p.problem.cell,
-                cell_text(s, p.problem.cell),
-                score_text(s, &p.worst),
-                p.worst.generation,
-                plain_text(s, &p.plain),
-                versus(&p.worst, &p.plain)
-            );
-        }
-        // The chart.
-        let panels: Vec<(String, Vec<plots::Progress>)> = s
-            .controllers
-            .iter()
-            .enumerate()
-            .map(|(ci, c)| {
-                let series = o
-                    .problems
-                    .iter()
-                    .filter(|p| p.problem.controller == ci)
-                    .map(|p| {
-                        let v = |sc: &Score| (!sc.diverged).then_some(sc.value);
-                        plots::Progress {
-                            runs: p.search.history.iter().map(|h| h.runs as f64).collect(),
-                            search: p.search.history.iter().map(|h| v(&h.best_so_far)).collect(),
-                            plain: p.plain_history.iter().map(v).collect(),
-                        }
-                    })
-                    .collect();
-                (c.name().to_string(), series)
-            })
-            .collect();
-        let label = format!(
-            "worst {} so far [{}]",
-            set.objective.name(),
-            set.objective.unit()
-        );
-        plots::search_progress(
-            &charts.join("search"),
-            &format!(
-                "Worst {} found: search against plain sampling",
-                set.objective.name()
-            ),
-            &label,
-            &panels,
-        )
-        .map_err(write_err)?;
+        search_intro(&mut md, s, o);
+        let worst_of = worst_per_controller(&mut md, s, o);
+        replay_and_every_search(&mut md, s, o, &worst_of);
+        progress_chart(&charts, s, o)?;
         md.push_str("\n## How the search went\n\n![The worst found so far per generation](charts/search.png)\n\nOne line per cell: the search solid, plain sampling dashed grey, each at the runs it had spent; a diverged worst is drawn on the band at the top.\n\n");
-        for (ci, cell, rows) in traces {
-            let name = s.controllers[*ci].name();
-            let stem = format!("worst-{name}");
-            crate::results::trace::write(&tmp.join(format!("{stem}.csv")), rows)
-                .map_err(io(tmp))?;
-            let p = o
-                .problems
-                .iter()
-                .find(|p| p.problem.controller == *ci && p.problem.cell == *cell)
-                .expect("a problem");
-            let spec = s.spec_from(&s.params_at(*cell, &p.worst.values), 0, s.controllers[*ci]);
-            let circle = matches!(s.reference, crate::model::Reference::Circle { .. });
-            let title = format!(
-                "{name}: the worst run found, cell {cell}, true delay {:.4} s",
-                spec.delay_steps as f64 * s.nominal.get(P::H)
-            );
-            plots::trace(&charts.join(&stem), rows, circle, &title, spec.arm.umax)
-                .map_err(write_err)?;
-            let _ = writeln!(md, "![{name}'s worst run](charts/{stem}.png)\n");
-        }
+        worst_traces(&mut md, tmp, &charts, s, o, traces)?;
         let _ = writeln!(
             md,
             "*mc-study {} ({}).*",
@@ -279,6 +127,194 @@ pub fn write_search(
         std::fs::write(tmp.join("search.md"), md).map_err(io(tmp))?;
         Ok(())
     })
+}
+
+/// What was searched, how fast, and the box.
+fn search_intro(md: &mut String, s: &Study, o: &SearchOutcome) {
+    let set = s.search_settings();
+    let n = o.problems.len();
+    let per = o.problems.first().map_or(0, |p| p.search.runs);
+    let steps = s.steps_per_job() as f64;
+    let _ = writeln!(
+        md,
+        "The worst run inside the study's uncertainty set, searched for rather than sampled: for each controller and sweep cell, CMA-ES maximised **{}** ({}) over the box the `[random]` keys span, {} generations of {} candidates ({per} runs per search, {n} searches). Beside each search, plain sampling ran as many runs: the study's own draws, samples 0 to {} of the cell, as `mc-study run --set study.samples={per}` makes them. A diverged run is worse than any bounded one, and an earlier divergence worse than a later.\n",
+        set.objective.name(),
+        set.objective.meaning(),
+        set.generations,
+        set.population,
+        per.saturating_sub(1),
+    );
+    speed(md, o.runs, &o.engine, o.wall_s, steps);
+    md.push_str("## The searched box\n\n| key | searched from | to | distribution of plain sampling |\n|---|---|---|---|\n");
+    for (r, (lo, hi)) in s.random.iter().zip(s.search_box()) {
+        let _ = writeln!(
+            md,
+            "| `{}` | {} | {} | `{}` |",
+            r.key,
+            g(Some(lo)),
+            g(Some(hi)),
+            r.dist
+        );
+    }
+    let _ = writeln!(
+        md,
+        "\nAn untruncated side of a normal or lognormal draw is cut at {} standard deviations (`search.sigmas`). Encoder noise, where the study has it, is sample 0's in every candidate: it is not searched.\n",
+        set.sigmas
+    );
+}
+
+/// The worst found per controller, search against plain sampling; returns each
+/// controller's worst problem.
+fn worst_per_controller(md: &mut String, s: &Study, o: &SearchOutcome) -> Vec<usize> {
+    let n = o.problems.len();
+    md.push_str("## Worst found, per controller\n\n| controller | search: worst | in cell | plain sampling: worst | search against plain |\n|---|---|---|---|---|\n");
+    let mut worst_of = Vec::new();
+    for (ci, c) in s.controllers.iter().enumerate() {
+        let mine: Vec<_> = o
+            .problems
+            .iter()
+            .enumerate()
+            .filter(|(_, p)| p.problem.controller == ci)
+            .collect();
+        let pick = |f: fn(&tables::SearchProblem) -> &Found| {
+            mine.iter()
+                .max_by(|a, b| {
+                    f(a.1)
+                        .score
+                        .rank(&f(b.1).score)
+                        .then(b.1.problem.cell.cmp(&a.1.problem.cell))
+                })
+                .map(|x| x.0)
+        };
+        let (Some(w), Some(p)) = (pick(|p| &p.worst), pick(|p| &p.plain)) else {
+            continue;
+        };
+        let (wp, pp) = (&o.problems[w], &o.problems[p]);
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {} (cell {}) | {} |",
+            c.name(),
+            score_text(s, &wp.worst),
+            wp.problem.cell,
+            plain_text(s, &pp.plain),
+            pp.problem.cell,
+            versus(&wp.worst, &pp.plain)
+        );
+        worst_of.push(w);
+    }
+    let worse = o
+        .problems
+        .iter()
+        .filter(|p| p.worst.score.rank(&p.plain.score).is_gt())
+        .count();
+    let _ = writeln!(
+        md,
+        "\nIn {worse} of {n} searches the search found a run worse than every run of plain sampling at the same number of runs.\n"
+    );
+    worst_of
+}
+
+/// How to replay each controller's worst run, and every search's result.
+fn replay_and_every_search(md: &mut String, s: &Study, o: &SearchOutcome, worst_of: &[usize]) {
+    md.push_str("## Replay\n\nEach controller's worst run, integrated again by `mc-study sim` (exactly: the values are written in full):\n\n");
+    for &w in worst_of {
+        let p = &o.problems[w];
+        let _ = writeln!(
+            md,
+            "- {} (cell {}):\n\n  ```\n  {}\n  ```\n",
+            p.problem.name(s),
+            p.problem.cell,
+            o.replay[w]
+        );
+    }
+    md.push_str("`worst.csv` holds every search's worst run with its values, metrics and replay command.\n\n");
+    md.push_str("## Every search\n\n| controller | cell | swept | search: worst | found in generation | plain sampling: worst | search against plain |\n|---|---|---|---|---|---|---|\n");
+    for p in &o.problems {
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {} | {} | {} | {} |",
+            p.problem.name(s),
+            p.problem.cell,
+            cell_text(s, p.problem.cell),
+            score_text(s, &p.worst),
+            p.worst.generation,
+            plain_text(s, &p.plain),
+            versus(&p.worst, &p.plain)
+        );
+    }
+}
+
+/// The chart of the worst found so far, per generation and cell.
+fn progress_chart(charts: &Path, s: &Study, o: &SearchOutcome) -> Result<(), WriteError> {
+    let set = s.search_settings();
+    let panels: Vec<(String, Vec<plots::Progress>)> = s
+        .controllers
+        .iter()
+        .enumerate()
+        .map(|(ci, c)| {
+            let series = o
+                .problems
+                .iter()
+                .filter(|p| p.problem.controller == ci)
+                .map(|p| {
+                    let v = |sc: &Score| (!sc.diverged).then_some(sc.value);
+                    plots::Progress {
+                        runs: p.search.history.iter().map(|h| h.runs as f64).collect(),
+                        search: p.search.history.iter().map(|h| v(&h.best_so_far)).collect(),
+                        plain: p.plain_history.iter().map(v).collect(),
+                    }
+                })
+                .collect();
+            (c.name().to_string(), series)
+        })
+        .collect();
+    let label = format!(
+        "worst {} so far [{}]",
+        set.objective.name(),
+        set.objective.unit()
+    );
+    plots::search_progress(
+        &charts.join("search"),
+        &format!(
+            "Worst {} found: search against plain sampling",
+            set.objective.name()
+        ),
+        &label,
+        &panels,
+    )
+    .map_err(write_err)?;
+    Ok(())
+}
+
+/// Each controller's worst run: its trace as CSV and its chart.
+fn worst_traces(
+    md: &mut String,
+    tmp: &Path,
+    charts: &Path,
+    s: &Study,
+    o: &SearchOutcome,
+    traces: &[(usize, u64, Vec<TraceRow>)],
+) -> Result<(), WriteError> {
+    for (ci, cell, rows) in traces {
+        let name = s.controllers[*ci].name();
+        let stem = format!("worst-{name}");
+        crate::results::trace::write(&tmp.join(format!("{stem}.csv")), rows).map_err(io(tmp))?;
+        let p = o
+            .problems
+            .iter()
+            .find(|p| p.problem.controller == *ci && p.problem.cell == *cell)
+            .expect("a problem");
+        let spec = s.spec_from(&s.params_at(*cell, &p.worst.values), 0, s.controllers[*ci]);
+        let circle = matches!(s.reference, crate::model::Reference::Circle { .. });
+        let title = format!(
+            "{name}: the worst run found, cell {cell}, true delay {:.4} s",
+            spec.delay_steps as f64 * s.nominal.get(P::H)
+        );
+        plots::trace(&charts.join(&stem), rows, circle, &title, spec.arm.umax)
+            .map_err(write_err)?;
+        let _ = writeln!(md, "![{name}'s worst run](charts/{stem}.png)\n");
+    }
+    Ok(())
 }
 
 /// Writes the folder of a finished `rare` to `dir`.

@@ -7,6 +7,7 @@
 //! adding samples, cells or controllers never changes an existing instance's draws.
 
 use statrs::distribution::{ContinuousCDF, Normal};
+use toml::{Table, Value};
 
 use super::params::{P, Params};
 use super::{Dist, Study};
@@ -361,10 +362,41 @@ pub fn discrete_observer(p: &Params, kind: ControllerKind, ts: f64) -> DiscreteO
 
 /// The study as resolved, as TOML that parses back to the same study.
 pub fn resolved_toml(s: &Study) -> String {
-    use toml::{Table, Value};
-    let f = Value::Float;
-    let pair = |v: [f64; 2]| Value::Array(vec![f(v[0]), f(v[1])]);
     let mut doc = Table::new();
+    doc.insert("study".into(), Value::Table(study_table(s)));
+    settings_tables(s, &mut doc);
+    for (n, t) in model_tables(s) {
+        doc.insert(n.into(), Value::Table(t));
+    }
+    let mut sweep = Table::new();
+    for a in &s.sweep {
+        sweep.insert(
+            a.key.clone(),
+            Value::Array(a.values.iter().map(|x| Value::Float(*x)).collect()),
+        );
+    }
+    doc.insert("sweep".into(), Value::Table(sweep));
+    let mut random = Table::new();
+    for r in &s.random {
+        let (name, fields) = r.dist.fields();
+        let mut t = Table::new();
+        for (k, x) in fields {
+            t.insert(k.into(), Value::Float(x));
+        }
+        t.insert("dist".into(), Value::String(name.into()));
+        random.insert(r.key.clone(), Value::Table(t));
+    }
+    doc.insert("random".into(), Value::Table(random));
+    toml::to_string(&doc).expect("a TOML table serializes")
+}
+
+fn pair(v: [f64; 2]) -> Value {
+    Value::Array(vec![Value::Float(v[0]), Value::Float(v[1])])
+}
+
+/// `[study]`, every key written.
+fn study_table(s: &Study) -> Table {
+    let f = Value::Float;
     let mut study = Table::new();
     study.insert("name".into(), Value::String(s.name.clone()));
     if !s.description.is_empty() {
@@ -384,7 +416,12 @@ pub fn resolved_toml(s: &Study) -> String {
                 .collect(),
         ),
     );
-    doc.insert("study".into(), Value::Table(study));
+    study
+}
+
+/// `[sensitivity]`, `[search]` and `[rare]`, where the study has them.
+fn settings_tables(s: &Study, doc: &mut Table) {
+    let f = Value::Float;
     if let Some(d) = &s.sensitivity {
         let mut t = Table::new();
         t.insert("base".into(), Value::Integer(d.base as i64));
@@ -409,38 +446,48 @@ pub fn resolved_toml(s: &Study) -> String {
         }
         doc.insert("rare".into(), Value::Table(t));
     }
+}
+
+/// `[reference]`.
+fn reference_table(reference: &Reference) -> Table {
+    let f = Value::Float;
+    let mut r = Table::new();
+    match reference {
+        Reference::Circle {
+            center,
+            radius,
+            omega,
+            elbow_up,
+        } => {
+            r.insert("kind".into(), Value::String("circle".into()));
+            r.insert("center".into(), pair(*center));
+            r.insert("radius".into(), f(*radius));
+            r.insert("omega".into(), f(*omega));
+            r.insert(
+                "elbow".into(),
+                Value::String(if *elbow_up { "up" } else { "down" }.into()),
+            );
+        }
+        Reference::JointSine { a, b, omega } => {
+            r.insert("kind".into(), Value::String("joint_sine".into()));
+            r.insert("a".into(), pair(*a));
+            r.insert("b".into(), pair(*b));
+            r.insert("omega".into(), pair(*omega));
+        }
+    }
+    r
+}
+
+/// `[sim]`, `[reference]`, `[plant]` and `[controller]`: the switches, then every key of
+/// the parameter registry at its nominal value.
+fn model_tables(s: &Study) -> Vec<(&'static str, Table)> {
+    let f = Value::Float;
     let mut sections: Vec<(&str, Table)> = vec![
         ("sim", Table::new()),
-        ("reference", Table::new()),
+        ("reference", reference_table(&s.reference)),
         ("plant", Table::new()),
         ("controller", Table::new()),
     ];
-    {
-        let r = &mut sections[1].1;
-        match &s.reference {
-            Reference::Circle {
-                center,
-                radius,
-                omega,
-                elbow_up,
-            } => {
-                r.insert("kind".into(), Value::String("circle".into()));
-                r.insert("center".into(), pair(*center));
-                r.insert("radius".into(), f(*radius));
-                r.insert("omega".into(), f(*omega));
-                r.insert(
-                    "elbow".into(),
-                    Value::String(if *elbow_up { "up" } else { "down" }.into()),
-                );
-            }
-            Reference::JointSine { a, b, omega } => {
-                r.insert("kind".into(), Value::String("joint_sine".into()));
-                r.insert("a".into(), pair(*a));
-                r.insert("b".into(), pair(*b));
-                r.insert("omega".into(), pair(*omega));
-            }
-        }
-    }
     sections[2].1.insert(
         "kind".into(),
         Value::String(
@@ -496,29 +543,7 @@ pub fn resolved_toml(s: &Study) -> String {
             }
         }
     }
-    for (n, t) in sections {
-        doc.insert(n.into(), Value::Table(t));
-    }
-    let mut sweep = Table::new();
-    for a in &s.sweep {
-        sweep.insert(
-            a.key.clone(),
-            Value::Array(a.values.iter().map(|x| f(*x)).collect()),
-        );
-    }
-    doc.insert("sweep".into(), Value::Table(sweep));
-    let mut random = Table::new();
-    for r in &s.random {
-        let (name, fields) = r.dist.fields();
-        let mut t = Table::new();
-        for (k, x) in fields {
-            t.insert(k.into(), f(x));
-        }
-        t.insert("dist".into(), Value::String(name.into()));
-        random.insert(r.key.clone(), Value::Table(t));
-    }
-    doc.insert("random".into(), Value::Table(random));
-    toml::to_string(&doc).expect("a TOML table serializes")
+    sections
 }
 
 // What the searches (`mc-study search` and `rare`) span and where they put a point.
