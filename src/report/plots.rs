@@ -214,7 +214,6 @@ impl Scale {
 fn draw_heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, h: &Heatmap) -> Res {
     let (nx, ny) = (h.x_ticks.len() as i32, h.y_ticks.len() as i32);
     let scale = Scale::of(h.values.iter().flatten().flatten().copied(), h.unit_range);
-    let Scale { lo, hi, log } = scale;
     let norm = |v: f64| scale.norm(v);
     // The title across the whole width (chart and colour bar), smaller when long, so a
     // long controller name does not push it off the edge.
@@ -328,13 +327,23 @@ fn draw_heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, h: &Heatmap) 
                 .map_err(e)?;
         }
     }
-    // Colour bar.
-    let mut cb = ChartBuilder::on(&bar);
+    colour_bar(&root, &bar, h.scale_label, scale)
+}
+
+/// The colour bar beside a heatmap: the scale's colours from `lo` to `hi`, labelled.
+fn colour_bar<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    bar: &DrawingArea<DB, Shift>,
+    label: &str,
+    scale: Scale,
+) -> Res {
+    let Scale { lo, hi, log } = scale;
+    let mut cb = ChartBuilder::on(bar);
     cb.margin_top(22)
         .margin_bottom(55)
         .margin_right(10)
         .y_label_area_size(60)
-        .caption(h.scale_label, ("sans-serif", 12));
+        .caption(label, ("sans-serif", 12));
     if log {
         // Linear in log10 units, labelled by hand at 1, 2 and 5 times each power of ten
         // (plotters labels a log axis at its decades only: two labels on a short bar).

@@ -7,9 +7,29 @@ use crate::report::format::{fail_text, g, inert_list, metric, quantile_text};
 
 /// The title, the description and the table of what was run.
 pub(super) fn what_was_run(p: &mut Page) -> Result<String, String> {
-    let (s, res) = (p.s, p.res);
+    let s = p.s;
     let mut md = String::new();
-    let m = &res.manifest;
+    writeln!(md, "# mc-study report: {}\n", s.name).ok();
+    if !s.description.is_empty() {
+        writeln!(md, "{}\n", crate::report::text::md_text(&s.description)).ok();
+    }
+    writeln!(md, "## What was run\n").ok();
+    writeln!(md, "| item | value |\n|---|---|").ok();
+    for (k, v) in run_rows(p) {
+        writeln!(md, "| {k} | {v} |").ok();
+    }
+    inert_list(
+        &mut md,
+        s,
+        "the study's cells repeat the same runs along them; the reading below leaves them out",
+    );
+    Ok(md)
+}
+
+/// The rows of the table of what was run.
+fn run_rows(p: &Page) -> Vec<(&'static str, String)> {
+    let s = p.s;
+    let m = &p.res.manifest;
     // The manifest's words as text (a study file's name is the user's).
     let gm = |k: &str| {
         m.get(k)
@@ -19,13 +39,7 @@ pub(super) fn what_was_run(p: &mut Page) -> Result<String, String> {
             })
             .unwrap_or_else(|| "?".into())
     };
-    writeln!(md, "# mc-study report: {}\n", s.name).ok();
-    if !s.description.is_empty() {
-        writeln!(md, "{}\n", crate::report::text::md_text(&s.description)).ok();
-    }
-    writeln!(md, "## What was run\n").ok();
-    writeln!(md, "| item | value |\n|---|---|").ok();
-    for (k, v) in [
+    Vec::from([
         ("study file", gm("study_file")),
         (
             "cells × samples",
@@ -126,15 +140,7 @@ pub(super) fn what_was_run(p: &mut Page) -> Result<String, String> {
             g(m.get("instance_steps_per_s").and_then(|v| v.as_f64())),
         ),
         ("seed, commit", format!("{}, {}", s.seed, gm("git_commit"))),
-    ] {
-        writeln!(md, "| {k} | {v} |").ok();
-    }
-    inert_list(
-        &mut md,
-        s,
-        "the study's cells repeat the same runs along them; the reading below leaves them out",
-    );
-    Ok(md)
+    ])
 }
 
 /// Per controller, pooled over every cell: runs, diverged fraction, ub quantiles, mean ISE.

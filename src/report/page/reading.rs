@@ -291,7 +291,6 @@ pub(super) fn reading(s: &Study, cells: &[CellSummary]) -> String {
             s.p_fail_max
         )
     };
-    let ok = |c: &CellSummary| judge.ok(c);
     let delay_axis = s.sweep.iter().position(|a| a.key == "plant.delay");
     match (delay_axis, s.sweep.len()) {
         (Some(0), 1) => {
@@ -306,84 +305,8 @@ pub(super) fn reading(s: &Study, cells: &[CellSummary]) -> String {
             }
         }
         (Some(di), 2) => {
-            let (da, oa) = (&s.sweep[di], &s.sweep[1 - di]);
-            let nx = s.sweep[0].values.len();
             for c in &s.controllers {
-                if s.inert(oa.def, *c).is_some() {
-                    // The rows along the other axis repeat the same runs: read the delay
-                    // axis alone, on the first row.
-                    let mine: Vec<(f64, &CellSummary)> = da
-                        .values
-                        .iter()
-                        .enumerate()
-                        .filter_map(|(dj, v)| {
-                            let cell = if di == 0 { dj } else { dj * nx };
-                            find(cells, cell as u64, c.name()).map(|x| (*v, x))
-                        })
-                        .collect();
-                    let line = delay_reading(c.name(), &mine, &judge);
-                    out.push_str(&format!(
-                        "{} {} does not act on it, so this reads {} alone.\n",
-                        line.trim_end(),
-                        oa.key,
-                        da.key
-                    ));
-                    continue;
-                }
-                let mut best: Option<(f64, usize, f64, f64)> = None;
-                let mut lines = Vec::new();
-                for (oj, ov) in oa.values.iter().enumerate() {
-                    let passing: Vec<f64> = da
-                        .values
-                        .iter()
-                        .enumerate()
-                        .filter(|(dj, _)| {
-                            let cell = if di == 0 { dj + oj * nx } else { oj + dj * nx };
-                            find(cells, cell as u64, c.name()).is_some_and(ok)
-                        })
-                        .map(|(_, v)| *v)
-                        .collect();
-                    if let (Some(lo), Some(hi)) = (passing.first(), passing.last()) {
-                        lines.push(format!(
-                            "{} = {}: {} of {} delays, {}–{} s",
-                            oa.key,
-                            g(Some(*ov)),
-                            passing.len(),
-                            da.values.len(),
-                            g(Some(*lo)),
-                            g(Some(*hi))
-                        ));
-                        if best.is_none_or(|b| passing.len() > b.1) {
-                            best = Some((*ov, passing.len(), *lo, *hi));
-                        }
-                    }
-                }
-                match best {
-                    Some((ov, n, lo, hi)) => out.push_str(&format!(
-                        "- **{}**: widest delay band where it {} at {} = {} ({} of {} swept delays, {}–{} s). By {}: {}.",
-                        c.name(), if judge.deterministic { "stays within the threshold" } else { "is robust" }, oa.key, g(Some(ov)), n, da.values.len(), g(Some(lo)), g(Some(hi)), oa.key, lines.join("; ")
-                    )),
-                    None => out.push_str(&format!("- **{}** {} nowhere on this grid.", c.name(), if judge.deterministic { "stays within the threshold" } else { "is shown robust" })),
-                }
-                // The best cell by diverged fraction, then p95: what the grid does offer.
-                let best_cell = cells
-                    .iter()
-                    .filter(|x| x.controller == c.name())
-                    .min_by(|a, b| least_bad(a, b));
-                if let Some(b) = best_cell {
-                    let at: Vec<String> = b
-                        .coords
-                        .iter()
-                        .map(|(k, v)| format!("{k} = {}", g(Some(*v))))
-                        .collect();
-                    out.push_str(&format!(
-                        " Its best cell is {}: {}.\n",
-                        at.join(", "),
-                        cell_outcome(b)
-                    ));
-                } else {
-                    out.push('\n');
-                }
+                out.push_str(&two_axis_reading(s, cells, *c, di, &judge));
             }
         }
         _ => {
@@ -399,6 +322,97 @@ pub(super) fn reading(s: &Study, cells: &[CellSummary]) -> String {
                 out.push_str("\n(The reading covers the first cell; sweep `plant.delay` to get delay margins.)\n");
             }
         }
+    }
+    out
+}
+
+/// One controller on a delay axis and another: the widest delay band where it is robust
+/// (stays within the threshold), per value of the other axis, and its best cell.
+fn two_axis_reading(
+    s: &Study,
+    cells: &[CellSummary],
+    c: crate::model::ControllerKind,
+    di: usize,
+    judge: &Judge,
+) -> String {
+    let (da, oa) = (&s.sweep[di], &s.sweep[1 - di]);
+    let nx = s.sweep[0].values.len();
+    let ok = |c: &CellSummary| judge.ok(c);
+    let mut out = String::new();
+    if s.inert(oa.def, c).is_some() {
+        // The rows along the other axis repeat the same runs: read the delay
+        // axis alone, on the first row.
+        let mine: Vec<(f64, &CellSummary)> = da
+            .values
+            .iter()
+            .enumerate()
+            .filter_map(|(dj, v)| {
+                let cell = if di == 0 { dj } else { dj * nx };
+                find(cells, cell as u64, c.name()).map(|x| (*v, x))
+            })
+            .collect();
+        let line = delay_reading(c.name(), &mine, judge);
+        out.push_str(&format!(
+            "{} {} does not act on it, so this reads {} alone.\n",
+            line.trim_end(),
+            oa.key,
+            da.key
+        ));
+        return out;
+    }
+    let mut best: Option<(f64, usize, f64, f64)> = None;
+    let mut lines = Vec::new();
+    for (oj, ov) in oa.values.iter().enumerate() {
+        let passing: Vec<f64> = da
+            .values
+            .iter()
+            .enumerate()
+            .filter(|(dj, _)| {
+                let cell = if di == 0 { dj + oj * nx } else { oj + dj * nx };
+                find(cells, cell as u64, c.name()).is_some_and(ok)
+            })
+            .map(|(_, v)| *v)
+            .collect();
+        if let (Some(lo), Some(hi)) = (passing.first(), passing.last()) {
+            lines.push(format!(
+                "{} = {}: {} of {} delays, {}–{} s",
+                oa.key,
+                g(Some(*ov)),
+                passing.len(),
+                da.values.len(),
+                g(Some(*lo)),
+                g(Some(*hi))
+            ));
+            if best.is_none_or(|b| passing.len() > b.1) {
+                best = Some((*ov, passing.len(), *lo, *hi));
+            }
+        }
+    }
+    match best {
+        Some((ov, n, lo, hi)) => out.push_str(&format!(
+            "- **{}**: widest delay band where it {} at {} = {} ({} of {} swept delays, {}–{} s). By {}: {}.",
+            c.name(), if judge.deterministic { "stays within the threshold" } else { "is robust" }, oa.key, g(Some(ov)), n, da.values.len(), g(Some(lo)), g(Some(hi)), oa.key, lines.join("; ")
+        )),
+        None => out.push_str(&format!("- **{}** {} nowhere on this grid.", c.name(), if judge.deterministic { "stays within the threshold" } else { "is shown robust" })),
+    }
+    // The best cell by diverged fraction, then p95: what the grid does offer.
+    let best_cell = cells
+        .iter()
+        .filter(|x| x.controller == c.name())
+        .min_by(|a, b| least_bad(a, b));
+    if let Some(b) = best_cell {
+        let at: Vec<String> = b
+            .coords
+            .iter()
+            .map(|(k, v)| format!("{k} = {}", g(Some(*v))))
+            .collect();
+        out.push_str(&format!(
+            " Its best cell is {}: {}.\n",
+            at.join(", "),
+            cell_outcome(b)
+        ));
+    } else {
+        out.push('\n');
     }
     out
 }
