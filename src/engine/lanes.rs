@@ -439,6 +439,14 @@ fn run_either(
     }
 }
 
+/// One group of up to `L` runs in lockstep, start to end.
+///
+/// Longer than the project's 120-line rule, on purpose: it is the CPU engine's hot loop, and
+/// the lane arrays it holds (state, trigonometry, torques, metrics) stay local to it across
+/// every step, which is what lets LLVM keep them in vector registers. The pieces that are
+/// whole operations are their own inlined functions (`rk4_step`, `sample_trig`,
+/// `ise_term`, `AccLanes`); what remains is the sample and step loop itself, whose speed
+/// `mc-study bench` measures.
 #[inline(always)]
 fn run_lanes<const BL: bool>(
     specs: &[&InstanceSpec],

@@ -187,7 +187,6 @@ fn side_by_side(s: &Study, cells: &[CellSummary], st: &Stat) -> String {
     let ay = s.sweep.get(1);
     let (nx, ny) = (ax.values.len(), ay.map_or(1, |a| a.values.len()));
     let scale = Scale::of(cells.iter().filter_map(|c| (st.get)(c)), st.fraction);
-    let Scale { lo, hi, log } = scale;
     let norm = |v: f64| scale.norm(v);
     let cw = (360 / nx).clamp(14, 48);
     let ch = if ay.is_some() {
@@ -275,7 +274,15 @@ fn side_by_side(s: &Study, cells: &[CellSummary], st: &Stat) -> String {
         }
         out.push_str("</svg>");
     }
-    // The shared colour bar.
+    out.push_str(&colour_bar(scale, st.unit));
+    out.push_str("</div>");
+    out
+}
+
+/// The colour bar the side-by-side heatmaps share.
+fn colour_bar(scale: Scale, unit: &str) -> String {
+    let Scale { lo, hi, log } = scale;
+    let mut out = String::new();
     let (bw, bh) = (300usize, 14usize);
     let _ = write!(
         out,
@@ -302,13 +309,12 @@ fn side_by_side(s: &Study, cells: &[CellSummary], st: &Stat) -> String {
         bw + 16,
         bw + 34,
         if log { "log scale" } else { "linear scale" },
-        if st.unit.is_empty() {
+        if unit.is_empty() {
             String::new()
         } else {
-            format!(",{}", st.unit)
+            format!(",{unit}")
         }
     );
-    out.push_str("</div>");
     out
 }
 

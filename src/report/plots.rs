@@ -1284,9 +1284,18 @@ fn draw_indices<DB: DrawingBackend>(
             }
         }
     }
-    // The legend, in the grid's first free panel (below the chart where there is none).
-    let spare = areas.get(panels.len());
-    let area = spare.unwrap_or(&root);
+    index_legend(&root, areas.get(panels.len()), dark, light)
+}
+
+/// The legend of the index chart, in the grid's first free panel (`spare`; below the
+/// chart where there is none).
+fn index_legend<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    spare: Option<&DrawingArea<DB, Shift>>,
+    dark: RGBColor,
+    light: RGBAColor,
+) -> Res {
+    let area = spare.unwrap_or(root);
     let (w, h) = area.dim_in_pixel();
     let (x0, y0) = if spare.is_some() {
         (w as i32 / 4, h as i32 / 3)
