@@ -1,4 +1,4 @@
-//! The three controllers of docs/model.md §3, one code path: the predictor-based ADRC
+//! The controllers of docs/model.md §3, one code path: the predictor-based ADRC
 //! (3.2), conventional ADRC (3.3, the same law with D = 0) and the predictor-based PID
 //! (3.4, velocity observer, ρ̂0 ≡ 0, integral action). All compute a virtual
 //! acceleration `v` and command `u = M̂(ŷ0) v`.
@@ -143,11 +143,16 @@ pub const CONTROLLERS: [ControllerDef; 3] = [
 ];
 
 impl ControllerKind {
-    pub const ALL: [ControllerKind; 3] = [
-        CONTROLLERS[0].kind,
-        CONTROLLERS[1].kind,
-        CONTROLLERS[2].kind,
-    ];
+    /// Every controller, in [`CONTROLLERS`]' order (made from it).
+    pub const ALL: [ControllerKind; CONTROLLERS.len()] = {
+        let mut all = [CONTROLLERS[0].kind; CONTROLLERS.len()];
+        let mut i = 0;
+        while i < all.len() {
+            all[i] = CONTROLLERS[i].kind;
+            i += 1;
+        }
+        all
+    };
     /// Its entry in [`CONTROLLERS`].
     pub fn def(self) -> &'static ControllerDef {
         CONTROLLERS

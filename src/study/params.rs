@@ -293,8 +293,9 @@ pub const OTHER_DEFS: &[OtherDef] = &[
     },
     OtherDef {
         key: "study.controllers",
-        valid: "non-empty array of distinct names from `adrc_predictor`, `adrc`, `pid_predictor`",
-        default: "all three",
+        // The names are the controller registry's, written in by `markdown_reference`.
+        valid: "non-empty array of distinct names from",
+        default: "every controller, in that order",
         doc: "the controllers every instance runs with",
     },
     OtherDef {
@@ -489,9 +490,18 @@ pub fn markdown_reference() -> String {
     }
     s.push_str("\n| key | valid | default | meaning |\n|---|---|---|---|\n");
     for d in OTHER_DEFS {
+        let valid = if d.key == "study.controllers" {
+            let names: Vec<String> = crate::model::ControllerKind::ALL
+                .iter()
+                .map(|c| format!("`{}`", c.name()))
+                .collect();
+            format!("{} {}", d.valid, names.join(", "))
+        } else {
+            d.valid.to_string()
+        };
         s.push_str(&format!(
-            "| `{}` | {} | {} | {} |\n",
-            d.key, d.valid, d.default, d.doc
+            "| `{}` | {valid} | {} | {} |\n",
+            d.key, d.default, d.doc
         ));
     }
     s

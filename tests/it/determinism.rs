@@ -10,6 +10,7 @@ const STUDY: &str = r#"
 [study]
 name = "det"
 seed = 11
+controllers = ["adrc_predictor", "adrc", "pid_predictor"]
 samples = 5
 [sim]
 duration = 0.6

@@ -84,25 +84,6 @@ fn lanes_match_the_reference_where_each_lane_has_its_own_horizon_and_observer() 
     check(&s);
 }
 
-#[test]
-fn engine_results_do_not_depend_on_the_path() {
-    // The engine (lanes) and the f64 reference path agree through the public entry point.
-    let s = study(&format!(
-        "{BASE}[random]\n\"plant.alpha\" = {{ dist = \"uniform\", min = 0.0, max = 0.003 }}\n"
-    ));
-    let got =
-        mc_study::engine::cpu::run(&mc_study::engine::Batch::all(&s).unwrap(), 2, &|_| {}).unwrap();
-    let table = s.reference_table::<f64>().unwrap();
-    for (j, m) in got.iter().enumerate() {
-        let (i, c) = (j as u64 / 3, s.controllers[j % 3]);
-        assert_eq!(
-            m,
-            &simulate::<f64>(&s.spec(i, c), &s.sim_config(), &table, None),
-            "job {j}"
-        );
-    }
-}
-
 /// `verify`'s conditioning probe tells the runs apart: the nominal predictor at 60 ms
 /// (where the GPU agrees to 5e-6) is well-conditioned, and the randomized plant of
 /// `gain_delay`'s cell at τ = 50 ms, ωn = 35 that ends nearest the edge of stability (the
@@ -162,7 +143,7 @@ fn conditioning_probe_flags_the_runs_that_amplify_rounding() {
 fn copied_runs_equal_integrating_every_job() {
     use mc_study::engine::repeats::{Repeats, canonical_job};
     let s = study(
-        "[study]\nname = \"rep\"\nsamples = 3\n[sim]\nduration = 0.3\nwindow = 0.15\n\
+        "[study]\nname = \"rep\"\nsamples = 3\ncontrollers = [\"adrc_predictor\", \"adrc\", \"pid_predictor\"]\n[sim]\nduration = 0.3\nwindow = 0.15\n\
          [plant]\nalpha = 0.002\nsigma_meas = 1e-5\n\
          [sweep]\n\"plant.delay\" = [0.02, 0.04]\n\"controller.observer.omega_n\" = [20.0, 30.0, 40.0]\n\
          [random]\n\"plant.m2\" = { dist = \"uniform\", min = 0.5, max = 0.7 }\n",

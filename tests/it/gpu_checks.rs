@@ -10,6 +10,7 @@ use mc_study::engine::layout::{
     shader_source,
 };
 use mc_study::engine::verify::{self, RTOL};
+use mc_study::model::ControllerKind;
 
 use crate::common::study;
 
@@ -140,7 +141,7 @@ fn gpu_matches_cpu_for_every_controller_and_both_transmissions() {
             "[study]\nname = \"gpu_{transmission}\"\nsamples = 2\n[sim]\nduration = 0.3\nwindow = 0.15\n[plant]\ntransmission = \"{transmission}\"\n[controller]\nassumed_delay = \"true\"\n[sweep]\n\"plant.delay\" = [0.0, 0.0237, 0.05]\n[random]\n\"plant.m2\" = {{ dist = \"uniform\", min = 0.5, max = 0.7 }}\n\"plant.ka\" = {{ dist = \"uniform\", min = 0.9, max = 1.1 }}\n"
         ));
         assert!(r.pass, "{r}");
-        assert_eq!(r.n, 18);
+        assert_eq!(r.n, 6 * ControllerKind::ALL.len(), "every controller");
         // The precision reached (docs/engines.md): per-instance relative differences of 3e-6 to
         // 6e-6 on these runs; a regression of the shader's deviation coordinates shows here.
         let worst = r.metrics.iter().map(|d| d.max_rel).fold(0.0, f64::max);
@@ -194,7 +195,7 @@ fn gpu_keeps_each_dispatch_within_the_drivers_loop_limit() {
     // some 70 000 loop iterations, past llvmpipe's silent limit of 65 535; the engine cuts
     // the dispatch so that the runs still match the CPU.
     let r = compare_with(
-        "[study]\nname = \"gpu_loop_limit\"\nsamples = 2\n[sim]\nduration = 1.0\nwindow = 0.5\nh = 2.5e-5\n[plant]\ndelay = 0.02\n[controller]\nassumed_delay = 0.02\n",
+        "[study]\nname = \"gpu_loop_limit\"\nsamples = 2\ncontrollers = [\"adrc_predictor\", \"adrc\", \"pid_predictor\"]\n[sim]\nduration = 1.0\nwindow = 0.5\nh = 2.5e-5\n[plant]\ndelay = 0.02\n[controller]\nassumed_delay = 0.02\n",
         |g| {
             g.dispatch = Dispatch::Fixed(1000);
             if g.software {
@@ -400,7 +401,7 @@ fn gpu_matches_cpu_on_the_double_integrator_plant() {
         "[study]\nname = \"gpu_double_integrator\"\n[sim]\nduration = 0.5\nwindow = 0.25\n[plant]\nkind = \"double_integrator\"\numax = 1e6\n[controller]\nassumed_delay = \"true\"\n[sweep]\n\"plant.delay\" = [0.0, 0.0137, 0.03]\n",
     );
     assert!(r.pass, "{r}");
-    assert_eq!(r.n, 9);
+    assert_eq!(r.n, 3 * ControllerKind::ALL.len(), "every controller");
 }
 
 #[test]
@@ -522,7 +523,7 @@ fn gpu_matches_its_float32_twin() {
     eprintln!("GPU against its float32 twin over 20 ms: largest relative difference {worst:e}");
     // 1.5 s at 30 ms: conventional ADRC diverges, the predictors do not, on both.
     let s = study(
-        "[study]\nname = \"tw4\"\nsamples = 2\n[sim]\nduration = 1.5\n[plant]\ndelay = 0.03\n",
+        "[study]\nname = \"tw4\"\nsamples = 2\ncontrollers = [\"adrc_predictor\", \"adrc\", \"pid_predictor\"]\n[sim]\nduration = 1.5\n[plant]\ndelay = 0.03\n",
     );
     let batch = Batch::all(&s).unwrap();
     let got = g.run(&batch, &|_| {}).unwrap();

@@ -400,12 +400,28 @@ fn predictor_keeps_the_error_bounded_at_70_ms_where_adrc_diverges() {
     );
 }
 
+/// An assumed delay under half a sample rounds to the horizon D = 0, where the predictor
+/// predicts nothing: the predictor ADRC is then conventional ADRC, run for run. At D = 4
+/// the two must differ, so the equality is not one code path compared with itself.
 #[test]
 fn predictor_with_zero_horizon_is_conventional_adrc() {
-    let extra = "[plant]\ndelay = 0.004\n[controller]\nassumed_delay = 0.0\n";
+    let at =
+        |assumed: f64| format!("[plant]\ndelay = 0.004\n[controller]\nassumed_delay = {assumed}\n");
+    let horizon = |assumed: f64| {
+        let s = study(&format!("{NOMINAL}{}", at(assumed)));
+        s.spec_from(&s.nominal, 0, ControllerKind::AdrcPredictor)
+            .controller
+            .d
+    };
+    // ts = 1 ms: 0.4 ms rounds to no sample, 4 ms to four.
+    assert_eq!((horizon(0.0004), horizon(0.004)), (0, 4));
     assert_eq!(
-        sim_metrics(extra, ControllerKind::AdrcPredictor),
-        sim_metrics(extra, ControllerKind::Adrc)
+        sim_metrics(&at(0.0004), ControllerKind::AdrcPredictor),
+        sim_metrics(&at(0.0004), ControllerKind::Adrc)
+    );
+    assert_ne!(
+        sim_metrics(&at(0.004), ControllerKind::AdrcPredictor),
+        sim_metrics(&at(0.004), ControllerKind::Adrc)
     );
 }
 

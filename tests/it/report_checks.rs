@@ -5,7 +5,7 @@ use std::path::Path;
 
 use crate::common::{run, stderr, write};
 
-const STUDY: &str = "[study]\nname = \"rep\"\nsamples = 4\nub_threshold = 0.05\n[sim]\nduration = 0.6\nwindow = 0.3\n[sweep]\n\"plant.delay\" = [0.01, 0.05]\n\"controller.observer.omega_n\" = [20.0, 35.0]\n[random]\n\"plant.alpha\" = { dist = \"uniform\", min = 0.0, max = 0.003 }\n";
+const STUDY: &str = "[study]\nname = \"rep\"\nsamples = 4\ncontrollers = [\"adrc_predictor\", \"adrc\", \"pid_predictor\"]\nub_threshold = 0.05\n[sim]\nduration = 0.6\nwindow = 0.3\n[sweep]\n\"plant.delay\" = [0.01, 0.05]\n\"controller.observer.omega_n\" = [20.0, 35.0]\n[random]\n\"plant.alpha\" = { dist = \"uniform\", min = 0.0, max = 0.003 }\n";
 
 /// Width and height from a PNG's IHDR chunk, after checking the signature.
 fn png_size(p: &Path) -> (u32, u32) {
@@ -285,7 +285,7 @@ fn worst_runs_replay_their_rows_exactly() {
     let p = write(
         dir.path(),
         "w.toml",
-        "[study]\nname = \"w\"\nsamples = 4\n[sim]\nduration = 1.0\nwindow = 0.5\n[sweep]\n\"plant.delay\" = [0.0, 0.03]\n[random]\n\"plant.m2\" = { dist = \"uniform\", min = 0.4, max = 0.8 }\n\"plant.alpha\" = { dist = \"uniform\", min = 0.0, max = 0.004 }\n",
+        "[study]\nname = \"w\"\nsamples = 4\ncontrollers = [\"adrc_predictor\", \"adrc\", \"pid_predictor\"]\n[sim]\nduration = 1.0\nwindow = 0.5\n[sweep]\n\"plant.delay\" = [0.0, 0.03]\n[random]\n\"plant.m2\" = { dist = \"uniform\", min = 0.4, max = 0.8 }\n\"plant.alpha\" = { dist = \"uniform\", min = 0.0, max = 0.004 }\n",
     );
     let out = dir.path().join("res");
     let o = run(&["run", p.to_str().unwrap(), "--out", out.to_str().unwrap()]);

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 
 use crate::common::{bin, run, stderr, write};
 
-const STUDY: &str = "[study]\nname = \"rs\"\nseed = 5\nsamples = 40\n[sim]\nduration = 3.0\n[random]\n\"plant.alpha\" = { dist = \"uniform\", min = 0.0, max = 0.003 }\n\"plant.m2\" = { dist = \"uniform\", min = 0.5, max = 0.7 }\n";
+const STUDY: &str = "[study]\nname = \"rs\"\nseed = 5\nsamples = 40\ncontrollers = [\"adrc_predictor\", \"adrc\", \"pid_predictor\"]\n[sim]\nduration = 3.0\n[random]\n\"plant.alpha\" = { dist = \"uniform\", min = 0.0, max = 0.003 }\n\"plant.m2\" = { dist = \"uniform\", min = 0.5, max = 0.7 }\n";
 
 fn chunks(partial: &Path) -> usize {
     std::fs::read_dir(partial).map_or(0, |d| {

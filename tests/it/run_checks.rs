@@ -156,7 +156,7 @@ fn args(study: &Path, out: &Path) -> RunArgs {
     }
 }
 
-const STUDY: &str = "[study]\nname = \"direct\"\nsamples = 3\n[sim]\nduration = 0.2\nwindow = 0.1\n[sweep]\n\"plant.delay\" = [0.02, 0.04]\n[random]\n\"plant.m2\" = { dist = \"uniform\", min = 0.5, max = 0.7 }\n";
+const STUDY: &str = "[study]\nname = \"direct\"\nsamples = 3\ncontrollers = [\"adrc_predictor\", \"adrc\", \"pid_predictor\"]\n[sim]\nduration = 0.2\nwindow = 0.1\n[sweep]\n\"plant.delay\" = [0.02, 0.04]\n[random]\n\"plant.m2\" = { dist = \"uniform\", min = 0.5, max = 0.7 }\n";
 
 #[test]
 fn a_stop_request_ends_after_a_chunk_and_the_resume_completes_identically() {

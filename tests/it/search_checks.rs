@@ -462,6 +462,12 @@ runs = 500
 
 /// The committed `reference/worst_case.search` and `.rare` are what the tool writes now:
 /// their tables byte for byte (the reports carry the wall time, so they are not compared).
+///
+/// A golden test, and the suite's slowest (about 38 s of one search and one rare on this
+/// 2-core machine), kept on purpose: docs/search.md quotes these folders'
+/// numbers, and the correctness of the methods is checked elsewhere against known answers
+/// (the tests above: analytic problems, and the model against plain Monte Carlo);
+/// this one catches any change to what the shipped study returns, which those cannot.
 #[test]
 fn worst_case_references_are_what_the_tool_writes_now() {
     let dir = tempfile::tempdir().unwrap();
