@@ -8,6 +8,7 @@
 //! plants recur, by common random numbers, so cells are not pooled). In a `[sensitivity]`
 //! design only the rows of matrices `A` and `B` enter ([`independent_samples`]).
 
+use super::stats::{ks_p_value, ks_statistic};
 use crate::model::Metrics;
 use crate::study::Study;
 
@@ -95,7 +96,7 @@ pub fn cell_filters(
                 }
                 let (n_in, n_out) = (a.len(), b.len());
                 let (d, p) = if n_in >= MIN_GROUP && n_out >= MIN_GROUP {
-                    let d = crate::engine::verify::ks_statistic(a, b);
+                    let d = ks_statistic(a, b);
                     (Some(d), Some(ks_p_value(d, n_in, n_out)))
                 } else {
                     (None, None)
@@ -115,34 +116,4 @@ pub fn cell_filters(
         per.push(out);
     }
     per
-}
-
-/// The p-value of a two-sample KS distance `d` between samples of `n` and `m`: the
-/// Kolmogorov distribution's tail `Q(λ) = 2 Σ_{j≥1} (−1)^{j−1} e^{−2 j² λ²}` at
-/// `λ = (√nₑ + 0.12 + 0.11/√nₑ) d`, `nₑ = n m / (n + m)` (Stephens' small-sample
-/// correction, as in Numerical Recipes' `kstwo`). Accurate to a few per cent of p for
-/// `nₑ ≥ 4`; continuous draws, so no ties.
-pub fn ks_p_value(d: f64, n: usize, m: usize) -> f64 {
-    let ne = (n * m) as f64 / (n + m) as f64;
-    let lambda = (ne.sqrt() + 0.12 + 0.11 / ne.sqrt()) * d;
-    kolmogorov_q(lambda)
-}
-
-/// `Q(λ) = 2 Σ_{j≥1} (−1)^{j−1} e^{−2 j² λ²}`, the probability that the Kolmogorov
-/// statistic exceeds `λ` (1 for small `λ`, where the series does not converge fast).
-pub fn kolmogorov_q(lambda: f64) -> f64 {
-    if lambda < 0.2 {
-        return 1.0;
-    }
-    let mut sum = 0.0;
-    let mut sign = 1.0;
-    for j in 1..=100 {
-        let term = (-2.0 * (j * j) as f64 * lambda * lambda).exp();
-        sum += sign * term;
-        if term < 1e-16 * sum.abs() {
-            break;
-        }
-        sign = -sign;
-    }
-    (2.0 * sum).clamp(0.0, 1.0)
 }

@@ -18,4 +18,5 @@ pub mod stats;
 pub mod stream;
 pub mod subset;
 pub mod verdict;
+pub mod verify;
 pub mod worst;

@@ -134,22 +134,6 @@ fn beta_quantile(a: f64, b: f64, q: f64) -> f64 {
     }
 }
 
-/// `+∞` as JSON cannot hold it: the string `"inf"`, as in the CSV tables.
-fn ser_f64<S: serde::Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
-    if x.is_infinite() && *x > 0.0 {
-        s.serialize_str("inf")
-    } else {
-        s.serialize_f64(*x)
-    }
-}
-
-fn ser_opt_f64<S: serde::Serializer>(x: &Option<f64>, s: S) -> Result<S::Ok, S::Error> {
-    match x {
-        Some(v) => ser_f64(v, s),
-        None => s.serialize_none(),
-    }
-}
-
 /// A list of `(name, value)` pairs as a JSON object keyed by name, in alphabetical order (what an
 /// analyst indexes: `metrics.ub`, `coords["plant.delay"]`).
 pub fn ser_named<T: Serialize, S: serde::Serializer>(
@@ -173,15 +157,15 @@ fn ser_quantiles<S: serde::Serializer>(v: &[Quantile], s: S) -> Result<S::Ok, S:
 }
 
 /// A quantile with its 95 % distribution-free interval; `+∞` where it reaches diverged
-/// runs.
+/// runs (in JSON the string `"inf"`, by `serde_num` as every file the tool writes).
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct Quantile {
-    #[serde(serialize_with = "ser_opt_f64")]
+    #[serde(serialize_with = "super::serde_num::opt::serialize")]
     pub hi: Option<f64>,
-    #[serde(serialize_with = "ser_opt_f64")]
+    #[serde(serialize_with = "super::serde_num::opt::serialize")]
     pub lo: Option<f64>,
     pub p: f64,
-    #[serde(serialize_with = "ser_f64")]
+    #[serde(serialize_with = "super::serde_num::serialize")]
     pub value: f64,
 }
 
@@ -190,7 +174,7 @@ pub struct Quantile {
 /// `n_finite` runs that did not diverge.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct MetricSummary {
-    #[serde(serialize_with = "ser_opt_f64")]
+    #[serde(serialize_with = "super::serde_num::opt::serialize")]
     pub max: Option<f64>,
     pub mean: Option<f64>,
     pub n: u64,
@@ -264,4 +248,64 @@ pub fn summary_of(
 /// As [`summarize_runs`] for runs that all ended (no diverged one).
 pub fn summarize(xs: Vec<f64>) -> MetricSummary {
     summarize_runs(xs.into_iter().map(Some))
+}
+
+// The two-sample Kolmogorov–Smirnov test: `analysis::verify` compares the engines with it,
+// `analysis::filtering` the failing runs' draws with the others'.
+
+/// Two-sample Kolmogorov–Smirnov statistic `sup |F1 − F2|` (a diverged run counts as +∞,
+/// so divergence rates are compared too).
+pub fn ks_statistic(mut a: Vec<f64>, mut b: Vec<f64>) -> f64 {
+    a.sort_by(f64::total_cmp);
+    b.sort_by(f64::total_cmp);
+    let (na, nb) = (a.len() as f64, b.len() as f64);
+    let (mut i, mut j, mut d) = (0, 0, 0.0f64);
+    while i < a.len() && j < b.len() {
+        let x = a[i].min(b[j]);
+        while i < a.len() && a[i] <= x {
+            i += 1;
+        }
+        while j < b.len() && b[j] <= x {
+            j += 1;
+        }
+        d = d.max((i as f64 / na - j as f64 / nb).abs());
+    }
+    d
+}
+
+/// The 5 % critical value of the KS statistic for samples of `n` and `m`:
+/// `1.358 sqrt((n + m)/(n m))` (asymptotic). A difference of twice this is detected with
+/// power above 95 %; that is what `verify` can promise in distribution mode.
+pub fn ks_critical(n: usize, m: usize) -> f64 {
+    1.358 * ((n + m) as f64 / (n as f64 * m as f64)).sqrt()
+}
+
+/// The p-value of a two-sample KS distance `d` between samples of `n` and `m`: the
+/// Kolmogorov distribution's tail `Q(λ) = 2 Σ_{j≥1} (−1)^{j−1} e^{−2 j² λ²}` at
+/// `λ = (√nₑ + 0.12 + 0.11/√nₑ) d`, `nₑ = n m / (n + m)` (Stephens' small-sample
+/// correction, as in Numerical Recipes' `kstwo`). Accurate to a few per cent of p for
+/// `nₑ ≥ 4`; continuous draws, so no ties.
+pub fn ks_p_value(d: f64, n: usize, m: usize) -> f64 {
+    let ne = (n * m) as f64 / (n + m) as f64;
+    let lambda = (ne.sqrt() + 0.12 + 0.11 / ne.sqrt()) * d;
+    kolmogorov_q(lambda)
+}
+
+/// `Q(λ) = 2 Σ_{j≥1} (−1)^{j−1} e^{−2 j² λ²}`, the probability that the Kolmogorov
+/// statistic exceeds `λ` (1 for small `λ`, where the series does not converge fast).
+pub fn kolmogorov_q(lambda: f64) -> f64 {
+    if lambda < 0.2 {
+        return 1.0;
+    }
+    let mut sum = 0.0;
+    let mut sign = 1.0;
+    for j in 1..=100 {
+        let term = (-2.0 * (j * j) as f64 * lambda * lambda).exp();
+        sum += sign * term;
+        if term < 1e-16 * sum.abs() {
+            break;
+        }
+        sign = -sign;
+    }
+    (2.0 * sum).clamp(0.0, 1.0)
 }

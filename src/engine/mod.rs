@@ -1,8 +1,8 @@
 //! Engines that integrate many runs: `cpu` (rayon over `lanes`, the float64 lockstep
 //! kernel: the reference) and `gpu` (wgpu, float32 WGSL, structs in `layout`). Both take a
 //! [`Batch`], the job list as a value. `step` is the exact float32 twin of the GPU's
-//! shader; `repeats` integrates runs that repeat only once; `verify` compares the two
-//! engines' results.
+//! shader; `repeats` integrates runs that repeat only once. `analysis::verify` compares
+//! the two engines' results.
 
 pub mod cpu;
 pub mod gpu;
@@ -11,7 +11,6 @@ pub mod layout;
 pub mod pack;
 pub mod repeats;
 pub mod step;
-pub mod verify;
 
 use crate::model::{InstanceSpec, RefTable, SimConfig};
 use crate::study::Study;

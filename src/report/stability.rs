@@ -135,7 +135,7 @@ pub fn csv(study: &Study, a: &StudyStability) -> Result<Vec<u8>, String> {
             let r = &rho[ci][cell as usize];
             let sp = &r.spectrum;
             let iv = margins.get(ci).and_then(|m| m[cell as usize]);
-            let tau = (p.get(P::DELAY) / h).round() * h;
+            let tau = p.delay_steps() as f64 * h;
             let mut row: Vec<String> = vec![cell.to_string()];
             row.extend(study.cell_values(cell).iter().map(|v| format!("{v}")));
             row.extend([
@@ -223,7 +223,7 @@ fn markdown(study: &Study, a: &StudyStability, max_delay: f64) -> String {
         let min_margin = (0..study.n_cells())
             .filter_map(|cell| {
                 let iv = margins[ci][cell as usize]?;
-                let tau = (study.cell_params(cell).get(P::DELAY) / h).round();
+                let tau = study.cell_params(cell).delay_steps() as f64;
                 Some(((iv.hi as f64 - tau) * h, iv.hi_capped))
             })
             .fold(None, |m: Option<(f64, bool)>, x| {

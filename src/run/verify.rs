@@ -1,12 +1,12 @@
 //! `mc-study verify`: the same jobs on the GPU and CPU engines, compared run by run with
 //! a conditioning probe, or by distribution where backlash or encoder quantization makes
-//! single runs depend on rounding (`engine::verify`).
+//! single runs depend on rounding (`analysis::verify`).
 
 use std::time::Instant;
 
 use anyhow::Result;
 
-use crate::engine::verify::{
+use crate::analysis::verify::{
     Report, compare, compare_distributions, probe_study, rounding_sensitive,
 };
 use crate::engine::{Batch, cpu, gpu};

@@ -260,13 +260,7 @@ impl Study {
             ..arm_params(&self.nominal)
         };
         let ts = p.get(P::TS);
-        let h = p.get(P::H);
-        let tau = p.get(P::DELAY);
-        let tau_hat = if p.assumed_follows_true() {
-            tau
-        } else {
-            p.get(P::ASSUMED_DELAY)
-        };
+        let tau_hat = p.assumed_delay();
         let def = kind.def();
         let d = if def.predictor {
             (tau_hat / ts).round() as usize
@@ -293,7 +287,7 @@ impl Study {
             },
             nominal,
             backlash: self.backlash,
-            delay_steps: (tau / h).round() as usize,
+            delay_steps: p.delay_steps(),
             q_offset: p.joint(P::QOFF1),
             controller: ControllerConfig {
                 kind,

@@ -252,6 +252,19 @@ impl Params {
     pub fn assumed_follows_true(&self) -> bool {
         self.get(P::ASSUMED_DELAY).is_nan()
     }
+    /// The assumed delay τ̂ the predictor works with: the true delay where it follows it.
+    pub fn assumed_delay(&self) -> f64 {
+        if self.assumed_follows_true() {
+            self.get(P::DELAY)
+        } else {
+            self.get(P::ASSUMED_DELAY)
+        }
+    }
+    /// The true delay on the plant grid: `round(τ / h)` plant steps, as every engine and
+    /// the stability analysis apply it.
+    pub fn delay_steps(&self) -> usize {
+        (self.get(P::DELAY) / self.get(P::H)).round() as usize
+    }
 }
 
 /// A study key that is not a number of [`DEFS`]: names, counts, choices, arrays.

@@ -91,7 +91,7 @@ fn lanes_match_the_reference_where_each_lane_has_its_own_horizon_and_observer() 
 /// where float32 and float64 part by percent) is not.
 #[test]
 fn conditioning_probe_flags_the_runs_that_amplify_rounding() {
-    use mc_study::engine::verify::{ill_conditioned, probe_study};
+    use mc_study::analysis::verify::{ill_conditioned, probe_study};
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let load = |path: &str, sets: &[&str]| {
         let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
@@ -253,7 +253,7 @@ fn copied_runs_equal_integrating_every_job() {
 
 #[test]
 fn verify_refuses_result_lists_of_different_lengths() {
-    use mc_study::engine::verify::{compare, compare_distributions};
+    use mc_study::analysis::verify::{compare, compare_distributions};
     let s = study(BASE);
     let want =
         mc_study::engine::cpu::run(&mc_study::engine::Batch::all(&s).unwrap(), 2, &|_| {}).unwrap();
@@ -278,7 +278,7 @@ fn verify_refuses_result_lists_of_different_lengths() {
 /// build of the CPU model (3.0e-3) both exceed (docs/engines.md, GPU engine).
 #[test]
 fn gpu_algorithm_in_float32_keeps_the_reference_accuracy() {
-    use mc_study::engine::verify::{ATOL, RTOL, compare};
+    use mc_study::analysis::verify::{ATOL, RTOL, compare};
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let s =
         mc_study::study::validate::load(&root.join("studies/paper_delay_sweep.toml"), &[]).unwrap();

@@ -3,13 +3,13 @@
 //! every controller and both transmissions, on whatever adapter there is (lavapipe in
 //! CI). A missing adapter fails these tests loudly; it never skips them.
 
+use mc_study::analysis::verify::{self, RTOL};
 use mc_study::engine::Batch;
 use mc_study::engine::gpu::{Dispatch, Gpu, LLVMPIPE_LOOP_BUDGET, samples_within, steps_within};
 use mc_study::engine::layout::{
     BINDINGS, GpuArm, GpuInstance, GpuNominal, GpuParams, GpuState, STEP_WGSL, WORKGROUP_SIZE,
     shader_source,
 };
-use mc_study::engine::verify::{self, RTOL};
 use mc_study::model::ControllerKind;
 
 use crate::common::study;

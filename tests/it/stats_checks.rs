@@ -77,7 +77,7 @@ fn quantiles_interpolate_like_numpy() {
 
 #[test]
 fn ks_statistic_and_critical_value() {
-    use mc_study::engine::verify::{ks_critical, ks_statistic};
+    use mc_study::analysis::stats::{ks_critical, ks_statistic};
     assert_eq!(ks_statistic(vec![1.0, 2.0, 3.0], vec![1.0, 2.0, 3.0]), 0.0);
     assert_eq!(ks_statistic(vec![1.0, 2.0], vec![3.0, 4.0]), 1.0);
     // {1,2,3,4} vs {3,4,5,6}: F1 − F2 peaks at 0.5 between 2 and 3.
@@ -94,7 +94,7 @@ fn ks_statistic_and_critical_value() {
 /// are its 10 %, 5 % and 1 % points).
 #[test]
 fn kolmogorov_tail_matches_its_tabulated_quantiles() {
-    use mc_study::analysis::filtering::{kolmogorov_q, ks_p_value};
+    use mc_study::analysis::stats::{kolmogorov_q, ks_p_value};
     for (lambda, p) in [(1.224, 0.10), (1.358, 0.05), (1.628, 0.01), (1.949, 0.001)] {
         let q = kolmogorov_q(lambda);
         assert!(

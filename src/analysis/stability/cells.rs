@@ -296,7 +296,7 @@ pub fn margins(study: &Study, max_delay: f64) -> Result<Vec<Vec<Option<DelayInte
                     cells
                         .iter()
                         .map(|&c| {
-                            let n0 = (study.cell_params(c).get(P::DELAY) / h).round() as usize;
+                            let n0 = study.cell_params(c).delay_steps();
                             scan.interval_around(n0, max_steps.max(n0))
                                 .map(|iv| (c, iv))
                         })

@@ -69,11 +69,7 @@ pub fn linear_cost(study: &Study, threads: usize) -> (f64, f64) {
     for c in 0..study.n_cells() {
         let p = study.cell_params(c);
         let tau = p.get(crate::study::P::DELAY);
-        let tau_hat = if p.assumed_follows_true() {
-            tau
-        } else {
-            p.get(crate::study::P::ASSUMED_DELAY)
-        };
+        let tau_hat = p.assumed_delay();
         let dim = 8.0 + (tau / ts + 2.0).max(tau_hat / ts + 1.0);
         largest = largest.max(dim);
         total += eig_seconds(dim);

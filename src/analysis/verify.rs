@@ -6,6 +6,7 @@
 
 use std::fmt;
 
+use super::stats::{ks_critical, ks_statistic};
 use crate::model::Metrics;
 use crate::model::metrics::{compared, metric};
 
@@ -49,33 +50,6 @@ pub struct Report {
 
 fn mismatch(got: &[Metrics], want: &[Metrics]) -> Option<(usize, usize)> {
     (got.len() != want.len()).then_some((got.len(), want.len()))
-}
-
-/// Two-sample Kolmogorov–Smirnov statistic `sup |F1 − F2|` (a diverged run counts as +∞,
-/// so divergence rates are compared too).
-pub fn ks_statistic(mut a: Vec<f64>, mut b: Vec<f64>) -> f64 {
-    a.sort_by(f64::total_cmp);
-    b.sort_by(f64::total_cmp);
-    let (na, nb) = (a.len() as f64, b.len() as f64);
-    let (mut i, mut j, mut d) = (0, 0, 0.0f64);
-    while i < a.len() && j < b.len() {
-        let x = a[i].min(b[j]);
-        while i < a.len() && a[i] <= x {
-            i += 1;
-        }
-        while j < b.len() && b[j] <= x {
-            j += 1;
-        }
-        d = d.max((i as f64 / na - j as f64 / nb).abs());
-    }
-    d
-}
-
-/// The 5 % critical value of the KS statistic for samples of `n` and `m`:
-/// `1.358 sqrt((n + m)/(n m))` (asymptotic). A difference of twice this is detected with
-/// power above 95 %; that is what `verify` can promise in distribution mode.
-pub fn ks_critical(n: usize, m: usize) -> f64 {
-    1.358 * ((n + m) as f64 / (n as f64 * m as f64)).sqrt()
 }
 
 /// Compares the distributions of each metric between `got` and `want`.
