@@ -307,17 +307,20 @@ fn h2_texts(dom: &str) -> Vec<String> {
 
 #[test]
 fn reference_reports_load_offline_in_a_browser_with_every_section_and_chart() {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("reference");
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("results/reference");
     for name in crate::common::REFERENCES {
         let work = tempfile::tempdir().unwrap();
         let bad = problems(&root.join(name), work.path());
-        assert!(bad.is_empty(), "reference/{name}/report.html: {bad:#?}");
+        assert!(
+            bad.is_empty(),
+            "results/reference/{name}/report.html: {bad:#?}"
+        );
     }
 }
 
 #[test]
 fn the_browser_checks_catch_a_network_request_and_a_missing_chart() {
-    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("reference/linear_boundary");
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("results/reference/linear_boundary");
     let work = tempfile::tempdir().unwrap();
     let copy = work.path().join("copy");
     std::fs::create_dir(&copy).unwrap();

@@ -5,7 +5,7 @@ use std::process::{Command, Output};
 
 use mc_study::study::{self, Study};
 
-/// The studies whose results are committed under `reference/`.
+/// The studies whose results are committed under `results/reference/`.
 pub const REFERENCES: [&str; 4] = [
     "paper_delay_sweep",
     "gain_delay",

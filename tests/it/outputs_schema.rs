@@ -1,5 +1,5 @@
 //! docs/outputs.md against the files: for every file it documents, the fields of a real
-//! one (the committed `reference/gain_delay` run, its stability folder, `mc-study sim`'s
+//! one (the committed `results/reference/gain_delay` run, its stability folder, `mc-study sim`'s
 //! output) are exactly the documented ones, each `<family>` expanded over the study.
 
 use std::collections::BTreeSet;
@@ -106,7 +106,7 @@ fn every_output_field_is_documented_and_every_documented_field_is_written() {
             .flat_map(|p| expand(p, &families))
             .collect()
     };
-    let r = Path::new("reference/gain_delay");
+    let r = Path::new("results/reference/gain_delay");
     let read = |p: &Path| std::fs::read_to_string(p).unwrap();
     let o = run(&["sim", "studies/gain_delay.toml", "--instance", "105"]);
     assert!(o.status.success(), "{}", stderr(&o));
@@ -160,7 +160,9 @@ fn every_output_field_is_documented_and_every_documented_field_is_written() {
         ),
         (
             "stability.csv",
-            csv_header(Path::new("reference/gain_delay.stability/stability.csv")),
+            csv_header(Path::new(
+                "results/reference/gain_delay.stability/stability.csv",
+            )),
         ),
         ("`mc-study sim` (standard output)", json_leaves(&sim)),
     ];
@@ -186,7 +188,7 @@ fn every_output_field_is_documented_and_every_documented_field_is_written() {
             .flat_map(|p| expand(p, &zf))
             .collect()
     };
-    let zr = Path::new("reference/sensitivity");
+    let zr = Path::new("results/reference/sensitivity");
     let design = zwant("Design columns");
     for (file, want) in [
         ("sensitivity.csv", zwant("sensitivity.csv")),
@@ -202,7 +204,7 @@ fn every_output_field_is_documented_and_every_documented_field_is_written() {
         let got = csv_header(&zr.join(file));
         assert_eq!(
             got, want,
-            "reference/sensitivity/{file} against docs/outputs.md"
+            "results/reference/sensitivity/{file} against docs/outputs.md"
         );
         checked += got.len();
     }
@@ -261,7 +263,9 @@ fn search_and_rare_tables_match_docs_outputs() {
         if cmd == "search" {
             assert_eq!(
                 csv_header(&out.join("worst-adrc_predictor.csv")),
-                csv_header(Path::new("reference/gain_delay/worst/adrc_predictor.csv"))
+                csv_header(Path::new(
+                    "results/reference/gain_delay/worst/adrc_predictor.csv"
+                ))
             );
         }
     }

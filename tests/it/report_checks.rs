@@ -215,7 +215,7 @@ fn copy_dir(from: &Path, to: &Path) {
 
 #[test]
 fn committed_reference_reports_are_current_and_complete() {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("reference");
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("results/reference");
     for name in crate::common::REFERENCES {
         let committed = root.join(name);
         let dir = tempfile::tempdir().unwrap();
@@ -226,24 +226,24 @@ fn committed_reference_reports_are_current_and_complete() {
         assert_eq!(
             std::fs::read_to_string(copy.join("report.md")).unwrap(),
             std::fs::read_to_string(committed.join("report.md")).unwrap(),
-            "reference/{name}/report.md is stale: run `mc-study report reference/{name}` and commit"
+            "results/reference/{name}/report.md is stale: run `mc-study report results/reference/{name}` and commit"
         );
         assert_eq!(
             files(&copy.join("charts")),
             files(&committed.join("charts")),
-            "reference/{name}/charts are stale"
+            "results/reference/{name}/charts are stale"
         );
         assert!(
             std::fs::read(copy.join("report.html")).unwrap()
                 == std::fs::read(committed.join("report.html")).unwrap_or_default(),
-            "reference/{name}/report.html is stale: run `mc-study report reference/{name}` and commit"
+            "results/reference/{name}/report.html is stale: run `mc-study report results/reference/{name}` and commit"
         );
         let md = std::fs::read_to_string(committed.join("report.md")).unwrap();
         for part in md.split("](").skip(1) {
             let target = &part[..part.find(')').unwrap()];
             assert!(
                 committed.join(target).is_file(),
-                "reference/{name}/report.md links to missing {target}"
+                "results/reference/{name}/report.md links to missing {target}"
             );
         }
     }
@@ -254,7 +254,7 @@ fn committed_reference_reports_are_current_and_complete() {
 fn committed_stability_folders_are_current() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     for name in ["paper_delay_sweep", "gain_delay", "linear_boundary"] {
-        let committed = root.join(format!("reference/{name}.stability"));
+        let committed = root.join(format!("results/reference/{name}.stability"));
         let dir = tempfile::tempdir().unwrap();
         let out = dir.path().join("s");
         let study = root.join(format!("studies/{name}.toml"));
@@ -269,7 +269,7 @@ fn committed_stability_folders_are_current() {
             assert_eq!(
                 std::fs::read_to_string(out.join(f)).unwrap(),
                 std::fs::read_to_string(committed.join(f)).unwrap_or_default(),
-                "reference/{name}.stability/{f} is stale: run `mc-study stability studies/{name}.toml --out reference/{name}.stability --force` and commit"
+                "results/reference/{name}.stability/{f} is stale: run `mc-study stability studies/{name}.toml --out results/reference/{name}.stability --force` and commit"
             );
         }
         assert_eq!(files(&out.join("charts")), files(&committed.join("charts")));
@@ -371,8 +371,8 @@ fn worst_runs_replay_their_rows_exactly() {
 fn the_paper_comparison_quotes_the_committed_results() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let doc = std::fs::read_to_string(root.join("docs/paper.md")).unwrap();
-    let cells =
-        std::fs::read_to_string(root.join("reference/paper_delay_sweep/cells.csv")).unwrap();
+    let cells = std::fs::read_to_string(root.join("results/reference/paper_delay_sweep/cells.csv"))
+        .unwrap();
     let head: Vec<&str> = cells.lines().next().unwrap().split(',').collect();
     let col = |n: &str| head.iter().position(|h| *h == n).unwrap();
     let get = |delay: &str, ctrl: &str, name: &str| -> f64 {
@@ -428,8 +428,10 @@ fn the_paper_comparison_quotes_the_committed_results() {
 }
 
 /// Every shipped study runs on a fresh clone with the README's command: no tracked file
-/// lies where a run writes (`results/`), and each study's name has a reference of its own
-/// apart from it where one is committed.
+/// lies where a run writes (`results/<name>` and its `.search`, `.rare`, `.stability`,
+/// `.partial` and shard siblings), no study is named `reference` (the committed results'
+/// folder, `results/reference/`), and each study whose results are committed has them
+/// there.
 #[test]
 fn shipped_studies_write_where_nothing_is_committed() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -439,10 +441,11 @@ fn shipped_studies_write_where_nothing_is_committed() {
         .output()
         .expect("git runs (the tests run in a checkout)");
     assert!(o.status.success());
-    let tracked = String::from_utf8_lossy(&o.stdout);
+    let tracked = String::from_utf8_lossy(&o.stdout).to_string();
     assert!(
-        tracked.trim().is_empty(),
-        "tracked files under results/:\n{tracked}"
+        tracked.lines().count() > 20
+            && tracked.lines().all(|l| l.starts_with("results/reference/")),
+        "tracked files under results/ outside results/reference/:\n{tracked}"
     );
     let mut names = Vec::new();
     for e in std::fs::read_dir(root.join("studies")).unwrap() {
@@ -453,7 +456,8 @@ fn shipped_studies_write_where_nothing_is_committed() {
         }
     }
     assert!(names.len() >= 5, "{names:?}");
+    assert!(!names.iter().any(|n| n == "reference"), "{names:?}");
     for n in crate::common::REFERENCES {
-        assert!(names.iter().any(|x| x == n) && root.join("reference").join(n).is_dir());
+        assert!(names.iter().any(|x| x == n) && root.join("results/reference").join(n).is_dir());
     }
 }

@@ -460,7 +460,7 @@ runs = 500
     }
 }
 
-/// The committed `reference/worst_case.search` and `.rare` are what the tool writes now:
+/// The committed `results/reference/worst_case.search` and `.rare` are what the tool writes now:
 /// their tables byte for byte (the reports carry the wall time, so they are not compared).
 ///
 /// A golden test, and the suite's slowest (about 38 s of one search and one rare on this
@@ -494,11 +494,12 @@ fn worst_case_references_are_what_the_tool_writes_now() {
         assert!(o.status.success(), "{}", common::stderr(&o));
         for f in files {
             let want =
-                std::fs::read(Path::new(&format!("reference/worst_case.{cmd}")).join(f)).unwrap();
+                std::fs::read(Path::new(&format!("results/reference/worst_case.{cmd}")).join(f))
+                    .unwrap();
             let got = std::fs::read(out.join(f)).unwrap();
             assert!(
                 want == got,
-                "reference/worst_case.{cmd}/{f} differs from what `mc-study {cmd}` writes now: refresh it with `mc-study {cmd} studies/worst_case.toml --out reference/worst_case.{cmd} --force`"
+                "results/reference/worst_case.{cmd}/{f} differs from what `mc-study {cmd}` writes now: refresh it with `mc-study {cmd} studies/worst_case.toml --out results/reference/worst_case.{cmd} --force`"
             );
         }
     }

@@ -129,7 +129,8 @@ fn verdicts_rest_on_the_intervals() {
 fn delay_margins_on_the_paper_sweep() {
     use mc_study::analysis::margins::delay_margins;
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-    let res = mc_study::results::read::load(&root.join("reference/paper_delay_sweep")).unwrap();
+    let res =
+        mc_study::results::read::load(&root.join("results/reference/paper_delay_sweep")).unwrap();
     let cells = &res.agg.cells;
     let rho: Vec<Vec<f64>> = res
         .linear
