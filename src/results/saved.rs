@@ -4,6 +4,14 @@
 //! other non-finite values as the strings `"inf"`, `"-inf"`, `"nan"`), so that `mc-study
 //! report` rebuilds the same report from it. The format is this module's private mirror
 //! of the analysis types; `version` changes when it does.
+//!
+//! A mirror rather than a serde derive on the analysis types, on purpose: their
+//! `Serialize` is `summary.json`'s published shape (metrics and quantiles as objects keyed
+//! by name and label, sorted, for an analyst to index), while this file is the lossless
+//! store a report is rebuilt from (lists in the tool's order, every field). Kept apart, a
+//! change to how `summary.json` presents a number cannot change what an old folder reads
+//! back, and what is read goes through the checks below (`check`, `check_summary`) either
+//! way.
 
 use std::path::Path;
 
