@@ -30,6 +30,23 @@ pub enum Law {
 
 impl Law {
     pub const ALL: [Law; 2] = [Law::Adrc, Law::Pid];
+    /// Whether it integrates the tracking error (the PID's integral action; the linear
+    /// loop of the stability analysis then has an integrator state). An exhaustive match,
+    /// so that a new law is asked the question.
+    pub const fn integrates(self) -> bool {
+        match self {
+            Law::Adrc => false,
+            Law::Pid => true,
+        }
+    }
+    /// Whether it cancels the observer's disturbance estimate `ρ̂0` (the GPI observer's
+    /// third state).
+    pub const fn cancels_disturbance(self) -> bool {
+        match self {
+            Law::Adrc => true,
+            Law::Pid => false,
+        }
+    }
     /// The study keys of its gains (the other laws' gains do not act on it).
     pub fn gain_keys(self) -> &'static [&'static str] {
         match self {

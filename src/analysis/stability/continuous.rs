@@ -52,8 +52,8 @@ impl ContinuousLoop {
         }
     }
 
-    fn pid(&self) -> bool {
-        self.kind.is_pid()
+    fn law(&self) -> crate::model::controller::Law {
+        self.kind.def().law
     }
 
     /// `Δ(s)`; its zeros are the characteristic roots.
@@ -75,17 +75,18 @@ impl ContinuousLoop {
         let a1 = (one - eh) / s;
         let a2 = (one - eh * (one + s * th)) / (s * s);
         let (w0, w1) = (w[(0, 0)], w[(1, 0)]);
-        let wr = if self.pid() {
-            c64::new(0.0, 0.0)
-        } else {
+        let wr = if self.law().cancels_disturbance() {
             w[(2, 0)]
+        } else {
+            c64::new(0.0, 0.0)
         };
         let e0 = w0 + w1 * th + a2 + wr * (th * th / 2.0);
         let e1 = w1 + a1 + wr * th;
         let mut d = one + e0 * self.kp + e1 * self.kd;
-        if self.pid() {
+        if self.law().integrates() {
             d += e0 * self.ki / s;
-        } else {
+        }
+        if self.law().cancels_disturbance() {
             d += wr;
         }
         d
@@ -102,7 +103,7 @@ impl ContinuousLoop {
             det = det * s + self.observer.gy[i];
         }
         let mut x = self.delta(s) * det * s * s;
-        if self.pid() {
+        if self.law().integrates() {
             x *= s;
         }
         x

@@ -71,8 +71,8 @@ impl LoopSpec {
         }
     }
 
-    fn pid(&self) -> bool {
-        self.kind.is_pid()
+    fn law(&self) -> crate::model::controller::Law {
+        self.kind.def().law
     }
 
     /// Length `H` of the `v` history in the state: the plant needs `v[k−m−1]` (when the
@@ -84,7 +84,7 @@ impl LoopSpec {
 
     /// State dimension: plant 2, observer 5 or 2, history `H`, integrator 1 (PID).
     pub fn dim(&self) -> usize {
-        2 + self.observer.n + self.history() + usize::from(self.pid())
+        2 + self.observer.n + self.history() + usize::from(self.law().integrates())
     }
 
     /// The closed-loop transition matrix Φ, row-major.
@@ -135,7 +135,11 @@ impl LoopSpec {
         let y0 = &znew[0];
         let y1 = &znew[1];
         let zero = vec![0.0; n];
-        let rho = if self.pid() { &zero } else { &znew[2] };
+        let rho = if self.law().cancels_disturbance() {
+            &znew[2]
+        } else {
+            &zero
+        };
         let mut s1 = rho.iter().map(|x| x * d).collect::<Vec<_>>();
         let mut sw = rho.iter().map(|x| x * d * d * 0.5).collect::<Vec<_>>();
         for j in 0..self.d {
@@ -151,13 +155,14 @@ impl LoopSpec {
         let mut v = vec![0.0; n];
         axpy(&mut v, -self.kp, &ep0);
         axpy(&mut v, -self.kd, &ep1);
-        if self.pid() {
+        if self.law().integrates() {
             // I[k+1] = I[k] + Ts ε_p,0 ; v −= ki I[k+1].
             let mut integ = unit(ii);
             axpy(&mut integ, ts, &ep0);
             axpy(&mut v, -self.ki, &integ);
             phi[ii] = integ;
-        } else {
+        }
+        if self.law().cancels_disturbance() {
             axpy(&mut v, -1.0, rho);
         }
         for (i, row) in znew.into_iter().enumerate() {
