@@ -1,5 +1,5 @@
 // One instance of the model per invocation, in float32, over a range of samples: plant
-// (both transmissions), delay line, RK4, the three controllers, and the metrics.
+// (both transmissions), delay line, RK4, every controller's law, and the metrics.
 //
 // Compiled as engine::layout::shader_source() makes it: WORKGROUP_SIZE, TRACE_COLS, the
 // binding numbers B_* and the laws LAW_* are WGSL consts defined there from the host's, and

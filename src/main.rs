@@ -108,7 +108,7 @@ fn real_main(cli: Cli) -> Result<()> {
                 bail!("the GPU engine differs from the CPU engine beyond the tolerances above");
             }
         }
-        Cmd::Validate(a) => say_raw!("{}", study::validate::load(&a.study, &a.sets)?.describe()),
+        Cmd::Validate(a) => say_raw!("{}", a.load()?.describe()),
         Cmd::Sim(a) => say_raw!("{}", run::sim::command(&a)?),
         Cmd::Bench(a) => run::bench::command(&a)?,
         Cmd::Stability(a) => say_raw!("{}", run::stability::command(&a)?),

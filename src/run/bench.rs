@@ -131,12 +131,14 @@ pub fn bench_search(
         for (ci, cmd) in ["search", "rare"].into_iter().enumerate() {
             let args = super::cli::SearchArgs {
                 common: super::cli::Integrate {
-                    study: study.clone(),
+                    file: super::cli::StudyFile {
+                        study: study.clone(),
+                        sets: Vec::new(),
+                    },
                     out: Some(dir.join(format!("{cmd}-{bi}"))),
                     backend,
                     adapter: adapter.map(String::from),
                     threads: 0,
-                    sets: Vec::new(),
                     force: true,
                     resume: false,
                 },

@@ -40,7 +40,7 @@ pub enum Cmd {
     /// Merge shard folders into one results folder (identical to an unsharded run).
     Merge(MergeArgs),
     /// Parse, validate and expand a study; print its size.
-    Validate(ValidateArgs),
+    Validate(StudyFile),
     /// Simulate one instance and print its metrics as JSON.
     Sim(SimArgs),
     /// Benchmark the CPU engine on the default backlash circle scenario (adrc_predictor).
@@ -77,22 +77,28 @@ pub struct MergeArgs {
     pub force: bool,
 }
 
-/// The arguments of `mc-study validate`.
+/// The study file and its `--set` overrides: the arguments of `mc-study validate`, and
+/// the first of every command that reads a study.
 #[derive(Clone, Debug, clap::Args)]
-pub struct ValidateArgs {
+pub struct StudyFile {
     #[arg(help = STUDY)]
     pub study: PathBuf,
     #[arg(long = "set", value_name = "KEY=VALUE", help = SET)]
     pub sets: Vec<String>,
 }
 
+impl StudyFile {
+    /// The study, read, overridden and validated.
+    pub fn load(&self) -> Result<crate::study::Study, crate::study::StudyError> {
+        crate::study::validate::load(&self.study, &self.sets)
+    }
+}
+
 /// The arguments of `mc-study sim`.
 #[derive(Clone, Debug, clap::Args)]
 pub struct SimArgs {
-    #[arg(help = STUDY)]
-    pub study: PathBuf,
-    #[arg(long = "set", value_name = "KEY=VALUE", help = SET)]
-    pub sets: Vec<String>,
+    #[command(flatten)]
+    pub file: StudyFile,
     /// Controller (default: the study's first).
     #[arg(long)]
     pub controller: Option<String>,
@@ -145,13 +151,11 @@ pub struct BenchArgs {
 /// The arguments of `mc-study stability`.
 #[derive(Clone, Debug, clap::Args)]
 pub struct StabilityArgs {
-    #[arg(help = STUDY)]
-    pub study: PathBuf,
+    #[command(flatten)]
+    pub file: StudyFile,
     /// Output folder (default: results/<study name>.stability).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    #[arg(long = "set", value_name = "KEY=VALUE", help = SET)]
-    pub sets: Vec<String>,
     /// Largest true delay the delay-margin scan looks at [s].
     #[arg(long, default_value_t = 0.2)]
     pub max_delay: f64,
@@ -170,10 +174,8 @@ pub struct ReportArgs {
 /// The arguments of `mc-study verify`.
 #[derive(Clone, Debug, clap::Args)]
 pub struct VerifyArgs {
-    #[arg(help = STUDY)]
-    pub study: PathBuf,
-    #[arg(long = "set", value_name = "KEY=VALUE", help = SET)]
-    pub sets: Vec<String>,
+    #[command(flatten)]
+    pub file: StudyFile,
     /// Random instances per cell (overrides study.samples).
     #[arg(long)]
     pub samples: Option<u64>,
@@ -186,7 +188,7 @@ impl Cmd {
     /// error [`check_path`] gives.
     pub fn paths(&self) -> Vec<(&'static str, &std::path::Path)> {
         fn study(c: &Integrate) -> Vec<(&'static str, &std::path::Path)> {
-            let mut v = vec![("study file", c.study.as_path())];
+            let mut v = vec![("study file", c.file.study.as_path())];
             v.extend(c.out.as_deref().map(|o| ("--out", o)));
             v
         }
@@ -204,18 +206,18 @@ impl Cmd {
             }
             Cmd::Report(a) => vec![("results folder", a.dir.as_path())],
             Cmd::Sim(a) => {
-                let mut v = vec![("study file", a.study.as_path())];
+                let mut v = vec![("study file", a.file.study.as_path())];
                 v.extend(a.trace.as_deref().map(|t| ("--trace", t)));
                 v
             }
             Cmd::Stability(a) => {
-                let mut v = vec![("study file", a.study.as_path())];
+                let mut v = vec![("study file", a.file.study.as_path())];
                 v.extend(a.out.as_deref().map(|o| ("--out", o)));
                 v
             }
-            Cmd::Validate(_) | Cmd::Verify(_) | Cmd::Bench(_) | Cmd::Keys | Cmd::Shader => {
-                Vec::new()
-            }
+            Cmd::Validate(a) => vec![("study file", a.study.as_path())],
+            Cmd::Verify(a) => vec![("study file", a.file.study.as_path())],
+            Cmd::Bench(_) | Cmd::Keys | Cmd::Shader => Vec::new(),
         }
     }
 }
@@ -242,8 +244,8 @@ pub fn check_path(what: &str, p: &std::path::Path) -> anyhow::Result<()> {
 /// declared once.
 #[derive(Clone, Debug, clap::Args)]
 pub struct Integrate {
-    #[arg(help = STUDY)]
-    pub study: PathBuf,
+    #[command(flatten)]
+    pub file: StudyFile,
     /// Output folder (default: results/<study name>; results/<study name>.search or .rare
     /// for those commands).
     #[arg(long)]
@@ -256,8 +258,6 @@ pub struct Integrate {
     /// Worker threads of the CPU engine (default: all cores).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
-    #[arg(long = "set", value_name = "KEY=VALUE", help = SET)]
-    pub sets: Vec<String>,
     /// Replace an existing output folder.
     #[arg(long)]
     pub force: bool,

@@ -10,7 +10,7 @@ use super::{Backend, Engine};
 use crate::engine::gpu;
 use crate::report::text::{shell_path, shell_word};
 use crate::results::rows::Format;
-use crate::study::{self, Study};
+use crate::study::Study;
 
 /// A run, planned.
 pub struct Plan {
@@ -28,7 +28,7 @@ pub struct Plan {
 
 /// Plans `args`; `env` reads the environment (the cluster's shard variables).
 pub fn plan(args: &RunArgs, env: &dyn Fn(&str) -> Option<String>) -> Result<Plan> {
-    let s = study::validate::load(&args.common.study, &args.common.sets)?;
+    let s = args.common.file.load()?;
     let shard = args
         .shard
         .as_deref()
@@ -275,8 +275,11 @@ pub fn open_engine(
 /// The command that resumes an interrupted run of `args` (without `--chunk`: the
 /// checkpoint records it).
 pub fn resume_command(args: &RunArgs) -> String {
-    let mut again = format!("mc-study run {} --resume", shell_path(&args.common.study));
-    again.push_str(&set_flags(&args.common.sets));
+    let mut again = format!(
+        "mc-study run {} --resume",
+        shell_path(&args.common.file.study)
+    );
+    again.push_str(&set_flags(&args.common.file.sets));
     if let Some(o) = args.common.out.as_ref() {
         again.push_str(&format!(" --out {}", shell_path(o)));
     }

@@ -294,8 +294,8 @@ pub fn replay_command(
     p: Problem,
     values: &[f64],
 ) -> String {
-    let mut c = format!("mc-study sim {}", shell_path(&args.common.study));
-    c.push_str(&super::plan::set_flags(&args.common.sets));
+    let mut c = format!("mc-study sim {}", shell_path(&args.common.file.study));
+    c.push_str(&super::plan::set_flags(&args.common.file.sets));
     // The engine that found it: the GPU engine's float32 runs differ from the CPU's (and
     // the adapter asked for, where one was: the default choice is the same each time).
     if let Engine::Gpu(_) = engine {
@@ -319,9 +319,9 @@ fn resume_command(cmd: Command, args: &SearchArgs) -> String {
     let mut c = format!(
         "mc-study {} {} --resume",
         cmd.name(),
-        shell_path(&args.common.study)
+        shell_path(&args.common.file.study)
     );
-    c.push_str(&super::plan::set_flags(&args.common.sets));
+    c.push_str(&super::plan::set_flags(&args.common.file.sets));
     if let Some(o) = &args.common.out {
         c.push_str(&format!(" --out {}", shell_path(o)));
     }
@@ -346,11 +346,11 @@ struct Setup {
 }
 
 fn setup(cmd: Command, args: &SearchArgs) -> Result<Setup> {
-    let study = crate::study::validate::load(&args.common.study, &args.common.sets)?;
+    let study = args.common.file.load()?;
     if study.random.is_empty() {
         bail!(
             "{}: `mc-study {}` explores the uncertainty set of the [random] keys, and this study draws none: add a [random] table",
-            args.common.study.display(),
+            args.common.file.study.display(),
             cmd.name()
         );
     }
@@ -639,7 +639,7 @@ pub fn search(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
     let pop = config.population;
     let runs_per_round = 2 * pop * problems.len();
     check_round_memory(
-        &args.common.study,
+        &args.common.file.study,
         "search.population",
         pop as u64,
         runs_per_round as u64,
@@ -893,7 +893,7 @@ pub fn rare(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
     let problems = Problem::all(s);
     let k = s.random.len();
     check_round_memory(
-        &args.common.study,
+        &args.common.file.study,
         "rare.runs",
         set.runs,
         set.runs.saturating_mul(problems.len() as u64),

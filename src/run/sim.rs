@@ -249,9 +249,9 @@ pub fn write_trace(path: &Path, rows: &[TraceRow]) -> Result<()> {
 
 /// `mc-study sim`: the run, its trace written where asked; returns the metrics as JSON.
 pub fn command(a: &SimArgs) -> Result<String> {
-    let s = crate::study::validate::load(&a.study, &a.sets)?;
+    let s = a.file.load()?;
     if let Some(t) = &a.trace {
-        check_trace_path(&a.study, t)?;
+        check_trace_path(&a.file.study, t)?;
     }
     let spec = spec(&s, a.controller.as_deref(), a.instance, &a.at)?;
     let kind = spec.controller.kind;

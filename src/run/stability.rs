@@ -32,7 +32,7 @@ pub fn stability(s: &Study, out: &Path, force: bool, max_delay: f64) -> Result<(
 
 /// `mc-study stability`: the analysis written to its folder; returns the line to print.
 pub fn command(a: &super::cli::StabilityArgs) -> Result<String> {
-    let s = crate::study::validate::load(&a.study, &a.sets)?;
+    let s = a.file.load()?;
     let out = a.out.clone().unwrap_or_else(|| default_out(&s));
     let (md, secs) = stability(&s, &out, a.force, a.max_delay)?;
     Ok(format!(

@@ -58,11 +58,11 @@ pub fn verify(s: &Study, adapter: Option<&str>) -> Result<Verified> {
 
 /// `mc-study verify`: the comparison's report and timing, and whether the engines agree.
 pub fn command(a: &super::cli::VerifyArgs) -> Result<(String, bool)> {
-    let mut sets = a.sets.clone();
+    let mut file = a.file.clone();
     if let Some(n) = a.samples {
-        sets.push(format!("study.samples={n}"));
+        file.sets.push(format!("study.samples={n}"));
     }
-    let s = crate::study::validate::load(&a.study, &sets)?;
+    let s = file.load()?;
     let v = verify(&s, a.adapter.as_deref())?;
     let text = format!("{}GPU {:.2} s, CPU {:.2} s\n", v.report, v.gpu_s, v.cpu_s);
     Ok((text, v.report.pass))

@@ -484,19 +484,21 @@ fn a_run_checkpoint_is_resumed_only_on_its_own_engine() {
 /// Interrupts `search` or `rare` (library call) once its first state is saved, leaving
 /// `<out>.partial`; and runs it whole to `<whole>`.
 fn interrupted(cmd: &str, study: &Path, out: &Path, whole: &Path) {
-    use mc_study::run::cli::{Integrate, SearchArgs};
+    use mc_study::run::cli::{Integrate, SearchArgs, StudyFile};
     use mc_study::run::search::{self as c, Finished};
     use std::sync::atomic::{AtomicBool, Ordering};
     let f: fn(&SearchArgs, &AtomicBool) -> anyhow::Result<Finished> =
         if cmd == "search" { c::search } else { c::rare };
     let args = |o: &Path| SearchArgs {
         common: Integrate {
-            study: study.to_path_buf(),
+            file: StudyFile {
+                study: study.to_path_buf(),
+                sets: Vec::new(),
+            },
             out: Some(o.to_path_buf()),
             backend: mc_study::run::Backend::Cpu,
             adapter: None,
             threads: 1,
-            sets: Vec::new(),
             force: false,
             resume: false,
         },

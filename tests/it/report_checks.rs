@@ -45,7 +45,7 @@ fn report_is_rebuilt_identically_from_the_saved_tables() {
     assert!(o.status.success(), "{}", stderr(&o));
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     let charts = files(&out.join("charts"));
-    // 3 controllers × (4 statistics + ρ) heatmaps, ub and ee_ub ECDF and histogram, each
+    // The study's 3 controllers × (4 statistics + ρ) heatmaps, ub and ee_ub ECDF and histogram, each
     // controller's worst run; PNG + SVG.
     assert_eq!(
         charts.len(),

@@ -6,7 +6,7 @@ use std::path::Path;
 use std::sync::atomic::AtomicBool;
 
 use mc_study::run::Backend;
-use mc_study::run::cli::{Integrate, RunArgs};
+use mc_study::run::cli::{Integrate, RunArgs, StudyFile};
 use mc_study::run::execute::{Outcome, execute};
 use mc_study::run::plan::{default_chunk, parse_shard, resume_command};
 
@@ -141,12 +141,14 @@ fn peak_memory_does_not_grow_with_the_runs() {
 fn args(study: &Path, out: &Path) -> RunArgs {
     RunArgs {
         common: Integrate {
-            study: study.to_path_buf(),
+            file: StudyFile {
+                study: study.to_path_buf(),
+                sets: vec!["study.samples=6".into()],
+            },
             out: Some(out.to_path_buf()),
             backend: Backend::Cpu,
             adapter: None,
             threads: 2,
-            sets: vec!["study.samples=6".into()],
             force: false,
             resume: false,
         },

@@ -325,7 +325,7 @@ fn search_beats_plain_sampling_with_a_tenth_of_the_runs_and_replays_exactly() {
 /// refused.
 #[test]
 fn search_and_rare_resume_to_identical_results() {
-    use mc_study::run::cli::{Integrate, SearchArgs};
+    use mc_study::run::cli::{Integrate, SearchArgs, StudyFile};
     use mc_study::run::search::{self as cmd, Finished};
     use std::sync::atomic::{AtomicBool, Ordering};
     let dir = tempfile::tempdir().unwrap();
@@ -342,16 +342,18 @@ fn search_and_rare_resume_to_identical_results() {
     for (name, f, files) in cases {
         let args = |out: &str, resume: bool| SearchArgs {
             common: Integrate {
-                study: study.clone(),
+                file: StudyFile {
+                    study: study.clone(),
+                    sets: vec![
+                        "search.generations=5".into(),
+                        "rare.runs=100".into(),
+                        "rare.max_levels=2".into(),
+                    ],
+                },
                 out: Some(dir.path().join(format!("{name}-{out}"))),
                 backend: mc_study::run::Backend::Cpu,
                 adapter: None,
                 threads: 0,
-                sets: vec![
-                    "search.generations=5".into(),
-                    "rare.runs=100".into(),
-                    "rare.max_levels=2".into(),
-                ],
                 force: false,
                 resume,
             },
@@ -378,7 +380,7 @@ fn search_and_rare_resume_to_identical_results() {
         });
         assert!(!dir.path().join(format!("{name}-cut")).exists());
         let mut changed = args("cut", true);
-        changed.common.sets.push("study.seed=12".into());
+        changed.common.file.sets.push("study.seed=12".into());
         let e = f(&changed, &AtomicBool::new(false)).err().unwrap();
         assert!(e.to_string().contains("the study differs"), "{e}");
         f(&args("cut", true), &AtomicBool::new(false)).unwrap();
