@@ -187,14 +187,21 @@ impl Cmd {
     /// The file and folder names the command was given, each with what it is for the
     /// error [`check_path`] gives.
     pub fn paths(&self) -> Vec<(&'static str, &std::path::Path)> {
-        fn study(c: &Integrate) -> Vec<(&'static str, &std::path::Path)> {
-            let mut v = vec![("study file", c.file.study.as_path())];
-            v.extend(c.out.as_deref().map(|o| ("--out", o)));
+        // The study file, and the one other path the command may have been given.
+        fn study<'a>(
+            file: &'a StudyFile,
+            flag: &'static str,
+            other: Option<&'a std::path::Path>,
+        ) -> Vec<(&'static str, &'a std::path::Path)> {
+            let mut v = vec![("study file", file.study.as_path())];
+            v.extend(other.map(|o| (flag, o)));
             v
         }
         match self {
-            Cmd::Run(a) => study(&a.common),
-            Cmd::Search(a) | Cmd::Rare(a) => study(&a.common),
+            Cmd::Run(a) => study(&a.common.file, "--out", a.common.out.as_deref()),
+            Cmd::Search(a) | Cmd::Rare(a) => {
+                study(&a.common.file, "--out", a.common.out.as_deref())
+            }
             Cmd::Merge(a) => {
                 let mut v: Vec<_> = a
                     .dirs
@@ -205,18 +212,10 @@ impl Cmd {
                 v
             }
             Cmd::Report(a) => vec![("results folder", a.dir.as_path())],
-            Cmd::Sim(a) => {
-                let mut v = vec![("study file", a.file.study.as_path())];
-                v.extend(a.trace.as_deref().map(|t| ("--trace", t)));
-                v
-            }
-            Cmd::Stability(a) => {
-                let mut v = vec![("study file", a.file.study.as_path())];
-                v.extend(a.out.as_deref().map(|o| ("--out", o)));
-                v
-            }
-            Cmd::Validate(a) => vec![("study file", a.study.as_path())],
-            Cmd::Verify(a) => vec![("study file", a.file.study.as_path())],
+            Cmd::Sim(a) => study(&a.file, "--trace", a.trace.as_deref()),
+            Cmd::Stability(a) => study(&a.file, "--out", a.out.as_deref()),
+            Cmd::Validate(a) => study(a, "", None),
+            Cmd::Verify(a) => study(&a.file, "", None),
             Cmd::Bench(_) | Cmd::Keys | Cmd::Shader => Vec::new(),
         }
     }

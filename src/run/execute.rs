@@ -68,7 +68,7 @@ fn run_plan(args: &RunArgs, p: Plan, stop: &AtomicBool) -> Result<Outcome> {
         .sum();
     let left = p.instances.len - saved_instances;
     if args.common.resume {
-        check_saved(&p, &partial, &chunks, &saved)?;
+        check_saved(&p, &partial, &chunks, &saved, saved_instances)?;
     }
     let started = now_unix_s();
     let progress = Progress::new(
@@ -146,23 +146,19 @@ fn announce(p: &Plan) {
     }
 }
 
-/// `--resume`: every saved chunk is read and checked now, before the rest is integrated,
-/// so an edited chunk or chunk size is found before hours of work, not after.
+/// `--resume`: every saved chunk (those `saved` marks, `saved_instances` in all) is read
+/// and checked now, before the rest is integrated, so an edited chunk or chunk size is
+/// found before hours of work, not after.
 fn check_saved(
     p: &Plan,
     partial: &Partial,
     chunks: &[crate::study::jobs::Instances],
     saved: &[bool],
+    saved_instances: u64,
 ) -> Result<()> {
     use crate::analysis::stream::RunSource;
     let s = &p.study;
     let nc = s.controllers.len() as u64;
-    let saved_instances: u64 = chunks
-        .iter()
-        .zip(saved)
-        .filter(|(_, d)| **d)
-        .map(|(inst, _)| inst.len)
-        .sum();
     partial.check_sums(saved)?;
     partial
         .saved_runs(s, chunks)

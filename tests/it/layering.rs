@@ -10,21 +10,10 @@ const ORDER: [&str; 8] = [
     "rng", "model", "study", "engine", "analysis", "results", "report", "run",
 ];
 
-fn rs_files(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
-    for e in std::fs::read_dir(dir).unwrap() {
-        let p = e.unwrap().path();
-        if p.is_dir() {
-            rs_files(&p, out);
-        } else if p.extension().is_some_and(|x| x == "rs") {
-            out.push(p);
-        }
-    }
-}
-
 /// Edges `(from, to, file)` between top-level modules, from every `crate::to` path.
 fn edges(src: &Path) -> BTreeSet<(String, String, String)> {
     let mut files = Vec::new();
-    rs_files(src, &mut files);
+    crate::import_graph::rs_files(src, &mut files);
     let mut out = BTreeSet::new();
     for f in files {
         let rel = f.strip_prefix(src).unwrap();

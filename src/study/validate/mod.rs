@@ -96,7 +96,7 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
         backlash: k.backlash,
         double_integrator: k.double_integrator,
         constant_input_gain: k.constant_gain,
-        nominal: k.p.clone(),
+        nominal: std::mem::take(&mut k.p),
         sweep,
         random,
         resolved: String::new(),
