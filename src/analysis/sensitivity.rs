@@ -6,7 +6,18 @@
 //! For `k` inputs, matrices `A` and `B` of `N` rows each are the dimensions `0..k` and
 //! `k..2k` of one Owen-scrambled Sobol' sequence; `A_B^i` is `A` with column `i` from `B`.
 //! With `f_A`, `f_B`, `f_ABi` the outputs and `V` the variance of `f_A ∪ f_B`:
-//! `S_i = mean(f_B (f_ABi − f_A)) / V` and `ST_i = mean((f_A − f_ABi)²) / (2 V)`.
+//! `S_i = mean((f_B − f̄) (f_ABi − f_A)) / V` and `ST_i = mean((f_A − f_ABi)²) / (2 V)`.
+//! These are SALib's conventions (`SALib.analyze.sobol.analyze`, which centres every
+//! output on the mean `f̄` of all `(k + 2) N` outputs of the design and divides by the
+//! variance of `f_A ∪ f_B` with `ddof = 0`): centring makes the first-order estimator
+//! shift-invariant (uncentred, adding a constant to the output changes it), and
+//! `scripts/salib_check.py` checks every index of the shipped study against SALib itself.
+//!
+//! [`BOUNDED`]: a second view, what drives the bound among the runs that do not diverge.
+//! Those runs are no longer a Saltelli design (which rows survive depends on the inputs),
+//! so their indices come from a given-data estimator: the correlation ratio of ub's rank on
+//! each key over the surviving rows of `A` and `B` (independent points of the input law),
+//! see [`correlation_ratio`] and [`ranks`].
 
 use statrs::distribution::{ContinuousCDF, StudentsT};
 
@@ -58,19 +69,23 @@ pub struct Indices {
     pub total: Vec<f64>,
 }
 
-/// The estimators on one design's outputs (`fab[i]` the outputs at `A_B^i`).
+/// The estimators on one design's outputs (`fab[i]` the outputs at `A_B^i`), with SALib's
+/// conventions: centred on the mean of every output, the variance of `f_A ∪ f_B` with
+/// `ddof = 0`.
 pub fn indices(fa: &[f64], fb: &[f64], fab: &[Vec<f64>]) -> Indices {
     let n = fa.len() as f64;
+    let every = fa.iter().chain(fb).chain(fab.iter().flatten());
+    let centre = every.clone().sum::<f64>() / every.count() as f64;
     let all: Vec<f64> = fa.iter().chain(fb).copied().collect();
     let mean = all.iter().sum::<f64>() / all.len() as f64;
-    let var = all.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (all.len() as f64 - 1.0);
+    let var = all.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / all.len() as f64;
     let first = fab
         .iter()
         .map(|f| {
             fb.iter()
                 .zip(f)
                 .zip(fa)
-                .map(|((b, ab), a)| b * (ab - a))
+                .map(|((b, ab), a)| (b - centre) * (ab - a))
                 .sum::<f64>()
                 / n
                 / var
@@ -88,6 +103,68 @@ pub fn indices(fa: &[f64], fb: &[f64], fab: &[Vec<f64>]) -> Indices {
         })
         .collect();
     Indices { first, total }
+}
+
+/// Bins of the correlation ratio for `n` points: `⌊√n / 2⌋`, from 2 to 64 (7 for the 240
+/// or so bounded rows of a replicate of the shipped study, 34 points a bin).
+pub fn ratio_bins(n: usize) -> usize {
+    (((n as f64).sqrt() / 2.0) as usize).clamp(2, 64)
+}
+
+/// The given-data first-order index of `y` on `x` (paired points): the correlation ratio
+/// `η² = Σ_m n_m (ȳ_m − ȳ)² / Σ (y − ȳ)²` over [`ratio_bins`] bins of equal count in the
+/// order of `x` (ties of `x` kept in one bin), adjusted for its bias under no effect,
+/// `1 − (1 − η²)(n − 1)/(n − M)` (so a key without effect scores about 0, either sign).
+/// NaN where `y` does not vary or there are fewer than two points a bin.
+pub fn correlation_ratio(x: &[f64], y: &[f64]) -> f64 {
+    let n = x.len();
+    let bins = ratio_bins(n);
+    if n < 2 * bins {
+        return f64::NAN;
+    }
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by(|&a, &b| x[a].total_cmp(&x[b]));
+    let mean = y.iter().sum::<f64>() / n as f64;
+    let total: f64 = y.iter().map(|v| (v - mean).powi(2)).sum();
+    if !(total > 0.0) {
+        return f64::NAN;
+    }
+    let (mut between, mut start, mut used) = (0.0, 0, 0);
+    for m in 0..bins {
+        let mut end = (n * (m + 1)) / bins;
+        while end < n && end > 0 && x[order[end]] == x[order[end - 1]] {
+            end += 1;
+        }
+        if end <= start {
+            continue;
+        }
+        let ys = &order[start..end];
+        let ym = ys.iter().map(|&i| y[i]).sum::<f64>() / ys.len() as f64;
+        between += ys.len() as f64 * (ym - mean).powi(2);
+        used += 1;
+        start = end;
+    }
+    let eta2 = between / total;
+    1.0 - (1.0 - eta2) * (n as f64 - 1.0) / (n - used) as f64
+}
+
+/// The ranks of `y` (1 for the smallest; ties get their mean rank).
+pub fn ranks(y: &[f64]) -> Vec<f64> {
+    let mut order: Vec<usize> = (0..y.len()).collect();
+    order.sort_by(|&a, &b| y[a].total_cmp(&y[b]));
+    let mut r = vec![0.0; y.len()];
+    let mut i = 0;
+    while i < order.len() {
+        let mut j = i;
+        while j + 1 < order.len() && y[order[j + 1]] == y[order[i]] {
+            j += 1;
+        }
+        for &o in &order[i..=j] {
+            r[o] = (i + j) as f64 / 2.0 + 1.0;
+        }
+        i = j + 1;
+    }
+    r
 }
 
 /// An estimate with its 95 % interval.
@@ -121,6 +198,10 @@ pub use crate::study::saltelli::DEFAULT_REPLICATES;
 /// indicator 1{diverged}, the per-joint ISE and the end-effector bound. No run is dropped
 /// (the design stays balanced): a diverged run's output enters at [`failed_value`].
 pub const OUTPUTS: [&str; 5] = ["ub", "diverged", "ise_1", "ise_2", "ee_ub"];
+
+/// The second view's output: ub among the runs that did not diverge, first-order indices
+/// only ([`correlation_ratio`] on the rows of `A` and `B`; no total index).
+pub const BOUNDED: &str = "ub_bounded";
 
 /// What output `o` of a diverged run enters as: the most that a run that did not diverge
 /// can have, since such a run keeps `‖e(t)‖ ≤ e_fail` throughout. So `ub` enters as
@@ -200,89 +281,168 @@ pub struct Row {
 }
 
 /// The indices of `cell` of a `[sensitivity]` study, per controller of the study (none
-/// for another study): `block` holds the cell's runs, instance-major.
+/// for another study): `block` holds the cell's runs, instance-major. For each controller,
+/// the rows of every output of [`OUTPUTS`], then those of [`BOUNDED`].
 pub fn cell_indices(study: &Study, cell: u64, block: &[Metrics]) -> Vec<Vec<Row>> {
     let nc = study.controllers.len();
     let Some(design) = study.sensitivity else {
         return vec![Vec::new(); nc];
     };
-    let (k, n) = (study.random.len(), design.base as usize);
     let mut per = Vec::with_capacity(nc);
     for (ci, c) in study.controllers.iter().enumerate() {
-        let mut out = Vec::new();
-        {
-            // Every output of every run of the cell, a diverged run's parameters looked up
-            // once for all of them.
-            let runs: Vec<[Option<f64>; OUTPUTS.len()]> = (0..study.samples)
-                .map(|s| match &block[s as usize * nc + ci] {
-                    m if m.diverged => {
-                        let p = study.instance_params(cell * study.samples + s);
-                        OUTPUTS.map(|o| Some(failed_value(o, study, &p)))
-                    }
-                    m => OUTPUTS.map(|o| output(o, m)),
-                })
-                .collect();
-            for (oi, o) in OUTPUTS.into_iter().enumerate() {
-                let values: Vec<Option<f64>> = runs.iter().map(|v| v[oi]).collect();
-                let undefined = values.iter().filter(|v| v.is_none()).count() as u64;
-                let mut reps: Vec<Indices> = Vec::new();
-                if undefined == 0 {
-                    for r in 0..design.replicates {
-                        let col = |matrix: Matrix| -> Vec<f64> {
-                            (0..n as u32)
-                                .map(|row| {
-                                    let role = Role {
-                                        replicate: r,
-                                        matrix,
-                                        row,
-                                    };
-                                    values[design.sample(role, k) as usize].expect("defined")
-                                })
-                                .collect()
-                        };
-                        let (fa, fb) = (col(Matrix::A), col(Matrix::B));
-                        let fab: Vec<Vec<f64>> = (0..k).map(|i| col(Matrix::AB(i))).collect();
-                        let ix = indices(&fa, &fb, &fab);
-                        // A replicate in which the output is constant has nothing to apportion.
-                        if ix.first.iter().chain(&ix.total).all(|x| x.is_finite()) {
-                            reps.push(ix);
-                        }
-                    }
-                }
-                let status = if undefined > 0 {
-                    Status::Undefined(undefined)
-                } else if reps.len() < 2 {
-                    Status::Constant
+        let runs: Vec<&Metrics> = (0..study.samples)
+            .map(|s| &block[s as usize * nc + ci])
+            .collect();
+        // Every output of every run of the cell, a diverged run's parameters looked up
+        // once for all of them.
+        let outputs: Vec<[Option<f64>; OUTPUTS.len()]> = runs
+            .iter()
+            .enumerate()
+            .map(|(s, m)| {
+                if m.diverged {
+                    let p = study.instance_params(cell * study.samples + s as u64);
+                    OUTPUTS.map(|o| Some(failed_value(o, study, &p)))
                 } else {
-                    Status::Ok
-                };
-                let mean = (undefined == 0).then(|| {
-                    values.iter().map(|v| v.expect("defined")).sum::<f64>() / values.len() as f64
-                });
-                for (i, r) in study.random.iter().enumerate() {
-                    let interval = |f: &dyn Fn(&Indices) -> f64| {
-                        (status == Status::Ok)
-                            .then(|| t_interval(&reps.iter().map(f).collect::<Vec<_>>()))
-                    };
-                    out.push(Row {
-                        controller: c.name().to_string(),
-                        cell,
-                        output: o,
-                        key: r.key.clone(),
-                        first: interval(&|x: &Indices| x.first[i]),
-                        total: interval(&|x: &Indices| x.total[i]),
-                        replicates: if status == Status::Ok {
-                            reps.len() as u32
-                        } else {
-                            0
-                        },
-                        status,
-                        mean,
-                    });
+                    OUTPUTS.map(|o| output(o, m))
                 }
+            })
+            .collect();
+        let mut out = Vec::new();
+        let row = |output, status, reps: &[Indices], mean, i: usize, key: &str| {
+            let ok = status == Status::Ok;
+            let interval = |f: &dyn Fn(&Indices) -> f64| {
+                ok.then(|| t_interval(&reps.iter().map(f).collect::<Vec<_>>()))
+            };
+            Row {
+                controller: c.name().to_string(),
+                cell,
+                output,
+                key: key.to_string(),
+                first: interval(&|x: &Indices| x.first[i]),
+                total: (output != BOUNDED)
+                    .then(|| interval(&|x: &Indices| x.total[i]))
+                    .flatten(),
+                replicates: if ok { reps.len() as u32 } else { 0 },
+                status,
+                mean,
             }
+        };
+        for (oi, o) in OUTPUTS.into_iter().enumerate() {
+            let values: Vec<Option<f64>> = outputs.iter().map(|v| v[oi]).collect();
+            let (status, reps, mean) = saltelli_replicates(study, design, &values);
+            for (i, r) in study.random.iter().enumerate() {
+                out.push(row(o, status, &reps, mean, i, &r.key));
+            }
+        }
+        let (status, reps, mean) = bounded_replicates(study, design, &runs);
+        for (i, r) in study.random.iter().enumerate() {
+            out.push(row(BOUNDED, status, &reps, mean, i, &r.key));
         }
         per.push(out);
     }
     per
+}
+
+/// What an output's replicates came to: its status, the indices of each replicate in
+/// which it varies, and its mean over the runs (`None` where missing for some).
+type Replicates = (Status, Vec<Indices>, Option<f64>);
+
+fn status_of(undefined: u64, reps: usize) -> Status {
+    if undefined > 0 {
+        Status::Undefined(undefined)
+    } else if reps < 2 {
+        Status::Constant
+    } else {
+        Status::Ok
+    }
+}
+
+/// The Saltelli and Jansen estimators of every replicate of one output (`values[s]` of
+/// the cell's sample `s`).
+fn saltelli_replicates(
+    study: &Study,
+    design: crate::study::saltelli::Saltelli,
+    values: &[Option<f64>],
+) -> Replicates {
+    let (k, n) = (study.random.len(), design.base);
+    let undefined = values.iter().filter(|v| v.is_none()).count() as u64;
+    let mut reps: Vec<Indices> = Vec::new();
+    if undefined == 0 {
+        for r in 0..design.replicates {
+            let col = |matrix: Matrix| -> Vec<f64> {
+                (0..n)
+                    .map(|row| {
+                        let role = Role {
+                            replicate: r,
+                            matrix,
+                            row,
+                        };
+                        values[design.sample(role, k) as usize].expect("defined")
+                    })
+                    .collect()
+            };
+            let (fa, fb) = (col(Matrix::A), col(Matrix::B));
+            let fab: Vec<Vec<f64>> = (0..k).map(|i| col(Matrix::AB(i))).collect();
+            let ix = indices(&fa, &fb, &fab);
+            // A replicate in which the output is constant has nothing to apportion.
+            if ix.first.iter().chain(&ix.total).all(|x| x.is_finite()) {
+                reps.push(ix);
+            }
+        }
+    }
+    let mean = (undefined == 0)
+        .then(|| values.iter().map(|v| v.expect("defined")).sum::<f64>() / values.len() as f64);
+    (status_of(undefined, reps.len()), reps, mean)
+}
+
+/// [`BOUNDED`]'s indices of every replicate: the correlation ratio of the rank of ub on
+/// each key over the rows of `A` and `B` whose run did not diverge (`total` left empty).
+/// On ranks, because the bounded runs' ub is heavy-tailed: in the shipped study the tenth
+/// of them nearest instability hold 91 % of its variance, so on values the index would say
+/// what brings a run near instability, not what sets the bound of a typical run.
+fn bounded_replicates(
+    study: &Study,
+    design: crate::study::saltelli::Saltelli,
+    runs: &[&Metrics],
+) -> Replicates {
+    let (k, n) = (study.random.len(), design.base);
+    let bounded = runs.iter().filter(|m| !m.diverged);
+    let undefined = bounded.clone().filter(|m| m.ub.is_none()).count() as u64;
+    let mut reps: Vec<Indices> = Vec::new();
+    if undefined == 0 {
+        for r in 0..design.replicates {
+            let (mut xs, mut ys) = (Vec::new(), Vec::new());
+            for matrix in [Matrix::A, Matrix::B] {
+                for row in 0..n {
+                    let role = Role {
+                        replicate: r,
+                        matrix,
+                        row,
+                    };
+                    let s = design.sample(role, k);
+                    if let Some(u) = runs[s as usize].ub.filter(|_| !runs[s as usize].diverged) {
+                        xs.push(study.draws(s));
+                        ys.push(u);
+                    }
+                }
+            }
+            let ys = ranks(&ys);
+            let first: Vec<f64> = (0..k)
+                .map(|i| {
+                    let x: Vec<f64> = xs.iter().map(|d| d[i]).collect();
+                    correlation_ratio(&x, &ys)
+                })
+                .collect();
+            if first.iter().all(|x| x.is_finite()) {
+                reps.push(Indices {
+                    total: vec![f64::NAN; k],
+                    first,
+                });
+            }
+        }
+    }
+    let count = bounded.clone().count();
+    let mean = (undefined == 0 && count > 0)
+        .then(|| bounded.filter_map(|m| m.ub).sum::<f64>() / count as f64);
+    (status_of(undefined, reps.len()), reps, mean)
 }

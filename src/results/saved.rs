@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 use super::error::LoadError;
 use crate::analysis::aggregate::CellSummary;
 use crate::analysis::filtering::{Filter, Split};
-use crate::analysis::sensitivity::{Interval, OUTPUTS, Row, Status};
+use crate::analysis::sensitivity::{BOUNDED, Interval, OUTPUTS, Row, Status};
 use crate::analysis::stats::{MetricSummary, QUANTILES, Quantile};
 use crate::analysis::stream::{Aggregates, Distribution};
 use crate::analysis::worst::WorstRun;
@@ -351,7 +351,7 @@ pub fn read(path: &Path, study: &Study) -> Result<Aggregates, LoadError> {
             .find(|n| *n == x)
             .ok_or_else(|| bad(format!("`{x}` is not {what} (expected one of {list:?})")))
     };
-    let outputs: Vec<&'static str> = OUTPUTS.to_vec();
+    let outputs: Vec<&'static str> = OUTPUTS.iter().copied().chain([BOUNDED]).collect();
     let metrics: Vec<&'static str> = METRICS.iter().map(|d| d.name).collect();
     let mut agg = Aggregates {
         cells: s.cells.into_iter().map(cell).collect(),

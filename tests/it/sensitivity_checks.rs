@@ -135,7 +135,16 @@ fn the_gpu_engine_runs_the_same_design() {
         if a["status"] != "ok" {
             continue;
         }
-        if a["key"] == "plant.alpha" {
+        if a["output"] == "ub_bounded" {
+            // First-order only; the GPU's within the CPU's interval.
+            let (x, lo, hi) = (num(b, "first"), num(a, "first_lo"), num(a, "first_hi"));
+            assert!(
+                x >= lo && x <= hi,
+                "{} ub_bounded {}: GPU S {x} outside the CPU's [{lo}, {hi}]",
+                a["controller"],
+                a["key"]
+            );
+        } else if a["key"] == "plant.alpha" {
             assert_eq!(
                 num(b, "total"),
                 0.0,
@@ -161,8 +170,8 @@ fn inert_keys_get_total_indices_that_contain_zero_and_csv_recomputes_them() {
     let dir = tempfile::tempdir().unwrap();
     let out = run_inert(dir.path(), false, INERT);
     let rows = table(&out.join("sensitivity.csv"));
-    // 2 controllers × 1 cell × 5 outputs × 3 keys.
-    assert_eq!(rows.len(), 30);
+    // 2 controllers × 1 cell × (5 outputs and ub among bounded runs) × 3 keys.
+    assert_eq!(rows.len(), 36);
     let find = |c: &str, o: &str, k: &str| {
         rows.iter()
             .find(|r| r["controller"] == c && r["output"] == o && r["key"] == k)
@@ -190,6 +199,26 @@ fn inert_keys_get_total_indices_that_contain_zero_and_csv_recomputes_them() {
             );
         }
     }
+    // Among bounded runs (all of them here), the gap that cannot act explains no rank of
+    // ub, the actuator gain does; the view has no total index.
+    for c in ["adrc_predictor", "pid_predictor"] {
+        let (alpha, ka) = (
+            find(c, "ub_bounded", "plant.alpha"),
+            find(c, "ub_bounded", "plant.ka"),
+        );
+        assert_eq!(alpha["status"], "ok");
+        assert!(
+            num(alpha, "first").abs() < 0.1,
+            "{c}: alpha's S {}",
+            alpha["first"]
+        );
+        assert!(
+            num(ka, "first_lo") > 0.1,
+            "{c}: ka's S lo {}",
+            ka["first_lo"]
+        );
+        assert_eq!(ka["total"], "", "{c}: no total index among bounded runs");
+    }
     let kp = |c: &str| num(find(c, "ub", "controller.pid.kp"), "total_lo");
     assert!(kp("pid_predictor") > 0.0, "the PID gain acts on the PID");
     let r = find("adrc_predictor", "ub", "controller.pid.kp");
@@ -200,7 +229,8 @@ fn inert_keys_get_total_indices_that_contain_zero_and_csv_recomputes_them() {
     );
 
     // Recomputed from instances.csv's design columns alone: per replicate, Jansen's total
-    // and Saltelli's first-order estimator, then their mean.
+    // and Saltelli's first-order estimator with SALib's conventions (outputs centred on the
+    // mean of all (k + 2) N, the variance of A ∪ B with ddof = 0), then their mean.
     let inst = table(&out.join("instances.csv"));
     for c in ["adrc_predictor", "pid_predictor"] {
         for key in ["plant.ka", "controller.pid.kp"] {
@@ -219,11 +249,25 @@ fn inert_keys_get_total_indices_that_contain_zero_and_csv_recomputes_them() {
                     (0..16).map(|j| f[&(rep, m.to_string(), j)]).collect()
                 };
                 let (a, b, ab) = (col("A"), col("B"), col(&format!("AB:{key}")));
+                let every: Vec<f64> = [
+                    "A",
+                    "B",
+                    "AB:plant.alpha",
+                    "AB:plant.ka",
+                    "AB:controller.pid.kp",
+                ]
+                .iter()
+                .flat_map(|m| col(m))
+                .collect();
+                let centre = every.iter().sum::<f64>() / every.len() as f64;
                 let all: Vec<f64> = a.iter().chain(&b).copied().collect();
                 let mean = all.iter().sum::<f64>() / 32.0;
-                let var = all.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / 31.0;
+                let var = all.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / 32.0;
                 let t: f64 = (0..16).map(|j| (a[j] - ab[j]).powi(2)).sum::<f64>() / 16.0;
-                let first: f64 = (0..16).map(|j| b[j] * (ab[j] - a[j])).sum::<f64>() / 16.0;
+                let first: f64 = (0..16)
+                    .map(|j| (b[j] - centre) * (ab[j] - a[j]))
+                    .sum::<f64>()
+                    / 16.0;
                 st += t / (2.0 * var) / 4.0;
                 s1 += first / var / 4.0;
             }

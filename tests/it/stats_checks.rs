@@ -182,6 +182,95 @@ fn sensitivity_estimators_recover_the_ishigami_indices() {
     assert!(coverage >= 0.85, "coverage {coverage}");
 }
 
+/// The intervals of a near-zero first-order index hold, on a failure indicator like the
+/// shipped study's: f = 1{x1 + x2 + 0.05 x3 > 1.4}, whose S3 is known exactly (about
+/// 5e-4: `E[f | x3] = (0.6 + 0.05 x3)² / 2`). Uncentred (the estimator before SALib's
+/// convention), the intervals over 200 seeds covered it about 3 times in 4; centred they
+/// must cover it at least 90 % of the time.
+#[test]
+fn a_near_zero_first_order_index_gets_intervals_that_cover_it() {
+    use mc_study::analysis::sensitivity::{DEFAULT_REPLICATES, Design, indices, t_interval};
+    let f = |u: &[f64]| f64::from(u8::from(u[0] + u[1] + 0.05 * u[2] > 1.4));
+    // The true index by the midpoint rule (g is a quadratic: exact to rounding).
+    let g = |x: f64| (0.6 + 0.05 * x).powi(2) / 2.0;
+    let m = 100_000;
+    let xs = (0..m).map(|i| (i as f64 + 0.5) / m as f64);
+    let p = xs.clone().map(g).sum::<f64>() / m as f64;
+    let v3 = xs.map(|x| (g(x) - p).powi(2)).sum::<f64>() / m as f64;
+    let s3 = v3 / (p * (1.0 - p));
+    assert!(s3 > 1e-4 && s3 < 1e-3, "S3 = {s3}");
+    let (mut covered, seeds) = (0, 200u32);
+    for seed in 0..seeds {
+        let reps: Vec<f64> = (0..DEFAULT_REPLICATES)
+            .map(|r| {
+                let d = Design::new(128, 3, 7919 * seed + r).unwrap();
+                let fa: Vec<f64> = d.a.iter().map(|x| f(x)).collect();
+                let fb: Vec<f64> = d.b.iter().map(|x| f(x)).collect();
+                let fab: Vec<Vec<f64>> = (0..3)
+                    .map(|i| d.ab(i).iter().map(|x| f(x)).collect())
+                    .collect();
+                indices(&fa, &fb, &fab).first[2]
+            })
+            .collect();
+        let iv = t_interval(&reps);
+        covered += usize::from(iv.lo <= s3 && s3 <= iv.hi);
+    }
+    let coverage = covered as f64 / seeds as f64;
+    eprintln!(
+        "near-zero S3 = {s3:.3e}: intervals cover it in {covered} of {seeds} ({coverage:.3})"
+    );
+    assert!(coverage >= 0.90, "coverage {coverage}");
+}
+
+/// The first-order index's estimator is shift-invariant (SALib centres the outputs): adding
+/// a constant to every output changes no index beyond rounding.
+#[test]
+fn sensitivity_indices_do_not_move_when_the_output_is_shifted() {
+    use mc_study::analysis::sensitivity::{Design, indices};
+    let d = Design::new(256, 3, 11).unwrap();
+    let f = |u: &[f64], c: f64| c + u[0] * u[0] + 0.3 * u[1] * u[2];
+    let at = |c: f64| {
+        let fa: Vec<f64> = d.a.iter().map(|x| f(x, c)).collect();
+        let fb: Vec<f64> = d.b.iter().map(|x| f(x, c)).collect();
+        let fab: Vec<Vec<f64>> = (0..3)
+            .map(|i| d.ab(i).iter().map(|x| f(x, c)).collect())
+            .collect();
+        indices(&fa, &fb, &fab)
+    };
+    let (a, b) = (at(0.0), at(1000.0));
+    for i in 0..3 {
+        assert!((a.first[i] - b.first[i]).abs() < 1e-9, "{a:?} {b:?}");
+        assert!((a.total[i] - b.total[i]).abs() < 1e-9, "{a:?} {b:?}");
+    }
+}
+
+/// The given-data first-order index (the correlation ratio) recovers the Ishigami
+/// function's first-order indices from plain random points, ranks change no order, and a
+/// key without effect scores about 0.
+#[test]
+fn the_correlation_ratio_recovers_first_order_indices_from_given_data() {
+    use mc_study::analysis::sensitivity::{correlation_ratio, ranks};
+    use std::f64::consts::PI;
+    let mut state = 5u64;
+    let n = 8192;
+    let pts: Vec<[f64; 4]> = (0..n)
+        .map(|_| std::array::from_fn(|_| (splitmix(&mut state) >> 11) as f64 / (1u64 << 53) as f64))
+        .collect();
+    let f = |u: &[f64; 4]| {
+        let x: Vec<f64> = u[..3].iter().map(|v| -PI + 2.0 * PI * v).collect();
+        x[0].sin() + 7.0 * x[1].sin().powi(2) + 0.1 * x[2].powi(4) * x[0].sin()
+    };
+    let y: Vec<f64> = pts.iter().map(f).collect();
+    for (i, want) in [0.3139, 0.4424, 0.0, 0.0].into_iter().enumerate() {
+        let x: Vec<f64> = pts.iter().map(|p| p[i]).collect();
+        let got = correlation_ratio(&x, &y);
+        assert!((got - want).abs() < 0.02, "key {i}: {got} for {want}");
+    }
+    assert_eq!(ranks(&[3.0, 1.0, 2.0, 1.0]), vec![4.0, 1.5, 3.0, 1.5]);
+    // No variance: no index.
+    assert!(correlation_ratio(&[0.1; 40], &[1.0; 40]).is_nan());
+}
+
 /// A small deterministic generator (SplitMix64), independent of the tool's own streams.
 fn splitmix(state: &mut u64) -> u64 {
     *state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use super::context::cell_label;
 use crate::analysis::aggregate::CellSummary;
-use crate::analysis::sensitivity::{OUTPUTS, Row, Status};
+use crate::analysis::sensitivity::{BOUNDED, OUTPUTS, Row, Status};
 use crate::report::format::{g, metric, q};
 use crate::report::plots;
 use crate::results::read::Results;
@@ -119,6 +119,7 @@ fn output_label(o: &str) -> &'static str {
         "ise_1" => "ISE of joint 1",
         "ise_2" => "ISE of joint 2",
         "ee_ub" => "the end-effector bound",
+        BOUNDED => "ub among the runs that stay bounded",
         _ => "?",
     }
 }
@@ -160,7 +161,7 @@ pub(super) fn sensitivity_section(
             )
         };
         // The keys that matter for ub and for failure, ranked; those that matter for none.
-        let said: Vec<String> = ["ub", "diverged"]
+        let said: Vec<String> = ["ub", "diverged", BOUNDED]
             .map(|o| what_matters(&of(&mine, o), o))
             .into();
         let none = inert_text(s, &mine);
@@ -183,7 +184,7 @@ fn design_text(s: &Study, res: &Results) -> String {
     let mut out = String::new();
     writeln!(
         out,
-        "A Saltelli design over the {k} drawn keys: matrices A and B of N = {} rows and, for each key, A with that key's column from B, so {} × (k + 2) = {} runs per replicate, in {} independently scrambled replicates ({} runs per controller and cell). The first-order index S_i (Saltelli 2010) is the share of the output's variance that key i causes alone; the total index S_T,i (Jansen 1999) adds its interactions, so S_T,i ≈ 0 means the key can be fixed anywhere in its range without changing the output. Each is the mean over the replicates with a 95 % Student-t interval. No run is left out: a diverged run's output enters as the most a run that did not diverge can have (ub as e_fail = {} rad, the bound it crossed; each ISE as e_fail² T; the end-effector bound as e_fail √((l1 + l2)² + l2²)), so where runs diverge these indices mostly apportion the failures. Every index: [sensitivity.csv](sensitivity.csv); every run's role in the design (replicate, matrix, swapped key, row): the `design_*` columns of {}, enough to recompute them with SALib.\n",
+        "A Saltelli design over the {k} drawn keys: matrices A and B of N = {} rows and, for each key, A with that key's column from B, so {} × (k + 2) = {} runs per replicate, in {} independently scrambled replicates ({} runs per controller and cell). The first-order index S_i (Saltelli 2010) is the share of the output's variance that key i causes alone; the total index S_T,i (Jansen 1999) adds its interactions, so S_T,i ≈ 0 means the key can be fixed anywhere in its range without changing the output. Both follow SALib's conventions (outputs centred on their mean, variance with ddof = 0), so SALib's `sobol.analyze` gives the same numbers on each replicate. Each is the mean over the replicates with a 95 % Student-t interval. No run is left out: a diverged run's output enters as the most a run that did not diverge can have (ub as e_fail = {} rad, the bound it crossed; each ISE as e_fail² T; the end-effector bound as e_fail √((l1 + l2)² + l2²)), so where runs diverge these indices mostly apportion the failures. What drives the bound of the runs that do not fail is the last column, *S ub, bounded runs*: the runs that stay bounded are no longer a Saltelli design, so it is a given-data first-order index, the correlation ratio of ub's rank on each key (the share of the variance of ub's rank among those runs that the key's value explains: on ranks, because the few runs near instability would otherwise hold most of the variance; keys binned into √n / 2 equal-count bins, corrected for its bias so that a key without effect scores about 0) over the bounded rows of A and B, per replicate. Every index: [sensitivity.csv](sensitivity.csv); every run's role in the design (replicate, matrix, swapped key, row): the `design_*` columns of {}, enough to recompute them with SALib.\n",
         d.base,
         d.base,
         d.base as u64 * (k as u64 + 2),
@@ -219,29 +220,51 @@ fn worst_cell(cells: &[CellSummary], controller: &str) -> (u64, bool) {
     )
 }
 
-/// The keys whose total index on output `o` is clearly above 0, the larger first.
+/// The index the report ranks output `o`'s keys by: the total index, or for [`BOUNDED`]
+/// (which has none) the first-order one; and its name.
+fn ranking(
+    o: &str,
+) -> (
+    fn(&Row) -> Option<crate::analysis::sensitivity::Interval>,
+    &'static str,
+) {
+    if o == BOUNDED {
+        (|r| r.first, "S")
+    } else {
+        (|r| r.total, "S_T")
+    }
+}
+
+/// The keys whose total index on output `o` (first-order for [`BOUNDED`]) is clearly above
+/// 0, the larger first.
 fn what_matters(rows: &[&Row], o: &str) -> String {
+    let (ix, name) = ranking(o);
     let mut m: Vec<&Row> = rows
         .iter()
         .copied()
-        .filter(|r| r.total.is_some_and(|t| t.lo > 0.0))
+        .filter(|r| ix(r).is_some_and(|t| t.lo > 0.0))
         .collect();
-    m.sort_by(|a, b| b.total.unwrap().value.total_cmp(&a.total.unwrap().value));
+    m.sort_by(|a, b| ix(b).unwrap().value.total_cmp(&ix(a).unwrap().value));
     let st = rows.first().map(|r| r.status);
     match st {
         Some(Status::Ok) if m.is_empty() => {
             format!(
-                "no key's total index on {} is clearly above 0",
+                "no key's {} on {} is clearly above 0",
+                if o == BOUNDED {
+                    "first-order index"
+                } else {
+                    "total index"
+                },
                 output_label(o)
             )
         }
         Some(Status::Ok) => {
             // Those that explain a tenth of the variance or more, then the others.
             let (big, small): (Vec<&Row>, Vec<&Row>) =
-                m.iter().partition(|r| r.total.unwrap().value >= MATTERS);
+                m.iter().partition(|r| ix(r).unwrap().value >= MATTERS);
             let big = big
                 .iter()
-                .map(|r| format!("`{}` (S_T {})", r.key, index_text(&r.total.unwrap())))
+                .map(|r| format!("`{}` ({name} {})", r.key, index_text(&ix(r).unwrap())))
                 .collect::<Vec<_>>()
                 .join(", ");
             let small = small
@@ -252,14 +275,17 @@ fn what_matters(rows: &[&Row], o: &str) -> String {
             match (big.is_empty(), small.is_empty()) {
                 (false, true) => format!("{} depends on {big}", output_label(o)),
                 (false, false) => format!(
-                    "{} depends mostly on {big}, and slightly (S_T < {MATTERS}, interval above 0) on {small}",
+                    "{} depends mostly on {big}, and slightly ({name} < {MATTERS}, interval above 0) on {small}",
                     output_label(o)
                 ),
                 _ => format!(
-                    "{} depends only slightly (S_T < {MATTERS}, interval above 0) on {small}",
+                    "{} depends only slightly ({name} < {MATTERS}, interval above 0) on {small}",
                     output_label(o)
                 ),
             }
+        }
+        Some(Status::Constant) if o == BOUNDED => {
+            "too few runs stay bounded for indices of their ub".to_string()
         }
         Some(Status::Constant) => format!("{} does not vary", output_label(o)),
         _ => format!("{} has no indices", output_label(o)),
@@ -268,7 +294,10 @@ fn what_matters(rows: &[&Row], o: &str) -> String {
 
 /// "; `k` does not matter for any output", or that every key matters for some.
 fn inert_text(s: &Study, mine: &[&Row]) -> String {
-    let ok: Vec<&&Row> = mine.iter().filter(|r| r.status == Status::Ok).collect();
+    let ok: Vec<&&Row> = mine
+        .iter()
+        .filter(|r| r.status == Status::Ok && r.output != BOUNDED)
+        .collect();
     let inert: Vec<String> = s
         .random
         .iter()
@@ -309,15 +338,21 @@ fn indices_table(s: &Study, mine: &[&Row]) -> String {
     });
     writeln!(
         out,
-        "| key | {} |\n|---|{}",
+        "| key | {} | S ub, bounded runs |\n|---|{}---|",
         OUTPUTS.map(|o| format!("S_T {o}")).join(" | "),
         "---|".repeat(OUTPUTS.len())
     )
     .ok();
     for key in &keys {
+        let bounded = of(mine, BOUNDED)
+            .into_iter()
+            .find(|r| r.key == *key)
+            .and_then(|r| r.first);
         let cols: Vec<String> = OUTPUTS
             .iter()
-            .map(|o| st(o, key).map_or("–".into(), |t| index_text(&t)))
+            .map(|o| st(o, key))
+            .chain([bounded])
+            .map(|t| t.map_or("–".into(), |t| index_text(&t)))
             .collect();
         writeln!(out, "| `{key}` | {} |", cols.join(" | ")).ok();
     }
