@@ -199,8 +199,9 @@ fn a_near_zero_first_order_index_gets_intervals_that_cover_it() {
     let v3 = xs.map(|x| (g(x) - p).powi(2)).sum::<f64>() / m as f64;
     let s3 = v3 / (p * (1.0 - p));
     assert!(s3 > 1e-4 && s3 < 1e-3, "S3 = {s3}");
-    let (mut covered, seeds) = (0, 200u32);
+    let (mut covered, mut uncentred_covered, seeds) = (0, 0, 200u32);
     for seed in 0..seeds {
+        let mut uncentred = Vec::new();
         let reps: Vec<f64> = (0..DEFAULT_REPLICATES)
             .map(|r| {
                 let d = Design::new(128, 3, 7919 * seed + r).unwrap();
@@ -209,15 +210,23 @@ fn a_near_zero_first_order_index_gets_intervals_that_cover_it() {
                 let fab: Vec<Vec<f64>> = (0..3)
                     .map(|i| d.ab(i).iter().map(|x| f(x)).collect())
                     .collect();
+                // The same index without centring, for the record.
+                let ab: Vec<f64> = fa.iter().chain(&fb).copied().collect();
+                let mean = ab.iter().sum::<f64>() / 256.0;
+                let var = ab.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / 256.0;
+                let raw = (0..128).map(|j| fb[j] * (fab[2][j] - fa[j])).sum::<f64>() / 128.0;
+                uncentred.push(raw / var);
                 indices(&fa, &fb, &fab).first[2]
             })
             .collect();
         let iv = t_interval(&reps);
         covered += usize::from(iv.lo <= s3 && s3 <= iv.hi);
+        let iu = t_interval(&uncentred);
+        uncentred_covered += usize::from(iu.lo <= s3 && s3 <= iu.hi);
     }
     let coverage = covered as f64 / seeds as f64;
     eprintln!(
-        "near-zero S3 = {s3:.3e}: intervals cover it in {covered} of {seeds} ({coverage:.3})"
+        "near-zero S3 = {s3:.3e}: intervals cover it in {covered} of {seeds} ({coverage:.3}); uncentred, {uncentred_covered} of {seeds}"
     );
     assert!(coverage >= 0.90, "coverage {coverage}");
 }
