@@ -15,13 +15,30 @@
 //! its covariance learns the correlated, ill-conditioned directions that coupled plant
 //! parameters give (delay against gain, say).
 //!
-//! Generation 0 is a space-filling design over the box rather than a first normal sample:
-//! its `2^k` vertices where they fit in the generation (the worst plant of a box of
-//! parameters often lies on one, as with interval plants in robust control, though nothing
-//! guarantees it for this nonlinear loop), the rest scrambled Sobol' points. The strategy
-//! then starts from the design's worst point with step 0.3. On the model a search that
-//! began at the box's centre walked to the nearest bad corner and stayed there, while the
-//! worst lay at the opposite one.
+//! The generations follow a fixed schedule ([`Cmaes::phase_of`]), each one batch:
+//!
+//! - **Generation 0** is a space-filling design over the box rather than a first normal
+//!   sample: its `2^k` vertices where they fit in the generation (the worst plant of a box
+//!   of parameters often lies on one, as with interval plants in robust control, though
+//!   nothing guarantees it for this nonlinear loop), the rest scrambled Sobol' points.
+//! - **Generation 1** scans each coordinate over its whole range through the design's
+//!   worst point, the others held (the population shared among the coordinates). On the
+//!   model the worst is often on a face or inside the box, not at a vertex: the backlash gap
+//!   makes ub non-monotone (at a vertex's worst, the largest ub lay at a gap of 0.0005 of
+//!   0.003), and a shorter delay can diverge earlier. Before the scan, every worst case the
+//!   search reported on `studies/worst_case.toml` was a vertex of generation 0.
+//! - **CMA-ES** then starts from the best point so far with step 0.3 and, whenever
+//!   [`PATIENCE`] generations pass without a more severe run (or its law shrinks to a
+//!   point), restarts there with identity covariance and half its last starting step
+//!   (IPOP's restarts, with the step shrinking rather than the population growing: the
+//!   population is the batch, fixed by the study). On the model a search that began at the
+//!   box's centre walked to the nearest bad corner and stayed there, while the worst lay at
+//!   the opposite one.
+//! - **The last generation** scans each coordinate over [`LOCAL_SCAN`] of the box either
+//!   side of the best point: a local refinement of what CMA-ES's last steps left.
+//!
+//! docs/search.md publishes this schedule's worst cases against dense grids of the box at
+//! the shipped budget and at ten times it (`tests/it/search_brute.rs`).
 //!
 //! The box: the strategy moves in `R^k` and each candidate `y` is evaluated at its mirror
 //! image in `[0, 1]^k` (the triangle wave `y mod 2`, folded), so the objective it sees is
@@ -102,10 +119,49 @@ impl SearchConfig {
     }
 }
 
+/// What a generation of a search does.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Phase {
+    /// Generation 0: vertices and scrambled Sobol' points over the box.
+    Design,
+    /// Line scans through the best point so far: each coordinate over the whole range,
+    /// the others held.
+    Scan,
+    /// A generation of CMA-ES.
+    Cmaes,
+    /// The last generation: line scans through the best point over a tenth of the box
+    /// either side.
+    LocalScan,
+}
+
+impl Phase {
+    pub fn name(self) -> &'static str {
+        match self {
+            Phase::Design => "design",
+            Phase::Scan => "scan",
+            Phase::Cmaes => "cmaes",
+            Phase::LocalScan => "local_scan",
+        }
+    }
+    /// In words, for the report.
+    pub fn words(self) -> &'static str {
+        match self {
+            Phase::Design => "the space-filling design of generation 0",
+            Phase::Scan => "the line scans through the best point",
+            Phase::Cmaes => "CMA-ES",
+            Phase::LocalScan => "the final local line scans",
+        }
+    }
+}
+
 /// One generation's account.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Generation {
     pub generation: usize,
+    /// What the generation did.
+    pub phase: Phase,
+    /// Whether CMA-ES was restarted after it, from the best point so far.
+    pub restarted: bool,
     /// The best of this generation.
     pub best: Score,
     /// The best found so far (this generation included).
@@ -148,7 +204,21 @@ pub struct Cmaes {
     pub best_generation: usize,
     pub history: Vec<Generation>,
     pub runs: usize,
+    /// The step CMA-ES was last (re)started with: each restart from the best point so far
+    /// halves it.
+    pub restart_sigma: f64,
+    /// CMA-ES generations since its candidates last improved the best point so far.
+    pub stall: usize,
 }
+
+/// CMA-ES generations without improving the best point after which it restarts there.
+pub const PATIENCE: usize = 3;
+
+/// Half-width of the final local line scans, in the unit box.
+pub const LOCAL_SCAN: f64 = 0.1;
+
+/// The smallest step a restart gives CMA-ES.
+pub const MIN_RESTART_SIGMA: f64 = 0.01;
 
 /// The strategy's constants for dimension `n` and population `lambda`.
 struct Consts {
@@ -212,10 +282,66 @@ impl Cmaes {
             best_generation: 0,
             history: Vec::new(),
             runs: 0,
+            restart_sigma: config.sigma0,
+            stall: 0,
         }
     }
     pub fn done(&self) -> bool {
         self.generation >= self.config.generations
+    }
+    /// What generation `g` of `generations` does: the design; then, with at least 3
+    /// generations, a full line scan; with at least 4, a final local scan; CMA-ES between.
+    pub fn phase_of(g: usize, generations: usize) -> Phase {
+        match g {
+            0 => Phase::Design,
+            1 if generations >= 3 => Phase::Scan,
+            _ if generations >= 4 && g + 1 == generations => Phase::LocalScan,
+            _ => Phase::Cmaes,
+        }
+    }
+    fn phase(&self) -> Phase {
+        Self::phase_of(self.generation, self.config.generations)
+    }
+    /// The line scans through the best point: the population shared among the
+    /// coordinates (the first ones one more where it does not divide), each coordinate's
+    /// points evenly spread over `[c − h, c + h] ∩ [0, 1]` about the best point's `c`, the
+    /// ends included (one point: the middle).
+    fn scan(&self, h: f64) -> Vec<Vec<f64>> {
+        let k = self.mean.len();
+        let lambda = self.config.population;
+        let centre = self
+            .best
+            .as_ref()
+            .map_or_else(|| vec![0.5; k], |(x, _)| x.clone());
+        let mut out = Vec::with_capacity(lambda);
+        for i in 0..k {
+            let n = lambda / k + usize::from(i < lambda % k);
+            let (lo, hi) = ((centre[i] - h).max(0.0), (centre[i] + h).min(1.0));
+            for j in 0..n {
+                let mut x = centre.clone();
+                x[i] = if n == 1 {
+                    (lo + hi) / 2.0
+                } else {
+                    lo + (hi - lo) * j as f64 / (n - 1) as f64
+                };
+                out.push(x);
+            }
+        }
+        out
+    }
+    /// (Re)starts CMA-ES at the best point so far with step `sigma`, identity covariance
+    /// and empty paths.
+    fn restart(&mut self, sigma: f64) {
+        let k = self.mean.len();
+        self.mean = self.best.as_ref().expect("a best point").0.clone();
+        self.sigma = sigma;
+        self.restart_sigma = sigma;
+        self.cov = (0..k * k)
+            .map(|i| if i % (k + 1) == 0 { 1.0 } else { 0.0 })
+            .collect();
+        self.p_sigma = vec![0.0; k];
+        self.p_c = vec![0.0; k];
+        self.stall = 0;
     }
     /// Why this strategy, read back from saved state, is not one that [`Self::new`]`(k,
     /// config, seed, stream)` and its generations could have made (sizes, finite values, a
@@ -254,6 +380,15 @@ impl Cmaes {
             && self.sigma > 0.0;
         if !values_ok {
             return Err("a value that is not finite, or a step that is not positive".into());
+        }
+        if !(self.restart_sigma >= MIN_RESTART_SIGMA && self.restart_sigma <= config.sigma0)
+            || self.stall > PATIENCE
+            || self
+                .history
+                .iter()
+                .any(|h| h.phase != Self::phase_of(h.generation, config.generations))
+        {
+            return Err("its restart step, stall count or phases are not a search's".into());
         }
         // Symmetric as the update keeps it, to its rounding.
         let sym = (0..k).all(|i| {
@@ -352,22 +487,28 @@ impl Cmaes {
     }
     /// The candidates of the next generation, in the box (empty once done).
     pub fn ask(&self) -> Vec<Vec<f64>> {
-        if self.generation == 0 && !self.done() {
-            return self.design();
+        if self.done() {
+            return Vec::new();
         }
-        self.sample()
-            .into_iter()
-            .map(|y| y.into_iter().map(fold).collect())
-            .collect()
+        match self.phase() {
+            Phase::Design => self.design(),
+            Phase::Scan => self.scan(1.0),
+            Phase::LocalScan => self.scan(LOCAL_SCAN),
+            Phase::Cmaes => self
+                .sample()
+                .into_iter()
+                .map(|y| y.into_iter().map(fold).collect())
+                .collect(),
+        }
     }
     /// Takes the scores of the candidates [`Self::ask`] gave, in its order.
     // The strategy's vector and matrix updates read best with their indices.
     #[allow(clippy::needless_range_loop)]
     pub fn tell(&mut self, scores: &[Score]) {
-        let ys = if self.generation == 0 {
-            self.design()
-        } else {
-            self.sample()
+        let phase = self.phase();
+        let ys = match phase {
+            Phase::Cmaes => self.sample(),
+            _ => self.ask(),
         };
         assert_eq!(ys.len(), scores.len());
         let k = self.mean.len();
@@ -376,18 +517,24 @@ impl Cmaes {
         // Worst first; ties to the earlier candidate (a stable sort).
         order.sort_by(|&a, &b| scores[b].rank(&scores[a]));
         let top = order[0];
-        if self
+        let improved = self
             .best
             .as_ref()
-            .is_none_or(|(_, s)| scores[top].rank(s).is_gt())
-        {
+            .is_none_or(|(_, s)| scores[top].rank(s).is_gt());
+        if improved {
             self.best = Some((ys[top].iter().copied().map(fold).collect(), scores[top]));
             self.best_generation = self.generation;
         }
-        if self.generation == 0 {
-            // The strategy starts at the design's worst point, with the initial step.
-            self.mean = ys[top].clone();
-            self.record(scores, top, self.config.sigma0);
+        if phase != Phase::Cmaes {
+            // CMA-ES (re)starts at the best point so far: from the design with the initial
+            // step, after a scan with the step it last had.
+            let sigma = if phase == Phase::Design {
+                self.config.sigma0
+            } else {
+                self.restart_sigma
+            };
+            self.restart(sigma);
+            self.record(scores, top, sigma, false, phase);
             return;
         }
         // Recombination.
@@ -461,11 +608,19 @@ impl Cmaes {
         self.sigma = self
             .sigma
             .clamp(MIN_STD / max_axis.max(1e-300), 1.0 / max_axis.max(1e-300));
-
-        self.record(scores, top, self.sigma * max_axis);
+        let mut spread = self.sigma * max_axis;
+        // Stalled (no better point in PATIENCE generations, or the law shrunk to a point):
+        // restart from the best point so far with half the last restart's step.
+        self.stall = if improved { 0 } else { self.stall + 1 };
+        let restarted = self.stall >= PATIENCE || spread < 10.0 * MIN_STD;
+        if restarted {
+            self.restart((self.restart_sigma / 2.0).max(MIN_RESTART_SIGMA));
+            spread = self.sigma;
+        }
+        self.record(scores, top, spread, restarted, phase);
     }
     /// Closes a generation: its account, and the counter.
-    fn record(&mut self, scores: &[Score], top: usize, spread: f64) {
+    fn record(&mut self, scores: &[Score], top: usize, spread: f64, restarted: bool, phase: Phase) {
         let mut bounded: Vec<f64> = scores
             .iter()
             .filter(|s| !s.diverged && !s.value.is_nan())
@@ -475,6 +630,8 @@ impl Cmaes {
         self.runs += scores.len();
         self.history.push(Generation {
             generation: self.generation,
+            phase,
+            restarted,
             best: scores[top],
             best_so_far: self.best.as_ref().expect("set above").1,
             median: if bounded.is_empty() {

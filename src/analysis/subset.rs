@@ -15,6 +15,7 @@
 //! they note, errs low: the levels share seeds).
 
 use serde::{Deserialize, Serialize};
+use statrs::distribution::{ContinuousCDF, StudentsT};
 
 use super::search::normal;
 use crate::rng;
@@ -196,6 +197,29 @@ impl Subset {
             return Err("its result is not a probability".into());
         }
         Ok(())
+    }
+    /// Levels closed so far.
+    pub fn levels_done(&self) -> usize {
+        self.levels.len()
+    }
+    /// The most runs it can still ask for: the current level's chains' missing states and
+    /// `n − p0 n` for each level it may still add (fewer where chains stand still).
+    pub fn runs_left_at_most(&self) -> usize {
+        if self.done() {
+            return 0;
+        }
+        let len = self.config.chain_len();
+        let later = self.config.max_levels.saturating_sub(self.levels.len())
+            * (self.config.n - self.config.seeds());
+        if self.chains.is_empty() {
+            self.config.n + later
+        } else {
+            self.chains
+                .iter()
+                .map(|c| len.saturating_sub(c.states.len()))
+                .sum::<usize>()
+                + later
+        }
     }
     fn uniforms(&mut self, d: usize) -> [f64; 2] {
         rng::uniform2(self.seed, self.draws, self.stream, d as u32)
@@ -417,4 +441,119 @@ pub fn estimate(
         s.tell(&pts, &v);
     }
     s.result.expect("done")
+}
+
+/// How a [`Combined`] estimate and its interval were obtained.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Basis {
+    /// From the spread of the repetitions' estimates.
+    Spread,
+    /// Every repetition stopped at plain Monte Carlo (at least `p0 · n` of its first `n`
+    /// runs failed): the pooled fraction with its exact Clopper–Pearson interval.
+    Plain,
+    /// No repetition reached a failure: the estimate is 0 and only an upper bound is proven,
+    /// by the plain Monte Carlo levels (no failure in `R · n` runs).
+    NoFailure,
+}
+
+impl Basis {
+    pub fn name(self) -> &'static str {
+        match self {
+            Basis::Spread => "spread",
+            Basis::Plain => "plain",
+            Basis::NoFailure => "no_failure",
+        }
+    }
+}
+
+/// The estimate of `R` independent subset simulations of one problem.
+///
+/// `p` is the mean of their estimates (each is unbiased to `O(1/n)`, so their mean is; the
+/// geometric mean would be biased low by the spread). Its coefficient of variation comes
+/// from the spread actually seen, `cov = s / (√R · p)` with `s` the repetitions' sample
+/// standard deviation, not from Au and Beck's formula (which, for one simulation, leaves
+/// out the correlation between levels and was 1.5 times too small on the model at 6e-4).
+/// The 95 % interval treats the mean as log-normal with that CoV and uses Student's t
+/// with `R − 1` degrees of freedom: `p · exp(±t σ)`, `σ² = ln(1 + cov²)`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Combined {
+    pub basis: Basis,
+    #[serde(with = "super::serde_num")]
+    pub p: f64,
+    /// The CoV of `p` (of the mean of the repetitions).
+    #[serde(with = "super::serde_num")]
+    pub cov: f64,
+    /// The CoV of one repetition seen in their spread, `s / p`.
+    #[serde(with = "super::serde_num")]
+    pub cov_one: f64,
+    /// The mean of the CoVs Au and Beck's formula states for one repetition, for comparison.
+    #[serde(with = "super::serde_num")]
+    pub cov_stated: f64,
+    #[serde(with = "super::serde_num")]
+    pub lo: f64,
+    #[serde(with = "super::serde_num")]
+    pub hi: f64,
+    /// Where no failure was reached: the one-sided 95 % upper bound that the `R · n` runs
+    /// of plain Monte Carlo without a failure prove, `1 − 0.05^(1 / (R n))` (about `3 / (R n)`).
+    #[serde(with = "super::serde_num")]
+    pub bound: f64,
+    pub repetitions: usize,
+    /// Repetitions that reached a failure.
+    pub reached: usize,
+    pub runs: usize,
+}
+
+/// The combined estimate of independent simulations `r` of `n` runs per level (at least 2).
+pub fn combine(r: &[SusResult], n: usize) -> Combined {
+    let reps = r.len();
+    let rf = reps as f64;
+    let runs = r.iter().map(|x| x.runs).sum();
+    let reached = r.iter().filter(|x| x.reached).count();
+    let p = r.iter().map(|x| x.p).sum::<f64>() / rf;
+    let sd = (r.iter().map(|x| (x.p - p).powi(2)).sum::<f64>() / (rf - 1.0)).sqrt();
+    let stated: Vec<f64> = r.iter().map(|x| x.cov).filter(|c| c.is_finite()).collect();
+    let cov_stated = if stated.is_empty() {
+        f64::NAN
+    } else {
+        stated.iter().sum::<f64>() / stated.len() as f64
+    };
+    let mut c = Combined {
+        basis: Basis::Spread,
+        p,
+        cov: sd / (rf.sqrt() * p),
+        cov_one: sd / p,
+        cov_stated,
+        lo: f64::NAN,
+        hi: f64::NAN,
+        bound: f64::NAN,
+        repetitions: reps,
+        reached,
+        runs,
+    };
+    let plain_runs = (reps * n) as u64;
+    if reached == 0 {
+        c.basis = Basis::NoFailure;
+        c.bound = -(0.05f64.ln() / plain_runs as f64).exp_m1();
+        c.lo = 0.0;
+        c.hi = c.bound;
+        (c.cov, c.cov_one) = (f64::NAN, f64::NAN);
+    } else if r.iter().all(|x| x.levels.len() == 1) {
+        // Plain Monte Carlo throughout: the pooled count and its exact interval.
+        let k: f64 = r.iter().map(|x| x.p * n as f64).sum();
+        let k = k.round() as u64;
+        c.basis = Basis::Plain;
+        c.p = k as f64 / plain_runs as f64;
+        (c.lo, c.hi) = super::stats::clopper_pearson(k, plain_runs, 0.95);
+        c.cov = ((1.0 - c.p) / (c.p * plain_runs as f64)).sqrt();
+        // No levels: one simulation's spread and Au and Beck's formula say nothing more.
+        (c.cov_one, c.cov_stated) = (f64::NAN, f64::NAN);
+    } else {
+        let t = StudentsT::new(0.0, 1.0, rf - 1.0)
+            .expect("R ≥ 2")
+            .inverse_cdf(0.975);
+        let sigma = c.cov.powi(2).ln_1p().sqrt();
+        c.lo = p * (-t * sigma).exp();
+        c.hi = (p * (t * sigma).exp()).min(1.0);
+    }
+    c
 }

@@ -9,9 +9,11 @@ use std::path::Path;
 use super::format::g;
 use super::plots;
 use crate::analysis::search::Score;
+use crate::analysis::subset::Basis;
 use crate::model::TraceRow;
 use crate::results::folder::Kind;
 use crate::results::search::{self as tables, Found, RareOutcome, SearchOutcome};
+
 use crate::results::write::{WriteError, atomic_dir, io};
 use crate::study::{P, Study};
 
@@ -137,11 +139,12 @@ fn search_intro(md: &mut String, s: &Study, o: &SearchOutcome) {
     let steps = s.steps_per_job() as f64;
     let _ = writeln!(
         md,
-        "The worst run inside the study's uncertainty set, searched for rather than sampled: for each controller and sweep cell, CMA-ES maximised **{}** ({}) over the box the `[random]` keys span, {} generations of {} candidates ({per} runs per search, {n} searches). Beside each search, plain sampling ran as many runs: the study's own draws, samples 0 to {} of the cell, as `mc-study run --set study.samples={per}` makes them. A diverged run is worse than any bounded one, and an earlier divergence worse than a later.\n",
+        "The worst run inside the study's uncertainty set, searched for rather than sampled: for each controller and sweep cell, the search maximised **{}** ({}) over the box the `[random]` keys span, {} generations of {} candidates ({per} runs per search, {n} searches). Generation 0 is a space-filling design (the box's vertices and scrambled Sobol' points); generation 1 scans each key over its whole range through the design's worst point, the others held (a worst case inside the box, or on a face, is found there); CMA-ES then starts from the best point so far and restarts from it with half its step whenever {} generations pass without a worse run; the last generation scans each key over a tenth of the box either side of the best point. What the search found is a lower bound on the box's worst case: nothing proves that no worse plant lies in the box. Beside each search, plain sampling ran as many runs: the study's own draws, samples 0 to {} of the cell, as `mc-study run --set study.samples={per}` makes them. A diverged run is worse than any bounded one, and an earlier divergence worse than a later.\n",
         set.objective.name(),
         set.objective.meaning(),
         set.generations,
         set.population,
+        crate::analysis::search::PATIENCE,
         per.saturating_sub(1),
     );
     speed(md, o.runs, &o.engine, o.wall_s, steps);
@@ -202,14 +205,20 @@ fn worst_per_controller(md: &mut String, s: &Study, o: &SearchOutcome) -> Vec<us
         );
         worst_of.push(w);
     }
-    let worse = o
-        .problems
-        .iter()
-        .filter(|p| p.worst.score.rank(&p.plain.score).is_gt())
-        .count();
+    let count = |o_: std::cmp::Ordering| {
+        o.problems
+            .iter()
+            .filter(|p| p.worst.score.rank(&p.plain.score) == o_)
+            .count()
+    };
+    let (won, tied, lost) = (
+        count(std::cmp::Ordering::Greater),
+        count(std::cmp::Ordering::Equal),
+        count(std::cmp::Ordering::Less),
+    );
     let _ = writeln!(
         md,
-        "\nIn {worse} of {n} searches the search found a run worse than every run of plain sampling at the same number of runs.\n"
+        "\nSearch against plain sampling at the same number of runs: in {won} of {n} problems the search found a more severe run than any plain sampling drew (the search did better), in {tied} an equally severe one, and in {lost} plain sampling drew a more severe run than the search found.\n"
     );
     worst_of
 }
@@ -228,20 +237,65 @@ fn replay_and_every_search(md: &mut String, s: &Study, o: &SearchOutcome, worst_
         );
     }
     md.push_str("`worst.csv` holds every search's worst run with its values, metrics and replay command.\n\n");
-    md.push_str("## Every search\n\n| controller | cell | swept | search: worst | found in generation | plain sampling: worst | search against plain |\n|---|---|---|---|---|---|---|\n");
+    md.push_str("## Every search\n\n*How it was found*: what the design of generation 0 found, then each generation that found a more severe run, what it did and by how much it raised the worst (ub's relative rise; for a divergence, how much earlier).\n\n| controller | cell | swept | search: worst | found in generation | how it was found | plain sampling: worst | search against plain |\n|---|---|---|---|---|---|---|---|\n");
     for p in &o.problems {
         let _ = writeln!(
             md,
-            "| {} | {} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} |",
             p.problem.name(s),
             p.problem.cell,
             cell_text(s, p.problem.cell),
             score_text(s, &p.worst),
             p.worst.generation,
+            improvements(s, p),
             plain_text(s, &p.plain),
             versus(&p.worst, &p.plain)
         );
     }
+}
+
+/// What each generation added to a search: the design's worst, then each generation that
+/// found a more severe run (its phase and the rise).
+fn improvements(s: &Study, p: &tables::SearchProblem) -> String {
+    let t_end = s.nominal.get(P::DURATION);
+    let show = |x: &Score| {
+        if x.diverged {
+            format!("diverged at {} s", g(Some(t_end - x.value)))
+        } else {
+            g(Some(x.value))
+        }
+    };
+    let h = &p.search.history;
+    let Some(first) = h.first() else {
+        return "–".into();
+    };
+    let mut out = vec![format!("design: {}", show(&first.best_so_far))];
+    for w in h.windows(2) {
+        let (a, b) = (&w[0].best_so_far, &w[1].best_so_far);
+        if !b.rank(a).is_gt() {
+            continue;
+        }
+        let rise = match (a.diverged, b.diverged) {
+            (false, true) => "diverged".to_string(),
+            (true, true) => format!("{} s earlier", g(Some(b.value - a.value))),
+            _ if a.value > 0.0 => format!("+{:.1} %", 100.0 * (b.value / a.value - 1.0)),
+            _ => show(b),
+        };
+        out.push(format!(
+            "{} (gen {}): {rise}",
+            match w[1].phase {
+                crate::analysis::search::Phase::Cmaes => "CMA-ES",
+                crate::analysis::search::Phase::Scan => "scan",
+                crate::analysis::search::Phase::LocalScan => "local scan",
+                crate::analysis::search::Phase::Design => "design",
+            },
+            w[1].generation
+        ));
+    }
+    if out.len() == 1 {
+        out.push("no later generation found worse".into());
+    }
+    out.join("; ")
 }
 
 /// The chart of the worst found so far, per generation and cell.
@@ -340,7 +394,8 @@ pub fn write_rare(s: &Study, o: &RareOutcome, dir: &Path, force: bool) -> Result
         let steps = s.steps_per_job() as f64;
         let _ = writeln!(
             md,
-            "The probability, under the study's `[random]` distributions, that {failure}: estimated by subset simulation for each controller and sweep cell, with {} runs per level, conditional probability p0 = {} and at most {} levels after plain Monte Carlo. The limit state is G = ub / {} for a bounded run, and for a diverged one {} plus how early it diverged, (T − t_div) / T; a run fails where G ≥ 1. Encoder noise, where the study has it, is sample 0's in every run.\n",
+            "The probability, under the study's `[random]` distributions, that {failure}: estimated for each controller and sweep cell by {} independent subset simulations, each with {} runs per level, conditional probability p0 = {} and at most {} levels after plain Monte Carlo. The limit state is G = ub / {} for a bounded run, and for a diverged one {} plus how early it diverged, (T − t_div) / T; a run fails where G ≥ 1. Encoder noise, where the study has it, is sample 0's in every run.\n",
+            set.repetitions,
             set.runs,
             set.p0,
             set.max_levels,
@@ -351,68 +406,9 @@ pub fn write_rare(s: &Study, o: &RareOutcome, dir: &Path, force: bool) -> Result
             )),
         );
         speed(&mut md, o.runs, &o.engine, o.wall_s, steps);
-        md.push_str("## Estimates\n\nThe coefficient of variation (CoV) is Au and Beck's, which counts the correlation along each level's Markov chains but not between levels, so it errs low (on linear limit states at P = 1.3e-3, 3.2e-5 and 2.9e-7 the spread seen over 40 seeds was 1.1, 1.3 and 1.5 times the CoV stated). The interval is P · exp(±2 CoV), a rough 95 % range. *Plain MC runs* is what plain Monte Carlo would need for the same CoV, (1 − P) / (P · CoV²).\n\n| controller | cell | swept | P(fail) | CoV | ≈ 95 % range | levels | runs | plain MC runs |\n|---|---|---|---|---|---|---|---|---|\n");
-        for (p, r) in &o.problems {
-            let (lo, hi) = if r.cov.is_finite() {
-                (r.p * (-2.0 * r.cov).exp(), r.p * (2.0 * r.cov).exp())
-            } else {
-                (0.0, f64::NAN)
-            };
-            let pt = if r.reached {
-                g(Some(r.p))
-            } else {
-                format!(
-                    "0 (none after {} levels: below about {})",
-                    r.levels.len() - 1,
-                    g(Some(
-                        set.p0.powi(r.levels.len() as i32 - 1) * 3.0 / set.runs as f64
-                    ))
-                )
-            };
-            let _ = writeln!(
-                md,
-                "| {} | {} | {} | {} | {} | {} | {} | {} | {} |",
-                p.name(s),
-                p.cell,
-                cell_text(s, p.cell),
-                pt,
-                if r.cov.is_finite() {
-                    format!("{:.2}", r.cov)
-                } else {
-                    "–".into()
-                },
-                if r.reached {
-                    format!("[{}, {}]", g(Some(lo)), g(Some(hi)))
-                } else {
-                    "–".into()
-                },
-                r.levels.len(),
-                r.runs,
-                tables::plain_runs(r.p, r.cov).map_or("–".into(), |n| format!("{n:.0}"))
-            );
-        }
-        let lines: Vec<(String, Vec<(f64, f64)>)> = o
-            .problems
-            .iter()
-            .map(|(p, r)| {
-                let mut pts = Vec::new();
-                let mut acc = 1.0;
-                for (i, l) in r.levels.iter().enumerate() {
-                    acc *= l.p;
-                    let b = r.levels.get(i + 1).map_or(1.0, |n| n.threshold);
-                    pts.push((b, acc));
-                }
-                (p.name(s).to_string(), pts)
-            })
-            .collect();
-        plots::exceedance(
-            &charts.join("levels"),
-            "Subset simulation: the probability of each level",
-            "limit state G (1: failure)",
-            &lines,
-        )
-        .map_err(write_err)?;
-        md.push_str("\n## Levels\n\n![The estimated probability of reaching each level](charts/levels.png)\n\nOne line per controller and cell: the probability of reaching each intermediate level of G, their product at G = 1 the failure probability. `levels.csv` holds each level's threshold, conditional probability, chain correlation factor γ, CoV, runs and acceptance rate.\n\n");
+        md.push_str(&rare_estimates(s, o));
+        md.push_str(&levels_chart(&charts, s, o)?);
+        md.push_str("\n## Levels\n\n![The estimated probability of reaching each level](charts/levels.png)\n\nOne line per repetition of each controller and cell, in the controller's colour: the probability of reaching each intermediate level of G, their product at G = 1 that repetition's failure probability. `levels.csv` holds each repetition's levels: threshold, conditional probability, chain correlation factor γ, CoV, runs and acceptance rate.\n\n");
         let _ = writeln!(
             md,
             "*mc-study {} ({}).*",
@@ -422,4 +418,88 @@ pub fn write_rare(s: &Study, o: &RareOutcome, dir: &Path, force: bool) -> Result
         std::fs::write(tmp.join("rare.md"), md).map_err(io(tmp))?;
         Ok(())
     })
+}
+
+/// The estimates' section of `rare.md`: how they are made, and a row per problem.
+fn rare_estimates(s: &Study, o: &RareOutcome) -> String {
+    let set = s.rare_settings();
+    let plain = set.runs * set.repetitions;
+    let mut md = format!(
+        "## Estimates\n\nP(fail) is the mean of the {} repetitions' estimates; its coefficient of variation (CoV) is the one their spread shows, s / (√R · P), and the 95 % interval is P · exp(±t σ) with σ² = ln(1 + CoV²) and Student's t for R − 1 = {} degrees of freedom (over 100 studies of the linear limit state at 1e-3, 1e-5 and 1e-7 it held the exact probability in 89 to 98 % of them; the table is in the tool's docs/search.md). *One simulation's CoV* sets the spread seen against what Au and Beck's formula states for a single simulation, which leaves out the correlation between levels and errs low. Where every repetition stopped at plain Monte Carlo (at least p0 · runs failures among its first runs), P is the pooled fraction of the {plain} runs with its exact Clopper–Pearson interval. Where no repetition reached a failure, subset simulation proves nothing about how small P is: the only bound is plain Monte Carlo's, no failure in the {plain} runs of the repetitions' level 0, so P ≤ 1 − 0.05^(1/{plain}) at 95 % (one-sided; about 3 / {plain}). *Plain MC runs* is what plain Monte Carlo would need for the CoV stated, (1 − P) / (P · CoV²), beside the runs spent.\n\n| controller | cell | swept | P(fail) | 95 % interval | CoV | one simulation's CoV: seen / Au–Beck | reached failure | runs | plain MC runs for that CoV |\n|---|---|---|---|---|---|---|---|---|---|\n",
+        set.repetitions,
+        set.repetitions - 1,
+    );
+    let cov = |x: f64| {
+        if x.is_finite() {
+            format!("{x:.2}")
+        } else {
+            "–".into()
+        }
+    };
+    for r in &o.problems {
+        let c = &r.combined;
+        let (pt, iv) = match c.basis {
+            Basis::NoFailure => (
+                format!(
+                    "no failure in any repetition: ≤ {} (95 %, one-sided)",
+                    g(Some(c.bound))
+                ),
+                format!("[0, {}]", g(Some(c.bound))),
+            ),
+            Basis::Plain => (
+                format!(
+                    "{} (plain MC: {:.0} of {plain})",
+                    g(Some(c.p)),
+                    c.p * plain as f64
+                ),
+                format!("[{}, {}]", g(Some(c.lo)), g(Some(c.hi))),
+            ),
+            Basis::Spread => (
+                g(Some(c.p)),
+                format!("[{}, {}]", g(Some(c.lo)), g(Some(c.hi))),
+            ),
+        };
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {pt} | {iv} | {} | {} / {} | {} of {} | {} | {} |",
+            r.problem.name(s),
+            r.problem.cell,
+            cell_text(s, r.problem.cell),
+            cov(c.cov),
+            cov(c.cov_one),
+            cov(c.cov_stated),
+            c.reached,
+            c.repetitions,
+            c.runs,
+            tables::plain_runs(c.p, c.cov).map_or("–".into(), |n| format!("{n:.0}"))
+        );
+    }
+    md
+}
+
+/// The chart of every repetition's levels, and its section.
+fn levels_chart(charts: &Path, s: &Study, o: &RareOutcome) -> Result<String, WriteError> {
+    let lines: Vec<(String, Vec<(f64, f64)>)> = o
+        .problems
+        .iter()
+        .flat_map(|r| r.reps.iter().map(move |x| (r.problem, x)))
+        .map(|(p, r)| {
+            let mut pts = Vec::new();
+            let mut acc = 1.0;
+            for (i, l) in r.levels.iter().enumerate() {
+                acc *= l.p;
+                let b = r.levels.get(i + 1).map_or(1.0, |n| n.threshold);
+                pts.push((b, acc));
+            }
+            (p.name(s).to_string(), pts)
+        })
+        .collect();
+    plots::exceedance(
+        &charts.join("levels"),
+        "Subset simulation: the probability of each level",
+        "limit state G (1: failure)",
+        &lines,
+    )
+    .map_err(write_err)?;
+    Ok("\n".to_string())
 }

@@ -8,7 +8,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::analysis::search::{Cmaes, Score};
-use crate::analysis::subset::SusResult;
+use crate::analysis::subset::{Combined, SusResult};
 use crate::model::Metrics;
 use crate::model::metrics::METRICS;
 use crate::study::Study;
@@ -100,10 +100,19 @@ pub struct SearchOutcome {
     pub replay: Vec<String>,
 }
 
+/// One problem of a finished `mc-study rare`: its independent subset simulations and
+/// their combined estimate.
+#[derive(Clone, Debug)]
+pub struct RareProblem {
+    pub problem: Problem,
+    pub reps: Vec<SusResult>,
+    pub combined: Combined,
+}
+
 /// A finished `mc-study rare`.
 #[derive(Clone, Debug)]
 pub struct RareOutcome {
-    pub problems: Vec<(Problem, SusResult)>,
+    pub problems: Vec<RareProblem>,
     pub engine: String,
     pub wall_s: f64,
     pub runs: u64,
@@ -161,7 +170,7 @@ pub fn write_worst(path: &Path, s: &Study, o: &SearchOutcome) -> Res {
             "plain_value",
             "plain_diverged_at",
             "plain_sample",
-            "search_worse",
+            "search_found_worse",
             "replay",
         ]
         .map(String::from),
@@ -198,6 +207,8 @@ pub fn write_generations(path: &Path, s: &Study, o: &SearchOutcome) -> Res {
     h.extend(
         [
             "generation",
+            "phase",
+            "restarted",
             "runs",
             "best_value",
             "best_diverged",
@@ -216,6 +227,8 @@ pub fn write_generations(path: &Path, s: &Study, o: &SearchOutcome) -> Res {
         for (g, plain) in p.search.history.iter().zip(&p.plain_history) {
             let mut r = p.problem.key_row(s);
             r.push(g.generation.to_string());
+            r.push(g.phase.name().to_string());
+            r.push(g.restarted.to_string());
             r.push(g.runs.to_string());
             for sc in [&g.best, &g.best_so_far] {
                 r.push(sc.value.to_string());
@@ -233,32 +246,62 @@ pub fn write_generations(path: &Path, s: &Study, o: &SearchOutcome) -> Res {
     Ok(())
 }
 
-/// `rare.csv`: per controller and cell, the failure probability, its coefficient of
-/// variation, the levels and the runs spent, and the runs plain Monte Carlo would need for
-/// the same coefficient of variation.
+/// `rare.csv`: per controller and cell, the combined estimate of its repetitions, its
+/// interval (or the proven bound where no failure was reached), its coefficient of
+/// variation and that of one repetition (seen in their spread, and as Au and Beck state
+/// it), the runs spent, and the runs plain Monte Carlo would need for the same CoV.
 pub fn write_rare(path: &Path, s: &Study, o: &RareOutcome) -> Res {
     let mut w = csv::Writer::from_path(path)?;
     let mut h = key_header(s);
     h.extend(
         [
             "p_fail",
+            "p_lo",
+            "p_hi",
+            "p_upper95",
+            "basis",
             "cov",
+            "cov_one_seen",
+            "cov_one_stated",
+            "repetitions",
             "reached",
-            "levels",
+            "levels_max",
             "runs",
             "plain_runs_same_cov",
         ]
         .map(String::from),
     );
     w.write_record(&h)?;
-    for (p, r) in &o.problems {
-        let mut row = p.key_row(s);
-        row.push(r.p.to_string());
-        row.push(r.cov.to_string());
-        row.push(r.reached.to_string());
-        row.push(r.levels.len().to_string());
-        row.push(r.runs.to_string());
-        row.push(opt(plain_runs(r.p, r.cov)));
+    for r in &o.problems {
+        let c = &r.combined;
+        let mut row = r.problem.key_row(s);
+        let num = |x: f64| {
+            if x.is_nan() {
+                String::new()
+            } else {
+                x.to_string()
+            }
+        };
+        row.extend([
+            num(c.p),
+            num(c.lo),
+            num(c.hi),
+            num(c.bound),
+            c.basis.name().to_string(),
+            num(c.cov),
+            num(c.cov_one),
+            num(c.cov_stated),
+            c.repetitions.to_string(),
+            c.reached.to_string(),
+            r.reps
+                .iter()
+                .map(|x| x.levels.len())
+                .max()
+                .unwrap_or(0)
+                .to_string(),
+            c.runs.to_string(),
+            opt(plain_runs(c.p, c.cov)),
+        ]);
         w.write_record(&row)?;
     }
     w.flush()?;
@@ -271,12 +314,13 @@ pub fn plain_runs(p: f64, cov: f64) -> Option<f64> {
     (p > 0.0 && cov.is_finite() && cov > 0.0).then(|| ((1.0 - p) / (p * cov * cov)).ceil())
 }
 
-/// `levels.csv`: every level of every subset simulation.
+/// `levels.csv`: every level of every repetition of every subset simulation.
 pub fn write_levels(path: &Path, s: &Study, o: &RareOutcome) -> Res {
     let mut w = csv::Writer::from_path(path)?;
     let mut h = key_header(s);
     h.extend(
         [
+            "repetition",
             "level",
             "threshold",
             "p",
@@ -289,9 +333,15 @@ pub fn write_levels(path: &Path, s: &Study, o: &RareOutcome) -> Res {
         .map(String::from),
     );
     w.write_record(&h)?;
-    for (p, r) in &o.problems {
-        for l in &r.levels {
-            let mut row = p.key_row(s);
+    for rp in &o.problems {
+        let levels = rp
+            .reps
+            .iter()
+            .enumerate()
+            .flat_map(|(rep, r)| r.levels.iter().map(move |l| (rep, l)));
+        for (rep, l) in levels {
+            let mut row = rp.problem.key_row(s);
+            row.push(rep.to_string());
             for x in [
                 l.level as f64,
                 l.threshold,

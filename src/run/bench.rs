@@ -98,7 +98,8 @@ pub fn bench(
 /// `bench --search`: `mc-study search` and `mc-study rare` end to end (every round's batch,
 /// the state saved after each, the folder written) on 4 cells of the scenario with random
 /// delay, payload, actuator gain and backlash; `population` candidates per generation
-/// (3 generations) and `5 · population` runs per level (at most 2 levels). Runs per second
+/// (3 generations) and 3 repetitions of `5 · population` runs per level (at least 100; at
+/// most 2 levels). Runs per second
 /// on the CPU engine and, with `gpu`, on the GPU engine, with their ratio.
 pub fn bench_search(
     population: u64,
@@ -113,8 +114,8 @@ pub fn bench_search(
     std::fs::write(
         &study,
         format!(
-            "[study]\nname = \"bench_search\"\ncontrollers = [\"adrc_predictor\"]\n[sim]\nduration = {duration:?}\n[controller]\nassumed_delay = 0.05\n[sweep]\n\"controller.observer.omega_n\" = [20.0, 25.0, 30.0, 35.0]\n[random]\n\"plant.delay\" = {{ dist = \"uniform\", min = 0.045, max = 0.055 }}\n\"plant.m2\" = {{ dist = \"uniform\", min = 0.5, max = 0.7 }}\n\"plant.ka\" = {{ dist = \"uniform\", min = 0.9, max = 1.1 }}\n\"plant.alpha\" = {{ dist = \"uniform\", min = 0.0, max = 0.002 }}\n[search]\npopulation = {population}\ngenerations = 3\n[rare]\nruns = {}\nmax_levels = 2\n",
-            5 * population
+            "[study]\nname = \"bench_search\"\ncontrollers = [\"adrc_predictor\"]\n[sim]\nduration = {duration:?}\n[controller]\nassumed_delay = 0.05\n[sweep]\n\"controller.observer.omega_n\" = [20.0, 25.0, 30.0, 35.0]\n[random]\n\"plant.delay\" = {{ dist = \"uniform\", min = 0.045, max = 0.055 }}\n\"plant.m2\" = {{ dist = \"uniform\", min = 0.5, max = 0.7 }}\n\"plant.ka\" = {{ dist = \"uniform\", min = 0.9, max = 1.1 }}\n\"plant.alpha\" = {{ dist = \"uniform\", min = 0.0, max = 0.002 }}\n[search]\npopulation = {population}\ngenerations = 3\n[rare]\nruns = {}\nmax_levels = 2\nrepetitions = 3\n",
+            rare_runs(population)
         ),
     )?;
     let steps = crate::study::validate::load(&study, &[])?.steps_per_job() as f64;
@@ -123,8 +124,8 @@ pub fn bench_search(
         backends.push(super::Backend::Gpu);
     }
     println!(
-        "search and rare end to end, 4 cells, {duration} s runs: search {population} candidates × 3 generations and plain sampling as many; rare {} runs per level, at most 2 levels:",
-        5 * population
+        "search and rare end to end, 4 cells, {duration} s runs: search {population} candidates × 3 generations and plain sampling as many; rare 3 repetitions of {} runs per level, at most 2 levels:",
+        rare_runs(population)
     );
     let mut first: Vec<f64> = Vec::new();
     for (bi, backend) in backends.into_iter().enumerate() {
@@ -262,6 +263,12 @@ pub fn compare(other: &std::path::Path, instances: u64, duration: f64) -> Result
         a / b
     );
     Ok(())
+}
+
+/// The bench's runs per level of `rare`: `5 · population`, at least 100 (`rare.runs`' least)
+/// and a multiple of 10 (whole chains at p0 = 0.1).
+fn rare_runs(population: u64) -> u64 {
+    (5 * population).max(100).div_ceil(10) * 10
 }
 
 /// `mc-study bench`: the CPU benchmark, then what the flags add (the GPU engine, another

@@ -21,7 +21,9 @@ use crate::engine::Batch;
 use crate::model::{InstanceSpec, Metrics};
 use crate::report::text::{shell_path, shell_word};
 use crate::results::folder::Kind;
-use crate::results::search::{Found, Problem, RareOutcome, SearchOutcome, SearchProblem};
+use crate::results::search::{
+    Found, Problem, RareOutcome, RareProblem, SearchOutcome, SearchProblem,
+};
 use crate::study::{P, Study};
 
 /// Which of the two commands.
@@ -195,20 +197,26 @@ impl Body for SearchBody {
 impl Body for RareBody {
     fn check(
         &self,
-        cmd: Command,
+        _cmd: Command,
         s: &Study,
         problems: &[Problem],
         _round: usize,
     ) -> Result<(), String> {
-        if self.sims.len() != problems.len() {
+        let reps = s.rare_settings().repetitions as usize;
+        if self.sims.len() != problems.len() * reps {
             return Err(format!(
-                "it does not hold one subset simulation per problem ({})",
+                "it does not hold rare.repetitions = {reps} subset simulations per problem ({})",
                 problems.len()
             ));
         }
         let config = sus_config(s);
+        let reps = s.rare_settings().repetitions as usize;
         each_problem(s, problems, |i, p| {
-            self.sims[i].check(s.random.len(), config, s.seed, stream(cmd, s, p))
+            (0..reps).try_for_each(|r| {
+                self.sims[i * reps + r]
+                    .check(s.random.len(), config, s.seed, rare_stream(s, p, r))
+                    .map_err(|e| format!("repetition {r}: {e}"))
+            })
         })
     }
 }
@@ -679,7 +687,7 @@ pub fn search(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
             })
             .count();
         crate::note!(
-            "generation {}/{}: {} runs in {dt:.2} s ({:.3e} instance-steps/s); the search is worse than plain sampling in {worse} of {} problems",
+            "generation {}/{}: {} runs in {dt:.2} s ({:.3e} instance-steps/s); so far the search has found a more severe run than plain sampling in {worse} of {} problems",
             st.round,
             config.generations,
             n_specs,
@@ -882,6 +890,12 @@ pub fn limit_state(m: &Metrics, t_end: f64, e_fail: f64, c: f64) -> f64 {
     }
 }
 
+/// The random stream of repetition `rep` of problem `p` of `rare`
+/// (`rare/<controller>/<cell>/<rep>`).
+fn rare_stream(s: &Study, p: Problem, rep: usize) -> u32 {
+    crate::rng::stream_id(&format!("rare/{}/{}/{rep}", p.name(s), p.cell))
+}
+
 /// `mc-study rare`: runs it, or resumes it, to its folder.
 pub fn rare(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
     let cmd = Command::Rare;
@@ -891,24 +905,29 @@ pub fn rare(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
     let config = sus_config(s);
     config.check().map_err(anyhow::Error::msg)?;
     let problems = Problem::all(s);
+    let reps = set.repetitions as usize;
     let k = s.random.len();
     check_round_memory(
         &args.common.file.study,
         "rare.runs",
         set.runs,
-        set.runs.saturating_mul(problems.len() as u64),
+        set.runs
+            .saturating_mul(problems.len() as u64)
+            .saturating_mul(reps as u64),
         k,
     )?;
     let mut st = begin(cmd, &su, &problems, || RareBody {
         sims: problems
             .iter()
-            .map(|&p| Subset::new(k, config, s.seed, stream(cmd, s, p)))
+            .flat_map(|&p| (0..reps).map(move |r| (p, r)))
+            .map(|(p, r)| Subset::new(k, config, s.seed, rare_stream(s, p, r)))
             .collect(),
     })?;
     let (t_end, e_fail) = duration(s);
     let c = set.ub_fail.unwrap_or(e_fail);
+    let n_sims = problems.len() * reps;
     crate::note!(
-        "estimating failure probabilities of {}: {} controllers × {} cells = {} subset simulations of {} runs per level (p0 = {}, at most {} levels) on {}",
+        "estimating failure probabilities of {}: {} controllers × {} cells = {} problems, each {reps} independent subset simulations of {} runs per level (p0 = {}, at most {} levels): at most {} runs of {} steps on {}",
         s.name,
         s.controllers.len(),
         s.n_cells(),
@@ -916,6 +935,12 @@ pub fn rare(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
         config.n,
         config.p0,
         config.max_levels,
+        st.body
+            .sims
+            .iter()
+            .map(|x| x.runs_left_at_most())
+            .sum::<usize>(),
+        s.steps_per_job(),
         su.engine.describe()
     );
     while st.body.sims.iter().any(|x| !x.done()) {
@@ -927,7 +952,8 @@ pub fn rare(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
         let before = st.body.sims.clone();
         let asks: Vec<Vec<Vec<f64>>> = st.body.sims.iter_mut().map(|x| x.ask()).collect();
         let mut specs = Vec::new();
-        for (p, pts) in problems.iter().zip(&asks) {
+        for (i, pts) in asks.iter().enumerate() {
+            let p = problems[i / reps];
             let kind = s.controllers[p.controller];
             for x in pts {
                 let v: Vec<f64> = s
@@ -956,21 +982,24 @@ pub fn rare(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
             }
         }
         let (dt, rate) = st.close_round(t0, n_specs, s.steps_per_job());
-        let done = st.body.sims.iter().filter(|x| x.done()).count();
-        crate::note!(
-            "round {}: {} runs in {dt:.2} s ({:.3e} instance-steps/s); {done} of {} simulations finished",
-            st.round,
-            n_specs,
-            rate,
-            problems.len()
-        );
+        rare_progress(&st, n_sims, config.max_levels, dt, n_specs, rate);
         save_state(cmd, &su.partial, &mut st)?;
     }
     let out = RareOutcome {
         problems: problems
             .iter()
-            .zip(&st.body.sims)
-            .map(|(&p, x)| (p, x.result.clone().expect("done")))
+            .zip(st.body.sims.chunks(reps))
+            .map(|(&problem, sims)| {
+                let results: Vec<_> = sims
+                    .iter()
+                    .map(|x| x.result.clone().expect("done"))
+                    .collect();
+                RareProblem {
+                    problem,
+                    combined: crate::analysis::subset::combine(&results, config.n),
+                    reps: results,
+                }
+            })
             .collect(),
         engine: su.engine.describe(),
         wall_s: st.wall_s,
@@ -984,4 +1013,28 @@ pub fn rare(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
         runs: st.runs,
         wall_s: st.wall_s,
     })
+}
+
+/// A round's line: its runs and speed, the levels closed over all simulations, those
+/// finished, and the most runs and seconds left at this round's rate.
+fn rare_progress(
+    st: &State<RareBody>,
+    n_sims: usize,
+    max_levels: usize,
+    dt: f64,
+    n_specs: u64,
+    rate: f64,
+) {
+    let sims = &st.body.sims;
+    let done = sims.iter().filter(|x| x.done()).count();
+    let levels: usize = sims.iter().map(|x| x.levels_done()).sum();
+    let left: usize = sims.iter().map(|x| x.runs_left_at_most()).sum();
+    // Seconds per run over every round so far (this session's and resumed ones').
+    let per_run = st.wall_s / st.runs.max(1) as f64;
+    crate::note!(
+        "round {}: {n_specs} runs in {dt:.2} s ({rate:.3e} instance-steps/s); {levels} levels closed (of at most {}), {done} of {n_sims} simulations finished; at most {left} runs left: ETA at most {:.0} s",
+        st.round,
+        n_sims * (max_levels + 1),
+        left as f64 * per_run,
+    );
 }

@@ -435,6 +435,7 @@ fn settings_tables(s: &Study, doc: &mut Table) {
         t.insert("runs".into(), Value::Integer(v.runs as i64));
         t.insert("p0".into(), f(v.p0));
         t.insert("max_levels".into(), Value::Integer(v.max_levels as i64));
+        t.insert("repetitions".into(), Value::Integer(v.repetitions as i64));
         if let Some(x) = v.ub_fail {
             t.insert("ub_fail".into(), f(x));
         }

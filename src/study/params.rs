@@ -367,7 +367,7 @@ pub const OTHER_DEFS: &[OtherDef] = &[
     },
     OtherDef {
         key: "rare.runs",
-        valid: "integer, 20 to 2^24; runs · p0 a whole number ≥ 2 of chains dividing it",
+        valid: "integer, 100 to 2^24; runs · p0 a whole number ≥ 10 of chains dividing it",
         default: "1000",
         doc: "`mc-study rare`: runs per level of subset simulation, per controller and cell",
     },
@@ -382,6 +382,12 @@ pub const OTHER_DEFS: &[OtherDef] = &[
         valid: "integer, 1 to 60",
         default: "6",
         doc: "`mc-study rare`: levels at most after plain Monte Carlo (probabilities down to about p0^max_levels)",
+    },
+    OtherDef {
+        key: "rare.repetitions",
+        valid: "integer, 3 to 1000",
+        default: "8",
+        doc: "`mc-study rare`: independent subset simulations per controller and cell; the estimate is their mean and its 95 % interval comes from their spread",
     },
     OtherDef {
         key: "rare.ub_fail",

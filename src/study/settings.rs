@@ -85,6 +85,8 @@ pub struct Rare {
     pub runs: u64,
     pub p0: f64,
     pub max_levels: u64,
+    /// Independent subset simulations per problem, whose spread gives the interval.
+    pub repetitions: u64,
     /// Failure: `ub ≥ ub_fail` or divergence; `None`: divergence alone.
     pub ub_fail: Option<f64>,
 }
@@ -95,10 +97,21 @@ impl Default for Rare {
             runs: 1000,
             p0: 0.1,
             max_levels: 6,
+            repetitions: DEFAULT_REPETITIONS,
             ub_fail: None,
         }
     }
 }
+
+/// Repetitions of `rare` by default: 8 independent subset simulations per problem give a
+/// t-interval with 7 degrees of freedom (t = 2.36) and keep a round's batch eight times
+/// fuller than one simulation's chains.
+pub const DEFAULT_REPETITIONS: u64 = 8;
+
+/// The fewest chains a level may have: with fewer, each level's threshold is the quantile
+/// of too few runs and the estimate is biased far beyond its interval (`rare.runs = 30`,
+/// 3 chains, gave 0.033 on cells where plain Monte Carlo saw 0 failures in 80 runs).
+pub const MIN_CHAINS: u64 = 10;
 
 /// The chains of a subset-simulation level of `n` runs at conditional probability `p0`:
 /// `(seeds, states per chain)`, or why `n` and `p0` do not make whole chains.
@@ -107,9 +120,9 @@ pub fn chain_layout(n: u64, p0: f64) -> Result<(u64, u64), String> {
     if !(p0 > 0.0 && p0 <= 0.5) {
         return Err(format!("p0 = {p0} is out of range: expected (0, 0.5]"));
     }
-    if s < 2 || (s as f64 - n as f64 * p0).abs() > 1e-9 || !n.is_multiple_of(s) {
+    if s < MIN_CHAINS || (s as f64 - n as f64 * p0).abs() > 1e-9 || !n.is_multiple_of(s) {
         return Err(format!(
-            "{n} runs per level at p0 = {p0}: runs · p0 must be a whole number of chains, at least 2, that divides the runs (e.g. runs = 1000, p0 = 0.1)"
+            "{n} runs per level at p0 = {p0}: runs · p0 must be a whole number of chains, at least {MIN_CHAINS} (fewer make each level's threshold the quantile of too few runs, and the estimate biased beyond its interval), that divides the runs (e.g. runs = 1000, p0 = 0.1)"
         ));
     }
     Ok((s, n / s))

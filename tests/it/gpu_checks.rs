@@ -668,7 +668,7 @@ fn search_and_rare_run_on_the_gpu_engine_and_replay_there() {
     let p = crate::common::write(
         dir.path(),
         "s.toml",
-        "[study]\nname = \"s\"\ncontrollers = [\"adrc\"]\n[sim]\nduration = 0.5\nwindow = 0.25\n[random]\n\"plant.delay\" = { dist = \"uniform\", min = 0.0, max = 0.06 }\n\"plant.ka\" = { dist = \"uniform\", min = 0.8, max = 1.2 }\n[search]\npopulation = 8\ngenerations = 2\n[rare]\nruns = 40\nmax_levels = 1\n",
+        "[study]\nname = \"s\"\ncontrollers = [\"adrc\"]\n[sim]\nduration = 0.5\nwindow = 0.25\n[random]\n\"plant.delay\" = { dist = \"uniform\", min = 0.0, max = 0.06 }\n\"plant.ka\" = { dist = \"uniform\", min = 0.8, max = 1.2 }\n[search]\npopulation = 8\ngenerations = 2\n[rare]\nruns = 100\nmax_levels = 1\nrepetitions = 3\n",
     );
     let out = dir.path().join("s.search");
     let o = crate::common::run(&[

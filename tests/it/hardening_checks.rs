@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 use crate::common::{bin, forge_checksum, forge_chunk_crc, stderr, write};
 
 /// A tiny study with a drawn key (search and rare need one).
-const TINY: &str = "[study]\nname = \"tiny\"\nsamples = 3\nseed = 4\ncontrollers = [\"adrc_predictor\"]\n[sim]\nduration = 0.2\nwindow = 0.1\n[random]\n\"plant.m2\" = { dist = \"uniform\", min = 0.5, max = 0.7 }\n[search]\npopulation = 6\ngenerations = 3\n[rare]\nruns = 40\nmax_levels = 2\n";
+const TINY: &str = "[study]\nname = \"tiny\"\nsamples = 3\nseed = 4\ncontrollers = [\"adrc_predictor\"]\n[sim]\nduration = 0.2\nwindow = 0.1\n[random]\n\"plant.m2\" = { dist = \"uniform\", min = 0.5, max = 0.7 }\n[search]\npopulation = 6\ngenerations = 3\n[rare]\nruns = 100\nmax_levels = 2\nrepetitions = 3\n";
 
 /// Runs `cmd` for at most `secs` seconds (killed after, and the test fails: a hang).
 fn within(mut cmd: Command, secs: u64) -> Output {

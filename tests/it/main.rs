@@ -18,6 +18,7 @@ mod report_checks;
 mod resume_checks;
 mod rng_checks;
 mod run_checks;
+mod search_brute;
 mod search_checks;
 mod sensitivity_checks;
 mod shard_checks;

@@ -225,7 +225,7 @@ fn every_output_field_is_documented_and_every_documented_field_is_written() {
 fn search_and_rare_tables_match_docs_outputs() {
     let doc = std::fs::read_to_string("docs/outputs.md").unwrap();
     let dir = tempfile::tempdir().unwrap();
-    let text = "[study]\nname = \"o\"\ncontrollers = [\"adrc_predictor\"]\n[sim]\nduration = 0.2\n[sweep]\n\"controller.observer.omega_n\" = [20.0, 35.0]\n[random]\n\"plant.delay\" = { dist = \"uniform\", min = 0.045, max = 0.055 }\n\"plant.ka\" = { dist = \"uniform\", min = 0.9, max = 1.1 }\n[search]\npopulation = 4\ngenerations = 2\n[rare]\nruns = 20\nmax_levels = 1\n";
+    let text = "[study]\nname = \"o\"\ncontrollers = [\"adrc_predictor\"]\n[sim]\nduration = 0.2\n[sweep]\n\"controller.observer.omega_n\" = [20.0, 35.0]\n[random]\n\"plant.delay\" = { dist = \"uniform\", min = 0.045, max = 0.055 }\n\"plant.ka\" = { dist = \"uniform\", min = 0.9, max = 1.1 }\n[search]\npopulation = 4\ngenerations = 2\n[rare]\nruns = 100\nmax_levels = 1\nrepetitions = 3\n";
     let p = crate::common::write(dir.path(), "o.toml", text);
     let s = mc_study::study::validate::load(&p, &[]).unwrap();
     let families = vec![

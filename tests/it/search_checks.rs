@@ -89,6 +89,38 @@ fn cmaes_finds_a_maximiser_on_a_face() {
     }
 }
 
+/// A narrow interior peak that no vertex and few design points come near (like the
+/// backlash gap's ub on the model): f = 1.5 exp(−((x0 − 0.3)/0.05)²) + 0.5 x1 − 0.1 x2, whose
+/// vertices give at most 0.5 and whose maximum 2.0 lies at (0.3, 1, 0). The scan of
+/// generation 1 reaches the peak's flank and CMA-ES (restarted as it stalls) climbs it: to
+/// within 0.1 of the maximum from each of five seeds (the weak slope of x2 is what is left),
+/// and the history says which phase found what.
+#[test]
+fn the_search_finds_a_narrow_interior_peak_that_vertices_miss() {
+    use mc_study::analysis::search::Phase;
+    let f = |x: &[f64]| 1.5 * (-((x[0] - 0.3) / 0.05).powi(2)).exp() + 0.5 * x[1] - 0.1 * x[2];
+    let mut missed = 0;
+    for seed in 0..5 {
+        let es = search::maximise(3, SearchConfig::new(12, 15), seed, |pts| {
+            pts.iter().map(|p| Score::bounded(f(p))).collect()
+        });
+        let (x, sc) = es.best.clone().unwrap();
+        assert!(sc.value > 1.9, "seed {seed}: {sc:?} at {x:?}");
+        let phases: Vec<Phase> = es.history.iter().map(|h| h.phase).collect();
+        assert_eq!(phases[0], Phase::Design);
+        assert_eq!(phases[1], Phase::Scan);
+        assert_eq!(phases[14], Phase::LocalScan);
+        assert!(phases[2..14].iter().all(|&p| p == Phase::Cmaes));
+        missed += usize::from(es.history[0].best_so_far.value < 1.0);
+    }
+    // The design alone mostly stays far below the peak.
+    assert!(
+        missed >= 3,
+        "the design came near the peak in {} of 5 seeds",
+        5 - missed
+    );
+}
+
 /// A diverged candidate outranks every bounded one, and an earlier divergence a later one.
 #[test]
 fn scores_rank_divergence_first_and_earlier_worse() {
@@ -161,6 +193,64 @@ fn subset_simulation_lands_within_its_cov_on_a_linear_limit_state() {
         assert!(
             within as f64 >= 0.8 * runs as f64,
             "β = {beta}: {within}/{runs}"
+        );
+    }
+}
+
+/// The combined estimate of R = 8 independent subset simulations (500 and 1000 runs per
+/// level) on the linear limit state of 6 dimensions at P = Φ(−β) ≈ 1e-3, 1e-5 and 1e-7:
+/// over 100 independent studies per case, its 95 % interval (from the repetitions' spread)
+/// holds the exact P in at least 88 % of them (over 200 studies it held in 91.5 to 96.5 %).
+/// Prints the table docs/statistics.md publishes, with the bias (subset simulation's is
+/// O(1/n), upwards here) and the CoV of one repetition seen against Au and Beck's.
+#[test]
+fn repeated_subset_simulations_give_intervals_that_hold_on_a_linear_limit_state() {
+    let a = [1.0, -0.5, 2.0, 0.3, -1.2, 0.7];
+    let na = a.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let phi = Normal::new(0.0, 1.0).unwrap();
+    let (reps, studies) = (8u64, 100u64);
+    for (n, beta) in [500, 1000]
+        .into_iter()
+        .flat_map(|n| [3.0902, 4.2649, 5.1993].map(|b| (n, b)))
+    {
+        let cfg = SusConfig {
+            n,
+            p0: 0.1,
+            max_levels: 10,
+        };
+        let truth = phi.cdf(-beta);
+        let (mut covered, mut est, mut covs, mut one, mut stated) =
+            (0, vec![], vec![], vec![], vec![]);
+        for study in 0..studies {
+            let r: Vec<_> = (0..reps)
+                .map(|rep| {
+                    subset::estimate(6, cfg, 77 + study * reps + rep, |pts| {
+                        pts.iter()
+                            .map(|x| x.iter().zip(&a).map(|(x, a)| x * a).sum::<f64>() / na / beta)
+                            .collect()
+                    })
+                })
+                .collect();
+            let c = subset::combine(&r, cfg.n);
+            assert_eq!(c.basis, subset::Basis::Spread);
+            covered += usize::from(c.lo <= truth && truth <= c.hi);
+            est.push(c.p);
+            covs.push(c.cov);
+            one.push(c.cov_one);
+            stated.push(c.cov_stated);
+        }
+        let ns = studies as f64;
+        let mean = est.iter().sum::<f64>() / ns;
+        let seen = (est.iter().map(|p| (p - truth).powi(2)).sum::<f64>() / ns).sqrt() / truth;
+        let said = (covs.iter().map(|c| c * c).sum::<f64>() / ns).sqrt();
+        let one = one.iter().sum::<f64>() / ns;
+        let stated = stated.iter().sum::<f64>() / ns;
+        eprintln!(
+            "n = {n}, β = {beta}: P = {truth:.3e}; mean of {studies} combined estimates {mean:.3e}; CoV of the combined estimate: seen {seen:.3}, stated {said:.3}; one repetition: spread {one:.3}, Au–Beck {stated:.3}; interval holds P in {covered}/{studies}"
+        );
+        assert!(
+            covered as f64 >= 0.88 * ns,
+            "β = {beta}: coverage {covered}/{studies}"
         );
     }
 }
@@ -348,6 +438,7 @@ fn search_and_rare_resume_to_identical_results() {
                         "search.generations=5".into(),
                         "rare.runs=100".into(),
                         "rare.max_levels=2".into(),
+                        "rare.repetitions=3".into(),
                     ],
                 },
                 out: Some(dir.path().join(format!("{name}-{out}"))),
@@ -393,10 +484,9 @@ fn search_and_rare_resume_to_identical_results() {
     }
 }
 
-/// On the model where divergence has a probability near 1e-2, subset simulation (500 runs
-/// per level) agrees with 8000 runs of plain Monte Carlo (`mc-study run`): its range
-/// P · exp(±2 CoV) overlaps plain Monte Carlo's 95 % Clopper–Pearson interval, for three
-/// seeds.
+/// On the model where divergence has a probability near 1e-2, `rare` (4 repetitions of
+/// 500 runs per level) agrees with 8000 runs of plain Monte Carlo (`mc-study run`): its 95 %
+/// interval overlaps plain Monte Carlo's Clopper–Pearson interval, for three seeds.
 #[test]
 fn subset_simulation_agrees_with_plain_monte_carlo_near_1e_2() {
     let text = r#"
@@ -418,6 +508,7 @@ observer = { omega_n = 20.0 }
 "plant.ka" = { dist = "uniform", min = 0.85, max = 1.15 }
 [rare]
 runs = 500
+repetitions = 4
 "#;
     let dir = tempfile::tempdir().unwrap();
     let study = common::write(dir.path(), "p.toml", text);
@@ -446,18 +537,17 @@ runs = 500
         ]);
         assert!(o.status.success(), "{}", common::stderr(&o));
         let r = &rows(&rare.join("rare.csv"))[0];
-        let p: f64 = r["p_fail"].parse().unwrap();
-        let cov: f64 = r["cov"].parse().unwrap();
-        let runs: u64 = r["runs"].parse().unwrap();
+        let f = |k: &str| -> f64 { r[k].parse().unwrap() };
+        let (p, cov, runs, p_lo, p_hi) = (f("p_fail"), f("cov"), f("runs"), f("p_lo"), f("p_hi"));
         eprintln!(
-            "seed {seed}: subset simulation {p:.4} (CoV {cov:.2}, {runs} runs); plain MC {k}/{} = {:.4} [{lo:.4}, {hi:.4}]",
+            "seed {seed}: subset simulation {p:.4} [{p_lo:.4}, {p_hi:.4}] (CoV {cov:.2}, {runs} runs); plain MC {k}/{} = {:.4} [{lo:.4}, {hi:.4}]",
             mc.len(),
             k as f64 / mc.len() as f64
         );
-        assert!(r["reached"] == "true" && runs < 1500);
+        assert!(r["reached"] == "4" && r["basis"] == "spread" && runs < 4.0 * 1500.0);
         assert!(
-            p * (-2.0 * cov).exp() <= hi && p * (2.0 * cov).exp() >= lo,
-            "seed {seed}: {p} ± CoV {cov} against [{lo}, {hi}]"
+            p_lo <= hi && p_hi >= lo,
+            "seed {seed}: [{p_lo}, {p_hi}] against [{lo}, {hi}]"
         );
     }
 }

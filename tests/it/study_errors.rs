@@ -510,6 +510,30 @@ fn rare_runs_that_do_not_make_whole_chains() {
     );
 }
 
+/// Settings too small for subset simulation to work are refused, saying why: 30 runs per
+/// level (3 chains) gave 0.033 where plain Monte Carlo saw 0 failures in 80 runs.
+#[test]
+fn rare_settings_too_small_for_the_method() {
+    expect_error(
+        "[rare]\nruns = 30\n",
+        Some(5),
+        "rare.runs",
+        "biased beyond its interval",
+    );
+    expect_error(
+        "[rare]\nruns = 100\np0 = 0.05\n",
+        Some(5),
+        "rare.runs",
+        "at least 10",
+    );
+    expect_error(
+        "[rare]\nrepetitions = 1\n",
+        Some(5),
+        "rare.repetitions",
+        "at least 3",
+    );
+}
+
 #[test]
 fn rare_p0_out_of_range() {
     expect_error("[rare]\np0 = 0.7\n", Some(5), "rare.p0", "(0, 0.5]");

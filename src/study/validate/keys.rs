@@ -220,12 +220,12 @@ impl<'a> Keys<'a> {
         let v = self.rare.get_or_insert_with(Default::default);
         match rest {
             "runs" => {
-                let n = int(doc, it, key, 20)?;
-                if n > 1 << 24 {
+                let n = int(doc, it, key, 1)?;
+                if !(100..=1 << 24).contains(&n) {
                     return Err(doc.err(
                         it,
                         key,
-                        &format!("{n} runs: expected 20 to 2^24 = 16777216 per level"),
+                        &format!("{n} runs: expected 100 to 2^24 = 16777216 per level (with fewer, each level's threshold is the quantile of too few runs and subset simulation's estimate is biased beyond its interval; 500 to 1000 is usual)"),
                     ));
                 }
                 v.runs = n;
@@ -245,6 +245,13 @@ impl<'a> Keys<'a> {
                     return Err(doc.err(it, key, &format!("{n} levels: expected 1 to 60")));
                 }
                 v.max_levels = n;
+            }
+            "repetitions" => {
+                let n = int(doc, it, key, 3)?;
+                if n > 1000 {
+                    return Err(doc.err(it, key, &format!("{n} repetitions: expected 3 to 1000")));
+                }
+                v.repetitions = n;
             }
             "ub_fail" => v.ub_fail = Some(bound_rad(doc, it, key)?),
             _ => return Err(unknown(doc, it, key, "rare")),
