@@ -277,8 +277,8 @@ fn improvements(s: &Study, p: &tables::SearchProblem) -> String {
         }
         let rise = match (a.diverged, b.diverged) {
             (false, true) => "diverged".to_string(),
-            (true, true) => format!("{} s earlier", g(Some(b.value - a.value))),
-            _ if a.value > 0.0 => format!("+{:.1} %", 100.0 * (b.value / a.value - 1.0)),
+            (true, true) => format!("{} ms earlier", g(Some(1e3 * (b.value - a.value)))),
+            _ if a.value > 0.0 => format!("+{} %", g(Some(100.0 * (b.value / a.value - 1.0)))),
             _ => show(b),
         };
         out.push(format!(

@@ -244,3 +244,74 @@ fn search_against_brute_force() {
         eprintln!("{}", row(p).3);
     }
 }
+
+/// The suite's check, on the cheapest problem where the search used to stop at a vertex:
+/// the shipped study's adrc_predictor at ωn = 20 with the payload and actuator gain drawn
+/// at the vertex the old search reported (a true payload of 0.45 kg and gain 1.1, the
+/// controller's model keeping the nominal ones), the delay, backlash gap and Coulomb
+/// friction searched. With 300 runs the search's worst is within 0.5 % of an 11³ grid's
+/// (1 331 runs) or worse, where the design of generation 0 alone falls short of it.
+#[test]
+fn the_search_matches_a_grid_where_the_worst_is_not_a_vertex() {
+    let text = std::fs::read_to_string("studies/worst_case.toml")
+        .unwrap()
+        .replace(
+            r#"controllers = ["adrc_predictor", "adrc", "pid_predictor"]"#,
+            r#"controllers = ["adrc_predictor"]"#,
+        )
+        .replace(
+            r#""controller.observer.omega_n" = [20.0, 35.0]"#,
+            r#""controller.observer.omega_n" = [20.0]"#,
+        )
+        .replace(
+            r#""plant.m2" = { dist = "normal", mean = 0.6, std = 0.05, min = 0.45, max = 0.75 }"#,
+            r#""plant.m2" = { dist = "uniform", min = 0.45, max = 0.45 }"#,
+        )
+        .replace(
+            r#""plant.ka" = { dist = "uniform", min = 0.9, max = 1.1 }"#,
+            r#""plant.ka" = { dist = "uniform", min = 1.1, max = 1.1 }"#,
+        );
+    let p = Problem {
+        name: "adrc_predictor ωn = 20: delay, gap, Coulomb",
+        text,
+        controller: 0,
+        cell: 0,
+    };
+    let s = study(&p.text);
+    let keys: Vec<&str> = s.random.iter().map(|r| r.key.as_str()).collect();
+    assert_eq!(
+        keys,
+        [
+            "plant.delay",
+            "plant.m2",
+            "plant.ka",
+            "plant.alpha",
+            "plant.fc"
+        ]
+    );
+    // The 11³ grid over delay, gap and friction (the held keys' coordinate is any).
+    let g: Vec<Vec<f64>> = grid(3, 11)
+        .into_iter()
+        .map(|x| vec![x[0], 0.0, 0.0, x[1], x[2]])
+        .collect();
+    let truth = best(&evaluate(&s, &p, &g));
+    let es = search(&s, &p, 30, 10, 1);
+    let found = es.best.as_ref().unwrap().1;
+    let design = es.history[0].best_so_far;
+    eprintln!(
+        "grid {truth:?}; search {found:?} (design alone {design:?}); phases {:?}",
+        es.history
+            .iter()
+            .map(|h| (h.phase.name(), h.best_so_far.value))
+            .collect::<Vec<_>>()
+    );
+    assert!(!truth.diverged && !found.diverged);
+    assert!(
+        found.value >= 0.995 * truth.value,
+        "search {found:?} against the grid's {truth:?}"
+    );
+    assert!(
+        design.value < truth.value,
+        "the design alone already had {design:?}"
+    );
+}
