@@ -192,9 +192,50 @@ impl Subset {
         if let Some(r) = &self.result
             && !(r.p.is_finite()
                 && (0.0..=1.0).contains(&r.p)
-                && r.levels.len() <= config.max_levels + 1)
+                && r.levels.len() <= config.max_levels + 1
+                && r.levels == self.levels
+                && r.runs == self.runs)
         {
-            return Err("its result is not a probability".into());
+            return Err("its result is not a probability of its own levels".into());
+        }
+        self.check_levels(config)
+    }
+    /// The levels and counters against each other and the settings: the runs are the
+    /// levels' and the current level's, at most what the settings allow; level 0 is plain
+    /// Monte Carlo, later thresholds rise; the probability carried is the levels' product;
+    /// chains exist only after level 0.
+    fn check_levels(&self, config: SusConfig) -> Result<(), String> {
+        let n = config.n;
+        let most = n + config.max_levels * (n - config.seeds());
+        let counted: usize = self.levels.iter().map(|l| l.runs).sum::<usize>() + self.level_runs;
+        if self.runs != counted
+            || self.runs > most
+            || self.level_runs > n
+            || self.asked > n
+            || self.draws > ((config.max_levels + 1) * n) as u64
+        {
+            return Err(format!(
+                "its counters ({} runs, {} in the current level, {} draws) are not those of its levels, or beyond the {most} runs its settings allow",
+                self.runs, self.level_runs, self.draws
+            ));
+        }
+        let thresholds_ok = self.levels.iter().enumerate().all(|(i, l)| {
+            (0.0..=1.0).contains(&l.p)
+                && l.runs <= n
+                && if i == 0 {
+                    l.threshold == f64::NEG_INFINITY
+                } else {
+                    l.threshold.is_finite() && l.threshold >= self.levels[i - 1].threshold
+                }
+        });
+        if !thresholds_ok || (!self.chains.is_empty() && self.levels.is_empty()) {
+            return Err("its levels are not a subset simulation's".into());
+        }
+        if self.result.is_none() {
+            let product = self.levels.iter().fold(1.0, |a, l| a * l.p);
+            if (self.p_before - product).abs() > 1e-12 * product {
+                return Err("its level probability is not the product of its levels'".into());
+            }
         }
         Ok(())
     }

@@ -131,6 +131,30 @@ pub fn write_search(
     })
 }
 
+/// What the generations of a search of `g` generations do ([`Cmaes::phase_of`]).
+///
+/// [`Cmaes::phase_of`]: crate::analysis::search::Cmaes::phase_of
+fn schedule_text(g: usize) -> String {
+    let design = "a space-filling design (the box's vertices and scrambled Sobol' points)";
+    let scan = "scans each key over its whole range through the design's worst point, the others held (where the worst lies on a face or inside the box rather than at a vertex, a scan can reach it or its neighbourhood)";
+    let cmaes = format!(
+        "CMA-ES starts from the best point so far and restarts from it with half its step whenever {} generations pass without a more severe run",
+        crate::analysis::search::PATIENCE
+    );
+    match g {
+        1 => format!("Its one generation is {design}."),
+        2 => format!(
+            "Generation 0 is {design}; generation 1 is CMA-ES's, started at the design's worst point."
+        ),
+        3 => format!(
+            "Generation 0 is {design}; generation 1 {scan}; generation 2 is CMA-ES's, from the best point so far."
+        ),
+        _ => format!(
+            "Generation 0 is {design}; generation 1 {scan}; then {cmaes}; the last generation scans each key over a tenth of the box either side of the best point."
+        ),
+    }
+}
+
 /// What was searched, how fast, and the box.
 fn search_intro(md: &mut String, s: &Study, o: &SearchOutcome) {
     let set = s.search_settings();
@@ -139,12 +163,12 @@ fn search_intro(md: &mut String, s: &Study, o: &SearchOutcome) {
     let steps = s.steps_per_job() as f64;
     let _ = writeln!(
         md,
-        "The worst run inside the study's uncertainty set, searched for rather than sampled: for each controller and sweep cell, the search maximised **{}** ({}) over the box the `[random]` keys span, {} generations of {} candidates ({per} runs per search, {n} searches). Generation 0 is a space-filling design (the box's vertices and scrambled Sobol' points); generation 1 scans each key over its whole range through the design's worst point, the others held (a worst case inside the box, or on a face, is found there); CMA-ES then starts from the best point so far and restarts from it with half its step whenever {} generations pass without a worse run; the last generation scans each key over a tenth of the box either side of the best point. What the search found is a lower bound on the box's worst case: nothing proves that no worse plant lies in the box. Beside each search, plain sampling ran as many runs: the study's own draws, samples 0 to {} of the cell, as `mc-study run --set study.samples={per}` makes them. A diverged run is worse than any bounded one, and an earlier divergence worse than a later.\n",
+        "The worst run inside the study's uncertainty set, searched for rather than sampled: for each controller and sweep cell, the search maximised **{}** ({}) over the box the `[random]` keys span, {} generations of {} candidates ({per} runs per search, {n} searches). {} What the search found is a lower bound on the box's worst case: the box holds a plant at least this bad (for a divergence, one that diverges at least this early), and nothing proves that no worse one lies in it. Beside each search, plain sampling ran as many runs: the study's own draws, samples 0 to {} of the cell, as `mc-study run --set study.samples={per}` makes them. A diverged run is worse than any bounded one, and an earlier divergence worse than a later.\n",
         set.objective.name(),
         set.objective.meaning(),
         set.generations,
         set.population,
-        crate::analysis::search::PATIENCE,
+        schedule_text(set.generations as usize),
         per.saturating_sub(1),
     );
     speed(md, o.runs, &o.engine, o.wall_s, steps);
@@ -218,9 +242,39 @@ fn worst_per_controller(md: &mut String, s: &Study, o: &SearchOutcome) -> Vec<us
     );
     let _ = writeln!(
         md,
-        "\nSearch against plain sampling at the same number of runs: in {won} of {n} problems the search found a more severe run than any plain sampling drew (the search did better), in {tied} an equally severe one, and in {lost} plain sampling drew a more severe run than the search found.\n"
+        "\nSearch against plain sampling at the same number of runs: in {won} of {n} problems the search found a more severe run than any plain sampling drew (the search did better), in {tied} an equally severe one, and in {lost} plain sampling drew a more severe run than the search found.{}\n",
+        same_problems(s, o)
     );
     worst_of
+}
+
+/// " Cells … repeat one problem", for each controller whose searches over the cells all
+/// found the very same run (the swept key does not act on it); else nothing.
+fn same_problems(s: &Study, o: &SearchOutcome) -> String {
+    let mut out = String::new();
+    for (ci, c) in s.controllers.iter().enumerate() {
+        let mine: Vec<_> = o
+            .problems
+            .iter()
+            .filter(|p| p.problem.controller == ci)
+            .collect();
+        let same = mine.len() > 1
+            && mine.iter().all(|p| {
+                p.worst.values == mine[0].worst.values
+                    && p.worst.score == mine[0].worst.score
+                    && p.plain.score == mine[0].plain.score
+            });
+        if same {
+            let _ = write!(
+                out,
+                " {}'s {} cells found the very same worst run and plain sampling the same worst: the swept key does not act on it, so they count as {} problems but are one.",
+                c.name(),
+                mine.len(),
+                mine.len()
+            );
+        }
+    }
+    out
 }
 
 /// How to replay each controller's worst run, and every search's result.
@@ -294,6 +348,11 @@ fn improvements(s: &Study, p: &tables::SearchProblem) -> String {
     }
     if out.len() == 1 {
         out.push("no later generation found worse".into());
+    }
+    if h.iter().all(|x| x.diverged == p.search.config.population) {
+        out.push(
+            "every candidate diverged, so the runs are ranked by divergence time alone".into(),
+        );
     }
     out.join("; ")
 }
@@ -425,9 +484,10 @@ fn rare_estimates(s: &Study, o: &RareOutcome) -> String {
     let set = s.rare_settings();
     let plain = set.runs * set.repetitions;
     let mut md = format!(
-        "## Estimates\n\nP(fail) is the mean of the {} repetitions' estimates; its coefficient of variation (CoV) is the one their spread shows, s / (√R · P), and the 95 % interval is P · exp(±t σ) with σ² = ln(1 + CoV²) and Student's t for R − 1 = {} degrees of freedom (over 100 studies of the linear limit state at 1e-3, 1e-5 and 1e-7 it held the exact probability in 89 to 98 % of them; the table is in the tool's docs/search.md). *One simulation's CoV* sets the spread seen against what Au and Beck's formula states for a single simulation, which leaves out the correlation between levels and errs low. Where every repetition stopped at plain Monte Carlo (at least p0 · runs failures among its first runs), P is the pooled fraction of the {plain} runs with its exact Clopper–Pearson interval. Where no repetition reached a failure, subset simulation proves nothing about how small P is: the only bound is plain Monte Carlo's, no failure in the {plain} runs of the repetitions' level 0, so P ≤ 1 − 0.05^(1/{plain}) at 95 % (one-sided; about 3 / {plain}). *Plain MC runs* is what plain Monte Carlo would need for the CoV stated, (1 − P) / (P · CoV²), beside the runs spent.\n\n| controller | cell | swept | P(fail) | 95 % interval | CoV | one simulation's CoV: seen / Au–Beck | reached failure | runs | plain MC runs for that CoV |\n|---|---|---|---|---|---|---|---|---|---|\n",
+        "## Estimates\n\nP(fail) is the mean of the {} repetitions' estimates; its coefficient of variation (CoV) is the one their spread shows, s / (√R · P), and the 95 % interval is P · exp(±t σ) with σ² = ln(1 + CoV²) and Student's t for R − 1 = {} degrees of freedom (with R = 8, over 100 studies of the linear limit state at 1e-3, 1e-5 and 1e-7 it held the exact probability in 89 to 98 % of them; on the model near 1e-2 the spread between studies was 1.6 times the CoV stated, so read intervals there as too narrow: the tables are in the tool's docs/search.md). *One simulation's CoV* sets the spread seen against what Au and Beck's formula states for a single simulation, which leaves out the correlation between levels (on the linear limit state it errs low by 1.1 to 1.4 times; on one problem, with R values, either may come out larger). Where every repetition stopped at plain Monte Carlo (at least p0 · runs failures among its first runs), P is the pooled fraction of the {plain} runs with its exact Clopper–Pearson interval. Where no repetition reached a failure, subset simulation proves nothing about how small P is: the only bound is plain Monte Carlo's, no failure in the {plain} runs of the repetitions' level 0, so P ≤ 1 − 0.05^(1/{plain}) at 95 % (one-sided; about 3 / {plain}). *Plain MC runs* is what plain Monte Carlo would need for the CoV stated, (1 − P) / (P · CoV²), beside the runs spent; it inherits the CoV's own uncertainty (estimated from R values, the CoV is uncertain by about 1 / √(2 (R − 1)), {:.0} % here, and the figure by twice that).\n\n| controller | cell | swept | P(fail) | 95 % interval | CoV | one simulation's CoV: seen / Au–Beck | reached failure | runs | plain MC runs for that CoV |\n|---|---|---|---|---|---|---|---|---|---|\n",
         set.repetitions,
         set.repetitions - 1,
+        100.0 / (2.0 * (set.repetitions as f64 - 1.0)).sqrt(),
     );
     let cov = |x: f64| {
         if x.is_finite() {
@@ -441,10 +501,10 @@ fn rare_estimates(s: &Study, o: &RareOutcome) -> String {
         let (pt, iv) = match c.basis {
             Basis::NoFailure => (
                 format!(
-                    "no failure in any repetition: ≤ {} (95 %, one-sided)",
+                    "no failure in any repetition: ≤ {} (95 %, one-sided, from the {plain} runs of their level 0)",
                     g(Some(c.bound))
                 ),
-                format!("[0, {}]", g(Some(c.bound))),
+                format!("≤ {} (one-sided)", g(Some(c.bound))),
             ),
             Basis::Plain => (
                 format!(

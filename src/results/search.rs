@@ -282,8 +282,14 @@ pub fn write_rare(path: &Path, s: &Study, o: &RareOutcome) -> Res {
                 x.to_string()
             }
         };
+        // No failure: no estimate (a 0 would pass any threshold), only the bound.
+        let p = if c.basis == crate::analysis::subset::Basis::NoFailure {
+            f64::NAN
+        } else {
+            c.p
+        };
         row.extend([
-            num(c.p),
+            num(p),
             num(c.lo),
             num(c.hi),
             num(c.bound),

@@ -68,8 +68,9 @@ pub enum Finished {
     Interrupted,
 }
 
-/// The version of `state.json` (2: with its checksum).
-const STATE_VERSION: u32 = 2;
+/// The version of `state.json` (2: with its checksum; 3: search phases and restarts, rare
+/// repetitions).
+const STATE_VERSION: u32 = 3;
 
 #[derive(Serialize, Deserialize)]
 struct State<T> {
@@ -283,10 +284,15 @@ fn check_round_memory(path: &Path, key: &str, value: u64, runs: u64, k: usize) -
     if bytes > ROUND_MEMORY_MAX {
         let fits = (value as f64 * ROUND_MEMORY_MAX as f64 / bytes as f64).floor() as u64;
         bail!(
-            "{}: {key} = {value} makes rounds of {runs} runs, which would hold about {:.1} GB, above the {:.0} GB one round may hold: use at most {key} = {fits} (or fewer controllers or cells)",
+            "{}: {key} = {value} makes rounds of {runs} runs, which would hold about {:.1} GB, above the {:.0} GB one round may hold: use at most {key} = {fits} (or fewer controllers or cells{})",
             path.display(),
             bytes as f64 / 1e9,
             ROUND_MEMORY_MAX as f64 / 1e9,
+            if key == "rare.runs" {
+                ", or fewer rare.repetitions"
+            } else {
+                ""
+            },
         );
     }
     Ok(())

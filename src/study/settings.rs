@@ -122,7 +122,8 @@ pub fn chain_layout(n: u64, p0: f64) -> Result<(u64, u64), String> {
     }
     if s < MIN_CHAINS || (s as f64 - n as f64 * p0).abs() > 1e-9 || !n.is_multiple_of(s) {
         return Err(format!(
-            "{n} runs per level at p0 = {p0}: runs · p0 must be a whole number of chains, at least {MIN_CHAINS} (fewer make each level's threshold the quantile of too few runs, and the estimate biased beyond its interval), that divides the runs (e.g. runs = 1000, p0 = 0.1)"
+            "{n} runs per level at p0 = {p0} make runs · p0 = {} chains: runs · p0 must be a whole number of chains, at least {MIN_CHAINS} (fewer make each level's threshold the quantile of too few runs, and the estimate biased beyond its interval), that divides the runs (e.g. runs = 1000, p0 = 0.1)",
+            crate::study::params::num_text(n as f64 * p0)
         ));
     }
     Ok((s, n / s))

@@ -567,7 +567,19 @@ fn tampered_search_and_rare_state_is_refused_never_panics_or_hangs() {
             v["round"] = (v["round"].as_u64().unwrap() + 1).into()
         }),
     ];
-    let rare_edits: [Edit; 6] = [
+    let rare_edits: [Edit; 9] = [
+        ("no levels behind its chains", |v| {
+            v["body"]["sims"][0]["levels"]
+                .as_array_mut()
+                .unwrap()
+                .clear();
+        }),
+        ("a level's probability changed", |v| {
+            v["body"]["sims"][0]["levels"][0]["p"] = 0.5.into()
+        }),
+        ("more runs than its levels hold", |v| {
+            v["body"]["sims"][0]["runs"] = 5000.into()
+        }),
         ("fewer simulations", |v| {
             v["body"]["sims"].as_array_mut().unwrap().clear();
         }),

@@ -208,7 +208,7 @@ fn row(p: &Problem) -> (Score, Vec<Score>, Vec<Score>, String) {
         v.iter()
             .map(|x| {
                 format!(
-                    "{} ({:.1} %)",
+                    "{} ({:.2} %)",
                     text(x, t_end),
                     100.0 * shortfall(x, &truth, t_end)
                 )

@@ -526,12 +526,14 @@ fn rare_settings_too_small_for_the_method() {
         "rare.runs",
         "at least 10",
     );
-    expect_error(
-        "[rare]\nrepetitions = 1\n",
-        Some(5),
-        "rare.repetitions",
-        "at least 3",
-    );
+    for bad in ["1", "-1", "1001"] {
+        expect_error(
+            &format!("[rare]\nrepetitions = {bad}\n"),
+            Some(5),
+            "rare.repetitions",
+            "from 3 to 1000",
+        );
+    }
 }
 
 #[test]

@@ -247,11 +247,17 @@ impl<'a> Keys<'a> {
                 v.max_levels = n;
             }
             "repetitions" => {
-                let n = int(doc, it, key, 3)?;
-                if n > 1000 {
-                    return Err(doc.err(it, key, &format!("{n} repetitions: expected 3 to 1000")));
-                }
-                v.repetitions = n;
+                v.repetitions = match it.value {
+                    Value::Integer(i) if (3..=1000).contains(&i) => i as u64,
+                    Value::Integer(i) => {
+                        return Err(doc.err(
+                            it,
+                            key,
+                            &format!("{i} repetitions: expected an integer from 3 to 1000 (the interval comes from their spread; 8 is usual)"),
+                        ));
+                    }
+                    _ => int(doc, it, key, 3)?,
+                };
             }
             "ub_fail" => v.ub_fail = Some(bound_rad(doc, it, key)?),
             _ => return Err(unknown(doc, it, key, "rare")),
