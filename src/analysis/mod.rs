@@ -4,9 +4,11 @@
 //! nominal loop (`stability`), and which drawn parameters distinguish the failing runs
 //! (`filtering`); `sensitivity` holds the variance-based indices' design and estimators;
 //! `search` (CMA-ES) and `subset` (subset simulation) choose the next runs of
-//! `mc-study search` and `mc-study rare` from the results of the last.
+//! `mc-study search` and `mc-study rare` from the results of the last; `bracket` the
+//! batched scan and bisection of per-instance margins.
 
 pub mod aggregate;
+pub mod bracket;
 pub mod filtering;
 pub mod margins;
 pub mod search;

@@ -12,6 +12,7 @@ mod hostile_checks;
 mod import_graph;
 mod inert_checks;
 mod layering;
+mod margin_checks;
 mod model_checks;
 mod outputs_schema;
 mod report_checks;
