@@ -153,8 +153,20 @@ impl Subset {
     /// config, seed, stream)` and its rounds could have made (its settings, the sizes of its
     /// levels and chains, its counters), if it is not.
     pub fn check(&self, k: usize, config: SusConfig, seed: u64, stream: u32) -> Result<(), String> {
-        if self.config != config || self.seed != seed || self.stream != stream || self.k != k {
-            return Err("its settings, seed or dimension differ from the study's [rare]".into());
+        if self.config != config {
+            return Err("its settings differ from the study's [rare]".into());
+        }
+        if self.seed != seed {
+            return Err(format!("its seed {} is not the study's {seed}", self.seed));
+        }
+        if self.stream != stream {
+            return Err("its random stream is not this problem's and repetition's".into());
+        }
+        if self.k != k {
+            return Err(format!(
+                "its dimension {} is not the study's {k} drawn keys",
+                self.k
+            ));
         }
         let len = config.chain_len();
         let point = |x: &[f64]| x.len() == k && x.iter().all(|v| v.is_finite());

@@ -206,7 +206,8 @@ impl Body for RareBody {
         let reps = s.rare_settings().repetitions as usize;
         if self.sims.len() != problems.len() * reps {
             return Err(format!(
-                "it does not hold rare.repetitions = {reps} subset simulations per problem ({})",
+                "it holds {} subset simulations, not rare.repetitions = {reps} for each of the {} problems",
+                self.sims.len(),
                 problems.len()
             ));
         }
