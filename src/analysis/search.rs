@@ -143,13 +143,13 @@ impl Phase {
             Phase::LocalScan => "local_scan",
         }
     }
-    /// In words, for the report.
-    pub fn words(self) -> &'static str {
+    /// As the report names it.
+    pub fn label(self) -> &'static str {
         match self {
-            Phase::Design => "the space-filling design of generation 0",
-            Phase::Scan => "the line scans through the best point",
+            Phase::Design => "design",
+            Phase::Scan => "scan",
             Phase::Cmaes => "CMA-ES",
-            Phase::LocalScan => "the final local line scans",
+            Phase::LocalScan => "local scan",
         }
     }
 }

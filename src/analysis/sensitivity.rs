@@ -19,8 +19,6 @@
 //! each key over the surviving rows of `A` and `B` (independent points of the input law),
 //! see [`correlation_ratio`] and [`ranks`].
 
-use statrs::distribution::{ContinuousCDF, StudentsT};
-
 use crate::model::Metrics;
 use crate::study::Study;
 use crate::study::saltelli::{Matrix, Role, unit_point};
@@ -179,12 +177,8 @@ pub struct Interval {
 /// Student-t interval, `mean ± t_{0.975, R−1} s/√R`.
 pub fn t_interval(reps: &[f64]) -> Interval {
     let r = reps.len() as f64;
-    let mean = reps.iter().sum::<f64>() / r;
-    let sd = (reps.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (r - 1.0)).sqrt();
-    let t = StudentsT::new(0.0, 1.0, r - 1.0)
-        .expect("R ≥ 2")
-        .inverse_cdf(0.975);
-    let h = t * sd / r.sqrt();
+    let (mean, sd) = super::stats::mean_sd(reps);
+    let h = super::stats::t975(r - 1.0) * sd / r.sqrt();
     Interval {
         value: mean,
         lo: mean - h,

@@ -90,6 +90,22 @@ fn cdf_at_least(b: &Binomial, n: u64, x: f64) -> u64 {
     lo
 }
 
+/// The mean and the sample standard deviation (divided by `n − 1`) of `xs` (at least 2).
+pub fn mean_sd(xs: &[f64]) -> (f64, f64) {
+    let n = xs.len() as f64;
+    let mean = xs.iter().sum::<f64>() / n;
+    let sd = (xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+    (mean, sd)
+}
+
+/// Student's t quantile 0.975 with `df` degrees of freedom (a two-sided 95 % interval).
+pub fn t975(df: f64) -> f64 {
+    use statrs::distribution::{ContinuousCDF, StudentsT};
+    StudentsT::new(0.0, 1.0, df)
+        .expect("df > 0")
+        .inverse_cdf(0.975)
+}
+
 /// Clopper–Pearson interval for `k` successes in `n` trials: quantiles of the beta
 /// distribution, in closed form at `k = 0` and `k = n`.
 pub fn clopper_pearson(k: u64, n: u64, level: f64) -> (f64, f64) {

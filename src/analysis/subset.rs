@@ -15,7 +15,6 @@
 //! they note, errs low: the levels share seeds).
 
 use serde::{Deserialize, Serialize};
-use statrs::distribution::{ContinuousCDF, StudentsT};
 
 use super::search::normal;
 use crate::rng;
@@ -250,10 +249,6 @@ impl Subset {
             }
         }
         Ok(())
-    }
-    /// Levels closed so far.
-    pub fn levels_done(&self) -> usize {
-        self.levels.len()
     }
     /// The most runs it can still ask for: the current level's chains' missing states and
     /// `n − p0 n` for each level it may still add (fewer where chains stand still).
@@ -562,8 +557,7 @@ pub fn combine(r: &[SusResult], n: usize) -> Combined {
     let rf = reps as f64;
     let runs = r.iter().map(|x| x.runs).sum();
     let reached = r.iter().filter(|x| x.reached).count();
-    let p = r.iter().map(|x| x.p).sum::<f64>() / rf;
-    let sd = (r.iter().map(|x| (x.p - p).powi(2)).sum::<f64>() / (rf - 1.0)).sqrt();
+    let (p, sd) = super::stats::mean_sd(&r.iter().map(|x| x.p).collect::<Vec<_>>());
     let stated: Vec<f64> = r.iter().map(|x| x.cov).filter(|c| c.is_finite()).collect();
     let cov_stated = if stated.is_empty() {
         f64::NAN
@@ -601,9 +595,7 @@ pub fn combine(r: &[SusResult], n: usize) -> Combined {
         // No levels: one simulation's spread and Au and Beck's formula say nothing more.
         (c.cov_one, c.cov_stated) = (f64::NAN, f64::NAN);
     } else {
-        let t = StudentsT::new(0.0, 1.0, rf - 1.0)
-            .expect("R ≥ 2")
-            .inverse_cdf(0.975);
+        let t = super::stats::t975(rf - 1.0);
         let sigma = c.cov.powi(2).ln_1p().sqrt();
         c.lo = p * (-t * sigma).exp();
         c.hi = (p * (t * sigma).exp()).min(1.0);

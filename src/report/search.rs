@@ -337,12 +337,7 @@ fn improvements(s: &Study, p: &tables::SearchProblem) -> String {
         };
         out.push(format!(
             "{} (gen {}): {rise}",
-            match w[1].phase {
-                crate::analysis::search::Phase::Cmaes => "CMA-ES",
-                crate::analysis::search::Phase::Scan => "scan",
-                crate::analysis::search::Phase::LocalScan => "local scan",
-                crate::analysis::search::Phase::Design => "design",
-            },
+            w[1].phase.label(),
             w[1].generation
         ));
     }

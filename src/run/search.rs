@@ -212,7 +212,6 @@ impl Body for RareBody {
             ));
         }
         let config = sus_config(s);
-        let reps = s.rare_settings().repetitions as usize;
         each_problem(s, problems, |i, p| {
             (0..reps).try_for_each(|r| {
                 self.sims[i * reps + r]
@@ -275,8 +274,15 @@ fn integrate(
 pub const ROUND_MEMORY_MAX: u64 = 2 << 30;
 
 /// Refuses a round of `runs` runs of `k` drawn keys, asked for by `key = value`, whose
-/// memory would pass [`ROUND_MEMORY_MAX`], saying what would fit.
-fn check_round_memory(path: &Path, key: &str, value: u64, runs: u64, k: usize) -> Result<()> {
+/// memory would pass [`ROUND_MEMORY_MAX`], saying what would fit (and `also`, what else
+/// could be lowered).
+fn check_round_memory(
+    path: &Path,
+    (key, value): (&str, u64),
+    also: &str,
+    runs: u64,
+    k: usize,
+) -> Result<()> {
     let per_run = (std::mem::size_of::<InstanceSpec>()
         + std::mem::size_of::<Metrics>()
         + 4 * 8 * k.max(1)
@@ -285,15 +291,10 @@ fn check_round_memory(path: &Path, key: &str, value: u64, runs: u64, k: usize) -
     if bytes > ROUND_MEMORY_MAX {
         let fits = (value as f64 * ROUND_MEMORY_MAX as f64 / bytes as f64).floor() as u64;
         bail!(
-            "{}: {key} = {value} makes rounds of {runs} runs, which would hold about {:.1} GB, above the {:.0} GB one round may hold: use at most {key} = {fits} (or fewer controllers or cells{})",
+            "{}: {key} = {value} makes rounds of {runs} runs, which would hold about {:.1} GB, above the {:.0} GB one round may hold: use at most {key} = {fits} (or fewer controllers or cells{also})",
             path.display(),
             bytes as f64 / 1e9,
             ROUND_MEMORY_MAX as f64 / 1e9,
-            if key == "rare.runs" {
-                ", or fewer rare.repetitions"
-            } else {
-                ""
-            },
         );
     }
     Ok(())
@@ -601,9 +602,14 @@ impl<T> State<T> {
     }
 }
 
-/// The random stream of problem `p` of command `cmd` (`search/<controller>/<cell>`).
+/// The name of problem `p` of command `cmd`'s random stream, `search/<controller>/<cell>`.
+fn stream_name(cmd: Command, s: &Study, p: Problem) -> String {
+    format!("{}/{}/{}", cmd.name(), p.name(s), p.cell)
+}
+
+/// The random stream of problem `p` of command `cmd`.
 fn stream(cmd: Command, s: &Study, p: Problem) -> u32 {
-    crate::rng::stream_id(&format!("{}/{}/{}", cmd.name(), p.name(s), p.cell))
+    crate::rng::stream_id(&stream_name(cmd, s, p))
 }
 
 fn duration(s: &Study) -> (f64, f64) {
@@ -611,7 +617,7 @@ fn duration(s: &Study) -> (f64, f64) {
 }
 
 /// The searched box's values at `x ∈ [0, 1]^k`.
-fn box_values(bx: &[(f64, f64)], x: &[f64]) -> Vec<f64> {
+pub fn box_values(bx: &[(f64, f64)], x: &[f64]) -> Vec<f64> {
     bx.iter()
         .zip(x)
         .map(|(&(lo, hi), &u)| if u >= 1.0 { hi } else { lo + u * (hi - lo) })
@@ -655,8 +661,8 @@ pub fn search(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
     let runs_per_round = 2 * pop * problems.len();
     check_round_memory(
         &args.common.file.study,
-        "search.population",
-        pop as u64,
+        ("search.population", pop as u64),
+        "",
         runs_per_round as u64,
         k,
     )?;
@@ -900,7 +906,7 @@ pub fn limit_state(m: &Metrics, t_end: f64, e_fail: f64, c: f64) -> f64 {
 /// The random stream of repetition `rep` of problem `p` of `rare`
 /// (`rare/<controller>/<cell>/<rep>`).
 fn rare_stream(s: &Study, p: Problem, rep: usize) -> u32 {
-    crate::rng::stream_id(&format!("rare/{}/{}/{rep}", p.name(s), p.cell))
+    crate::rng::stream_id(&format!("{}/{rep}", stream_name(Command::Rare, s, p)))
 }
 
 /// `mc-study rare`: runs it, or resumes it, to its folder.
@@ -916,8 +922,8 @@ pub fn rare(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
     let k = s.random.len();
     check_round_memory(
         &args.common.file.study,
-        "rare.runs",
-        set.runs,
+        ("rare.runs", set.runs),
+        ", or fewer rare.repetitions",
         set.runs
             .saturating_mul(problems.len() as u64)
             .saturating_mul(reps as u64),
@@ -1034,7 +1040,7 @@ fn rare_progress(
 ) {
     let sims = &st.body.sims;
     let done = sims.iter().filter(|x| x.done()).count();
-    let levels: usize = sims.iter().map(|x| x.levels_done()).sum();
+    let levels: usize = sims.iter().map(|x| x.levels.len()).sum();
     let left: usize = sims.iter().map(|x| x.runs_left_at_most()).sum();
     // Seconds per run over every round so far (this session's and resumed ones').
     let per_run = st.wall_s / st.runs.max(1) as f64;

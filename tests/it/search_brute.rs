@@ -31,11 +31,7 @@ fn evaluate(s: &Study, p: &Problem, xs: &[Vec<f64>]) -> Vec<Score> {
         let specs = chunk
             .iter()
             .map(|x| {
-                let v: Vec<f64> = bx
-                    .iter()
-                    .zip(x)
-                    .map(|(&(lo, hi), &u)| if u >= 1.0 { hi } else { lo + u * (hi - lo) })
-                    .collect();
+                let v = mc_study::run::search::box_values(&bx, x);
                 s.spec_from(&s.params_at(p.cell, &v), 0, kind)
             })
             .collect();
