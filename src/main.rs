@@ -96,6 +96,10 @@ fn real_main(cli: Cli) -> Result<()> {
             on_ctrl_c();
             searched(run::search::rare(&args, &STOP)?)?
         }
+        Cmd::Margin(args) => {
+            on_ctrl_c();
+            searched(run::margin::margin(&args, &STOP)?)?
+        }
         Cmd::Merge(a) => {
             run::merge::merge(&a.dirs, &a.out, a.instances, a.force)?;
             say!("{}", a.out.display());

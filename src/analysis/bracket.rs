@@ -129,6 +129,57 @@ impl Bracket {
     }
 }
 
+impl Bracket {
+    /// Why this bracket is not one that [`Bracket::new`]`(start, end)` with settings `c`
+    /// could have reached after `rounds` rounds, if it is not (a saved state's check).
+    pub fn check(
+        &self,
+        c: BracketConfig,
+        start: f64,
+        end: f64,
+        rounds: usize,
+    ) -> Result<(), String> {
+        let same = |a: f64, b: f64| a.to_bits() == b.to_bits();
+        if !same(self.start, start) || !same(self.end, end) {
+            return Err(format!(
+                "its range {}..{} is not the instance's {start}..{end}",
+                self.start, self.end
+            ));
+        }
+        let inside = |x: f64| (x - start) * (end - x) >= 0.0;
+        let bisections = rounds.saturating_sub(1);
+        let runs_ok = match (self.scanned, self.done()) {
+            (false, _) => self.runs == 0 && self.outcome.is_none() && rounds == 0,
+            (true, false) => self.runs == c.scan.max(1) + 1 + bisections,
+            (true, true) => {
+                (c.scan.max(1) + 1..=c.scan.max(1) + 1 + bisections).contains(&self.runs)
+            }
+        };
+        let bracket_ok = match (self.outcome, self.fail) {
+            (None, None) => !self.scanned,
+            (None, Some(f)) | (Some(Outcome::Margin { .. }), Some(f)) => {
+                inside(self.pass) && inside(f) && (f - start).abs() > (self.pass - start).abs()
+            }
+            (Some(Outcome::FailsAtStart | Outcome::Beyond), None) => true,
+            _ => false,
+        };
+        let outcome_ok = match self.outcome {
+            Some(Outcome::Margin { pass, fail }) => {
+                same(pass, self.pass) && Some(fail) == self.fail && (fail - pass).abs() <= c.tol
+            }
+            _ => true,
+        };
+        if runs_ok && bracket_ok && outcome_ok {
+            Ok(())
+        } else {
+            Err(format!(
+                "its bracket (pass {}, fail {:?}, {} runs, {:?}) is not one {rounds} rounds of scan {} and tolerance {} reach",
+                self.pass, self.fail, self.runs, self.outcome, c.scan, c.tol
+            ))
+        }
+    }
+}
+
 /// Runs every bracket to its end, each round's runs of every instance at once through `f`
 /// (values of the key, per instance, to whether each run fails); returns the rounds taken.
 pub fn run_all(

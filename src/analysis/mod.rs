@@ -19,6 +19,7 @@ pub mod stability;
 pub mod stats;
 pub mod stream;
 pub mod subset;
+pub mod tolerated;
 pub mod verdict;
 pub mod verify;
 pub mod worst;

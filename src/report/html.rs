@@ -472,7 +472,7 @@ fn local_link(dest: &str) -> bool {
 /// inlined from its SVG in `dir`, and each heading given an anchor. What the markdown holds
 /// beyond the tool's own constructs is shown as text: raw HTML as its characters, any other
 /// image as its alternative text, a link that leaves the folder as its text.
-fn events<'a>(res: &Results, md: &'a str, dir: &Path) -> Result<Vec<Event<'a>>, String> {
+fn events<'a>(res: Option<&Results>, md: &'a str, dir: &Path) -> Result<Vec<Event<'a>>, String> {
     let evs: Vec<Event> = Parser::new_ext(md, Options::ENABLE_TABLES)
         .map(|e| match e {
             Event::Html(t) | Event::InlineHtml(t) => Event::Text(t),
@@ -510,10 +510,12 @@ fn events<'a>(res: &Results, md: &'a str, dir: &Path) -> Result<Vec<Event<'a>>, 
                         continue;
                     }
                 };
-                let text = match heatmap_of(res, stem) {
-                    Some(controller) => with_titles(res, &text, controller).ok_or_else(|| {
-                        format!("charts/{stem}.svg: not the heatmap layout the page expects")
-                    })?,
+                let text = match res.and_then(|r| heatmap_of(r, stem).map(|c| (r, c))) {
+                    Some((res, controller)) => {
+                        with_titles(res, &text, controller).ok_or_else(|| {
+                            format!("charts/{stem}.svg: not the heatmap layout the page expects")
+                        })?
+                    }
                     None => text,
                 };
                 let body = legible(text.trim()).replacen(
@@ -589,23 +591,8 @@ fn events<'a>(res: &Results, md: &'a str, dir: &Path) -> Result<Vec<Event<'a>>, 
 /// `dir/charts/`).
 pub fn write(res: &Results, md: &str, dir: &Path) -> Result<(), String> {
     let s = &res.study;
-    let evs = events(res, md, dir)?;
-    // The table of contents: every second-level heading.
-    let mut toc = Vec::new();
-    let mut in_h2 = None::<String>;
-    for e in &evs {
-        match e {
-            Event::Start(Tag::Heading {
-                level: HeadingLevel::H2,
-                id: Some(id),
-                ..
-            }) => in_h2 = Some(id.to_string()),
-            Event::Text(t) | Event::Code(t) if in_h2.is_some() => {
-                toc.push((in_h2.take().unwrap_or_default(), t.to_string()));
-            }
-            _ => {}
-        }
-    }
+    let evs = events(Some(res), md, dir)?;
+    let mut toc = contents(&evs);
     let mut body = String::new();
     pulldown_cmark::html::push_html(&mut body, evs.into_iter());
     // The side-by-side heatmaps and the table of every cell, after the md's "Per cell".
@@ -656,13 +643,42 @@ pub fn write(res: &Results, md: &str, dir: &Path) -> Result<(), String> {
             ),
         );
     }
+    let page = page(&s.name, &body, &toc);
+    let path = dir.join("report.html");
+    std::fs::write(&path, page).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    Ok(())
+}
+
+/// The table of contents of `evs`: every second-level heading's anchor and text.
+fn contents(evs: &[Event]) -> Vec<(String, String)> {
+    let mut toc = Vec::new();
+    let mut in_h2 = None::<String>;
+    for e in evs {
+        match e {
+            Event::Start(Tag::Heading {
+                level: HeadingLevel::H2,
+                id: Some(id),
+                ..
+            }) => in_h2 = Some(id.to_string()),
+            Event::Text(t) | Event::Code(t) if in_h2.is_some() => {
+                toc.push((in_h2.take().unwrap_or_default(), t.to_string()));
+            }
+            _ => {}
+        }
+    }
+    toc
+}
+
+/// The whole page around `body` (the rendered markdown and extras) for study `name`: the
+/// title, the contents `toc`, the styles and the sorting script.
+fn page(name: &str, body: &str, toc: &[(String, String)]) -> String {
     // Tables the md made get the sorting too.
     let body = body.replace("<table>", "<table class=\"sortable\">");
     let mut page = String::new();
     let _ = write!(
         page,
         "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">\n<title>mc-study report: {}</title>\n<style>{STYLE}</style>\n</head>\n<body>\n<main>\n",
-        esc(&s.name)
+        esc(name)
     );
     // The title first, then the contents.
     let (title, rest) = match body.find("</h1>") {
@@ -671,7 +687,7 @@ pub fn write(res: &Results, md: &str, dir: &Path) -> Result<(), String> {
     };
     page.push_str(title);
     page.push_str("\n<nav class=\"toc\" aria-label=\"Contents\"><strong>Contents</strong><ol>");
-    for (id, text) in &toc {
+    for (id, text) in toc {
         let _ = write!(page, "<li><a href=\"#{id}\">{}</a></li>", esc(text));
     }
     page.push_str("</ol></nav>\n");
@@ -680,7 +696,17 @@ pub fn write(res: &Results, md: &str, dir: &Path) -> Result<(), String> {
         page,
         "</main>\n<script>{SCRIPT}</script>\n</body>\n</html>\n"
     );
+    page
+}
+
+/// Writes `report.html` into `dir` from a page's markdown `md` alone (with its charts in
+/// `dir/charts/`): the page of a folder that is not a run's (`mc-study margin`'s).
+pub fn write_page(name: &str, md: &str, dir: &Path) -> Result<(), String> {
+    let evs = events(None, md, dir)?;
+    let toc = contents(&evs);
+    let mut body = String::new();
+    pulldown_cmark::html::push_html(&mut body, evs.into_iter());
     let path = dir.join("report.html");
-    std::fs::write(&path, page).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
-    Ok(())
+    std::fs::write(&path, page(name, &body, &toc))
+        .map_err(|e| format!("cannot write {}: {e}", path.display()))
 }

@@ -5,6 +5,7 @@
 
 pub mod format;
 pub mod html;
+pub mod margin;
 pub mod page;
 pub mod plots;
 pub mod search;

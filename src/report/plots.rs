@@ -1571,3 +1571,113 @@ pub fn exceedance(
 ) -> Result<PathBuf, String> {
     chart!(stem, (900, 520), draw_exceedance, title, x_label, lines)
 }
+
+/// One controller's tolerated values on a margin chart: sorted (`±∞` at the ends), the
+/// DKW band's half-width, and the nominal linear loop's margin where it has one.
+pub struct MarginSeries<'a> {
+    pub controller: &'a str,
+    pub sorted: &'a [f64],
+    pub epsilon: f64,
+    pub linear: Option<f64>,
+}
+
+/// The empirical CDF of each controller's tolerated values over `x_range`, with its 95 %
+/// DKW band shaded, the nominal linear margin dashed, and the key's nominal value `own`
+/// dotted grey.
+fn draw_margin_ecdf<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    title: &str,
+    label: &str,
+    (x_range, own): ((f64, f64), f64),
+    ds: &[MarginSeries],
+) -> Res {
+    let (lo, hi) = x_range;
+    let pad = (hi - lo).abs() * 0.02;
+    let (lo, hi) = (lo.min(hi) - pad, lo.max(hi) + pad);
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, ("sans-serif", 18))
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(55)
+        .build_cartesian_2d(lo..hi, 0.0..1.0)
+        .map_err(e)?;
+    chart
+        .configure_mesh()
+        .x_desc(label)
+        .y_desc("fraction of instances, tolerated ≤ x")
+        .x_label_formatter(&|v| fmt_tick(*v))
+        .label_style(("sans-serif", 12))
+        .draw()
+        .map_err(e)?;
+    let grey = RGBColor(120, 120, 120);
+    chart
+        .draw_series(DashedLineSeries::new(
+            vec![(own, 0.0), (own, 1.0)],
+            2,
+            3,
+            grey.stroke_width(1),
+        ))
+        .map_err(e)?;
+    for d in ds {
+        let col = controller_color(d.controller);
+        let n = d.sorted.len().max(1) as f64;
+        let below = d.sorted.iter().filter(|x| **x < lo).count();
+        let mut pts = vec![(lo, below as f64 / n)];
+        let mut k = below;
+        for &x in d.sorted.iter().filter(|x| (lo..=hi).contains(*x)) {
+            pts.push((x, k as f64 / n));
+            k += 1;
+            pts.push((x, k as f64 / n));
+        }
+        pts.push((hi, k as f64 / n));
+        let band: Vec<(f64, f64)> = pts
+            .iter()
+            .map(|&(x, y)| (x, (y + d.epsilon).min(1.0)))
+            .chain(
+                pts.iter()
+                    .rev()
+                    .map(|&(x, y)| (x, (y - d.epsilon).max(0.0))),
+            )
+            .collect();
+        chart
+            .draw_series(std::iter::once(Polygon::new(band, col.mix(0.15).filled())))
+            .map_err(e)?;
+        chart
+            .draw_series(LineSeries::new(pts, col.stroke_width(2)))
+            .map_err(e)?
+            .label(format!("{} (n = {})", d.controller, d.sorted.len()))
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
+        if let Some(x) = d.linear.filter(|x| x.is_finite()) {
+            chart
+                .draw_series(DashedLineSeries::new(
+                    vec![(x, 0.0), (x, 1.0)],
+                    6,
+                    4,
+                    col.stroke_width(2),
+                ))
+                .map_err(e)?;
+        }
+    }
+    legend(&mut chart, SeriesLabelPosition::LowerRight)?;
+    Ok(())
+}
+
+/// [`draw_margin_ecdf`] into `stem.png` and `stem.svg`.
+pub fn margin_ecdf(
+    stem: &Path,
+    title: &str,
+    label: &str,
+    x_range: (f64, f64),
+    own: f64,
+    ds: &[MarginSeries],
+) -> Result<PathBuf, String> {
+    chart!(
+        stem,
+        (760, 480),
+        draw_margin_ecdf,
+        title,
+        label,
+        (x_range, own),
+        ds
+    )
+}

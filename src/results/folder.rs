@@ -26,10 +26,14 @@ pub enum Kind {
     SearchCheckpoint,
     /// The saved state of an interrupted `mc-study rare` (`<out>.partial`).
     RareCheckpoint,
+    /// `mc-study margin`'s folder.
+    Margin,
+    /// The saved state of an interrupted `mc-study margin` (`<out>.partial`).
+    MarginCheckpoint,
 }
 
 /// Every kind.
-const KINDS: [Kind; 8] = [
+const KINDS: [Kind; 10] = [
     Kind::Results,
     Kind::Shard,
     Kind::Stability,
@@ -38,6 +42,8 @@ const KINDS: [Kind; 8] = [
     Kind::Rare,
     Kind::SearchCheckpoint,
     Kind::RareCheckpoint,
+    Kind::Margin,
+    Kind::MarginCheckpoint,
 ];
 
 impl Kind {
@@ -51,6 +57,8 @@ impl Kind {
             Kind::Rare => "mc-study rare",
             Kind::SearchCheckpoint => "mc-study search checkpoint",
             Kind::RareCheckpoint => "mc-study rare checkpoint",
+            Kind::Margin => "mc-study margin",
+            Kind::MarginCheckpoint => "mc-study margin checkpoint",
         }
     }
 }
@@ -125,6 +133,8 @@ pub fn describe(k: Kind) -> &'static str {
         Kind::Rare => "a failure-probability folder",
         Kind::SearchCheckpoint => "the saved state of an interrupted `mc-study search`",
         Kind::RareCheckpoint => "the saved state of an interrupted `mc-study rare`",
+        Kind::Margin => "a margin folder",
+        Kind::MarginCheckpoint => "the saved state of an interrupted `mc-study margin`",
     }
 }
 

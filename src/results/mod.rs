@@ -7,6 +7,7 @@ pub mod columnar;
 pub mod columns;
 pub mod error;
 pub mod folder;
+pub mod margin;
 pub mod read;
 pub mod rows;
 pub mod saved;

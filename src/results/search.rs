@@ -121,7 +121,7 @@ pub struct RareOutcome {
 type Res = Result<(), csv::Error>;
 
 /// The columns every table of a problem starts with: `controller`, `cell`, `<axis>`.
-fn key_header(s: &Study) -> Vec<String> {
+pub(crate) fn key_header(s: &Study) -> Vec<String> {
     ["controller", "cell"]
         .into_iter()
         .map(String::from)
@@ -131,7 +131,7 @@ fn key_header(s: &Study) -> Vec<String> {
 
 impl Problem {
     /// This problem's cells under [`key_header`].
-    fn key_row(&self, s: &Study) -> Vec<String> {
+    pub(crate) fn key_row(&self, s: &Study) -> Vec<String> {
         [self.name(s).to_string(), self.cell.to_string()]
             .into_iter()
             .chain(s.cell_values(self.cell).iter().map(|x| x.to_string()))

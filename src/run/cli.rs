@@ -37,6 +37,11 @@ pub enum Cmd {
     /// Failure probabilities per controller and cell by subset simulation, down to small
     /// values plain sampling cannot reach; writes results/<name>.rare/.
     Rare(SearchArgs),
+    /// How far each instance's own value of one key (`[margin] key`: the true delay, an
+    /// actuator gain, the payload, the backlash gap, a gain) can be pushed before its run
+    /// fails, per instance and controller, by batched scanning and bisection; writes
+    /// results/<name>.margin/.
+    Margin(SearchArgs),
     /// Merge shard folders into one results folder (identical to an unsharded run).
     Merge(MergeArgs),
     /// Parse, validate and expand a study; print its size.
@@ -199,7 +204,7 @@ impl Cmd {
         }
         match self {
             Cmd::Run(a) => study(&a.common.file, "--out", a.common.out.as_deref()),
-            Cmd::Search(a) | Cmd::Rare(a) => {
+            Cmd::Search(a) | Cmd::Rare(a) | Cmd::Margin(a) => {
                 study(&a.common.file, "--out", a.common.out.as_deref())
             }
             Cmd::Merge(a) => {

@@ -413,7 +413,7 @@ fn study_table(s: &Study) -> Table {
     study
 }
 
-/// `[sensitivity]`, `[search]` and `[rare]`, where the study has them.
+/// `[sensitivity]`, `[search]`, `[rare]` and `[margin]`, where the study has them.
 fn settings_tables(s: &Study, doc: &mut Table) {
     let f = Value::Float;
     if let Some(d) = &s.sensitivity {
@@ -440,6 +440,20 @@ fn settings_tables(s: &Study, doc: &mut Table) {
             t.insert("ub_fail".into(), f(x));
         }
         doc.insert("rare".into(), Value::Table(t));
+    }
+    if let Some(v) = &s.margin {
+        let mut t = Table::new();
+        t.insert("key".into(), Value::String(v.key.clone()));
+        t.insert("direction".into(), Value::String(v.direction.name().into()));
+        for (name, x) in [("min", v.min), ("max", v.max)] {
+            if let Some(x) = x {
+                t.insert(name.into(), f(x));
+            }
+        }
+        t.insert("tolerance".into(), f(v.tolerance));
+        t.insert("scan".into(), Value::Integer(v.scan as i64));
+        t.insert("criterion".into(), Value::String(v.criterion.name().into()));
+        doc.insert("margin".into(), Value::Table(t));
     }
 }
 

@@ -146,6 +146,8 @@ pub struct Study {
     pub search: Option<settings::Search>,
     /// `[rare]`: the settings of `mc-study rare` (defaults where absent).
     pub rare: Option<settings::Rare>,
+    /// `[margin]`: the settings of `mc-study margin` (it needs the section).
+    pub margin: Option<settings::Margin>,
     /// The float64 reference table on this study's grid, built once on first use
     /// ([`Study::shared_reference_table`]) and shared by every batch of the run. It
     /// depends on `reference`, the nominal link lengths and `sim`: code that changes

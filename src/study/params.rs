@@ -396,6 +396,48 @@ pub const OTHER_DEFS: &[OtherDef] = &[
         doc: "`mc-study rare`: a run also fails where its ultimate bound ub reaches this",
     },
     OtherDef {
+        key: "margin.key",
+        valid: "a key that may be swept (`plant.delay`, `plant.ka`, `plant.ka.1`, `plant.m2`, `plant.alpha`, a gain, ...)",
+        default: "required by `mc-study margin`",
+        doc: "`mc-study margin`: the key pushed from each instance's own value until its run fails (a per-joint key without `.1`/`.2`: both joints to one value)",
+    },
+    OtherDef {
+        key: "margin.direction",
+        valid: "`up`, `down`, `both`",
+        default: "`up`",
+        doc: "`mc-study margin`: push the key above the instance's own value (to `margin.max`), below it (to `margin.min`), or each way",
+    },
+    OtherDef {
+        key: "margin.min",
+        valid: "in the key's range, below every instance's own value",
+        default: "required for `down` and `both`",
+        doc: "`mc-study margin`: the lowest value pushed down to",
+    },
+    OtherDef {
+        key: "margin.max",
+        valid: "in the key's range, above every instance's own value",
+        default: "required for `up` and `both`",
+        doc: "`mc-study margin`: the highest value pushed up to",
+    },
+    OtherDef {
+        key: "margin.tolerance",
+        valid: "> 0, narrower than the range (the key's unit)",
+        default: "1/1000 of the range",
+        doc: "`mc-study margin`: bisection stops once the bracket of the first failure is this narrow",
+    },
+    OtherDef {
+        key: "margin.scan",
+        valid: "integer, 2 to 10000",
+        default: "20",
+        doc: "`mc-study margin`: steps of the coarse scan from each instance's own value to the range's end; the first failing step is bisected (a failing window narrower than a step can be missed)",
+    },
+    OtherDef {
+        key: "margin.criterion",
+        valid: "`divergence`, `ub`",
+        default: "`divergence`",
+        doc: "`mc-study margin`: a run fails where it diverges, or (`ub`) also where its ultimate bound passes `study.ub_threshold`",
+    },
+    OtherDef {
         key: "reference.kind",
         valid: "`circle`, `joint_sine`",
         default: "`circle`",

@@ -56,6 +56,7 @@ pub struct RawDoc {
     pub sensitivity: Option<Entries>,
     pub search: Option<Entries>,
     pub rare: Option<Entries>,
+    pub margin: Option<Entries>,
 }
 
 /// The merged, flattened study document.
@@ -63,7 +64,7 @@ pub struct RawDoc {
 pub struct Doc {
     pub sources: Sources,
     /// Every key of `[study]`, `[sim]`, `[reference]`, `[plant]`, `[controller]`,
-    /// `[sensitivity]`, `[search]`, `[rare]`, dotted.
+    /// `[sensitivity]`, `[search]`, `[rare]`, `[margin]`, dotted.
     pub keys: Vec<(String, Item)>,
     /// `[sweep]` axes and `[random]` draws, in file order, keyed by parameter.
     pub sweep: Vec<(String, Item)>,
@@ -179,6 +180,7 @@ fn absorb(doc: &mut Doc, raw: RawDoc, origin: Origin) {
         ("sensitivity", raw.sensitivity),
         ("search", raw.search),
         ("rare", raw.rare),
+        ("margin", raw.margin),
     ] {
         if let Some(sec) = sec {
             flatten(name, sec, &origin, &mut keys);

@@ -128,3 +128,108 @@ pub fn chain_layout(n: u64, p0: f64) -> Result<(u64, u64), String> {
     }
     Ok((s, n / s))
 }
+
+/// Which way `mc-study margin` pushes its key from each instance's own value
+/// (`margin.direction`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Direction {
+    Up,
+    Down,
+    Both,
+}
+
+impl Direction {
+    pub const ALL: [Direction; 3] = [Direction::Up, Direction::Down, Direction::Both];
+    pub fn name(self) -> &'static str {
+        match self {
+            Direction::Up => "up",
+            Direction::Down => "down",
+            Direction::Both => "both",
+        }
+    }
+    pub fn from_name(s: &str) -> Option<Direction> {
+        Self::ALL.into_iter().find(|d| d.name() == s)
+    }
+    /// The sides it pushes, up first.
+    pub fn sides(self) -> &'static [Side] {
+        match self {
+            Direction::Up => &[Side::Up],
+            Direction::Down => &[Side::Down],
+            Direction::Both => &[Side::Up, Side::Down],
+        }
+    }
+}
+
+/// One side of a margin: the key pushed above or below the instance's own value.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Side {
+    Up,
+    Down,
+}
+
+impl Side {
+    pub fn name(self) -> &'static str {
+        match self {
+            Side::Up => "up",
+            Side::Down => "down",
+        }
+    }
+}
+
+/// When a run of `mc-study margin` counts as failed (`margin.criterion`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Criterion {
+    /// It diverges: ‖e‖ passes `sim.e_fail`, or the state goes non-finite.
+    Divergence,
+    /// It diverges, or its ultimate bound `ub` passes `study.ub_threshold`.
+    Ub,
+}
+
+impl Criterion {
+    pub const ALL: [Criterion; 2] = [Criterion::Divergence, Criterion::Ub];
+    pub fn name(self) -> &'static str {
+        match self {
+            Criterion::Divergence => "divergence",
+            Criterion::Ub => "ub",
+        }
+    }
+    pub fn from_name(s: &str) -> Option<Criterion> {
+        Self::ALL.into_iter().find(|d| d.name() == s)
+    }
+}
+
+/// `[margin]`: how far `mc-study margin` pushes one key from each instance's own value
+/// before its run fails.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Margin {
+    /// The pushed key, as written (`plant.delay`, `plant.ka.1`, ...).
+    pub key: String,
+    pub def: &'static crate::study::ParamDef,
+    /// The joint of a per-joint key written with `.1` or `.2`; `None`: both (or a scalar).
+    pub joint: Option<usize>,
+    pub direction: Direction,
+    /// The range's ends: the value pushed down to (`Down`, `Both`) and up to (`Up`, `Both`).
+    pub min: Option<f64>,
+    pub max: Option<f64>,
+    /// The bracket's width at which bisection stops, in the key's unit.
+    pub tolerance: f64,
+    /// Steps of the coarse scan from the instance's own value to the range's end.
+    pub scan: u64,
+    pub criterion: Criterion,
+}
+
+impl Margin {
+    /// The range's end on `side`.
+    pub fn end(&self, side: Side) -> f64 {
+        match side {
+            Side::Up => self.max.expect("validated: max for up"),
+            Side::Down => self.min.expect("validated: min for down"),
+        }
+    }
+}
+
+/// `margin.scan` by default: 20 steps to the range's end, then bisection.
+pub const DEFAULT_MARGIN_SCAN: u64 = 20;

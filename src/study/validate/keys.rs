@@ -1,4 +1,4 @@
-//! The keys of `[study]`, `[sensitivity]`, `[search]`, `[rare]`, `[plant]`,
+//! The keys of `[study]`, `[sensitivity]`, `[search]`, `[rare]`, `[margin]`, `[plant]`,
 //! `[controller]` and `[sim]`: one reader per section, each filling its part of [`Keys`].
 
 use toml::Value;
@@ -9,7 +9,7 @@ use crate::study::Sampling;
 use crate::study::error::StudyError;
 use crate::study::params::{self, P, Params};
 use crate::study::raw::{Doc, Item};
-use crate::study::settings::{Objective, Rare, Search};
+use crate::study::settings::{Criterion, Direction, Objective, Rare, Search};
 
 /// What the study file's keys set, before the checks across sections. An `Item` is kept
 /// where a later check must point at the key that caused it.
@@ -37,6 +37,21 @@ pub(super) struct Keys<'a> {
     pub rare: Option<Rare>,
     /// `rare.runs` and `rare.p0`, where given.
     pub rare_items: (Option<&'a Item>, Option<&'a Item>),
+    /// `[margin]`, where given: read here, checked against the study in `margin`.
+    pub margin: Option<MarginKeys<'a>>,
+}
+
+/// The keys of `[margin]` as written, each with its item (for the errors of the checks
+/// against the sweep and draws).
+#[derive(Default)]
+pub(super) struct MarginKeys<'a> {
+    pub key: Option<(String, &'a Item)>,
+    pub direction: Option<(Direction, &'a Item)>,
+    pub min: Option<(f64, &'a Item)>,
+    pub max: Option<(f64, &'a Item)>,
+    pub tolerance: Option<(f64, &'a Item)>,
+    pub scan: Option<u64>,
+    pub criterion: Option<Criterion>,
 }
 
 impl<'a> Keys<'a> {
@@ -65,6 +80,7 @@ impl<'a> Keys<'a> {
             search: None,
             rare: None,
             rare_items: (None, None),
+            margin: None,
         };
         for (key, it) in &doc.keys {
             let (section, rest) = key.split_once('.').unwrap_or((key, ""));
@@ -73,6 +89,7 @@ impl<'a> Keys<'a> {
                 "sensitivity" => k.sensitivity(doc, key, rest, it)?,
                 "search" => k.search(doc, key, rest, it)?,
                 "rare" => k.rare(doc, key, rest, it)?,
+                "margin" => k.margin(doc, key, rest, it)?,
                 "reference" => {
                     // Read whole by `reference::reference`; here only the key's name.
                     if !params::section_keys("reference").contains(&rest) {
@@ -261,6 +278,40 @@ impl<'a> Keys<'a> {
             }
             "ub_fail" => v.ub_fail = Some(bound_rad(doc, it, key)?),
             _ => return Err(unknown(doc, it, key, "rare")),
+        }
+        Ok(())
+    }
+
+    fn margin(&mut self, doc: &Doc, key: &str, rest: &str, it: &'a Item) -> Result<(), StudyError> {
+        let v = self.margin.get_or_insert_with(Default::default);
+        match rest {
+            "key" => v.key = Some((string(doc, it, key, &[])?.to_string(), it)),
+            "direction" => {
+                let names = Direction::ALL.map(Direction::name);
+                let d = Direction::from_name(string(doc, it, key, &names)?);
+                v.direction = Some((d.expect("one of the names"), it));
+            }
+            "criterion" => {
+                let names = Criterion::ALL.map(Criterion::name);
+                v.criterion = Criterion::from_name(string(doc, it, key, &names)?);
+            }
+            "min" => v.min = Some((num(doc, it, key)?, it)),
+            "max" => v.max = Some((num(doc, it, key)?, it)),
+            "tolerance" => {
+                let x = num(doc, it, key)?;
+                if !(x > 0.0) {
+                    return Err(doc.err(it, key, &format!("{} is out of range: expected a width > 0 in the pushed key's unit (bisection stops once the bracket is this narrow)", params::num_text(x))));
+                }
+                v.tolerance = Some((x, it));
+            }
+            "scan" => {
+                let n = int(doc, it, key, 1)?;
+                if !(2..=10_000).contains(&n) {
+                    return Err(doc.err(it, key, &format!("{n} scan steps: expected an integer from 2 to 10000 (the coarse scan from each instance's own value to the range's end; 20 is usual)")));
+                }
+                v.scan = Some(n);
+            }
+            _ => return Err(unknown(doc, it, key, "margin")),
         }
         Ok(())
     }

@@ -7,6 +7,7 @@
 
 mod draws;
 mod keys;
+mod margin;
 mod reference;
 mod value;
 
@@ -85,6 +86,7 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
     let (sweep, random) = draws::sweep_random(doc)?;
     let sensitivity = design(doc, &mut k, random.len())?;
     rare_chain(doc, &k)?;
+    let margin = margin::margin(doc, &k, &sweep, &random)?;
     size(doc, &k, &sweep, sensitivity.is_some())?;
     let mut study = Study {
         name,
@@ -107,6 +109,7 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
         sensitivity,
         search: k.search.take(),
         rare: k.rare.take(),
+        margin,
         table_cache: Default::default(),
     };
     reachable(doc, &study)?;
