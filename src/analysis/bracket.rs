@@ -26,6 +26,13 @@ pub struct BracketConfig {
 }
 
 impl BracketConfig {
+    /// The settings of a study's `[margin]`.
+    pub fn of(m: &crate::study::settings::Margin) -> Self {
+        BracketConfig {
+            scan: m.scan as usize,
+            tol: m.tolerance,
+        }
+    }
     /// Rounds a bracket of `start..end` takes at most: the scan, then the bisections.
     pub fn rounds(&self, start: f64, end: f64) -> usize {
         let step = (end - start).abs() / self.scan.max(1) as f64;

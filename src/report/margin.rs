@@ -155,7 +155,7 @@ pub fn write(s: &Study, o: &MarginOutcome, dir: &Path, force: bool) -> Result<()
 fn scan_step(s: &Study, m: &Margin) -> f64 {
     (0..s.n_cells())
         .flat_map(|c| {
-            let own = crate::run::margin::key_value(m, &s.cell_params(c));
+            let own = m.value_in(&s.cell_params(c));
             m.direction
                 .sides()
                 .iter()
@@ -331,15 +331,29 @@ fn charts_section(
                     sorted: &sm.sorted,
                     epsilon: dkw_epsilon(sm.sorted.len(), 0.95),
                     linear: *lin,
+                    up: side == Side::Up,
                 })
                 .collect();
-            let own = crate::run::margin::key_value(m, &s.cell_params(cell));
-            let finite = summaries
+            let own = m.value_in(&s.cell_params(cell));
+            // From the nominal value over every finite tolerated value and linear margin,
+            // to the range's end only where some instance passes the whole range.
+            let finite: Vec<f64> = summaries
                 .iter()
-                .flat_map(|(_, sm, _)| sm.sorted.iter().copied())
-                .filter(|x| x.is_finite());
-            let lo = finite.clone().fold(own.min(m.end(side)), f64::min);
-            let hi = finite.fold(own.max(m.end(side)), f64::max);
+                .flat_map(|(_, sm, lin)| sm.sorted.iter().copied().chain(*lin))
+                .filter(|x| x.is_finite())
+                .collect();
+            let beyond = summaries.iter().any(|(_, sm, _)| sm.beyond > 0);
+            let far = if beyond || finite.is_empty() {
+                m.end(side)
+            } else {
+                own + 1.1
+                    * finite
+                        .iter()
+                        .map(|x| x - own)
+                        .fold(0.0_f64, |a, d| if d.abs() > a.abs() { d } else { a })
+            };
+            let lo = finite.iter().copied().fold(own.min(far), f64::min);
+            let hi = finite.iter().copied().fold(own.max(far), f64::max);
             let stem = format!("margin_{}_cell{cell}", side.name());
             let title = if s.sweep.is_empty() {
                 format!("Tolerated {}, pushed {}", m.key, side.name())

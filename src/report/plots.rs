@@ -1579,6 +1579,22 @@ pub struct MarginSeries<'a> {
     pub sorted: &'a [f64],
     pub epsilon: f64,
     pub linear: Option<f64>,
+    /// Pushed up (else down).
+    pub up: bool,
+}
+
+impl MarginSeries<'_> {
+    /// How many fail at their own value and how many pass the whole range (the infinite
+    /// values: `−∞` and `+∞` pushed up, the other way round pushed down).
+    fn ends(&self) -> (usize, usize) {
+        let neg = self
+            .sorted
+            .iter()
+            .filter(|x| **x == f64::NEG_INFINITY)
+            .count();
+        let pos = self.sorted.iter().filter(|x| **x == f64::INFINITY).count();
+        if self.up { (neg, pos) } else { (pos, neg) }
+    }
 }
 
 /// The empirical CDF of each controller's tolerated values over `x_range`, with its 95 %
@@ -1645,7 +1661,14 @@ fn draw_margin_ecdf<DB: DrawingBackend>(
         chart
             .draw_series(LineSeries::new(pts, col.stroke_width(2)))
             .map_err(e)?
-            .label(format!("{} (n = {})", d.controller, d.sorted.len()))
+            .label({
+                let (fail, beyond) = d.ends();
+                format!(
+                    "{} (n = {}; {fail} fail at their own value, {beyond} beyond the range)",
+                    d.controller,
+                    d.sorted.len()
+                )
+            })
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
         if let Some(x) = d.linear.filter(|x| x.is_finite()) {
             chart

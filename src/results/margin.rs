@@ -4,10 +4,9 @@
 
 use std::path::Path;
 
-use crate::analysis::bracket::{Bracket, Outcome, run_all};
+use crate::analysis::bracket::{Bracket, BracketConfig, Outcome, run_all};
 use crate::analysis::tolerated::{Summary, tolerated};
 use crate::results::search::{Problem, key_header};
-use crate::run::margin::{bracket_config, key_value, pushed};
 use crate::study::Study;
 use crate::study::settings::Side;
 
@@ -70,19 +69,19 @@ impl MarginOutcome {
 pub fn linear_margins(s: &Study, problems: &[Problem]) -> Result<Vec<Linear>, String> {
     use crate::analysis::stability::cells::{loops, stability};
     let m = s.margin.as_ref().expect("a margin study");
-    let c = bracket_config(m);
+    let c = BracketConfig::of(m);
     let mut out = Vec::new();
     for &p in problems {
         let kind = s.controllers[p.controller];
         let base = s.cell_params(p.cell);
-        let start = key_value(m, &base);
+        let start = m.value_in(&base);
         for &side in m.direction.sides() {
             let end = m.end(side);
             let ahead = match side {
                 Side::Up => end > start,
                 Side::Down => end < start,
             };
-            let acts = loops(s, &base, kind) != loops(s, &pushed(m, &base, end), kind);
+            let acts = loops(s, &base, kind) != loops(s, &m.pushed(&base, end), kind);
             let outcome = if !ahead || !acts {
                 None
             } else {
@@ -92,7 +91,7 @@ pub fn linear_margins(s: &Study, problems: &[Problem]) -> Result<Vec<Linear>, St
                     asks.iter()
                         .map(|xs| {
                             xs.iter()
-                                .map(|&x| match stability(s, &pushed(m, &base, x), kind) {
+                                .map(|&x| match stability(s, &m.pushed(&base, x), kind) {
                                     Ok(st) => !st.spectrum.stable(),
                                     Err(e) => {
                                         err.get_or_insert(e);

@@ -30,14 +30,6 @@ struct MarginBody {
     brackets: Vec<Bracket>,
 }
 
-/// The bracket settings of the study's `[margin]`.
-pub fn bracket_config(m: &Margin) -> BracketConfig {
-    BracketConfig {
-        scan: m.scan as usize,
-        tol: m.tolerance,
-    }
-}
-
 /// The study's `[margin]` (`setup` has refused a study without one).
 fn settings(s: &Study) -> &Margin {
     s.margin.as_ref().expect("setup checks [margin]")
@@ -46,18 +38,6 @@ fn settings(s: &Study) -> &Margin {
 /// Instance `(cell, sample)`'s parameters, as `run` makes them.
 fn own_params(s: &Study, cell: u64, sample: u64) -> Params {
     s.instance_params(cell * s.samples + sample)
-}
-
-/// The pushed key's value in `p`.
-pub fn key_value(m: &Margin, p: &Params) -> f64 {
-    p.v[m.def.slot as usize + m.joint.unwrap_or(0)]
-}
-
-/// `p` with the pushed key at `x` (both joints for a per-joint key given without a joint).
-pub fn pushed(m: &Margin, p: &Params, x: f64) -> Params {
-    let mut q = p.clone();
-    q.set_def(m.def, m.joint, x);
-    q
 }
 
 /// Whether a run fails by the `[margin]` criterion.
@@ -96,9 +76,9 @@ impl Body for MarginBody {
                 idx.len()
             ));
         }
-        let c = bracket_config(m);
+        let c = BracketConfig::of(m);
         for (b, &(p, j, side)) in self.brackets.iter().zip(&idx) {
-            let start = key_value(m, &own_params(s, p.cell, j));
+            let start = m.value_in(&own_params(s, p.cell, j));
             b.check(c, start, m.end(side), round).map_err(|e| {
                 format!(
                     "the bracket of {} on cell {} sample {j} ({}): {e}",
@@ -123,7 +103,7 @@ pub fn margin(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
     let su = setup(cmd, args)?;
     let s = &su.study;
     let m = settings(s);
-    let c = bracket_config(m);
+    let c = BracketConfig::of(m);
     let problems = Problem::all(s);
     let idx = index(s, &problems);
     let scan_runs = (idx.len() as u64).saturating_mul(m.scan + 1);
@@ -137,7 +117,7 @@ pub fn margin(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
     let mut st = begin(cmd, &su, &problems, || MarginBody {
         brackets: idx
             .iter()
-            .map(|&(p, j, side)| Bracket::new(key_value(m, &own_params(s, p.cell, j)), m.end(side)))
+            .map(|&(p, j, side)| Bracket::new(m.value_in(&own_params(s, p.cell, j)), m.end(side)))
             .collect(),
     })?;
     let rounds_max = st
@@ -180,7 +160,7 @@ pub fn margin(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
             let noise = s.noise_sample(j);
             specs.extend(
                 xs.iter()
-                    .map(|&x| s.spec_from(&pushed(m, &own, x), noise, kind)),
+                    .map(|&x| s.spec_from(&m.pushed(&own, x), noise, kind)),
             );
         }
         let n_specs = specs.len() as u64;

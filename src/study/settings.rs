@@ -222,6 +222,17 @@ pub struct Margin {
 }
 
 impl Margin {
+    /// The pushed key's value in `p` (joint 1's for a per-joint key on both joints, which
+    /// validation keeps equal on both).
+    pub fn value_in(&self, p: &crate::study::Params) -> f64 {
+        p.v[self.def.slot as usize + self.joint.unwrap_or(0)]
+    }
+    /// `p` with the pushed key at `x` (both joints for a per-joint key given without one).
+    pub fn pushed(&self, p: &crate::study::Params, x: f64) -> crate::study::Params {
+        let mut q = p.clone();
+        q.set_def(self.def, self.joint, x);
+        q
+    }
     /// The range's end on `side`.
     pub fn end(&self, side: Side) -> f64 {
         match side {

@@ -707,3 +707,52 @@ fn search_and_rare_run_on_the_gpu_engine_and_replay_there() {
             .contains("the GPU engine on ")
     );
 }
+
+/// `margin` on the GPU engine gives the CPU engine's margins within float32's reach: every
+/// instance's bracket ends the same way, and its tolerated value within two tolerances of
+/// the CPU's (a float32 run next to the boundary may pass where the float64 one fails, which
+/// moves that bisection by a step).
+#[test]
+fn margin_on_the_gpu_engine_agrees_with_the_cpu_engine() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _ = gpu();
+    let dir = tempfile::tempdir().unwrap();
+    let p = crate::common::write(
+        dir.path(),
+        "m.toml",
+        "[study]\nname = \"m\"\nsamples = 4\ncontrollers = [\"adrc_predictor\", \"pid_predictor\"]\n[sim]\nduration = 1.0\n[plant]\ndelay = 0.05\n[controller]\nassumed_delay = 0.05\n[random]\n\"plant.ka\" = { dist = \"uniform\", min = 0.9, max = 1.1 }\n[margin]\nkey = \"plant.delay\"\nmax = 0.1\nscan = 10\ntolerance = 0.0005\n",
+    );
+    let mut tables = Vec::new();
+    for backend in ["cpu", "gpu"] {
+        let out = dir.path().join(backend);
+        let o = crate::common::run(&[
+            "margin",
+            p.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--backend",
+            backend,
+        ]);
+        assert!(o.status.success(), "{}", crate::common::stderr(&o));
+        let mut rd = csv::Reader::from_path(out.join("margins.csv")).unwrap();
+        let h = rd.headers().unwrap().clone();
+        let col = |k: &str| h.iter().position(|x| x == k).unwrap();
+        let (oc, tc) = (col("outcome"), col("tolerated"));
+        let t: Vec<(String, String)> = rd
+            .records()
+            .map(|r| {
+                let r = r.unwrap();
+                (r[oc].to_string(), r[tc].to_string())
+            })
+            .collect();
+        tables.push(t);
+    }
+    assert_eq!(tables[0].len(), 8);
+    for (c, g) in tables[0].iter().zip(&tables[1]) {
+        assert_eq!(c.0, g.0, "outcomes differ");
+        if c.0 == "margin" {
+            let (a, b): (f64, f64) = (c.1.parse().unwrap(), g.1.parse().unwrap());
+            assert!((a - b).abs() <= 2.0 * 0.0005 + 1e-12, "cpu {a}, gpu {b}");
+        }
+    }
+}

@@ -176,3 +176,324 @@ observer = { omega_n = 35.0 }
         }
     }
 }
+
+// The command, `mc-study margin`, end to end.
+
+use crate::common;
+use std::collections::HashMap;
+use std::path::Path;
+
+/// The rows of a CSV file as maps from column to cell.
+fn rows(path: &Path) -> Vec<HashMap<String, String>> {
+    let mut r = csv::Reader::from_path(path).unwrap();
+    let h = r.headers().unwrap().clone();
+    r.records()
+        .map(|x| {
+            let x = x.unwrap();
+            h.iter()
+                .zip(x.iter())
+                .map(|(a, b)| (a.to_string(), b.to_string()))
+                .collect()
+        })
+        .collect()
+}
+
+fn num(r: &HashMap<String, String>, k: &str) -> f64 {
+    r[k].parse().unwrap_or_else(|_| panic!("{k} = {:?}", r[k]))
+}
+
+/// Runs `mc-study margin` on `text` with `args`, into `dir/<out>`; its folder.
+fn margin(dir: &Path, text: &str, out: &str, args: &[&str]) -> std::path::PathBuf {
+    let p = common::write(dir, &format!("{out}.toml"), text);
+    let o = dir.join(out);
+    let mut a = vec!["margin", p.to_str().unwrap(), "--out", o.to_str().unwrap()];
+    a.extend_from_slice(args);
+    let r = common::run(&a);
+    assert!(r.status.success(), "{}", common::stderr(&r));
+    o
+}
+
+/// The linear nominal plant (the double integrator, rigid, unsaturated): the bisected
+/// delay margin of each side and controller equals the exact sampled-data margin that
+/// `mc-study stability` computes. The command's own linear margin is that margin to the
+/// tolerance; the simulated loop's divergence margin approaches it as the run grows
+/// (a loop just past the boundary grows slowly): at 120 s within 0.25 ms, from 0.9 ms at
+/// 8 s.
+#[test]
+fn the_linear_plants_margin_is_the_exact_sampled_data_margin() {
+    let text = r#"
+[study]
+name = "di"
+controllers = ["adrc_predictor", "pid_predictor"]
+[sim]
+duration = 120.0
+[plant]
+kind = "double_integrator"
+transmission = "rigid"
+delay = 0.05
+umax = 1e6
+[controller]
+assumed_delay = 0.05
+[margin]
+key = "plant.delay"
+direction = "both"
+min = 0.0
+max = 0.12
+tolerance = 0.0001
+"#;
+    let dir = tempfile::tempdir().unwrap();
+    let out = margin(dir.path(), text, "di", &[]);
+    let s = common::study(text);
+    let exact = mc_study::analysis::stability::cells::margins(&s, 0.2).unwrap();
+    let h = 1e-4;
+    let q = rows(&out.join("quantiles.csv"));
+    let m = rows(&out.join("margins.csv"));
+    for (ci, name) in ["adrc_predictor", "pid_predictor"].iter().enumerate() {
+        let iv = exact[ci][0].expect("stable at 50 ms");
+        for (side, want) in [("up", iv.hi as f64 * h), ("down", iv.lo as f64 * h)] {
+            let lin = q
+                .iter()
+                .find(|r| r["controller"] == *name && r["side"] == side)
+                .map(|r| num(r, "linear"))
+                .unwrap();
+            // The last stable plant step, and the bracket's pass within a tolerance of it.
+            assert!(
+                (lin - want).abs() <= 1e-4 + h / 2.0,
+                "{name} {side}: linear {lin} against stability's {want}"
+            );
+            let r = m
+                .iter()
+                .find(|r| r["controller"] == *name && r["side"] == side)
+                .unwrap();
+            assert_eq!(r["outcome"], "margin");
+            let sim = num(r, "tolerated");
+            assert!(
+                (sim - want).abs() <= 2.5e-4,
+                "{name} {side}: simulated {sim} against the exact {want}"
+            );
+        }
+    }
+}
+
+const DRAWN: &str = r#"
+[study]
+name = "d"
+seed = 3
+samples = 4
+controllers = ["adrc_predictor"]
+[sim]
+duration = 2.0
+[plant]
+delay = 0.05
+[controller]
+assumed_delay = 0.05
+[random]
+"plant.alpha" = { dist = "uniform", min = 0.0, max = 0.002 }
+"plant.m2" = { dist = "uniform", min = 0.45, max = 0.75 }
+"plant.ka" = { dist = "uniform", min = 0.85, max = 1.15 }
+"#;
+
+/// An instance's margin is what a dense `mc-study run` sweep of the same instances over
+/// the key shows (a sweep cell keeps each sample's plant): every swept delay from the own
+/// value to the tolerated one passes, and the first failing swept delay lies within one
+/// sweep step past the bracket's first failure.
+#[test]
+fn an_instances_margin_is_what_a_run_sweep_of_it_shows() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = format!(
+        "{DRAWN}[margin]\nkey = \"plant.delay\"\nmax = 0.09\nscan = 10\ntolerance = 0.0002\n"
+    );
+    let out = margin(dir.path(), &text, "m", &[]);
+    let grid: Vec<f64> = (0..=80).map(|i| 0.05 + i as f64 * 0.0005).collect();
+    let sweep = format!(
+        "{DRAWN}[sweep]\n\"plant.delay\" = [{}]\n",
+        grid.iter()
+            .map(|x| format!("{x:.4}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    let p = common::write(dir.path(), "sweep.toml", &sweep);
+    let res = dir.path().join("sweep");
+    let o = common::run(&["run", p.to_str().unwrap(), "--out", res.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", common::stderr(&o));
+    let runs = rows(&res.join("instances.csv"));
+    let mut seen = 0;
+    for r in rows(&out.join("margins.csv")) {
+        let sample = num(&r, "sample") as u64;
+        let failed_at = |x: f64| {
+            let row = runs
+                .iter()
+                .find(|q| {
+                    (num(q, "plant.delay") - x).abs() < 1e-9 && num(q, "sample") as u64 == sample
+                })
+                .unwrap();
+            row["diverged"] == "true"
+        };
+        assert_eq!(r["outcome"], "margin", "sample {sample}");
+        let (tol, fail) = (num(&r, "tolerated"), num(&r, "fails_at"));
+        for &x in grid.iter().filter(|&&x| x <= tol) {
+            assert!(
+                !failed_at(x),
+                "sample {sample}: the sweep fails at {x} below {tol}"
+            );
+        }
+        let first = grid.iter().copied().find(|&x| failed_at(x)).unwrap();
+        assert!(
+            first > tol && first <= fail + 0.0005 + 1e-9,
+            "sample {sample}: the sweep first fails at {first}, the bracket at ({tol}, {fail}]"
+        );
+        seen += 1;
+    }
+    assert_eq!(seen, 4);
+}
+
+/// The same margins whatever the CPU engine's threads, and after an interrupted margin
+/// study is resumed; a changed study is refused on resume.
+#[test]
+fn margins_are_identical_across_threads_and_after_a_resume() {
+    use mc_study::run::cli::{Integrate, SearchArgs, StudyFile};
+    use mc_study::run::search::Finished;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let dir = tempfile::tempdir().unwrap();
+    let text = format!(
+        "{DRAWN}[margin]\nkey = \"plant.ka\"\ndirection = \"both\"\nmin = 0.3\nmax = 3.0\nscan = 6\ntolerance = 0.005\n"
+    );
+    let study = common::write(dir.path(), "k.toml", &text);
+    let args = |out: &str, threads: usize, resume: bool| SearchArgs {
+        common: Integrate {
+            file: StudyFile {
+                study: study.clone(),
+                sets: vec![],
+            },
+            out: Some(dir.path().join(out)),
+            backend: mc_study::run::Backend::Cpu,
+            adapter: None,
+            threads,
+            force: false,
+            resume,
+        },
+    };
+    let f = mc_study::run::margin::margin;
+    f(&args("one", 1, false), &AtomicBool::new(false)).unwrap();
+    f(&args("two", 2, false), &AtomicBool::new(false)).unwrap();
+    let stop = AtomicBool::new(false);
+    let state = dir.path().join("cut.partial").join("state.json");
+    std::thread::scope(|sc| {
+        sc.spawn(|| {
+            while !state.exists() {
+                std::thread::sleep(std::time::Duration::from_millis(2));
+            }
+            stop.store(true, Ordering::SeqCst);
+        });
+        let r = f(&args("cut", 2, false), &stop).unwrap();
+        assert!(matches!(r, Finished::Interrupted), "not interrupted");
+    });
+    let mut changed = args("cut", 2, true);
+    changed.common.file.sets.push("margin.max=2.5".into());
+    let e = f(&changed, &AtomicBool::new(false)).err().unwrap();
+    assert!(e.to_string().contains("the study differs"), "{e}");
+    // A bracket's start edited within the format and checksum is found.
+    let text_state = std::fs::read_to_string(&state).unwrap();
+    let at = text_state.find("\"start\":").expect("a bracket") + 8;
+    let len = text_state[at..].find(',').unwrap();
+    let edited = format!("{}0.777{}", &text_state[..at], &text_state[at + len..]);
+    std::fs::write(&state, &edited).unwrap();
+    mc_study::run::search::reseal_state(&state).unwrap();
+    let e = f(&args("cut", 2, true), &AtomicBool::new(false))
+        .err()
+        .unwrap();
+    assert!(
+        e.to_string().contains("is not a state of this study"),
+        "{e}"
+    );
+    std::fs::write(&state, &text_state).unwrap();
+    f(&args("cut", 2, true), &AtomicBool::new(false)).unwrap();
+    for file in ["margins.csv", "quantiles.csv", "margin.md"] {
+        let a = std::fs::read_to_string(dir.path().join("one").join(file)).unwrap();
+        for other in ["two", "cut"] {
+            let b = std::fs::read_to_string(dir.path().join(other).join(file)).unwrap();
+            // margin.md's speed line differs; everything else must not.
+            let strip = |t: &str| -> String {
+                t.lines()
+                    .filter(|l| !l.contains("runs/s"))
+                    .collect::<Vec<_>>()
+                    .join("\n")
+            };
+            assert_eq!(strip(&a), strip(&b), "{file}: {other} differs");
+        }
+    }
+}
+
+/// What `mc-study margin` cannot do is refused with the file, line and key, and what
+/// would be valid.
+#[test]
+fn margin_refuses_what_it_cannot_do() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases: [(&str, &str, &[&str]); 7] = [
+        ("", "no [margin]", &["has none", "[margin]"]),
+        (
+            "[margin]\nkey = \"plant.dealy\"\nmax = 0.1\n",
+            "misspelt key",
+            &["margin.key", "did you mean `plant.delay`"],
+        ),
+        (
+            "[margin]\nkey = \"plant.delay\"\nmax = 0.04\n",
+            "max below the own value",
+            &["margin.max", "not above every instance's own value", "0.05"],
+        ),
+        (
+            "[margin]\nkey = \"plant.ka\"\nmax = 1.1\n",
+            "max within the draw",
+            &["margin.max", "1.15", "its draw"],
+        ),
+        (
+            "[margin]\nkey = \"plant.delay\"\n",
+            "no max",
+            &["margin.max", "missing"],
+        ),
+        (
+            "[margin]\nkey = \"plant.delay\"\nmax = 0.1\nmin = 0.01\n",
+            "min while pushing up",
+            &["margin.min", "remove it"],
+        ),
+        (
+            "[margin]\nkey = \"sim.h\"\nmax = 0.1\n",
+            "a key that cannot be swept",
+            &["margin.key", "not a key mc-study margin can push"],
+        ),
+    ];
+    for (i, (extra, what, want)) in cases.iter().enumerate() {
+        let p = common::write(
+            dir.path(),
+            &format!("c{i}.toml"),
+            &format!("{DRAWN}{extra}"),
+        );
+        let o = common::run(&[
+            "margin",
+            p.to_str().unwrap(),
+            "--out",
+            dir.path().join(format!("o{i}")).to_str().unwrap(),
+        ]);
+        assert_eq!(o.status.code(), Some(2), "{what}");
+        let e = common::stderr(&o);
+        for w in *want {
+            assert!(e.contains(w), "{what}: {w:?} not in {e}");
+        }
+        assert!(
+            !dir.path().join(format!("o{i}")).exists(),
+            "{what}: left a folder"
+        );
+    }
+    // Both joints pushed to one value while one joint is drawn on its own.
+    let p = common::write(
+        dir.path(),
+        "j.toml",
+        "[study]\nname = \"j\"\n[random]\n\"plant.ka.1\" = { dist = \"uniform\", min = 0.9, max = 1.1 }\n[margin]\nkey = \"plant.ka\"\nmax = 2.0\n",
+    );
+    let o = common::run(&["validate", p.to_str().unwrap()]);
+    let e = common::stderr(&o);
+    assert!(
+        e.contains("plant.ka.1") && e.contains("push one joint"),
+        "{e}"
+    );
+}

@@ -218,14 +218,14 @@ fn every_output_field_is_documented_and_every_documented_field_is_written() {
     assert!(checked > 200, "{checked}");
 }
 
-/// The folders of `mc-study search` and `mc-study rare` on a small study with a swept and
+/// The folders of `mc-study search`, `rare` and `margin` on a small study with a swept and
 /// two drawn keys: every column of their tables is documented, and every documented one
 /// written.
 #[test]
 fn search_and_rare_tables_match_docs_outputs() {
     let doc = std::fs::read_to_string("docs/outputs.md").unwrap();
     let dir = tempfile::tempdir().unwrap();
-    let text = "[study]\nname = \"o\"\ncontrollers = [\"adrc_predictor\"]\n[sim]\nduration = 0.2\n[sweep]\n\"controller.observer.omega_n\" = [20.0, 35.0]\n[random]\n\"plant.delay\" = { dist = \"uniform\", min = 0.045, max = 0.055 }\n\"plant.ka\" = { dist = \"uniform\", min = 0.9, max = 1.1 }\n[search]\npopulation = 4\ngenerations = 2\n[rare]\nruns = 100\nmax_levels = 1\nrepetitions = 3\n";
+    let text = "[study]\nname = \"o\"\ncontrollers = [\"adrc_predictor\"]\n[sim]\nduration = 0.2\n[sweep]\n\"controller.observer.omega_n\" = [20.0, 35.0]\n[random]\n\"plant.delay\" = { dist = \"uniform\", min = 0.045, max = 0.055 }\n\"plant.ka\" = { dist = \"uniform\", min = 0.9, max = 1.1 }\n[search]\npopulation = 4\ngenerations = 2\n[rare]\nruns = 100\nmax_levels = 1\nrepetitions = 3\n[margin]\nkey = \"plant.ka\"\ndirection = \"both\"\nmin = 0.5\nmax = 1.5\nscan = 4\ntolerance = 0.05\n";
     let p = crate::common::write(dir.path(), "o.toml", text);
     let s = mc_study::study::validate::load(&p, &[]).unwrap();
     let families = vec![
@@ -248,6 +248,7 @@ fn search_and_rare_tables_match_docs_outputs() {
     for (cmd, files) in [
         ("search", vec!["worst.csv", "generations.csv"]),
         ("rare", vec!["rare.csv", "levels.csv"]),
+        ("margin", vec!["margins.csv", "quantiles.csv"]),
     ] {
         let out = dir.path().join(cmd);
         let o = run(&[cmd, p.to_str().unwrap(), "--out", out.to_str().unwrap()]);
