@@ -48,7 +48,7 @@ fn tolerated_text(m: &Margin, x: f64, side: Side) -> String {
         Side::Down => f64::INFINITY,
     };
     if x == worst {
-        "none (fails at its own value)".into()
+        "fails at own value".into()
     } else if x.is_infinite() {
         format!("beyond {}", value_text(m, m.end(side)))
     } else {
@@ -238,17 +238,34 @@ fn sentences(md: &mut String, s: &Study, o: &MarginOutcome) {
                 format!(" ({})", cell_text(s, p.cell))
             };
             let dir = if side == Side::Up { "up to" } else { "down to" };
+            let worst = match side {
+                Side::Up => f64::NEG_INFINITY,
+                Side::Down => f64::INFINITY,
+            };
+            let told = if q.value == worst {
+                format!(
+                    "{} of {} plants fail at their own value already, so 90 % tolerate no push {}",
+                    sm.fails_at_start,
+                    sm.sorted.len(),
+                    side.name()
+                )
+            } else {
+                format!(
+                    "90 % of the plants tolerate {} {dir} {}{}; {} of {} fail at their own value, {} pass the whole range",
+                    what(m),
+                    quantile_text(m, &q, side),
+                    assumed(s, m),
+                    sm.fails_at_start,
+                    sm.sorted.len(),
+                    sm.beyond,
+                )
+            };
             let _ = writeln!(
                 md,
-                "- **{}**{cell}: 90 % of the plants tolerate {} {dir} {}{}; the nominal linear loop, {}. {} of {} fail at their own value, {} pass the whole range.",
+                "- **{}**{cell}, pushed {}: {told}; the nominal linear loop: {}.",
                 p.name(s),
-                what(m),
-                quantile_text(m, &q, side),
-                assumed(s, m),
+                side.name(),
                 linear_text(s, o, p, side),
-                sm.fails_at_start,
-                sm.sorted.len(),
-                sm.beyond,
             );
         }
     }

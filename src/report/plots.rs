@@ -1607,6 +1607,10 @@ fn draw_margin_ecdf<DB: DrawingBackend>(
     (x_range, own): ((f64, f64), f64),
     ds: &[MarginSeries],
 ) -> Res {
+    // The legend below the axes, a line per controller: inside, it would hide some
+    // controller's curve whatever corner it took.
+    let (area, below) = root.split_vertically(480);
+    let root = &area;
     let (lo, hi) = x_range;
     let pad = (hi - lo).abs() * 0.02;
     let (lo, hi) = (lo.min(hi) - pad, lo.max(hi) + pad);
@@ -1660,16 +1664,7 @@ fn draw_margin_ecdf<DB: DrawingBackend>(
             .map_err(e)?;
         chart
             .draw_series(LineSeries::new(pts, col.stroke_width(2)))
-            .map_err(e)?
-            .label({
-                let (fail, beyond) = d.ends();
-                format!(
-                    "{} (n = {}; {fail} fail at their own value, {beyond} beyond the range)",
-                    d.controller,
-                    d.sorted.len()
-                )
-            })
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
+            .map_err(e)?;
         if let Some(x) = d.linear.filter(|x| x.is_finite()) {
             chart
                 .draw_series(DashedLineSeries::new(
@@ -1681,7 +1676,29 @@ fn draw_margin_ecdf<DB: DrawingBackend>(
                 .map_err(e)?;
         }
     }
-    legend(&mut chart, SeriesLabelPosition::LowerRight)?;
+    for (i, d) in ds.iter().enumerate() {
+        let col = controller_color(d.controller);
+        let y = 14 + 20 * i as i32;
+        below
+            .draw(&PathElement::new(vec![(70, y), (95, y)], col.stroke_width(2)))
+            .map_err(e)?;
+        let (fail, beyond) = d.ends();
+        let lin = match d.linear {
+            Some(x) if x.is_finite() => format!("; dashed: nominal linear loop, {}", fmt_tick(x)),
+            _ => String::new(),
+        };
+        below
+            .draw(&Text::new(
+                format!(
+                    "{}: n = {}, {fail} fail at their own value, {beyond} beyond the range{lin}",
+                    d.controller,
+                    d.sorted.len()
+                ),
+                (102, y),
+                ("sans-serif", 12).into_font().color(&BLACK).pos(Pos::new(HPos::Left, VPos::Center)),
+            ))
+            .map_err(e)?;
+    }
     Ok(())
 }
 
@@ -1694,9 +1711,10 @@ pub fn margin_ecdf(
     own: f64,
     ds: &[MarginSeries],
 ) -> Result<PathBuf, String> {
+    let h = 480 + 12 + 20 * ds.len() as u32;
     chart!(
         stem,
-        (760, 480),
+        (760, h),
         draw_margin_ecdf,
         title,
         label,

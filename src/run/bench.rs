@@ -95,11 +95,12 @@ pub fn bench(
     Ok(())
 }
 
-/// `bench --search`: `mc-study search` and `mc-study rare` end to end (every round's batch,
+/// `bench --search`: `mc-study search`, `rare` and `margin` end to end (every round's batch,
 /// the state saved after each, the folder written) on 4 cells of the scenario with random
 /// delay, payload, actuator gain and backlash; `population` candidates per generation
 /// (3 generations) and 3 repetitions of `5 · population` runs per level (at least 100; at
-/// most 2 levels). Runs per second
+/// most 2 levels), and `margin` of the true delay for `population` samples per cell beside
+/// `run` of the same instances. Runs per second
 /// on the CPU engine and, with `gpu`, on the GPU engine, with their ratio.
 pub fn bench_search(
     population: u64,
@@ -114,7 +115,7 @@ pub fn bench_search(
     std::fs::write(
         &study,
         format!(
-            "[study]\nname = \"bench_search\"\ncontrollers = [\"adrc_predictor\"]\n[sim]\nduration = {duration:?}\n[controller]\nassumed_delay = 0.05\n[sweep]\n\"controller.observer.omega_n\" = [20.0, 25.0, 30.0, 35.0]\n[random]\n\"plant.delay\" = {{ dist = \"uniform\", min = 0.045, max = 0.055 }}\n\"plant.m2\" = {{ dist = \"uniform\", min = 0.5, max = 0.7 }}\n\"plant.ka\" = {{ dist = \"uniform\", min = 0.9, max = 1.1 }}\n\"plant.alpha\" = {{ dist = \"uniform\", min = 0.0, max = 0.002 }}\n[search]\npopulation = {population}\ngenerations = 3\n[rare]\nruns = {}\nmax_levels = 2\nrepetitions = 3\n",
+            "[study]\nname = \"bench_search\"\ncontrollers = [\"adrc_predictor\"]\n[sim]\nduration = {duration:?}\n[controller]\nassumed_delay = 0.05\n[sweep]\n\"controller.observer.omega_n\" = [20.0, 25.0, 30.0, 35.0]\n[random]\n\"plant.delay\" = {{ dist = \"uniform\", min = 0.045, max = 0.055 }}\n\"plant.m2\" = {{ dist = \"uniform\", min = 0.5, max = 0.7 }}\n\"plant.ka\" = {{ dist = \"uniform\", min = 0.9, max = 1.1 }}\n\"plant.alpha\" = {{ dist = \"uniform\", min = 0.0, max = 0.002 }}\n[search]\npopulation = {population}\ngenerations = 3\n[rare]\nruns = {}\nmax_levels = 2\nrepetitions = 3\n[margin]\nkey = \"plant.delay\"\nmax = 0.12\nscan = 10\ntolerance = 0.0005\n",
             rare_runs(population)
         ),
     )?;
@@ -124,17 +125,23 @@ pub fn bench_search(
         backends.push(super::Backend::Gpu);
     }
     println!(
-        "search and rare end to end, 4 cells, {duration} s runs: search {population} candidates × 3 generations and plain sampling as many; rare 3 repetitions of {} runs per level, at most 2 levels:",
+        "search, rare and margin end to end, 4 cells, {duration} s runs: search {population} candidates × 3 generations and plain sampling as many; rare 3 repetitions of {} runs per level, at most 2 levels; margin of the true delay for {population} samples per cell (scan 10, bisection to 0.5 ms), and `run` of the same instances:",
         rare_runs(population)
     );
     let mut first: Vec<f64> = Vec::new();
     for (bi, backend) in backends.into_iter().enumerate() {
-        for (ci, cmd) in ["search", "rare"].into_iter().enumerate() {
+        for (ci, cmd) in ["search", "rare", "margin", "run"].into_iter().enumerate() {
+            // margin and run: `population` samples per cell.
+            let sets = if ci >= 2 {
+                vec![format!("study.samples={population}")]
+            } else {
+                Vec::new()
+            };
             let args = super::cli::SearchArgs {
                 common: super::cli::Integrate {
                     file: super::cli::StudyFile {
                         study: study.clone(),
-                        sets: Vec::new(),
+                        sets,
                     },
                     out: Some(dir.join(format!("{cmd}-{bi}"))),
                     backend,
@@ -145,10 +152,11 @@ pub fn bench_search(
                 },
             };
             let stop = AtomicBool::new(false);
-            let done = if cmd == "search" {
-                super::search::search(&args, &stop)?
-            } else {
-                super::search::rare(&args, &stop)?
+            let done = match cmd {
+                "search" => super::search::search(&args, &stop)?,
+                "rare" => super::search::rare(&args, &stop)?,
+                "margin" => super::margin::margin(&args, &stop)?,
+                _ => timed_run(args.common, &stop)?,
             };
             let super::search::Finished::Done { runs, wall_s, .. } = done else {
                 anyhow::bail!("the benchmark's {cmd} stopped early");
@@ -169,6 +177,31 @@ pub fn bench_search(
     }
     let _ = std::fs::remove_dir_all(&dir);
     Ok(())
+}
+
+/// `mc-study run` of `common`'s study (no per-run table), timed as the searches count
+/// their time: the whole command.
+fn timed_run(
+    common: super::cli::Integrate,
+    stop: &std::sync::atomic::AtomicBool,
+) -> Result<super::search::Finished> {
+    let s = common.file.load()?;
+    let runs = s.n_jobs();
+    let t0 = std::time::Instant::now();
+    let args = super::cli::RunArgs {
+        common,
+        shard: None,
+        chunk: None,
+        instances: crate::results::rows::Format::None,
+    };
+    let super::execute::Outcome::Done { out } = super::execute::execute(&args, stop)? else {
+        anyhow::bail!("the benchmark's run stopped early");
+    };
+    Ok(super::search::Finished::Done {
+        report: out,
+        runs,
+        wall_s: t0.elapsed().as_secs_f64(),
+    })
 }
 
 /// Floating-point operations in one RK4 step of the backlash arm, counted by hand: four

@@ -144,9 +144,10 @@ pub struct BenchArgs {
     /// previous release) and print the ratio of the two.
     #[arg(long, value_name = "BINARY")]
     pub compare: Option<std::path::PathBuf>,
-    /// Also time `search` and `rare` end to end on 4 cells of the scenario with these
-    /// candidates per generation (chains per level: a tenth of 5 times as many runs), on
-    /// the CPU engine and, with --gpu, on the GPU engine; prints runs per second.
+    /// Also time `search`, `rare` and `margin` end to end on 4 cells of the scenario with
+    /// these candidates per generation (chains per level: a tenth of 5 times as many runs;
+    /// margin: as many samples per cell, beside `run` of the same instances), on the CPU
+    /// engine and, with --gpu, on the GPU engine; prints runs per second.
     #[arg(long, value_parser = clap::value_parser!(u64).range(4..=1 << 20))]
     pub search: Option<u64>,
     #[arg(long, help = ADAPTER)]

@@ -497,3 +497,50 @@ fn margin_refuses_what_it_cannot_do() {
         "{e}"
     );
 }
+
+/// The committed `results/reference/delay_margin.margin` is what the tool writes now: each
+/// instance's margin depends on that instance alone, so the first 10 samples' rows of a run
+/// of 10 samples are the committed rows of those samples, byte for byte; its page says
+/// what each controller tolerates beside the nominal linear loop, and its HTML page holds
+/// the charts inline.
+#[test]
+fn delay_margin_reference_is_what_the_tool_writes_now() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("dm");
+    let o = common::run(&[
+        "margin",
+        "studies/delay_margin.toml",
+        "--set",
+        "study.samples=10",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", common::stderr(&o));
+    let committed =
+        std::fs::read_to_string("results/reference/delay_margin.margin/margins.csv").unwrap();
+    let mut lines = committed.lines();
+    let head = lines.next().unwrap();
+    let sample = head.split(',').position(|c| c == "sample").unwrap();
+    let want: Vec<&str> = std::iter::once(head)
+        .chain(lines.filter(|l| l.split(',').nth(sample).unwrap().parse::<u64>().unwrap() < 10))
+        .collect();
+    let got = std::fs::read_to_string(out.join("margins.csv")).unwrap();
+    assert_eq!(
+        got.lines().collect::<Vec<_>>(),
+        want,
+        "results/reference/delay_margin.margin/margins.csv differs from what `mc-study margin` writes now: refresh it with `mc-study margin studies/delay_margin.toml --out results/reference/delay_margin.margin --force`"
+    );
+    let md = std::fs::read_to_string(out.join("margin.md")).unwrap();
+    assert!(
+        md.contains(
+            "- **adrc_predictor**, pushed up: 90 % of the plants tolerate a true delay up to "
+        ) && md.contains("with the assumed 50.00 ms")
+            && md.contains("the nominal linear loop: 57."),
+        "{md}"
+    );
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(
+        html.matches("<figure class=\"chart\"><svg").count() == 2,
+        "two charts inline"
+    );
+}
