@@ -1680,7 +1680,10 @@ fn draw_margin_ecdf<DB: DrawingBackend>(
         let col = controller_color(d.controller);
         let y = 14 + 20 * i as i32;
         below
-            .draw(&PathElement::new(vec![(70, y), (95, y)], col.stroke_width(2)))
+            .draw(&PathElement::new(
+                vec![(70, y), (95, y)],
+                col.stroke_width(2),
+            ))
             .map_err(e)?;
         let (fail, beyond) = d.ends();
         let lin = match d.linear {
@@ -1695,7 +1698,10 @@ fn draw_margin_ecdf<DB: DrawingBackend>(
                     d.sorted.len()
                 ),
                 (102, y),
-                ("sans-serif", 12).into_font().color(&BLACK).pos(Pos::new(HPos::Left, VPos::Center)),
+                ("sans-serif", 12)
+                    .into_font()
+                    .color(&BLACK)
+                    .pos(Pos::new(HPos::Left, VPos::Center)),
             ))
             .map_err(e)?;
     }

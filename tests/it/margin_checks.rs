@@ -544,3 +544,92 @@ fn delay_margin_reference_is_what_the_tool_writes_now() {
         "two charts inline"
     );
 }
+
+/// The claims of the margins' statistics, measured: over repeated samples of a known
+/// distribution (with a tenth of the instances failing at their own value and a tenth
+/// beyond the range, as infinite values), each quantile's interval covers the true
+/// quantile in at least 95 % of the samples, and the DKW band holds the whole true CDF in
+/// at least 95 %; the table is docs/margin.md's.
+#[test]
+fn margin_quantile_intervals_and_the_dkw_band_cover_as_claimed() {
+    use mc_study::analysis::tolerated::{PROBS, Summary, dkw_epsilon};
+    use mc_study::study::settings::Side;
+    // T: −∞ with probability 0.1, +∞ with 0.1, else uniform on (0, 1); its quantile p.
+    let truth = |p: f64| {
+        if p <= 0.1 {
+            f64::NEG_INFINITY
+        } else if p > 0.9 {
+            f64::INFINITY
+        } else {
+            (p - 0.1) / 0.8
+        }
+    };
+    let cdf = |x: f64| 0.1 + 0.8 * x.clamp(0.0, 1.0);
+    let reps = 2000;
+    for n in [20usize, 100, 1000] {
+        let mut cover = vec![0usize; PROBS.len()];
+        let mut band = 0;
+        for r in 0..reps {
+            let outcomes: Vec<Outcome> = (0..n)
+                .map(|i| {
+                    let u = mc_study::rng::uniform2(7, (r * n + i) as u64, 1, 0)[0];
+                    if u < 0.1 {
+                        Outcome::FailsAtStart
+                    } else if u >= 0.9 {
+                        Outcome::Beyond
+                    } else {
+                        let x = (u - 0.1) / 0.8;
+                        Outcome::Margin { pass: x, fail: x }
+                    }
+                })
+                .collect();
+            let sm = Summary::of(&outcomes, Side::Up);
+            for (k, q) in sm.quantiles.iter().enumerate() {
+                let t = truth(q.p);
+                if q.lo <= t && t <= q.hi {
+                    cover[k] += 1;
+                }
+            }
+            // The largest distance of the empirical CDF from the true one (on both sides
+            // of every jump), against the band.
+            let eps = dkw_epsilon(n, 0.95);
+            let finite: Vec<f64> = sm
+                .sorted
+                .iter()
+                .copied()
+                .filter(|x| x.is_finite())
+                .collect();
+            let below = sm.fails_at_start;
+            let mut worst = (below as f64 / n as f64 - cdf(0.0)).abs();
+            for (j, &x) in finite.iter().enumerate() {
+                let before = (below + j) as f64 / n as f64;
+                let after = (below + j + 1) as f64 / n as f64;
+                worst = worst
+                    .max((before - cdf(x)).abs())
+                    .max((after - cdf(x)).abs());
+            }
+            if worst <= eps {
+                band += 1;
+            }
+        }
+        let rates: Vec<String> = cover
+            .iter()
+            .map(|&c| format!("{:.3}", c as f64 / reps as f64))
+            .collect();
+        println!(
+            "n = {n}: quantile intervals' coverage at p = {PROBS:?}: {}; DKW band {:.3}",
+            rates.join(", "),
+            band as f64 / reps as f64
+        );
+        // 95 % less three binomial standard errors of `reps` samples.
+        let floor = 0.95 - 3.0 * (0.95f64 * 0.05 / reps as f64).sqrt();
+        for (k, &c) in cover.iter().enumerate() {
+            assert!(
+                c as f64 / reps as f64 >= floor,
+                "n = {n}, p = {}: {c}",
+                PROBS[k]
+            );
+        }
+        assert!(band as f64 / reps as f64 >= floor, "n = {n}: DKW {band}");
+    }
+}
