@@ -125,8 +125,14 @@ impl Bracket {
         } else {
             self.pass = asked[0];
         }
+        // Narrow enough, or as narrow as floating point allows (the midpoint of two
+        // adjacent numbers is one of them: a tolerance finer than their spacing would
+        // otherwise bisect for ever).
         if let (None, Some(fail)) = (self.outcome, self.fail)
-            && (fail - self.pass).abs() <= c.tol
+            && ((fail - self.pass).abs() <= c.tol || {
+                let mid = (self.pass + fail) / 2.0;
+                mid == self.pass || mid == fail
+            })
         {
             self.outcome = Some(Outcome::Margin {
                 pass: self.pass,
@@ -137,8 +143,18 @@ impl Bracket {
 }
 
 impl Bracket {
+    /// The scan's points (round 0's asks).
+    fn scan_points(&self, c: BracketConfig) -> Vec<f64> {
+        Bracket::new(self.start, self.end).ask(c)
+    }
+
     /// Why this bracket is not one that [`Bracket::new`]`(start, end)` with settings `c`
-    /// could have reached after `rounds` rounds, if it is not (a saved state's check).
+    /// could have reached after `rounds` rounds, if it is not (a saved state's check): its
+    /// range, its runs against the rounds, and its ends against the scan's points and the
+    /// bisection's lattice (each bisection halves the bracket at its midpoint, so the ends
+    /// a bracket can hold after `b` bisections are determined by which halves were kept).
+    /// Which half a run chose is the run's result: that only a rerun could check, and
+    /// the state's checksum is what refuses an edit of it.
     pub fn check(
         &self,
         c: BracketConfig,
@@ -153,37 +169,78 @@ impl Bracket {
                 self.start, self.end
             ));
         }
-        let inside = |x: f64| (x - start) * (end - x) >= 0.0;
-        let bisections = rounds.saturating_sub(1);
-        let runs_ok = match (self.scanned, self.done()) {
-            (false, _) => self.runs == 0 && self.outcome.is_none() && rounds == 0,
-            (true, false) => self.runs == c.scan.max(1) + 1 + bisections,
-            (true, true) => {
-                (c.scan.max(1) + 1..=c.scan.max(1) + 1 + bisections).contains(&self.runs)
-            }
-        };
-        let bracket_ok = match (self.outcome, self.fail) {
-            (None, None) => !self.scanned,
-            (None, Some(f)) | (Some(Outcome::Margin { .. }), Some(f)) => {
-                inside(self.pass) && inside(f) && (f - start).abs() > (self.pass - start).abs()
-            }
-            (Some(Outcome::FailsAtStart | Outcome::Beyond), None) => true,
-            _ => false,
-        };
-        let outcome_ok = match self.outcome {
-            Some(Outcome::Margin { pass, fail }) => {
-                same(pass, self.pass) && Some(fail) == self.fail && (fail - pass).abs() <= c.tol
-            }
-            _ => true,
-        };
-        if runs_ok && bracket_ok && outcome_ok {
-            Ok(())
-        } else {
-            Err(format!(
-                "its bracket (pass {}, fail {:?}, {} runs, {:?}) is not one {rounds} rounds of scan {} and tolerance {} reach",
-                self.pass, self.fail, self.runs, self.outcome, c.scan, c.tol
-            ))
+        let scan_runs = c.scan.max(1) + 1;
+        let bad = |why: &str| Err(format!("{why} ({} runs after {rounds} rounds)", self.runs));
+        if !self.scanned {
+            return if self.runs == 0 && self.outcome.is_none() && self.fail.is_none() && rounds == 0
+            {
+                Ok(())
+            } else {
+                bad("it was not scanned, yet holds runs or a result, or rounds have run")
+            };
         }
+        if rounds == 0 {
+            return bad("it was scanned, but no round has run");
+        }
+        let most = scan_runs + rounds - 1;
+        let runs_ok = match self.outcome {
+            None => self.runs == most,
+            Some(Outcome::Margin { .. }) => (scan_runs..=most).contains(&self.runs),
+            Some(Outcome::FailsAtStart | Outcome::Beyond) => self.runs == scan_runs,
+        };
+        if !runs_ok {
+            return bad("its runs are not what its rounds ran");
+        }
+        let Some(fail) = self.fail else {
+            return match self.outcome {
+                Some(Outcome::FailsAtStart | Outcome::Beyond) if same(self.pass, start) => Ok(()),
+                _ => bad(
+                    "it holds no failure, yet is neither failing at its start nor beyond its range",
+                ),
+            };
+        };
+        if let Some(Outcome::Margin { pass, fail: f }) = self.outcome
+            && (!same(pass, self.pass) || !same(f, fail))
+        {
+            return bad("its result is not its bracket");
+        }
+        if let Some(Outcome::FailsAtStart | Outcome::Beyond) = self.outcome {
+            return bad(
+                "it holds a failure, yet is marked failing at its start or beyond its range",
+            );
+        }
+        // The scan step the bracket started in, then its bisections, each keeping the half
+        // that holds the bracket.
+        let pts = self.scan_points(c);
+        let d = (end - start).signum();
+        let ahead = |x: f64| (x - start) * d;
+        let Some(j) = (1..pts.len())
+            .find(|&j| ahead(pts[j - 1]) <= ahead(self.pass) && ahead(fail) <= ahead(pts[j]))
+        else {
+            return bad("its ends are not inside one step of its scan");
+        };
+        let (mut lo, mut hi) = (pts[j - 1], pts[j]);
+        let narrow = |lo: f64, hi: f64| {
+            let mid = (lo + hi) / 2.0;
+            (hi - lo).abs() <= c.tol || mid == lo || mid == hi
+        };
+        for _ in 0..self.runs - scan_runs {
+            if narrow(lo, hi) {
+                return bad("it bisected on past its tolerance");
+            }
+            let mid = (lo + hi) / 2.0;
+            if ahead(fail) <= ahead(mid) {
+                hi = mid;
+            } else if ahead(self.pass) >= ahead(mid) {
+                lo = mid;
+            } else {
+                return bad("its ends are not what halving its scan step gives");
+            }
+        }
+        if !same(lo, self.pass) || !same(hi, fail) || narrow(lo, hi) != self.outcome.is_some() {
+            return bad("its ends are not what halving its scan step gives");
+        }
+        Ok(())
     }
 }
 

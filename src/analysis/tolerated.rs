@@ -7,7 +7,9 @@
 //! value tolerates no push (`T = −∞` up, `+∞` down: the worst end), and one that never
 //! fails within the range tolerates more than the range shows (`T = +∞` up, `−∞` down).
 //! Quantiles are order statistics, `q_p = T(⌈n p⌉)` of the sorted values (so at least
-//! a fraction `1 − p` of the instances have `T ≥ q_p`), with the interval
+//! a fraction `1 − p` of the instances have `T ≥ q_p`, and at least `p` have `T ≤ q_p`:
+//! pushed up, at least `1 − p` tolerate up to `q_p`; pushed down, at least `p` tolerate
+//! down to `q_p`), with the interval
 //! `[T(l), T(u)]` of [`stats::quantile_ci_ranks`]: at least 95 % whatever the
 //! distribution. Pushed up, "90 % of the plants tolerate up to x" reads `q_0.1`; pushed
 //! down, "down to x" reads `q_0.9`.
@@ -40,6 +42,10 @@ pub struct Quantile {
     pub value: f64,
     pub lo: f64,
     pub hi: f64,
+    /// The 1-based ranks of the interval's ends; `None` where the sample is too small to
+    /// bound that side (the end is then infinite, whatever the values).
+    pub lo_rank: Option<u64>,
+    pub hi_rank: Option<u64>,
 }
 
 /// The 1-based rank `⌈n p⌉` (at least 1) of quantile `p` of `n` values.
@@ -60,6 +66,8 @@ pub fn quantile(sorted: &[f64], p: f64) -> Option<Quantile> {
         value: sorted[rank(n, p) - 1],
         lo: l.map_or(f64::NEG_INFINITY, |k| sorted[k as usize - 1]),
         hi: u.map_or(f64::INFINITY, |k| sorted[k as usize - 1]),
+        lo_rank: l,
+        hi_rank: u,
     })
 }
 

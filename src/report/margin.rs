@@ -35,6 +35,8 @@ pub fn value_text(m: &Margin, x: f64) -> String {
         }
     } else {
         match x {
+            // A ratio (`plant.ka`) has no unit to print.
+            x if x.is_finite() && m.def.unit == "1" => g(Some(x)),
             x if x.is_finite() => format!("{} {}", g(Some(x)), m.def.unit),
             _ => "–".into(),
         }
@@ -56,19 +58,13 @@ fn tolerated_text(m: &Margin, x: f64, side: Side) -> String {
     }
 }
 
-/// An interval's end in words: an infinite one is `unbounded` on the failing side (too
-/// few instances to bound it, or those at that end fail at their own value) and `beyond`
-/// the range's end on the other.
-fn end_text(m: &Margin, x: f64, side: Side) -> String {
-    if x.is_infinite() {
-        match (side, x > 0.0) {
-            (Side::Up, true) | (Side::Down, false) => {
-                format!("beyond {}", value_text(m, m.end(side)))
-            }
-            _ => "unbounded".into(),
-        }
+/// An interval's end in words: `unbounded` where the sample is too small to bound that
+/// side (`bounded` false), else the order statistic's value in words ([`tolerated_text`]).
+fn end_text(m: &Margin, x: f64, side: Side, bounded: bool) -> String {
+    if bounded {
+        tolerated_text(m, x, side)
     } else {
-        value_text(m, x)
+        "unbounded".into()
     }
 }
 
@@ -76,8 +72,8 @@ fn quantile_text(m: &Margin, q: &Quantile, side: Side) -> String {
     format!(
         "{} [{}, {}]",
         tolerated_text(m, q.value, side),
-        end_text(m, q.lo, side),
-        end_text(m, q.hi, side)
+        end_text(m, q.lo, side, q.lo_rank.is_some()),
+        end_text(m, q.hi, side, q.hi_rank.is_some())
     )
 }
 
@@ -146,23 +142,25 @@ pub fn write(s: &Study, o: &MarginOutcome, dir: &Path, force: bool) -> Result<()
             crate::GIT_COMMIT
         );
         std::fs::write(tmp.join("margin.md"), &md).map_err(io(tmp))?;
+        std::fs::write(tmp.join("study.toml"), &s.resolved).map_err(io(tmp))?;
         super::html::write_page(&s.name, &md, tmp).map_err(write_err)?;
         Ok(())
     })
 }
 
-/// The scan's step over the widest range a cell's nominal value starts.
-fn scan_step(s: &Study, m: &Margin) -> f64 {
-    (0..s.n_cells())
-        .flat_map(|c| {
-            let own = m.value_in(&s.cell_params(c));
-            m.direction
-                .sides()
-                .iter()
-                .map(move |&side| (m.end(side) - own).abs())
-        })
+/// The widest scan step of any bracket: its range from its instance's own value, over the
+/// scan's steps.
+fn scan_step(m: &Margin, o: &MarginOutcome) -> f64 {
+    o.rows
+        .iter()
+        .map(|r| (m.end(r.side) - r.start).abs())
         .fold(0.0, f64::max)
         / m.scan as f64
+}
+
+/// `n` and a noun, plural where `n` is not one.
+fn count(n: u64, noun: &str) -> String {
+    format!("{n} {noun}{}", if n == 1 { "" } else { "s" })
 }
 
 /// What was pushed, how, and what a margin means.
@@ -192,23 +190,25 @@ fn method(md: &mut String, s: &Study, o: &MarginOutcome) {
     };
     let _ = writeln!(
         md,
-        "Each instance of the study ({} cells × {} samples: its cell and drawn plant as `mc-study run` makes them) with each controller, `{}` pushed from the instance's own value {}{}; a run fails where {failure}.\n",
-        s.n_cells(),
-        s.samples,
+        "Each instance of the study ({} × {}: its cell and drawn plant as `mc-study run` makes them, seed {}) with each controller, `{}` pushed from the instance's own value {}{}; a run of {} s fails where {failure}. The study as run is `study.toml`.\n",
+        count(s.n_cells(), "cell"),
+        count(s.samples, "sample"),
+        s.seed,
         m.key,
         sides.join(" and "),
         assumed(s, m),
+        g(Some(s.nominal.get(P::DURATION))),
     );
     let _ = writeln!(
         md,
-        "Each bracket first scans its range in {} equal steps (the instance's own value included), then bisects the first failing step until the bracket is at most {} wide. The **tolerated value** is the last value seen to pass below the first failure found: stability need not be monotone in the key, so this is the first failure *at the scan's resolution* (a step of {} or less for a range that starts at the nominal value); a failing window narrower than a step may lie closer. An instance that fails at its own value tolerates no push; one that passes the whole range tolerates more than it shows.\n",
+        "Each bracket first scans its range in {} equal steps (the instance's own value included), then bisects the first failing step until the bracket is at most {} wide. The **tolerated value** is the last value seen to pass below the first failure found: stability need not be monotone in the key, so this is the first failure *at the scan's resolution* (a step of at most {}, the widest of any instance's range); a failing window narrower than a step may lie closer. An instance that fails at its own value tolerates no push; one that passes the whole range tolerates more than it shows.\n",
         m.scan,
         value_text(m, m.tolerance),
-        value_text(m, scan_step(s, m)),
+        value_text(m, scan_step(m, o)),
     );
     let _ = writeln!(
         md,
-        "Quantiles are order statistics (at least a fraction 1 − p of the instances tolerate q_p or more), with distribution-free 95 % intervals from the binomial law of the ranks; the charts' bands are the 95 % Dvoretzky–Kiefer–Wolfowitz bands of the whole empirical CDF. The nominal linear loop's margin is the same scan and bisection on each cell's nominal parameters (drawn keys at their nominal values), failing where the spectral radius of its exact sampled-data loop is at least 1.\n",
+        "Quantiles are order statistics, q_p = T(⌈n p⌉) of the sorted tolerated values T: pushed up, at least a fraction 1 − p of the instances tolerate up to q_p or more; pushed down, at least a fraction p tolerate down to q_p or further. Their distribution-free 95 % intervals are order statistics too, from the binomial law of the ranks (an end the sample is too small to bound is *unbounded*); the charts' bands are the 95 % Dvoretzky–Kiefer–Wolfowitz bands of the whole empirical CDF. The nominal linear loop's margin is the same scan and bisection on each cell's nominal parameters (drawn keys at their nominal values), failing where the spectral radius of its exact sampled-data loop is at least 1.\n",
     );
     let steps = s.steps_per_job() as f64;
     let _ = writeln!(
@@ -221,6 +221,16 @@ fn method(md: &mut String, s: &Study, o: &MarginOutcome) {
         o.runs as f64 * steps / o.wall_s.max(1e-9),
         o.runs as f64 / o.wall_s.max(1e-9)
     );
+    for &c in &s.controllers {
+        if let Some(why) = crate::study::inert::why(m.def, c, s.backlash, s.double_integrator) {
+            let _ = writeln!(
+                md,
+                "`{}` cannot act on {}: {why}; its runs are the same at every push, so it fails at its own value or passes the whole range.\n",
+                m.key,
+                c.name()
+            );
+        }
+    }
     super::format::inert_list(md, s, "a margin in such a key is the same for every push");
 }
 
@@ -242,9 +252,17 @@ fn sentences(md: &mut String, s: &Study, o: &MarginOutcome) {
                 Side::Up => f64::NEG_INFINITY,
                 Side::Down => f64::INFINITY,
             };
-            let told = if q.value == worst {
+            let told = if q.value == -worst {
                 format!(
-                    "{} of {} plants fail at their own value already, so 90 % tolerate no push {}",
+                    "{} of {} plants pass the whole range: at least 90 % tolerate {} {dir} {} and beyond",
+                    sm.beyond,
+                    sm.sorted.len(),
+                    what(m),
+                    value_text(m, m.end(side)),
+                )
+            } else if q.value == worst {
+                format!(
+                    "{} of {} plants fail at their own value already: fewer than 90 % tolerate any push {}",
                     sm.fails_at_start,
                     sm.sorted.len(),
                     side.name()
@@ -341,6 +359,11 @@ fn charts_section(
                     (p, o.summary(p, side), lin)
                 })
                 .collect();
+            let unit = if m.def.unit == "1" {
+                String::new()
+            } else {
+                format!(" {}", m.def.unit)
+            };
             let series: Vec<MarginSeries> = summaries
                 .iter()
                 .map(|(p, sm, lin)| MarginSeries {
@@ -349,6 +372,7 @@ fn charts_section(
                     epsilon: dkw_epsilon(sm.sorted.len(), 0.95),
                     linear: *lin,
                     up: side == Side::Up,
+                    unit: &unit,
                 })
                 .collect();
             let own = m.value_in(&s.cell_params(cell));

@@ -1581,6 +1581,8 @@ pub struct MarginSeries<'a> {
     pub linear: Option<f64>,
     /// Pushed up (else down).
     pub up: bool,
+    /// The key's unit, after a space (empty for a ratio).
+    pub unit: &'a str,
 }
 
 impl MarginSeries<'_> {
@@ -1687,7 +1689,9 @@ fn draw_margin_ecdf<DB: DrawingBackend>(
             .map_err(e)?;
         let (fail, beyond) = d.ends();
         let lin = match d.linear {
-            Some(x) if x.is_finite() => format!("; dashed: nominal linear loop, {}", fmt_tick(x)),
+            Some(x) if x.is_finite() => {
+                format!("; dashed: nominal linear loop, {}{}", fmt_tick(x), d.unit)
+            }
             _ => String::new(),
         };
         below

@@ -200,6 +200,8 @@ pub fn write_quantiles(path: &Path, s: &Study, o: &MarginOutcome) -> Res {
             "tolerated",
             "lo95",
             "hi95",
+            "lo95_rank",
+            "hi95_rank",
             "dkw95",
             "linear",
         ]
@@ -225,6 +227,8 @@ pub fn write_quantiles(path: &Path, s: &Study, o: &MarginOutcome) -> Res {
                     value_cell(q.value),
                     value_cell(q.lo),
                     value_cell(q.hi),
+                    q.lo_rank.map_or(String::new(), |r| r.to_string()),
+                    q.hi_rank.map_or(String::new(), |r| r.to_string()),
                     eps.to_string(),
                     lin.clone(),
                 ]);

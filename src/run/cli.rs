@@ -251,8 +251,8 @@ pub fn check_path(what: &str, p: &std::path::Path) -> anyhow::Result<()> {
 pub struct Integrate {
     #[command(flatten)]
     pub file: StudyFile,
-    /// Output folder (default: results/<study name>; results/<study name>.search or .rare
-    /// for those commands).
+    /// Output folder (default: results/<study name>; results/<study name>.search, .rare or
+    /// .margin for those commands).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// The engine that integrates the runs.

@@ -107,6 +107,14 @@ pub fn margin(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
     let problems = Problem::all(s);
     let idx = index(s, &problems);
     let scan_runs = (idx.len() as u64).saturating_mul(m.scan + 1);
+    // Where even the fewest scan steps (2) would not fit, fewer samples must do.
+    check_round_memory(
+        &args.common.file.study,
+        ("study.samples", s.samples),
+        ", or a direction of one side",
+        (idx.len() as u64).saturating_mul(3),
+        0,
+    )?;
     check_round_memory(
         &args.common.file.study,
         ("margin.scan", m.scan),
@@ -220,10 +228,11 @@ fn progress(st: &State<MarginBody>, rounds_max: usize, dt: f64, n_specs: u64, ra
     let left_rounds = rounds_max.saturating_sub(st.round);
     let per_run = st.wall_s / st.runs.max(1) as f64;
     crate::note!(
-        "round {}/{rounds_max}: {n_specs} runs in {dt:.2} s ({rate:.3e} instance-steps/s); {} of {} brackets closed; at most {left_rounds} rounds of {open} runs left: ETA at most {:.0} s",
+        "round {}/{rounds_max}: {n_specs} runs in {dt:.2} s ({rate:.3e} instance-steps/s); {} of {} brackets closed; at most {left_rounds} more round{} of {open} runs: ETA at most {:.0} s",
         st.round,
         b.len() - open,
         b.len(),
+        if left_rounds == 1 { "" } else { "s" },
         (left_rounds * open) as f64 * per_run,
     );
 }

@@ -406,6 +406,34 @@ fn margins_are_identical_across_threads_and_after_a_resume() {
         e.to_string().contains("is not a state of this study"),
         "{e}"
     );
+    // So is a bracket's end moved off its scan's points and halvings, and a state whose
+    // round count is rewound, each with its checksum recomputed.
+    let v: serde_json::Value = serde_json::from_str(&text_state).unwrap();
+    let open = v["body"]["brackets"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .position(|b| b["outcome"].is_null() && !b["fail"].is_null())
+        .expect("an open bracket after the first round");
+    for edit in ["pass", "round"] {
+        let mut w = v.clone();
+        if edit == "pass" {
+            let b = &mut w["body"]["brackets"][open];
+            let x = b["pass"].as_f64().unwrap();
+            b["pass"] = serde_json::json!(x + 1e-4);
+        } else {
+            w["round"] = serde_json::json!(0);
+        }
+        std::fs::write(&state, serde_json::to_vec(&w).unwrap()).unwrap();
+        mc_study::run::search::reseal_state(&state).unwrap();
+        let e = f(&args("cut", 2, true), &AtomicBool::new(false))
+            .err()
+            .unwrap();
+        assert!(
+            e.to_string().contains("is not a state of this study"),
+            "{edit}: {e}"
+        );
+    }
     std::fs::write(&state, &text_state).unwrap();
     f(&args("cut", 2, true), &AtomicBool::new(false)).unwrap();
     for file in ["margins.csv", "quantiles.csv", "margin.md"] {
@@ -429,7 +457,20 @@ fn margins_are_identical_across_threads_and_after_a_resume() {
 #[test]
 fn margin_refuses_what_it_cannot_do() {
     let dir = tempfile::tempdir().unwrap();
-    let cases: [(&str, &str, &[&str]); 7] = [
+    let cases: [(&str, &str, &[&str]); 9] = [
+        (
+            "[margin]\nkey = \"plant.delay\"\nmax = 0.1\ntolerance = 1e-16\n",
+            "a tolerance finer than floating point resolves",
+            &["margin.tolerance", "finer than a billionth", "sim.h"],
+        ),
+        (
+            "[margin]\nkey = \"plant.delay\"\ndirection = \"both\"\nmin = 0.04\nmax = 0.2\ntolerance = 0.02\n",
+            "a tolerance wider than the narrower side",
+            &[
+                "margin.tolerance",
+                "not narrower than the range pushed over",
+            ],
+        ),
         ("", "no [margin]", &["has none", "[margin]"]),
         (
             "[margin]\nkey = \"plant.dealy\"\nmax = 0.1\n",
@@ -631,5 +672,20 @@ fn margin_quantile_intervals_and_the_dkw_band_cover_as_claimed() {
             );
         }
         assert!(band as f64 / reps as f64 >= floor, "n = {n}: DKW {band}");
+    }
+}
+
+/// A tolerance below the spacing of floating-point numbers near the margin still ends:
+/// the bracket closes once its midpoint is one of its ends.
+#[test]
+fn a_tolerance_finer_than_floating_point_still_ends() {
+    let c = BracketConfig { scan: 4, tol: 0.0 };
+    let (b, rounds) = brackets(&[1.0], 3.0, c, |x| x >= 2.345678);
+    assert!(rounds < 70, "{rounds} rounds");
+    match b[0].outcome {
+        Some(Outcome::Margin { pass, fail }) => {
+            assert!(pass < 2.345678 && fail >= 2.345678 && (fail - pass) <= 4.0 * f64::EPSILON)
+        }
+        o => panic!("{o:?}"),
     }
 }

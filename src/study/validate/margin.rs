@@ -110,14 +110,36 @@ pub(super) fn margin(
         }
     }
     let [min, max] = ends;
+    // The narrowest range an instance is pushed over (each side from the own value
+    // nearest its end), and the widest: the tolerance must lie below the one and need not
+    // be finer than floating point resolves over the other.
+    let spans: Vec<f64> = [(min, lo_own), (max, hi_own)]
+        .into_iter()
+        .filter_map(|(end, own)| end.map(|e| (e - own).abs()))
+        .collect();
+    let narrowest = spans.iter().copied().fold(f64::INFINITY, f64::min);
     let span = max.unwrap_or(hi_own) - min.unwrap_or(lo_own);
+    let finest = span * 1e-9;
     let tolerance = match m.tolerance {
-        Some((t, it)) if t >= span => {
+        Some((t, it)) if t >= narrowest => {
             return Err(doc.err(it, "margin.tolerance", &format!(
-                "{} {unit} is not narrower than the range pushed over ({} {unit}): expected a bracket width well below it, e.g. {}",
+                "{} {unit} is not narrower than the range pushed over ({} {unit} from the nearest own value to its end): expected a bracket width well below it, e.g. {}",
+                num_text(t),
+                num_text(narrowest),
+                num_text(narrowest / 1000.0)
+            )));
+        }
+        Some((t, it)) if t < finest => {
+            return Err(doc.err(it, "margin.tolerance", &format!(
+                "{} {unit} is finer than a billionth of the range ({} {unit}), which no run resolves{}: expected at least {}",
                 num_text(t),
                 num_text(span),
-                num_text(span / 1000.0)
+                if def.slot == P::DELAY {
+                    " (a true delay acts in whole plant steps, sim.h: the finest meaningful tolerance is h)"
+                } else {
+                    ""
+                },
+                num_text(finest)
             )));
         }
         Some((t, _)) => t,
