@@ -9,6 +9,7 @@
 
 pub mod aggregate;
 pub mod bracket;
+pub mod compare;
 pub mod filtering;
 pub mod margins;
 pub mod search;

@@ -3,6 +3,7 @@
 //! aggregates from `analysis` and saved results from `results`; it never simulates or
 //! solves an eigenproblem.
 
+pub mod compare;
 pub mod format;
 pub mod html;
 pub mod margin;

@@ -30,10 +30,12 @@ pub enum Kind {
     Margin,
     /// The saved state of an interrupted `mc-study margin` (`<out>.partial`).
     MarginCheckpoint,
+    /// `mc-study compare`'s folder.
+    Compare,
 }
 
 /// Every kind.
-const KINDS: [Kind; 10] = [
+const KINDS: [Kind; 11] = [
     Kind::Results,
     Kind::Shard,
     Kind::Stability,
@@ -44,6 +46,7 @@ const KINDS: [Kind; 10] = [
     Kind::RareCheckpoint,
     Kind::Margin,
     Kind::MarginCheckpoint,
+    Kind::Compare,
 ];
 
 impl Kind {
@@ -59,6 +62,7 @@ impl Kind {
             Kind::RareCheckpoint => "mc-study rare checkpoint",
             Kind::Margin => "mc-study margin",
             Kind::MarginCheckpoint => "mc-study margin checkpoint",
+            Kind::Compare => "mc-study compare",
         }
     }
 }
@@ -135,6 +139,7 @@ pub fn describe(k: Kind) -> &'static str {
         Kind::RareCheckpoint => "the saved state of an interrupted `mc-study rare`",
         Kind::Margin => "a margin folder",
         Kind::MarginCheckpoint => "the saved state of an interrupted `mc-study margin`",
+        Kind::Compare => "a comparison folder",
     }
 }
 

@@ -5,6 +5,7 @@
 
 pub mod columnar;
 pub mod columns;
+pub mod compare;
 pub mod error;
 pub mod folder;
 pub mod margin;

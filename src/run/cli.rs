@@ -42,6 +42,11 @@ pub enum Cmd {
     /// fails, per instance and controller, by batched scanning and bisection; writes
     /// results/<name>.margin/.
     Margin(SearchArgs),
+    /// Two results folders of `mc-study run` compared per common controller and cell: the
+    /// difference in failure probability (paired where both ran the same plants: McNemar's
+    /// exact test and Newcombe's interval; else independent) and in p50 and p95 of ub;
+    /// writes results/<A>.vs.<B>.compare/.
+    Compare(CompareArgs),
     /// Merge shard folders into one results folder (identical to an unsharded run).
     Merge(MergeArgs),
     /// Parse, validate and expand a study; print its size.
@@ -62,6 +67,21 @@ pub enum Cmd {
     Report(ReportArgs),
     /// Run the same instances on the GPU and CPU engines and compare them.
     Verify(VerifyArgs),
+}
+
+/// The arguments of `mc-study compare`.
+#[derive(Clone, Debug, clap::Args)]
+pub struct CompareArgs {
+    /// The first results folder (A, the baseline).
+    pub a: PathBuf,
+    /// The second results folder (B; every difference is B − A).
+    pub b: PathBuf,
+    /// Output folder (default: results/<A's study>.vs.<B's study>.compare).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Replace an existing output folder.
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// The arguments of `mc-study merge`.
@@ -218,6 +238,14 @@ impl Cmd {
                 v
             }
             Cmd::Report(a) => vec![("results folder", a.dir.as_path())],
+            Cmd::Compare(a) => {
+                let mut v = vec![
+                    ("results folder", a.a.as_path()),
+                    ("results folder", a.b.as_path()),
+                ];
+                v.extend(a.out.as_deref().map(|o| ("--out", o)));
+                v
+            }
             Cmd::Sim(a) => study(&a.file, "--trace", a.trace.as_deref()),
             Cmd::Stability(a) => study(&a.file, "--out", a.out.as_deref()),
             Cmd::Validate(a) => study(a, "", None),

@@ -8,6 +8,7 @@
 pub mod bench;
 pub mod checkpoint;
 pub mod cli;
+pub mod compare;
 pub mod execute;
 pub mod margin;
 pub mod merge;

@@ -3,6 +3,7 @@
 mod browser_checks;
 mod cli;
 mod common;
+mod compare_checks;
 mod determinism;
 mod engine_checks;
 mod fuzz_checks;

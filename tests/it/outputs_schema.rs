@@ -271,3 +271,37 @@ fn search_and_rare_tables_match_docs_outputs() {
         }
     }
 }
+
+/// `mc-study compare`'s table: every column documented, every documented one written.
+#[test]
+fn compare_table_matches_docs_outputs() {
+    let doc = std::fs::read_to_string("docs/outputs.md").unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let text = "[study]\nname = \"o\"\nsamples = 4\ncontrollers = [\"adrc_predictor\"]\n[sim]\nduration = 0.2\n[sweep]\n\"controller.observer.omega_n\" = [20.0, 35.0]\n[random]\n\"plant.ka\" = { dist = \"uniform\", min = 0.9, max = 1.1 }\n";
+    let p = crate::common::write(dir.path(), "o.toml", text);
+    for out in ["a", "b"] {
+        let o = run(&[
+            "run",
+            p.to_str().unwrap(),
+            "--out",
+            dir.path().join(out).to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    let out = dir.path().join("c");
+    let o = run(&[
+        "compare",
+        dir.path().join("a").to_str().unwrap(),
+        dir.path().join("b").to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s = mc_study::study::validate::load(&p, &[]).unwrap();
+    let families = vec![("axis", s.sweep.iter().map(|a| a.key.clone()).collect())];
+    let want: BTreeSet<String> = documented(&doc, "compare/compare.csv")
+        .iter()
+        .flat_map(|p| expand(p, &families))
+        .collect();
+    assert_eq!(csv_header(&out.join("compare.csv")), want);
+}
