@@ -5,13 +5,15 @@
 //! (`filtering`); `sensitivity` holds the variance-based indices' design and estimators;
 //! `search` (CMA-ES) and `subset` (subset simulation) choose the next runs of
 //! `mc-study search` and `mc-study rare` from the results of the last; `bracket` the
-//! batched scan and bisection of per-instance margins.
+//! batched scan and bisection of per-instance margins; `race` the successive halving of
+//! `tune`'s candidate designs; `compare` two designs' differences with intervals and tests.
 
 pub mod aggregate;
 pub mod bracket;
 pub mod compare;
 pub mod filtering;
 pub mod margins;
+pub mod race;
 pub mod search;
 pub mod select;
 pub mod sensitivity;

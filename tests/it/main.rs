@@ -16,6 +16,7 @@ mod layering;
 mod margin_checks;
 mod model_checks;
 mod outputs_schema;
+mod race_checks;
 mod report_checks;
 mod resume_checks;
 mod rng_checks;
