@@ -68,11 +68,18 @@ fn sentence(s: &Study, r: &Row) -> String {
         r.fail_a as f64 / r.n_a.max(1) as f64,
         r.fail_b as f64 / r.n_b.max(1) as f64,
     );
-    let shown = r.diff.1 > 0.0 || r.diff.2 < 0.0;
-    let verdict = match (shown, r.diff.0 < 0.0) {
-        (true, true) => "B fails less often",
-        (true, false) => "B fails more often",
-        (false, _) => "no difference shown at 95 %",
+    // A difference is claimed where the interval excludes 0 and, paired, McNemar's exact
+    // test agrees at 5 % (near the edge Newcombe's interval can be the narrower of the two).
+    let interval = r.diff.1 > 0.0 || r.diff.2 < 0.0;
+    let test = r.p_value.is_none_or(|p| p < 0.05);
+    let dir = if r.diff.0 < 0.0 { "less" } else { "more" };
+    let verdict = match (interval, test) {
+        (true, true) => format!("B fails {dir} often"),
+        (true, false) => format!(
+            "not shown: the interval excludes 0, but McNemar's exact test does not confirm it at 5 % (p = {})",
+            g(r.p_value)
+        ),
+        (false, _) => "no difference shown at 95 %".into(),
     };
     let how = match (r.paired, r.p_value) {
         (Some(t), Some(p)) => format!(
@@ -110,6 +117,7 @@ pub fn write(
     sa: &Study,
     (a, b): (&Path, &Path),
     pairing: &Result<(), String>,
+    notes: &str,
     rows: &[Row],
     dir: &Path,
     force: bool,
@@ -124,11 +132,17 @@ pub fn write(
             super::text::md_text(&a.display().to_string()),
             super::text::md_text(&b.display().to_string())
         );
+        if a == b {
+            md.push_str(
+                "**A and B are the same folder**: every difference is 0 by construction.\n\n",
+            );
+        }
         match pairing {
-            Ok(()) => md.push_str("The two folders ran the same plants (the same seed, samples and `[random]` draws on the same cells), so each plant's run with A is set beside its run with B: the failure probabilities' difference has Newcombe's square-and-add interval for paired proportions, and McNemar's exact test counts the plants that fail with one design only.\n\n"),
+            Ok(()) => md.push_str("The two folders drew the same plants (the same seed, samples, sampling and `[random]` laws on the same cells), so each plant's run with A is set beside its run with B: the failure probabilities' difference has Newcombe's square-and-add interval for paired proportions, and McNemar's exact test counts the plants that fail with one design only.\n\n"),
             Err(why) => { let _ = writeln!(md, "The two folders' runs are independent ({why}): the failure probabilities' difference has Newcombe's hybrid score interval for independent proportions.\n"); }
         }
-        md.push_str("A run fails where it diverges. p50 and p95 of `ub` count a diverged run as ∞ (as the run's report does); their difference's interval combines each folder's distribution-free interval at 97.5 %, so it holds with at least 95 % whether the runs are paired or not (conservative). Every difference is B − A.\n\n## Per controller and cell\n\n");
+        md.push_str(notes);
+        md.push_str("A run fails where it diverges. p50 and p95 of `ub` count a diverged run as ∞ (as the run's report does); their difference's interval combines each folder's distribution-free interval at 97.5 %, so it holds with at least 95 % whether the runs are paired or not (conservative). Every difference is B − A. Each controller and cell is judged at 95 % on its own: over many cells, about one in twenty of those where the designs do not differ would still show a difference.\n\n## Per controller and cell\n\n");
         for r in rows {
             let _ = writeln!(md, "{}", sentence(sa, r));
         }

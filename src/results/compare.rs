@@ -80,12 +80,75 @@ pub fn pairing(a: &Study, b: &Study) -> Result<(), String> {
         ));
     }
     if a.sampling != b.sampling || a.sensitivity != b.sensitivity {
-        return Err("the sampling differs".into());
+        return Err(format!(
+            "the sampling differs ({} and {}, or their [sensitivity] designs)",
+            a.sampling.name(),
+            b.sampling.name()
+        ));
     }
-    if draws(a) != draws(b) {
+    // Independent draws are keyed by (seed, sample, key): the keys' order does not matter.
+    // Sobol' points give each key the dimension of its place: there it does.
+    let (mut da, mut db) = (draws(a), draws(b));
+    if a.sampling == crate::study::Sampling::Random {
+        da.sort();
+        db.sort();
+    }
+    if da != db {
         return Err("the [random] draws differ".into());
     }
     Ok(())
+}
+
+/// The keys whose resolved values differ between the two studies (the study's name and
+/// description left out), as `key: A → B`, at most `max` of them; and whether one of them
+/// changes what counts as a failure or how a run is measured (`sim.*`,
+/// `study.ub_threshold`, `study.p_fail_max`).
+pub fn differences(a: &Study, b: &Study, max: usize) -> (Vec<String>, bool) {
+    fn flat(prefix: &str, v: &toml::Value, out: &mut Vec<(String, String)>) {
+        match v {
+            toml::Value::Table(t) => {
+                for (k, x) in t {
+                    let key = if prefix.is_empty() {
+                        k.clone()
+                    } else {
+                        format!("{prefix}.{k}")
+                    };
+                    flat(&key, x, out);
+                }
+            }
+            x => out.push((prefix.to_string(), x.to_string())),
+        }
+    }
+    let parse = |s: &Study| {
+        let mut out = Vec::new();
+        if let Ok(v) = s.resolved.parse::<toml::Table>() {
+            flat("", &toml::Value::Table(v), &mut out);
+        }
+        out.retain(|(k, _)| k != "study.name" && k != "study.description");
+        out
+    };
+    let (pa, pb) = (parse(a), parse(b));
+    let mut keys: Vec<&String> = pa.iter().chain(&pb).map(|(k, _)| k).collect();
+    keys.sort();
+    keys.dedup();
+    let get = |p: &[(String, String)], k: &str| {
+        p.iter()
+            .find(|(x, _)| x == k)
+            .map_or("(absent)".to_string(), |(_, v)| v.clone())
+    };
+    let mut out = Vec::new();
+    let mut measure = false;
+    for k in keys {
+        let (x, y) = (get(&pa, k), get(&pb, k));
+        if x != y {
+            measure |=
+                k.starts_with("sim.") || k == "study.ub_threshold" || k == "study.p_fail_max";
+            if out.len() < max {
+                out.push(format!("`{k}`: {x} → {y}"));
+            }
+        }
+    }
+    (out, measure)
 }
 
 /// Why the two studies' cells do not correspond, if they do not: the same swept keys and

@@ -7,7 +7,42 @@ use std::path::PathBuf;
 
 use anyhow::{Result, bail};
 
-use crate::results::compare::{pairing, read_side, rows, same_cells};
+use crate::results::compare::{differences, pairing, read_side, rows, same_cells};
+use crate::study::Study;
+
+/// What the page says before its comparisons: how the two studies differ (at most 12
+/// keys), whether that changes what a failure is, and the controllers only one ran. (The
+/// keys and values are a validated study's: names, numbers and choices, never free text;
+/// the description is left out.)
+fn notes(a: &Study, b: &Study) -> String {
+    let mut md = String::new();
+    let (diff, measure) = differences(a, b, 12);
+    if diff.is_empty() {
+        md.push_str("The two studies are the same, key for key.\n\n");
+    } else {
+        md.push_str("B's study differs from A's in:\n\n");
+        for d in &diff {
+            md.push_str(&format!("- {d}\n"));
+        }
+        md.push('\n');
+        if measure {
+            md.push_str("**Some of these change how a run is simulated or what counts as a failure** (`sim.*`, the thresholds): the two folders' figures are not measured alike.\n\n");
+        }
+    }
+    let only = |x: &Study, y: &Study, side: &str| -> Vec<String> {
+        x.controllers
+            .iter()
+            .filter(|k| !y.controllers.contains(k))
+            .map(|k| format!("{} (only in {side})", k.name()))
+            .collect()
+    };
+    let mut not = only(a, b, "A");
+    not.extend(only(b, a, "B"));
+    if !not.is_empty() {
+        md.push_str(&format!("Not compared: {}.\n\n", not.join(", ")));
+    }
+    md
+}
 
 /// `mc-study compare`: the folder written; its `compare.md`.
 pub fn command(a: &super::cli::CompareArgs) -> Result<PathBuf> {
@@ -51,7 +86,16 @@ pub fn command(a: &super::cli::CompareArgs) -> Result<PathBuf> {
     let (sa, sb) = (read_side(&ra)?, read_side(&rb)?);
     let paired = pairing(&ra.study, &rb.study);
     let rows = rows(&sa, &sb, paired.is_ok());
-    crate::report::compare::write(&ra.study, (&a.a, &a.b), &paired, &rows, &out, a.force)
-        .map_err(anyhow::Error::msg)?;
+    let notes = notes(&ra.study, &rb.study);
+    crate::report::compare::write(
+        &ra.study,
+        (&a.a, &a.b),
+        &paired,
+        &notes,
+        &rows,
+        &out,
+        a.force,
+    )
+    .map_err(anyhow::Error::msg)?;
     Ok(out.join("compare.md"))
 }

@@ -179,6 +179,13 @@ fn compare_pairs_the_same_plants_and_not_others() {
     );
     let got: f64 = r["p_fail_diff_hi"].parse().unwrap();
     assert!((got + lo).abs() < 1e-15);
+    let md = std::fs::read_to_string(dir.path().join("ab").join("compare.md")).unwrap();
+    assert!(
+        md.contains(
+            "B's study differs from A's in:\n\n- `controller.observer.omega_n`: 35.0 → 20.0"
+        ),
+        "{md}"
+    );
     let r = row(&cmp(&a, &c, "ac"));
     assert_eq!(r["paired"], "false");
     let dc = diverged(&c);
