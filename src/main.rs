@@ -100,6 +100,10 @@ fn real_main(cli: Cli) -> Result<()> {
             on_ctrl_c();
             searched(run::margin::margin(&args, &STOP)?)?
         }
+        Cmd::Tune(args) => {
+            on_ctrl_c();
+            searched(run::tune::tune(&args, &STOP)?)?
+        }
         Cmd::Compare(a) => say!("{}", run::compare::command(&a)?.display()),
         Cmd::Merge(a) => {
             run::merge::merge(&a.dirs, &a.out, a.instances, a.force)?;

@@ -31,35 +31,62 @@ pub struct RaceConfig {
     pub p_fail_max: f64,
 }
 
-/// A candidate's runs so far: its values in sample order (`None`: the run failed).
+/// A candidate's runs so far: per cell, its values in sample order (`None`: the run
+/// failed). Every cell must pass: its failure fraction and objective are its worst cell's.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Record {
-    pub values: Vec<Option<f64>>,
+    pub cells: Vec<Vec<Option<f64>>>,
 }
 
 impl Record {
+    /// Samples run (per cell).
     pub fn n(&self) -> usize {
-        self.values.len()
+        self.cells.first().map_or(0, Vec::len)
     }
+    /// The failures of its worst cell.
     pub fn failures(&self) -> usize {
-        self.values.iter().filter(|v| v.is_none()).count()
+        self.cells
+            .iter()
+            .map(|c| c.iter().filter(|v| v.is_none()).count())
+            .max()
+            .unwrap_or(0)
     }
     pub fn fail_frac(&self) -> f64 {
         self.failures() as f64 / self.n().max(1) as f64
     }
-    /// Quantile `q` of the values, a failure counted as `+∞` (the order statistic
-    /// `⌈n q⌉`).
+    /// Quantile `q` of the values of its worst cell, a failure counted as `+∞` (the order
+    /// statistic `⌈n q⌉`).
     pub fn quantile(&self, q: f64) -> f64 {
-        let mut v: Vec<f64> = self
-            .values
+        self.cells
             .iter()
-            .map(|x| x.unwrap_or(f64::INFINITY))
-            .collect();
-        if v.is_empty() {
-            return f64::INFINITY;
+            .map(|c| {
+                let mut v: Vec<f64> = c.iter().map(|x| x.unwrap_or(f64::INFINITY)).collect();
+                if v.is_empty() {
+                    return f64::INFINITY;
+                }
+                v.sort_by(f64::total_cmp);
+                v[super::tolerated::rank(v.len(), q) - 1]
+            })
+            .fold(f64::NEG_INFINITY, f64::max)
+    }
+    /// The first `n` samples of every cell.
+    fn first(&self, n: usize) -> Record {
+        Record {
+            cells: self
+                .cells
+                .iter()
+                .map(|c| c[..n.min(c.len())].to_vec())
+                .collect(),
         }
-        v.sort_by(f64::total_cmp);
-        v[super::tolerated::rank(v.len(), q) - 1]
+    }
+    fn extend(&mut self, cells: &[Vec<Option<f64>>]) {
+        if self.cells.is_empty() {
+            self.cells = vec![Vec::new(); cells.len()];
+        }
+        assert_eq!(self.cells.len(), cells.len(), "the same cells every round");
+        for (c, v) in self.cells.iter_mut().zip(cells) {
+            c.extend_from_slice(v);
+        }
     }
 }
 
@@ -103,13 +130,13 @@ impl Race {
         };
         (self.alive.clone(), have..have + more)
     }
-    /// Takes each asked candidate's values on the asked samples (in [`Race::ask`]'s order),
-    /// ranks the candidates and, after round 0's, keeps the better half.
-    pub fn tell(&mut self, c: RaceConfig, values: &[Vec<Option<f64>>]) {
+    /// Takes each asked candidate's values per cell on the asked samples (in
+    /// [`Race::ask`]'s order), ranks the candidates and keeps the better half.
+    pub fn tell(&mut self, c: RaceConfig, values: &[Vec<Vec<Option<f64>>>]) {
         let (asked, _) = self.ask(c);
         assert_eq!(asked.len(), values.len());
         for (&i, v) in asked.iter().zip(values) {
-            self.records[i].values.extend_from_slice(v);
+            self.records[i].extend(v);
         }
         let mut ranked = asked;
         ranked.sort_by(|&a, &b| self.rank(c, a, b));
@@ -144,11 +171,8 @@ impl Race {
     /// [`Race::rank`] on the samples both candidates ran.
     fn rank_on(&self, c: RaceConfig, a: usize, b: usize) -> std::cmp::Ordering {
         let n = self.records[a].n().min(self.records[b].n());
-        let cut = |i: usize| Record {
-            values: self.records[i].values[..n].to_vec(),
-        };
         let race = Race {
-            records: vec![cut(a), cut(b)],
+            records: vec![self.records[a].first(n), self.records[b].first(n)],
             alive: vec![0, 1],
             round: 0,
         };
@@ -156,12 +180,12 @@ impl Race {
     }
 }
 
-/// Runs a race to its end through `f` (per asked candidate, its values on the asked
-/// samples); returns the rounds taken.
+/// Runs a race to its end through `f` (per asked candidate, per cell, its values on the
+/// asked samples); returns the rounds taken.
 pub fn run_all(
     race: &mut Race,
     c: RaceConfig,
-    mut f: impl FnMut(&[usize], std::ops::Range<usize>) -> Vec<Vec<Option<f64>>>,
+    mut f: impl FnMut(&[usize], std::ops::Range<usize>) -> Vec<Vec<Vec<Option<f64>>>>,
 ) -> usize {
     while !race.done(c) {
         let (asked, samples) = race.ask(c);

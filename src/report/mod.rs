@@ -12,3 +12,4 @@ pub mod plots;
 pub mod search;
 pub mod stability;
 pub mod text;
+pub mod tune;

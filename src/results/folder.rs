@@ -32,10 +32,14 @@ pub enum Kind {
     MarginCheckpoint,
     /// `mc-study compare`'s folder.
     Compare,
+    /// `mc-study tune`'s folder.
+    Tune,
+    /// The saved state of an interrupted `mc-study tune` (`<out>.partial`).
+    TuneCheckpoint,
 }
 
 /// Every kind.
-const KINDS: [Kind; 11] = [
+const KINDS: [Kind; 13] = [
     Kind::Results,
     Kind::Shard,
     Kind::Stability,
@@ -47,6 +51,8 @@ const KINDS: [Kind; 11] = [
     Kind::Margin,
     Kind::MarginCheckpoint,
     Kind::Compare,
+    Kind::Tune,
+    Kind::TuneCheckpoint,
 ];
 
 impl Kind {
@@ -63,6 +69,8 @@ impl Kind {
             Kind::Margin => "mc-study margin",
             Kind::MarginCheckpoint => "mc-study margin checkpoint",
             Kind::Compare => "mc-study compare",
+            Kind::Tune => "mc-study tune",
+            Kind::TuneCheckpoint => "mc-study tune checkpoint",
         }
     }
 }
@@ -140,6 +148,8 @@ pub fn describe(k: Kind) -> &'static str {
         Kind::Margin => "a margin folder",
         Kind::MarginCheckpoint => "the saved state of an interrupted `mc-study margin`",
         Kind::Compare => "a comparison folder",
+        Kind::Tune => "a tuning folder",
+        Kind::TuneCheckpoint => "the saved state of an interrupted `mc-study tune`",
     }
 }
 

@@ -14,6 +14,7 @@ pub mod rows;
 pub mod saved;
 pub mod search;
 pub mod trace;
+pub mod tune;
 pub mod write;
 
 pub use crate::analysis::stability::{ControllerStability, LinearStability};

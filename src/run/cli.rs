@@ -42,6 +42,10 @@ pub enum Cmd {
     /// fails, per instance and controller, by batched scanning and bisection; writes
     /// results/<name>.margin/.
     Margin(SearchArgs),
+    /// The [tune.design] keys chosen per controller for robustness: candidates race by
+    /// successive halving on common plants, and the winner is verified on fresh plants
+    /// against the study's own design; writes results/<name>.tune/.
+    Tune(SearchArgs),
     /// Two results folders of `mc-study run` compared per common controller and cell: the
     /// difference in failure probability (paired where both ran the same plants: McNemar's
     /// exact test and Newcombe's interval; else independent) and in p50 and p95 of ub;
@@ -225,7 +229,7 @@ impl Cmd {
         }
         match self {
             Cmd::Run(a) => study(&a.common.file, "--out", a.common.out.as_deref()),
-            Cmd::Search(a) | Cmd::Rare(a) | Cmd::Margin(a) => {
+            Cmd::Search(a) | Cmd::Rare(a) | Cmd::Margin(a) | Cmd::Tune(a) => {
                 study(&a.common.file, "--out", a.common.out.as_deref())
             }
             Cmd::Merge(a) => {
@@ -279,8 +283,8 @@ pub fn check_path(what: &str, p: &std::path::Path) -> anyhow::Result<()> {
 pub struct Integrate {
     #[command(flatten)]
     pub file: StudyFile,
-    /// Output folder (default: results/<study name>; results/<study name>.search, .rare or
-    /// .margin for those commands).
+    /// Output folder (default: results/<study name>; results/<study name>.search, .rare,
+    /// .margin or .tune for those commands).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// The engine that integrates the runs.

@@ -18,6 +18,7 @@ pub mod rounds;
 pub mod search;
 pub mod sim;
 pub mod stability;
+pub mod tune;
 pub mod verify;
 
 use crate::engine::{Batch, cpu, gpu};

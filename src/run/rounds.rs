@@ -26,6 +26,7 @@ pub enum Command {
     Search,
     Rare,
     Margin,
+    Tune,
 }
 
 impl Command {
@@ -34,6 +35,7 @@ impl Command {
             Command::Search => "search",
             Command::Rare => "rare",
             Command::Margin => "margin",
+            Command::Tune => "tune",
         }
     }
     pub(super) fn kind(self) -> Kind {
@@ -41,6 +43,7 @@ impl Command {
             Command::Search => Kind::Search,
             Command::Rare => Kind::Rare,
             Command::Margin => Kind::Margin,
+            Command::Tune => Kind::Tune,
         }
     }
     /// The kind of its saved state's folder, `<out>.partial`.
@@ -49,6 +52,7 @@ impl Command {
             Command::Search => Kind::SearchCheckpoint,
             Command::Rare => Kind::RareCheckpoint,
             Command::Margin => Kind::MarginCheckpoint,
+            Command::Tune => Kind::TuneCheckpoint,
         }
     }
 }
@@ -220,6 +224,12 @@ pub(super) fn setup(cmd: Command, args: &SearchArgs) -> Result<Setup> {
     if cmd == Command::Margin && study.margin.is_none() {
         bail!(
             "{}: `mc-study margin` pushes the key of the study's [margin] section, and this study has none: add one, e.g.\n\n[margin]\nkey = \"plant.delay\"\nmax = 0.2\n\n(`mc-study keys` lists margin.key, margin.direction, margin.min, margin.max, margin.tolerance, margin.scan and margin.criterion)",
+            args.common.file.study.display()
+        );
+    }
+    if cmd == Command::Tune && study.tune.is_none() {
+        bail!(
+            "{}: `mc-study tune` chooses the keys of the study's [tune.design], and this study has none: add one, e.g.\n\n[tune.design]\n\"controller.observer.omega_n\" = {{ min = 10.0, max = 40.0 }}\n\n(`mc-study keys` lists the tune.* keys)",
             args.common.file.study.display()
         );
     }

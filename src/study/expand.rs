@@ -455,6 +455,24 @@ fn settings_tables(s: &Study, doc: &mut Table) {
         t.insert("criterion".into(), Value::String(v.criterion.name().into()));
         doc.insert("margin".into(), Value::Table(t));
     }
+    if let Some(v) = &s.tune {
+        let mut t = Table::new();
+        t.insert("objective".into(), Value::String("robust_ub".into()));
+        t.insert("quantile".into(), f(v.quantile));
+        t.insert("candidates".into(), Value::Integer(v.candidates as i64));
+        t.insert("samples".into(), Value::Integer(v.samples as i64));
+        t.insert("max_samples".into(), Value::Integer(v.max_samples as i64));
+        t.insert("verify".into(), Value::Integer(v.verify as i64));
+        let mut d = Table::new();
+        for k in &v.design {
+            let mut b = Table::new();
+            b.insert("min".into(), f(k.min));
+            b.insert("max".into(), f(k.max));
+            d.insert(k.key.clone(), Value::Table(b));
+        }
+        t.insert("design".into(), Value::Table(d));
+        doc.insert("tune".into(), Value::Table(t));
+    }
 }
 
 /// `[reference]`.

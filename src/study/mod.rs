@@ -148,6 +148,8 @@ pub struct Study {
     pub rare: Option<settings::Rare>,
     /// `[margin]`: the settings of `mc-study margin` (it needs the section).
     pub margin: Option<settings::Margin>,
+    /// `[tune]`: the settings of `mc-study tune` (it needs the section).
+    pub tune: Option<settings::Tune>,
     /// The float64 reference table on this study's grid, built once on first use
     /// ([`Study::shared_reference_table`]) and shared by every batch of the run. It
     /// depends on `reference`, the nominal link lengths and `sim`: code that changes

@@ -438,6 +438,48 @@ pub const OTHER_DEFS: &[OtherDef] = &[
         doc: "`mc-study margin`: a run fails where it diverges, or (`ub`) also where its ultimate bound passes `study.ub_threshold`",
     },
     OtherDef {
+        key: "tune.design",
+        valid: "a table of controller keys that may be swept, each `{ min = …, max = … }` (at most 12)",
+        default: "required by `mc-study tune`",
+        doc: "`mc-study tune`: the keys it chooses and their bounds, e.g. `\"controller.observer.omega_n\" = { min = 10.0, max = 40.0 }`",
+    },
+    OtherDef {
+        key: "tune.objective",
+        valid: "`robust_ub`",
+        default: "`robust_ub`",
+        doc: "`mc-study tune`: minimise `tune.quantile` of ub (a diverged run as ∞; the worst cell counting) with the failure fraction at most `study.p_fail_max` in every cell",
+    },
+    OtherDef {
+        key: "tune.quantile",
+        valid: "(0, 1)",
+        default: "0.95",
+        doc: "`mc-study tune`: the quantile of ub the objective reads",
+    },
+    OtherDef {
+        key: "tune.candidates",
+        valid: "integer, 2 to 4096",
+        default: "32",
+        doc: "`mc-study tune`: candidate designs in the first round (Sobol' points over the bounds, the study's own values one of them)",
+    },
+    OtherDef {
+        key: "tune.samples",
+        valid: "integer, 4 to 2^20",
+        default: "32",
+        doc: "`mc-study tune`: plants per cell every candidate runs in the first round (the same plants for all); each later round halves the candidates and runs as many new plants again",
+    },
+    OtherDef {
+        key: "tune.max_samples",
+        valid: "integer, at least `tune.samples`",
+        default: "16 × `tune.samples`",
+        doc: "`mc-study tune`: the most plants per cell a candidate runs in the race",
+    },
+    OtherDef {
+        key: "tune.verify",
+        valid: "integer, 100 to 2^24",
+        default: "1000",
+        doc: "`mc-study tune`: plants per cell of the verification on a fresh seed (the winner, the runner-up and the study's own design)",
+    },
+    OtherDef {
         key: "reference.kind",
         valid: "`circle`, `joint_sine`",
         default: "`circle`",

@@ -57,6 +57,7 @@ pub struct RawDoc {
     pub search: Option<Entries>,
     pub rare: Option<Entries>,
     pub margin: Option<Entries>,
+    pub tune: Option<Entries>,
 }
 
 /// The merged, flattened study document.
@@ -64,7 +65,7 @@ pub struct RawDoc {
 pub struct Doc {
     pub sources: Sources,
     /// Every key of `[study]`, `[sim]`, `[reference]`, `[plant]`, `[controller]`,
-    /// `[sensitivity]`, `[search]`, `[rare]`, `[margin]`, dotted.
+    /// `[sensitivity]`, `[search]`, `[rare]`, `[margin]`, `[tune]`, dotted.
     pub keys: Vec<(String, Item)>,
     /// `[sweep]` axes and `[random]` draws, in file order, keyed by parameter.
     pub sweep: Vec<(String, Item)>,
@@ -181,6 +182,7 @@ fn absorb(doc: &mut Doc, raw: RawDoc, origin: Origin) {
         ("search", raw.search),
         ("rare", raw.rare),
         ("margin", raw.margin),
+        ("tune", raw.tune),
     ] {
         if let Some(sec) = sec {
             flatten(name, sec, &origin, &mut keys);

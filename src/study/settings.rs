@@ -244,3 +244,32 @@ impl Margin {
 
 /// `margin.scan` by default: 20 steps to the range's end, then bisection.
 pub const DEFAULT_MARGIN_SCAN: u64 = 20;
+
+/// One key `mc-study tune` chooses, and its bounds (`[tune.design]`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct DesignKey {
+    pub key: String,
+    pub def: &'static crate::study::ParamDef,
+    pub joint: Option<usize>,
+    pub min: f64,
+    pub max: f64,
+}
+
+/// `[tune]`: the design keys, the objective's quantile and the race's and verification's
+/// sizes of `mc-study tune`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Tune {
+    pub design: Vec<DesignKey>,
+    /// The objective `robust_ub`: minimise this quantile of `ub` (a diverged run as ∞) over
+    /// the study's plants, the worst cell counting, subject to the failure fraction being at
+    /// most `study.p_fail_max` in every cell.
+    pub quantile: f64,
+    /// Candidate designs in round 0 (the study's own values are one of them).
+    pub candidates: u64,
+    /// Plant samples per cell each candidate runs in round 0.
+    pub samples: u64,
+    /// The most samples per cell a candidate runs in the race.
+    pub max_samples: u64,
+    /// Plant samples per cell of the verification, on a fresh seed.
+    pub verify: u64,
+}

@@ -30,4 +30,5 @@ mod stats_checks;
 mod study_errors;
 mod table_checks;
 mod tamper_checks;
+mod tune_checks;
 mod verdict_checks;

@@ -25,16 +25,18 @@ fn the_race_finds_the_known_optimum_with_common_random_numbers() {
             .iter()
             .map(|&i| {
                 let x = grid[i];
-                samples
-                    .clone()
-                    .map(|j| {
-                        if x > 0.8 && j % 3 == 0 {
-                            None
-                        } else {
-                            Some((x - 0.3).powi(2) + 0.05 * noise(j))
-                        }
-                    })
-                    .collect()
+                vec![
+                    samples
+                        .clone()
+                        .map(|j| {
+                            if x > 0.8 && j % 3 == 0 {
+                                None
+                            } else {
+                                Some((x - 0.3).powi(2) + 0.05 * noise(j))
+                            }
+                        })
+                        .collect(),
+                ]
             })
             .collect()
     });
@@ -78,13 +80,15 @@ fn an_infeasible_race_ranks_by_failures() {
         p_fail_max: 0.01,
     };
     // Candidate i fails on samples j with j % 10 < 10 − i: the last fails least often.
-    let f = |asked: &[usize], s: std::ops::Range<usize>| -> Vec<Vec<Option<f64>>> {
+    let f = |asked: &[usize], s: std::ops::Range<usize>| -> Vec<Vec<Vec<Option<f64>>>> {
         asked
             .iter()
             .map(|&i| {
-                s.clone()
-                    .map(|j| if j % 10 < 10 - i { None } else { Some(1.0) })
-                    .collect()
+                vec![
+                    s.clone()
+                        .map(|j| if j % 10 < 10 - i { None } else { Some(1.0) })
+                        .collect(),
+                ]
             })
             .collect()
     };

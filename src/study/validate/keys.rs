@@ -3,7 +3,9 @@
 
 use toml::Value;
 
-use super::value::{as_num, bound_rad, check, describe, int, num, pair, string, unknown};
+use super::value::{
+    as_num, bound_rad, check, describe, int, num, open_unit, pair, string, unknown,
+};
 use crate::model::ControllerKind;
 use crate::study::Sampling;
 use crate::study::error::StudyError;
@@ -39,6 +41,25 @@ pub(super) struct Keys<'a> {
     pub rare_items: (Option<&'a Item>, Option<&'a Item>),
     /// `[margin]`, where given: read here, checked against the study in `margin`.
     pub margin: Option<MarginKeys<'a>>,
+    /// `[tune]`, where given: read here, checked against the study in `tune`.
+    pub tune: Option<TuneKeys<'a>>,
+}
+
+/// A bound as written, with its item.
+pub(super) type Bound<'a> = Option<(f64, &'a Item)>;
+
+/// The keys of `[tune]` as written (`[tune.design]`'s bounds with their items).
+#[derive(Default)]
+pub(super) struct TuneKeys<'a> {
+    /// Per design key: its `min` and `max`, each with its item.
+    pub design: Vec<(String, Bound<'a>, Bound<'a>)>,
+    pub quantile: Option<f64>,
+    pub candidates: Option<u64>,
+    pub samples: Option<(u64, &'a Item)>,
+    pub max_samples: Option<(u64, &'a Item)>,
+    pub verify: Option<u64>,
+    /// The first item of the section, for errors about it as a whole.
+    pub first: Option<&'a Item>,
 }
 
 /// The keys of `[margin]` as written, each with its item (for the errors of the checks
@@ -81,6 +102,7 @@ impl<'a> Keys<'a> {
             rare: None,
             rare_items: (None, None),
             margin: None,
+            tune: None,
         };
         for (key, it) in &doc.keys {
             let (section, rest) = key.split_once('.').unwrap_or((key, ""));
@@ -90,6 +112,7 @@ impl<'a> Keys<'a> {
                 "search" => k.search(doc, key, rest, it)?,
                 "rare" => k.rare(doc, key, rest, it)?,
                 "margin" => k.margin(doc, key, rest, it)?,
+                "tune" => k.tune(doc, key, rest, it)?,
                 "reference" => {
                     // Read whole by `reference::reference`; here only the key's name.
                     if !params::section_keys("reference").contains(&rest) {
@@ -119,20 +142,7 @@ impl<'a> Keys<'a> {
             }
             "description" => self.description = string(doc, it, key, &[])?.to_string(),
             "ub_threshold" => self.ub_threshold = bound_rad(doc, it, key)?,
-            "p_fail_max" => {
-                let x = num(doc, it, key)?;
-                if !(x > 0.0 && x < 1.0) {
-                    return Err(doc.err(
-                        it,
-                        key,
-                        &format!(
-                            "{} is out of range: expected a probability in (0, 1)",
-                            params::num_text(x)
-                        ),
-                    ));
-                }
-                self.p_fail_max = x;
-            }
+            "p_fail_max" => self.p_fail_max = open_unit(doc, it, key, "a probability")?,
             "sampling" => {
                 let names = Sampling::ALL.map(Sampling::name);
                 let v = string(doc, it, key, &names)?;
@@ -312,6 +322,52 @@ impl<'a> Keys<'a> {
                 v.scan = Some(n);
             }
             _ => return Err(unknown(doc, it, key, "margin")),
+        }
+        Ok(())
+    }
+
+    fn tune(&mut self, doc: &Doc, key: &str, rest: &str, it: &'a Item) -> Result<(), StudyError> {
+        let v = self.tune.get_or_insert_with(Default::default);
+        v.first.get_or_insert(it);
+        let count = |lo: i64, hi: u64, what: &str| -> Result<u64, StudyError> {
+            let n = int(doc, it, key, lo)?;
+            if n > hi {
+                return Err(doc.err(it, key, &format!("{n} {what}: expected {lo} to {hi}")));
+            }
+            Ok(n)
+        };
+        match rest {
+            "objective" => {
+                string(doc, it, key, &["robust_ub"])?;
+            }
+            "quantile" => v.quantile = Some(open_unit(doc, it, key, "a quantile, e.g. 0.95,")?),
+            "candidates" => v.candidates = Some(count(2, 4096, "candidates")?),
+            "samples" => v.samples = Some((count(4, 1 << 20, "samples per cell")?, it)),
+            "max_samples" => v.max_samples = Some((count(4, 1 << 24, "samples per cell")?, it)),
+            "verify" => v.verify = Some(count(100, 1 << 24, "verification samples per cell")?),
+            r if r.starts_with("design.") => {
+                let body = &r["design.".len()..];
+                let Some((name, bound)) = body
+                    .rsplit_once('.')
+                    .filter(|(_, b)| *b == "min" || *b == "max")
+                else {
+                    return Err(doc.err(it, key, "expected a design key with its bounds, e.g. [tune.design] \"controller.observer.omega_n\" = { min = 10.0, max = 40.0 }"));
+                };
+                let x = num(doc, it, key)?;
+                let slot = match v.design.iter().position(|d| d.0 == name) {
+                    Some(i) => i,
+                    None => {
+                        v.design.push((name.to_string(), None, None));
+                        v.design.len() - 1
+                    }
+                };
+                if bound == "min" {
+                    v.design[slot].1 = Some((x, it));
+                } else {
+                    v.design[slot].2 = Some((x, it));
+                }
+            }
+            _ => return Err(unknown(doc, it, key, "tune")),
         }
         Ok(())
     }

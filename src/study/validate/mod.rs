@@ -9,6 +9,7 @@ mod draws;
 mod keys;
 mod margin;
 mod reference;
+mod tune;
 mod value;
 
 use std::path::Path;
@@ -87,6 +88,7 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
     let sensitivity = design(doc, &mut k, random.len())?;
     rare_chain(doc, &k)?;
     let margin = margin::margin(doc, &k, &sweep, &random)?;
+    let tune = tune::tune(doc, &k, &sweep, &random)?;
     size(doc, &k, &sweep, sensitivity.is_some())?;
     let mut study = Study {
         name,
@@ -110,6 +112,7 @@ fn validate(doc: &Doc, path: &str) -> Result<Study, StudyError> {
         search: k.search.take(),
         rare: k.rare.take(),
         margin,
+        tune,
         table_cache: Default::default(),
     };
     reachable(doc, &study)?;

@@ -159,3 +159,20 @@ pub(super) fn unknown(doc: &Doc, it: &Item, key: &str, section: &str) -> StudyEr
         ),
     )
 }
+
+/// A number in the open interval (0, 1), `what` saying what it is in the error
+/// ("a probability", "a quantile").
+pub(super) fn open_unit(doc: &Doc, it: &Item, key: &str, what: &str) -> Result<f64, StudyError> {
+    let x = num(doc, it, key)?;
+    if !(x > 0.0 && x < 1.0) {
+        return Err(doc.err(
+            it,
+            key,
+            &format!(
+                "{} is out of range: expected {what} in (0, 1)",
+                params::num_text(x)
+            ),
+        ));
+    }
+    Ok(x)
+}

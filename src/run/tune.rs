@@ -1,0 +1,264 @@
+//! `mc-study tune` (first slice of issue 35): the study's `[tune.design]` keys chosen per
+//! controller for robustness. Candidate designs (the study's own values and Sobol' points
+//! over the bounds) race by successive halving on common plants (`analysis::race`), every
+//! round's candidates × cells × samples in one batch on the chosen engine; the winner, the
+//! runner-up and the study's own design are then run again on a fresh seed, where the claim
+//! is made (`tune.md`), paired against the study's own design.
+//!
+//! Not yet: resuming an interrupted tune, the `margin` objective, the trade-off chart.
+
+use std::sync::atomic::AtomicBool;
+use std::time::Instant;
+
+use anyhow::{Result, bail};
+
+use super::cli::SearchArgs;
+use super::rounds::{Command, Finished, check_round_memory, integrate, setup};
+use crate::analysis::race::{Race, RaceConfig};
+use crate::model::{ControllerKind, InstanceSpec, Metrics};
+use crate::results::tune::{Candidate, Checked, TuneOutcome, TuneProblem};
+use crate::study::settings::Tune;
+use crate::study::{Params, Study};
+
+/// The seed of the verification: another stream of draws than the race's.
+pub fn verify_seed(seed: u64) -> u64 {
+    seed ^ 0x7E57_5EED_0000_0001
+}
+
+/// The candidate designs: the study's own values first, then Sobol' points over the bounds.
+pub fn candidates(s: &Study, t: &Tune) -> Vec<Vec<f64>> {
+    let seed = crate::rng::stream_id("tune/design");
+    let own: Vec<f64> = t
+        .design
+        .iter()
+        .map(|d| s.nominal.v[d.def.slot as usize + d.joint.unwrap_or(0)])
+        .collect();
+    std::iter::once(own)
+        .chain((1..t.candidates as u32).map(|n| {
+            t.design
+                .iter()
+                .enumerate()
+                .map(|(k, d)| {
+                    d.min + crate::study::sobol::sobol_point(n, k, seed) * (d.max - d.min)
+                })
+                .collect()
+        }))
+        .collect()
+}
+
+/// `p` with the design keys at `x`.
+fn designed(t: &Tune, p: &Params, x: &[f64]) -> Params {
+    let mut q = p.clone();
+    for (d, &v) in t.design.iter().zip(x) {
+        q.set_def(d.def, d.joint, v);
+    }
+    q
+}
+
+/// The runs of design `x` with `kind` on every cell and samples `js` of study `s`.
+fn specs(
+    s: &Study,
+    t: &Tune,
+    kind: ControllerKind,
+    x: &[f64],
+    js: std::ops::Range<usize>,
+) -> Vec<InstanceSpec> {
+    let mut out = Vec::new();
+    for cell in 0..s.n_cells() {
+        for j in js.clone() {
+            let p = designed(t, &s.params_at(cell, &s.draws(j as u64)), x);
+            out.push(s.spec_from(&p, s.noise_sample(j as u64), kind));
+        }
+    }
+    out
+}
+
+/// A run's value in the race: its `ub`, `None` where it diverged.
+fn value(m: &Metrics) -> Option<f64> {
+    if m.diverged { None } else { m.ub }
+}
+
+/// `mc-study tune`: runs it to its folder.
+pub fn tune(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
+    let cmd = Command::Tune;
+    let su = setup(cmd, args)?;
+    let s = &su.study;
+    let t = s.tune.clone().expect("setup checks [tune]");
+    if su.resume {
+        bail!(
+            "--resume: `mc-study tune` does not save its state yet; run it again without --resume"
+        );
+    }
+    if s.sensitivity.is_some() {
+        bail!(
+            "{}: `mc-study tune` races designs on the study's plants, and a [sensitivity] study's samples are its design: remove [sensitivity]",
+            args.common.file.study.display()
+        );
+    }
+    let c = RaceConfig {
+        first_samples: t.samples as usize,
+        max_samples: t.max_samples as usize,
+        q: t.quantile,
+        p_fail_max: s.p_fail_max,
+    };
+    let designs = candidates(s, &t);
+    // Controllers on which some design key acts.
+    let acts = |k: ControllerKind| {
+        t.design
+            .iter()
+            .any(|d| crate::study::inert::why(d.def, k, s.backlash, s.double_integrator).is_none())
+    };
+    let tuned: Vec<usize> = (0..s.controllers.len())
+        .filter(|&i| acts(s.controllers[i]))
+        .collect();
+    if tuned.is_empty() {
+        bail!(
+            "{}: no [tune.design] key acts on any of the study's controllers",
+            args.common.file.study.display()
+        );
+    }
+    let cells = s.n_cells() as usize;
+    check_round_memory(
+        &args.common.file.study,
+        ("tune.samples", t.samples),
+        ", or fewer tune.candidates",
+        (tuned.len() * designs.len() * cells) as u64 * t.samples,
+        0,
+    )?;
+    crate::note!(
+        "tuning {} of {}: {} controllers × {} candidates racing on {} plants per cell ({} cells) at first, halved each round, at most {} plants; then {} plants per cell to verify, on {}",
+        t.design
+            .iter()
+            .map(|d| d.key.as_str())
+            .collect::<Vec<_>>()
+            .join(", "),
+        s.name,
+        tuned.len(),
+        designs.len(),
+        t.samples,
+        cells,
+        t.max_samples,
+        t.verify,
+        su.engine.describe()
+    );
+    let t0 = Instant::now();
+    let mut races: Vec<Race> = tuned.iter().map(|_| Race::new(designs.len())).collect();
+    let mut runs = 0u64;
+    while races.iter().any(|r| !r.done(c)) {
+        let asks: Vec<_> = races.iter().map(|r| r.ask(c)).collect();
+        let mut batch = Vec::new();
+        for (ri, (asked, js)) in asks.iter().enumerate() {
+            for &cand in asked {
+                batch.extend(specs(
+                    s,
+                    &t,
+                    s.controllers[tuned[ri]],
+                    &designs[cand],
+                    js.clone(),
+                ));
+            }
+        }
+        let n = batch.len();
+        let Some(m) = integrate(s, &su.engine, batch, stop)? else {
+            crate::note!("stopped: `mc-study tune` does not save its state yet; run it again");
+            return Ok(Finished::Interrupted);
+        };
+        runs += n as u64;
+        let mut at = 0;
+        for (race, (asked, js)) in races.iter_mut().zip(&asks) {
+            if asked.is_empty() {
+                continue;
+            }
+            let per = js.len();
+            let values: Vec<Vec<Vec<Option<f64>>>> = asked
+                .iter()
+                .map(|_| {
+                    let v = (0..cells)
+                        .map(|k| {
+                            m[at + k * per..at + (k + 1) * per]
+                                .iter()
+                                .map(value)
+                                .collect()
+                        })
+                        .collect();
+                    at += cells * per;
+                    v
+                })
+                .collect();
+            race.tell(c, &values);
+        }
+        crate::note!(
+            "round {}: {n} runs; candidates left per controller: {}",
+            races.iter().map(|r| r.round).max().unwrap_or(0),
+            races
+                .iter()
+                .map(|r| r.alive.len().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
+    // The verification: the winner, the runner-up and the study's own design (candidate 0),
+    // each on `verify` fresh plants per cell.
+    let fresh = Study {
+        seed: verify_seed(s.seed),
+        ..s.clone()
+    };
+    let mut problems = Vec::new();
+    for (ri, race) in races.iter().enumerate() {
+        let kind = s.controllers[tuned[ri]];
+        let (best, runner) = race.best_two(c);
+        let mut chosen = vec![best];
+        chosen.extend(runner);
+        if !chosen.contains(&0) {
+            chosen.push(0);
+        }
+        let mut checked = Vec::new();
+        for &cand in &chosen {
+            let m = integrate(
+                &fresh,
+                &su.engine,
+                specs(&fresh, &t, kind, &designs[cand], 0..t.verify as usize),
+                stop,
+            )?;
+            let Some(m) = m else {
+                return Ok(Finished::Interrupted);
+            };
+            runs += m.len() as u64;
+            let per = t.verify as usize;
+            checked.push(Checked {
+                candidate: cand,
+                cells: (0..cells)
+                    .map(|k| {
+                        m[k * per..(k + 1) * per]
+                            .iter()
+                            .map(|r| (r.diverged, value(r).unwrap_or(f64::INFINITY)))
+                            .collect()
+                    })
+                    .collect(),
+            });
+        }
+        problems.push(TuneProblem {
+            controller: tuned[ri],
+            race: race.clone(),
+            checked,
+        });
+    }
+    let out = TuneOutcome {
+        candidates: designs
+            .iter()
+            .map(|x| Candidate { values: x.clone() })
+            .collect(),
+        problems,
+        config: c,
+        verify_seed: fresh.seed,
+        engine: su.engine.describe(),
+        wall_s: t0.elapsed().as_secs_f64(),
+        runs,
+    };
+    crate::report::tune::write(s, &out, &su.out, args.common.force).map_err(anyhow::Error::msg)?;
+    Ok(Finished::Done {
+        report: su.out.join("tune.md"),
+        runs,
+        wall_s: out.wall_s,
+    })
+}

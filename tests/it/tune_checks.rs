@@ -1,0 +1,157 @@
+//! `mc-study tune` (first slice) on a one-key design whose best value an independent dense
+//! `run` sweep shows.
+
+use crate::common;
+
+const BASE: &str = r#"
+[study]
+name = "t"
+seed = 2
+controllers = ["adrc_predictor"]
+[sim]
+duration = 2.0
+[plant]
+delay = 0.05
+[controller]
+assumed_delay = 0.05
+observer = { omega_n = 35.0 }
+[random]
+"plant.delay" = { dist = "uniform", min = 0.04, max = 0.065 }
+"plant.ka" = { dist = "uniform", min = 0.85, max = 1.15 }
+"#;
+
+/// The predictor ADRC's observer bandwidth, tuned for p95 of ub under a delay mismatch:
+/// an independent dense sweep (ωn 10 to 40 in steps of 2, 400 plants per cell on another
+/// seed) shows which bandwidths are best; within the sweep's resolution of the tuned ωn (one
+/// step either side) a cell is feasible and its p95 within 10 % of the sweep's best. The page makes its claim on fresh plants
+/// against the study's own design (ωn = 35, which diverges on part of the plants) and
+/// gives the snippet.
+#[test]
+fn tune_finds_the_best_bandwidth_a_dense_sweep_shows() {
+    let dir = tempfile::tempdir().unwrap();
+    let tune = format!(
+        "{BASE}[tune]\ncandidates = 16\nsamples = 16\nmax_samples = 128\nverify = 200\n[tune.design]\n\"controller.observer.omega_n\" = {{ min = 10.0, max = 40.0 }}\n"
+    );
+    let p = common::write(dir.path(), "t.toml", &tune);
+    let out = dir.path().join("t.tune");
+    let o = common::run(&["tune", p.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", common::stderr(&o));
+    let mut r = csv::Reader::from_path(out.join("candidates.csv")).unwrap();
+    let h = r.headers().unwrap().clone();
+    let col = |k: &str| h.iter().position(|x| x == k).unwrap();
+    let (wc, kc) = (col("winner"), col("controller.observer.omega_n"));
+    let won: f64 = r
+        .records()
+        .map(|x| x.unwrap())
+        .find(|x| &x[wc] == "true")
+        .map(|x| x[kc].parse().unwrap())
+        .unwrap();
+    let grid: Vec<f64> = (0..16).map(|i| 10.0 + 2.0 * i as f64).collect();
+    let sweep = format!(
+        "{BASE}[sweep]\n\"controller.observer.omega_n\" = [{}]\n",
+        grid.iter()
+            .map(|x| format!("{x:.1}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    let sp = common::write(dir.path(), "s.toml", &sweep);
+    let res = dir.path().join("s");
+    let o = common::run(&[
+        "run",
+        sp.to_str().unwrap(),
+        "--out",
+        res.to_str().unwrap(),
+        "--set",
+        "study.samples=400",
+        "--set",
+        "study.seed=77",
+        "--instances",
+        "none",
+    ]);
+    assert!(o.status.success(), "{}", common::stderr(&o));
+    let mut r = csv::Reader::from_path(res.join("cells.csv")).unwrap();
+    let h = r.headers().unwrap().clone();
+    let col = |k: &str| h.iter().position(|x| x == k).unwrap();
+    let (wn, frac, p95) = (
+        col("controller.observer.omega_n"),
+        col("diverged_frac"),
+        col("ub_p95"),
+    );
+    let cells: Vec<(f64, f64, f64)> = r
+        .records()
+        .map(|x| {
+            let x = x.unwrap();
+            let q = x[p95].parse::<f64>().unwrap_or(f64::INFINITY);
+            (x[wn].parse().unwrap(), x[frac].parse().unwrap(), q)
+        })
+        .collect();
+    let best = cells
+        .iter()
+        .filter(|c| c.1 <= 0.05)
+        .map(|c| c.2)
+        .fold(f64::INFINITY, f64::min);
+    // The sweep cells either side of the tuned value (within the sweep's resolution).
+    let near: Vec<&(f64, f64, f64)> = cells.iter().filter(|c| (c.0 - won).abs() <= 2.0).collect();
+    println!("tuned ωn = {won}; the sweep: {cells:?}; best feasible p95 {best}");
+    assert!(
+        near.iter().any(|c| c.1 <= 0.05 && c.2 <= 1.10 * best),
+        "tuned ωn = {won}: sweep cells {near:?}, best p95 {best}"
+    );
+    let md = std::fs::read_to_string(out.join("tune.md")).unwrap();
+    assert!(md.contains("on 200 fresh plants per cell"), "{md}");
+    assert!(
+        md.contains("The study's own design (controller.observer.omega_n = 35.0000)"),
+        "{md}"
+    );
+    assert!(md.contains("[controller]\nobserver.omega_n = "), "{md}");
+}
+
+/// What `mc-study tune` cannot do is refused with the file, line and key.
+#[test]
+fn tune_refuses_what_it_cannot_do() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases: [(&str, &str, &[&str]); 5] = [
+        ("", "no [tune]", &["[tune.design]", "has none"]),
+        (
+            "[tune]\nsamples = 8\n",
+            "no design",
+            &["tune.design", "missing"],
+        ),
+        (
+            "[tune.design]\n\"plant.ka\" = { min = 0.5, max = 1.5 }\n",
+            "a plant key",
+            &["not a controller key tune can choose"],
+        ),
+        (
+            "[tune.design]\n\"controller.observer.omega_n\" = { min = 40.0, max = 10.0 }\n",
+            "bounds the wrong way round",
+            &[
+                "tune.design.controller.observer.omega_n.max",
+                "not above min",
+            ],
+        ),
+        (
+            "[tune]\nsamples = 64\nmax_samples = 32\n[tune.design]\n\"controller.observer.omega_n\" = { min = 10.0, max = 40.0 }\n",
+            "max_samples below samples",
+            &["tune.max_samples", "below tune.samples"],
+        ),
+    ];
+    for (i, (extra, what, want)) in cases.iter().enumerate() {
+        let p = common::write(dir.path(), &format!("c{i}.toml"), &format!("{BASE}{extra}"));
+        let o = common::run(&[
+            "tune",
+            p.to_str().unwrap(),
+            "--out",
+            dir.path().join(format!("o{i}")).to_str().unwrap(),
+        ]);
+        assert_eq!(o.status.code(), Some(2), "{what}");
+        let e = common::stderr(&o);
+        for w in *want {
+            assert!(e.contains(w), "{what}: {w:?} not in {e}");
+        }
+        assert!(
+            !dir.path().join(format!("o{i}")).exists(),
+            "{what}: left a folder"
+        );
+    }
+}
