@@ -220,7 +220,7 @@ pub fn write(s: &Study, o: &TuneOutcome, dir: &Path, force: bool) -> Result<(), 
         );
         let _ = writeln!(
             md,
-            "{} runs on {} in {:.1} s ({:.0} runs/s). Every candidate's race is in `candidates.csv`. Not yet in this version: resuming an interrupted tune, the margin objective, the trade-off chart.\n",
+            "{} runs on {} in {:.1} s ({:.0} runs/s). Every candidate's race is in `candidates.csv`. Not yet in this version: the margin objective, the trade-off chart.\n",
             o.runs,
             o.engine,
             o.wall_s,

@@ -180,6 +180,8 @@ pub fn reseal_state(path: &Path) -> Result<()> {
         super::rounds::reseal::<RareBody>(&text)?
     } else if text.contains("\"command\":\"margin\"") {
         super::margin::reseal(&text)?
+    } else if text.contains("\"command\":\"tune\"") {
+        super::tune::reseal(&text)?
     } else {
         super::rounds::reseal::<SearchBody>(&text)?
     };

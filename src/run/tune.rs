@@ -4,8 +4,10 @@
 //! round's candidates × cells × samples in one batch on the chosen engine; the winner, the
 //! runner-up and the study's own design are then run again on a fresh seed, where the claim
 //! is made (`tune.md`), paired against the study's own design.
+//! The races' state is saved after every round (`<out>.partial/state.json`, as `search`'s)
+//! and `--resume` continues it; the verification, one batch per design, runs after.
 //!
-//! Not yet: resuming an interrupted tune, the `margin` objective, the trade-off chart.
+//! Not yet: the `margin` objective, the trade-off chart.
 
 use std::sync::atomic::AtomicBool;
 use std::time::Instant;
@@ -13,12 +15,103 @@ use std::time::Instant;
 use anyhow::{Result, bail};
 
 use super::cli::SearchArgs;
-use super::rounds::{Command, Finished, check_round_memory, integrate, setup};
+use super::rounds::{
+    Body, Command, Finished, begin, check_round_memory, integrate, interrupt, save_state, setup,
+};
 use crate::analysis::race::{Race, RaceConfig};
 use crate::model::{ControllerKind, InstanceSpec, Metrics};
+use crate::results::search::Problem;
 use crate::results::tune::{Candidate, Checked, TuneOutcome, TuneProblem};
 use crate::study::settings::Tune;
 use crate::study::{Params, Study};
+
+#[derive(serde::Serialize, serde::Deserialize)]
+struct TuneBody {
+    /// The controllers tuned (indices into the study's), and each one's race.
+    tuned: Vec<usize>,
+    races: Vec<Race>,
+}
+
+/// The race's settings of the study's `[tune]`.
+fn race_config(s: &Study, t: &Tune) -> RaceConfig {
+    RaceConfig {
+        first_samples: t.samples as usize,
+        max_samples: t.max_samples as usize,
+        q: t.quantile,
+        p_fail_max: s.p_fail_max,
+    }
+}
+
+impl Body for TuneBody {
+    fn check(
+        &self,
+        _cmd: Command,
+        s: &Study,
+        _problems: &[Problem],
+        round: usize,
+    ) -> Result<(), String> {
+        let t = s.tune.as_ref().expect("setup checks [tune]");
+        let c = race_config(s, t);
+        if self.tuned != tuned(s, t) || self.races.len() != self.tuned.len() {
+            return Err("its controllers are not the ones this study tunes".into());
+        }
+        let cells = s.n_cells() as usize;
+        for (ri, r) in self.races.iter().enumerate() {
+            let name = s.controllers[self.tuned[ri]].name();
+            // A race that has ended is asked no more rounds.
+            if r.records.len() != t.candidates as usize
+                || r.round > round
+                || (r.round < round && !r.done(c))
+            {
+                return Err(format!(
+                    "{name}'s race is not {} candidates after {round} rounds",
+                    t.candidates
+                ));
+            }
+            // Round 0 runs every candidate on the first samples; each later round doubles
+            // the samples of the half it keeps.
+            let ok_n = |n: usize| {
+                n == 0
+                    || (n.is_multiple_of(c.first_samples)
+                        && (n / c.first_samples).is_power_of_two()
+                        && n <= c.max_samples)
+            };
+            let well_formed = r.records.iter().all(|x| {
+                (x.cells.is_empty() && round == 0)
+                    || (x.cells.len() == cells
+                        && x.cells.iter().all(|v| v.len() == x.n())
+                        && ok_n(x.n()))
+            });
+            let mut seen = r.alive.clone();
+            seen.sort();
+            seen.dedup();
+            let alive_ok = !r.alive.is_empty()
+                && seen.len() == r.alive.len()
+                && r.alive.iter().all(|&i| i < r.records.len());
+            if !well_formed || !alive_ok {
+                return Err(format!("{name}'s race holds runs no round gives"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The controllers on which some design key acts.
+fn tuned(s: &Study, t: &Tune) -> Vec<usize> {
+    (0..s.controllers.len())
+        .filter(|&i| {
+            t.design.iter().any(|d| {
+                crate::study::inert::why(d.def, s.controllers[i], s.backlash, s.double_integrator)
+                    .is_none()
+            })
+        })
+        .collect()
+}
+
+/// A saved tune state's text with its checksum recomputed (for tests of its checks).
+pub(super) fn reseal(text: &str) -> Result<Vec<u8>> {
+    super::rounds::reseal::<TuneBody>(text)
+}
 
 /// The seed of the verification: another stream of draws than the race's.
 pub fn verify_seed(seed: u64) -> u64 {
@@ -84,33 +177,15 @@ pub fn tune(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
     let su = setup(cmd, args)?;
     let s = &su.study;
     let t = s.tune.clone().expect("setup checks [tune]");
-    if su.resume {
-        bail!(
-            "--resume: `mc-study tune` does not save its state yet; run it again without --resume"
-        );
-    }
     if s.sensitivity.is_some() {
         bail!(
             "{}: `mc-study tune` races designs on the study's plants, and a [sensitivity] study's samples are its design: remove [sensitivity]",
             args.common.file.study.display()
         );
     }
-    let c = RaceConfig {
-        first_samples: t.samples as usize,
-        max_samples: t.max_samples as usize,
-        q: t.quantile,
-        p_fail_max: s.p_fail_max,
-    };
+    let c = race_config(s, &t);
     let designs = candidates(s, &t);
-    // Controllers on which some design key acts.
-    let acts = |k: ControllerKind| {
-        t.design
-            .iter()
-            .any(|d| crate::study::inert::why(d.def, k, s.backlash, s.double_integrator).is_none())
-    };
-    let tuned: Vec<usize> = (0..s.controllers.len())
-        .filter(|&i| acts(s.controllers[i]))
-        .collect();
+    let tuned = tuned(s, &t);
     if tuned.is_empty() {
         bail!(
             "{}: no [tune.design] key acts on any of the study's controllers",
@@ -141,11 +216,17 @@ pub fn tune(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
         t.verify,
         su.engine.describe()
     );
-    let t0 = Instant::now();
-    let mut races: Vec<Race> = tuned.iter().map(|_| Race::new(designs.len())).collect();
-    let mut runs = 0u64;
-    while races.iter().any(|r| !r.done(c)) {
-        let asks: Vec<_> = races.iter().map(|r| r.ask(c)).collect();
+    let problems = Problem::all(s);
+    let mut st = begin(cmd, &su, &problems, || TuneBody {
+        tuned: tuned.clone(),
+        races: tuned.iter().map(|_| Race::new(designs.len())).collect(),
+    })?;
+    while st.body.races.iter().any(|r| !r.done(c)) {
+        if stop.load(std::sync::atomic::Ordering::SeqCst) {
+            return interrupt(cmd, args, &su, &mut st, "round");
+        }
+        let t0 = Instant::now();
+        let asks: Vec<_> = st.body.races.iter().map(|r| r.ask(c)).collect();
         let mut batch = Vec::new();
         for (ri, (asked, js)) in asks.iter().enumerate() {
             for &cand in asked {
@@ -160,12 +241,10 @@ pub fn tune(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
         }
         let n = batch.len();
         let Some(m) = integrate(s, &su.engine, batch, stop)? else {
-            crate::note!("stopped: `mc-study tune` does not save its state yet; run it again");
-            return Ok(Finished::Interrupted);
+            return interrupt(cmd, args, &su, &mut st, "round");
         };
-        runs += n as u64;
         let mut at = 0;
-        for (race, (asked, js)) in races.iter_mut().zip(&asks) {
+        for (race, (asked, js)) in st.body.races.iter_mut().zip(&asks) {
             if asked.is_empty() {
                 continue;
             }
@@ -187,16 +266,22 @@ pub fn tune(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
                 .collect();
             race.tell(c, &values);
         }
+        let (dt, _) = st.close_round(t0, n as u64, s.steps_per_job());
         crate::note!(
-            "round {}: {n} runs; candidates left per controller: {}",
-            races.iter().map(|r| r.round).max().unwrap_or(0),
-            races
+            "round {}: {n} runs in {dt:.2} s; candidates left per controller: {}",
+            st.round,
+            st.body
+                .races
                 .iter()
                 .map(|r| r.alive.len().to_string())
                 .collect::<Vec<_>>()
                 .join(", ")
         );
+        save_state(cmd, &su.partial, &mut st)?;
     }
+    let t0 = Instant::now();
+    let mut runs = st.runs;
+    let races = st.body.races.clone();
     // The verification: the winner, the runner-up and the study's own design (candidate 0),
     // each on `verify` fresh plants per cell.
     let fresh = Study {
@@ -252,10 +337,11 @@ pub fn tune(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
         config: c,
         verify_seed: fresh.seed,
         engine: su.engine.describe(),
-        wall_s: t0.elapsed().as_secs_f64(),
+        wall_s: st.wall_s + t0.elapsed().as_secs_f64(),
         runs,
     };
     crate::report::tune::write(s, &out, &su.out, args.common.force).map_err(anyhow::Error::msg)?;
+    let _ = std::fs::remove_dir_all(&su.partial);
     Ok(Finished::Done {
         report: su.out.join("tune.md"),
         runs,

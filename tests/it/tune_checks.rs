@@ -155,3 +155,65 @@ fn tune_refuses_what_it_cannot_do() {
         );
     }
 }
+
+/// An interrupted tune resumes to the very results of an uninterrupted one; a changed
+/// study is refused.
+#[test]
+fn tune_resumes_to_identical_results() {
+    use mc_study::run::cli::{Integrate, SearchArgs, StudyFile};
+    use mc_study::run::search::Finished;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let dir = tempfile::tempdir().unwrap();
+    let text = format!(
+        "{BASE}[tune]\ncandidates = 8\nsamples = 8\nmax_samples = 32\nverify = 100\n[tune.design]\n\"controller.observer.omega_n\" = {{ min = 10.0, max = 40.0 }}\n"
+    );
+    let study = common::write(dir.path(), "t.toml", &text);
+    let args = |out: &str, resume: bool, sets: Vec<String>| SearchArgs {
+        common: Integrate {
+            file: StudyFile {
+                study: study.clone(),
+                sets,
+            },
+            out: Some(dir.path().join(out)),
+            backend: mc_study::run::Backend::Cpu,
+            adapter: None,
+            threads: 0,
+            force: false,
+            resume,
+        },
+    };
+    let f = mc_study::run::tune::tune;
+    f(&args("whole", false, vec![]), &AtomicBool::new(false)).unwrap();
+    let stop = AtomicBool::new(false);
+    let state = dir.path().join("cut.partial").join("state.json");
+    std::thread::scope(|sc| {
+        sc.spawn(|| {
+            while !state.exists() {
+                std::thread::sleep(std::time::Duration::from_millis(2));
+            }
+            stop.store(true, Ordering::SeqCst);
+        });
+        let r = f(&args("cut", false, vec![]), &stop).unwrap();
+        assert!(matches!(r, Finished::Interrupted), "not interrupted");
+    });
+    let e = f(
+        &args("cut", true, vec!["tune.verify=200".into()]),
+        &AtomicBool::new(false),
+    )
+    .err()
+    .unwrap();
+    assert!(e.to_string().contains("the study differs"), "{e}");
+    f(&args("cut", true, vec![]), &AtomicBool::new(false)).unwrap();
+    assert!(!dir.path().join("cut.partial").exists());
+    let strip = |t: String| -> String {
+        t.lines()
+            .filter(|l| !l.contains("runs/s"))
+            .collect::<Vec<_>>()
+            .join("\n")
+    };
+    for file in ["candidates.csv", "tune.md"] {
+        let a = std::fs::read_to_string(dir.path().join("whole").join(file)).unwrap();
+        let b = std::fs::read_to_string(dir.path().join("cut").join(file)).unwrap();
+        assert_eq!(strip(a), strip(b), "{file} differs after the resume");
+    }
+}
