@@ -107,12 +107,18 @@ fn section(md: &mut String, s: &Study, o: &TuneOutcome, p: &TuneProblem) {
         if s.sweep.is_empty() {
             String::new()
         } else {
-            format!(" (worst cell {})", f.cell)
+            let at: Vec<String> = s
+                .sweep
+                .iter()
+                .zip(s.cell_values(f.cell as u64))
+                .map(|(a, x)| format!("{} = {x}", a.key))
+                .collect();
+            format!(" (worst cell: {})", at.join(", "))
         }
     };
     let _ = writeln!(
         md,
-        "**With {}**{}, on {} fresh plants per cell (seed {}): the failure probability is at most {:.2} % (one-sided 95 % upper bound; {} of {} diverged) and {qname} of ub {} [{}, {}].",
+        "**With {}**{}, on {} fresh plants per cell (seed {}){}: the failure probability is at most {:.2} % (one-sided 95 % upper bound; {} of {} diverged) and {qname} of ub {} [{}, {}].",
         design_text(s, &o.candidates[winner.candidate].values),
         if winner.candidate == 0 {
             " (the study's own design won the race)"
@@ -121,6 +127,7 @@ fn section(md: &mut String, s: &Study, o: &TuneOutcome, p: &TuneProblem) {
         },
         t.verify,
         o.verify_seed,
+        cell(&fw),
         100.0 * fw.upper,
         fw.fails,
         fw.n,
@@ -164,7 +171,7 @@ fn section(md: &mut String, s: &Study, o: &TuneOutcome, p: &TuneProblem) {
     let tuning_q = rec.quantile(t.quantile);
     let _ = writeln!(
         md,
-        "\nThe race's own estimate on its {} plants per cell, which chose the design: {qname} of ub {}, failure fraction {:.2} %; on the fresh plants {} and {:.2} %: the optimism of the choice is {} in {qname}.\n",
+        "\nThe race's own estimate on its {} plants per cell, which chose the design: {qname} of ub {}, failure fraction {:.2} %; on the fresh plants {} and {:.2} %: the race's estimate minus the fresh one is {} in {qname} (negative: the race was optimistic about its choice).\n",
         rec.n(),
         ub_text(tuning_q),
         100.0 * rec.fail_frac(),

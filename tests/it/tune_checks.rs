@@ -217,3 +217,35 @@ fn tune_resumes_to_identical_results() {
         assert_eq!(strip(a), strip(b), "{file} differs after the resume");
     }
 }
+
+/// The committed `results/reference/tune_adrc.tune` is what the tool writes now: its
+/// candidates' table byte for byte, and its page's claim (the report carries the wall
+/// time, so it is compared without its speed line).
+#[test]
+fn tune_adrc_reference_is_what_the_tool_writes_now() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("t");
+    let o = common::run(&[
+        "tune",
+        "studies/tune_adrc.toml",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", common::stderr(&o));
+    let refd = std::path::Path::new("results/reference/tune_adrc.tune");
+    let want = std::fs::read(refd.join("candidates.csv")).unwrap();
+    let got = std::fs::read(out.join("candidates.csv")).unwrap();
+    assert!(
+        want == got,
+        "results/reference/tune_adrc.tune/candidates.csv differs from what `mc-study tune` writes now: refresh it with `mc-study tune studies/tune_adrc.toml --out results/reference/tune_adrc.tune --force`"
+    );
+    let claims = |p: &std::path::Path| -> Vec<String> {
+        std::fs::read_to_string(p.join("tune.md"))
+            .unwrap()
+            .lines()
+            .filter(|l| l.starts_with("**With") || l.starts_with("The study's own"))
+            .map(String::from)
+            .collect()
+    };
+    assert_eq!(claims(refd), claims(&out));
+}
