@@ -414,7 +414,8 @@ fn keys_lists_every_key_with_a_description() {
     ] {
         assert!(listed.contains(k), "{k}");
     }
-    // Every key of every shipped study (sections' keys; [sweep]/[random] name keys too).
+    // Every key of every shipped study (sections' keys; [sweep], [random] and
+    // [tune.design] name keys too).
     for e in std::fs::read_dir("studies").unwrap() {
         let p = e.unwrap().path();
         if p.extension().is_none_or(|x| x != "toml") {
@@ -429,6 +430,10 @@ fn keys_lists_every_key_with_a_description() {
                     _ => format!("{section}.{k}"),
                 };
                 let keys: Vec<String> = match v {
+                    // [tune.design] names keys, as [sweep] does.
+                    toml::Value::Table(sub) if key == "tune.design" => {
+                        std::iter::once(key).chain(sub.keys().cloned()).collect()
+                    }
                     toml::Value::Table(sub) if !matches!(section.as_str(), "sweep" | "random") => {
                         sub.keys().map(|s| format!("{key}.{s}")).collect()
                     }
