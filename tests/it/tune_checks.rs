@@ -249,3 +249,45 @@ fn tune_adrc_reference_is_what_the_tool_writes_now() {
     };
     assert_eq!(claims(refd), claims(&out));
 }
+
+/// The same tune whatever the CPU engine's threads.
+#[test]
+fn tune_is_identical_across_thread_counts() {
+    use mc_study::run::cli::{Integrate, SearchArgs, StudyFile};
+    use std::sync::atomic::AtomicBool;
+    let dir = tempfile::tempdir().unwrap();
+    let text = format!(
+        "{BASE}[tune]\ncandidates = 8\nsamples = 8\nmax_samples = 32\nverify = 100\n[tune.design]\n\"controller.observer.omega_n\" = {{ min = 10.0, max = 40.0 }}\n"
+    );
+    let study = common::write(dir.path(), "t.toml", &text);
+    let strip = |t: String| -> String {
+        t.lines()
+            .filter(|l| !l.contains("runs/s"))
+            .collect::<Vec<_>>()
+            .join("\n")
+    };
+    let mut got = Vec::new();
+    for threads in [1, 2] {
+        let out = dir.path().join(format!("t{threads}"));
+        let args = SearchArgs {
+            common: Integrate {
+                file: StudyFile {
+                    study: study.clone(),
+                    sets: vec![],
+                },
+                out: Some(out.clone()),
+                backend: mc_study::run::Backend::Cpu,
+                adapter: None,
+                threads,
+                force: false,
+                resume: false,
+            },
+        };
+        mc_study::run::tune::tune(&args, &AtomicBool::new(false)).unwrap();
+        got.push(
+            ["candidates.csv", "tune.md"]
+                .map(|f| strip(std::fs::read_to_string(out.join(f)).unwrap())),
+        );
+    }
+    assert_eq!(got[0], got[1]);
+}
