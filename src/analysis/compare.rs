@@ -65,6 +65,19 @@ pub struct Paired {
 }
 
 impl Paired {
+    /// The table of per-plant outcomes `(fails with the first, fails with the second)`.
+    pub fn of(outcomes: impl IntoIterator<Item = (bool, bool)>) -> Self {
+        let mut t = Paired::default();
+        for o in outcomes {
+            match o {
+                (true, true) => t.both += 1,
+                (true, false) => t.first += 1,
+                (false, true) => t.second += 1,
+                (false, false) => t.neither += 1,
+            }
+        }
+        t
+    }
     pub fn n(&self) -> u64 {
         self.both + self.first + self.second + self.neither
     }

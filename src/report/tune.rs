@@ -138,15 +138,12 @@ fn section(md: &mut String, s: &Study, o: &TuneOutcome, p: &TuneProblem) {
     if winner.candidate != 0 {
         let fo = figures(own, t.quantile);
         // Paired on the winner's worst cell: the same fresh plants.
-        let mut tab = Paired::default();
-        for (a, b) in own.cells[fw.cell].iter().zip(&winner.cells[fw.cell]) {
-            match (a.0, b.0) {
-                (true, true) => tab.both += 1,
-                (true, false) => tab.first += 1,
-                (false, true) => tab.second += 1,
-                (false, false) => tab.neither += 1,
-            }
-        }
+        let tab = Paired::of(
+            own.cells[fw.cell]
+                .iter()
+                .zip(&winner.cells[fw.cell])
+                .map(|(a, b)| (a.0, b.0)),
+        );
         let (lo, hi) = tab.newcombe(Z95);
         let (pa, pb) = tab.p();
         let _ = writeln!(

@@ -210,15 +210,7 @@ pub fn rows(a: &Side, b: &Side, paired: bool) -> Vec<Row> {
             let (fa, fb) = (fail(ra), fail(rb));
             let (na, nb) = (ra.len() as u64, rb.len() as u64);
             let (pairs, diff, p_value) = if paired {
-                let mut t = Paired::default();
-                for (x, y) in ra.iter().zip(rb) {
-                    match (x.0, y.0) {
-                        (true, true) => t.both += 1,
-                        (true, false) => t.first += 1,
-                        (false, true) => t.second += 1,
-                        (false, false) => t.neither += 1,
-                    }
-                }
+                let t = Paired::of(ra.iter().zip(rb).map(|(x, y)| (x.0, y.0)));
                 // The interval of p_A − p_B, turned to p_B − p_A.
                 let (lo, hi) = t.newcombe(Z95);
                 let (pa, pb) = t.p();

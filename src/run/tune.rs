@@ -288,46 +288,18 @@ pub fn tune(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
         seed: verify_seed(s.seed),
         ..s.clone()
     };
-    let mut problems = Vec::new();
-    for (ri, race) in races.iter().enumerate() {
-        let kind = s.controllers[tuned[ri]];
-        let (best, runner) = race.best_two(c);
-        let mut chosen = vec![best];
-        chosen.extend(runner);
-        if !chosen.contains(&0) {
-            chosen.push(0);
-        }
-        let mut checked = Vec::new();
-        for &cand in &chosen {
-            let m = integrate(
-                &fresh,
-                &su.engine,
-                specs(&fresh, &t, kind, &designs[cand], 0..t.verify as usize),
-                stop,
-            )?;
-            let Some(m) = m else {
-                return Ok(Finished::Interrupted);
-            };
-            runs += m.len() as u64;
-            let per = t.verify as usize;
-            checked.push(Checked {
-                candidate: cand,
-                cells: (0..cells)
-                    .map(|k| {
-                        m[k * per..(k + 1) * per]
-                            .iter()
-                            .map(|r| (r.diverged, value(r).unwrap_or(f64::INFINITY)))
-                            .collect()
-                    })
-                    .collect(),
-            });
-        }
-        problems.push(TuneProblem {
-            controller: tuned[ri],
-            race: race.clone(),
-            checked,
-        });
-    }
+    let Some(problems) = verify(
+        &fresh,
+        &su.engine,
+        &t,
+        (&tuned, &races),
+        &designs,
+        stop,
+        &mut runs,
+    )?
+    else {
+        return Ok(Finished::Interrupted);
+    };
     let out = TuneOutcome {
         candidates: designs
             .iter()
@@ -347,4 +319,56 @@ pub fn tune(args: &SearchArgs, stop: &AtomicBool) -> Result<Finished> {
         runs,
         wall_s: out.wall_s,
     })
+}
+
+/// The verification of each race: its winner, its runner-up and the study's own design
+/// (candidate 0), each on `t.verify` plants per cell of `fresh`, counting the runs in
+/// `runs`; `None` where stopped.
+fn verify(
+    fresh: &Study,
+    engine: &super::Engine,
+    t: &Tune,
+    (tuned, races): (&[usize], &[Race]),
+    designs: &[Vec<f64>],
+    stop: &AtomicBool,
+    runs: &mut u64,
+) -> Result<Option<Vec<TuneProblem>>> {
+    let c = race_config(fresh, t);
+    let cells = fresh.n_cells() as usize;
+    let per = t.verify as usize;
+    let mut problems = Vec::new();
+    for (ri, race) in races.iter().enumerate() {
+        let kind = fresh.controllers[tuned[ri]];
+        let (best, runner) = race.best_two(c);
+        let mut chosen = vec![best];
+        chosen.extend(runner);
+        if !chosen.contains(&0) {
+            chosen.push(0);
+        }
+        let mut checked = Vec::new();
+        for &cand in &chosen {
+            let specs = specs(fresh, t, kind, &designs[cand], 0..per);
+            let Some(m) = integrate(fresh, engine, specs, stop)? else {
+                return Ok(None);
+            };
+            *runs += m.len() as u64;
+            checked.push(Checked {
+                candidate: cand,
+                cells: (0..cells)
+                    .map(|k| {
+                        m[k * per..(k + 1) * per]
+                            .iter()
+                            .map(|r| (r.diverged, value(r).unwrap_or(f64::INFINITY)))
+                            .collect()
+                    })
+                    .collect(),
+            });
+        }
+        problems.push(TuneProblem {
+            controller: tuned[ri],
+            race: race.clone(),
+            checked,
+        });
+    }
+    Ok(Some(problems))
 }
