@@ -117,7 +117,10 @@ fn real_main(cli: Cli) -> Result<()> {
                 bail!("the GPU engine differs from the CPU engine beyond the tolerances above");
             }
         }
-        Cmd::Validate(a) => say_raw!("{}", a.load()?.describe()),
+        Cmd::Validate(a) => {
+            let s = a.load()?;
+            say_raw!("{}{}", s.describe(), run::bench::estimate(&s)?)
+        }
         Cmd::Sim(a) => say_raw!("{}", run::sim::command(&a)?),
         Cmd::Bench(a) => run::bench::command(&a)?,
         Cmd::Stability(a) => say_raw!("{}", run::stability::command(&a)?),

@@ -18,12 +18,14 @@ pub(crate) fn q(m: &MetricSummary, label: &str) -> Option<f64> {
 }
 
 /// A number as the report prints it: four decimals in 1e-3..1e4, else three digits in
-/// scientific notation; `∞`, `0` and `–` (none) as such.
+/// scientific notation; a whole number without decimals (a probability of `1`, not
+/// `1.0000`); `∞`, `0` and `–` (none) as such.
 pub(crate) fn g(x: Option<f64>) -> String {
     match x {
         None => "–".into(),
         Some(0.0) => "0".into(),
         Some(v) if v.is_infinite() => "∞".into(),
+        Some(v) if v.fract() == 0.0 && v.abs() < 1e4 => format!("{v:.0}"),
         Some(v) if (1e-3..1e4).contains(&v.abs()) => format!("{v:.4}"),
         Some(v) => format!("{v:.3e}"),
     }
@@ -36,6 +38,30 @@ pub(crate) fn g_short(x: f64) -> String {
         t.trim_end_matches('0').trim_end_matches('.').to_string()
     } else {
         t
+    }
+}
+
+/// A parameter's value (a swept value, a setting) as one would type it: six significant
+/// digits without trailing zeros (`0.05`, `20`, `0.03125`, `2.5e-5`), where [`g`] pads a
+/// coordinate to `0.0500` and `20.0000`.
+pub(crate) fn coord(v: f64) -> String {
+    let trim = |t: String| {
+        if t.contains('.') {
+            t.trim_end_matches('0').trim_end_matches('.').to_string()
+        } else {
+            t
+        }
+    };
+    let a = v.abs();
+    if v == 0.0 || !v.is_finite() {
+        g(Some(v))
+    } else if (1e-4..1e6).contains(&a) {
+        let d = (5 - a.log10().floor() as i32).clamp(0, 10) as usize;
+        trim(format!("{v:.d$}"))
+    } else {
+        let t = format!("{v:.5e}");
+        let (m, x) = t.split_once('e').unwrap_or((&t, "0"));
+        format!("{}e{x}", trim(m.to_string()))
     }
 }
 
@@ -80,4 +106,40 @@ pub(crate) fn inert_list(md: &mut String, s: &Study, meaning: &str) {
 /// An axis title: key and unit.
 pub(crate) fn axis_label(a: &Axis) -> String {
     format!("{} [{}]", a.key, a.def.unit)
+}
+
+/// Text for HTML: `&`, `<`, `>` and `"` as entities, so what a user wrote is never markup.
+pub(crate) fn esc(s: &str) -> String {
+    let mut o = String::with_capacity(s.len());
+    for ch in s.chars() {
+        match ch {
+            '&' => o.push_str("&amp;"),
+            '<' => o.push_str("&lt;"),
+            '>' => o.push_str("&gt;"),
+            '"' => o.push_str("&quot;"),
+            _ => o.push(ch),
+        }
+    }
+    o
+}
+
+fn coords_text(c: &CellSummary) -> String {
+    c.coords
+        .iter()
+        .map(|(k, v)| format!("{k} = {}", coord(*v)))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// What a heatmap cell says on hover.
+pub(crate) fn cell_title(c: &CellSummary) -> String {
+    format!(
+        "{}\n{}\nruns: {}\nfailure probability: {}\nub p50 [rad]: {}\nub p95 [rad]: {}",
+        c.controller,
+        coords_text(c),
+        c.n,
+        fail_text(c),
+        quantile_text(c.metric("ub"), "p50"),
+        quantile_text(c.metric("ub"), "p95")
+    )
 }

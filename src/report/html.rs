@@ -9,11 +9,10 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use plotters::style::colors::colormaps::ViridisRGB;
 use pulldown_cmark::{CowStr, Event, HeadingLevel, Options, Parser, Tag, TagEnd};
 
-use super::format::{fail_text, g, quantile_text};
-use super::plots::Scale;
+use super::format::{cell_title, coord, esc, fail_text, g, quantile_text};
+use super::side;
 use crate::analysis::aggregate::{CellSummary, find};
 use crate::results::read::Results;
 use crate::study::Study;
@@ -31,6 +30,7 @@ h3 { font-size: 1.1rem; margin-top: 1.6rem; }
 a { color: #0b57a4; }
 code { font: 13px/1.4 ui-monospace, "DejaVu Sans Mono", monospace; background: #f3f3f3; padding: 0 0.2em; border-radius: 3px; overflow-wrap: anywhere; }
 .table-wrap { overflow-x: auto; margin: 0.8rem 0; }
+th code, td code { overflow-wrap: normal; white-space: nowrap; }
 table { border-collapse: collapse; font-size: 13px; }
 th, td { border: 1px solid #d0d0d0; padding: 0.25rem 0.5rem; text-align: left; vertical-align: top; }
 th { background: #f0f0f0; position: sticky; top: 0; }
@@ -98,20 +98,6 @@ const SCRIPT: &str = r#"
 })();
 "#;
 
-fn esc(s: &str) -> String {
-    let mut o = String::with_capacity(s.len());
-    for ch in s.chars() {
-        match ch {
-            '&' => o.push_str("&amp;"),
-            '<' => o.push_str("&lt;"),
-            '>' => o.push_str("&gt;"),
-            '"' => o.push_str("&quot;"),
-            _ => o.push(ch),
-        }
-    }
-    o
-}
-
 /// A heading's anchor: its words, lower case, joined by `-`.
 fn slug(text: &str) -> String {
     let mut s = String::new();
@@ -123,199 +109,6 @@ fn slug(text: &str) -> String {
         }
     }
     s.trim_end_matches('-').to_string()
-}
-
-fn coords_text(c: &CellSummary) -> String {
-    c.coords
-        .iter()
-        .map(|(k, v)| format!("{k} = {}", g(Some(*v))))
-        .collect::<Vec<_>>()
-        .join(", ")
-}
-
-/// What a heatmap cell says on hover.
-fn cell_title(c: &CellSummary) -> String {
-    format!(
-        "{}\n{}\nruns: {}\nfailure probability: {}\nub p50 [rad]: {}\nub p95 [rad]: {}",
-        c.controller,
-        coords_text(c),
-        c.n,
-        fail_text(c),
-        quantile_text(c.metric("ub"), "p50"),
-        quantile_text(c.metric("ub"), "p95")
-    )
-}
-
-/// One statistic of the side-by-side heatmaps.
-struct Stat {
-    title: &'static str,
-    unit: &'static str,
-    get: fn(&CellSummary) -> Option<f64>,
-    fraction: bool,
-}
-
-const STATS: [Stat; 3] = [
-    Stat {
-        title: "Failure probability (fraction of runs diverged)",
-        unit: "",
-        get: |c| Some(c.diverged_frac),
-        fraction: true,
-    },
-    Stat {
-        title: "Median of the ultimate bound ub",
-        unit: " rad",
-        get: |c| c.metric("ub").quantile("p50").map(|q| q.value),
-        fraction: false,
-    },
-    Stat {
-        title: "p95 of the ultimate bound ub",
-        unit: " rad",
-        get: |c| c.metric("ub").quantile("p95").map(|q| q.value),
-        fraction: false,
-    },
-];
-
-fn hex(v: f64) -> String {
-    let c = ViridisRGB::get_color(v.clamp(0.0, 1.0));
-    format!("#{:02x}{:02x}{:02x}", c.0, c.1, c.2)
-}
-
-/// The controllers' heatmaps of one statistic side by side, on one colour scale, over the
-/// first swept axis (columns) and the second (rows; one row with one axis).
-fn side_by_side(s: &Study, cells: &[CellSummary], st: &Stat) -> String {
-    let ax = &s.sweep[0];
-    let ay = s.sweep.get(1);
-    let (nx, ny) = (ax.values.len(), ay.map_or(1, |a| a.values.len()));
-    let scale = Scale::of(cells.iter().filter_map(|c| (st.get)(c)), st.fraction);
-    let norm = |v: f64| scale.norm(v);
-    let cw = (360 / nx).clamp(14, 48);
-    let ch = if ay.is_some() {
-        (280 / ny).clamp(14, 40)
-    } else {
-        36
-    };
-    let (left, top, bottom) = (84usize, 28usize, 46usize);
-    let (w, h) = (left + nx * cw + 12, top + ny * ch + bottom);
-    let mut out = String::from("<div class=\"side\">");
-    for c in &s.controllers {
-        let _ = write!(
-            out,
-            "<svg role=\"img\" aria-label=\"{}: {}\" width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\" xmlns=\"http://www.w3.org/2000/svg\" font-family=\"sans-serif\" font-size=\"12\">",
-            esc(c.name()),
-            esc(st.title)
-        );
-        let _ = write!(
-            out,
-            "<text x=\"{}\" y=\"16\" text-anchor=\"middle\" font-size=\"14\">{}</text>",
-            left + nx * cw / 2,
-            esc(c.name())
-        );
-        for j in 0..ny {
-            for i in 0..nx {
-                let cell = (i + j * nx) as u64;
-                let Some(x) = find(cells, cell, c.name()) else {
-                    continue;
-                };
-                let v = (st.get)(x);
-                let fill = match v {
-                    Some(v) if v.is_finite() => hex(norm(v)),
-                    _ => "#9e9e9e".into(),
-                };
-                // Row 0 at the bottom, as on the PNG heatmaps.
-                let (px, py) = (left + i * cw, top + (ny - 1 - j) * ch);
-                let _ = write!(
-                    out,
-                    "<rect x=\"{px}\" y=\"{py}\" width=\"{cw}\" height=\"{ch}\" fill=\"{fill}\" stroke=\"#fff\" stroke-width=\"0.5\"><title>{}\n{}: {}{}</title></rect>",
-                    esc(&cell_title(x)),
-                    esc(st.title),
-                    g(v),
-                    st.unit
-                );
-            }
-        }
-        // Axis ticks: first, middle and last values.
-        let ticks = |n: usize| {
-            let mut t = vec![0, n / 2, n - 1];
-            t.dedup();
-            t
-        };
-        for i in ticks(nx) {
-            let _ = write!(
-                out,
-                "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{}</text>",
-                left + i * cw + cw / 2,
-                top + ny * ch + 16,
-                g(Some(ax.values[i]))
-            );
-        }
-        let _ = write!(
-            out,
-            "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{}</text>",
-            left + nx * cw / 2,
-            top + ny * ch + 36,
-            esc(&ax.key)
-        );
-        if let Some(ay) = ay {
-            let _ = write!(
-                out,
-                "<text x=\"14\" y=\"{y}\" text-anchor=\"middle\" transform=\"rotate(270, 14, {y})\">{}</text>",
-                esc(&ay.key),
-                y = top + ny * ch / 2
-            );
-            for j in ticks(ny) {
-                let _ = write!(
-                    out,
-                    "<text x=\"{}\" y=\"{}\" text-anchor=\"end\" dominant-baseline=\"middle\">{}</text>",
-                    left - 4,
-                    top + (ny - 1 - j) * ch + ch / 2,
-                    g(Some(ay.values[j]))
-                );
-            }
-        }
-        out.push_str("</svg>");
-    }
-    out.push_str(&colour_bar(scale, st.unit));
-    out.push_str("</div>");
-    out
-}
-
-/// The colour bar the side-by-side heatmaps share.
-fn colour_bar(scale: Scale, unit: &str) -> String {
-    let Scale { lo, hi, log } = scale;
-    let mut out = String::new();
-    let (bw, bh) = (300usize, 14usize);
-    let _ = write!(
-        out,
-        "<svg role=\"img\" aria-label=\"colour scale\" width=\"{}\" height=\"64\" viewBox=\"0 0 {} 64\" xmlns=\"http://www.w3.org/2000/svg\" font-family=\"sans-serif\" font-size=\"12\">",
-        bw + 80,
-        bw + 80
-    );
-    let steps = 60;
-    for k in 0..steps {
-        let _ = write!(
-            out,
-            "<rect x=\"{}\" y=\"10\" width=\"{}\" height=\"{bh}\" fill=\"{}\"/>",
-            10 + k * bw / steps,
-            bw / steps + 1,
-            hex(k as f64 / (steps - 1) as f64)
-        );
-    }
-    let _ = write!(
-        out,
-        "<text x=\"10\" y=\"42\">{}</text><text x=\"{}\" y=\"42\" text-anchor=\"end\">{}</text><rect x=\"{}\" y=\"10\" width=\"{bh}\" height=\"{bh}\" fill=\"#9e9e9e\"/><text x=\"{}\" y=\"22\">∞/none</text><text x=\"10\" y=\"60\">{}{}</text></svg>",
-        g(Some(lo)),
-        10 + bw,
-        g(Some(hi)),
-        bw + 16,
-        bw + 34,
-        if log { "log scale" } else { "linear scale" },
-        if unit.is_empty() {
-            String::new()
-        } else {
-            format!(",{unit}")
-        }
-    );
-    out
 }
 
 /// Every cell and controller in one sortable table.
@@ -332,7 +125,7 @@ fn every_cell(s: &Study, cells: &[CellSummary]) -> String {
     for c in cells.iter().take(TABLE_CELLS) {
         let _ = write!(out, "<tr><td>{}</td>", c.cell);
         for (_, v) in &c.coords {
-            let _ = write!(out, "<td>{}</td>", g(Some(*v)));
+            let _ = write!(out, "<td>{}</td>", coord(*v));
         }
         let _ = write!(
             out,
@@ -598,14 +391,14 @@ pub fn write(res: &Results, md: &str, dir: &Path) -> Result<(), String> {
     // The side-by-side heatmaps and the table of every cell, after the md's "Per cell".
     let mut extra = String::new();
     if !s.sweep.is_empty() && s.sweep.len() <= 2 {
-        extra.push_str("<h2 id=\"controllers-side-by-side\">Controllers side by side</h2>\n<p>Each statistic on one colour scale for every controller (viridis; grey: ∞, a quantile that reaches diverged runs). Hover over a cell for its numbers: failure probability and p50/p95 of ub with their 95 % intervals, and its runs.</p>\n");
-        for st in &STATS {
+        extra.push_str("<h2 id=\"controllers-side-by-side\">Controllers side by side</h2>\n<p>Each statistic on one colour scale for every controller (viridis; grey: ∞, a quantile that reaches diverged runs), its value in each cell where it fits; the cells in proportion to the swept values. Over two axes, the white line is ρ = 1 of the linear loop and the dashed pink line outlines the cells shown not to fail, as on the charts. Hover over a cell for its numbers: failure probability and p50/p95 of ub with their 95 % intervals, and its runs.</p>\n");
+        for st in &side::STATS {
             let _ = write!(
                 extra,
                 "<h3 id=\"{}\">{}</h3>\n<figure class=\"side-by-side\">{}</figure>\n",
                 slug(st.title),
                 esc(st.title),
-                side_by_side(s, &res.agg.cells, st)
+                side::side_by_side(res, st)
             );
         }
     }

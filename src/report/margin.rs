@@ -6,7 +6,7 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use super::format::g;
+use super::format::{coord, g};
 use super::plots::{self, MarginSeries};
 use crate::analysis::bracket::Outcome;
 use crate::analysis::tolerated::{Quantile, dkw_epsilon, tolerated};
@@ -23,6 +23,16 @@ const MAX_CHARTS: usize = 12;
 
 fn write_err(e: impl std::fmt::Display) -> WriteError {
     WriteError::Derive(anyhow::anyhow!("{e}"))
+}
+
+/// A setting of the pushed key (a range's end, the assumed delay) as typed, with its unit:
+/// `120 ms`, `50 ms`, `0 ms`.
+fn setting_text(m: &Margin, x: f64) -> String {
+    match m.def.unit {
+        "s" if x.is_finite() => format!("{} ms", coord(x * 1e3)),
+        "1" => coord(x),
+        u => format!("{} {u}", coord(x)),
+    }
 }
 
 /// A value of the pushed key with its unit: milliseconds for a time in seconds.
@@ -115,7 +125,7 @@ fn assumed(s: &Study, m: &Margin) -> String {
     } else {
         format!(
             " with the assumed {}",
-            value_text(m, s.nominal.get(P::ASSUMED_DELAY))
+            setting_text(m, s.nominal.get(P::ASSUMED_DELAY))
         )
     }
 }
@@ -170,18 +180,18 @@ fn method(md: &mut String, s: &Study, o: &MarginOutcome) {
             format!(
                 "{} to {}",
                 if side == Side::Up { "up" } else { "down" },
-                value_text(m, m.end(side))
+                setting_text(m, m.end(side))
             )
         })
         .collect();
     let failure = match m.criterion {
         Criterion::Divergence => format!(
             "it diverges (‖e‖ passes e_fail = {} rad, or the state goes non-finite)",
-            g(Some(s.nominal.get(P::E_FAIL)))
+            coord(s.nominal.get(P::E_FAIL))
         ),
         Criterion::Ub => format!(
             "it diverges or its ultimate bound `ub` passes study.ub_threshold = {} rad",
-            g(Some(s.ub_threshold))
+            coord(s.ub_threshold)
         ),
     };
     let _ = writeln!(
@@ -193,7 +203,7 @@ fn method(md: &mut String, s: &Study, o: &MarginOutcome) {
         m.key,
         sides.join(" and "),
         assumed(s, m),
-        g(Some(s.nominal.get(P::DURATION))),
+        coord(s.nominal.get(P::DURATION)),
     );
     let _ = writeln!(
         md,

@@ -6,10 +6,12 @@
 pub mod compare;
 pub mod format;
 pub mod html;
+pub mod layout;
 pub mod margin;
 pub mod page;
 pub mod plots;
 pub mod search;
+pub mod side;
 pub mod stability;
 pub mod text;
 pub mod tune;

@@ -5,9 +5,11 @@
 use std::path::{Path, PathBuf};
 
 use plotters::coord::Shift;
+use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
+use super::layout::CellAxis;
 use crate::model::{ControllerKind, TraceRow};
 
 static FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
@@ -112,6 +114,17 @@ fn legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
         .map_err(e)
 }
 
+/// The largest title size from 18 px down to 12 px at which `title` fits across `area`
+/// (about 0.55 em a character), so a long title is smaller rather than cut at the edges.
+fn title_size<DB: DrawingBackend>(title: &str, area: &DrawingArea<DB, Shift>) -> u32 {
+    let room = area.dim_in_pixel().0 as f64 - 24.0;
+    let n = title.chars().count() as f64;
+    (12..=18)
+        .rev()
+        .find(|&px| n * 0.55 * px as f64 <= room)
+        .unwrap_or(12)
+}
+
 /// Calls the same drawing code for both backends.
 macro_rules! chart {
     ($stem:expr, $size:expr, $draw:ident, $($arg:expr),*) => {
@@ -127,6 +140,9 @@ pub struct Heatmap<'a> {
     pub y_label: &'a str,
     pub x_ticks: &'a [f64],
     pub y_ticks: &'a [f64],
+    /// Names for the rows in place of `y_ticks`' numbers (the controllers of a verdict map
+    /// over one axis); empty for numbers.
+    pub y_names: &'a [String],
     pub values: &'a [Vec<Option<f64>>],
     pub scale_label: &'a str,
     /// Draw the value in each cell (small grids).
@@ -136,10 +152,24 @@ pub struct Heatmap<'a> {
     /// Line segments drawn over the cells (the ρ = 1 boundary), in cell units: cell
     /// `(i, j)` spans `[i, i+1] × [j, j+1]`.
     pub contour: &'a [[(f64, f64); 2]],
-    /// The measured boundary (where runs stop failing), in the same units, drawn dashed.
-    pub measured: &'a [[(f64, f64); 2]],
+    /// The outline of the cells whose runs are shown not to fail, in edge units (edge `k`
+    /// of an axis at `k`, [`layout::outline`]), drawn dashed.
+    pub outline: &'a [Vec<(usize, usize)>],
     /// Annotate with four decimals (ρ, whose interesting digits sit near 1).
     pub precise: bool,
+    /// A map of classes instead of values (the verdict map): `values` are indices into it,
+    /// each cell in its class's colour and short label, a legend in place of the colour
+    /// bar. Empty for a map of values.
+    pub classes: &'a [Class<'a>],
+    /// A value marked on the colour bar (the study's `ub_threshold` on a map of `ub`).
+    pub mark: Option<(f64, &'a str)>,
+}
+
+/// One class of a map of classes: its legend entry, the label in its cells, its colour.
+pub struct Class<'a> {
+    pub label: &'a str,
+    pub short: &'a str,
+    pub colour: RGBColor,
 }
 
 fn fmt_tick(x: f64) -> String {
@@ -164,14 +194,19 @@ fn fmt_log(x: f64) -> String {
     }
 }
 
+/// An axis tick or a label's number: four significant digits without trailing zeros in
+/// 1e-4..1e4 (`0.1`, `0.25`, `100`, `0.0025`, `0.0002`), else scientific (`1e-5`,
+/// `2.5e5`), so one axis does not mix `1.000`, `0.100` and `1.0e-3`.
 fn fmt_val(x: f64) -> String {
     // Rounding noise around zero (an axis tick at −2.2e-16) reads as 0.
-    if x.abs() < 1e-12 {
+    let a = x.abs();
+    if a < 1e-12 {
         "0".into()
-    } else if x.abs() >= 0.01 && x.abs() < 1000.0 {
-        format!("{x:.3}")
+    } else if (1e-4..1e4).contains(&a) {
+        let d = (3 - a.log10().floor() as i32).clamp(0, 7) as usize;
+        trim_zeros(format!("{x:.d$}"))
     } else {
-        format!("{x:.1e}")
+        trim_zeros(format!("{x:.2e}"))
     }
 }
 
@@ -212,98 +247,142 @@ impl Scale {
 }
 
 fn draw_heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, h: &Heatmap) -> Res {
-    let (nx, ny) = (h.x_ticks.len() as i32, h.y_ticks.len() as i32);
+    let (nx, ny) = (h.x_ticks.len(), h.y_ticks.len());
+    let (lx, ly) = (CellAxis::of(h.x_ticks), CellAxis::of(h.y_ticks));
     let scale = Scale::of(h.values.iter().flatten().flatten().copied(), h.unit_range);
     let norm = |v: f64| scale.norm(v);
     // The title across the whole width (chart and colour bar), smaller when long, so a
     // long controller name does not push it off the edge.
-    let size = if h.title.chars().count() > 64 { 15 } else { 18 };
+    let size = title_size(h.title, root);
     let root = root.titled(h.title, ("sans-serif", size)).map_err(e)?;
     let (w, _) = root.dim_in_pixel();
-    let (main, bar) = root.split_horizontally(w.saturating_sub(130));
+    let side = if h.classes.is_empty() { 130 } else { 170 };
+    let (main, bar) = root.split_horizontally(w.saturating_sub(side));
+    let ((x0, x1), (y0, y1)) = (lx.range(), ly.range());
+    let xc: Vec<f64> = (0..nx).map(|i| lx.centre(i)).collect();
+    let yc: Vec<f64> = (0..ny).map(|j| ly.centre(j)).collect();
+    // Ticks at the cells' centres, labelled with the swept values.
     let mut chart = ChartBuilder::on(&main)
         .margin(10)
         .x_label_area_size(45)
-        .y_label_area_size(65)
-        .build_cartesian_2d((0..nx - 1).into_segmented(), (0..ny - 1).into_segmented())
+        .y_label_area_size(
+            h.y_names
+                .iter()
+                .map(|n| 20 + 7 * n.chars().count() as u32)
+                .fold(65, u32::max),
+        )
+        .build_cartesian_2d(x0..x1, y0..y1)
         .map_err(e)?;
-    let xt = h.x_ticks.to_vec();
-    let yt = h.y_ticks.to_vec();
+    // The axes and their titles from plotters; the ticks by hand at the cells' centres,
+    // labelled with the swept values (plotters places ticks at round numbers).
     chart
         .configure_mesh()
         .disable_mesh()
-        .x_desc(h.x_label)
-        .y_desc(h.y_label)
-        .x_labels(nx as usize)
-        .y_labels(ny as usize)
-        .x_label_formatter(&|v| match v {
-            SegmentValue::CenterOf(i) if (*i as usize) < xt.len() => fmt_tick(xt[*i as usize]),
-            _ => String::new(),
-        })
-        .y_label_formatter(&|v| match v {
-            SegmentValue::CenterOf(j) if (*j as usize) < yt.len() => fmt_tick(yt[*j as usize]),
-            _ => String::new(),
-        })
-        .label_style(("sans-serif", 12))
+        .x_labels(0)
+        .y_labels(0)
+        .x_desc(format!("{}{}", h.x_label, lx.note()))
+        .y_desc(format!("{}{}", h.y_label, ly.note()))
+        .axis_desc_style(("sans-serif", 12))
         .draw()
         .map_err(e)?;
+    let tick = ("sans-serif", 12).into_font().color(&BLACK);
+    // Backend pixels to `main`'s own (it starts below the title).
+    let (bx, by) = main.get_base_pixel();
+    let at = |p: (f64, f64)| {
+        let (x, y) = chart.backend_coord(&p);
+        (x - bx, y - by)
+    };
+    for (i, &c) in xc.iter().enumerate() {
+        let (x, y) = at((c, y0));
+        main.draw(&PathElement::new(
+            vec![(x, y), (x, y + 5)],
+            BLACK.stroke_width(1),
+        ))
+        .map_err(e)?;
+        main.draw(&Text::new(
+            fmt_tick(h.x_ticks[i]),
+            (x, y + 8),
+            tick.pos(Pos::new(HPos::Center, VPos::Top)),
+        ))
+        .map_err(e)?;
+    }
+    for (j, &c) in yc.iter().enumerate() {
+        let (x, y) = at((x0, c));
+        main.draw(&PathElement::new(
+            vec![(x - 5, y), (x, y)],
+            BLACK.stroke_width(1),
+        ))
+        .map_err(e)?;
+        let label = h
+            .y_names
+            .get(j)
+            .cloned()
+            .unwrap_or_else(|| fmt_tick(h.y_ticks[j]));
+        main.draw(&Text::new(
+            label,
+            (x - 8, y),
+            tick.pos(Pos::new(HPos::Right, VPos::Center)),
+        ))
+        .map_err(e)?;
+    }
     // Cells first, then the lines, then the values, so no line hides a value. The cells are
     // the SVG's first rectangles after the background, row by row: `report::html` gives each
     // its numbers in that order (`tests/it/browser_checks.rs` checks it).
     for j in 0..ny {
         for i in 0..nx {
-            let v = h.values[j as usize][i as usize];
-            let c0 = (SegmentValue::Exact(i), SegmentValue::Exact(j));
-            let c1 = (SegmentValue::Exact(i + 1), SegmentValue::Exact(j + 1));
-            let col = match v {
-                Some(v) if v.is_finite() => ViridisRGB::get_color(norm(v).clamp(0.0, 1.0)),
-                _ => RGBColor(200, 200, 200),
-            };
+            let v = h.values[j][i];
+            let ((a, b), (c, d)) = (lx.cell(i), ly.cell(j));
+            let col = cell_colour(h, v, &scale);
             chart
-                .draw_series(std::iter::once(Rectangle::new([c0, c1], col.filled())))
+                .draw_series(std::iter::once(Rectangle::new(
+                    [(a, c), (b, d)],
+                    col.filled(),
+                )))
                 .map_err(e)?;
         }
     }
-    // The lines: cell units to pixels through the cell edges' positions.
-    let px = |x: f64, y: f64| -> (i32, i32) {
-        let (x0, y0) = chart.backend_coord(&(SegmentValue::Exact(0), SegmentValue::Exact(0)));
-        let (x1, y1) = chart.backend_coord(&(SegmentValue::Exact(nx), SegmentValue::Exact(ny)));
-        (
-            x0 + ((x1 - x0) as f64 * x / nx as f64).round() as i32,
-            y0 + ((y1 - y0) as f64 * y / ny as f64).round() as i32,
-        )
-    };
     if !h.contour.is_empty() {
         for (width, col) in [(5, BLACK), (2, WHITE)] {
             for [a, b] in h.contour {
-                main.draw(&PathElement::new(
-                    vec![px(a.0, a.1), px(b.0, b.1)],
-                    col.stroke_width(width),
-                ))
-                .map_err(e)?;
+                chart
+                    .draw_series(std::iter::once(PathElement::new(
+                        vec![(lx.at(a.0), ly.at(a.1)), (lx.at(b.0), ly.at(b.1))],
+                        col.stroke_width(width),
+                    )))
+                    .map_err(e)?;
             }
         }
     }
-    if !h.measured.is_empty() {
-        // Dashed: each segment in two halves, the first drawn.
-        for (width, col) in [(5, BLACK), (2, RGBColor(255, 80, 160))] {
-            for [a, b] in h.measured {
-                let m = ((a.0 + b.0) / 2.0, (a.1 + b.1) / 2.0);
-                main.draw(&PathElement::new(
-                    vec![px(a.0, a.1), px(m.0, m.1)],
+    // The outline of the cells shown not to fail, dashed along each whole polyline.
+    for (width, col) in [(5, BLACK), (2, RGBColor(255, 80, 160))] {
+        for line in h.outline {
+            let pts: Vec<(f64, f64)> = line
+                .iter()
+                .map(|&(i, j)| (lx.edge(i), ly.edge(j)))
+                .collect();
+            chart
+                .draw_series(std::iter::once(DashedPathElement::new(
+                    pts,
+                    9,
+                    6,
                     col.stroke_width(width),
-                ))
+                )))
                 .map_err(e)?;
-            }
         }
     }
+    let decimals = h
+        .unit_range
+        .then(|| fraction_decimals(h.values.iter().flatten().flatten().copied()));
     for j in 0..ny {
         for i in 0..nx {
-            let v = h.values[j as usize][i as usize];
-            let center = (SegmentValue::CenterOf(i), SegmentValue::CenterOf(j));
+            let v = h.values[j][i];
+            let center = (lx.centre(i), ly.centre(j));
             let centered = Pos::new(HPos::Center, VPos::Center);
             let style = ("sans-serif", 11).into_font();
             let (label, text_col) = match v {
+                Some(k) if !h.classes.is_empty() => {
+                    (h.classes[k as usize].short.to_string(), BLACK)
+                }
                 Some(v) if v.is_finite() => {
                     if !h.annotate {
                         continue;
@@ -312,22 +391,231 @@ fn draw_heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, h: &Heatmap) 
                     let label = if h.precise {
                         format!("{v:.4}")
                     } else {
-                        fmt_val(v)
+                        cell_val(v, decimals)
                     };
                     (label, if t > 0.6 { BLACK } else { WHITE })
                 }
                 _ => ("div".to_string(), RGBColor(90, 90, 90)),
             };
+            // On a patch of the cell's own colour, so a line through the cell passes behind
+            // its number rather than through it.
+            let fill = cell_colour(h, v, &scale);
+            let half = (text_width(&label) / 2.0).ceil() as i32 + 2;
             chart
-                .draw_series(std::iter::once(Text::new(
-                    label,
-                    center,
-                    style.color(&text_col).pos(centered),
-                )))
+                .draw_series(std::iter::once(
+                    EmptyElement::at(center)
+                        + Rectangle::new([(-half, -7), (half, 7)], fill.filled())
+                        + Text::new(label, (0, 0), style.color(&text_col).pos(centered)),
+                ))
                 .map_err(e)?;
         }
     }
-    colour_bar(&root, &bar, h.scale_label, scale)
+    if h.classes.is_empty() {
+        let bottom = 25 + 30 * legend_rows(h, &scale).len() as u32;
+        colour_bar(&root, &bar, h.scale_label, scale, h.mark, bottom)?;
+    } else {
+        class_legend(&bar, h)?;
+    }
+    line_legend(&bar, h, &scale)
+}
+
+/// A cell's colour: its class's, its value's on the scale, or grey where it has none.
+fn cell_colour(h: &Heatmap, v: Option<f64>, scale: &Scale) -> RGBColor {
+    match v {
+        Some(k) if !h.classes.is_empty() => h.classes[k as usize].colour,
+        Some(v) if v.is_finite() => ViridisRGB::get_color(scale.norm(v).clamp(0.0, 1.0)),
+        _ => RGBColor(200, 200, 200),
+    }
+}
+
+/// About how wide `t` is at 11–12 px sans-serif [px]: digits 6.4, points and commas 3.2,
+/// anything else 7.
+pub(crate) fn text_width(t: &str) -> f64 {
+    t.chars()
+        .map(|c| match c {
+            '0'..='9' => 6.4,
+            '.' | ',' => 3.2,
+            _ => 7.0,
+        })
+        .sum()
+}
+
+/// Under the colour bar or the classes: what the lines and the grey cells are, for those
+/// the map has.
+/// The rows of [`line_legend`]: a sample kind (0 the ρ line, 1 the outline, 2 a grey
+/// cell, 3 the colour bar's mark) and two lines of text.
+fn legend_rows(h: &Heatmap, scale: &Scale) -> Vec<(u8, String, String)> {
+    let grey = h.classes.is_empty()
+        && h.values
+            .iter()
+            .flatten()
+            .any(|v| !v.is_some_and(f64::is_finite));
+    let mut rows: Vec<(u8, String, String)> = Vec::new();
+    if !h.contour.is_empty() {
+        rows.push((0, "ρ = 1 of the".into(), "linear loop".into()));
+    }
+    if !h.outline.is_empty() {
+        rows.push((1, "around the cells".into(), "shown not to fail".into()));
+    }
+    if grey {
+        rows.push((2, "div: ∞ (too many".into(), "runs diverged)".into()));
+    }
+    if let Some((m, name)) = h.mark.filter(|_| h.classes.is_empty()) {
+        let on = if m < scale.lo {
+            "every cell above"
+        } else if m > scale.hi {
+            "every cell below"
+        } else {
+            "on the bar"
+        };
+        rows.push((3, format!("{name} {}", fmt_val(m)), on.into()));
+    }
+    rows
+}
+
+fn line_legend<DB: DrawingBackend>(
+    bar: &DrawingArea<DB, Shift>,
+    h: &Heatmap,
+    scale: &Scale,
+) -> Res {
+    let (_, bh) = bar.dim_in_pixel();
+    let font = ("sans-serif", 11).into_font().color(&BLACK);
+    let left = Pos::new(HPos::Left, VPos::Center);
+    let rows = legend_rows(h, scale);
+    let mut y = bh as i32 - 12 - 30 * rows.len() as i32 + 15;
+    for (kind, a, b) in rows {
+        match kind {
+            0 => {
+                bar.draw(&PathElement::new(
+                    vec![(4, y), (22, y)],
+                    BLACK.stroke_width(5),
+                ))
+                .map_err(e)?;
+                bar.draw(&PathElement::new(
+                    vec![(4, y), (22, y)],
+                    WHITE.stroke_width(2),
+                ))
+                .map_err(e)?;
+            }
+            1 => {
+                bar.draw(&PathElement::new(
+                    vec![(4, y), (22, y)],
+                    BLACK.stroke_width(5),
+                ))
+                .map_err(e)?;
+                bar.draw(&DashedPathElement::new(
+                    vec![(4, y), (22, y)],
+                    5,
+                    3,
+                    RGBColor(255, 80, 160).stroke_width(2),
+                ))
+                .map_err(e)?;
+            }
+            2 => {
+                bar.draw(&Rectangle::new(
+                    [(6, y - 6), (20, y + 6)],
+                    RGBColor(200, 200, 200).filled(),
+                ))
+                .map_err(e)?;
+            }
+            _ => {
+                bar.draw(&PathElement::new(
+                    vec![(4, y), (22, y)],
+                    BLACK.stroke_width(3),
+                ))
+                .map_err(e)?;
+            }
+        }
+        bar.draw(&Text::new(a, (27, y - 6), font.pos(left)))
+            .map_err(e)?;
+        bar.draw(&Text::new(b, (27, y + 7), font.pos(left)))
+            .map_err(e)?;
+        y += 30;
+    }
+    Ok(())
+}
+
+/// The legend of a map of classes: each class's colour, label and how many cells it has.
+fn class_legend<DB: DrawingBackend>(bar: &DrawingArea<DB, Shift>, h: &Heatmap) -> Res {
+    let font = ("sans-serif", 11).into_font();
+    let count = |k: usize| {
+        h.values
+            .iter()
+            .flatten()
+            .filter(|v| v.is_some_and(|v| v as usize == k))
+            .count()
+    };
+    bar.draw(&Text::new(
+        h.scale_label.to_string(),
+        (4, 30),
+        font.color(&BLACK).pos(Pos::new(HPos::Left, VPos::Center)),
+    ))
+    .map_err(e)?;
+    for (k, c) in h.classes.iter().enumerate() {
+        let y = 60 + 56 * k as i32;
+        bar.draw(&Rectangle::new(
+            [(4, y - 8), (20, y + 8)],
+            c.colour.filled(),
+        ))
+        .map_err(e)?;
+        bar.draw(&Rectangle::new(
+            [(4, y - 8), (20, y + 8)],
+            BLACK.stroke_width(1),
+        ))
+        .map_err(e)?;
+        // The label's name, its parenthesis, and the count, a line each.
+        let (a, b) = c
+            .label
+            .split_once(" (")
+            .map_or((c.label.to_string(), String::new()), |(a, b)| {
+                (a.to_string(), format!("({b}"))
+            });
+        let n = count(k);
+        let cells = format!("{n} cell{}", if n == 1 { "" } else { "s" });
+        let lines = if b.is_empty() {
+            vec![(a, -7), (cells, 8)]
+        } else {
+            vec![(a, -7), (b, 8), (cells, 23)]
+        };
+        for (line, dy) in lines {
+            bar.draw(&Text::new(
+                line,
+                (25, y + dy),
+                font.color(&BLACK).pos(Pos::new(HPos::Left, VPos::Center)),
+            ))
+            .map_err(e)?;
+        }
+    }
+    Ok(())
+}
+
+/// Decimals for a heatmap of fractions: the fewest (at most three) that write every value
+/// exactly, so 100 runs per cell read `0.99` and `0.05`, not `0.990` and `0.050`, and a
+/// map of single runs reads `0` and `1`.
+pub(crate) fn fraction_decimals(values: impl Iterator<Item = f64>) -> usize {
+    let vs: Vec<f64> = values.collect();
+    (0..3)
+        .find(|&d| {
+            let k = 10f64.powi(d as i32);
+            vs.iter().all(|v| ((v * k).round() - v * k).abs() < 1e-9)
+        })
+        .unwrap_or(3)
+}
+
+/// One cell's value: a fraction with `decimals` (`0.00` too), else three significant
+/// digits in 0.001–1000 (`0.00525`, `0.0230`, `0.129`, `12.3`) and scientific notation
+/// outside.
+pub(crate) fn cell_val(v: f64, fraction: Option<usize>) -> String {
+    let a = v.abs();
+    match fraction {
+        Some(d) => format!("{v:.d$}"),
+        _ if v == 0.0 => "0".into(),
+        None if (0.001..1000.0).contains(&a) => {
+            let d = (2 - a.log10().floor() as i32).max(0) as usize;
+            format!("{v:.d$}")
+        }
+        None => format!("{v:.2e}"),
+    }
 }
 
 /// The colour bar beside a heatmap: the scale's colours from `lo` to `hi`, labelled.
@@ -336,11 +624,13 @@ fn colour_bar<DB: DrawingBackend>(
     bar: &DrawingArea<DB, Shift>,
     label: &str,
     scale: Scale,
+    mark: Option<(f64, &str)>,
+    bottom: u32,
 ) -> Res {
     let Scale { lo, hi, log } = scale;
     let mut cb = ChartBuilder::on(bar);
     cb.margin_top(22)
-        .margin_bottom(55)
+        .margin_bottom(bottom)
         .margin_right(10)
         .y_label_area_size(60)
         .caption(label, ("sans-serif", 12));
@@ -379,7 +669,10 @@ fn colour_bar<DB: DrawingBackend>(
                 if lv < la - 1e-9 || lv > lb + 1e-9 {
                     continue;
                 }
+                // Backend pixels to the area's own (it starts below the title).
                 let (x, y) = c.backend_coord(&(0.0, lv));
+                let (bx, by) = root.get_base_pixel();
+                let (x, y) = (x - bx, y - by);
                 root.draw(&Text::new(fmt_val(v), (x - 6, y), style.clone()))
                     .map_err(e)?;
                 root.draw(&PathElement::new(
@@ -388,6 +681,13 @@ fn colour_bar<DB: DrawingBackend>(
                 ))
                 .map_err(e)?;
             }
+        }
+        if let Some((m, _)) = mark.filter(|m| m.0 > 0.0 && (la..=lb).contains(&m.0.log10())) {
+            c.draw_series(LineSeries::new(
+                [(0.0, m.log10()), (1.0, m.log10())],
+                BLACK.stroke_width(3),
+            ))
+            .map_err(e)?;
         }
     } else {
         let mut c = cb.build_cartesian_2d(0.0..1.0, lo..hi).map_err(e)?;
@@ -410,6 +710,10 @@ fn colour_bar<DB: DrawingBackend>(
             )
         }))
         .map_err(e)?;
+        if let Some((m, _)) = mark.filter(|m| (lo..=hi).contains(&m.0)) {
+            c.draw_series(LineSeries::new([(0.0, m), (1.0, m)], BLACK.stroke_width(3)))
+                .map_err(e)?;
+        }
     }
     Ok(())
 }
@@ -476,13 +780,21 @@ fn draw_ecdf<DB: DrawingBackend>(
     title: &str,
     label: &str,
     ds: &[Dist],
+    threshold: Option<f64>,
 ) -> Res {
     let range = positive_range(ds);
-    let lo = range.map_or(f64::INFINITY, |r| r.0).min(1e-3);
-    let hi = range.map_or(0.0, |r| r.1).max(lo * 10.0);
+    let th = threshold.filter(|t| *t > 0.0 && t.is_finite());
+    let lo = range
+        .map_or(f64::INFINITY, |r| r.0)
+        .min(1e-3)
+        .min(th.unwrap_or(f64::INFINITY));
+    let hi = range
+        .map_or(0.0, |r| r.1)
+        .max(lo * 10.0)
+        .max(th.unwrap_or(0.0));
     let (lo, hi) = log_span(lo / 1.2, hi * 1.2);
     let mut chart = ChartBuilder::on(root)
-        .caption(title, ("sans-serif", 18))
+        .caption(title, ("sans-serif", title_size(title, root)))
         .margin(12)
         .x_label_area_size(45)
         .y_label_area_size(55)
@@ -555,12 +867,42 @@ fn draw_ecdf<DB: DrawingBackend>(
                 .map_err(e)?;
         }
     }
+    threshold_line(&mut chart, th, 1.0)?;
     legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
     Ok(())
 }
 
-pub fn ecdf(stem: &Path, title: &str, label: &str, ds: &[Dist]) -> Result<PathBuf, String> {
-    chart!(stem, (760, 480), draw_ecdf, title, label, ds)
+/// The study's `ub_threshold` as a solid black vertical line from 0 to `top`, in the legend.
+fn threshold_line<'a, DB: DrawingBackend + 'a, X, Y>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<X, Y>>,
+    th: Option<f64>,
+    top: f64,
+) -> Res
+where
+    X: Ranged<ValueType = f64>,
+    Y: Ranged<ValueType = f64>,
+{
+    if let Some(t) = th {
+        chart
+            .draw_series(LineSeries::new(
+                vec![(t, 0.0), (t, top)],
+                BLACK.stroke_width(2),
+            ))
+            .map_err(e)?
+            .label(format!("study.ub_threshold = {}", fmt_val(t)))
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2)));
+    }
+    Ok(())
+}
+
+pub fn ecdf(
+    stem: &Path,
+    title: &str,
+    label: &str,
+    ds: &[Dist],
+    threshold: Option<f64>,
+) -> Result<PathBuf, String> {
+    chart!(stem, (760, 480), draw_ecdf, title, label, ds, threshold)
 }
 
 fn draw_hist<DB: DrawingBackend>(
@@ -568,10 +910,16 @@ fn draw_hist<DB: DrawingBackend>(
     title: &str,
     label: &str,
     ds: &[Dist],
+    threshold: Option<f64>,
 ) -> Res {
+    let th = threshold.filter(|t| *t > 0.0 && t.is_finite());
     let (lo, hi) = match positive_range(ds) {
         None => (1e-3, 1.0),
         Some((lo, hi)) => log_span(lo / 1.05, (hi * 1.05).max(lo * 1.5)),
+    };
+    let (lo, hi) = match th {
+        Some(t) => (lo.min(t / 1.05), hi.max(t * 1.05)),
+        None => (lo, hi),
     };
     let nb = 40;
     let edge = |k: usize| lo * (hi / lo).powf(k as f64 / nb as f64);
@@ -591,8 +939,35 @@ fn draw_hist<DB: DrawingBackend>(
         .fold(0.0, f64::max)
         .max(0.01)
         * 1.15;
-    let mut chart = ChartBuilder::on(root)
-        .caption(title, ("sans-serif", 18))
+    // The legend above the plot: the bars' peaks are where a legend inside would sit.
+    let mut entries: Vec<(String, RGBColor, Sample)> = ds
+        .iter()
+        .map(|d| {
+            // The diverged runs have no value to bin: their share is what the bars leave
+            // out of 1.
+            let div = d.d.n - d.d.n_values;
+            let name = if div == 0 {
+                format!("{} (n = {})", d.controller(), d.d.n)
+            } else {
+                format!(
+                    "{} (n = {}, {} diverged: not drawn)",
+                    d.controller(),
+                    d.d.n,
+                    div
+                )
+            };
+            (name, controller_color(d.controller()), Sample::Line)
+        })
+        .collect();
+    if let Some(t) = th {
+        entries.push((
+            format!("study.ub_threshold = {}", fmt_val(t)),
+            BLACK,
+            Sample::Line,
+        ));
+    }
+    let body = legend_strip(root, title, title_size(title, root), &entries)?;
+    let mut chart = ChartBuilder::on(&body)
         .margin(12)
         .x_label_area_size(45)
         .y_label_area_size(55)
@@ -622,23 +997,7 @@ fn draw_hist<DB: DrawingBackend>(
             .map_err(e)?;
         chart
             .draw_series(LineSeries::new(pts, col.stroke_width(2)))
-            .map_err(e)?
-            .label({
-                // The diverged runs have no value to bin: their share is what the bars
-                // leave out of 1.
-                let div = d.d.n - d.d.n_values;
-                if div == 0 {
-                    format!("{} (n = {})", d.controller(), d.d.n)
-                } else {
-                    format!(
-                        "{} (n = {}, {} diverged: not drawn)",
-                        d.controller(),
-                        d.d.n,
-                        div
-                    )
-                }
-            })
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
+            .map_err(e)?;
         if let Some(p) = d.p95 {
             chart
                 .draw_series(DashedLineSeries::new(
@@ -650,12 +1009,18 @@ fn draw_hist<DB: DrawingBackend>(
                 .map_err(e)?;
         }
     }
-    legend(&mut chart, SeriesLabelPosition::UpperRight)?;
+    threshold_line(&mut chart, th, ymax)?;
     Ok(())
 }
 
-pub fn histogram(stem: &Path, title: &str, label: &str, ds: &[Dist]) -> Result<PathBuf, String> {
-    chart!(stem, (760, 480), draw_hist, title, label, ds)
+pub fn histogram(
+    stem: &Path,
+    title: &str,
+    label: &str,
+    ds: &[Dist],
+    threshold: Option<f64>,
+) -> Result<PathBuf, String> {
+    chart!(stem, (760, 480), draw_hist, title, label, ds, threshold)
 }
 
 /// One controller's line over a swept delay: `(delay, value)`, `None` where it diverged.
@@ -695,7 +1060,7 @@ fn draw_ise<DB: DrawingBackend>(
             });
         let pad = ((x1 - x0) * 0.05).max(1e-3);
         let mut chart = ChartBuilder::on(area)
-            .caption(title, ("sans-serif", 17))
+            .caption(title, ("sans-serif", title_size(title, root)))
             .margin(12)
             .x_label_area_size(45)
             .y_label_area_size(60)
@@ -762,7 +1127,7 @@ fn draw_rho<DB: DrawingBackend>(
     let pad = ((x1 - x0) * 0.05).max(1e-3);
     let ypad = ((hi - lo) * 0.08).max(1e-4);
     let mut chart = ChartBuilder::on(root)
-        .caption(title, ("sans-serif", 17))
+        .caption(title, ("sans-serif", title_size(title, root)))
         .margin(12)
         .x_label_area_size(45)
         .y_label_area_size(70)
@@ -824,16 +1189,18 @@ pub fn ise_vs_delay(
 fn draw_trace<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     rows: &[TraceRow],
-    circle: bool,
-    title: &str,
-    umax: [f64; 2],
+    info: &TraceInfo,
 ) -> Res {
+    let umax = info.umax;
     // ±umax of either joint (one pair of lines where they are equal).
     let mut limits = vec![umax[0], -umax[0]];
     if umax[1] != umax[0] {
         limits.extend([umax[1], -umax[1]]);
     }
-    let root = root.titled(title, ("sans-serif", 18)).map_err(e)?;
+    let title = trace_title(rows, info);
+    // Smaller where long, so a run's full description stays on the chart.
+    let size = title_size(&title, root);
+    let root = root.titled(&title, ("sans-serif", size)).map_err(e)?;
     let panels = root.split_evenly((2, 2));
     // Finite and within 1e100 (a trace read back may hold anything; plotters' ticks loop
     // without end over a range whose width overflows).
@@ -858,21 +1225,69 @@ fn draw_trace<DB: DrawingBackend>(
         }
     };
     type Ser<'a> = (&'a str, RGBColor, Box<dyn Fn(&TraceRow) -> f64 + 'a>);
-    // `limits`: horizontal dashed lines (the torque limit ±umax).
+    // `limits`: horizontal dashed lines (the torque limit ±umax); `scaled`: the series the
+    // vertical axis is scaled to (all where empty; the others are cut at its edges, and
+    // the title says how far they go).
     let panel = |area: &DrawingArea<DB, Shift>,
                  title: &str,
                  ylab: &str,
                  series: Vec<Ser>,
-                 limits: &[f64]|
+                 limits: &[f64],
+                 scaled: &[usize]|
      -> Res {
+        let of = |k: usize| scaled.is_empty() || scaled.contains(&k);
         let (y0, y1) = range(
             &mut rows
                 .iter()
-                .flat_map(|r| series.iter().map(move |s| (s.2)(r)))
+                .flat_map(|r| {
+                    series
+                        .iter()
+                        .enumerate()
+                        .filter(|(k, _)| of(*k))
+                        .map(move |(_, s)| (s.2)(r))
+                })
                 .chain(limits.iter().copied()),
         );
-        let mut chart = ChartBuilder::on(area)
-            .caption(title, ("sans-serif", 16))
+        let peak = rows
+            .iter()
+            .flat_map(|r| {
+                series
+                    .iter()
+                    .enumerate()
+                    .filter(|(k, _)| !of(*k))
+                    .map(move |(_, s)| (s.2)(r))
+            })
+            .filter(drawable)
+            .fold(0.0f64, |m, v| m.max(v.abs()));
+        let title = if peak > y1.abs().max(y0.abs()) {
+            format!(
+                "{title} (u cut at the axis; it reaches ±{} {ylab})",
+                fmt_val(peak)
+            )
+        } else {
+            title.to_string()
+        };
+        let entries: Vec<(String, RGBColor, Sample)> = series
+            .iter()
+            .map(|(n, c, _)| {
+                let sample = if n.ends_with('*') {
+                    Sample::Dashed
+                } else {
+                    Sample::Line
+                };
+                (n.to_string(), *c, sample)
+            })
+            .collect();
+        let mut entries = entries;
+        if !limits.is_empty() {
+            entries.push((
+                "±umax (saturation)".into(),
+                RGBColor(120, 120, 120),
+                Sample::Dashed,
+            ));
+        }
+        let body = legend_strip(area, &title, 15, &entries)?;
+        let mut chart = ChartBuilder::on(&body)
             .margin(10)
             .x_label_area_size(40)
             .y_label_area_size(65)
@@ -906,26 +1321,16 @@ fn draw_trace<DB: DrawingBackend>(
                 .map(|r| (r.t, f(r)))
                 .filter(|(t, y)| drawable(t) && drawable(y))
                 .map(|(t, y)| (t, y.clamp(y0, y1)));
-            let drawn = if name.ends_with('*') {
+            if name.ends_with('*') {
                 chart
                     .draw_series(DashedLineSeries::new(pts, 8, 5, col.stroke_width(2)))
-                    .map_err(e)?
+                    .map_err(e)?;
             } else {
                 chart
                     .draw_series(LineSeries::new(pts, col.stroke_width(2)))
-                    .map_err(e)?
-            };
-            drawn.label(*name).legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2))
-            });
+                    .map_err(e)?;
+            }
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 11))
-            .draw()
-            .map_err(e)?;
         Ok(())
     };
     // Okabe–Ito: blue, orange, bluish green, vermillion (apart for colour-blind readers).
@@ -946,6 +1351,7 @@ fn draw_trace<DB: DrawingBackend>(
             ("q2*", r, Box::new(|r| r.q_ref[1])),
         ],
         &[],
+        &[],
     )?;
     panel(
         &panels[1],
@@ -955,6 +1361,7 @@ fn draw_trace<DB: DrawingBackend>(
             ("e1", b, Box::new(|r| r.q[0] - r.q_ref[0])),
             ("e2", g, Box::new(|r| r.q[1] - r.q_ref[1])),
         ],
+        &[],
         &[],
     )?;
     panel(
@@ -968,8 +1375,10 @@ fn draw_trace<DB: DrawingBackend>(
             ("ud2", r, Box::new(|r| r.ud[1])),
         ],
         &limits,
+        // Scaled to the applied torques and the limits, so saturation shows.
+        &[1, 3],
     )?;
-    if circle {
+    if info.circle {
         let (x0, x1) = range(&mut rows.iter().flat_map(|r| [r.p[0], r.p_ref[0]]));
         let (y0, y1) = range(&mut rows.iter().flat_map(|r| [r.p[1], r.p_ref[1]]));
         // Equal scales on both axes, so the circle looks round.
@@ -977,12 +1386,20 @@ fn draw_trace<DB: DrawingBackend>(
         let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
         // Widen the x range by the plot area's aspect ratio (caption, margins and label
         // areas subtracted), so metres are the same length on both axes.
-        let (pw, ph) = panels[3].dim_in_pixel();
-        let aspect = (pw as f64 - 85.0).max(1.0) / (ph as f64 - 80.0).max(1.0);
+        let area = legend_strip(
+            &panels[3],
+            "end-effector path",
+            15,
+            &[
+                ("reference".into(), o, Sample::Line),
+                ("arm".into(), b, Sample::Line),
+            ],
+        )?;
+        let (pw, ph) = area.dim_in_pixel();
+        let aspect = (pw as f64 - 85.0).max(1.0) / (ph as f64 - 60.0).max(1.0);
         let hx = half * aspect.max(1.0);
         let hy = half * (1.0 / aspect).max(1.0);
-        let mut chart = ChartBuilder::on(&panels[3])
-            .caption("end-effector path", ("sans-serif", 16))
+        let mut chart = ChartBuilder::on(&area)
             .margin(10)
             .x_label_area_size(40)
             .y_label_area_size(65)
@@ -1004,9 +1421,7 @@ fn draw_trace<DB: DrawingBackend>(
                     .filter(|(x, y)| drawable(x) && drawable(y)),
                 o.stroke_width(2),
             ))
-            .map_err(e)?
-            .label("reference")
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], o.stroke_width(2)));
+            .map_err(e)?;
         chart
             .draw_series(LineSeries::new(
                 rows.iter()
@@ -1014,15 +1429,6 @@ fn draw_trace<DB: DrawingBackend>(
                     .filter(|(x, y)| drawable(x) && drawable(y)),
                 b.stroke_width(1),
             ))
-            .map_err(e)?
-            .label("arm")
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], b.stroke_width(2)));
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 11))
-            .draw()
             .map_err(e)?;
     } else {
         panel(
@@ -1034,21 +1440,153 @@ fn draw_trace<DB: DrawingBackend>(
                 ("ρ̂0,2", g, Box::new(|r| r.rho0[1])),
             ],
             &[],
+            &[],
         )?;
     }
     Ok(())
 }
 
-/// The four panels of `mc-study sim --trace`, under `title` (which run it is); the torque
-/// panel shows the limits ±`umax` dashed.
-pub fn trace(
-    stem: &Path,
-    rows: &[TraceRow],
-    circle: bool,
+/// What a trace chart says about its run beyond the rows: which run (`title`), the torque
+/// limits ±`umax`, the reference, and the run's length and failure threshold (a run that
+/// ends before `duration` diverged: `|e|` reached `e_fail`).
+pub struct TraceInfo {
+    pub title: String,
+    pub circle: bool,
+    pub umax: [f64; 2],
+    pub duration: f64,
+    pub e_fail: f64,
+    /// When the run diverged, where its metrics say (the trace's rows may be thinned, so
+    /// its last row can come a little earlier).
+    pub diverged_at: Option<f64>,
+}
+
+impl TraceInfo {
+    /// A run of study `s` (its reference, length and threshold) with its title and limits.
+    pub fn of(s: &crate::study::Study, title: String, umax: [f64; 2]) -> TraceInfo {
+        use crate::study::P;
+        TraceInfo {
+            title,
+            circle: matches!(s.reference, crate::model::Reference::Circle { .. }),
+            umax,
+            duration: s.nominal.get(P::DURATION),
+            e_fail: s.nominal.get(P::E_FAIL),
+            diverged_at: None,
+        }
+    }
+
+    /// The same, with the run's divergence time from its metrics.
+    pub fn diverged_at(self, t: Option<f64>) -> TraceInfo {
+        TraceInfo {
+            diverged_at: t,
+            ..self
+        }
+    }
+}
+
+/// The chart's title: the run, and when it diverged where it did (from its metrics, else
+/// from where its rows stop before the run's end).
+fn trace_title(rows: &[TraceRow], info: &TraceInfo) -> String {
+    let step = rows.get(1).map_or(0.0, |r| r.t - rows[0].t);
+    let stopped = rows
+        .last()
+        .filter(|l| l.t.is_finite() && l.t + 1.5 * step < info.duration - 1e-9)
+        .map(|l| l.t);
+    match info.diverged_at.or(stopped) {
+        Some(t) => format!(
+            "{}: diverged at t = {} s (‖e‖ reached e_fail = {} rad)",
+            info.title,
+            fmt_val(t),
+            fmt_val(info.e_fail)
+        ),
+        None => info.title.clone(),
+    }
+}
+
+/// How a legend entry of [`legend_strip`] shows its series.
+#[derive(Clone, Copy, PartialEq)]
+enum Sample {
+    Line,
+    Dashed,
+    /// Only × marks (a statistic that is infinite everywhere).
+    Cross,
+}
+
+/// A chart's title (`size` px) and, under it, its legend (line samples, dashed or × where
+/// the series is), in as many centred rows as the width needs, above the plot so it never
+/// covers the data; returns the area left for the plot.
+fn legend_strip<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
     title: &str,
-    umax: [f64; 2],
-) -> Result<PathBuf, String> {
-    chart!(stem, (1200, 900), draw_trace, rows, circle, title, umax)
+    size: u32,
+    entries: &[(String, RGBColor, Sample)],
+) -> Result<DrawingArea<DB, Shift>, String> {
+    let (w, _) = area.dim_in_pixel();
+    let w = w as i32;
+    let widths: Vec<i32> = entries
+        .iter()
+        .map(|(n, _, _)| 28 + 7 * n.chars().count() as i32 + 14)
+        .collect();
+    // Entries into rows no wider than the area.
+    let mut rows: Vec<Vec<usize>> = vec![Vec::new()];
+    let mut used = 0;
+    for (k, wd) in widths.iter().enumerate() {
+        let last = rows.last_mut().expect("a row");
+        if !last.is_empty() && used + wd > w - 20 {
+            rows.push(vec![k]);
+            used = *wd;
+        } else {
+            last.push(k);
+            used += wd;
+        }
+    }
+    let top = size as i32 + 12;
+    let (strip, body) = area.split_vertically(top + 16 * rows.len() as i32 + 6);
+    strip
+        .draw(&Text::new(
+            title.to_string(),
+            (w / 2, top / 2),
+            ("sans-serif", size)
+                .into_font()
+                .color(&BLACK)
+                .pos(Pos::new(HPos::Center, VPos::Center)),
+        ))
+        .map_err(e)?;
+    let font = ("sans-serif", 11).into_font();
+    for (r, row) in rows.iter().enumerate() {
+        let mut x = (w - row.iter().map(|&k| widths[k]).sum::<i32>()) / 2;
+        let y = top + 8 + 16 * r as i32;
+        for &k in row {
+            let (name, col, sample) = &entries[k];
+            let line = vec![(x, y), (x + 22, y)];
+            match sample {
+                Sample::Dashed => strip
+                    .draw(&DashedPathElement::new(line, 6, 4, col.stroke_width(2)))
+                    .map_err(e)?,
+                Sample::Line => strip
+                    .draw(&PathElement::new(line, col.stroke_width(2)))
+                    .map_err(e)?,
+                Sample::Cross => strip
+                    .draw(&Cross::new((x + 11, y), 5, col.stroke_width(2)))
+                    .map_err(e)?,
+            }
+            strip
+                .draw(&Text::new(
+                    name.clone(),
+                    (x + 28, y),
+                    font.color(&BLACK).pos(Pos::new(HPos::Left, VPos::Center)),
+                ))
+                .map_err(e)?;
+            x += widths[k];
+        }
+    }
+    Ok(body)
+}
+
+/// The four panels of `mc-study sim --trace` under the run's title (saying when it
+/// diverged); the torque panel shows the limits ±`umax` dashed and is scaled to the applied
+/// torques.
+pub fn trace(stem: &Path, rows: &[TraceRow], info: &TraceInfo) -> Result<PathBuf, String> {
+    chart!(stem, (1200, 900), draw_trace, rows, info)
 }
 
 /// An estimate with its interval: `(lo, value, hi)`.
@@ -1058,7 +1596,8 @@ pub type Estimate = (f64, f64, f64);
 /// its interval (`None` where the estimate is infinite: too many runs diverged).
 pub struct Band {
     pub controller: String,
-    /// `(x, (lo, value, hi))`; a missing side of the interval is given as the value.
+    /// `(x, (lo, value, hi))`; a missing side of the interval is given as the value, an
+    /// unbounded upper end as ∞ (the band runs to the chart's top).
     pub points: Vec<(f64, Option<Estimate>)>,
     /// Dashed (a second statistic of the same controller).
     pub dashed: bool,
@@ -1072,6 +1611,7 @@ fn draw_bands<DB: DrawingBackend>(
     y_label: &str,
     bands: &[Band],
     unit: bool,
+    rule: Option<(f64, &str)>,
 ) -> Res {
     let mut xs = bands.iter().flat_map(|b| b.points.iter().map(|p| p.0));
     let (mut x0, mut x1) = xs
@@ -1084,10 +1624,14 @@ fn draw_bands<DB: DrawingBackend>(
     }
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for (_, p) in bands.iter().flat_map(|b| b.points.iter()) {
-        if let Some((a, _, c)) = p {
+        if let Some((a, v, c)) = p {
             lo = lo.min(*a);
-            hi = hi.max(*c);
+            // An interval unbounded above reaches the top, wherever that is.
+            hi = hi.max(if c.is_finite() { *c } else { *v });
         }
+    }
+    if let Some((r, _)) = rule.filter(|r| r.0.is_finite() && lo.is_finite()) {
+        (lo, hi) = (lo.min(r), hi.max(r));
     }
     let (lo, hi) = if unit || !lo.is_finite() {
         (0.0, 1.0)
@@ -1096,8 +1640,26 @@ fn draw_bands<DB: DrawingBackend>(
         ((lo - pad).max(0.0), hi + pad)
     };
     let pad = ((x1 - x0) * 0.05).max(1e-3);
-    let mut chart = ChartBuilder::on(root)
-        .caption(title, ("sans-serif", 17))
+    // The legend above the plot, so it hides no band and no × at the top; a statistic
+    // that is infinite at every value is listed with its ×.
+    let mut entries: Vec<(String, RGBColor, Sample)> = bands
+        .iter()
+        .map(|b| {
+            let col = controller_color(&b.controller);
+            if b.points.iter().all(|p| p.1.is_none()) {
+                (format!("{}: ∞ everywhere", b.label), col, Sample::Cross)
+            } else if b.dashed {
+                (b.label.clone(), col, Sample::Dashed)
+            } else {
+                (b.label.clone(), col, Sample::Line)
+            }
+        })
+        .collect();
+    if let Some((r, name)) = rule.filter(|r| r.0.is_finite()) {
+        entries.push((format!("{name} = {}", fmt_val(r)), BLACK, Sample::Line));
+    }
+    let body = legend_strip(root, title, title_size(title, root), &entries)?;
+    let mut chart = ChartBuilder::on(&body)
         .margin(12)
         .x_label_area_size(45)
         .y_label_area_size(70)
@@ -1123,35 +1685,23 @@ fn draw_bands<DB: DrawingBackend>(
             }
         }
         for r in runs.iter().filter(|r| !r.is_empty()) {
-            let mut poly: Vec<(f64, f64)> = r.iter().map(|(x, v)| (*x, v.2)).collect();
+            let mut poly: Vec<(f64, f64)> = r.iter().map(|(x, v)| (*x, v.2.min(hi))).collect();
             poly.extend(r.iter().rev().map(|(x, v)| (*x, v.0)));
             chart
                 .draw_series(std::iter::once(Polygon::new(poly, col.mix(0.18).filled())))
                 .map_err(e)?;
         }
         let style = col.stroke_width(2);
-        let mut first = true;
         for r in runs.iter().filter(|r| !r.is_empty()) {
             let pts: Vec<(f64, f64)> = r.iter().map(|(x, v)| (*x, v.1)).collect();
-            let s = if b.dashed {
+            if b.dashed {
                 chart
                     .draw_series(DashedLineSeries::new(pts.clone(), 7, 4, style))
-                    .map_err(e)?
+                    .map_err(e)?;
             } else {
                 chart
                     .draw_series(LineSeries::new(pts.clone(), style))
-                    .map_err(e)?
-            };
-            if first {
-                let dashed = b.dashed;
-                s.label(b.label.clone()).legend(move |(x, y)| {
-                    if dashed {
-                        PathElement::new(vec![(x, y), (x + 8, y)], col.stroke_width(2))
-                    } else {
-                        PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2))
-                    }
-                });
-                first = false;
+                    .map_err(e)?;
             }
             chart
                 .draw_series(pts.iter().map(|q| Circle::new(*q, 3, col.filled())))
@@ -1168,12 +1718,21 @@ fn draw_bands<DB: DrawingBackend>(
             )
             .map_err(e)?;
     }
-    legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
+    // The rule's limit, solid black across the chart.
+    if let Some((r, _)) = rule.filter(|r| r.0.is_finite()) {
+        chart
+            .draw_series(LineSeries::new(
+                vec![(x0 - pad, r), (x1 + pad, r)],
+                BLACK.stroke_width(2),
+            ))
+            .map_err(e)?;
+    }
     Ok(())
 }
 
 /// Statistics with their intervals against one sweep axis, every controller on one chart
-/// (`unit`: a probability, on 0–1); × at the top marks an infinite estimate.
+/// (`unit`: a probability, on 0–1); × at the top marks an infinite estimate; `rule`: the
+/// study's limit for it (name and value), a black line.
 pub fn bands(
     stem: &Path,
     title: &str,
@@ -1181,6 +1740,7 @@ pub fn bands(
     y_label: &str,
     bands: &[Band],
     unit: bool,
+    rule: Option<(f64, &str)>,
 ) -> Result<PathBuf, String> {
     chart!(
         stem,
@@ -1190,7 +1750,8 @@ pub fn bands(
         x_label,
         y_label,
         bands,
-        unit
+        unit,
+        rule
     )
 }
 
@@ -1208,7 +1769,9 @@ fn draw_indices<DB: DrawingBackend>(
     controller: &str,
     panels: &[IndexPanel],
 ) -> Res {
-    let root = root.titled(title, ("sans-serif", 18)).map_err(e)?;
+    let root = root
+        .titled(title, ("sans-serif", title_size(title, root)))
+        .map_err(e)?;
     let cols = panels.len().min(3);
     let rows = panels.len().div_ceil(cols.max(1));
     let areas = root.split_evenly((rows, cols.max(1)));
@@ -1372,6 +1935,8 @@ pub fn sensitivity_bars(
 /// One search's progress: per generation, the runs so far and the worst so far of the
 /// search and of plain sampling at the same runs (`None`: a diverged run).
 pub struct Progress {
+    /// Which cell (its swept values), for the legend where a panel has several.
+    pub label: String,
     pub runs: Vec<f64>,
     pub search: Vec<Option<f64>>,
     pub plain: Vec<Option<f64>>,
@@ -1447,6 +2012,7 @@ fn draw_progress<DB: DrawingBackend>(
         }
         let col = controller_color(name);
         let grey = RGBColor(120, 120, 120);
+        let several = series.len() > 1;
         for (i, p) in series.iter().enumerate() {
             let pts = |v: &[Option<f64>]| -> Vec<(f64, f64)> {
                 p.runs
@@ -1485,6 +2051,11 @@ fn draw_progress<DB: DrawingBackend>(
                         .map(|(&x, _)| Cross::new((x, band), 5, col.stroke_width(2))),
                 )
                 .map_err(e)?;
+            // Several cells: each its own marker on both its lines, named in the legend.
+            if several {
+                markers(&mut chart, i, &pts(&p.plain), grey, None)?;
+                markers(&mut chart, i, &pts(&p.search), col, Some(p.label.clone()))?;
+            }
         }
         legend(&mut chart, SeriesLabelPosition::LowerRight)?;
     }
@@ -1507,11 +2078,11 @@ fn draw_exceedance<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     title: &str,
     x_label: &str,
-    lines: &[(String, Vec<(f64, f64)>)],
+    lines: &[Level],
 ) -> Res {
     let pts: Vec<(f64, f64)> = lines
         .iter()
-        .flat_map(|l| l.1.iter().copied())
+        .flat_map(|l| l.points.iter().copied())
         .filter(|p| p.0.is_finite() && p.1 > 0.0)
         .collect();
     let (mut x0, mut x1, mut lo) = (f64::INFINITY, f64::NEG_INFINITY, 1.0f64);
@@ -1526,7 +2097,7 @@ fn draw_exceedance<DB: DrawingBackend>(
     let pad = ((x1 - x0) * 0.05).max(1e-3);
     let (lo, hi) = log_span(lo / 3.0, 1.0);
     let mut chart = ChartBuilder::on(root)
-        .caption(title, ("sans-serif", 17))
+        .caption(title, ("sans-serif", title_size(title, root)))
         .margin(12)
         .x_label_area_size(45)
         .y_label_area_size(70)
@@ -1550,11 +2121,24 @@ fn draw_exceedance<DB: DrawingBackend>(
         ))
         .map_err(e)?
         .label("failure, G = 1")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(1)));
+        .legend(|(x, y)| {
+            DashedPathElement::new(vec![(x, y), (x + 20, y)], 6, 4, BLACK.stroke_width(1))
+        });
+    // Colour by controller, marker by cell (numbered per controller, in order of first
+    // appearance); each controller and cell named once however many repetitions it has.
     let mut named = std::collections::BTreeSet::new();
-    for (name, p) in lines {
-        let col = controller_color(name);
-        let ok: Vec<(f64, f64)> = p
+    let mut cells: Vec<(&str, &str)> = Vec::new();
+    for l in lines {
+        if !cells.contains(&(l.controller.as_str(), l.cell.as_str())) {
+            cells.push((&l.controller, &l.cell));
+        }
+    }
+    for l in lines {
+        let col = controller_color(&l.controller);
+        let mine: Vec<&(&str, &str)> = cells.iter().filter(|c| c.0 == l.controller).collect();
+        let k = mine.iter().position(|c| c.1 == l.cell).unwrap_or(0);
+        let ok: Vec<(f64, f64)> = l
+            .points
             .iter()
             .copied()
             .filter(|q| q.0.is_finite() && q.1 > 0.0)
@@ -1562,16 +2146,67 @@ fn draw_exceedance<DB: DrawingBackend>(
         let s = chart
             .draw_series(LineSeries::new(ok.clone(), col.stroke_width(2)))
             .map_err(e)?;
-        if named.insert(name.clone()) {
-            s.label(name.clone()).legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2))
-            });
+        let first = named.insert((l.controller.clone(), l.cell.clone()));
+        if mine.len() > 1 {
+            let label = first.then(|| format!("{}, {}", l.controller, l.cell));
+            markers(&mut chart, k, &ok, col, label)?;
+        } else {
+            if first {
+                s.label(l.controller.clone()).legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2))
+                });
+            }
+            chart
+                .draw_series(ok.iter().map(|q| Circle::new(*q, 3, col.filled())))
+                .map_err(e)?;
         }
-        chart
-            .draw_series(ok.iter().map(|q| Circle::new(*q, 3, col.filled())))
-            .map_err(e)?;
     }
     legend(&mut chart, SeriesLabelPosition::UpperRight)?;
+    Ok(())
+}
+
+/// One repetition of subset simulation on one controller and cell: `(level, P(G ≥ level))`.
+pub struct Level {
+    pub controller: String,
+    /// The cell's swept values, for the legend where a controller has several cells.
+    pub cell: String,
+    pub points: Vec<(f64, f64)>,
+}
+
+/// Marker `k` of a series of cells (filled circle, triangle, square, then the same
+/// hollow) at each point, in the legend as `label` where one is given.
+fn markers<'a, DB: DrawingBackend + 'a, X, Y>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<X, Y>>,
+    k: usize,
+    pts: &[(f64, f64)],
+    col: RGBColor,
+    label: Option<String>,
+) -> Res
+where
+    X: Ranged<ValueType = f64>,
+    Y: Ranged<ValueType = f64>,
+{
+    let style = if k % 6 < 3 {
+        col.filled()
+    } else {
+        col.stroke_width(2)
+    };
+    let shape = k % 3;
+    macro_rules! series {
+        ($make:expr) => {{
+            let s = chart
+                .draw_series(pts.iter().map(|&p| $make(p)))
+                .map_err(e)?;
+            if let Some(l) = label {
+                s.label(l).legend(move |(x, y)| $make((x + 10, y)));
+            }
+        }};
+    }
+    match shape {
+        0 => series!(|p| Circle::new(p, 4, style)),
+        1 => series!(|p| TriangleMarker::new(p, 5, style)),
+        _ => series!(|p| EmptyElement::at(p) + Rectangle::new([(-4, -4), (4, 4)], style)),
+    }
     Ok(())
 }
 
@@ -1581,7 +2216,7 @@ pub fn exceedance(
     stem: &Path,
     title: &str,
     x_label: &str,
-    lines: &[(String, Vec<(f64, f64)>)],
+    lines: &[Level],
 ) -> Result<PathBuf, String> {
     chart!(stem, (900, 520), draw_exceedance, title, x_label, lines)
 }
@@ -1631,7 +2266,7 @@ fn draw_margin_ecdf<DB: DrawingBackend>(
     let pad = (hi - lo).abs() * 0.02;
     let (lo, hi) = (lo.min(hi) - pad, lo.max(hi) + pad);
     let mut chart = ChartBuilder::on(root)
-        .caption(title, ("sans-serif", 18))
+        .caption(title, ("sans-serif", title_size(title, root)))
         .margin(12)
         .x_label_area_size(45)
         .y_label_area_size(55)

@@ -6,7 +6,7 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use super::format::g;
+use super::format::{coord, g};
 use super::plots;
 use crate::analysis::search::Score;
 use crate::analysis::subset::Basis;
@@ -72,7 +72,7 @@ fn cell_text(s: &Study, cell: u64) -> String {
     s.sweep
         .iter()
         .zip(s.cell_values(cell))
-        .map(|(a, x)| format!("{} = {x}", a.key))
+        .map(|(a, x)| format!("{} = {}", a.key, coord(x)))
         .collect::<Vec<_>>()
         .join(", ")
 }
@@ -367,6 +367,7 @@ fn progress_chart(charts: &Path, s: &Study, o: &SearchOutcome) -> Result<(), Wri
                 .map(|p| {
                     let v = |sc: &Score| (!sc.diverged).then_some(sc.value);
                     plots::Progress {
+                        label: cell_text(s, p.problem.cell),
                         runs: p.search.history.iter().map(|h| h.runs as f64).collect(),
                         search: p.search.history.iter().map(|h| v(&h.best_so_far)).collect(),
                         plain: p.plain_history.iter().map(v).collect(),
@@ -413,13 +414,16 @@ fn worst_traces(
             .find(|p| p.problem.controller == *ci && p.problem.cell == *cell)
             .expect("a problem");
         let spec = s.spec_from(&s.params_at(*cell, &p.worst.values), 0, s.controllers[*ci]);
-        let circle = matches!(s.reference, crate::model::Reference::Circle { .. });
         let title = format!(
-            "{name}: the worst run found, cell {cell}, true delay {:.4} s",
-            spec.delay_steps as f64 * s.nominal.get(P::H)
+            "{name}: the worst run found, cell {cell}, true delay {} ms",
+            coord(1e3 * spec.delay_steps as f64 * s.nominal.get(P::H))
         );
-        plots::trace(&charts.join(&stem), rows, circle, &title, spec.arm.umax)
-            .map_err(write_err)?;
+        plots::trace(
+            &charts.join(&stem),
+            rows,
+            &plots::TraceInfo::of(s, title, spec.arm.umax),
+        )
+        .map_err(write_err)?;
         let _ = writeln!(md, "![{name}'s worst run](charts/{stem}.png)\n");
     }
     Ok(())
@@ -438,11 +442,11 @@ pub fn write_rare(s: &Study, o: &RareOutcome, dir: &Path, force: bool) -> Result
         let failure = match set.ub_fail {
             Some(c) => format!(
                 "the run diverges or its ultimate bound `ub` reaches {} rad",
-                g(Some(c))
+                coord(c)
             ),
             None => format!(
                 "the run diverges (‖e‖ exceeds e_fail = {} rad, or the state goes non-finite)",
-                g(Some(s.nominal.get(P::E_FAIL)))
+                coord(s.nominal.get(P::E_FAIL))
             ),
         };
         let steps = s.steps_per_job() as f64;
@@ -453,10 +457,10 @@ pub fn write_rare(s: &Study, o: &RareOutcome, dir: &Path, force: bool) -> Result
             set.runs,
             set.p0,
             set.max_levels,
-            set.ub_fail.map_or("e_fail".to_string(), |c| g(Some(c))),
+            set.ub_fail.map_or("e_fail".to_string(), coord),
             set.ub_fail.map_or("1".to_string(), |c| format!(
                 "max(1, e_fail / {})",
-                g(Some(c))
+                coord(c)
             )),
         );
         speed(&mut md, o.runs, &o.engine, o.wall_s, steps);
@@ -534,7 +538,7 @@ fn rare_estimates(s: &Study, o: &RareOutcome) -> String {
 
 /// The chart of every repetition's levels, and its section.
 fn levels_chart(charts: &Path, s: &Study, o: &RareOutcome) -> Result<String, WriteError> {
-    let lines: Vec<(String, Vec<(f64, f64)>)> = o
+    let lines: Vec<plots::Level> = o
         .problems
         .iter()
         .flat_map(|r| r.reps.iter().map(move |x| (r.problem, x)))
@@ -546,7 +550,11 @@ fn levels_chart(charts: &Path, s: &Study, o: &RareOutcome) -> Result<String, Wri
                 let b = r.levels.get(i + 1).map_or(1.0, |n| n.threshold);
                 pts.push((b, acc));
             }
-            (p.name(s).to_string(), pts)
+            plots::Level {
+                controller: p.name(s).to_string(),
+                cell: cell_text(s, p.cell),
+                points: pts,
+            }
         })
         .collect();
     plots::exceedance(

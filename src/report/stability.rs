@@ -52,13 +52,16 @@ pub fn rho_charts(
                         y_label: &axis_label(ay),
                         x_ticks: &ax.values,
                         y_ticks: &ay.values,
+                        y_names: &[],
                         values: &values,
                         scale_label: "ρ",
                         annotate: nx * ny <= 120,
                         unit_range: false,
                         contour: &contours[ci],
-                        measured: &[],
+                        outline: &[],
                         precise: true,
+                        classes: &[],
+                        mark: None,
                     },
                 )?;
                 figs.push((title, png));

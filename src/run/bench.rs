@@ -25,6 +25,57 @@ pub fn bench_study(instances: u64, duration: f64) -> Result<Study> {
     })
 }
 
+/// Lane groups per thread `mc-study validate` times for its estimate (the CPU engine
+/// integrates its runs in groups of `LANES`: fewer would time idle lanes).
+const PROBE_GROUPS_PER_THREAD: u64 = 2;
+
+/// What `mc-study validate` adds after the study's description: how long `mc-study run`
+/// would take on this machine's CPU engine, timed on a few of the study's own runs spread
+/// over it (every controller and part of the grid) and scaled to the runs it integrates
+/// (runs along a swept key that does not act are copied, not integrated).
+pub fn estimate(s: &Study) -> Result<String> {
+    let threads = super::threads(0);
+    let n = s.n_jobs();
+    let k = (PROBE_GROUPS_PER_THREAD * crate::engine::lanes::LANES as u64 * threads as u64).min(n);
+    if k == 0 {
+        return Ok(String::new());
+    }
+    // Evenly spread, so the probe sees the grid's fast and slow corners alike.
+    let jobs: Vec<u64> = (0..k).map(|i| i * n / k).collect();
+    let batch = Batch::of(s, &jobs)?;
+    let t0 = Instant::now();
+    cpu::run(&batch, threads, &|_| {})?;
+    let wall = t0.elapsed().as_secs_f64();
+    let share = crate::engine::repeats::integrated_share(s);
+    let total = wall / k as f64 * n as f64 * share;
+    let rate = (k * s.steps_per_job()) as f64 / wall.max(1e-9);
+    Ok(format!(
+        "  time: about {} for `mc-study run` on this machine's CPU engine ({threads} threads; timed on {k} of its {n} runs: {rate:.2e} instance-steps/s{})\n",
+        duration_text(total),
+        if share < 1.0 {
+            format!(
+                "; {:.0} % of the runs are integrated, the rest copied",
+                100.0 * share
+            )
+        } else {
+            String::new()
+        }
+    ))
+}
+
+/// A duration to the nearest useful unit: `0.4 s`, `35 s`, `12 min`, `3.2 h`.
+fn duration_text(s: f64) -> String {
+    if s < 10.0 {
+        format!("{s:.1} s")
+    } else if s < 120.0 {
+        format!("{s:.0} s")
+    } else if s < 7200.0 {
+        format!("{:.0} min", s / 60.0)
+    } else {
+        format!("{:.1} h", s / 3600.0)
+    }
+}
+
 /// Runs the benchmark and prints its lines to stdout.
 pub fn bench(
     instances: u64,

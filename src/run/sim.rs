@@ -165,16 +165,18 @@ pub fn save_trace(
     instance: Option<u64>,
     path: &Path,
     rows: &[TraceRow],
+    diverged_at: Option<f64>,
 ) -> Result<std::path::PathBuf> {
     write_trace(path, rows)
         .with_context(|| format!("cannot write the trace to {}", path.display()))?;
-    let circle = matches!(s.reference, crate::model::Reference::Circle { .. });
     let title = format!(
-        "{}: {}, true delay {:.4} s",
+        "{}: {}, true delay {} ms",
         spec.controller.kind.name(),
         instance.map_or("the nominal plant".into(), |i| format!("instance {i}")),
-        spec.delay_steps as f64 * s.nominal.get(P::H)
+        crate::report::format::coord(1e3 * spec.delay_steps as f64 * s.nominal.get(P::H))
     );
+    let info =
+        crate::report::plots::TraceInfo::of(s, title, spec.arm.umax).diverged_at(diverged_at);
     // Drawn beside the trace under a temporary name, then renamed into place (an existing
     // chart is replaced, never written through).
     let stem = path.with_extension("");
@@ -184,7 +186,7 @@ pub fn save_trace(
             .map_or("trace".into(), |n| n.to_string_lossy()),
         std::process::id()
     ));
-    let drawn = crate::report::plots::trace(&tmp, rows, circle, &title, spec.arm.umax)
+    let drawn = crate::report::plots::trace(&tmp, rows, &info)
         .map_err(anyhow::Error::msg)
         .and_then(|_| {
             for ext in ["png", "svg"] {
@@ -264,7 +266,7 @@ pub fn command(a: &SimArgs) -> Result<String> {
         a.adapter.as_deref(),
     )?;
     if let Some(t) = &a.trace {
-        let png = save_trace(&s, &spec, a.instance, t, &rows)?;
+        let png = save_trace(&s, &spec, a.instance, t, &rows, m.diverged_at)?;
         crate::note!("trace: {} and {} (+ .svg)", t.display(), png.display());
     }
     let json = metrics_json(&s, a.instance, &m, kind);

@@ -216,11 +216,18 @@ fn problems(dir: &Path, work: &Path) -> Vec<String> {
     }
     if sweeps == 2 {
         // In drawing order: the first cell is the axes' first values, the last their last.
-        // As the page prints a number.
-        let g = |x: f64| match x {
-            0.0 => "0".to_string(),
-            x if (1e-3..1e4).contains(&x.abs()) => format!("{x:.4}"),
-            x => format!("{x:.3e}"),
+        // As the page prints a swept value: as typed, six significant digits at most.
+        let g = |x: f64| {
+            if x == 0.0 {
+                return "0".to_string();
+            }
+            let d = (5 - x.abs().log10().floor() as i32).clamp(0, 10) as usize;
+            let t = format!("{x:.d$}");
+            if t.contains('.') {
+                t.trim_end_matches('0').trim_end_matches('.').to_string()
+            } else {
+                t
+            }
         };
         let (a, b) = (&study.sweep[0], &study.sweep[1]);
         let first = format!(

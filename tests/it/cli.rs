@@ -19,6 +19,13 @@ fn validate_prints_the_size_of_the_study() {
         "{out}"
     );
     assert!(!out.contains("note:"), "{out}");
+    // How long the run would take, timed on the study's own runs (here all 18 of them).
+    assert!(
+        out.contains("  time: about ")
+            && out.contains("for `mc-study run` on this machine's CPU engine (")
+            && out.contains("timed on 18 of its 18 runs"),
+        "{out}"
+    );
     // A shipped study whose sweep does not act on one of its controllers says so.
     let o = run(&["validate", "studies/gain_delay.toml"]);
     let out = String::from_utf8_lossy(&o.stdout);

@@ -575,7 +575,7 @@ fn delay_margin_reference_is_what_the_tool_writes_now() {
     assert!(
         md.contains(
             "- **adrc_predictor**, pushed up: 90 % of the plants tolerate a true delay up to "
-        ) && md.contains("with the assumed 50.00 ms")
+        ) && md.contains("with the assumed 50 ms")
             && md.contains("the nominal linear loop: 57."),
         "{md}"
     );

@@ -45,11 +45,11 @@ fn report_is_rebuilt_identically_from_the_saved_tables() {
     assert!(o.status.success(), "{}", stderr(&o));
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     let charts = files(&out.join("charts"));
-    // The study's 3 controllers × (4 statistics + ρ) heatmaps, ub and ee_ub ECDF and histogram, each
-    // controller's worst run; PNG + SVG.
+    // The study's 3 controllers × (4 statistics + ρ + the verdict map) heatmaps, ub and ee_ub
+    // ECDF and histogram, each controller's worst run; PNG + SVG.
     assert_eq!(
         charts.len(),
-        2 * (15 + 4 + 3),
+        2 * (18 + 4 + 3),
         "{:?}",
         charts.iter().map(|c| &c.0).collect::<Vec<_>>()
     );
@@ -529,4 +529,126 @@ fn the_reading_covers_a_one_axis_sweep() {
         );
         assert!(line.contains("Its best cell is plant.m2 = "), "{line}");
     }
+}
+
+/// The heatmaps' layout of an uneven axis: each value at its cell's centre, cells reaching
+/// halfway to their neighbours (ωn = 10, 15, …, 35, 45: the 45 cell spans 40–50); and a
+/// boundary that is straight in the parameters is drawn straight. The level set of the
+/// plane `ρ = a·x + b·y` sampled as the ρ plane behind the drawn line is (linear in the
+/// values between cell centres), put through marching squares and the layout, lies on the
+/// exact line `a·x + b·y = 1` in the values (with equal cells it would bend at the
+/// uneven step: checked too, so the check can fail).
+#[test]
+fn uneven_axes_are_drawn_in_proportion_and_lines_stay_straight() {
+    use mc_study::analysis::stability::contour::segments;
+    use mc_study::report::layout::{CellAxis, Spacing};
+    let xs = [0.03, 0.035, 0.04, 0.045, 0.05, 0.055, 0.06];
+    let ys = [10.0, 15.0, 20.0, 25.0, 30.0, 35.0, 45.0];
+    let (lx, ly) = (CellAxis::of(&xs), CellAxis::of(&ys));
+    assert_eq!(
+        (lx.spacing(), ly.spacing()),
+        (Spacing::Linear, Spacing::Linear)
+    );
+    assert_eq!(ly.cell(6), (40.0, 50.0));
+    assert_eq!(ly.cell(5), (32.5, 40.0));
+    assert_eq!(ly.cell(0), (7.5, 12.5));
+    for (i, y) in ys.iter().enumerate() {
+        assert_eq!(ly.centre(i), *y);
+        assert_eq!(ly.value(ly.at(i as f64 + 0.5)), Some(*y));
+    }
+    // Geometric values are laid out on their logarithms, unsorted ones as equal cells.
+    assert_eq!(
+        CellAxis::of(&[1.0, 10.0, 100.0, 1000.0]).spacing(),
+        Spacing::Log
+    );
+    let g = CellAxis::of(&[0.5, 1.0, 2.0, 4.0]);
+    assert_eq!(g.spacing(), Spacing::Log);
+    assert!((g.value(g.edge(1)).unwrap() - 0.5f64.sqrt()).abs() < 1e-12);
+    assert_eq!(CellAxis::of(&[3.0, 1.0, 2.0]).spacing(), Spacing::Equal);
+    // Decreasing values: the first value still drawn first (left), in proportion.
+    let d = CellAxis::of(&[45.0, 35.0, 30.0]);
+    assert_eq!(d.spacing(), Spacing::Linear);
+    assert!(d.centre(0) < d.centre(1));
+    assert_eq!(d.value(d.centre(1)), Some(35.0));
+
+    let (a, b) = (12.0, 0.01);
+    let refine = 4;
+    let along = |v: &[f64], t: usize| {
+        let (i, f) = (t / refine, t % refine);
+        if f == 0 {
+            v[i]
+        } else {
+            let w = f as f64 / refine as f64;
+            v[i] * (1.0 - w) + v[i + 1] * w
+        }
+    };
+    let (nx, ny) = ((xs.len() - 1) * refine + 1, (ys.len() - 1) * refine + 1);
+    let grid: Vec<Vec<f64>> = (0..ny)
+        .map(|j| {
+            (0..nx)
+                .map(|i| a * along(&xs, i) + b * along(&ys, j))
+                .collect()
+        })
+        .collect();
+    let segs: Vec<[(f64, f64); 2]> = segments(&grid, 1.0)
+        .into_iter()
+        .map(|s| s.map(|(x, y)| (x / refine as f64 + 0.5, y / refine as f64 + 0.5)))
+        .collect();
+    assert!(segs.len() > 10, "{} segments", segs.len());
+    let mut worst_equal = 0.0f64;
+    for [p, q] in &segs {
+        for (x, y) in [p, q] {
+            let (vx, vy) = (lx.value(lx.at(*x)).unwrap(), ly.value(ly.at(*y)).unwrap());
+            assert!(
+                (a * vx + b * vy - 1.0).abs() < 1e-9,
+                "({vx}, {vy}) off the line"
+            );
+            // The same point read on equal cells (value = linear in the cell index).
+            let eq = |v: &[f64], c: f64| {
+                let t = (c - 0.5) / (v.len() - 1) as f64;
+                v[0] + t * (v[v.len() - 1] - v[0])
+            };
+            worst_equal = worst_equal.max((a * eq(&xs, *x) + b * eq(&ys, *y) - 1.0).abs());
+        }
+    }
+    assert!(
+        worst_equal > 1e-3,
+        "equal cells would draw it straight too: {worst_equal}"
+    );
+}
+
+/// The outline around the cells shown not to fail: one closed polyline around a block
+/// inside the grid (its 8 unit edges), a cell in a corner of the grid closed along the
+/// grid's border (its 4 edges), the whole grid its frame, and nothing inside no line.
+#[test]
+fn outline_follows_cell_edges_as_whole_polylines() {
+    use mc_study::report::layout::outline;
+    let grid = |rows: &[&str]| -> Vec<Vec<bool>> {
+        rows.iter()
+            .map(|r| r.chars().map(|c| c == '#').collect())
+            .collect()
+    };
+    let closed = |rows: &[&str], n: usize| {
+        let lines = outline(&grid(rows));
+        assert_eq!(lines.len(), 1, "{lines:?}");
+        let l = &lines[0];
+        assert_eq!(l.len(), n + 1, "{l:?}");
+        assert_eq!(l[0], l[n], "closed: {l:?}");
+        l.clone()
+    };
+    for p in closed(&["....", ".##.", ".##.", "...."], 8) {
+        assert!(
+            [1, 2, 3].contains(&p.0) && [1, 2, 3].contains(&p.1),
+            "{p:?}"
+        );
+    }
+    let mut corner = closed(&["#..", "...", "..."], 4);
+    corner.sort();
+    corner.dedup();
+    assert_eq!(corner, vec![(0, 0), (0, 1), (1, 0), (1, 1)]);
+    // A band touching two sides: the frame closes it (a pid_predictor band on gain_delay).
+    let band = closed(&[".##.", ".##.", ".##."], 10);
+    assert!(band.contains(&(1, 0)) && band.contains(&(3, 3)), "{band:?}");
+    closed(&["###", "###"], 10);
+    assert!(outline(&grid(&["...", "..."])).is_empty());
 }

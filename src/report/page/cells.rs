@@ -7,7 +7,7 @@ use crate::analysis::aggregate::CellSummary;
 use crate::analysis::margins::DelayMargin;
 use crate::analysis::stability::cells::rho_summary;
 use crate::analysis::stability::stable;
-use crate::report::format::g;
+use crate::report::format::coord;
 use crate::results::LinearStability;
 use crate::study::Study;
 
@@ -32,19 +32,19 @@ pub(super) fn margins_section(s: &Study, margins: &[DelayMargin]) -> String {
     let range = |r: Option<(f64, f64)>| {
         r.map_or("–".into(), |(a, b)| {
             if a == b {
-                format!("{} s", g(Some(a)))
+                format!("{} s", coord(a))
             } else {
-                format!("{}–{} s", g(Some(a)), g(Some(b)))
+                format!("{}–{} s", coord(a), coord(b))
             }
         })
     };
     let follows = s.nominal.assumed_follows_true();
     let mut out = format!(
-        "Along `plant.delay`, the contiguous range of true delay around {} over which the runs do not fail (the upper bound of the failure probability at most {}{}), over which they are robust (the reading's rule), and over which the linear loop is stable (ρ < 1, the line on the heatmaps; on them the dashed line is where the runs stop failing). – : not even at that delay.\n\n",
+        "Along `plant.delay`, the contiguous range of true delay around {} over which the runs do not fail (the upper bound of the failure probability at most {}{}), over which they are robust (the reading's rule), and over which the linear loop is stable (ρ < 1, the line on the heatmaps; on them the dashed line outlines the cells shown not to fail). – : not even at that delay.\n\n",
         if follows {
             "the smallest swept delay (the assumed delay follows the true one)".to_string()
         } else {
-            format!("the assumed delay ({} s)", g(Some(margins[0].anchor)))
+            format!("the assumed delay ({} s)", coord(margins[0].anchor))
         },
         s.p_fail_max,
         if s.samples == 1 {
@@ -81,7 +81,7 @@ pub(super) fn margins_section(s: &Study, margins: &[DelayMargin]) -> String {
             m.disagree.iter().filter(|d| d.1).map(|d| d.0).collect(),
             m.disagree.iter().filter(|d| !d.1).map(|d| d.0).collect(),
         );
-        let list = |v: &[f64]| v.iter().map(|x| g(Some(*x))).collect::<Vec<_>>().join(", ");
+        let list = |v: &[f64]| v.iter().map(|x| coord(*x)).collect::<Vec<_>>().join(", ");
         let mut dis = Vec::new();
         if !fail_in.is_empty() {
             dis.push(format!("runs diverge though ρ < 1 at {} s", list(&fail_in)));
@@ -100,7 +100,7 @@ pub(super) fn margins_section(s: &Study, margins: &[DelayMargin]) -> String {
                 if inert {
                     " any (does not act) |".to_string()
                 } else {
-                    format!(" {} |", g(Some(*v)))
+                    format!(" {} |", coord(*v))
                 }
             }),
             range(m.no_fail),

@@ -3,18 +3,139 @@
 //! A new chart is a function here, added to [`ALL`].
 
 use super::context::{Fig, Page};
+use super::reading;
 use crate::analysis::aggregate::{CellSummary, find};
 use crate::analysis::margins::no_fail_grid;
-use crate::analysis::stability::contour::segments;
 use crate::model::Reference;
 use crate::report::format::{axis_label, metric, q};
+use crate::report::layout;
 use crate::report::plots::{self, Dist, Heatmap, Line};
 
 /// A chart: its figures (title, PNG path) for the page.
 type Chart = fn(&Page) -> Result<Vec<Fig>, String>;
 
 /// Every chart, in the page's order.
-pub(super) const ALL: [Chart; 5] = [heatmaps, distributions, ise_vs_delay, along_the_axis, rho];
+pub(super) const ALL: [Chart; 6] = [
+    verdict_map,
+    heatmaps,
+    distributions,
+    ise_vs_delay,
+    along_the_axis,
+    rho,
+];
+
+/// The verdict on every cell as a map: over one axis, one row per controller; over two,
+/// one map per controller with the ρ = 1 line and the outline of the cells shown not to
+/// fail (none for three or more axes: the reading's statements per axis stand for it).
+fn verdict_map(p: &Page) -> Result<Vec<Fig>, String> {
+    let (s, cells) = (p.s, p.cells);
+    let classes = reading::verdict_classes(s);
+    let class = |cell: usize, c: &str| {
+        find(cells, cell as u64, c).map(|x| reading::verdict_class(s, x) as f64)
+    };
+    let what = if s.samples == 1 {
+        "each cell's run"
+    } else {
+        "verdict per cell"
+    };
+    let mut figs = Vec::new();
+    match s.sweep.as_slice() {
+        [ax] => {
+            // Row 0 is drawn at the bottom: the study's first controller on top.
+            let values: Vec<Vec<Option<f64>>> = s
+                .controllers
+                .iter()
+                .rev()
+                .map(|c| (0..ax.values.len()).map(|i| class(i, c.name())).collect())
+                .collect();
+            let names: Vec<String> = s
+                .controllers
+                .iter()
+                .rev()
+                .map(|c| c.name().to_string())
+                .collect();
+            let rows: Vec<f64> = (0..names.len()).map(|k| k as f64).collect();
+            let title = format!("{what}, per controller");
+            let png = plots::heatmap(
+                &p.charts.join("heat_verdict"),
+                &Heatmap {
+                    title: &title,
+                    x_label: &axis_label(ax),
+                    y_label: "controller",
+                    x_ticks: &ax.values,
+                    y_ticks: &rows,
+                    y_names: &names,
+                    values: &values,
+                    scale_label: "cells",
+                    annotate: ax.values.len() <= 40,
+                    unit_range: false,
+                    contour: &[],
+                    outline: &[],
+                    precise: false,
+                    classes: &classes,
+                    mark: None,
+                },
+            )?;
+            figs.push((title, png));
+        }
+        [ax, ay] => {
+            let (nx, ny) = (ax.values.len(), ay.values.len());
+            for (ci, c) in s.controllers.iter().enumerate() {
+                let values: Vec<Vec<Option<f64>>> = (0..ny)
+                    .map(|j| (0..nx).map(|i| class(i + j * nx, c.name())).collect())
+                    .collect();
+                let (contour, outline, line) = lines(p, ci);
+                let title = format!("{}: {what}{line}", c.name());
+                let png = plots::heatmap(
+                    &p.charts.join(format!("heat_{}_verdict", c.name())),
+                    &Heatmap {
+                        title: &title,
+                        x_label: &axis_label(ax),
+                        y_label: &axis_label(ay),
+                        x_ticks: &ax.values,
+                        y_ticks: &ay.values,
+                        y_names: &[],
+                        values: &values,
+                        scale_label: "cells",
+                        annotate: nx * ny <= 120,
+                        unit_range: false,
+                        contour: &contour,
+                        outline: &outline,
+                        precise: false,
+                        classes: &classes,
+                        mark: None,
+                    },
+                )?;
+                figs.push((title, png));
+            }
+        }
+        _ => {}
+    }
+    Ok(figs)
+}
+
+/// The ρ = 1 line's segments, the outline's polylines, and the title's words for them.
+type Lines = (Vec<[(f64, f64); 2]>, Vec<Vec<(usize, usize)>>, &'static str);
+
+/// The lines over controller `ci`'s maps of two axes: the linear loop's ρ = 1 line, the
+/// outline of the cells shown not to fail, and what the title says of them.
+fn lines(p: &Page, ci: usize) -> Lines {
+    let c = p.s.controllers[ci];
+    let contour = p.res.linear.controllers[ci].segments();
+    // Around the cells whose runs are shown not to fail (the measured boundary).
+    let inside: Vec<Vec<bool>> = no_fail_grid(p.s, p.cells, c.name())
+        .iter()
+        .map(|row| row.iter().map(|v| *v > 0.5).collect())
+        .collect();
+    let outline = layout::outline(&inside);
+    let line = match (contour.is_empty(), outline.is_empty()) {
+        (true, true) => "",
+        (false, true) => " (line: ρ = 1 of the linear loop)",
+        (true, false) => " (dashed: around the cells shown not to fail)",
+        (false, false) => " (line: ρ = 1; dashed: around the cells shown not to fail)",
+    };
+    (contour, outline, line)
+}
 
 /// One heatmap statistic: file tag, what it shows, colour-bar label, how to read it from
 /// a cell, and whether it is a fraction (fixed 0–1 scale).
@@ -27,28 +148,16 @@ type Stat<'a> = (
 );
 
 /// Over two axes: per controller, ub p50 and p95, the diverged fraction and ISE₁ p50,
-/// with the linear loop's ρ = 1 line and where runs stop failing.
+/// with the linear loop's ρ = 1 line and the outline of the cells shown not to fail.
 fn heatmaps(p: &Page) -> Result<Vec<Fig>, String> {
     let (s, cells, charts) = (p.s, p.cells, &p.charts);
     let mut figs: Vec<Fig> = Vec::new();
-    let linear = &p.res.linear;
     // --- heatmaps over two axes
     if s.sweep.len() == 2 {
         let (ax, ay) = (&s.sweep[0], &s.sweep[1]);
         let (nx, ny) = (ax.values.len(), ay.values.len());
         for (ci, c) in s.controllers.iter().enumerate() {
-            let contour = &linear.controllers[ci].segments();
-            // Where runs stop failing (the measured boundary), from the cells' verdicts.
-            let measured: Vec<[(f64, f64); 2]> = segments(&no_fail_grid(s, cells, c.name()), 0.5)
-                .into_iter()
-                .map(|seg| seg.map(|(x, y)| (x + 0.5, y + 0.5)))
-                .collect();
-            let line = match (contour.is_empty(), measured.is_empty()) {
-                (true, true) => "",
-                (false, true) => " (line: ρ = 1 of the linear loop)",
-                (true, false) => " (dashed: runs stop failing)",
-                (false, false) => " (line: ρ = 1; dashed: runs stop failing)",
-            };
+            let (contour, outline, line) = lines(p, ci);
             let grid = |f: &dyn Fn(&CellSummary) -> Option<f64>| -> Vec<Vec<Option<f64>>> {
                 (0..ny)
                     .map(|j| {
@@ -105,13 +214,19 @@ fn heatmaps(p: &Page) -> Result<Vec<Fig>, String> {
                         y_label: &axis_label(ay),
                         x_ticks: &ax.values,
                         y_ticks: &ay.values,
+                        y_names: &[],
                         values: &values,
                         scale_label: scale,
                         annotate: nx * ny <= 120,
                         unit_range: unit,
-                        contour,
-                        measured: &measured,
+                        contour: &contour,
+                        outline: &outline,
                         precise: false,
+                        classes: &[],
+                        // The rule's threshold on the maps of ub.
+                        mark: tag
+                            .starts_with("ub_")
+                            .then_some((s.ub_threshold, "ub_threshold")),
                     },
                 )?;
                 figs.push((title, png));
@@ -148,23 +263,41 @@ fn distributions(p: &Page) -> Result<Vec<Fig>, String> {
             })
             .collect()
     };
-    let mut dist_metrics = vec![("ub", "ultimate bound ub [rad]", "ub")];
+    // ub with the study's threshold on it (the rule's p95 is judged against it).
+    let mut dist_metrics = vec![("ub", "ultimate bound ub [rad]", "ub", Some(s.ub_threshold))];
     if matches!(s.reference, Reference::Circle { .. }) {
-        dist_metrics.push(("ee_ub", "end-effector ultimate bound ee_ub [m]", "ee"));
+        dist_metrics.push(("ee_ub", "end-effector ultimate bound ee_ub [m]", "ee", None));
     }
-    for (name, label, tag) in dist_metrics {
+    for (name, label, tag, threshold) in dist_metrics {
         let ds = dists(name);
-        let t = format!("{name} over all runs: empirical CDF (dashed: p95, where finite)");
+        let mark = if threshold.is_some() {
+            "; black: study.ub_threshold"
+        } else {
+            ""
+        };
+        let t = format!("{name} over all runs: empirical CDF (dashed: p95, where finite{mark})");
         figs.push((
             t.clone(),
-            plots::ecdf(&charts.join(format!("{tag}_ecdf")), &t, label, &ds)?,
+            plots::ecdf(
+                &charts.join(format!("{tag}_ecdf")),
+                &t,
+                label,
+                &ds,
+                threshold,
+            )?,
         ));
         let t = format!(
-            "{name}: histogram, as fractions of all runs; diverged runs have no bar (dashed: p95, where finite)"
+            "{name}: histogram, as fractions of all runs; diverged runs have no bar (dashed: p95, where finite{mark})"
         );
         figs.push((
             t.clone(),
-            plots::histogram(&charts.join(format!("{tag}_hist")), &t, label, &ds)?,
+            plots::histogram(
+                &charts.join(format!("{tag}_hist")),
+                &t,
+                label,
+                &ds,
+                threshold,
+            )?,
         ));
     }
 
@@ -234,7 +367,8 @@ fn along_the_axis(p: &Page) -> Result<Vec<Fig>, String> {
                         .map(|x| {
                             let qv = metric(x, "ub").quantile(label);
                             let v = qv.filter(|q| q.value.is_finite()).map(|q| {
-                                let hi = q.hi.filter(|h| h.is_finite()).unwrap_or(q.value);
+                                // An unbounded upper end stays ∞: the band runs to the top.
+                                let hi = q.hi.unwrap_or(q.value);
                                 (q.lo.unwrap_or(q.value), q.value, hi)
                             });
                             (ax.values[x.cell as usize], v)
@@ -258,7 +392,7 @@ fn along_the_axis(p: &Page) -> Result<Vec<Fig>, String> {
             });
         }
         let t = format!(
-            "ultimate bound ub against {}: p50 (solid), p95 (dashed), 95 % intervals shaded (× : ∞)",
+            "ultimate bound ub against {}: p50 (solid), p95 (dashed), 95 % intervals shaded (× : ∞; black: study.ub_threshold)",
             ax.key
         );
         figs.push((
@@ -270,10 +404,11 @@ fn along_the_axis(p: &Page) -> Result<Vec<Fig>, String> {
                 "ub [rad]",
                 &ub_bands,
                 false,
+                Some((s.ub_threshold, "study.ub_threshold")),
             )?,
         ));
         let t = format!(
-            "failure probability against {}, 95 % Clopper–Pearson intervals shaded",
+            "failure probability against {}, 95 % Clopper–Pearson intervals shaded (black: study.p_fail_max)",
             ax.key
         );
         figs.push((
@@ -285,6 +420,7 @@ fn along_the_axis(p: &Page) -> Result<Vec<Fig>, String> {
                 "fraction of runs diverged",
                 &fail_bands,
                 true,
+                Some((s.p_fail_max, "study.p_fail_max")),
             )?,
         ));
     }

@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use crate::analysis::aggregate::CellSummary;
-use crate::report::format::g;
+use crate::report::format::coord;
 use crate::results::read::Results;
 use crate::study::Study;
 
@@ -29,7 +29,7 @@ pub(super) fn cell_label(s: &Study, cell: u64) -> String {
     s.sweep
         .iter()
         .zip(s.cell_values(cell))
-        .map(|(a, v)| format!("{} = {}", a.key, g(Some(v))))
+        .map(|(a, v)| format!("{} = {}", a.key, coord(v)))
         .collect::<Vec<_>>()
         .join(", ")
 }

@@ -3,7 +3,7 @@
 use std::fmt::Write as _;
 
 use super::context::Page;
-use crate::report::format::{fail_text, g, inert_list, metric, quantile_text};
+use crate::report::format::{coord, fail_text, g, inert_list, metric, quantile_text};
 
 /// The title, the description and the table of what was run.
 pub(super) fn what_was_run(p: &mut Page) -> Result<String, String> {
@@ -85,8 +85,8 @@ fn run_rows(p: &Page) -> Vec<(&'static str, String)> {
                             "{} ({} values, {}–{})",
                             a.key,
                             a.values.len(),
-                            g(Some(a.values[0])),
-                            g(a.values.last().copied())
+                            coord(a.values[0]),
+                            a.values.last().map_or("–".into(), |v| coord(*v))
                         )
                     })
                     .collect::<Vec<_>>()
@@ -146,7 +146,12 @@ fn run_rows(p: &Page) -> Vec<(&'static str, String)> {
         ("started", gm("started")),
         (
             "wall time",
-            format!("{} s", g(m.get("wall_s").and_then(|v| v.as_f64()))),
+            // Three significant digits: a measured time, not a setting.
+            m.get("wall_s")
+                .and_then(|v| v.as_f64())
+                .map_or("–".into(), |w| {
+                    format!("{} s", coord(format!("{w:.2e}").parse().unwrap_or(w)))
+                }),
         ),
         (
             "instance-steps/s",

@@ -6,8 +6,10 @@ use crate::analysis::aggregate::{CellSummary, find};
 use crate::analysis::verdict::{
     Rule, Single, Verdict, holds, runs_to_bound_failures, single, verdict,
 };
-use crate::report::format::{fail_text, g, g_short, metric, q, quantile_text};
+use crate::report::format::{coord, fail_text, g, metric, q, quantile_text};
+use crate::report::plots::Class;
 use crate::study::Study;
+use plotters::style::RGBColor;
 
 /// Orders cells from the least bad: fewest runs diverged, then the smallest p95 of ub.
 fn least_bad(a: &CellSummary, b: &CellSummary) -> std::cmp::Ordering {
@@ -72,6 +74,66 @@ impl Judge {
     }
 }
 
+/// The verdict map's classes for study `s`, in the order [`verdict_class`] numbers them:
+/// robust, not shown, not robust for its ub, not robust for its failures (for one run per
+/// cell: within the threshold, above it, diverged).
+pub(super) fn verdict_classes(s: &Study) -> Vec<Class<'static>> {
+    let (green, grey, orange, red) = (
+        RGBColor(0, 158, 115),
+        RGBColor(215, 215, 215),
+        RGBColor(240, 190, 80),
+        RGBColor(213, 94, 0),
+    );
+    let c = |label, short, colour| Class {
+        label,
+        short,
+        colour,
+    };
+    if Judge::of(s).deterministic {
+        vec![
+            c("within (ub ≤ threshold)", "within", green),
+            c("above (ub > threshold)", "above", orange),
+            c("diverged", "div", red),
+        ]
+    } else {
+        vec![
+            c("robust", "robust", green),
+            c("not shown (intervals straddle)", "?", grey),
+            c("not robust (ub)", "ub", orange),
+            c("not robust (fails)", "fails", red),
+        ]
+    }
+}
+
+/// The class of a cell on the verdict map (an index into [`verdict_classes`]).
+pub(super) fn verdict_class(s: &Study, c: &CellSummary) -> usize {
+    let judge = Judge::of(s);
+    if judge.deterministic {
+        return match single(c, judge.rule) {
+            Single::Bounded { within: true } => 0,
+            Single::Bounded { within: false } => 1,
+            Single::Diverged => 2,
+        };
+    }
+    match verdict(c, judge.rule) {
+        Verdict::Robust => 0,
+        Verdict::NotShown { .. } => 1,
+        Verdict::NotRobust { fails: false, .. } => 2,
+        Verdict::NotRobust { fails: true, .. } => 3,
+    }
+}
+
+/// A share in per cent: one decimal below 10 % unless it is whole (1 of 80: `1.3`), else
+/// whole.
+fn pct(f: f64) -> String {
+    let p = 100.0 * f;
+    if p < 10.0 && (p - p.round()).abs() > 1e-9 {
+        format!("{p:.1}")
+    } else {
+        format!("{p:.0}")
+    }
+}
+
 /// The reading of one controller's cells along the delay axis: (true delay, cell), in
 /// the axis's order.
 fn delay_reading(name: &str, mine: &[(f64, &CellSummary)], judge: &Judge) -> String {
@@ -81,14 +143,14 @@ fn delay_reading(name: &str, mine: &[(f64, &CellSummary)], judge: &Judge) -> Str
         (Some(&i0), Some(&i1)) => {
             let mut l = if i0 == 0 {
                 format!(
-                    "- **{name}** {word} up to a true delay of {} s",
-                    g(Some(mine[i1].0))
+                    "- **{name}** {word} at every swept true delay up to {} s",
+                    coord(mine[i1].0)
                 )
             } else {
                 format!(
                     "- **{name}** {word} for true delays of {}–{} s",
-                    g(Some(mine[i0].0)),
-                    g(Some(mine[i1].0))
+                    coord(mine[i0].0),
+                    coord(mine[i1].0)
                 )
             };
             if i1 - i0 + 1 > robust.len() {
@@ -126,16 +188,16 @@ fn delay_reading(name: &str, mine: &[(f64, &CellSummary)], judge: &Judge) -> Str
             .iter()
             .map(|&(lo, hi, f)| {
                 let at = if lo == hi {
-                    format!("{} s", g(Some(lo)))
+                    format!("{} s", coord(lo))
                 } else {
-                    format!("{}–{} s", g(Some(lo)), g(Some(hi)))
+                    format!("{}–{} s", coord(lo), coord(hi))
                 };
                 if judge.deterministic {
                     at
                 } else if lo == hi {
-                    format!("{at} ({:.0} %)", 100.0 * f)
+                    format!("{at} ({} %)", pct(f))
                 } else {
-                    format!("{at} (up to {:.0} %)", 100.0 * f)
+                    format!("{at} (up to {} %)", pct(f))
                 }
             })
             .collect();
@@ -146,7 +208,7 @@ fn delay_reading(name: &str, mine: &[(f64, &CellSummary)], judge: &Judge) -> Str
         .filter_map(|(v, x)| judge.need(x).map(|n| (*v, n)))
         .collect();
     if let Some(need) = unshown.iter().map(|x| x.1).max() {
-        let at: Vec<String> = unshown.iter().map(|(v, _)| g(Some(*v))).collect();
+        let at: Vec<String> = unshown.iter().map(|(v, _)| coord(*v)).collect();
         line.push_str(&format!(
             "; at {} s the sample cannot tell (not shown: that would need at least {need} runs per cell)",
             at.join(", ")
@@ -158,7 +220,7 @@ fn delay_reading(name: &str, mine: &[(f64, &CellSummary)], judge: &Judge) -> Str
         } else if let Some((v, b)) = mine.iter().min_by(|a, b| least_bad(a.1, b.1)) {
             line.push_str(&format!(
                 ". Its best delay is {} s: {}",
-                g(Some(*v)),
+                coord(*v),
                 cell_outcome(b)
             ));
         }
@@ -214,7 +276,7 @@ pub(super) fn breakdown(s: &Study, cells: &[CellSummary]) -> String {
         for x in mine {
             let ub = metric(x, "ub");
             let qi = |label: &str| quantile_text(ub, label);
-            let coords: Vec<String> = x.coords.iter().map(|(_, v)| g(Some(*v))).collect();
+            let coords: Vec<String> = x.coords.iter().map(|(_, v)| coord(*v)).collect();
             if judge.deterministic {
                 writeln!(
                     out,
@@ -348,9 +410,9 @@ fn spans(values: &[f64], mask: &[bool]) -> Option<String> {
             .last()
             .unwrap_or(i);
         parts.push(if j > i {
-            format!("{}–{}", g_short(values[i]), g_short(values[j]))
+            format!("{}–{}", coord(values[i]), coord(values[j]))
         } else {
-            g_short(values[i])
+            coord(values[i])
         });
         i = j + 1;
     }
@@ -399,7 +461,7 @@ fn grid_reading(
                     .enumerate()
                     .filter_map(|(j, y)| {
                         spans(&axes[0].values, &mask[j * nx..(j + 1) * nx]).map(|v| {
-                            format!("{} = {}: {} = {v}", axes[1].key, g_short(*y), axes[0].key)
+                            format!("{} = {}: {} = {v}", axes[1].key, coord(*y), axes[0].key)
                         })
                     })
                     .collect();
@@ -424,7 +486,7 @@ fn grid_reading(
                                     .filter(|&k| s.cell_coords(k as u64)[ai] == vi)
                                     .collect();
                                 let n = at.iter().filter(|&&k| mask[k]).count();
-                                format!("{} of {} at {}", n, at.len(), g_short(*v))
+                                format!("{} of {} at {}", n, at.len(), coord(*v))
                             })
                             .collect();
                         format!("by {}: {}", a.key, shares.join(", "))
@@ -459,7 +521,7 @@ fn grid_reading(
         let at: Vec<String> = b
             .coords
             .iter()
-            .map(|(k, v)| format!("{k} = {}", g_short(*v)))
+            .map(|(k, v)| format!("{k} = {}", coord(*v)))
             .collect();
         out.push_str(&format!(
             " Its best cell is {}: {}; {}.",
@@ -506,38 +568,36 @@ fn two_axis_reading(
         ));
         return out;
     }
-    let mut best: Option<(f64, usize, f64, f64)> = None;
+    // Per value of the other axis, the delays where it holds, as spans of the swept values
+    // (a band with a gap reads as two spans, not as one range).
+    let mut best: Option<(f64, usize, String)> = None;
     let mut lines = Vec::new();
     for (oj, ov) in oa.values.iter().enumerate() {
-        let passing: Vec<f64> = da
-            .values
-            .iter()
-            .enumerate()
-            .filter(|(dj, _)| {
+        let mask: Vec<bool> = (0..da.values.len())
+            .map(|dj| {
                 let cell = if di == 0 { dj + oj * nx } else { oj + dj * nx };
                 find(cells, cell as u64, c.name()).is_some_and(ok)
             })
-            .map(|(_, v)| *v)
             .collect();
-        if let (Some(lo), Some(hi)) = (passing.first(), passing.last()) {
+        let n = mask.iter().filter(|m| **m).count();
+        if let Some(at) = spans(&da.values, &mask) {
             lines.push(format!(
-                "{} = {}: {} of {} delays, {}–{} s",
+                "{} = {}: {} of {} delays, {} s",
                 oa.key,
-                g(Some(*ov)),
-                passing.len(),
+                coord(*ov),
+                n,
                 da.values.len(),
-                g(Some(*lo)),
-                g(Some(*hi))
+                at
             ));
-            if best.is_none_or(|b| passing.len() > b.1) {
-                best = Some((*ov, passing.len(), *lo, *hi));
+            if best.as_ref().is_none_or(|b| n > b.1) {
+                best = Some((*ov, n, at));
             }
         }
     }
     match best {
-        Some((ov, n, lo, hi)) => out.push_str(&format!(
-            "- **{}**: widest delay band where it {} at {} = {} ({} of {} swept delays, {}–{} s). By {}: {}.",
-            c.name(), if judge.deterministic { "stays within the threshold" } else { "is robust" }, oa.key, g(Some(ov)), n, da.values.len(), g(Some(lo)), g(Some(hi)), oa.key, lines.join("; ")
+        Some((ov, n, at)) => out.push_str(&format!(
+            "- **{}**: most delays where it {} at {} = {} ({} of {} swept delays: {} s). By {}: {}.",
+            c.name(), if judge.deterministic { "stays within the threshold" } else { "is robust" }, oa.key, coord(ov), n, da.values.len(), at, oa.key, lines.join("; ")
         )),
         None => out.push_str(&format!("- **{}** {} nowhere on this grid.", c.name(), if judge.deterministic { "stays within the threshold" } else { "is shown robust" })),
     }
@@ -550,7 +610,7 @@ fn two_axis_reading(
         let at: Vec<String> = b
             .coords
             .iter()
-            .map(|(k, v)| format!("{k} = {}", g(Some(*v))))
+            .map(|(k, v)| format!("{k} = {}", coord(*v)))
             .collect();
         out.push_str(&format!(
             " Its best cell is {}: {}.\n",

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use super::context::cell_label;
 use crate::analysis::aggregate::CellSummary;
 use crate::analysis::sensitivity::{BOUNDED, OUTPUTS, Row, Status};
-use crate::report::format::{g, metric, q};
+use crate::report::format::{coord, metric, q};
 use crate::report::plots;
 use crate::results::read::Results;
 use crate::study::Study;
@@ -20,7 +20,7 @@ pub(super) fn filtering_section(s: &Study, rows: &[crate::analysis::filtering::F
     use crate::analysis::filtering::{MIN_GROUP, Split};
     let mut out = format!(
         "Within each cell, the draws of each `[random]` key in the runs that diverged are compared with those of the runs that did not (and likewise `ub` above {} rad, a diverged run counting as above, against at most it): the two-sample Kolmogorov–Smirnov distance D, over the cells where both groups have at least {MIN_GROUP} runs, the largest with its p-value multiplied by the number of such cells (Bonferroni). A small p says the key's values differ between failing and other runs; a large one, that these runs cannot tell. Every comparison: [filtering.csv](filtering.csv).\n\n",
-        g(Some(s.ub_threshold))
+        coord(s.ub_threshold)
     );
     for c in &s.controllers {
         let mut lines = String::new();

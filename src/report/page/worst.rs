@@ -5,7 +5,6 @@ use std::path::{Path, PathBuf};
 
 use super::context::cell_label;
 use crate::analysis::worst::WORST_K;
-use crate::model::Reference;
 use crate::report::format::g;
 use crate::report::plots;
 use crate::results::read::Results;
@@ -28,7 +27,6 @@ pub(super) fn worst_section(
         "Per controller, its {WORST_K} worst runs: the earliest divergences first, then the largest ub. Each command, run in this results folder, replays {replays} (its metrics as JSON, its trace as CSV and a chart); all in [worst_runs.csv](worst_runs.csv).\n\n"
     );
     let worst = &res.agg.worst;
-    let circle = matches!(s.reference, Reference::Circle { .. });
     for c in &s.controllers {
         writeln!(out, "**{}**\n", c.name()).ok();
         writeln!(
@@ -76,7 +74,11 @@ pub(super) fn worst_section(
                 at
             );
             let umax = s.instance_params(w.instance).joint(crate::study::P::UMAX1);
-            let png = plots::trace(&stem, rows, circle, &title, umax)?;
+            let png = plots::trace(
+                &stem,
+                rows,
+                &plots::TraceInfo::of(s, title, umax).diverged_at(w.diverged_at),
+            )?;
             figs.push((
                 format!(
                     "{}: its worst run, instance {} (trace)",
