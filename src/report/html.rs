@@ -165,7 +165,7 @@ fn heatmap_of<'a>(res: &'a Results, stem: &str) -> Option<&'a str> {
         .max_by_key(|n| n.len())
 }
 
-/// A heatmap's SVG (as `plots::heatmap` draws it: a background, then one `<rect/>` per
+/// A heatmap's SVG (as `heatmap::heatmap` draws it: a background, then one `<rect/>` per
 /// cell, row by row from the first value of the second axis) with each cell's numbers in
 /// a `<title>`; `None` where the drawing does not have that layout.
 fn with_titles(res: &Results, svg: &str, controller: &str) -> Option<String> {

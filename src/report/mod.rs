@@ -5,6 +5,7 @@
 
 pub mod compare;
 pub mod format;
+pub mod heatmap;
 pub mod html;
 pub mod layout;
 pub mod margin;

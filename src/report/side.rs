@@ -9,8 +9,8 @@ use std::fmt::Write as _;
 use plotters::style::colors::colormaps::ViridisRGB;
 
 use super::format::{axis_label, cell_title, coord, esc};
+use super::heatmap::{Scale, cell_val, fraction_decimals, text_width};
 use super::layout::{self, CellAxis};
-use super::plots::{Scale, cell_val, fraction_decimals, text_width};
 use crate::analysis::aggregate::{CellSummary, find};
 use crate::analysis::margins::no_fail_grid;
 use crate::results::read::Results;

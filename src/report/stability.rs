@@ -6,7 +6,8 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use super::format::{axis_label, chart_links, inert_list};
-use super::plots::{self, Heatmap};
+use super::heatmap::{self, Heatmap};
+use super::plots;
 use crate::analysis::stability::StudyStability;
 use crate::analysis::stability::cells::{DelayInterval, rho_summary};
 use crate::results::LinearStability;
@@ -44,7 +45,7 @@ pub fn rho_charts(
                         " (line: ρ = 1)"
                     }
                 );
-                let png = plots::heatmap(
+                let png = heatmap::heatmap(
                     &charts.join(format!("heat_{}_rho", c.name())),
                     &Heatmap {
                         title: &title,

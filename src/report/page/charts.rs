@@ -8,8 +8,9 @@ use crate::analysis::aggregate::{CellSummary, find};
 use crate::analysis::margins::no_fail_grid;
 use crate::model::Reference;
 use crate::report::format::{axis_label, metric, q};
+use crate::report::heatmap::{self, Heatmap};
 use crate::report::layout;
-use crate::report::plots::{self, Dist, Heatmap, Line};
+use crate::report::plots::{self, Dist, Line};
 
 /// A chart: its figures (title, PNG path) for the page.
 type Chart = fn(&Page) -> Result<Vec<Fig>, String>;
@@ -56,7 +57,7 @@ fn verdict_map(p: &Page) -> Result<Vec<Fig>, String> {
                 .collect();
             let rows: Vec<f64> = (0..names.len()).map(|k| k as f64).collect();
             let title = format!("{what}, per controller");
-            let png = plots::heatmap(
+            let png = heatmap::heatmap(
                 &p.charts.join("heat_verdict"),
                 &Heatmap {
                     title: &title,
@@ -86,7 +87,7 @@ fn verdict_map(p: &Page) -> Result<Vec<Fig>, String> {
                     .collect();
                 let (contour, outline, line) = lines(p, ci);
                 let title = format!("{}: {what}{line}", c.name());
-                let png = plots::heatmap(
+                let png = heatmap::heatmap(
                     &p.charts.join(format!("heat_{}_verdict", c.name())),
                     &Heatmap {
                         title: &title,
@@ -206,7 +207,7 @@ fn heatmaps(p: &Page) -> Result<Vec<Fig>, String> {
                 let values = grid(&*f);
                 let title = format!("{}: {what}{line}", c.name());
                 let stem = charts.join(format!("heat_{}_{tag}", c.name()));
-                let png = plots::heatmap(
+                let png = heatmap::heatmap(
                     &stem,
                     &Heatmap {
                         title: &title,

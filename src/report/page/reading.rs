@@ -7,7 +7,7 @@ use crate::analysis::verdict::{
     Rule, Single, Verdict, holds, runs_to_bound_failures, single, verdict,
 };
 use crate::report::format::{coord, fail_text, g, metric, q, quantile_text};
-use crate::report::plots::Class;
+use crate::report::heatmap::Class;
 use crate::study::Study;
 use plotters::style::RGBColor;
 
