@@ -426,7 +426,9 @@ fn draw_hist<DB: DrawingBackend>(
         .label_style(("sans-serif", 12))
         .draw()
         .map_err(e)?;
-    for d in ds {
+    // A controller whose every run diverged has no bar: its legend entry says so, and no
+    // line is drawn along the axis for it.
+    for d in ds.iter().filter(|d| d.d.n_values > 0) {
         let col = controller_color(d.controller());
         let c = bins(d);
         let n = d.n().max(1) as f64;
@@ -726,7 +728,7 @@ fn draw_trace<DB: DrawingBackend>(
         let mut entries = entries;
         if !limits.is_empty() {
             entries.push((
-                "±umax (saturation)".into(),
+                "±umax (the command's limit; applied: ka × that)".into(),
                 RGBColor(120, 120, 120),
                 Sample::Dashed,
             ));

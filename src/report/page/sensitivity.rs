@@ -61,8 +61,11 @@ pub(super) fn filtering_section(s: &Study, rows: &[crate::analysis::filtering::F
                     } else {
                         cell_label(s, best.cell)
                     },
+                    // A whole p (a Bonferroni bound capped at 1) without decimals.
                     if p_adj < 1e-4 {
                         format!("{p_adj:.1e}")
+                    } else if p_adj.fract() == 0.0 {
+                        format!("{p_adj:.0}")
                     } else {
                         format!("{p_adj:.4}")
                     }
