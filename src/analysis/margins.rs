@@ -117,9 +117,9 @@ pub fn delay_margins(study: &Study, cells: &[CellSummary], rho: &[Vec<f64>]) -> 
     out
 }
 
-/// The cells that do not fail as a grid over the two sweep axes (`grid[j][i]`, 1 or 0),
-/// for the measured boundary drawn on the heatmaps.
-pub fn no_fail_grid(study: &Study, cells: &[CellSummary], controller: &str) -> Vec<Vec<f64>> {
+/// The cells that do not fail as a grid over the two sweep axes (`grid[j][i]`), for the
+/// outline of them drawn on the heatmaps.
+pub fn no_fail_grid(study: &Study, cells: &[CellSummary], controller: &str) -> Vec<Vec<bool>> {
     let rule = Rule::of(study);
     let nx = study.sweep[0].values.len();
     let ny = study.sweep.get(1).map_or(1, |a| a.values.len());
@@ -127,8 +127,7 @@ pub fn no_fail_grid(study: &Study, cells: &[CellSummary], controller: &str) -> V
         .map(|j| {
             (0..nx)
                 .map(|i| {
-                    find(cells, (i + j * nx) as u64, controller)
-                        .map_or(0.0, |x| f64::from(u8::from(no_fail(x, rule))))
+                    find(cells, (i + j * nx) as u64, controller).is_some_and(|x| no_fail(x, rule))
                 })
                 .collect()
         })

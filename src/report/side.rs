@@ -237,11 +237,7 @@ fn lines(res: &Results, f: &Frame, ci: usize, controller: &str) -> String {
             "<path d=\"{d}\" fill=\"none\" stroke=\"#000\" stroke-width=\"4\" stroke-linecap=\"round\"/><path d=\"{d}\" fill=\"none\" stroke=\"#fff\" stroke-width=\"1.6\" stroke-linecap=\"round\"/>"
         );
     }
-    let inside: Vec<Vec<bool>> = no_fail_grid(&res.study, &res.agg.cells, controller)
-        .iter()
-        .map(|row| row.iter().map(|v| *v > 0.5).collect())
-        .collect();
-    for line in layout::outline(&inside) {
+    for line in layout::outline(&no_fail_grid(&res.study, &res.agg.cells, controller)) {
         let pts: Vec<(f64, f64)> = line
             .iter()
             .map(|&(i, j)| (f.x.px(f.lx.edge(i)), f.y.px(ly.edge(j))))

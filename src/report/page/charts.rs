@@ -124,11 +124,7 @@ fn lines(p: &Page, ci: usize) -> Lines {
     let c = p.s.controllers[ci];
     let contour = p.res.linear.controllers[ci].segments();
     // Around the cells whose runs are shown not to fail (the measured boundary).
-    let inside: Vec<Vec<bool>> = no_fail_grid(p.s, p.cells, c.name())
-        .iter()
-        .map(|row| row.iter().map(|v| *v > 0.5).collect())
-        .collect();
-    let outline = layout::outline(&inside);
+    let outline = layout::outline(&no_fail_grid(p.s, p.cells, c.name()));
     let line = match (contour.is_empty(), outline.is_empty()) {
         (true, true) => "",
         (false, true) => " (line: ρ = 1 of the linear loop)",
